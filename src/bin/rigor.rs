@@ -1,0 +1,5 @@
+//! The `rigor` command line; see `rigor --help`.
+
+fn main() -> std::process::ExitCode {
+    rigor::cli::main()
+}

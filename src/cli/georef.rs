@@ -1,0 +1,84 @@
+//! `rigor georef`: one strip from raw observations to LAS/LAZ.
+
+use std::path::PathBuf;
+
+use crate::crs::Crs;
+use crate::georef::{GeorefJob, run as georef_run};
+use anyhow::Result;
+
+/// Georeference one strip: trajectory + raw observations + sensor → LAS/LAZ 1.4.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Example:\n  rigor georef --trajectory L01.out --accuracy L01.smrmsg \\\n    --observations L01.obs --sensor sensor.toml --crs utm -o L01.laz"
+)]
+pub struct Args {
+    /// Trajectory: SBET (*.out, binary) or CSV (*.csv).
+    #[arg(long, value_name = "FILE")]
+    trajectory: PathBuf,
+    /// Trajectory accuracy (smrmsg); per-epoch σ for the uncertainty.
+    #[arg(long, value_name = "FILE")]
+    accuracy: Option<PathBuf>,
+    /// Raw laser observations: rigor binary or CSV.
+    #[arg(long, value_name = "FILE")]
+    observations: PathBuf,
+    /// Sensor file (TOML).
+    #[arg(long, value_name = "FILE")]
+    sensor: PathBuf,
+    /// Output CRS: ecef, utm (zone from the data), utm:32N, EPSG:32632, EPSG:4978.
+    #[arg(long, default_value = "utm")]
+    crs: String,
+    /// Strip number, written as each point's point source ID.
+    #[arg(long, default_value_t = 1)]
+    strip_id: u16,
+    /// Output point cloud: .las, or .laz for compressed.
+    #[arg(short, long, value_name = "FILE")]
+    output: PathBuf,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let crs: Crs = a.crs.parse()?;
+    let ext = a
+        .output
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    if !matches!(ext.as_deref(), Some("las" | "laz")) {
+        return Err(crate::Error::Usage(format!(
+            "output {}: the file name must end in .las or .laz",
+            a.output.display()
+        ))
+        .into());
+    }
+    let job = GeorefJob {
+        trajectory: a.trajectory,
+        accuracy: a.accuracy,
+        observations: a.observations,
+        sensor: a.sensor,
+        crs,
+        output: a.output,
+        strip_id: a.strip_id,
+    };
+    let bar = super::progress::bar("georef", "pulses");
+    let report = georef_run(&job, &|done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })?;
+    bar.finish_and_clear();
+    if report.outside_trajectory > 0 {
+        eprintln!(
+            "warning: {} of {} pulses lie outside the trajectory's time span and were skipped (first: record {} of {})",
+            report.outside_trajectory,
+            report.pulses,
+            report.first_outside_record.unwrap_or(0),
+            job.observations.display()
+        );
+    }
+    println!(
+        "{}: {} points in {} ({:.1} s, {:.2} M pulses/s)",
+        job.output.display(),
+        report.points_written,
+        report.crs.name(),
+        report.seconds,
+        report.pulses as f64 / report.seconds.max(1e-9) / 1e6
+    );
+    Ok(())
+}

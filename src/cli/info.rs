@@ -1,0 +1,137 @@
+//! `rigor info`: what a file holds — a trajectory's span and rate, an observation file's count
+//! and time span, a LAS/LAZ header.
+
+use std::path::{Path, PathBuf};
+
+use crate::io::las::read_info;
+use crate::observations::{binary, summarize};
+use crate::trajectory::{Trajectory, smrmsg};
+use anyhow::Result;
+
+/// Describe a trajectory, accuracy, observation or LAS/LAZ file.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  rigor info L01.out\n  rigor info L01.obs\n  rigor info L01.laz"
+)]
+pub struct Args {
+    /// The file to describe.
+    file: PathBuf,
+}
+
+/// What kind of file this is, from its name and first bytes.
+enum Kind {
+    Las,
+    Observations,
+    Trajectory,
+    Accuracy,
+}
+
+fn kind(path: &Path) -> crate::Result<Kind> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if name.ends_with(".las") || name.ends_with(".laz") {
+        return Ok(Kind::Las);
+    }
+    if binary::has_magic(path)? {
+        return Ok(Kind::Observations);
+    }
+    if name.contains("smrmsg") {
+        return Ok(Kind::Accuracy);
+    }
+    if name.ends_with(".csv") {
+        let head = std::fs::read_to_string(path)
+            .map_err(|e| crate::Error::io(path, e))?
+            .lines()
+            .find(|l| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
+            .unwrap_or_default()
+            .to_ascii_lowercase();
+        if head.contains("range") {
+            return Ok(Kind::Observations);
+        }
+    }
+    Ok(Kind::Trajectory)
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let path = a.file.as_path();
+    println!("{}", path.display());
+    match kind(path)? {
+        Kind::Las => {
+            let i = read_info(path)?;
+            println!(
+                "  LAS {}.{} point format {}{}, {} points",
+                i.version.0,
+                i.version.1,
+                i.point_format,
+                if i.compressed { " (LAZ)" } else { "" },
+                i.points
+            );
+            println!("  scale  {:?}\n  offset {:?}", i.scale, i.offset);
+            println!("  min    {:.3?}\n  max    {:.3?}", i.min, i.max);
+            println!("  extra dimensions: {}", i.extra_dims.join(", "));
+            let crs = i.crs_wkt.as_deref().map(wkt_name).unwrap_or("none");
+            println!("  CRS: {crs}");
+            println!(
+                "  system: {}, software: {}",
+                i.system_identifier, i.generating_software
+            );
+        }
+        Kind::Observations => {
+            let s = summarize(path)?;
+            println!(
+                "  raw observations ({}), {} records",
+                if s.binary { "rigor binary" } else { "CSV" },
+                s.count
+            );
+            if let Some((a, b)) = s.span {
+                println!(
+                    "  time {a:.6} s to {b:.6} s ({:.3} s, {:.1} kHz)",
+                    b - a,
+                    s.count as f64 / (b - a).max(1e-9) / 1e3
+                );
+            }
+        }
+        Kind::Accuracy => {
+            let acc = smrmsg::read(path, None)?;
+            let n = acc.time.len();
+            println!("  trajectory accuracy (smrmsg), {n} epochs");
+            if n > 0 {
+                println!("  time {:.6} s to {:.6} s", acc.time[0], acc.time[n - 1]);
+            }
+        }
+        Kind::Trajectory => {
+            let t = Trajectory::load(path, None, None)?;
+            let (a, b) = t.span();
+            println!(
+                "  trajectory, {} epochs, time {a:.6} s to {b:.6} s ({:.3} s, {:.1} Hz){}",
+                t.len(),
+                b - a,
+                (t.len() - 1) as f64 / (b - a).max(1e-9),
+                if t.accuracy.is_some() {
+                    ", with σ"
+                } else {
+                    ""
+                }
+            );
+            let (lat, lon) = (&t.lat, &t.lon);
+            let deg = |v: &[f64], f: fn(f64, f64) -> f64, init: f64| {
+                v.iter().copied().fold(init, f).to_degrees()
+            };
+            println!(
+                "  latitude {:.6}° to {:.6}°, longitude {:.6}° to {:.6}°",
+                deg(lat, f64::min, f64::INFINITY),
+                deg(lat, f64::max, f64::NEG_INFINITY),
+                deg(lon, f64::min, f64::INFINITY),
+                deg(lon, f64::max, f64::NEG_INFINITY)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The CRS name from a WKT's first quoted string.
+fn wkt_name(wkt: &str) -> &str {
+    wkt.split('"').nth(1).unwrap_or(wkt)
+}

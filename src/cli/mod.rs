@@ -1,0 +1,59 @@
+//! The command line: one module per verb. `anyhow` lives only at this edge; exit code 2 for
+//! bad input (including usage errors), 1 for internal failures.
+
+mod georef;
+mod info;
+mod progress;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "rigor",
+    version,
+    about = "Rigorous georeferencing of airborne laser scanning, with per-point uncertainty",
+    long_about = "rigor turns raw airborne laser scanning observations (trajectory, scanner records, sensor file) into a geometrically correct LAS/LAZ 1.4 point cloud.\n\nRun `rigor <verb> --help` for each verb's options and an example."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    Georef(georef::Args),
+    Info(info::Args),
+}
+
+/// Runs the CLI and maps errors to exit codes.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+        }
+    };
+    let result = match cli.command {
+        Command::Georef(a) => georef::run(a),
+        Command::Info(a) => info::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit_code(&e))
+        }
+    }
+}
+
+/// 2 when a rigor input error caused the failure, 1 otherwise.
+fn exit_code(e: &anyhow::Error) -> u8 {
+    match e.chain().find_map(|c| c.downcast_ref::<crate::Error>()) {
+        Some(re) if !re.is_bad_input() => 1,
+        Some(_) => 2,
+        None => 1,
+    }
+}

@@ -1,0 +1,260 @@
+//! Streams one strip from its observation file to a LAS/LAZ file in bounded memory.
+//!
+//! Three stages on their own threads, linked by bounded channels: a reader decodes fixed-size
+//! chunks of pulses, the compute stage georeferences and projects each chunk on all cores
+//! (rayon), and a writer encodes the points. At most a few chunks are alive at once, whatever
+//! the strip's size; the output appears under its name only when complete.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use super::cpu::{GeorefPoint, georeference_par};
+use super::output::OutputFrame;
+use crate::crs::Crs;
+use crate::io::las::{LasOptions, LasPoint, LasSummary, LasWriter};
+use crate::observations::{ObservationReader, Pulse, summarize};
+use crate::sensor::{Sensor, SensorModel};
+use crate::trajectory::{TimeWindow, Trajectory};
+use crate::{Error, Result};
+
+/// Pulses per chunk: about 10 MB of pulses, so a handful of chunks in flight stay far below
+/// the memory budget while each is large enough to keep both the cores and the writer busy.
+pub const CHUNK: usize = 1 << 18;
+
+/// What to georeference and where to write it.
+#[derive(Debug, Clone)]
+pub struct GeorefJob {
+    pub trajectory: PathBuf,
+    /// smrmsg accuracy file, when given.
+    pub accuracy: Option<PathBuf>,
+    pub observations: PathBuf,
+    pub sensor: PathBuf,
+    pub crs: Crs,
+    /// `.las` or `.laz`.
+    pub output: PathBuf,
+    /// Written as each point's point source ID.
+    pub strip_id: u16,
+}
+
+/// What a georeferencing run did.
+#[derive(Debug, Clone)]
+pub struct GeorefReport {
+    pub pulses: u64,
+    pub points_written: u64,
+    /// Pulses outside the trajectory's time span (no point written).
+    pub outside_trajectory: u64,
+    /// 1-based record number of the first such pulse.
+    pub first_outside_record: Option<u64>,
+    pub crs: Crs,
+    pub las: LasSummary,
+    pub seconds: f64,
+}
+
+/// One computed chunk on its way to the writer.
+struct Batch {
+    points: Vec<LasPoint>,
+}
+
+/// Runs the job; `progress` is called with (pulses done, pulses in all) after each chunk.
+pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<GeorefReport> {
+    let start = Instant::now();
+    let sensor = Sensor::load(&job.sensor)?;
+    let summary = summarize(&job.observations)?;
+    let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
+    let trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), window)?;
+    let (t0, t1) = trajectory.span();
+    if let Some((a, b)) = summary.span
+        && (b < t0 || a > t1)
+    {
+        return Err(Error::record(
+            &job.observations,
+            1,
+            "time",
+            format!(
+                "every pulse ({a:.3} s to {b:.3} s) lies outside the trajectory {} ({t0:.3} s to {t1:.3} s): check that both use the same time base (GPS seconds of week vs. adjusted standard time) and that the files belong to the same flight line",
+                job.trajectory.display()
+            ),
+        ));
+    }
+    let frame = OutputFrame::new(resolve_crs(job.crs, &trajectory, summary.span))?;
+    let options = las_options(&frame, &trajectory, summary.span)?;
+    let model = sensor.model();
+
+    let (pulse_tx, pulse_rx) = sync_channel::<Result<Vec<Pulse>>>(2);
+    let (batch_tx, batch_rx) = sync_channel::<Batch>(2);
+    let writer = LasWriter::create(&job.output, options)?;
+    let observations = job.observations.clone();
+
+    let (computed, writer) = std::thread::scope(|s| {
+        s.spawn(move || read_chunks(&observations, pulse_tx));
+        let writing = s.spawn(move || write_batches(writer, batch_rx));
+        let report = |done| progress(done, summary.count);
+        let computed = compute(
+            &model,
+            &trajectory,
+            &frame,
+            job.strip_id,
+            pulse_rx,
+            batch_tx,
+            &report,
+        );
+        let writer = writing
+            .join()
+            .map_err(|_| Error::Internal("the LAS writer thread panicked".into()))
+            .and_then(|r| r);
+        (computed, writer)
+    });
+    let (pulses, outside, first_outside) = computed?;
+    let writer = writer?;
+    let points_written = writer.points_written();
+    let las = writer.finish()?;
+    Ok(GeorefReport {
+        pulses,
+        points_written,
+        outside_trajectory: outside,
+        first_outside_record: first_outside,
+        crs: frame.crs(),
+        las,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+fn read_chunks(path: &std::path::Path, tx: SyncSender<Result<Vec<Pulse>>>) {
+    let mut reader = match ObservationReader::open(path) {
+        Ok(r) => r,
+        Err(e) => {
+            let _ = tx.send(Err(e));
+            return;
+        }
+    };
+    loop {
+        let mut chunk = Vec::with_capacity(CHUNK);
+        match reader.read_chunk(&mut chunk, CHUNK) {
+            Ok(0) => return,
+            Ok(_) => {
+                if tx.send(Ok(chunk)).is_err() {
+                    return;
+                }
+            }
+            Err(e) => {
+                let _ = tx.send(Err(e));
+                return;
+            }
+        }
+    }
+}
+
+fn write_batches(mut writer: LasWriter, rx: Receiver<Batch>) -> Result<LasWriter> {
+    for batch in rx {
+        for p in &batch.points {
+            writer.write(p, &[])?;
+        }
+    }
+    Ok(writer)
+}
+
+/// Georeferences and projects every chunk; returns (pulses, outside, first outside record).
+fn compute(
+    model: &SensorModel,
+    trajectory: &Trajectory,
+    frame: &OutputFrame,
+    strip_id: u16,
+    rx: Receiver<Result<Vec<Pulse>>>,
+    tx: SyncSender<Batch>,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<(u64, u64, Option<u64>)> {
+    let interp = trajectory.interpolator();
+    let (mut pulses, mut outside, mut first_outside) = (0u64, 0u64, None);
+    let mut geo = Vec::new();
+    for chunk in rx {
+        let chunk = chunk?;
+        geo.clear();
+        geo.resize(chunk.len(), GeorefPoint::default());
+        let missed = georeference_par(model, &interp, &chunk, &mut geo);
+        if missed > 0 && first_outside.is_none() {
+            let i = geo.iter().position(|g| !g.valid).unwrap_or(0);
+            first_outside = Some(pulses + i as u64 + 1);
+        }
+        let points: Vec<LasPoint> = chunk
+            .par_iter()
+            .zip(geo.par_iter())
+            .filter(|(_, g)| g.valid)
+            .map(|(p, g)| las_point(frame, strip_id, p, g))
+            .collect();
+        pulses += chunk.len() as u64;
+        outside += missed;
+        if tx.send(Batch { points }).is_err() {
+            break; // the writer failed; its error is reported by the caller
+        }
+        progress(pulses);
+    }
+    Ok((pulses, outside, first_outside))
+}
+
+#[inline]
+fn las_point(frame: &OutputFrame, strip_id: u16, p: &Pulse, g: &GeorefPoint) -> LasPoint {
+    let [x, y, z] = frame.project(g.ecef);
+    LasPoint {
+        x,
+        y,
+        z,
+        gps_time: p.time,
+        intensity: p.intensity,
+        return_number: p.return_number,
+        number_of_returns: p.number_of_returns,
+        scan_angle_deg: g.beam_angle.to_degrees() as f32,
+        point_source_id: strip_id,
+        classification: 0,
+    }
+}
+
+/// The output CRS with an automatic UTM zone chosen from the mean trajectory longitude over
+/// the observations' time span (MODEL.md §5).
+pub fn resolve_crs(crs: Crs, trajectory: &Trajectory, span: Option<(f64, f64)>) -> Crs {
+    let (a, b) = span.unwrap_or_else(|| trajectory.span());
+    let (mut sum_lat, mut sx, mut sy, mut n) = (0.0, 0.0, 0.0, 0usize);
+    for i in 0..trajectory.len() {
+        let t = trajectory.time[i];
+        if t >= a && t <= b || n == 0 && i + 1 == trajectory.len() {
+            sum_lat += trajectory.lat[i];
+            sx += trajectory.lon[i].cos();
+            sy += trajectory.lon[i].sin();
+            n += 1;
+        }
+    }
+    // Mean of unit vectors, so strips crossing ±180° get the right mean longitude.
+    crs.resolve(sum_lat / n.max(1) as f64, sy.atan2(sx))
+}
+
+/// LAS scale 1 mm; offsets rounded to 1 km near the trajectory's middle so that every point
+/// of the strip fits the i32 range (±2 147 km about the offset).
+fn las_options(
+    frame: &OutputFrame,
+    trajectory: &Trajectory,
+    span: Option<(f64, f64)>,
+) -> Result<LasOptions> {
+    let (a, b) = span.unwrap_or_else(|| trajectory.span());
+    let mut interp = trajectory.interpolator();
+    let mid = 0.5 * (a + b);
+    let centre = interp
+        .pose(mid.clamp(trajectory.span().0, trajectory.span().1))
+        .map(|p| frame.project(p.ecef))
+        .unwrap_or([0.0; 3]);
+    let offset = centre.map(|c| (c / 1000.0).round() * 1000.0);
+    let crs = frame.crs();
+    Ok(LasOptions {
+        crs_wkt: crs.wkt()?,
+        offset: [
+            offset[0],
+            offset[1],
+            if crs == Crs::Ecef { offset[2] } else { 0.0 },
+        ],
+        scale: [0.001; 3],
+        extra_dims: Vec::new(),
+        system_identifier: "rigor georef".into(),
+        generating_software: format!("rigor {}", env!("CARGO_PKG_VERSION")),
+    })
+}

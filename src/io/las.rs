@@ -1,0 +1,1201 @@
+//! LAS 1.4 / LAZ point cloud output (point format 6) with named float32 extra dimensions and a
+//! WKT CRS, plus a header reader for `rigor info` and a point reader for verification.
+//!
+//! The `las` crate owns the header, the VLRs, the final header rewrite and LAZ compression.
+//! Two things are done by hand, on purpose:
+//!
+//! - **Extra-bytes descriptors.** The crate has no typed extra-bytes API: it only knows how many
+//!   extra bytes a record has. Readers (laspy, PDAL, CloudCompare) need the LAS 1.4 Extra Bytes
+//!   VLR (`LASF_Spec`/4, one 192-byte descriptor per field, R15 Table 24) to see named
+//!   dimensions, so [`extra_bytes_vlr`] writes those descriptors and [`parse_extra_bytes`]
+//!   reads them back.
+//! - **Point records.** `las::Point` carries `extra_bytes: Vec<u8>` (an allocation per point) and
+//!   goes through a generic field-by-field encoder, and even the crate's bulk path
+//!   (`Writer::write_points`) decodes every record again for the header statistics. The writer
+//!   encodes the fixed 30-byte format-6 record and its extra bytes into a reused slab and keeps
+//!   the statistics itself. Uncompressed slabs go straight to the file after the header and VLRs
+//!   the crate wrote; LAZ slabs go to the crate's writer, which compresses them. Either way the
+//!   final header is the crate's raw header with our counts and bounds.
+//!
+//! Output goes to a temporary file beside the target and is renamed into place by
+//! [`LasWriter::finish`]; a writer dropped unfinished removes it, so a failed run never leaves a
+//! half-written point cloud under the requested name.
+
+use std::fs::File;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use las::point::Format;
+use las::{Builder, PointData, PointDataBuilder, Transform, Vector, Version, Vlr};
+
+use crate::{Error, Result};
+
+/// Bytes of a format-6 record before the extra bytes.
+const FORMAT6_LEN: usize = 30;
+/// Points per slab handed to the `las` crate (one LAZ chunk is 50 000 points by default).
+const SLAB_POINTS: usize = 65536;
+/// LAS 1.4 scan angle unit, degrees.
+const SCAN_ANGLE_UNIT_DEG: f64 = 0.006;
+/// LAS 1.4 valid scan angle range in units (±180°).
+const SCAN_ANGLE_MAX_UNITS: f64 = 30_000.0;
+/// Extra Bytes descriptor length (LAS 1.4 R15, Table 24).
+const DESCRIPTOR_LEN: usize = 192;
+/// Extra Bytes data type for a float32.
+const DATA_TYPE_F32: u8 = 9;
+
+/// One point as written to (and read back from) the point cloud.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LasPoint {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    /// Seconds, in the trajectory's time base (written as GPS week time, global encoding bit 0
+    /// clear).
+    pub gps_time: f64,
+    pub intensity: u16,
+    /// 1..=15; 0 is written as 1.
+    pub return_number: u8,
+    /// return_number..=15; smaller values are written as `return_number`.
+    pub number_of_returns: u8,
+    /// Beam angle, degrees; stored in 0.006° units, rounded, clamped to ±180°.
+    pub scan_angle_deg: f32,
+    /// The strip number.
+    pub point_source_id: u16,
+    /// ASPRS class; 0 = never classified.
+    pub classification: u8,
+}
+
+/// A float32 extra dimension, in metres.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct ExtraDim {
+    /// At most 32 ASCII bytes (the descriptor's field size), unique within a file.
+    pub name: String,
+    /// At most 32 ASCII bytes.
+    pub description: String,
+}
+
+impl ExtraDim {
+    pub fn new(name: impl Into<String>, description: impl Into<String>) -> Self {
+        ExtraDim {
+            name: name.into(),
+            description: description.into(),
+        }
+    }
+}
+
+/// How to write a point cloud.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LasOptions {
+    /// OGC WKT of the output CRS; empty writes no CRS VLR.
+    pub crs_wkt: String,
+    /// Coordinate offsets (m); choose them from the data so that the i32 range covers the strip.
+    pub offset: [f64; 3],
+    /// Coordinate scales (m), e.g. 0.001.
+    pub scale: [f64; 3],
+    pub extra_dims: Vec<ExtraDim>,
+    /// Header field, at most 32 bytes (longer is cut).
+    pub system_identifier: String,
+    /// Header field, at most 32 bytes (longer is cut).
+    pub generating_software: String,
+}
+
+impl Default for LasOptions {
+    fn default() -> Self {
+        LasOptions {
+            crs_wkt: String::new(),
+            offset: [0.0; 3],
+            scale: [0.001; 3],
+            extra_dims: Vec::new(),
+            system_identifier: String::new(),
+            generating_software: format!("rigor {}", env!("CARGO_PKG_VERSION")),
+        }
+    }
+}
+
+/// What [`LasWriter::finish`] wrote.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LasSummary {
+    pub points: u64,
+    /// Bounds of the stored (quantised) coordinates; all zero when no point was written.
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+/// What a LAS/LAZ header says.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LasInfo {
+    pub version: (u8, u8),
+    pub point_format: u8,
+    pub points: u64,
+    pub scale: [f64; 3],
+    pub offset: [f64; 3],
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+    pub crs_wkt: Option<String>,
+    /// Names of the typed extra dimensions, in record order.
+    pub extra_dims: Vec<String>,
+    pub system_identifier: String,
+    pub generating_software: String,
+    pub compressed: bool,
+}
+
+/// A streaming LAS 1.4 (or LAZ, by a `.laz` file name) point format 6 writer.
+pub struct LasWriter {
+    path: PathBuf,
+    tmp: PathBuf,
+    /// `None` once finished.
+    backend: Option<Backend>,
+    /// Encoded records of the current slab (`SLAB_POINTS` records long).
+    slab: Vec<u8>,
+    in_slab: usize,
+    record_len: usize,
+    extra_count: usize,
+    scale: [f64; 3],
+    /// 1 / scale: a multiplication instead of a division per coordinate. It can differ from the
+    /// division only at exact rounding ties, so points stay within scale/2 of their input.
+    inv_scale: [f64; 3],
+    offset: [f64; 3],
+    stats: Stats,
+}
+
+/// Where the encoded slabs go.
+enum Backend {
+    /// Uncompressed: the crate writes the header and VLRs, the slabs go straight to the file, and
+    /// the final header comes from the crate's raw header with our counts and bounds. This skips
+    /// `Header::add_point_data`, which decodes every coordinate again and hashes every return
+    /// number (about 40 % of the time of writing through `las::Writer`).
+    Las {
+        file: BufWriter<File>,
+        header: las::Header,
+    },
+    /// LAZ: the crate's writer compresses each slab.
+    Laz {
+        writer: las::Writer<Sink>,
+        /// Tells the sink to swallow everything, so that dropping an unfinished `las::Writer`
+        /// (which closes itself and panics on failure) cannot fail.
+        discard: Arc<AtomicBool>,
+        slab: PointData,
+    },
+}
+
+/// Header statistics, kept on the stored integers.
+#[derive(Debug, Clone, Copy)]
+struct Stats {
+    points: u64,
+    by_return: [u64; 15],
+    min: [i32; 3],
+    max: [i32; 3],
+}
+
+impl std::fmt::Debug for LasWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LasWriter")
+            .field("path", &self.path)
+            .field("tmp", &self.tmp)
+            .field("points_written", &self.stats.points)
+            .finish_non_exhaustive()
+    }
+}
+
+impl LasWriter {
+    /// Writes to a temporary file beside `path`; `finish` renames it into place.
+    pub fn create(path: &Path, options: LasOptions) -> Result<LasWriter> {
+        check_options(&options)?;
+        let compressed = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("laz"));
+        let file_name = path
+            .file_name()
+            .ok_or_else(|| Error::file(path, "not a file name"))?;
+        let tmp = path.with_file_name(format!(
+            ".{}.{}.tmp",
+            file_name.to_string_lossy(),
+            std::process::id()
+        ));
+
+        let mut format = Format::new(6).map_err(|e| internal("point format 6", e))?;
+        format.extra_bytes = (4 * options.extra_dims.len()) as u16;
+        format.is_compressed = compressed;
+        let header = build_header(&options, format)?;
+        let record_len = usize::from(format.len());
+        debug_assert_eq!(record_len, FORMAT6_LEN + 4 * options.extra_dims.len());
+
+        // Readable too: the LAZ path reads the crate's final header back to amend it.
+        let file = File::options()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&tmp)
+            .map_err(|e| Error::io(&tmp, e))?;
+        let file = BufWriter::with_capacity(1 << 20, file);
+        let backend = if compressed {
+            let discard = Arc::new(AtomicBool::new(false));
+            let sink = Sink {
+                inner: file,
+                pos: 0,
+                discard: discard.clone(),
+            };
+            let slab = PointDataBuilder::new()
+                .with_format(format)
+                .with_transforms(*header.transforms())
+                .build();
+            las::Writer::new(sink, header).map(|writer| Backend::Laz {
+                writer,
+                discard,
+                slab,
+            })
+        } else {
+            start_las(file, header)
+        };
+        let backend = backend.map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            las_write_err(&tmp, e)
+        })?;
+        Ok(LasWriter {
+            path: path.to_path_buf(),
+            tmp,
+            backend: Some(backend),
+            slab: vec![0; SLAB_POINTS * record_len],
+            in_slab: 0,
+            record_len,
+            extra_count: options.extra_dims.len(),
+            scale: options.scale,
+            inv_scale: options.scale.map(|s| 1.0 / s),
+            offset: options.offset,
+            stats: Stats {
+                points: 0,
+                by_return: [0; 15],
+                min: [i32::MAX; 3],
+                max: [i32::MIN; 3],
+            },
+        })
+    }
+
+    /// `extras.len()` must equal the number of extra dims, in their order. A coordinate that does
+    /// not fit the i32 range with the scale and offset is an error naming the point and the
+    /// coordinate; the point is then not written.
+    #[inline]
+    pub fn write(&mut self, point: &LasPoint, extras: &[f32]) -> Result<()> {
+        if extras.len() != self.extra_count {
+            return Err(Error::Internal(format!(
+                "LAS writer for {}: {} extra values given, {} extra dimensions declared",
+                self.path.display(),
+                extras.len(),
+                self.extra_count
+            )));
+        }
+        let xyz = [point.x, point.y, point.z];
+        let mut raw = [0i32; 3];
+        for k in 0..3 {
+            match round_to_i32((xyz[k] - self.offset[k]) * self.inv_scale[k]) {
+                Some(n) => raw[k] = n,
+                None => return Err(self.range_error(k, xyz[k])),
+            }
+        }
+        let return_number = point.return_number.clamp(1, 15);
+        let number_of_returns = point.number_of_returns.clamp(return_number, 15);
+        let scan_angle = round_to_i32(
+            (f64::from(point.scan_angle_deg) * (1.0 / SCAN_ANGLE_UNIT_DEG))
+                .clamp(-SCAN_ANGLE_MAX_UNITS, SCAN_ANGLE_MAX_UNITS),
+        )
+        .unwrap_or(0) as i16; // NaN → 0
+
+        let start = self.in_slab * self.record_len;
+        let record = &mut self.slab[start..start + self.record_len];
+        let (fixed, extra) = record.split_at_mut(FORMAT6_LEN);
+        fixed[0..4].copy_from_slice(&raw[0].to_le_bytes());
+        fixed[4..8].copy_from_slice(&raw[1].to_le_bytes());
+        fixed[8..12].copy_from_slice(&raw[2].to_le_bytes());
+        fixed[12..14].copy_from_slice(&point.intensity.to_le_bytes());
+        fixed[14] = return_number | (number_of_returns << 4);
+        // Classification flags, scanner channel, scan direction, edge of flight line: all 0.
+        fixed[15] = 0;
+        fixed[16] = point.classification;
+        fixed[17] = 0; // user data
+        fixed[18..20].copy_from_slice(&scan_angle.to_le_bytes());
+        fixed[20..22].copy_from_slice(&point.point_source_id.to_le_bytes());
+        fixed[22..30].copy_from_slice(&point.gps_time.to_le_bytes());
+        put_f32s(extra, extras);
+
+        let stats = &mut self.stats;
+        stats.points += 1;
+        stats.by_return[usize::from(return_number - 1)] += 1;
+        for k in 0..3 {
+            stats.min[k] = stats.min[k].min(raw[k]);
+            stats.max[k] = stats.max[k].max(raw[k]);
+        }
+        self.in_slab += 1;
+        if self.in_slab == SLAB_POINTS {
+            self.flush_slab()?;
+        }
+        Ok(())
+    }
+
+    /// Points accepted so far.
+    pub fn points_written(&self) -> u64 {
+        self.stats.points
+    }
+
+    /// Writes the remaining points, the final header (counts, bounds) and the LAZ chunk table,
+    /// then renames the temporary file to the target path.
+    pub fn finish(mut self) -> Result<LasSummary> {
+        self.flush_slab()?;
+        let tmp = self.tmp.clone();
+        let file = match self.backend.take() {
+            None => return Err(Error::Internal("LAS writer already finished".into())),
+            Some(Backend::Las { file, header }) => {
+                let raw = header.into_raw().map_err(|e| las_write_err(&tmp, e))?;
+                let file = file
+                    .into_inner()
+                    .map_err(|e| Error::io(&tmp, e.into_error()))?;
+                (file, raw)
+            }
+            Some(Backend::Laz {
+                mut writer,
+                discard,
+                ..
+            }) => {
+                if let Err(e) = writer.close() {
+                    discard.store(true, Ordering::Relaxed);
+                    return Err(las_write_err(&tmp, e));
+                }
+                let sink = writer.into_inner().map_err(|e| las_write_err(&tmp, e))?;
+                let mut file = sink
+                    .inner
+                    .into_inner()
+                    .map_err(|e| Error::io(&tmp, e.into_error()))?;
+                file.seek(SeekFrom::Start(0))
+                    .map_err(|e| Error::io(&tmp, e))?;
+                let raw = las::raw::Header::read_from(std::io::BufReader::new(&mut file))
+                    .map_err(|e| las_write_err(&tmp, e))?;
+                (file, raw)
+            }
+        };
+        let (mut file, mut raw) = file;
+        let summary = self.summary();
+        // LAS 1.4 with point formats 6+ is not legacy compatible: the legacy counts must be 0.
+        raw.number_of_point_records = 0;
+        raw.number_of_points_by_return = [0; 5];
+        raw.large_file = Some(las::raw::header::LargeFile {
+            number_of_point_records: summary.points,
+            number_of_points_by_return: self.stats.by_return,
+        });
+        [raw.min_x, raw.min_y, raw.min_z] = summary.min;
+        [raw.max_x, raw.max_y, raw.max_z] = summary.max;
+        file.seek(SeekFrom::Start(0))
+            .map_err(|e| Error::io(&tmp, e))?;
+        raw.write_to(&mut file)
+            .map_err(|e| las_write_err(&tmp, e))?;
+        drop(file);
+        std::fs::rename(&tmp, &self.path).map_err(|e| Error::io(&self.path, e))?;
+        Ok(summary)
+    }
+
+    fn summary(&self) -> LasSummary {
+        let s = &self.stats;
+        if s.points == 0 {
+            return LasSummary {
+                points: 0,
+                min: [0.0; 3],
+                max: [0.0; 3],
+            };
+        }
+        // The crate's own decoding formula, so that readers get exactly these values back.
+        let world = |k: usize, n: i32| self.scale[k] * f64::from(n) + self.offset[k];
+        LasSummary {
+            points: s.points,
+            min: [0, 1, 2].map(|k| world(k, s.min[k])),
+            max: [0, 1, 2].map(|k| world(k, s.max[k])),
+        }
+    }
+
+    fn flush_slab(&mut self) -> Result<()> {
+        if self.in_slab == 0 {
+            return Ok(());
+        }
+        let bytes = &self.slab[..self.in_slab * self.record_len];
+        self.in_slab = 0;
+        match self.backend.as_mut() {
+            None => Err(Error::Internal("LAS writer already finished".into())),
+            Some(Backend::Las { file, .. }) => {
+                file.write_all(bytes).map_err(|e| Error::io(&self.tmp, e))
+            }
+            Some(Backend::Laz { writer, slab, .. }) => {
+                let n = bytes.len() / self.record_len;
+                slab.resize_for(n).copy_from_slice(bytes);
+                writer
+                    .write_points(slab)
+                    .map_err(|e| las_write_err(&self.tmp, e))
+            }
+        }
+    }
+
+    fn range_error(&self, k: usize, value: f64) -> Error {
+        let axis = ["x", "y", "z"][k];
+        let (s, o) = (self.scale[k], self.offset[k]);
+        let lo = o + s * f64::from(i32::MIN);
+        let hi = o + s * f64::from(i32::MAX);
+        Error::record(
+            &self.path,
+            self.stats.points + 1,
+            axis,
+            format!(
+                "coordinate {value} m does not fit a LAS coordinate with scale {s} and offset {o} \
+                 (representable: {lo:.3} to {hi:.3} m): the strip extent exceeds what the scale \
+                 allows; choose the offset from the data or a coarser scale"
+            ),
+        )
+    }
+}
+
+impl Drop for LasWriter {
+    /// Not finished: the temporary file is removed and the target is left untouched.
+    fn drop(&mut self) {
+        let Some(backend) = self.backend.take() else {
+            return;
+        };
+        if let Backend::Laz {
+            mut writer,
+            discard,
+            ..
+        } = backend
+        {
+            discard.store(true, Ordering::Relaxed);
+            if writer.close().is_err() {
+                // Cannot happen with a discarding sink; never let `las::Writer`'s own drop panic.
+                std::mem::forget(writer);
+            }
+        }
+        let _ = std::fs::remove_file(&self.tmp);
+    }
+}
+
+/// Writes the header and VLRs through the crate, for the uncompressed backend.
+fn start_las(mut file: BufWriter<File>, mut header: las::Header) -> las::Result<Backend> {
+    header.clear();
+    header.write_to(&mut file)?;
+    let at = file.stream_position()?;
+    let expected = header.clone().into_raw()?.offset_to_point_data;
+    if at != u64::from(expected) {
+        return Err(las::Error::Io(std::io::Error::other(format!(
+            "header and VLRs end at byte {at}, the header says {expected}"
+        ))));
+    }
+    Ok(Backend::Las { file, header })
+}
+
+/// `v` rounded half away from zero (as `f64::round`), when it fits an i32; `None` also for NaN.
+/// Avoids the libm `round` call (baseline x86-64 has no rounding instruction), which took a
+/// tenth of the writing time.
+#[inline]
+fn round_to_i32(v: f64) -> Option<i32> {
+    if !(v > -2_147_483_648.5 && v < 2_147_483_647.5) {
+        return None;
+    }
+    let t = v as i64; // truncates toward zero
+    let f = v - t as f64; // exact
+    Some((t + i64::from(f >= 0.5) - i64::from(f <= -0.5)) as i32)
+}
+
+/// Little-endian `values` into `dst` (4 bytes each). A plain loop becomes a libc `memcpy` call
+/// for a handful of bytes, about a tenth of the writing time; fixed counts compile to a few moves.
+#[inline]
+fn put_f32s(dst: &mut [u8], values: &[f32]) {
+    #[inline(always)]
+    fn fixed<const N: usize>(dst: &mut [u8], values: &[f32]) {
+        let values: &[f32; N] = values.try_into().expect("N values");
+        for (d, v) in dst[..4 * N].chunks_exact_mut(4).zip(values) {
+            d.copy_from_slice(&v.to_le_bytes());
+        }
+    }
+    match values.len() {
+        0 => {}
+        5 => fixed::<5>(dst, values),
+        6 => fixed::<6>(dst, values),
+        7 => fixed::<7>(dst, values),
+        _ => {
+            for (d, v) in dst.chunks_exact_mut(4).zip(values) {
+                d.copy_from_slice(&v.to_le_bytes());
+            }
+        }
+    }
+}
+
+/// The file behind the LAZ `las::Writer`. It tracks its own position so that, once told to
+/// discard, it can keep answering writes and seeks consistently without touching the file.
+struct Sink {
+    inner: BufWriter<File>,
+    pos: u64,
+    discard: Arc<AtomicBool>,
+}
+
+impl Write for Sink {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = if self.discard.load(Ordering::Relaxed) {
+            buf.len()
+        } else {
+            self.inner.write(buf)?
+        };
+        self.pos += n as u64;
+        Ok(n)
+    }
+
+    fn write_all(&mut self, buf: &[u8]) -> std::io::Result<()> {
+        if !self.discard.load(Ordering::Relaxed) {
+            self.inner.write_all(buf)?;
+        }
+        self.pos += buf.len() as u64;
+        Ok(())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        if self.discard.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        self.inner.flush()
+    }
+}
+
+impl Seek for Sink {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        if !self.discard.load(Ordering::Relaxed) {
+            self.pos = self.inner.seek(to)?;
+            return Ok(self.pos);
+        }
+        self.pos = match to {
+            SeekFrom::Start(n) => n,
+            SeekFrom::Current(d) | SeekFrom::End(d) => self.pos.saturating_add_signed(d),
+        };
+        Ok(self.pos)
+    }
+
+    fn stream_position(&mut self) -> std::io::Result<u64> {
+        Ok(self.pos)
+    }
+}
+
+fn check_options(options: &LasOptions) -> Result<()> {
+    for (k, (&s, &o)) in options.scale.iter().zip(&options.offset).enumerate() {
+        if !(s.is_finite() && s > 0.0 && o.is_finite()) {
+            return Err(Error::Internal(format!(
+                "LAS {} scale {s} / offset {o}: the scale must be positive and both finite",
+                ["x", "y", "z"][k]
+            )));
+        }
+    }
+    for (i, dim) in options.extra_dims.iter().enumerate() {
+        let ok = |s: &str| s.is_ascii() && s.len() <= 32 && !s.contains('\0');
+        if dim.name.is_empty() || !ok(&dim.name) || !ok(&dim.description) {
+            return Err(Error::Internal(format!(
+                "LAS extra dimension '{}' ('{}'): name and description must be ASCII, at most \
+                 32 bytes, and the name non-empty",
+                dim.name, dim.description
+            )));
+        }
+        if options.extra_dims[..i].iter().any(|d| d.name == dim.name) {
+            return Err(Error::Internal(format!(
+                "LAS extra dimension '{}' declared twice",
+                dim.name
+            )));
+        }
+    }
+    if options.crs_wkt.len() >= usize::from(u16::MAX) {
+        // It would need an EVLR after the points, which the uncompressed path does not write.
+        return Err(Error::Internal(format!(
+            "CRS WKT of {} bytes: longer than a LAS VLR holds",
+            options.crs_wkt.len()
+        )));
+    }
+    if options.extra_dims.len() * 4 > usize::from(u16::MAX) - FORMAT6_LEN {
+        return Err(Error::Internal("too many LAS extra dimensions".into()));
+    }
+    Ok(())
+}
+
+fn build_header(options: &LasOptions, format: Format) -> Result<las::Header> {
+    // Going through a raw header is the crate's only way to set the creation date without a
+    // chrono dependency of our own.
+    let (year, day) = today_utc();
+    let raw = las::raw::Header {
+        file_creation_year: year,
+        file_creation_day_of_year: day,
+        ..Default::default()
+    };
+    let mut builder = Builder::new(raw).map_err(|e| internal("LAS header", e))?;
+    builder.version = Version::new(1, 4);
+    builder.point_format = format;
+    builder.system_identifier = cut32(&options.system_identifier);
+    builder.generating_software = cut32(&options.generating_software);
+    let t = |k: usize| Transform {
+        scale: options.scale[k],
+        offset: options.offset[k],
+    };
+    builder.transforms = Vector {
+        x: t(0),
+        y: t(1),
+        z: t(2),
+    };
+    // LAS 1.4 requires global-encoding bit 4 (WKT) for formats 6+; the crate also forces it for
+    // extended formats. GPS time type stays "week time" (bit 0 clear): trajectory time bases
+    // (SBET) are seconds of the week.
+    builder.has_wkt_crs = true;
+    if !options.crs_wkt.is_empty() {
+        let mut data = options.crs_wkt.as_bytes().to_vec();
+        data.push(0);
+        builder.vlrs.push(Vlr {
+            user_id: "LASF_Projection".into(),
+            record_id: 2112,
+            description: "OGC Transformation Record".into(),
+            data,
+        });
+    }
+    if !options.extra_dims.is_empty() {
+        builder.vlrs.push(extra_bytes_vlr(&options.extra_dims));
+    }
+    builder.into_header().map_err(|e| internal("LAS header", e))
+}
+
+/// The Extra Bytes VLR: one 192-byte descriptor per float32 field (LAS 1.4 R15, Table 24).
+fn extra_bytes_vlr(dims: &[ExtraDim]) -> Vlr {
+    let mut data = vec![0u8; DESCRIPTOR_LEN * dims.len()];
+    for (d, dim) in data.chunks_exact_mut(DESCRIPTOR_LEN).zip(dims) {
+        // 0..2 reserved; 3 options = 0: no no_data, min, max, scale or offset.
+        d[2] = DATA_TYPE_F32;
+        d[4..4 + dim.name.len()].copy_from_slice(dim.name.as_bytes());
+        d[160..160 + dim.description.len()].copy_from_slice(dim.description.as_bytes());
+    }
+    Vlr {
+        user_id: "LASF_Spec".into(),
+        record_id: 4,
+        description: "Extra Bytes Record".into(),
+        data,
+    }
+}
+
+/// One typed extra dimension as its descriptor says.
+struct ExtraField {
+    name: String,
+    data_type: u8,
+    offset: usize,
+    scale: Option<f64>,
+    add: Option<f64>,
+}
+
+/// Reads the Extra Bytes descriptors; untyped (data type 0) fields are skipped but their bytes
+/// counted, so the offsets of the typed fields stay right.
+fn parse_extra_bytes(header: &las::Header) -> Vec<ExtraField> {
+    let Some(vlr) = header
+        .all_vlrs()
+        .find(|v| v.user_id == "LASF_Spec" && v.record_id == 4)
+    else {
+        return Vec::new();
+    };
+    let f64_at =
+        |d: &[u8], at: usize| f64::from_le_bytes(d[at..at + 8].try_into().expect("8 bytes"));
+    let mut fields = Vec::new();
+    let mut offset = 0;
+    for d in vlr.data.chunks_exact(DESCRIPTOR_LEN) {
+        let (data_type, options) = (d[2], d[3]);
+        let size = match data_type {
+            0 => usize::from(options),
+            1 | 2 => 1,
+            3 | 4 => 2,
+            5 | 6 | 9 => 4,
+            7 | 8 | 10 => 8,
+            // Deprecated array types and unknown codes: the layout is unknowable, stop here.
+            _ => break,
+        };
+        if data_type != 0 {
+            fields.push(ExtraField {
+                name: c_string(&d[4..36]),
+                data_type,
+                offset,
+                scale: (options & 8 != 0).then(|| f64_at(d, 112)),
+                add: (options & 16 != 0).then(|| f64_at(d, 136)),
+            });
+        }
+        offset += size;
+    }
+    fields
+}
+
+impl ExtraField {
+    fn value(&self, bytes: &[u8]) -> f32 {
+        let b = &bytes[self.offset..];
+        let raw = match self.data_type {
+            1 => f64::from(b[0]),
+            2 => f64::from(b[0] as i8),
+            3 => f64::from(u16::from_le_bytes([b[0], b[1]])),
+            4 => f64::from(i16::from_le_bytes([b[0], b[1]])),
+            5 => f64::from(u32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            6 => f64::from(i32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            // Exact for float32, the common case; scaled or offset values go through f64.
+            9 if self.scale.is_none() && self.add.is_none() => {
+                return f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            }
+            9 => f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            7 => u64::from_le_bytes(b[..8].try_into().expect("8 bytes")) as f64,
+            8 => i64::from_le_bytes(b[..8].try_into().expect("8 bytes")) as f64,
+            _ => f64::from_le_bytes(b[..8].try_into().expect("8 bytes")),
+        };
+        (raw * self.scale.unwrap_or(1.0) + self.add.unwrap_or(0.0)) as f32
+    }
+}
+
+/// What a LAS/LAZ header says, without reading the points.
+pub fn read_info(path: &Path) -> Result<LasInfo> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut read = std::io::BufReader::new(file);
+    // The raw header has the version as stored (the crate's `Header` may upgrade it).
+    let raw = las::raw::Header::read_from(&mut read).map_err(|e| las_read_err(path, e))?;
+    read.seek(SeekFrom::Start(0))
+        .map_err(|e| Error::io(path, e))?;
+    let header = las::Header::new(&mut read).map_err(|e| las_read_err(path, e))?;
+    let t = header.transforms();
+    let b = header.bounds();
+    let format = header.point_format();
+    Ok(LasInfo {
+        version: (raw.version.major, raw.version.minor),
+        point_format: format.to_u8().map_err(|e| las_read_err(path, e))?,
+        points: header.number_of_points(),
+        scale: [t.x.scale, t.y.scale, t.z.scale],
+        offset: [t.x.offset, t.y.offset, t.z.offset],
+        min: [b.min.x, b.min.y, b.min.z],
+        max: [b.max.x, b.max.y, b.max.z],
+        crs_wkt: header.get_wkt_crs_bytes().map(c_string),
+        extra_dims: parse_extra_bytes(&header)
+            .into_iter()
+            .map(|f| f.name)
+            .collect(),
+        system_identifier: header.system_identifier().to_string(),
+        generating_software: header.generating_software().to_string(),
+        compressed: format.is_compressed,
+    })
+}
+
+/// Reads all points back (tests and verification). The second vector holds, per point, the
+/// typed extra dimensions in the order of [`LasInfo::extra_dims`], as f32.
+pub fn read_points(path: &Path) -> Result<(Vec<LasPoint>, Vec<Vec<f32>>)> {
+    let mut reader = las::Reader::from_path(path).map_err(|e| las_read_err(path, e))?;
+    let fields = parse_extra_bytes(reader.header());
+    let data = reader.read_all().map_err(|e| las_read_err(path, e))?;
+    let mut points = Vec::with_capacity(data.len());
+    let mut extras = Vec::with_capacity(data.len());
+    for (i, p) in data.points().enumerate() {
+        let p = p.map_err(|e| Error::record(path, i as u64 + 1, "point", e.to_string()))?;
+        points.push(LasPoint {
+            x: p.x,
+            y: p.y,
+            z: p.z,
+            gps_time: p.gps_time.unwrap_or(0.0),
+            intensity: p.intensity,
+            return_number: p.return_number,
+            number_of_returns: p.number_of_returns,
+            scan_angle_deg: p.scan_angle,
+            point_source_id: p.point_source_id,
+            classification: u8::from(p.classification),
+        });
+        extras.push(fields.iter().map(|f| f.value(&p.extra_bytes)).collect());
+    }
+    Ok((points, extras))
+}
+
+fn c_string(bytes: &[u8]) -> String {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    String::from_utf8_lossy(&bytes[..end]).into_owned()
+}
+
+/// At most 32 bytes, cut at a character boundary.
+fn cut32(s: &str) -> String {
+    let mut end = s.len().min(32);
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    s[..end].to_string()
+}
+
+/// (year, day of year starting at 1), UTC, for the header's creation date.
+fn today_utc() -> (u16, u16) {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let mut days = secs / 86_400;
+    let mut year = 1970u64;
+    loop {
+        let leap = (year % 4 == 0 && year % 100 != 0) || year % 400 == 0;
+        let len = if leap { 366 } else { 365 };
+        if days < len {
+            return (year as u16, days as u16 + 1);
+        }
+        days -= len;
+        year += 1;
+    }
+}
+
+fn internal(what: &str, e: las::Error) -> Error {
+    Error::Internal(format!("{what}: {e}"))
+}
+
+fn las_write_err(path: &Path, e: las::Error) -> Error {
+    match e {
+        las::Error::Io(io) => Error::io(path, io),
+        other => Error::Internal(format!("writing {}: {other}", path.display())),
+    }
+}
+
+fn las_read_err(path: &Path, e: las::Error) -> Error {
+    match e {
+        las::Error::Io(io) => Error::io(path, io),
+        other => Error::file(path, format!("not a readable LAS/LAZ file: {other}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EPSG_4978_WKT: &str = r#"GEOCCS["WGS 84",DATUM["WGS_1984",SPHEROID["WGS 84",6378137,298.257223563,AUTHORITY["EPSG","7030"]],AUTHORITY["EPSG","6326"]],PRIMEM["Greenwich",0,AUTHORITY["EPSG","8901"]],UNIT["metre",1,AUTHORITY["EPSG","9001"]],AXIS["Geocentric X",OTHER],AXIS["Geocentric Y",OTHER],AXIS["Geocentric Z",NORTH],AUTHORITY["EPSG","4978"]]"#;
+    const DIMS: [&str; 5] = ["sigma_x", "sigma_y", "sigma_z", "total_thu", "total_tvu"];
+
+    fn options(offset: [f64; 3]) -> LasOptions {
+        LasOptions {
+            crs_wkt: EPSG_4978_WKT.into(),
+            offset,
+            scale: [0.001; 3],
+            extra_dims: DIMS
+                .iter()
+                .map(|n| ExtraDim::new(*n, format!("{n} (1 sigma), m")))
+                .collect(),
+            system_identifier: "rigor test".into(),
+            generating_software: "rigor io::las tests".into(),
+        }
+    }
+
+    /// ECEF-like coordinates around a point in Europe, with varied attributes.
+    fn sample(i: usize) -> (LasPoint, [f32; 5]) {
+        let f = i as f64;
+        let point = LasPoint {
+            x: 3_900_000.0 + (f * 0.37).sin() * 400.0,
+            y: 300_000.0 + f * 0.731,
+            z: 5_000_000.0 - (f * 0.11).cos() * 250.0,
+            gps_time: 345_600.0 + f * 1e-5,
+            intensity: (i * 37 % 65_536) as u16,
+            return_number: (i % 4) as u8, // 0 must come out as 1
+            number_of_returns: 3,
+            scan_angle_deg: -30.0 + (i % 601) as f32 * 0.1,
+            point_source_id: 7,
+            classification: 0,
+        };
+        let s = 0.01 + i as f32 * 1e-5;
+        (
+            point,
+            [s, s * 1.5, s * 2.0, s * 2.5, std::f32::consts::PI * s],
+        )
+    }
+
+    const OFFSET: [f64; 3] = [3_900_000.0, 300_000.0, 5_000_000.0];
+
+    fn round_trip(name: &str) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(name);
+        let mut writer = LasWriter::create(&path, options(OFFSET)).unwrap();
+        let n = 1000;
+        let mut min = [f64::INFINITY; 3];
+        let mut max = [f64::NEG_INFINITY; 3];
+        for i in 0..n {
+            let (p, e) = sample(i);
+            writer.write(&p, &e).unwrap();
+            for (k, v) in [p.x, p.y, p.z].into_iter().enumerate() {
+                min[k] = min[k].min(v);
+                max[k] = max[k].max(v);
+            }
+        }
+        assert_eq!(writer.points_written(), n as u64);
+        assert!(!path.exists(), "target must not exist before finish");
+        let summary = writer.finish().unwrap();
+        assert_eq!(summary.points, n as u64);
+        for k in 0..3 {
+            assert!((summary.min[k] - min[k]).abs() <= 0.0005 + 1e-9);
+            assert!((summary.max[k] - max[k]).abs() <= 0.0005 + 1e-9);
+        }
+        let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(leftovers.len(), 1, "only the target remains: {leftovers:?}");
+
+        let info = read_info(&path).unwrap();
+        assert_eq!(info.version, (1, 4));
+        assert_eq!(info.point_format, 6);
+        assert_eq!(info.points, n as u64);
+        assert_eq!(info.compressed, name.to_lowercase().ends_with(".laz"));
+        assert_eq!(info.scale, [0.001; 3]);
+        assert_eq!(info.offset, OFFSET);
+        assert_eq!(info.min, summary.min);
+        assert_eq!(info.max, summary.max);
+        assert_eq!(info.crs_wkt.as_deref(), Some(EPSG_4978_WKT));
+        assert_eq!(info.extra_dims, DIMS);
+        assert_eq!(info.system_identifier, "rigor test");
+        assert_eq!(info.generating_software, "rigor io::las tests");
+
+        let (points, extras) = read_points(&path).unwrap();
+        assert_eq!(points.len(), n);
+        assert_eq!(extras.len(), n);
+        for i in 0..n {
+            let (p, e) = sample(i);
+            let q = points[i];
+            assert!((q.x - p.x).abs() <= 0.0005 + 1e-9, "x of point {i}");
+            assert!((q.y - p.y).abs() <= 0.0005 + 1e-9, "y of point {i}");
+            assert!((q.z - p.z).abs() <= 0.0005 + 1e-9, "z of point {i}");
+            assert_eq!(q.gps_time, p.gps_time);
+            assert_eq!(q.intensity, p.intensity);
+            assert_eq!(q.return_number, p.return_number.max(1));
+            assert_eq!(q.number_of_returns, 3);
+            assert!((q.scan_angle_deg - p.scan_angle_deg).abs() <= 0.003 + 1e-5);
+            assert_eq!(q.point_source_id, 7);
+            assert_eq!(q.classification, 0);
+            assert_eq!(extras[i], e, "extras of point {i}");
+        }
+    }
+
+    #[test]
+    fn round_trip_las() {
+        round_trip("strip.las");
+    }
+
+    #[test]
+    fn round_trip_laz() {
+        round_trip("strip.LAZ");
+    }
+
+    #[test]
+    fn more_points_than_one_slab() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["big.las", "big.laz"] {
+            let path = dir.path().join(name);
+            let mut writer = LasWriter::create(&path, options(OFFSET)).unwrap();
+            let n = SLAB_POINTS * 2 + 17;
+            for i in 0..n {
+                let (p, e) = sample(i);
+                writer.write(&p, &e).unwrap();
+            }
+            assert_eq!(writer.finish().unwrap().points, n as u64);
+            let (points, extras) = read_points(&path).unwrap();
+            assert_eq!(points.len(), n);
+            let (p, e) = sample(n - 1);
+            assert!((points[n - 1].y - p.y).abs() <= 0.0005 + 1e-9);
+            assert_eq!(extras[n - 1], e);
+        }
+    }
+
+    #[test]
+    fn returns_and_scan_angle_limits() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("limits.las");
+        let mut writer = LasWriter::create(&path, LasOptions::default()).unwrap();
+        let base = LasPoint::default();
+        let cases = [
+            (0, 0, 200.0, 1, 1, 180.0),
+            (5, 2, -200.0, 5, 5, -180.0),
+            (15, 15, 0.0031, 15, 15, 0.006),
+            (20, 30, -0.0029, 15, 15, 0.0),
+        ];
+        for &(rn, nr, angle, ..) in &cases {
+            let p = LasPoint {
+                return_number: rn,
+                number_of_returns: nr,
+                scan_angle_deg: angle,
+                classification: 2,
+                ..base
+            };
+            writer.write(&p, &[]).unwrap();
+        }
+        writer.finish().unwrap();
+        let (points, extras) = read_points(&path).unwrap();
+        assert!(extras.iter().all(Vec::is_empty));
+        for (q, &(_, _, _, rn, nr, angle)) in points.iter().zip(&cases) {
+            assert_eq!((q.return_number, q.number_of_returns), (rn, nr));
+            assert!((q.scan_angle_deg - angle).abs() < 1e-4, "{q:?}");
+            assert_eq!(q.classification, 2);
+        }
+        let info = read_info(&path).unwrap();
+        assert_eq!(info.crs_wkt, None);
+        assert!(info.extra_dims.is_empty());
+    }
+
+    #[test]
+    fn drop_without_finish_leaves_no_file() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["gone.las", "gone.laz"] {
+            let path = dir.path().join(name);
+            let mut writer = LasWriter::create(&path, options(OFFSET)).unwrap();
+            for i in 0..SLAB_POINTS + 10 {
+                let (p, e) = sample(i);
+                writer.write(&p, &e).unwrap();
+            }
+            drop(writer);
+        }
+        // An existing target is left untouched too.
+        let path = dir.path().join("kept.las");
+        std::fs::write(&path, b"previous").unwrap();
+        let mut writer = LasWriter::create(&path, options(OFFSET)).unwrap();
+        writer.write(&sample(0).0, &sample(0).1).unwrap();
+        drop(writer);
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, ["kept.las"]);
+        assert_eq!(std::fs::read(&path).unwrap(), b"previous");
+    }
+
+    #[test]
+    fn out_of_range_coordinate_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("far.las");
+        let mut writer = LasWriter::create(&path, options(OFFSET)).unwrap();
+        let (p, e) = sample(0);
+        writer.write(&p, &e).unwrap();
+        // 3 000 km from the offset: beyond ±2 147 km at 1 mm.
+        let far = LasPoint {
+            y: OFFSET[1] + 3.0e6,
+            ..p
+        };
+        let err = writer.write(&far, &e).unwrap_err();
+        let msg = err.to_string();
+        assert!(err.is_bad_input());
+        assert!(msg.contains("record 2") && msg.contains("'y'"), "{msg}");
+        assert!(msg.contains("exceeds what the scale allows"), "{msg}");
+        let nan = LasPoint { z: f64::NAN, ..p };
+        assert!(writer.write(&nan, &e).is_err());
+        assert!(writer.write(&p, &e[..4]).is_err(), "wrong extras count");
+        assert_eq!(writer.points_written(), 1);
+        assert_eq!(writer.finish().unwrap().points, 1);
+    }
+
+    #[test]
+    fn empty_file_has_zero_bounds() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["empty.las", "empty.laz"] {
+            let path = dir.path().join(name);
+            let summary = LasWriter::create(&path, options(OFFSET))
+                .unwrap()
+                .finish()
+                .unwrap();
+            assert_eq!(summary.points, 0);
+            let info = read_info(&path).unwrap();
+            assert_eq!((info.points, info.min, info.max), (0, [0.0; 3], [0.0; 3]));
+            assert!(read_points(&path).unwrap().0.is_empty());
+        }
+    }
+
+    #[test]
+    fn bad_options_are_rejected() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.las");
+        let mut o = options(OFFSET);
+        o.scale[2] = 0.0;
+        assert!(LasWriter::create(&path, o).is_err());
+        let mut o = options(OFFSET);
+        o.extra_dims.push(ExtraDim::new("sigma_x", "again"));
+        assert!(LasWriter::create(&path, o).is_err());
+        let mut o = options(OFFSET);
+        o.extra_dims.push(ExtraDim::new("x".repeat(33), ""));
+        assert!(LasWriter::create(&path, o).is_err());
+        assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+    }
+
+    #[test]
+    fn reads_back_with_laspy() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut files = Vec::new();
+        for name in ["laspy.las", "laspy.laz"] {
+            let path = dir.path().join(name);
+            let mut writer = LasWriter::create(&path, options(OFFSET)).unwrap();
+            for i in 0..500 {
+                let (p, e) = sample(i);
+                writer.write(&p, &e).unwrap();
+            }
+            writer.finish().unwrap();
+            files.push(path);
+        }
+        let required = std::env::var("RIGOR_REQUIRE_LASPY").is_ok_and(|v| v == "1");
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/laspy_check.py");
+        let probe = std::process::Command::new("python3")
+            .args(["-c", "import laspy, lazrs, pyproj"])
+            .output();
+        if !probe.as_ref().is_ok_and(|o| o.status.success()) {
+            let why = match &probe {
+                Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
+                Err(e) => e.to_string(),
+            };
+            assert!(
+                !required,
+                "RIGOR_REQUIRE_LASPY=1 but python3 with laspy, lazrs and pyproj is missing: {why}"
+            );
+            eprintln!(
+                "\n*** SKIPPED reads_back_with_laspy: python3 with laspy, lazrs and pyproj is \
+                 missing ({}). `pip install numpy laspy lazrs pyproj` to run it. ***\n",
+                why.trim()
+            );
+            return;
+        }
+        for path in &files {
+            let out = std::process::Command::new("python3")
+                .arg(script)
+                .arg(path)
+                .arg("500")
+                .arg("4978")
+                .args(DIMS)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "laspy_check.py failed on {}:\n{}{}",
+                path.display(),
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+
+    /// Writes 5 M points and prints points/s: `cargo test --release -- --ignored --nocapture
+    /// write_speed`.
+    fn write_speed(name: &str) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(name);
+        let n = 5_000_000;
+        let samples: Vec<_> = (0..1024).map(sample).collect();
+        let start = std::time::Instant::now();
+        let mut writer = LasWriter::create(&path, options(OFFSET)).unwrap();
+        for i in 0..n {
+            let (mut p, e) = samples[i % 1024];
+            p.gps_time += i as f64 * 1e-5;
+            writer.write(&p, &e).unwrap();
+        }
+        writer.finish().unwrap();
+        let secs = start.elapsed().as_secs_f64();
+        let size = std::fs::metadata(&path).unwrap().len();
+        println!(
+            "{name}: {n} points in {secs:.3} s = {:.2} M points/s, {:.1} MB",
+            n as f64 / secs / 1e6,
+            size as f64 / 1e6
+        );
+    }
+
+    #[test]
+    #[ignore]
+    fn write_speed_las() {
+        write_speed("speed.las");
+    }
+
+    #[test]
+    #[ignore]
+    fn write_speed_laz() {
+        write_speed("speed.laz");
+    }
+}

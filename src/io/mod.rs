@@ -1,0 +1,6 @@
+//! File formats the pipeline writes and reads back: LAS/LAZ point clouds, plus the shared
+//! atomic-write and CSV helpers of every reader and writer.
+
+pub mod atomic;
+pub mod csv;
+pub mod las;

@@ -1,0 +1,17 @@
+//! rigor: rigorous georeferencing of airborne laser scanning observations, with per-point
+//! uncertainty.
+//!
+//! The mathematics is fixed in `shared/spec/MODEL.md`; each module implements one concept of it.
+
+pub mod cli;
+pub mod crs;
+pub mod error;
+pub mod frames;
+pub mod georef;
+pub mod io;
+pub mod observations;
+pub mod sensor;
+pub mod simulate;
+pub mod trajectory;
+
+pub use error::{Error, Result};

@@ -1,0 +1,269 @@
+//! The `rigor` binary end to end: happy paths to LAS and LAZ, and bad input that must give
+//! exit code 2, a message naming file, record and field, and no output file.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use rigor::observations::Pulse;
+
+use super::common::{Line, rigor_bin, write_binary};
+
+const SENSOR: &str = "[scanner]\nangle_factor = 2.0\n[mounting]\nboresight_deg = [0.01, 0.02, 0.03]\nlever_arm_m = [0.1, 0.2, -0.5]\n";
+
+struct Strip {
+    dir: tempfile::TempDir,
+    sbet: PathBuf,
+    obs: PathBuf,
+    csv: PathBuf,
+    sensor: PathBuf,
+    pulses: usize,
+}
+
+fn strip() -> Strip {
+    let dir = tempfile::tempdir().unwrap();
+    let line = Line {
+        lat0: 45f64.to_radians(),
+        lon0: 9f64.to_radians(),
+        h: 1200.0,
+        heading: 1.1,
+        wander: -0.4,
+        roll: 0.0,
+        pitch: 0.0,
+        speed: 60.0,
+        rate: 100.0,
+        t0: 1000.0,
+        seconds: 2.0,
+    };
+    let sbet = dir.path().join("l.out");
+    line.write_sbet(&sbet);
+    let pulses: Vec<Pulse> = (0..5000)
+        .map(|i| Pulse {
+            time: 1000.0 + i as f64 * 3.9e-4,
+            range: 1200.0 + (i % 50) as f64,
+            scan_angle_deg: ((i as f64) * 0.1).sin() * 10.0,
+            return_number: 1,
+            number_of_returns: 1,
+            intensity: 7,
+        })
+        .collect();
+    let obs = dir.path().join("l.obs");
+    write_binary(&obs, &pulses);
+    let csv = dir.path().join("l.csv");
+    rigor::observations::csv::write(&csv, &pulses).unwrap();
+    let sensor = dir.path().join("sensor.toml");
+    std::fs::write(&sensor, SENSOR).unwrap();
+    Strip {
+        sbet,
+        obs,
+        csv,
+        sensor,
+        pulses: pulses.len(),
+        dir,
+    }
+}
+
+fn georef(traj: &Path, obs: &Path, sensor: &Path, out: &Path, crs: &str) -> Output {
+    Command::new(rigor_bin())
+        .args(["georef", "--trajectory"])
+        .arg(traj)
+        .arg("--observations")
+        .arg(obs)
+        .arg("--sensor")
+        .arg(sensor)
+        .args(["--crs", crs, "-o"])
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+/// Exit code 2, every `words` in stderr, and nothing left in the output's folder but inputs.
+fn assert_bad_input(out: &Output, target: &Path, words: &[&str]) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
+    for w in words {
+        assert!(err.contains(w), "stderr lacks {w:?}: {err}");
+    }
+    assert!(!target.exists(), "a partial output was left behind");
+    let leftovers: Vec<_> = std::fs::read_dir(target.parent().unwrap())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+#[test]
+fn georef_writes_las_and_laz_that_info_reads() {
+    let s = strip();
+    for (name, crs, epsg) in [
+        ("a.las", "utm", "32632"),
+        ("a.laz", "ecef", "4978"),
+        ("b.las", "EPSG:32632", "32632"),
+    ] {
+        let out = s.dir.path().join(name);
+        let o = georef(&s.sbet, &s.obs, &s.sensor, &out, crs);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let info = rigor::io::las::read_info(&out).unwrap();
+        assert_eq!(info.points, s.pulses as u64);
+        assert_eq!(info.point_format, 6);
+        assert_eq!(info.version, (1, 4));
+        assert!(info.crs_wkt.unwrap().contains(epsg));
+        let o = Command::new(rigor_bin())
+            .arg("info")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success());
+        assert!(String::from_utf8_lossy(&o.stdout).contains(&s.pulses.to_string()));
+    }
+    // CSV observations give the same points as the binary form.
+    let a = s.dir.path().join("csv.las");
+    assert!(
+        georef(&s.sbet, &s.csv, &s.sensor, &a, "utm")
+            .status
+            .success()
+    );
+    let (pa, _) = rigor::io::las::read_points(&a).unwrap();
+    let (pb, _) = rigor::io::las::read_points(&s.dir.path().join("a.las")).unwrap();
+    assert_eq!(pa.len(), pb.len());
+    assert!(
+        pa.iter()
+            .zip(&pb)
+            .all(|(a, b)| a.x == b.x && a.y == b.y && a.z == b.z)
+    );
+}
+
+#[test]
+fn info_describes_trajectory_and_observations() {
+    let s = strip();
+    let o = Command::new(rigor_bin())
+        .arg("info")
+        .arg(&s.sbet)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && text.contains("201 epochs") && text.contains("100.0 Hz"),
+        "{text}"
+    );
+    let o = Command::new(rigor_bin())
+        .arg("info")
+        .arg(&s.obs)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("5000 records"), "{text}");
+}
+
+#[test]
+fn truncated_sbet_is_bad_input() {
+    let s = strip();
+    let bytes = std::fs::read(&s.sbet).unwrap();
+    std::fs::write(&s.sbet, &bytes[..bytes.len() - 40]).unwrap();
+    let out = s.dir.path().join("x.las");
+    let o = georef(&s.sbet, &s.obs, &s.sensor, &out, "utm");
+    assert_bad_input(&o, &out, &["l.out", "136"]);
+}
+
+#[test]
+fn csv_non_number_is_bad_input_naming_line_and_field() {
+    let s = strip();
+    let text = std::fs::read_to_string(&s.csv).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let fields: Vec<String> = lines[4000].split(',').map(String::from).collect();
+    lines[4000] = format!("{},oops,{}", fields[0], fields[2..].join(","));
+    std::fs::write(&s.csv, lines.join("\n")).unwrap();
+    let out = s.dir.path().join("x.laz");
+    let o = georef(&s.sbet, &s.csv, &s.sensor, &out, "utm");
+    assert_bad_input(&o, &out, &["l.csv", "record 4001", "'range'", "'oops'"]);
+}
+
+#[test]
+fn pulses_outside_the_trajectory_are_bad_input() {
+    let s = strip();
+    let far: Vec<Pulse> = (0..10)
+        .map(|i| Pulse {
+            time: 5000.0 + i as f64,
+            range: 1000.0,
+            scan_angle_deg: 0.0,
+            return_number: 1,
+            number_of_returns: 1,
+            intensity: 0,
+        })
+        .collect();
+    write_binary(&s.obs, &far);
+    let out = s.dir.path().join("x.las");
+    let o = georef(&s.sbet, &s.obs, &s.sensor, &out, "utm");
+    assert_bad_input(
+        &o,
+        &out,
+        &["l.obs", "record 1", "'time'", "outside the trajectory"],
+    );
+}
+
+#[test]
+fn some_pulses_outside_are_counted_and_skipped() {
+    let s = strip();
+    let mut pulses: Vec<Pulse> = (0..100)
+        .map(|i| Pulse {
+            time: 999.5 + i as f64 * 0.01,
+            range: 1000.0,
+            scan_angle_deg: 1.0,
+            return_number: 1,
+            number_of_returns: 1,
+            intensity: 0,
+        })
+        .collect();
+    pulses.push(Pulse {
+        time: 1003.0,
+        ..pulses[0]
+    });
+    write_binary(&s.obs, &pulses);
+    let out = s.dir.path().join("x.las");
+    let o = georef(&s.sbet, &s.obs, &s.sensor, &out, "utm");
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    // 999.50 … 999.99 are before the first epoch at 1000.0; 1003.0 is after the last at 1002.0.
+    assert!(
+        err.contains("51 of 101 pulses") && err.contains("record 1 "),
+        "{err}"
+    );
+    assert_eq!(rigor::io::las::read_info(&out).unwrap().points, 50);
+}
+
+#[test]
+fn unknown_sensor_key_is_bad_input() {
+    let s = strip();
+    std::fs::write(
+        &s.sensor,
+        format!("{SENSOR}[stochastic]\nrange_mm = 0.02\n"),
+    )
+    .unwrap();
+    let out = s.dir.path().join("x.las");
+    let o = georef(&s.sbet, &s.obs, &s.sensor, &out, "utm");
+    assert_bad_input(&o, &out, &["sensor.toml", "range_mm"]);
+}
+
+#[test]
+fn missing_file_and_bad_crs_are_bad_input() {
+    let s = strip();
+    let out = s.dir.path().join("x.las");
+    let o = georef(
+        &s.dir.path().join("nope.out"),
+        &s.obs,
+        &s.sensor,
+        &out,
+        "utm",
+    );
+    assert_bad_input(&o, &out, &["nope.out"]);
+    let o = georef(&s.sbet, &s.obs, &s.sensor, &out, "utm:99X");
+    assert_bad_input(&o, &out, &["utm:99X"]);
+    let o = georef(
+        &s.sbet,
+        &s.obs,
+        &s.sensor,
+        &s.dir.path().join("x.txt"),
+        "utm",
+    );
+    assert_eq!(o.status.code(), Some(2));
+}
