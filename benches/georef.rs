@@ -32,10 +32,10 @@ fn benches(c: &mut Criterion) {
     g.throughput(Throughput::Elements(n));
     g.sample_size(20);
     g.bench_function("cpu_1_thread", |b| {
-        b.iter(|| georeference(&model, &mut trajectory.interpolator(), &pulses, &mut out))
+        b.iter(|| georeference(&model, None, &mut trajectory.interpolator(), &pulses, &mut out))
     });
     g.bench_function("cpu_all_cores", |b| {
-        b.iter(|| georeference_par(&model, &trajectory.interpolator(), &pulses, &mut out))
+        b.iter(|| georeference_par(&model, None, &trajectory.interpolator(), &pulses, &mut out))
     });
     g.finish();
 
@@ -57,6 +57,7 @@ fn benches(c: &mut Criterion) {
             crs,
             output: dir.path().join(format!("out.{ext}")),
             strip_id: 1,
+            uncertainty: false,
         };
         g.bench_function(BenchmarkId::new("binary_to", format!("{crs}_{ext}")), |b| {
             b.iter(|| run(&job, &|_, _| {}).unwrap())

@@ -13,5 +13,6 @@ pub mod observations;
 pub mod sensor;
 pub mod simulate;
 pub mod trajectory;
+pub mod uncertainty;
 
 pub use error::{Error, Result};

@@ -268,12 +268,15 @@ impl Sensor {
 /// rotation chain into ECEF.
 #[derive(Debug, Clone, Copy)]
 pub struct SensorModel {
-    angle_factor: f64,
-    range_offset: f64,
-    scan_angle_offset: f64,
-    scan_angle_scale: f64,
-    lever_arm: Vec3,
-    r_sbf_to_ibf: Mat3,
+    pub angle_factor: f64,
+    pub range_offset: f64,
+    pub scan_angle_offset: f64,
+    pub scan_angle_scale: f64,
+    pub lever_arm: Vec3,
+    /// E_Z: the boresight partials need R_Z^T(E_Z) alone.
+    pub boresight_z: f64,
+    /// R_SBF^IBF.
+    pub r_sbf_to_ibf: Mat3,
 }
 
 impl SensorModel {
@@ -285,6 +288,7 @@ impl SensorModel {
             scan_angle_offset: sensor.scan_angle_offset,
             scan_angle_scale: sensor.scan_angle_scale,
             lever_arm: Vec3::from(sensor.lever_arm),
+            boresight_z: ez,
             r_sbf_to_ibf: r_sbf_to_ibf(ex, ey, ez),
         }
     }

@@ -30,6 +30,9 @@ pub struct Args {
     /// Strip number, written as each point's point source ID.
     #[arg(long, default_value_t = 1)]
     strip_id: u16,
+    /// Skip the covariance propagation (no sigma_x … total_tvu extra bytes).
+    #[arg(long)]
+    no_uncertainty: bool,
     /// Output point cloud: .las, or .laz for compressed.
     #[arg(short, long, value_name = "FILE")]
     output: PathBuf,
@@ -56,6 +59,7 @@ pub fn run(a: Args) -> Result<()> {
         crs,
         output: a.output,
         strip_id: a.strip_id,
+        uncertainty: !a.no_uncertainty,
     };
     let bar = super::progress::bar("georef", "pulses");
     let report = georef_run(&job, &|done, total| {

@@ -1,8 +1,12 @@
 //! Puts ECEF points into the output CRS (MODEL.md §5): ECEF as is, or UTM on WGS84 with
-//! ellipsoidal heights.
+//! ellipsoidal heights; and their covariances into that CRS's axes (§6): ECEF axes for ECEF,
+//! grid axes (east-north-up at the point, then the meridian convergence and point scale factor)
+//! for UTM. THU/TVU use local east-north-up, or the grid axes for a projected CRS.
 
+use super::cpu::GeorefPoint;
 use crate::crs::Crs;
-use crate::frames::{Vec3, ecef_to_geodetic, utm::UtmZone};
+use crate::frames::{Vec3, ecef_to_enu_rotation, ecef_to_geodetic, utm::UtmZone};
+use crate::uncertainty::{PointSigma, point_sigma};
 use crate::{Error, Result};
 
 /// A resolved output CRS, ready to project points.
@@ -40,6 +44,25 @@ impl OutputFrame {
                 let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(ecef));
                 let g = zone.forward(lat, lon);
                 [g.easting, g.northing, h]
+            }
+        }
+    }
+
+    /// Coordinates and, from the point's ECEF covariance, σ in the output axes with THU/TVU.
+    #[inline]
+    pub fn project_with_sigma(&self, g: &GeorefPoint) -> ([f64; 3], PointSigma) {
+        let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(g.ecef));
+        let enu = ecef_to_enu_rotation(lat, lon);
+        let cov = g.covariance();
+        match self {
+            OutputFrame::Ecef => (g.ecef, point_sigma(&cov, None, Some(&enu))),
+            OutputFrame::Utm(zone) => {
+                let gp = zone.forward(lat, lon);
+                let to_grid = gp.enu_to_grid() * enu;
+                (
+                    [gp.easting, gp.northing, h],
+                    point_sigma(&cov, Some(&to_grid), None),
+                )
             }
         }
     }

@@ -11,10 +11,10 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::cpu::{GeorefPoint, georeference_par};
+use super::cpu::{GeorefPoint, SigmaModel, georeference_par};
 use super::output::OutputFrame;
 use crate::crs::Crs;
-use crate::io::las::{LasOptions, LasPoint, LasSummary, LasWriter};
+use crate::io::las::{ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter};
 use crate::observations::{ObservationReader, Pulse, summarize};
 use crate::sensor::{Sensor, SensorModel};
 use crate::trajectory::{TimeWindow, Trajectory};
@@ -37,7 +37,18 @@ pub struct GeorefJob {
     pub output: PathBuf,
     /// Written as each point's point source ID.
     pub strip_id: u16,
+    /// Propagate each point's covariance and write σ, THU and TVU as extra bytes.
+    pub uncertainty: bool,
 }
+
+/// The extra bytes written with uncertainty on (FORMATS.md), float32 metres.
+pub const SIGMA_DIMS: [(&str, &str); 5] = [
+    ("sigma_x", "1 sigma along the CRS x axis (m)"),
+    ("sigma_y", "1 sigma along the CRS y axis (m)"),
+    ("sigma_z", "1 sigma along the CRS z axis (m)"),
+    ("total_thu", "95% horizontal uncertainty (m)"),
+    ("total_tvu", "95% vertical uncertainty (m)"),
+];
 
 /// What a georeferencing run did.
 #[derive(Debug, Clone)]
@@ -56,6 +67,9 @@ pub struct GeorefReport {
 /// One computed chunk on its way to the writer.
 struct Batch {
     points: Vec<LasPoint>,
+    /// `dims` values per point, point after point.
+    extras: Vec<f32>,
+    dims: usize,
 }
 
 /// Runs the job; `progress` is called with (pulses done, pulses in all) after each chunk.
@@ -80,8 +94,18 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
         ));
     }
     let frame = OutputFrame::new(resolve_crs(job.crs, &trajectory, summary.span))?;
-    let options = las_options(&frame, &trajectory, summary.span)?;
+    let mut options = las_options(&frame, &trajectory, summary.span)?;
     let model = sensor.model();
+    let sigma = job.uncertainty.then(|| SigmaModel::from_sensor(&sensor));
+    if job.uncertainty {
+        options.extra_dims = SIGMA_DIMS
+            .iter()
+            .map(|(n, d)| ExtraDim {
+                name: n.to_string(),
+                description: d.to_string(),
+            })
+            .collect();
+    }
 
     let (pulse_tx, pulse_rx) = sync_channel::<Result<Vec<Pulse>>>(2);
     let (batch_tx, batch_rx) = sync_channel::<Batch>(2);
@@ -92,15 +116,14 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
         s.spawn(move || read_chunks(&observations, pulse_tx));
         let writing = s.spawn(move || write_batches(writer, batch_rx));
         let report = |done| progress(done, summary.count);
-        let computed = compute(
-            &model,
-            &trajectory,
-            &frame,
-            job.strip_id,
-            pulse_rx,
-            batch_tx,
-            &report,
-        );
+        let stage = Compute {
+            model: &model,
+            sigma: sigma.as_ref(),
+            trajectory: &trajectory,
+            frame: &frame,
+            strip_id: job.strip_id,
+        };
+        let computed = stage.run(pulse_rx, batch_tx, &report);
         let writer = writing
             .join()
             .map_err(|_| Error::Internal("the LAS writer thread panicked".into()))
@@ -149,65 +172,105 @@ fn read_chunks(path: &std::path::Path, tx: SyncSender<Result<Vec<Pulse>>>) {
 
 fn write_batches(mut writer: LasWriter, rx: Receiver<Batch>) -> Result<LasWriter> {
     for batch in rx {
-        for p in &batch.points {
-            writer.write(p, &[])?;
+        if batch.dims == 0 {
+            for p in &batch.points {
+                writer.write(p, &[])?;
+            }
+        } else {
+            for (p, e) in batch.points.iter().zip(batch.extras.chunks_exact(batch.dims)) {
+                writer.write(p, e)?;
+            }
         }
     }
     Ok(writer)
 }
 
-/// Georeferences and projects every chunk; returns (pulses, outside, first outside record).
-fn compute(
-    model: &SensorModel,
-    trajectory: &Trajectory,
-    frame: &OutputFrame,
+/// The compute stage: georeferences, propagates and projects every chunk.
+struct Compute<'a> {
+    model: &'a SensorModel,
+    sigma: Option<&'a SigmaModel>,
+    trajectory: &'a Trajectory,
+    frame: &'a OutputFrame,
     strip_id: u16,
-    rx: Receiver<Result<Vec<Pulse>>>,
-    tx: SyncSender<Batch>,
-    progress: &(dyn Fn(u64) + Sync),
-) -> Result<(u64, u64, Option<u64>)> {
-    let interp = trajectory.interpolator();
-    let (mut pulses, mut outside, mut first_outside) = (0u64, 0u64, None);
-    let mut geo = Vec::new();
-    for chunk in rx {
-        let chunk = chunk?;
-        geo.clear();
-        geo.resize(chunk.len(), GeorefPoint::default());
-        let missed = georeference_par(model, &interp, &chunk, &mut geo);
-        if missed > 0 && first_outside.is_none() {
-            let i = geo.iter().position(|g| !g.valid).unwrap_or(0);
-            first_outside = Some(pulses + i as u64 + 1);
-        }
-        let points: Vec<LasPoint> = chunk
-            .par_iter()
-            .zip(geo.par_iter())
-            .filter(|(_, g)| g.valid)
-            .map(|(p, g)| las_point(frame, strip_id, p, g))
-            .collect();
-        pulses += chunk.len() as u64;
-        outside += missed;
-        if tx.send(Batch { points }).is_err() {
-            break; // the writer failed; its error is reported by the caller
-        }
-        progress(pulses);
-    }
-    Ok((pulses, outside, first_outside))
 }
 
-#[inline]
-fn las_point(frame: &OutputFrame, strip_id: u16, p: &Pulse, g: &GeorefPoint) -> LasPoint {
-    let [x, y, z] = frame.project(g.ecef);
-    LasPoint {
-        x,
-        y,
-        z,
-        gps_time: p.time,
-        intensity: p.intensity,
-        return_number: p.return_number,
-        number_of_returns: p.number_of_returns,
-        scan_angle_deg: g.beam_angle.to_degrees() as f32,
-        point_source_id: strip_id,
-        classification: 0,
+impl Compute<'_> {
+    /// Returns (pulses, outside, first outside record).
+    fn run(
+        &self,
+        rx: Receiver<Result<Vec<Pulse>>>,
+        tx: SyncSender<Batch>,
+        progress: &(dyn Fn(u64) + Sync),
+    ) -> Result<(u64, u64, Option<u64>)> {
+        let interp = self.trajectory.interpolator();
+        let (mut pulses, mut outside, mut first_outside) = (0u64, 0u64, None);
+        let mut geo = Vec::new();
+        for chunk in rx {
+            let chunk = chunk?;
+            geo.clear();
+            geo.resize(chunk.len(), GeorefPoint::default());
+            let missed = georeference_par(self.model, self.sigma, &interp, &chunk, &mut geo);
+            if missed > 0 && first_outside.is_none() {
+                let i = geo.iter().position(|g| !g.valid).unwrap_or(0);
+                first_outside = Some(pulses + i as u64 + 1);
+            }
+            pulses += chunk.len() as u64;
+            outside += missed;
+            if tx.send(self.batch(&chunk, &geo)).is_err() {
+                break; // the writer failed; its error is reported by the caller
+            }
+            progress(pulses);
+        }
+        Ok((pulses, outside, first_outside))
+    }
+
+    /// LAS points (and σ extras) of the valid pulses, in order.
+    fn batch(&self, chunk: &[Pulse], geo: &[GeorefPoint]) -> Batch {
+        let valid = || chunk.par_iter().zip(geo.par_iter()).filter(|(_, g)| g.valid);
+        if self.sigma.is_none() {
+            let points = valid()
+                .map(|(p, g)| self.las_point(p, g, self.frame.project(g.ecef)))
+                .collect();
+            return Batch {
+                points,
+                extras: Vec::new(),
+                dims: 0,
+            };
+        }
+        let (points, extras): (Vec<LasPoint>, Vec<[f32; 5]>) = valid()
+            .map(|(p, g)| {
+                let (xyz, s) = self.frame.project_with_sigma(g);
+                let e = [
+                    s.sigma[0] as f32,
+                    s.sigma[1] as f32,
+                    s.sigma[2] as f32,
+                    s.total_thu as f32,
+                    s.total_tvu as f32,
+                ];
+                (self.las_point(p, g, xyz), e)
+            })
+            .unzip();
+        Batch {
+            points,
+            extras: extras.into_flattened(),
+            dims: SIGMA_DIMS.len(),
+        }
+    }
+
+    #[inline]
+    fn las_point(&self, p: &Pulse, g: &GeorefPoint, [x, y, z]: [f64; 3]) -> LasPoint {
+        LasPoint {
+            x,
+            y,
+            z,
+            gps_time: p.time,
+            intensity: p.intensity,
+            return_number: p.return_number,
+            number_of_returns: p.number_of_returns,
+            scan_angle_deg: g.beam_angle.to_degrees() as f32,
+            point_source_id: self.strip_id,
+            classification: 0,
+        }
     }
 }
 

@@ -7,8 +7,8 @@
 //! - **Extra-bytes descriptors.** The crate has no typed extra-bytes API: it only knows how many
 //!   extra bytes a record has. Readers (laspy, PDAL, CloudCompare) need the LAS 1.4 Extra Bytes
 //!   VLR (`LASF_Spec`/4, one 192-byte descriptor per field, R15 Table 24) to see named
-//!   dimensions, so [`extra_bytes_vlr`] writes those descriptors and [`parse_extra_bytes`]
-//!   reads them back.
+//!   dimensions, so `extra_bytes_vlr` writes those descriptors and `parse_extra_bytes` reads
+//!   them back.
 //! - **Point records.** `las::Point` carries `extra_bytes: Vec<u8>` (an allocation per point) and
 //!   goes through a generic field-by-field encoder, and even the crate's bulk path
 //!   (`Writer::write_points`) decodes every record again for the header statistics. The writer
@@ -34,8 +34,8 @@ use crate::{Error, Result};
 
 /// Bytes of a format-6 record before the extra bytes.
 const FORMAT6_LEN: usize = 30;
-/// Points per slab handed to the `las` crate (one LAZ chunk is 50 000 points by default).
-const SLAB_POINTS: usize = 65536;
+/// Points encoded before a slab goes to the file or the LAZ compressor (a LAZ chunk is 50 000).
+const SLAB_POINTS: usize = 65_536;
 /// LAS 1.4 scan angle unit, degrees.
 const SCAN_ANGLE_UNIT_DEG: f64 = 0.006;
 /// LAS 1.4 valid scan angle range in units (±180°).
@@ -158,6 +158,10 @@ pub struct LasWriter {
     inv_scale: [f64; 3],
     offset: [f64; 3],
     stats: Stats,
+    /// A slab could not be written: the file is incomplete and `finish` must not rename it.
+    failed: bool,
+    /// Renamed into place; until then `Drop` removes the temporary file.
+    committed: bool,
 }
 
 /// Where the encoded slabs go.
@@ -168,7 +172,7 @@ enum Backend {
     /// number (about 40 % of the time of writing through `las::Writer`).
     Las {
         file: BufWriter<File>,
-        header: las::Header,
+        header: Box<las::Header>,
     },
     /// LAZ: the crate's writer compresses each slab.
     Laz {
@@ -207,14 +211,10 @@ impl LasWriter {
             .extension()
             .and_then(|e| e.to_str())
             .is_some_and(|e| e.eq_ignore_ascii_case("laz"));
-        let file_name = path
-            .file_name()
-            .ok_or_else(|| Error::file(path, "not a file name"))?;
-        let tmp = path.with_file_name(format!(
-            ".{}.{}.tmp",
-            file_name.to_string_lossy(),
-            std::process::id()
-        ));
+        if path.file_name().is_none() {
+            return Err(Error::file(path, "not a file name"));
+        }
+        let tmp = super::atomic::temp_path(path);
 
         let mut format = Format::new(6).map_err(|e| internal("point format 6", e))?;
         format.extra_bytes = (4 * options.extra_dims.len()) as u16;
@@ -272,6 +272,8 @@ impl LasWriter {
                 min: [i32::MAX; 3],
                 max: [i32::MIN; 3],
             },
+            failed: false,
+            committed: false,
         })
     }
 
@@ -290,11 +292,9 @@ impl LasWriter {
         }
         let xyz = [point.x, point.y, point.z];
         let mut raw = [0i32; 3];
-        for k in 0..3 {
-            match round_to_i32((xyz[k] - self.offset[k]) * self.inv_scale[k]) {
-                Some(n) => raw[k] = n,
-                None => return Err(self.range_error(k, xyz[k])),
-            }
+        for (k, r) in raw.iter_mut().enumerate() {
+            *r = round_to_i32((xyz[k] - self.offset[k]) * self.inv_scale[k])
+                .ok_or_else(|| self.range_error(k, xyz[k]))?;
         }
         let return_number = point.return_number.clamp(1, 15);
         let number_of_returns = point.number_of_returns.clamp(return_number, 15);
@@ -324,9 +324,9 @@ impl LasWriter {
         let stats = &mut self.stats;
         stats.points += 1;
         stats.by_return[usize::from(return_number - 1)] += 1;
-        for k in 0..3 {
-            stats.min[k] = stats.min[k].min(raw[k]);
-            stats.max[k] = stats.max[k].max(raw[k]);
+        for (k, &r) in raw.iter().enumerate() {
+            stats.min[k] = stats.min[k].min(r);
+            stats.max[k] = stats.max[k].max(r);
         }
         self.in_slab += 1;
         if self.in_slab == SLAB_POINTS {
@@ -341,9 +341,16 @@ impl LasWriter {
     }
 
     /// Writes the remaining points, the final header (counts, bounds) and the LAZ chunk table,
-    /// then renames the temporary file to the target path.
+    /// syncs, then renames the temporary file to the target path. On any error (including an
+    /// earlier failed `write`) the temporary file is removed and the target left untouched.
     pub fn finish(mut self) -> Result<LasSummary> {
         self.flush_slab()?;
+        if self.failed {
+            return Err(Error::file(
+                &self.path,
+                "not written: an earlier write to the temporary file failed",
+            ));
+        }
         let tmp = self.tmp.clone();
         let file = match self.backend.take() {
             None => return Err(Error::Internal("LAS writer already finished".into())),
@@ -390,8 +397,11 @@ impl LasWriter {
             .map_err(|e| Error::io(&tmp, e))?;
         raw.write_to(&mut file)
             .map_err(|e| las_write_err(&tmp, e))?;
+        // As `io::atomic` does: the data is on disk before the name appears.
+        file.sync_all().map_err(|e| Error::io(&tmp, e))?;
         drop(file);
         std::fs::rename(&tmp, &self.path).map_err(|e| Error::io(&self.path, e))?;
+        self.committed = true;
         Ok(summary)
     }
 
@@ -419,7 +429,7 @@ impl LasWriter {
         }
         let bytes = &self.slab[..self.in_slab * self.record_len];
         self.in_slab = 0;
-        match self.backend.as_mut() {
+        let result = match self.backend.as_mut() {
             None => Err(Error::Internal("LAS writer already finished".into())),
             Some(Backend::Las { file, .. }) => {
                 file.write_all(bytes).map_err(|e| Error::io(&self.tmp, e))
@@ -431,7 +441,9 @@ impl LasWriter {
                     .write_points(slab)
                     .map_err(|e| las_write_err(&self.tmp, e))
             }
-        }
+        };
+        self.failed |= result.is_err();
+        result
     }
 
     fn range_error(&self, k: usize, value: f64) -> Error {
@@ -455,14 +467,11 @@ impl LasWriter {
 impl Drop for LasWriter {
     /// Not finished: the temporary file is removed and the target is left untouched.
     fn drop(&mut self) {
-        let Some(backend) = self.backend.take() else {
-            return;
-        };
-        if let Backend::Laz {
+        if let Some(Backend::Laz {
             mut writer,
             discard,
             ..
-        } = backend
+        }) = self.backend.take()
         {
             discard.store(true, Ordering::Relaxed);
             if writer.close().is_err() {
@@ -470,7 +479,9 @@ impl Drop for LasWriter {
                 std::mem::forget(writer);
             }
         }
-        let _ = std::fs::remove_file(&self.tmp);
+        if !self.committed {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
     }
 }
 
@@ -485,7 +496,10 @@ fn start_las(mut file: BufWriter<File>, mut header: las::Header) -> las::Result<
             "header and VLRs end at byte {at}, the header says {expected}"
         ))));
     }
-    Ok(Backend::Las { file, header })
+    Ok(Backend::Las {
+        file,
+        header: Box::new(header),
+    })
 }
 
 /// `v` rounded half away from zero (as `f64::round`), when it fits an i32; `None` also for NaN.
@@ -826,7 +840,8 @@ fn today_utc() -> (u16, u16) {
     let mut days = secs / 86_400;
     let mut year = 1970u64;
     loop {
-        let leap = (year % 4 == 0 && year % 100 != 0) || year % 400 == 0;
+        let leap =
+            (year.is_multiple_of(4) && !year.is_multiple_of(100)) || year.is_multiple_of(400);
         let len = if leap { 366 } else { 365 };
         if days < len {
             return (year as u16, days as u16 + 1);
@@ -1028,6 +1043,13 @@ mod tests {
     }
 
     #[test]
+    fn writer_is_send() {
+        // The pipeline hands the writer to its own thread.
+        fn send<T: Send>() {}
+        send::<LasWriter>();
+    }
+
+    #[test]
     fn drop_without_finish_leaves_no_file() {
         let dir = tempfile::tempdir().unwrap();
         for name in ["gone.las", "gone.laz"] {
@@ -1163,6 +1185,13 @@ mod tests {
         }
     }
 
+    /// This thread's CPU time in seconds (Linux), to tell the writer's cost from time lost to
+    /// other processes on a busy machine.
+    fn thread_cpu_s() -> Option<f64> {
+        let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+        Some(stat.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+    }
+
     /// Writes 5 M points and prints points/s: `cargo test --release -- --ignored --nocapture
     /// write_speed`.
     fn write_speed(name: &str) {
@@ -1170,6 +1199,7 @@ mod tests {
         let path = dir.path().join(name);
         let n = 5_000_000;
         let samples: Vec<_> = (0..1024).map(sample).collect();
+        let cpu = thread_cpu_s();
         let start = std::time::Instant::now();
         let mut writer = LasWriter::create(&path, options(OFFSET)).unwrap();
         for i in 0..n {
@@ -1177,12 +1207,17 @@ mod tests {
             p.gps_time += i as f64 * 1e-5;
             writer.write(&p, &e).unwrap();
         }
+        let written = start.elapsed().as_secs_f64();
         writer.finish().unwrap();
         let secs = start.elapsed().as_secs_f64();
+        let cpu = thread_cpu_s().zip(cpu).map_or(f64::NAN, |(b, a)| b - a);
         let size = std::fs::metadata(&path).unwrap().len();
         println!(
-            "{name}: {n} points in {secs:.3} s = {:.2} M points/s, {:.1} MB",
+            "{name}: {n} points in {secs:.3} s = {:.2} M points/s ({written:.3} s writing, \
+             {:.3} s finish incl. fsync); thread CPU {cpu:.3} s = {:.2} M points/s; {:.1} MB",
             n as f64 / secs / 1e6,
+            secs - written,
+            n as f64 / cpu / 1e6,
             size as f64 / 1e6
         );
     }

@@ -7,13 +7,13 @@
 //! |---|---|---|
 //! | 0 | 8 | magic `RIGOROBS` |
 //! | 8 | 4 | u32 version = 1 |
-//! | 12 | 4 | u32 header size in bytes (48 + 24 × field count) |
+//! | 12 | 4 | u32 header size in bytes (48 + 32 × field count) |
 //! | 16 | 4 | u32 record size = 28 |
 //! | 20 | 4 | u32 field count = 6 |
 //! | 24 | 8 | u64 record count |
 //! | 32 | 8 | f64 earliest time (s) |
 //! | 40 | 8 | f64 latest time (s) |
-//! | 48 | 24 × n | per field: name (16 bytes, NUL-padded), u32 offset in the record, u8 type (1 = f64, 2 = u8, 3 = u16), 3 reserved |
+//! | 48 | 32 × n | per field: name (24 bytes, NUL-padded), u32 offset in the record, u8 type (1 = f64, 2 = u8, 3 = u16), 3 reserved |
 //!
 //! Record (28 bytes): `time` f64 @0, `range` f64 @8, `scan_angle` f64 @16 (degrees, recorded),
 //! `return_number` u8 @24, `number_of_returns` u8 @25, `intensity` u16 @26.
@@ -34,7 +34,8 @@ pub const VERSION: u32 = 1;
 pub const RECORD_SIZE: usize = 28;
 
 const FIXED_HEADER: usize = 48;
-const FIELD_ENTRY: usize = 24;
+const FIELD_ENTRY: usize = 32;
+const NAME_SIZE: usize = 24;
 const FIELDS: [(&str, u32, u8); 6] = [
     ("time", 0, 1),
     ("range", 8, 1),
@@ -64,7 +65,7 @@ fn encode_header(h: &BinaryHeader) -> Vec<u8> {
     b.extend_from_slice(&h.time_min.to_le_bytes());
     b.extend_from_slice(&h.time_max.to_le_bytes());
     for (name, offset, ty) in FIELDS {
-        let mut n = [0u8; 16];
+        let mut n = [0u8; NAME_SIZE];
         n[..name.len()].copy_from_slice(name.as_bytes());
         b.extend_from_slice(&n);
         b.extend_from_slice(&offset.to_le_bytes());

@@ -103,7 +103,11 @@ pub fn read(path: &Path, window: Option<TimeWindow>) -> Result<Trajectory> {
         let time = check.time(n, value(0)?)?;
         let lat = value(1)?;
         check.latitude(n, lat.to_radians(), &format!("{lat}°"))?;
-        let [lon, height, roll, pitch, heading] = [2, 3, 4, 5, 6].map(&value);
+        let mut rest = [0.0; 5];
+        for (x, k) in rest.iter_mut().zip(2..) {
+            *x = value(k)?;
+        }
+        let [lon, height, roll, pitch, heading] = rest;
         let sigma = if layout.has_sigma {
             let mut v = [0.0; 6];
             for (k, x) in v.iter_mut().enumerate() {
@@ -119,11 +123,11 @@ pub fn read(path: &Path, window: Option<TimeWindow>) -> Result<Trajectory> {
         let epoch = Epoch {
             time,
             lat: lat.to_radians(),
-            lon: lon?.to_radians(),
-            height: height?,
-            roll: roll?.to_radians(),
-            pitch: pitch?.to_radians(),
-            heading: heading?.to_radians(),
+            lon: lon.to_radians(),
+            height,
+            roll: roll.to_radians(),
+            pitch: pitch.to_radians(),
+            heading: heading.to_radians(),
             sigma,
         };
         if !filter.offer(time, epoch, |e| columns.push(e)) {
@@ -414,6 +418,49 @@ mod tests {
         assert!(read(&p, None).unwrap().accuracy.is_none());
     }
 
+    proptest::proptest! {
+        /// A trajectory written as CSV reads back as the same trajectory (to rounding of the
+        /// degree conversion), whatever the heading range.
+        #[test]
+        fn written_trajectories_read_back(
+            steps in proptest::collection::vec(
+                (1e-3f64..10.0, -89.0f64..89.0, -180.0f64..180.0, -500.0f64..9000.0,
+                 -60.0f64..60.0, -30.0f64..30.0, -720.0f64..720.0), 2..30),
+            with_sigma in proptest::bool::ANY,
+        ) {
+            let mut text = String::from("time,latitude,longitude,height,roll,pitch,heading");
+            if with_sigma {
+                text += ",sigma_north,sigma_east,sigma_down,sigma_roll,sigma_pitch,sigma_heading";
+            }
+            text += "\n";
+            let mut time = 1e5;
+            for (dt, lat, lon, h, r, p, hd) in &steps {
+                time += dt;
+                text += &format!("{time},{lat},{lon},{h},{r},{p},{hd}");
+                if with_sigma {
+                    text += &format!(",{},0.1,0.2,{},0.01,0.02", dt / 10.0, lat.abs() / 100.0);
+                }
+                text += "\n";
+            }
+            let first = read_str(&text).unwrap();
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("back.csv");
+            write(&path, &first).unwrap();
+            let back = read(&path, None).unwrap();
+            proptest::prop_assert_eq!(&back.time, &first.time);
+            proptest::prop_assert_eq!(back.accuracy.is_some(), with_sigma);
+            let columns = |t: &Trajectory| {
+                [t.lat.clone(), t.lon.clone(), t.height.clone(), t.roll.clone(),
+                 t.pitch.clone(), t.heading.clone()]
+            };
+            for (a, b) in columns(&back).iter().zip(columns(&first)) {
+                for (x, y) in a.iter().zip(&b) {
+                    proptest::prop_assert!((x - y).abs() <= 1e-12 * y.abs().max(1.0), "{x} {y}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn errors_name_line_and_column() {
         let h = "time,latitude,longitude,height,roll,pitch,heading\n";
@@ -444,7 +491,7 @@ mod tests {
             msg.contains("latitude,longitude") && msg.contains("time,lat,lon"),
             "{msg}"
         );
-        let msg = read_str(&format!("{}", h.replace('\n', ",sigma_north\n")))
+        let msg = read_str(&h.replace('\n', ",sigma_north\n"))
             .unwrap_err()
             .to_string();
         assert!(msg.contains("sigma_east"), "{msg}");

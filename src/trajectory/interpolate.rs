@@ -9,7 +9,8 @@
 //!
 //! Sines and cosines come from angle addition, sin(aᵢ + δ) = sin aᵢ cos δ + cos aᵢ sin δ with
 //! δ = u·(aᵢ₊₁ − aᵢ), and Taylor polynomials for sin δ and cos δ − 1 while |δ| ≤ 0.1 rad
-//! (always so at 50–1000 Hz); this equals `sin_cos` of the interpolated angle to f64 precision.
+//! (always so at 50–1000 Hz), of one to five terms as the interval's largest step needs; this
+//! equals `sin_cos` of the interpolated angle to f64 precision (truncation below 3e-17).
 //! Angle changes between epochs are taken the short way round, so even a trajectory whose angles
 //! are not unwrapped interpolates correctly across 0°/360° (and longitude across ±180°).
 
@@ -66,25 +67,23 @@ impl Node {
     #[inline(always)]
     fn at(&self, t: f64) -> Pose {
         let u = (t - self.t0) * self.inv_dt;
-        let mut angle = [0.0; 5];
-        let mut sin = [0.0; 5];
-        let mut cos = [0.0; 5];
-        for k in 0..5 {
-            let delta = u * self.d_angle[k];
-            angle[k] = self.angle[k] + delta;
-            let (s, cm1) = match self.order {
-                Order::Tiny => sin_cosm1_tiny(delta),
-                Order::Small => sin_cosm1_small(delta),
-                Order::Large => {
-                    (sin[k], cos[k]) = angle[k].sin_cos();
-                    continue;
+        let delta: [f64; 5] = from_fn(|k| u * self.d_angle[k]);
+        let angle: [f64; 5] = from_fn(|k| self.angle[k] + delta[k]);
+        let (sin, cos) = match self.order {
+            // Latitude and longitude move far less per epoch than the attitude: shorter forms.
+            Order::Tiny => self.add_to_start(&delta, |k, d| {
+                if k < 2 {
+                    sin_cosm1_geodetic(d)
+                } else {
+                    sin_cosm1_tiny(d)
                 }
-            };
-            // sin(a + δ) = sin a + (sin a·(cos δ − 1) + cos a·sin δ), and cos alike: the
-            // correction is small, so the sum rounds about like a single operation.
-            sin[k] = self.sin[k] + (self.sin[k] * cm1 + self.cos[k] * s);
-            cos[k] = self.cos[k] + (self.cos[k] * cm1 - self.sin[k] * s);
-        }
+            }),
+            Order::Small => self.add_to_start(&delta, |_, d| sin_cosm1_small(d)),
+            Order::Large => {
+                let sc = angle.map(f64::sin_cos);
+                (from_fn(|k| sc[k].0), from_fn(|k| sc[k].1))
+            }
+        };
         Pose {
             ecef: [
                 self.ecef[0] + u * self.d_ecef[0],
@@ -101,12 +100,32 @@ impl Node {
             cos,
         }
     }
+
+    /// sin and cos of (start angle + δ) by angle addition, with `small` giving sin δ and
+    /// cos δ − 1 for angle k: sin(a + δ) = sin a + (sin a·(cos δ − 1) + cos a·sin δ), and cos
+    /// alike. The correction is small, so the sum rounds about like a single operation.
+    #[inline(always)]
+    fn add_to_start(
+        &self,
+        delta: &[f64; 5],
+        small: impl Fn(usize, f64) -> (f64, f64),
+    ) -> ([f64; 5], [f64; 5]) {
+        let mut sin = [0.0; 5];
+        let mut cos = [0.0; 5];
+        for k in 0..5 {
+            let (s, cm1) = small(k, delta[k]);
+            sin[k] = self.sin[k] + (self.sin[k] * cm1 + self.cos[k] * s);
+            cos[k] = self.cos[k] + (self.cos[k] * cm1 - self.sin[k] * s);
+        }
+        (sin, cos)
+    }
 }
 
 /// How an interval computes sines and cosines, by its largest angle step |Δa| (rad).
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Order {
-    /// |Δa| ≤ 1e-3 (the usual case at 100 Hz and more): two-term polynomials.
+    /// |Δa| ≤ 1e-3 for the attitude and ≤ 5e-6 for latitude and longitude (the usual case at
+    /// 100 Hz and more): polynomials of one or two terms.
     Tiny,
     /// |Δa| ≤ 0.1: five-term polynomials.
     Small,
@@ -117,9 +136,10 @@ enum Order {
 impl Order {
     fn of(d_angle: &[f64; 5]) -> Order {
         let max = d_angle.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+        let geodetic = d_angle[0].abs().max(d_angle[1].abs());
         if d_angle.iter().any(|d| d.is_nan()) {
             Order::Large
-        } else if max <= 1e-3 {
+        } else if max <= 1e-3 && geodetic <= 5e-6 {
             Order::Tiny
         } else if max <= 0.1 {
             Order::Small
@@ -127,6 +147,13 @@ impl Order {
             Order::Large
         }
     }
+}
+
+/// sin δ and cos δ − 1 for |δ| ≤ 5e-6; the first omitted terms, δ³/3! and δ⁴/4!, stay below
+/// 3e-17.
+#[inline(always)]
+fn sin_cosm1_geodetic(d: f64) -> (f64, f64) {
+    (d, -0.5 * (d * d))
 }
 
 /// sin δ and cos δ − 1 for |δ| ≤ 1e-3; the first omitted terms, δ⁵/5! and δ⁶/6!, stay below
@@ -401,8 +428,8 @@ mod tests {
             assert!((p.sin[k] - sin[k]).abs() <= 1e-15, "sin {k} at {time}");
             assert!((p.cos[k] - cos[k]).abs() <= 1e-15, "cos {k} at {time}");
         }
-        for k in 0..3 {
-            assert!((p.ecef[k] - ecef[k]).abs() < 1e-8, "ecef at {time}");
+        for (got, want) in p.ecef.iter().zip(ecef) {
+            assert!((got - want).abs() < 1e-8, "ecef at {time}");
         }
         assert!((p.height - height).abs() < 1e-9);
     }
@@ -430,6 +457,12 @@ mod tests {
         for outside in [t0.next_down(), t1.next_up(), t0 - 1.0, t1 + 1e6, f64::NAN] {
             assert!(ip.pose(outside).is_none(), "{outside}");
         }
+        // 20 Hz (angle steps over 1e-3 rad: five-term polynomials) agrees too.
+        let t = flight(20.0, 20.0);
+        let mut ip = t.interpolator();
+        for i in 0..4000 {
+            assert_matches_direct(&t, &mut ip, t.time[0] + 0.004_999 * i as f64);
+        }
         // Large angle steps (1 Hz, fast rotation) take the sin_cos path and agree too.
         let mut coarse = flight(1.0, 20.0);
         coarse
@@ -440,6 +473,26 @@ mod tests {
         let mut ip = coarse.interpolator();
         for i in 0..200 {
             assert_matches_direct(&coarse, &mut ip, coarse.time[0] + 0.0937 * i as f64);
+        }
+    }
+
+    #[test]
+    fn polynomials_are_exact_to_f64_within_their_ranges() {
+        type SinCosm1 = fn(f64) -> (f64, f64);
+        let cases: [(SinCosm1, f64); 3] = [
+            (sin_cosm1_geodetic, 5e-6),
+            (sin_cosm1_tiny, 1e-3),
+            (sin_cosm1_small, 0.1),
+        ];
+        for (f, max) in cases {
+            for i in -1000..=1000 {
+                let d = max * i as f64 / 1000.0;
+                let (s, cm1) = f(d);
+                // cos δ − 1 = −2 sin²(δ/2), without cancellation.
+                let exact_cm1 = -2.0 * (d / 2.0).sin().powi(2);
+                assert!((s - d.sin()).abs() < 1e-16, "sin {d}");
+                assert!((cm1 - exact_cm1).abs() < 1e-16, "cos {d}");
+            }
         }
     }
 
@@ -563,6 +616,40 @@ mod tests {
         assert!(t.interpolator().sigma(400_003.0).is_none());
     }
 
+    proptest::proptest! {
+        /// Hand-built trajectories (any values, columns of any lengths, unsorted times) never
+        /// make the interpolator panic, and a pose is never given outside the time span.
+        #[test]
+        fn any_trajectory_and_query_never_panic(
+            columns in proptest::collection::vec(
+                proptest::collection::vec(proptest::num::f64::ANY, 0..6), 7),
+            sigma_times in proptest::collection::vec(proptest::num::f64::ANY, 0..4),
+            queries in proptest::collection::vec(proptest::num::f64::ANY, 0..12),
+        ) {
+            let c = |k: usize| columns[k].clone();
+            let t = Trajectory {
+                time: c(0), lat: c(1), lon: c(2), height: c(3), roll: c(4), pitch: c(5),
+                heading: c(6),
+                accuracy: Some(Accuracy {
+                    position: sigma_times.iter().map(|&x| [x; 3]).collect(),
+                    attitude: vec![[1e-4; 3]; sigma_times.len().saturating_sub(1)],
+                    time: sigma_times,
+                }),
+            };
+            // The epochs the interpolator uses: as many as every column has.
+            let n = columns.iter().map(Vec::len).min().unwrap_or(0);
+            let used = &t.time[..n];
+            let mut ip = t.interpolator();
+            for q in queries.iter().chain(&t.time) {
+                if ip.clone().pose(*q).and(ip.pose(*q)).is_some() {
+                    proptest::prop_assert!(used.iter().any(|&x| x <= *q));
+                    proptest::prop_assert!(used.iter().any(|&x| x >= *q));
+                }
+                let _ = ip.sigma(*q);
+            }
+        }
+    }
+
     /// `cargo test --release -- --ignored --nocapture pose_throughput`
     #[test]
     #[ignore = "timing; run in release with --nocapture"]
@@ -573,20 +660,27 @@ mod tests {
         let n = 10_000_000;
         let mut ip = t.interpolator();
         let mut best = f64::INFINITY;
-        let mut check = 0.0;
+        let mut checksum = 0.0;
         for _ in 0..5 {
             let start = Instant::now();
             let mut sum = 0.0;
             for i in 0..n {
-                // black_box on the whole pose: every field must be computed, as georef uses them.
-                let p = std::hint::black_box(ip.pose(t0 + i as f64 * 2.5e-6)).unwrap();
-                sum += p.ecef[0] + p.sin[4] + p.cos[2] + p.height;
+                let p = ip.pose(t0 + i as f64 * 2.5e-6).unwrap();
+                // Every field feeds the sum, so none can be skipped; the sum is a tree, so it
+                // adds little to the loop's critical path.
+                let [s0, s1, s2, s3, s4] = p.sin;
+                let [c0, c1, c2, c3, c4] = p.cos;
+                let [x, y, z] = p.ecef;
+                sum += (((x + y) + (z + p.height)) + ((p.lat + p.lon) + (p.roll + p.pitch)))
+                    + (((s0 + s1) + (s2 + s3)) + ((c0 + c1) + (c2 + c3)))
+                    + ((s4 + c4) + p.heading);
             }
             best = best.min(start.elapsed().as_secs_f64());
-            check = std::hint::black_box(sum);
+            checksum = std::hint::black_box(sum);
         }
         println!(
-            "pose: {:.1} M poses/s single-threaded ({n} sorted queries, best of 5; checksum {check:.3e})",
+            "pose: {:.1} M poses/s single-threaded ({n} time-sorted queries, best of 5; \
+             checksum {checksum:.6e})",
             n as f64 / best / 1e6
         );
     }

@@ -242,11 +242,11 @@ impl<'p> Checker<'p> {
         Ok(value)
     }
 
-    /// A finite time after the previous record's.
+    /// A finite time after the previous record's (which was finite).
     fn time(&mut self, record: u64, time: f64) -> Result<f64> {
         self.finite(record, "time", time)?;
         if let Some(prev) = self.prev_time
-            && !(time > prev)
+            && time <= prev
         {
             return Err(Error::record(
                 self.path,
@@ -402,7 +402,8 @@ mod tests {
                 proptest::collection::vec(
                     prop_oneof![
                         Just("time,latitude,longitude,height,roll,pitch,heading\n".to_string()),
-                        Just("sigma_north,sigma_east,sigma_down,sigma_roll,sigma_pitch,sigma_heading,".to_string()),
+                        Just(",sigma_north,sigma_east,sigma_down,".to_string()),
+                        Just("sigma_roll,sigma_pitch,sigma_heading".to_string()),
                         "[-0-9.,e# \n]{0,40}",
                         "\\PC{0,20}",
                     ],

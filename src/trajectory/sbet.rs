@@ -201,6 +201,25 @@ mod tests {
         write(p, records.iter().copied()).unwrap();
     }
 
+    proptest::proptest! {
+        /// Any 17 values, NaN payloads included, come back bit for bit.
+        #[test]
+        fn any_records_round_trip_bit_exactly(
+            values in proptest::collection::vec(
+                proptest::array::uniform17(proptest::num::f64::ANY),
+                0..20,
+            ),
+        ) {
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("any.out");
+            write(&p, values.iter().map(|&v| SbetRecord::from_values(v))).unwrap();
+            let back: Vec<[u64; 17]> =
+                read_records(&p).unwrap().iter().map(|r| r.values().map(f64::to_bits)).collect();
+            let want: Vec<[u64; 17]> = values.iter().map(|v| v.map(f64::to_bits)).collect();
+            proptest::prop_assert_eq!(back, want);
+        }
+    }
+
     #[test]
     fn a_window_reads_only_the_part_it_needs() {
         let dir = tempfile::tempdir().unwrap();

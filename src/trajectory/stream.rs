@@ -2,7 +2,7 @@
 //! window filter, and the write-to-temporary-then-rename writer.
 
 use std::fs::{self, File, OpenOptions};
-use std::io::{self, BufReader, BufWriter, Read, Seek, SeekFrom, Write};
+use std::io::{self, BufReader, BufWriter, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -107,7 +107,7 @@ impl<T> WindowFilter<T> {
     /// Checks the window: start ≤ end, neither NaN.
     pub(super) fn new(window: Option<TimeWindow>) -> Result<Self> {
         if let Some(w) = window
-            && !(w.start <= w.end)
+            && (w.start.is_nan() || w.end.is_nan() || w.start > w.end)
         {
             return Err(Error::Usage(format!(
                 "time window [{}, {}] s is empty or not a number: give start ≤ end, in the \
@@ -190,6 +190,7 @@ pub(super) fn write_atomically(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::Write;
 
     #[test]
     fn window_keeps_one_epoch_either_side() {

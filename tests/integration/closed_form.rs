@@ -130,7 +130,7 @@ fn georeference_matches_closed_form_to_a_tenth_of_a_millimetre() {
     let mut reader = rigor::observations::ObservationReader::open(&obs).unwrap();
     while reader.read_chunk(&mut read, 4096).unwrap() > 0 {}
     let mut out = vec![GeorefPoint::default(); n];
-    let outside = georeference_par(&sensor.model(), &trajectory.interpolator(), &read, &mut out);
+    let outside = georeference_par(&sensor.model(), None, &trajectory.interpolator(), &read, &mut out);
     assert_eq!(outside, 0);
 
     let (mut max, mut max_h, mut sum2) = (0.0f64, 0.0f64, 0.0);
@@ -141,10 +141,10 @@ fn georeference_matches_closed_form_to_a_tenth_of_a_millimetre() {
         max_h = max_h.max(ecef_to_geodetic(&Vector3::from(g.ecef)).2.abs());
     }
     println!(
-        "closed form: max {:.4} mm, rms {:.4} mm, max |h| {:.4} mm over {n} pulses",
-        max * 1e3,
-        (sum2 / n as f64).sqrt() * 1e3,
-        max_h * 1e3
+        "closed form: max {:.3} µm, rms {:.3} µm, max |h| {:.3} µm over {n} pulses",
+        max * 1e6,
+        (sum2 / n as f64).sqrt() * 1e6,
+        max_h * 1e6
     );
     assert!(max < 1e-4, "max error {max} m");
     assert!(max_h < 1e-4, "max height off the ellipsoid {max_h} m");

@@ -1,0 +1,125 @@
+//! Covariance propagation C_XX = J C_ll Jᵀ + J_p C_pp J_pᵀ (MODEL.md §6) and its expression in
+//! the output CRS's axes: σ_x, σ_y, σ_z and cBLUE's total_thu, total_tvu.
+
+use nalgebra::SMatrix;
+
+use super::jacobian::Jacobian;
+use crate::frames::Mat3;
+
+/// 1σ of one pulse's observations: position north, east, down (m), roll, pitch, heading (rad),
+/// recorded scan angle (rad), range (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObservationSigmas {
+    pub position: [f64; 3],
+    pub attitude: [f64; 3],
+    pub scan_angle: f64,
+    pub range: f64,
+}
+
+/// The calibration parameters' uncertainty, in [`super::PARAMETERS`] order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ParameterCovariance {
+    /// All parameters known exactly.
+    None,
+    /// Independent parameters with these 1σ.
+    Sigmas([f64; 9]),
+    /// A full covariance (e.g. from the block adjustment).
+    Full(Box<SMatrix<f64, 9, 9>>),
+}
+
+impl ParameterCovariance {
+    /// From 1σ values: [`ParameterCovariance::None`] when all are zero.
+    pub fn from_sigmas(s: [f64; 9]) -> Self {
+        if s.iter().all(|&v| v == 0.0) {
+            ParameterCovariance::None
+        } else {
+            ParameterCovariance::Sigmas(s)
+        }
+    }
+}
+
+#[inline]
+fn add_outer(c: &mut Mat3, a: &crate::frames::Vec3, var: f64) {
+    // Symmetric rank-one update: 6 distinct entries.
+    let (x, y, z) = (a.x, a.y, a.z);
+    c.m11 += var * x * x;
+    c.m12 += var * x * y;
+    c.m13 += var * x * z;
+    c.m22 += var * y * y;
+    c.m23 += var * y * z;
+    c.m33 += var * z * z;
+}
+
+/// The laser point's covariance in the NED frame at the reference point (m²).
+#[inline]
+pub fn covariance_ned(j: &Jacobian, s: &ObservationSigmas, p: &ParameterCovariance) -> Mat3 {
+    let mut c = Mat3::zeros();
+    c.m11 = s.position[0] * s.position[0];
+    c.m22 = s.position[1] * s.position[1];
+    c.m33 = s.position[2] * s.position[2];
+    for i in 0..3 {
+        add_outer(&mut c, &j.obs[3 + i], s.attitude[i] * s.attitude[i]);
+    }
+    add_outer(&mut c, &j.obs[6], s.scan_angle * s.scan_angle);
+    add_outer(&mut c, &j.obs[7], s.range * s.range);
+    match p {
+        ParameterCovariance::None => {}
+        ParameterCovariance::Sigmas(sig) => {
+            for (a, s) in j.params.iter().zip(sig) {
+                if *s != 0.0 {
+                    add_outer(&mut c, a, s * s);
+                }
+            }
+        }
+        ParameterCovariance::Full(cpp) => {
+            let jp = SMatrix::<f64, 3, 9>::from_columns(&j.params);
+            let full = jp * cpp.as_ref() * jp.transpose();
+            c.m11 += full[(0, 0)];
+            c.m12 += full[(0, 1)];
+            c.m13 += full[(0, 2)];
+            c.m22 += full[(1, 1)];
+            c.m23 += full[(1, 2)];
+            c.m33 += full[(2, 2)];
+        }
+    }
+    c.m21 = c.m12;
+    c.m31 = c.m13;
+    c.m32 = c.m23;
+    c
+}
+
+/// What the LAS file carries per point.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PointSigma {
+    /// 1σ along the output CRS's axes (m).
+    pub sigma: [f64; 3],
+    /// 1.7308 · √(σ_e² + σ_n²), 95 % (m).
+    pub total_thu: f64,
+    /// 1.96 · σ_u, 95 % (m).
+    pub total_tvu: f64,
+}
+
+/// cBLUE's factor for the 95 % horizontal uncertainty from two equal-σ components.
+pub const THU_FACTOR: f64 = 1.7308;
+/// The 95 % factor for a one-dimensional normal error.
+pub const TVU_FACTOR: f64 = 1.96;
+
+/// C = Q C_ned Qᵀ.
+#[inline]
+pub fn congruence(q: &Mat3, c: &Mat3) -> Mat3 {
+    q * c * q.transpose()
+}
+
+/// σ and THU/TVU from a covariance `cov`: `to_axes` maps its frame to the output CRS's axes,
+/// `to_level` to the local (east, north, up) or grid axes used for THU/TVU (None: the output
+/// axes are those).
+#[inline]
+pub fn point_sigma(cov: &Mat3, to_axes: Option<&Mat3>, to_level: Option<&Mat3>) -> PointSigma {
+    let c = to_axes.map_or(*cov, |q| congruence(q, cov));
+    let level = to_level.map_or(c, |q| congruence(q, cov));
+    PointSigma {
+        sigma: [c.m11.sqrt(), c.m22.sqrt(), c.m33.sqrt()],
+        total_thu: THU_FACTOR * (level.m11 + level.m22).sqrt(),
+        total_tvu: TVU_FACTOR * level.m33.sqrt(),
+    }
+}
