@@ -78,8 +78,7 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     let sensor = Sensor::load(&job.sensor)?;
     let summary = summarize(&job.observations)?;
     let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
-    let trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), window)?;
-    let (t0, t1) = trajectory.span();
+    let (t0, t1) = Trajectory::span_of(&job.trajectory)?;
     if let Some((a, b)) = summary.span
         && (b < t0 || a > t1)
     {
@@ -93,6 +92,7 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             ),
         ));
     }
+    let trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), window)?;
     let frame = OutputFrame::new(resolve_crs(job.crs, &trajectory, summary.span))?;
     let mut options = las_options(&frame, &trajectory, summary.span)?;
     let model = sensor.model();

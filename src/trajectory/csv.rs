@@ -9,7 +9,7 @@ use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::Path;
 
-use super::stream::{WindowFilter, write_atomically};
+use super::stream::{WindowFilter};
 use super::{Checker, Columns, Epoch, TimeWindow, Trajectory, finite};
 use crate::{Error, Result};
 
@@ -305,7 +305,7 @@ pub fn write(path: &Path, trajectory: &Trajectory) -> Result<()> {
         .accuracy
         .as_ref()
         .filter(|a| a.time == t.time && a.position.len() == n && a.attitude.len() == n);
-    write_atomically(path, |w| {
+    crate::io::atomic::write_with(path, |w| {
         write!(w, "{}", REQUIRED.join(","))?;
         if sigma.is_some() {
             write!(w, ",{}", SIGMA.join(","))?;

@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use super::stream::{Records, WindowFilter, write_atomically};
+use super::stream::{Records, WindowFilter};
 use super::{Checker, Columns, Epoch, TimeWindow, Trajectory};
 use crate::Result;
 
@@ -142,6 +142,28 @@ pub fn read(path: &Path, window: Option<TimeWindow>) -> Result<Trajectory> {
     columns.finish(path, window)
 }
 
+/// The first and last record times, from two reads whatever the file's size.
+pub fn span(path: &Path) -> Result<(f64, f64)> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| crate::Error::io(path, e))?;
+    let len = f.metadata().map_err(|e| crate::Error::io(path, e))?.len();
+    let size = RECORD_SIZE as u64;
+    if len < size || len % size != 0 {
+        // The checked reader words the error.
+        Records::<17>::open(path, "SBET", None)?;
+        return Err(crate::Error::file(path, "holds no complete SBET record"));
+    }
+    let mut time_at = |offset: u64| -> std::io::Result<f64> {
+        let mut b = [0u8; 8];
+        f.seek(SeekFrom::Start(offset))?;
+        f.read_exact(&mut b)?;
+        Ok(f64::from_le_bytes(b))
+    };
+    let first = time_at(0).map_err(|e| crate::Error::io(path, e))?;
+    let last = time_at(len - size).map_err(|e| crate::Error::io(path, e))?;
+    Ok((first, last))
+}
+
 /// All records as stored, unchecked (for inspection and tests; [`read`] is the checked path).
 pub fn read_records(path: &Path) -> Result<Vec<SbetRecord>> {
     let mut records = Records::<17>::open(path, "SBET", None)?;
@@ -154,7 +176,7 @@ pub fn read_records(path: &Path) -> Result<Vec<SbetRecord>> {
 
 /// Writes `records` as an SBET, atomically (temporary file, then rename).
 pub fn write(path: &Path, records: impl IntoIterator<Item = SbetRecord>) -> Result<()> {
-    write_atomically(path, |w| {
+    crate::io::atomic::write_with(path, |w| {
         for r in records {
             for v in r.values() {
                 w.write_all(&v.to_le_bytes())?;

@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use super::stream::{Records, WindowFilter, write_atomically};
+use super::stream::{Records, WindowFilter};
 use super::{Accuracy, Checker, TimeWindow};
 use crate::{Error, Result};
 
@@ -121,7 +121,7 @@ fn arcmin_to_rad(v: f64) -> f64 {
 
 /// Writes `records` as an smrmsg file, atomically (temporary file, then rename).
 pub fn write(path: &Path, records: impl IntoIterator<Item = SmrmsgRecord>) -> Result<()> {
-    write_atomically(path, |w| {
+    crate::io::atomic::write_with(path, |w| {
         for r in records {
             for v in r.values() {
                 w.write_all(&v.to_le_bytes())?;

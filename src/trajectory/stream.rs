@@ -1,10 +1,9 @@
 //! Streaming pieces shared by the readers and writers: fixed-size binary records, the time
 //! window filter, and the write-to-temporary-then-rename writer.
 
-use std::fs::{self, File, OpenOptions};
-use std::io::{self, BufReader, BufWriter, Read, Seek, SeekFrom};
+use std::fs::File;
+use std::io::{self, BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::TimeWindow;
 use crate::{Error, Result};
@@ -151,46 +150,9 @@ impl<T> WindowFilter<T> {
     }
 }
 
-/// Writes `path` through `body` into a temporary file beside it and renames that into place
-/// when complete, so a failed or interrupted write never leaves a half-written `path`.
-pub(super) fn write_atomically(
-    path: &Path,
-    body: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
-) -> Result<()> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::file(path, "is not a file name to write to"))?;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let tmp = dir.join(format!(
-        ".{}.{}-{}.tmp",
-        name.to_string_lossy(),
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    let written = (|| {
-        let file = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
-        let mut w = BufWriter::with_capacity(1 << 16, file);
-        body(&mut w)?;
-        let file = w.into_inner().map_err(io::IntoInnerError::into_error)?;
-        file.sync_all()?;
-        drop(file);
-        fs::rename(&tmp, path)
-    })();
-    written.map_err(|e| {
-        // Best effort: the temporary file may not even have been created.
-        let _ = fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::io::Write;
 
     #[test]
     fn window_keeps_one_epoch_either_side() {
@@ -217,23 +179,5 @@ mod tests {
         assert_eq!(run(w(-3.0, -2.0)), [0.0]);
         assert!(WindowFilter::<f64>::new(w(3.0, 2.0)).is_err());
         assert!(WindowFilter::<f64>::new(w(f64::NAN, 2.0)).is_err());
-    }
-
-    #[test]
-    fn failed_write_leaves_neither_target_nor_temporary() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("out.bin");
-        fs::write(&path, b"old").unwrap();
-        let err = write_atomically(&path, |w| {
-            w.write_all(b"new, half")?;
-            Err(io::Error::other("disk full"))
-        })
-        .unwrap_err();
-        assert!(err.to_string().contains("disk full"));
-        assert_eq!(fs::read(&path).unwrap(), b"old");
-        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
-        write_atomically(&path, |w| w.write_all(b"new")).unwrap();
-        assert_eq!(fs::read(&path).unwrap(), b"new");
-        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 }

@@ -4,3 +4,4 @@ mod cli;
 mod closed_form;
 mod common;
 mod examples;
+mod monte_carlo;

@@ -1,0 +1,7 @@
+//! Reports for the surveyor: the pictures (and, later, the tables) that show what a run did
+//! and how good its points are.
+//!
+//! - [`plot`]: line charts, raster maps with colour bars and histograms, written as PNG with
+//!   an embedded font, so they render the same on any machine (no system fonts needed).
+
+pub mod plot;
