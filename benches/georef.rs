@@ -3,6 +3,7 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rigor::crs::Crs;
+use rigor::georef::cpu::SigmaModel;
 use rigor::georef::{GeorefJob, GeorefPoint, georeference, georeference_par, run};
 use rigor::observations::binary::BinaryWriter;
 use rigor::sensor::Sensor;
@@ -31,12 +32,15 @@ fn benches(c: &mut Criterion) {
     let mut g = c.benchmark_group("georef_kernel");
     g.throughput(Throughput::Elements(n));
     g.sample_size(20);
-    g.bench_function("cpu_1_thread", |b| {
-        b.iter(|| georeference(&model, None, &mut trajectory.interpolator(), &pulses, &mut out))
-    });
-    g.bench_function("cpu_all_cores", |b| {
-        b.iter(|| georeference_par(&model, None, &trajectory.interpolator(), &pulses, &mut out))
-    });
+    let sigma = SigmaModel::from_sensor(&sensor);
+    for (name, s) in [("coordinates", None), ("with_covariance", Some(&sigma))] {
+        g.bench_function(BenchmarkId::new("cpu_1_thread", name), |b| {
+            b.iter(|| georeference(&model, s, &mut trajectory.interpolator(), &pulses, &mut out))
+        });
+        g.bench_function(BenchmarkId::new("cpu_all_cores", name), |b| {
+            b.iter(|| georeference_par(&model, s, &trajectory.interpolator(), &pulses, &mut out))
+        });
+    }
     g.finish();
 
     let sensor_path = dir.path().join("sensor.toml");
@@ -44,10 +48,11 @@ fn benches(c: &mut Criterion) {
     let mut g = c.benchmark_group("georef_end_to_end");
     g.throughput(Throughput::Elements(n));
     g.sample_size(10);
-    for (crs, ext) in [
-        (Crs::Ecef, "las"),
-        (Crs::UtmAuto, "las"),
-        (Crs::UtmAuto, "laz"),
+    for (crs, ext, uncertainty) in [
+        (Crs::Ecef, "las", false),
+        (Crs::UtmAuto, "las", false),
+        (Crs::UtmAuto, "las", true),
+        (Crs::UtmAuto, "laz", true),
     ] {
         let job = GeorefJob {
             trajectory: sbet_path.clone(),
@@ -57,11 +62,16 @@ fn benches(c: &mut Criterion) {
             crs,
             output: dir.path().join(format!("out.{ext}")),
             strip_id: 1,
-            uncertainty: false,
+            uncertainty,
+            precision_map: None,
         };
-        g.bench_function(BenchmarkId::new("binary_to", format!("{crs}_{ext}")), |b| {
-            b.iter(|| run(&job, &|_, _| {}).unwrap())
-        });
+        g.bench_function(
+            BenchmarkId::new(
+                "binary_to",
+                format!("{crs}_{ext}{}", if uncertainty { "_sigma" } else { "" }),
+            ),
+            |b| b.iter(|| run(&job, &|_, _| {}).unwrap()),
+        );
     }
     g.finish();
 }

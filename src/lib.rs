@@ -10,6 +10,7 @@ pub mod frames;
 pub mod georef;
 pub mod io;
 pub mod observations;
+pub mod report;
 pub mod sensor;
 pub mod simulate;
 pub mod trajectory;

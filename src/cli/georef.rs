@@ -33,6 +33,9 @@ pub struct Args {
     /// Skip the covariance propagation (no sigma_x … total_tvu extra bytes).
     #[arg(long)]
     no_uncertainty: bool,
+    /// Draw mean THU and TVU per ground cell over the strip into this PNG.
+    #[arg(long, value_name = "FILE")]
+    precision_map: Option<PathBuf>,
     /// Output point cloud: .las, or .laz for compressed.
     #[arg(short, long, value_name = "FILE")]
     output: PathBuf,
@@ -60,6 +63,7 @@ pub fn run(a: Args) -> Result<()> {
         output: a.output,
         strip_id: a.strip_id,
         uncertainty: !a.no_uncertainty,
+        precision_map: a.precision_map,
     };
     let bar = super::progress::bar("georef", "pulses");
     let report = georef_run(&job, &|done, total| {
@@ -75,6 +79,9 @@ pub fn run(a: Args) -> Result<()> {
             report.first_outside_record.unwrap_or(0),
             job.observations.display()
         );
+    }
+    if let Some(map) = &job.precision_map {
+        println!("precision map: {}", map.display());
     }
     println!(
         "{}: {} points in {} ({:.1} s, {:.2} M pulses/s)",

@@ -3,6 +3,8 @@
 
 mod georef;
 mod info;
+mod plots;
+mod precision;
 mod progress;
 
 use std::process::ExitCode;
@@ -25,6 +27,7 @@ struct Cli {
 enum Command {
     Georef(georef::Args),
     Info(info::Args),
+    Precision(precision::Args),
 }
 
 /// Runs the CLI and maps errors to exit codes.
@@ -39,6 +42,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Georef(a) => georef::run(a),
         Command::Info(a) => info::run(a),
+        Command::Precision(a) => precision::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

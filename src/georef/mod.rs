@@ -6,6 +6,7 @@
 pub mod cpu;
 pub mod output;
 pub mod pipeline;
+pub mod precision_map;
 
 pub use cpu::{GeorefPoint, georeference, georeference_par};
 pub use pipeline::{GeorefJob, GeorefReport, run};

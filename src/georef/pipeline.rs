@@ -6,6 +6,7 @@
 //! the strip's size; the output appears under its name only when complete.
 
 use std::path::PathBuf;
+use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::time::Instant;
 
@@ -13,7 +14,9 @@ use rayon::prelude::*;
 
 use super::cpu::{GeorefPoint, SigmaModel, georeference_par};
 use super::output::OutputFrame;
+use super::precision_map::{MapPlane, PrecisionMap};
 use crate::crs::Crs;
+use crate::frames::Vec3;
 use crate::io::las::{ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter};
 use crate::observations::{ObservationReader, Pulse, summarize};
 use crate::sensor::{Sensor, SensorModel};
@@ -39,6 +42,8 @@ pub struct GeorefJob {
     pub strip_id: u16,
     /// Propagate each point's covariance and write σ, THU and TVU as extra bytes.
     pub uncertainty: bool,
+    /// Draw mean THU and TVU per ground cell into this PNG (needs `uncertainty`).
+    pub precision_map: Option<PathBuf>,
 }
 
 /// The extra bytes written with uncertainty on (FORMATS.md), float32 metres.
@@ -94,7 +99,23 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     }
     let trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), window)?;
     let frame = OutputFrame::new(resolve_crs(job.crs, &trajectory, summary.span))?;
+    if job.precision_map.is_some() && !job.uncertainty {
+        return Err(Error::Usage(
+            "a precision map needs the uncertainty: drop --no-uncertainty or --precision-map"
+                .into(),
+        ));
+    }
     let mut options = las_options(&frame, &trajectory, summary.span)?;
+    let map = job.precision_map.as_ref().map(|_| {
+        let plane = match frame {
+            OutputFrame::Ecef => MapPlane::tangent_at(options.offset.into()),
+            OutputFrame::Utm(_) => MapPlane::Grid,
+        };
+        Mutex::new(PrecisionMap::new(
+            plane,
+            strip_length(&trajectory, summary.span),
+        ))
+    });
     let model = sensor.model();
     let sigma = job.uncertainty.then(|| SigmaModel::from_sensor(&sensor));
     if job.uncertainty {
@@ -122,6 +143,7 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             trajectory: &trajectory,
             frame: &frame,
             strip_id: job.strip_id,
+            map: map.as_ref(),
         };
         let computed = stage.run(pulse_rx, batch_tx, &report);
         let writer = writing
@@ -134,6 +156,16 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     let writer = writer?;
     let points_written = writer.points_written();
     let las = writer.finish()?;
+    if let (Some(path), Some(map)) = (&job.precision_map, map) {
+        let title = format!(
+            "{}: predicted 95 % uncertainty ({})",
+            job.output.file_name().unwrap_or_default().to_string_lossy(),
+            frame.crs().name()
+        );
+        map.into_inner()
+            .map_err(|_| Error::Internal("precision map lock poisoned".into()))?
+            .draw(path, &title)?;
+    }
     Ok(GeorefReport {
         pulses,
         points_written,
@@ -177,7 +209,11 @@ fn write_batches(mut writer: LasWriter, rx: Receiver<Batch>) -> Result<LasWriter
                 writer.write(p, &[])?;
             }
         } else {
-            for (p, e) in batch.points.iter().zip(batch.extras.chunks_exact(batch.dims)) {
+            for (p, e) in batch
+                .points
+                .iter()
+                .zip(batch.extras.chunks_exact(batch.dims))
+            {
                 writer.write(p, e)?;
             }
         }
@@ -192,6 +228,7 @@ struct Compute<'a> {
     trajectory: &'a Trajectory,
     frame: &'a OutputFrame,
     strip_id: u16,
+    map: Option<&'a Mutex<PrecisionMap>>,
 }
 
 impl Compute<'_> {
@@ -216,7 +253,18 @@ impl Compute<'_> {
             }
             pulses += chunk.len() as u64;
             outside += missed;
-            if tx.send(self.batch(&chunk, &geo)).is_err() {
+            let batch = self.batch(&chunk, &geo);
+            if let Some(map) = self.map {
+                let mut map = map.lock().expect("precision map lock");
+                for (p, e) in batch
+                    .points
+                    .iter()
+                    .zip(batch.extras.chunks_exact(batch.dims))
+                {
+                    map.add([p.x, p.y, p.z], e[3] as f64, e[4] as f64);
+                }
+            }
+            if tx.send(batch).is_err() {
                 break; // the writer failed; its error is reported by the caller
             }
             progress(pulses);
@@ -226,7 +274,12 @@ impl Compute<'_> {
 
     /// LAS points (and σ extras) of the valid pulses, in order.
     fn batch(&self, chunk: &[Pulse], geo: &[GeorefPoint]) -> Batch {
-        let valid = || chunk.par_iter().zip(geo.par_iter()).filter(|(_, g)| g.valid);
+        let valid = || {
+            chunk
+                .par_iter()
+                .zip(geo.par_iter())
+                .filter(|(_, g)| g.valid)
+        };
         if self.sigma.is_none() {
             let points = valid()
                 .map(|(p, g)| self.las_point(p, g, self.frame.project(g.ecef)))
@@ -290,6 +343,24 @@ pub fn resolve_crs(crs: Crs, trajectory: &Trajectory, span: Option<(f64, f64)>) 
     }
     // Mean of unit vectors, so strips crossing ±180° get the right mean longitude.
     crs.resolve(sum_lat / n.max(1) as f64, sy.atan2(sx))
+}
+
+/// Length of the flown path over the observations' time span (m), at least 100 m.
+fn strip_length(trajectory: &Trajectory, span: Option<(f64, f64)>) -> f64 {
+    let (a, b) = span.unwrap_or_else(|| trajectory.span());
+    let mut interp = trajectory.interpolator();
+    let steps = 200;
+    let mut length = 0.0;
+    let mut last: Option<Vec3> = None;
+    for i in 0..=steps {
+        let t = a + (b - a) * i as f64 / steps as f64;
+        if let Some(p) = interp.pose(t) {
+            let x = Vec3::from(p.ecef);
+            length += last.map_or(0.0, |l| (x - l).norm());
+            last = Some(x);
+        }
+    }
+    length.max(100.0)
 }
 
 /// LAS scale 1 mm; offsets rounded to 1 km near the trajectory's middle so that every point

@@ -1131,60 +1131,6 @@ mod tests {
         assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
     }
 
-    #[test]
-    fn reads_back_with_laspy() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut files = Vec::new();
-        for name in ["laspy.las", "laspy.laz"] {
-            let path = dir.path().join(name);
-            let mut writer = LasWriter::create(&path, options(OFFSET)).unwrap();
-            for i in 0..500 {
-                let (p, e) = sample(i);
-                writer.write(&p, &e).unwrap();
-            }
-            writer.finish().unwrap();
-            files.push(path);
-        }
-        let required = std::env::var("RIGOR_REQUIRE_LASPY").is_ok_and(|v| v == "1");
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/laspy_check.py");
-        let probe = std::process::Command::new("python3")
-            .args(["-c", "import laspy, lazrs, pyproj"])
-            .output();
-        if !probe.as_ref().is_ok_and(|o| o.status.success()) {
-            let why = match &probe {
-                Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
-                Err(e) => e.to_string(),
-            };
-            assert!(
-                !required,
-                "RIGOR_REQUIRE_LASPY=1 but python3 with laspy, lazrs and pyproj is missing: {why}"
-            );
-            eprintln!(
-                "\n*** SKIPPED reads_back_with_laspy: python3 with laspy, lazrs and pyproj is \
-                 missing ({}). `pip install numpy laspy lazrs pyproj` to run it. ***\n",
-                why.trim()
-            );
-            return;
-        }
-        for path in &files {
-            let out = std::process::Command::new("python3")
-                .arg(script)
-                .arg(path)
-                .arg("500")
-                .arg("4978")
-                .args(DIMS)
-                .output()
-                .unwrap();
-            assert!(
-                out.status.success(),
-                "laspy_check.py failed on {}:\n{}{}",
-                path.display(),
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-    }
-
     /// This thread's CPU time in seconds (Linux), to tell the writer's cost from time lost to
     /// other processes on a busy machine.
     fn thread_cpu_s() -> Option<f64> {

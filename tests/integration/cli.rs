@@ -6,7 +6,7 @@ use std::process::{Command, Output};
 
 use rigor::observations::Pulse;
 
-use super::common::{Line, rigor_bin, write_binary};
+use super::common::{Line, laspy_check, rigor_bin, write_binary};
 
 const SENSOR: &str = "[scanner]\nangle_factor = 2.0\n[mounting]\nboresight_deg = [0.01, 0.02, 0.03]\nlever_arm_m = [0.1, 0.2, -0.5]\n";
 
@@ -95,10 +95,11 @@ fn assert_bad_input(out: &Output, target: &Path, words: &[&str]) {
 #[test]
 fn georef_writes_las_and_laz_that_info_reads() {
     let s = strip();
+    let dims = ["sigma_x", "sigma_y", "sigma_z", "total_thu", "total_tvu"];
     for (name, crs, epsg) in [
-        ("a.las", "utm", "32632"),
-        ("a.laz", "ecef", "4978"),
-        ("b.las", "EPSG:32632", "32632"),
+        ("a.las", "utm", 32632),
+        ("a.laz", "ecef", 4978),
+        ("b.las", "EPSG:32632", 32632),
     ] {
         let out = s.dir.path().join(name);
         let o = georef(&s.sbet, &s.obs, &s.sensor, &out, crs);
@@ -107,7 +108,9 @@ fn georef_writes_las_and_laz_that_info_reads() {
         assert_eq!(info.points, s.pulses as u64);
         assert_eq!(info.point_format, 6);
         assert_eq!(info.version, (1, 4));
-        assert!(info.crs_wkt.unwrap().contains(epsg));
+        assert!(info.crs_wkt.unwrap().contains(&epsg.to_string()));
+        assert_eq!(info.extra_dims, dims);
+        laspy_check(&out, s.pulses, epsg, &dims);
         let o = Command::new(rigor_bin())
             .arg("info")
             .arg(&out)

@@ -81,3 +81,45 @@ pub fn write_binary(path: &Path, pulses: &[Pulse]) {
 pub fn rigor_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_rigor"))
 }
+
+/// Runs tests/laspy_check.py on `path` (count, EPSG, float32 dimensions by name). Without
+/// python3 + laspy + lazrs it prints a loud notice and returns false, unless
+/// `RIGOR_REQUIRE_LASPY=1` (CI), where it fails.
+pub fn laspy_check(path: &Path, count: usize, epsg: u32, dims: &[&str]) -> bool {
+    let probe = std::process::Command::new("python3")
+        .args(["-c", "import laspy, lazrs, pyproj"])
+        .output();
+    if !probe.as_ref().is_ok_and(|o| o.status.success()) {
+        let why = match &probe {
+            Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
+            Err(e) => e.to_string(),
+        };
+        let required = std::env::var("RIGOR_REQUIRE_LASPY").is_ok_and(|v| v == "1");
+        assert!(
+            !required,
+            "RIGOR_REQUIRE_LASPY=1 but python3 with laspy, lazrs and pyproj is missing: {why}"
+        );
+        eprintln!(
+            "\n*** SKIPPED laspy check: python3 with laspy, lazrs and pyproj is missing ({}). `pip install numpy laspy lazrs pyproj` to run it. ***\n",
+            why.trim()
+        );
+        return false;
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/laspy_check.py");
+    let out = std::process::Command::new("python3")
+        .arg(script)
+        .arg(path)
+        .arg(count.to_string())
+        .arg(epsg.to_string())
+        .args(dims)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "laspy_check.py failed on {}:\n{}{}",
+        path.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    true
+}
