@@ -9,6 +9,13 @@ pub const WGS84_F: f64 = 1.0 / 298.257_223_563;
 /// WGS84 first eccentricity squared, f·(2 − f).
 pub const WGS84_E2: f64 = WGS84_F * (2.0 - WGS84_F);
 
+/// √(a² + b²): libm's overflow-safe `hypot` is several times slower, and no argument in these
+/// formulas comes near 1e150.
+#[inline]
+pub(crate) fn hypot(a: f64, b: f64) -> f64 {
+    (a * a + b * b).sqrt()
+}
+
 /// Prime-vertical radius N and meridian radius M at latitude `lat` (radians).
 pub fn radii_of_curvature(lat: f64) -> (f64, f64) {
     let s = lat.sin();
@@ -32,26 +39,28 @@ pub fn geodetic_to_ecef(lat: f64, lon: f64, h: f64) -> Vec3 {
 
 /// ECEF (m) to geodetic latitude, longitude (radians) and ellipsoidal height (m).
 ///
-/// Fixed-point iteration on the latitude, φ = atan2(z + e²·N·sin φ, p), which contracts by a
-/// factor of about e² per step, run to convergence in f64; the height uses
-/// h = p·cos φ + z·sin φ − a·√(1 − e² sin² φ), which stays exact at the poles.
+/// Vermeille's (2002) closed form: exact in f64 without iteration (one cube root, a few square
+/// roots) everywhere outside the ellipsoid's evolute, a region within ~190 km of the Earth's
+/// centre that no survey reaches. It is the hot path of projected output.
 pub fn ecef_to_geodetic(x: &Vec3) -> (f64, f64, f64) {
-    let p = x.x.hypot(x.y);
-    let lon = x.y.atan2(x.x);
-    let mut lat = x.z.atan2(p * (1.0 - WGS84_E2));
-    for _ in 0..12 {
-        let s = lat.sin();
-        let n = WGS84_A / (1.0 - WGS84_E2 * s * s).sqrt();
-        let next = (x.z + WGS84_E2 * n * s).atan2(p);
-        let done = (next - lat).abs() < 1e-15;
-        lat = next;
-        if done {
-            break;
-        }
-    }
-    let (s, c) = lat.sin_cos();
-    let h = p * c + x.z * s - WGS84_A * (1.0 - WGS84_E2 * s * s).sqrt();
-    (lat, lon, h)
+    let e2 = WGS84_E2;
+    let e4 = e2 * e2;
+    let a2 = WGS84_A * WGS84_A;
+    let rho2 = x.x * x.x + x.y * x.y;
+    let p = rho2 / a2;
+    let q = (1.0 - e2) / a2 * x.z * x.z;
+    let r = (p + q - e4) / 6.0;
+    let s = e4 * p * q / (4.0 * r * r * r);
+    let t = (1.0 + s + (s * (2.0 + s)).sqrt()).cbrt();
+    let u = r * (1.0 + t + 1.0 / t);
+    let v = (u * u + e4 * q).sqrt();
+    let w = e2 * (u + v - q) / (2.0 * v);
+    let k = (u + v + w * w).sqrt() - w;
+    let d = k * rho2.sqrt() / (k + e2);
+    let dz = hypot(d, x.z);
+    let lat = 2.0 * x.z.atan2(d + dz);
+    let h = (k + e2 - 1.0) / k * dz;
+    (lat, x.y.atan2(x.x), h)
 }
 
 /// Rotation from ECEF axes to local east-north-up axes at (lat, lon), radians.
@@ -97,6 +106,7 @@ mod tests {
                 }
             }
         }
+        println!("geodetic round trip: worst {:.3e} m", worst);
         assert!(worst < 1e-4, "round trip error {worst} m");
     }
 

@@ -36,6 +36,7 @@
 
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
+use super::geodetic::hypot;
 use super::{Mat3, WGS84_A, WGS84_E2, WGS84_F};
 
 /// UTM central scale factor.
@@ -225,9 +226,9 @@ fn tm_forward(lat: f64, lam: f64) -> (f64, f64, f64, f64) {
         let sphi = lat.sin();
         (
             taup.atan2(c),
-            (slam / taup.hypot(c)).asinh(),
-            (slam * taup).atan2(clam * taup.hypot(1.0)),
-            (1.0 - WGS84_E2 * sphi * sphi).sqrt() * tau.hypot(1.0) / taup.hypot(clam),
+            (slam / hypot(taup, c)).asinh(),
+            (slam * taup).atan2(clam * hypot(taup, 1.0)),
+            (1.0 - WGS84_E2 * sphi * sphi).sqrt() * hypot(tau, 1.0) / hypot(taup, clam),
         )
     } else {
         (FRAC_PI_2, 0.0, lam, pole_scale(e))
@@ -237,7 +238,7 @@ fn tm_forward(lat: f64, lam: f64) -> (f64, f64, f64, f64) {
     let eta = etap + sum.im;
     // dζ/dζ' rotates and scales the Gauss–Schreiber grid into the Gauss–Krüger one.
     let mut gamma = gamma0 - dzeta.im.atan2(dzeta.re);
-    let k = kp * (A_RECT / WGS84_A) * dzeta.re.hypot(dzeta.im);
+    let k = kp * (A_RECT / WGS84_A) * hypot(dzeta.re, dzeta.im);
     let y = if backside { PI - xi } else { xi };
     if backside {
         gamma = PI - gamma;
@@ -262,7 +263,7 @@ fn tm_inverse(x: f64, y: f64) -> (f64, f64) {
     // Gauss–Schreiber (ξ', η') → conformal latitude and longitude (Krüger p. 17, eq. 25).
     let s = etap.sinh();
     let c = xip.cos().max(0.0);
-    let r = s.hypot(c);
+    let r = hypot(s, c);
     let (lat, mut lam) = if r != 0.0 {
         (tauf(xip.sin() / r, e).atan(), s.atan2(c))
     } else {
@@ -338,9 +339,9 @@ fn eatanhe(x: f64, e: f64) -> f64 {
 
 /// tan of the conformal latitude from τ = tan φ (Karney 2011, eqs. 7–9).
 fn taupf(tau: f64, e: f64) -> f64 {
-    let tau1 = tau.hypot(1.0);
+    let tau1 = hypot(tau, 1.0);
     let sig = eatanhe(tau / tau1, e).sinh();
-    sig.hypot(1.0) * tau - sig * tau1
+    hypot(sig, 1.0) * tau - sig * tau1
 }
 
 /// τ = tan φ from τ' = tan of the conformal latitude, by Newton's method (Karney 2011,
@@ -362,7 +363,7 @@ fn tauf(taup: f64, e: f64) -> f64 {
     for _ in 0..5 {
         let taupa = taupf(tau, e);
         let dtau =
-            (taup - taupa) * (1.0 + e2m * tau * tau) / (e2m * tau.hypot(1.0) * taupa.hypot(1.0));
+            (taup - taupa) * (1.0 + e2m * tau * tau) / (e2m * hypot(tau, 1.0) * hypot(taupa, 1.0));
         tau += dtau;
         if dtau.is_nan() || dtau.abs() < stol {
             break;
