@@ -270,3 +270,74 @@ fn missing_file_and_bad_crs_are_bad_input() {
     );
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn precision_prints_one_json_object_and_draws_its_plot() {
+    let s = strip();
+    let plot = s.dir.path().join("sigma.png");
+    let o = Command::new(rigor_bin())
+        .args(["precision", "--sensor"])
+        .arg(&s.sensor)
+        .args([
+            "--agl",
+            "2000",
+            "--half-fov",
+            "30",
+            "--heading",
+            "33",
+            "--json",
+            "--plot",
+        ])
+        .arg(&plot)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_slice(&o.stdout).expect("stdout is one JSON object");
+    for axis in ["east", "north", "up"] {
+        let (min, mean, max) = (
+            v[axis]["min"].as_f64().unwrap(),
+            v[axis]["mean"].as_f64().unwrap(),
+            v[axis]["max"].as_f64().unwrap(),
+        );
+        assert!(
+            0.0 < min && min <= mean && mean <= max,
+            "{axis}: {min} {mean} {max}"
+        );
+    }
+    // Sensor defaults (FORMATS.md): σ_D 0.08 m, σ_r 0.05 m → σ up at nadir √(0.08² + 0.05²).
+    assert!(
+        (v["up"]["min"].as_f64().unwrap() - (0.08f64.powi(2) + 0.05f64.powi(2)).sqrt()).abs()
+            < 1e-6
+    );
+    assert!(std::fs::read(&plot).unwrap().starts_with(b"\x89PNG"));
+    let o = Command::new(rigor_bin())
+        .args(["precision", "--sensor"])
+        .arg(&s.sensor)
+        .args(["--agl", "-3", "--half-fov", "30"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn georef_precision_map_is_a_png() {
+    let s = strip();
+    let map = s.dir.path().join("map.png");
+    let out = s.dir.path().join("m.las");
+    let o = Command::new(rigor_bin())
+        .args(["georef", "--trajectory"])
+        .arg(&s.sbet)
+        .arg("--observations")
+        .arg(&s.obs)
+        .arg("--sensor")
+        .arg(&s.sensor)
+        .arg("--precision-map")
+        .arg(&map)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(&map).unwrap().starts_with(b"\x89PNG"));
+}
