@@ -240,8 +240,8 @@ mod tests {
             );
             let base = [0.0, 0.0, 0.0, roll, pitch, heading, scan, range];
             let value = model(&s, base.map(c), [c(0.0); 9]);
-            for i in 0..3 {
-                assert!((value[i].0 - j.offset[i]).abs() < 1e-9);
+            for (v, o) in value.iter().zip(j.offset.iter()) {
+                assert!((v.0 - o).abs() < 1e-9);
             }
             for which in 0..17 {
                 let l = std::array::from_fn(|i| D(base[i], (which == i) as u8 as f64));

@@ -156,13 +156,11 @@ fn worked_examples_match_to_a_tenth_of_a_millimetre_and_1e_4_in_sigma() {
 
         let frame = OutputFrame::Utm(UtmZone::new(ex.zone.0, ex.zone.1).unwrap());
         let (xyz, s) = frame.project_with_sigma(&g);
-        for i in 0..3 {
+        for (i, (got, want)) in xyz.iter().zip(ex.grid).enumerate() {
             assert!(
-                (xyz[i] - ex.grid[i]).abs() < 1e-4,
-                "{} grid[{i}] {} vs {}",
-                ex.name,
-                xyz[i],
-                ex.grid[i]
+                (got - want).abs() < 1e-4,
+                "{} grid[{i}] {got} vs {want}",
+                ex.name
             );
         }
         close_rel(s.sigma, ex.sigma_grid, "σ grid", ex.name);

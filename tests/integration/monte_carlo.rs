@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 use rigor::frames::{Vec3, geodetic_to_ecef, r_lgf_to_ecef, utm::UtmZone};
-use rigor::georef::cpu::{GeorefPoint, SigmaModel, georeference_pulse_with_covariance};
+use rigor::georef::cpu::{SigmaModel, georeference_pulse_with_covariance};
 use rigor::georef::output::OutputFrame;
 use rigor::observations::Pulse;
 use rigor::sensor::{Sensor, body_to_ecef};
@@ -55,12 +55,11 @@ fn check(sensor: &Sensor, scan_deg: f64, heading_deg: f64) {
     let (_, propagated) = frame.project_with_sigma(&g);
 
     let st = &sensor.stochastic;
-    let mut rng = StdRng::seed_from_u64(20_260_1213 + scan_deg.to_bits() % 1000);
+    let with_params = sensor.stochastic.lever_arm[0] > 0.0;
+    let mut rng = StdRng::seed_from_u64(1000 * scan_deg as u64 + 10 * with_params as u64 + 7);
     let mut z = || -> f64 { StandardNormal.sample(&mut rng) };
     let x_ref = geodetic_to_ecef(lat, lon, h);
     let r_l = r_lgf_to_ecef(lat, lon);
-    let mut sum = [0.0f64; 3];
-    let mut sum2 = [0.0f64; 3];
     let mut draws = Vec::with_capacity(DRAWS);
     for _ in 0..DRAWS {
         let mut s = sensor.clone();
@@ -93,14 +92,9 @@ fn check(sensor: &Sensor, scan_deg: f64, heading_deg: f64) {
     let mean: Vec<f64> = (0..3)
         .map(|i| draws.iter().map(|p| p[i]).sum::<f64>() / DRAWS as f64)
         .collect();
-    for p in &draws {
-        for i in 0..3 {
-            sum[i] += p[i] - mean[i];
-            sum2[i] += (p[i] - mean[i]).powi(2);
-        }
-    }
-    for i in 0..3 {
-        let mc = (sum2[i] / (DRAWS - 1) as f64).sqrt();
+    for (i, &m) in mean.iter().enumerate() {
+        let ss: f64 = draws.iter().map(|p| (p[i] - m).powi(2)).sum();
+        let mc = (ss / (DRAWS - 1) as f64).sqrt();
         let rel = (propagated.sigma[i] - mc).abs() / mc;
         println!(
             "scan {scan_deg:>5.1}°, heading {heading_deg}°, axis {i}: propagated {:.5} m, Monte Carlo {mc:.5} m ({:+.2} %)",
@@ -113,7 +107,6 @@ fn check(sensor: &Sensor, scan_deg: f64, heading_deg: f64) {
             propagated.sigma[i]
         );
     }
-    let _ = GeorefPoint::default();
 }
 
 #[test]
