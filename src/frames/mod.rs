@@ -10,6 +10,6 @@ pub use geodetic::{
     radii_of_curvature,
 };
 pub use rotation::{
-    Mat3, Vec3, r_ibf_to_lgf, r_lgf_to_ecef, r_sbf_to_ibf, rot_x, rot_x_t, rot_y, rot_y_t, rot_z,
-    rot_z_t,
+    Mat3, Vec3, lgf_to_ecef_from_trig, r_ibf_to_lgf, r_lgf_to_ecef, r_sbf_to_ibf, rot_x, rot_x_t,
+    rot_y, rot_y_t, rot_z, rot_z_t,
 };

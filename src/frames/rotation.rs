@@ -58,6 +58,24 @@ pub fn r_lgf_to_ecef(lat: f64, lon: f64) -> Mat3 {
     rot_z(-lon) * rot_y(lat + std::f64::consts::FRAC_PI_2)
 }
 
+/// [`r_lgf_to_ecef`] multiplied out (the textbook NED-to-ECEF matrix), from the sines and
+/// cosines of latitude and longitude that the hot path already has.
+#[inline]
+pub fn lgf_to_ecef_from_trig(sin_lat: f64, cos_lat: f64, sin_lon: f64, cos_lon: f64) -> Mat3 {
+    let (sp, cp, sl, cl) = (sin_lat, cos_lat, sin_lon, cos_lon);
+    Mat3::new(
+        -sp * cl,
+        -sl,
+        -cp * cl,
+        -sp * sl,
+        cl,
+        -cp * sl,
+        cp,
+        0.0,
+        -sp,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,19 +125,10 @@ mod tests {
     #[test]
     fn lgf_to_ecef_is_the_textbook_ned_matrix() {
         let (lat, lon) = (0.7_f64, -2.1_f64);
-        let (sp, cp) = lat.sin_cos();
-        let (sl, cl) = lon.sin_cos();
-        let textbook = Mat3::new(
-            -sp * cl,
-            -sl,
-            -cp * cl,
-            -sp * sl,
-            cl,
-            -cp * sl,
-            cp,
-            0.0,
-            -sp,
-        );
+        let textbook = lgf_to_ecef_from_trig(lat.sin(), lat.cos(), lon.sin(), lon.cos());
         assert!(close(&r_lgf_to_ecef(lat, lon), &textbook, 1e-15));
+        // Down at the equator and prime meridian points to the Earth's centre (−X).
+        let down = r_lgf_to_ecef(0.0, 0.0) * Vec3::new(0.0, 0.0, 1.0);
+        assert!((down - Vec3::new(-1.0, 0.0, 0.0)).norm() < 1e-15);
     }
 }

@@ -5,11 +5,12 @@
 
 use rayon::prelude::*;
 
-use crate::frames::{Mat3, Vec3};
+use crate::frames::{Mat3, Vec3, lgf_to_ecef_from_trig};
 use crate::observations::Pulse;
-use crate::sensor::{Sensor, SensorModel, body_to_ecef};
+use crate::sensor::{SensorModel, body_to_ecef};
 use crate::trajectory::{Interpolator, Pose};
-use crate::uncertainty::{ObservationSigmas, ParameterCovariance, covariance_ned, jacobian};
+pub use crate::uncertainty::SigmaModel;
+use crate::uncertainty::{ObservationSigmas, covariance_ned, jacobian};
 
 /// One georeferenced pulse.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -29,51 +30,6 @@ impl GeorefPoint {
     pub fn covariance(&self) -> Mat3 {
         let [xx, xy, xz, yy, yz, zz] = self.cov;
         Mat3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)
-    }
-}
-
-/// The stochastic model's inputs that do not change per pulse.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SigmaModel {
-    /// Trajectory σ used when the trajectory carries no accuracy: N, E, D (m), roll, pitch,
-    /// heading (rad).
-    pub default_trajectory: [f64; 6],
-    /// σ of the recorded scan angle (rad).
-    pub scan_angle: f64,
-    /// σ_r = range_m + range_ppm·1e-6·r.
-    pub range_m: f64,
-    pub range_ppm: f64,
-    pub params: ParameterCovariance,
-}
-
-impl SigmaModel {
-    /// The sensor file's σ values; parameter σ as independent values.
-    pub fn from_sensor(sensor: &Sensor) -> SigmaModel {
-        let s = &sensor.stochastic;
-        SigmaModel {
-            default_trajectory: [
-                s.position[0],
-                s.position[1],
-                s.position[2],
-                s.attitude[0],
-                s.attitude[1],
-                s.attitude[2],
-            ],
-            scan_angle: s.scan_angle,
-            range_m: s.range,
-            range_ppm: s.range_ppm,
-            params: ParameterCovariance::from_sigmas([
-                s.range_offset,
-                s.scan_angle_offset,
-                s.scan_angle_scale,
-                s.boresight[0],
-                s.boresight[1],
-                s.boresight[2],
-                s.lever_arm[0],
-                s.lever_arm[1],
-                s.lever_arm[2],
-            ]),
-        }
     }
 }
 
@@ -97,18 +53,7 @@ pub fn georeference_pulse(model: &SensorModel, pose: &Pose, pulse: &Pulse) -> Ge
 /// R_LGF^ECEF from the pose's sines and cosines of latitude and longitude.
 #[inline]
 fn lgf_to_ecef(pose: &Pose) -> Mat3 {
-    let (sp, cp, sl, cl) = (pose.sin[0], pose.cos[0], pose.sin[1], pose.cos[1]);
-    Mat3::new(
-        -sp * cl,
-        -sl,
-        -cp * cl,
-        -sp * sl,
-        cl,
-        -cp * sl,
-        cp,
-        0.0,
-        -sp,
-    )
+    lgf_to_ecef_from_trig(pose.sin[0], pose.cos[0], pose.sin[1], pose.cos[1])
 }
 
 /// The laser point and its ECEF covariance: the point from the Jacobian's own offset vector,

@@ -8,6 +8,6 @@ pub mod propagate;
 
 pub use jacobian::{Jacobian, OBSERVATIONS, PARAMETERS, jacobian};
 pub use propagate::{
-    ObservationSigmas, ParameterCovariance, PointSigma, THU_FACTOR, TVU_FACTOR, covariance_ned,
-    point_sigma,
+    ObservationSigmas, ParameterCovariance, PointSigma, SigmaModel, THU_FACTOR, TVU_FACTOR,
+    covariance_ned, point_sigma,
 };

@@ -6,7 +6,7 @@
 use serde::Serialize;
 
 use super::jacobian::jacobian;
-use super::propagate::{ObservationSigmas, ParameterCovariance, congruence, covariance_ned};
+use super::propagate::{ObservationSigmas, SigmaModel, congruence, covariance_ned};
 use crate::frames::{
     Vec3, ecef_to_enu_rotation, ecef_to_geodetic, geodetic_to_ecef, r_lgf_to_ecef,
 };
@@ -90,17 +90,7 @@ pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
     }
     let model = sensor.model();
     let st = &sensor.stochastic;
-    let params = ParameterCovariance::from_sigmas([
-        st.range_offset,
-        st.scan_angle_offset,
-        st.scan_angle_scale,
-        st.boresight[0],
-        st.boresight[1],
-        st.boresight[2],
-        st.lever_arm[0],
-        st.lever_arm[1],
-        st.lever_arm[2],
-    ]);
+    let params = SigmaModel::from_sensor(sensor).params;
     let reference = geodetic_to_ecef(plan.lat, plan.lon, plan.agl);
     let ang = [plan.lat, plan.lon, 0.0, 0.0, plan.heading];
     let (sin, cos) = (ang.map(f64::sin), ang.map(f64::cos));

@@ -5,6 +5,7 @@ use nalgebra::SMatrix;
 
 use super::jacobian::Jacobian;
 use crate::frames::Mat3;
+use crate::sensor::Sensor;
 
 /// 1σ of one pulse's observations: position north, east, down (m), roll, pitch, heading (rad),
 /// recorded scan angle (rad), range (m).
@@ -86,6 +87,51 @@ pub fn covariance_ned(j: &Jacobian, s: &ObservationSigmas, p: &ParameterCovarian
     c.m31 = c.m13;
     c.m32 = c.m23;
     c
+}
+
+/// The stochastic model's inputs that do not change per pulse.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SigmaModel {
+    /// Trajectory σ used when the trajectory carries no accuracy: N, E, D (m), roll, pitch,
+    /// heading (rad).
+    pub default_trajectory: [f64; 6],
+    /// σ of the recorded scan angle (rad).
+    pub scan_angle: f64,
+    /// σ_r = range_m + range_ppm·1e-6·r.
+    pub range_m: f64,
+    pub range_ppm: f64,
+    pub params: ParameterCovariance,
+}
+
+impl SigmaModel {
+    /// The sensor file's σ values; parameter σ as independent values.
+    pub fn from_sensor(sensor: &Sensor) -> SigmaModel {
+        let s = &sensor.stochastic;
+        SigmaModel {
+            default_trajectory: [
+                s.position[0],
+                s.position[1],
+                s.position[2],
+                s.attitude[0],
+                s.attitude[1],
+                s.attitude[2],
+            ],
+            scan_angle: s.scan_angle,
+            range_m: s.range,
+            range_ppm: s.range_ppm,
+            params: ParameterCovariance::from_sigmas([
+                s.range_offset,
+                s.scan_angle_offset,
+                s.scan_angle_scale,
+                s.boresight[0],
+                s.boresight[1],
+                s.boresight[2],
+                s.lever_arm[0],
+                s.lever_arm[1],
+                s.lever_arm[2],
+            ]),
+        }
+    }
 }
 
 /// What the LAS file carries per point.

@@ -6,7 +6,9 @@ use std::process::{Command, Output};
 
 use rigor::observations::Pulse;
 
-use super::common::{Line, laspy_check, rigor_bin, write_binary};
+use rigor::simulate::flat::FlatLine;
+
+use super::common::{laspy_check, line, rigor_bin, write_binary, write_sbet};
 
 const SENSOR: &str = "[scanner]\nangle_factor = 2.0\n[mounting]\nboresight_deg = [0.01, 0.02, 0.03]\nlever_arm_m = [0.1, 0.2, -0.5]\n";
 
@@ -21,21 +23,14 @@ struct Strip {
 
 fn strip() -> Strip {
     let dir = tempfile::tempdir().unwrap();
-    let line = Line {
-        lat0: 45f64.to_radians(),
-        lon0: 9f64.to_radians(),
-        h: 1200.0,
-        heading: 1.1,
+    let line = FlatLine {
         wander: -0.4,
-        roll: 0.0,
-        pitch: 0.0,
         speed: 60.0,
-        rate: 100.0,
-        t0: 1000.0,
-        seconds: 2.0,
+        trajectory_rate: 100.0,
+        ..line(45.0, 9.0, 1200.0, 1.1, 1000.0, 2.0)
     };
     let sbet = dir.path().join("l.out");
-    line.write_sbet(&sbet);
+    write_sbet(&line, &sbet);
     let pulses: Vec<Pulse> = (0..5000)
         .map(|i| Pulse {
             time: 1000.0 + i as f64 * 3.9e-4,
@@ -146,7 +141,7 @@ fn info_describes_trajectory_and_observations() {
         .unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
-        o.status.success() && text.contains("201 epochs") && text.contains("100.0 Hz"),
+        o.status.success() && text.contains("401 epochs") && text.contains("100.0 Hz"),
         "{text}"
     );
     let o = Command::new(rigor_bin())
@@ -209,7 +204,7 @@ fn some_pulses_outside_are_counted_and_skipped() {
     let s = strip();
     let mut pulses: Vec<Pulse> = (0..100)
         .map(|i| Pulse {
-            time: 999.5 + i as f64 * 0.01,
+            time: 998.5 + i as f64 * 0.01,
             range: 1000.0,
             scan_angle_deg: 1.0,
             return_number: 1,
@@ -218,7 +213,7 @@ fn some_pulses_outside_are_counted_and_skipped() {
         })
         .collect();
     pulses.push(Pulse {
-        time: 1003.0,
+        time: 1004.0,
         ..pulses[0]
     });
     write_binary(&s.obs, &pulses);
@@ -226,7 +221,7 @@ fn some_pulses_outside_are_counted_and_skipped() {
     let o = georef(&s.sbet, &s.obs, &s.sensor, &out, "utm");
     assert!(o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    // 999.50 … 999.99 are before the first epoch at 1000.0; 1003.0 is after the last at 1002.0.
+    // 998.50 … 998.99 are before the first epoch at 999.0; 1004.0 is after the last at 1003.0.
     assert!(
         err.contains("51 of 101 pulses") && err.contains("record 1 "),
         "{err}"

@@ -10,7 +10,9 @@ use rigor::observations::Pulse;
 use rigor::sensor::Sensor;
 use rigor::trajectory::Trajectory;
 
-use super::common::{Line, write_binary};
+use rigor::simulate::flat::FlatLine;
+
+use super::common::{line, reference_ecef, write_binary, write_sbet};
 
 /// Body-to-NED direction-cosine matrix for roll φ, pitch θ, yaw ψ (aerospace 3-2-1).
 fn dcm(phi: f64, theta: f64, psi: f64) -> Matrix3<f64> {
@@ -70,22 +72,15 @@ lever_arm_m = [0.41, -0.27, -1.18]
 #[test]
 fn georeference_matches_closed_form_to_a_tenth_of_a_millimetre() {
     let dir = tempfile::tempdir().unwrap();
-    let line = Line {
-        lat0: 47.3f64.to_radians(),
-        lon0: 8.5f64.to_radians(),
-        h: 1500.0,
-        heading: 34f64.to_radians(),
+    let line = FlatLine {
         wander: 17f64.to_radians(),
         roll: 0.6f64.to_radians(),
         pitch: -0.4f64.to_radians(),
-        speed: 70.0,
-        rate: 200.0,
-        t0: 302_400.0,
-        seconds: 4.0,
+        ..line(47.3, 8.5, 1500.0, 34f64.to_radians(), 302_400.0, 4.0)
     };
     let sbet = dir.path().join("line.out");
-    line.write_sbet(&sbet);
-    let epochs = line.epochs();
+    let epochs = write_sbet(&line, &sbet);
+
     let sensor = Sensor::from_toml(SENSOR).unwrap();
     let k = sensor.angle_factor;
     let [ex, ey, ez] = sensor.boresight;
@@ -104,7 +99,7 @@ fn georeference_matches_closed_form_to_a_tenth_of_a_millimetre() {
         };
         let theta = k
             * ((1.0 + sensor.scan_angle_scale) * recorded.to_radians() + sensor.scan_angle_offset);
-        let x_ref = line.reference_ecef(&epochs, t);
+        let x_ref = reference_ecef(&epochs, line.height, t);
         let (lat, lon, _) = ecef_to_geodetic(&x_ref);
         let r_all =
             ned_to_ecef(lat, lon) * dcm(line.roll, line.pitch, line.heading) * dcm(ex, ey, ez);

@@ -4,70 +4,49 @@ use std::path::{Path, PathBuf};
 
 use rigor::frames::geodetic_to_ecef;
 use rigor::observations::{Pulse, binary::BinaryWriter};
+use rigor::simulate::flat::FlatLine;
 use rigor::trajectory::sbet::{self, SbetRecord};
 
-/// A level, constant-attitude flight line sampled at `rate` Hz for `seconds`, starting at
-/// (lat0, lon0) and flying along `heading` at `speed` m/s at height `h` (small-distance
-/// geodesic steps, good enough for a test trajectory).
-pub struct Line {
-    pub lat0: f64,
-    pub lon0: f64,
-    pub h: f64,
-    pub heading: f64,
-    pub wander: f64,
-    pub roll: f64,
-    pub pitch: f64,
-    pub speed: f64,
-    pub rate: f64,
-    pub t0: f64,
-    pub seconds: f64,
+/// Writes the line's trajectory as an SBET.
+pub fn write_sbet(line: &FlatLine, path: &Path) -> Vec<SbetRecord> {
+    let epochs = line.trajectory();
+    sbet::write(path, epochs.iter().copied()).unwrap();
+    epochs
 }
 
-impl Line {
-    pub fn epochs(&self) -> Vec<(f64, f64, f64)> {
-        let n = (self.seconds * self.rate).round() as usize + 1;
-        let (mut lat, mut lon) = (self.lat0, self.lon0);
-        let dt = 1.0 / self.rate;
-        let mut out = Vec::with_capacity(n);
-        for i in 0..n {
-            out.push((self.t0 + i as f64 * dt, lat, lon));
-            let (rn, rm) = rigor::frames::radii_of_curvature(lat);
-            lat += self.speed * dt * self.heading.cos() / (rm + self.h);
-            lon += self.speed * dt * self.heading.sin() / ((rn + self.h) * lat.cos());
-        }
-        out
-    }
+/// The reference point at time t by an independent path: geodetic latitude and longitude
+/// interpolated linearly between the SBET epochs, then to ECEF.
+pub fn reference_ecef(epochs: &[SbetRecord], height: f64, t: f64) -> nalgebra::Vector3<f64> {
+    let i = epochs
+        .partition_point(|e| e.time <= t)
+        .clamp(1, epochs.len() - 1)
+        - 1;
+    let (a, b) = (&epochs[i], &epochs[i + 1]);
+    let u = (t - a.time) / (b.time - a.time);
+    geodetic_to_ecef(
+        a.latitude + u * (b.latitude - a.latitude),
+        a.longitude + u * (b.longitude - a.longitude),
+        height,
+    )
+}
 
-    pub fn write_sbet(&self, path: &Path) {
-        let recs = self.epochs().into_iter().map(|(t, lat, lon)| SbetRecord {
-            time: t,
-            latitude: lat,
-            longitude: lon,
-            height: self.h,
-            velocity_x: self.speed * self.heading.sin(),
-            velocity_y: self.speed * self.heading.cos(),
-            velocity_z: 0.0,
-            roll: self.roll,
-            pitch: self.pitch,
-            platform_heading: self.heading + self.wander,
-            wander: self.wander,
-            acceleration_x: 0.0,
-            acceleration_y: 0.0,
-            acceleration_z: 0.0,
-            angular_rate_x: 0.0,
-            angular_rate_y: 0.0,
-            angular_rate_z: 0.0,
-        });
-        sbet::write(path, recs).unwrap();
-    }
-
-    /// The reference point at time t: geodetic lat/lon interpolated linearly, then to ECEF.
-    pub fn reference_ecef(&self, epochs: &[(f64, f64, f64)], t: f64) -> nalgebra::Vector3<f64> {
-        let i = (((t - self.t0) * self.rate).floor() as usize).min(epochs.len() - 2);
-        let (ta, la, oa) = epochs[i];
-        let (tb, lb, ob) = epochs[i + 1];
-        let u = (t - ta) / (tb - ta);
-        geodetic_to_ecef(la + u * (lb - la), oa + u * (ob - oa), self.h)
+/// A flight line of `seconds` from `t0` (the trajectory spans t0 − 1 to t0 + seconds + 1).
+pub fn line(
+    lat_deg: f64,
+    lon_deg: f64,
+    height: f64,
+    heading: f64,
+    t0: f64,
+    seconds: f64,
+) -> FlatLine {
+    FlatLine {
+        lat0: lat_deg.to_radians(),
+        lon0: lon_deg.to_radians(),
+        height,
+        heading,
+        t0,
+        seconds,
+        ..FlatLine::typical(seconds)
     }
 }
 
