@@ -142,3 +142,74 @@ pub fn georeference_par(
         })
         .sum()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensor::Sensor;
+    use crate::trajectory::{Accuracy, Trajectory};
+
+    /// A trajectory's own accuracy replaces the sensor defaults, interpolated in time.
+    #[test]
+    fn per_epoch_accuracy_is_interpolated_and_used() {
+        let sensor = Sensor::from_toml("[scanner]\nangle_factor = 2.0\n").unwrap();
+        let sigma = SigmaModel::from_sensor(&sensor);
+        let mut t = Trajectory {
+            time: vec![0.0, 1.0],
+            lat: vec![0.8; 2],
+            lon: vec![0.2; 2],
+            height: vec![1000.0; 2],
+            roll: vec![0.01; 2],
+            pitch: vec![-0.02; 2],
+            heading: vec![1.0; 2],
+            accuracy: None,
+        };
+        let pulse = Pulse {
+            time: 0.25,
+            range: 1100.0,
+            scan_angle_deg: 5.0,
+            ..Pulse::default()
+        };
+        let model = sensor.model();
+        let pose = t.interpolator().pose(0.25).unwrap();
+        // Defaults without accuracy.
+        let mut out = [GeorefPoint::default()];
+        georeference(
+            &model,
+            Some(&sigma),
+            &mut t.interpolator(),
+            &[pulse],
+            &mut out,
+        );
+        let want = georeference_pulse_with_covariance(
+            &model,
+            &sigma,
+            &pose,
+            &sigma.default_trajectory,
+            &pulse,
+        );
+        assert_eq!(out[0], want);
+        // With accuracy: σ at t = 0.25 is 3/4 of the first epoch's plus 1/4 of the second's.
+        t.accuracy = Some(Accuracy {
+            time: vec![0.0, 1.0],
+            position: vec![[0.02, 0.03, 0.04], [0.06, 0.07, 0.08]],
+            attitude: vec![[1e-4, 2e-4, 3e-4], [5e-4, 6e-4, 7e-4]],
+        });
+        let mid = [0.03, 0.04, 0.05, 2e-4, 3e-4, 4e-4];
+        georeference(
+            &model,
+            Some(&sigma),
+            &mut t.interpolator(),
+            &[pulse],
+            &mut out,
+        );
+        let want = georeference_pulse_with_covariance(&model, &sigma, &pose, &mid, &pulse);
+        for (a, b) in out[0].cov.iter().zip(want.cov) {
+            assert!((a - b).abs() <= 1e-12 * b.abs().max(1e-12), "{a} vs {b}");
+        }
+        assert!(
+            out[0].cov[5] > 1e-4,
+            "a σ of several cm, not the 8 cm default"
+        );
+    }
+}
