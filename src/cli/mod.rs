@@ -1,9 +1,11 @@
 //! The command line: one module per verb. `anyhow` lives only at this edge; exit code 2 for
 //! bad input (including usage errors), 1 for internal failures.
 
+mod demo;
 mod georef;
 mod info;
 mod progress;
+mod simulate;
 
 use std::process::ExitCode;
 
@@ -23,6 +25,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    Demo(demo::Args),
+    Simulate(simulate::Args),
     Georef(georef::Args),
     Info(info::Args),
 }
@@ -37,6 +41,8 @@ pub fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Simulate(a) => simulate::run(a),
         Command::Georef(a) => georef::run(a),
         Command::Info(a) => info::run(a),
     };

@@ -5,3 +5,4 @@ mod closed_form;
 mod common;
 mod examples;
 mod monte_carlo;
+mod simulate;

@@ -1,0 +1,76 @@
+//! `rigor demo`: simulate a small block, then georeference every strip with uncertainty.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use crate::georef::{GeorefJob, run as georef_run};
+
+/// Run the whole chain on simulated data: simulate → georef with uncertainty → LAZ.
+#[derive(clap::Args)]
+#[command(after_help = "Example:\n  rigor demo              # into ./rigor-demo\n  rigor demo -o /tmp/d --preset block6")]
+pub struct Args {
+    /// Output folder.
+    #[arg(short, long, value_name = "DIR", default_value = "rigor-demo")]
+    output: PathBuf,
+    /// Simulation preset (strip, demo, block, block6).
+    #[arg(long, default_value = "demo")]
+    preset: String,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let start = std::time::Instant::now();
+    let cfg = super::simulate::config(Some(&a.preset), None)?;
+    let sim = super::simulate::simulate(cfg, &a.output)?;
+    println!(
+        "simulated {} strips, {} pulses into {} ({:.1} s)",
+        sim.strips.len(),
+        sim.pulses(),
+        a.output.display(),
+        sim.seconds
+    );
+    let crs: crate::crs::Crs = {
+        let text = std::fs::read_to_string(a.output.join("project.toml"))
+            .map_err(|e| crate::Error::io(a.output.join("project.toml"), e))?;
+        let line = text
+            .lines()
+            .find_map(|l| l.strip_prefix("crs = \""))
+            .and_then(|l| l.strip_suffix('"'))
+            .ok_or_else(|| crate::Error::Internal("project.toml without crs".into()))?;
+        line.parse()?
+    };
+    let out = a.output.join("out");
+    std::fs::create_dir_all(&out).map_err(|e| crate::Error::io(&out, e))?;
+    for (i, s) in sim.strips.iter().enumerate() {
+        let job = GeorefJob {
+            trajectory: s.trajectory.clone(),
+            accuracy: Some(s.accuracy.clone()),
+            observations: s.observations.clone(),
+            sensor: a.output.join("sensor.toml"),
+            crs,
+            output: out.join(format!("{}.laz", s.name)),
+            strip_id: (i + 1) as u16,
+            uncertainty: true,
+        };
+        let bar = super::progress::bar(&format!("georef {}", s.name), "pulses");
+        let report = georef_run(&job, &|done, total| {
+            bar.set_length(total);
+            bar.set_position(done);
+        })?;
+        bar.finish_and_clear();
+        println!(
+            "georeferenced {}: {} points ({:.1} s)",
+            job.output.display(),
+            report.points_written,
+            report.seconds
+        );
+    }
+    let d = a.output.display();
+    println!("\ndone in {:.1} s. Where to look:", start.elapsed().as_secs_f64());
+    println!("  {d}/out/L*.laz          georeferenced strips with sigma_x/y/z, total_thu/tvu (nominal sensor: the injected errors show as strip differences)");
+    println!("  {d}/truth/L*_points.las true returns (class, plane_id) to compare with");
+    println!("  {d}/truth.json          every injected error (boresight, lever arm, offsets per strip)");
+    println!("  {d}/planes.json         the scene's planes; control_*.csv surveyed control");
+    println!("  {d}/project.toml        the block, ready for the adjustment");
+    Ok(())
+}
