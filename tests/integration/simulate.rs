@@ -120,7 +120,7 @@ fn noise_scatter_matches_the_propagated_covariance() {
     cfg.site.size_m = [600.0, 1400.0];
     cfg.flight.course_deg = 0.0;
     cfg.scanner.pulse_rate_hz = 10_000.0;
-    cfg.scene.buildings = 60;
+    cfg.scene.buildings = 150;
     let (pts, truth, _, sim) =
         simulate_and_georef(cfg, "sensor.toml", "L01.out", Some("L01.smrmsg"), true);
     let r = sim.frame.r_enu;
@@ -144,7 +144,7 @@ fn noise_scatter_matches_the_propagated_covariance() {
         if plane.kind == "ground" {
             flat += res * res / var;
             flat_n += 1;
-        } else if plane.kind.starts_with("roof_") && plane.slope_deg > 15.0 {
+        } else if plane.kind.starts_with("roof_") && plane.slope_deg > 10.0 {
             slope += res * res / var;
             slope_n += 1;
         }
@@ -154,7 +154,7 @@ fn noise_scatter_matches_the_propagated_covariance() {
     let flat_ratio = (flat / flat_n as f64).sqrt();
     let slope_ratio = (slope / slope_n as f64).sqrt();
     eprintln!(
-        "scatter / propagated σ: east {:.4}, north {:.4}, up {:.4}; flat ground (n={flat_n}) {:.4}; roofs > 15° (n={slope_n}) {:.4}",
+        "scatter / propagated σ: east {:.4}, north {:.4}, up {:.4}; flat ground (n={flat_n}) {:.4}; roofs > 10° (n={slope_n}) {:.4}",
         ratio[0], ratio[1], ratio[2], flat_ratio, slope_ratio
     );
     for (axis, q) in ["east", "north", "up"].iter().zip(ratio) {
