@@ -8,7 +8,9 @@ use crate::georef::{GeorefJob, run as georef_run};
 
 /// Run the whole chain on simulated data: simulate → georef with uncertainty → LAZ.
 #[derive(clap::Args)]
-#[command(after_help = "Example:\n  rigor demo              # into ./rigor-demo\n  rigor demo -o /tmp/d --preset block6")]
+#[command(
+    after_help = "Example:\n  rigor demo              # into ./rigor-demo\n  rigor demo -o /tmp/d --preset block6"
+)]
 pub struct Args {
     /// Output folder.
     #[arg(short, long, value_name = "DIR", default_value = "rigor-demo")]
@@ -66,10 +68,17 @@ pub fn run(a: Args) -> Result<()> {
         );
     }
     let d = a.output.display();
-    println!("\ndone in {:.1} s. Where to look:", start.elapsed().as_secs_f64());
-    println!("  {d}/out/L*.laz          georeferenced strips with sigma_x/y/z, total_thu/tvu (nominal sensor: the injected errors show as strip differences)");
+    println!(
+        "\ndone in {:.1} s. Where to look:",
+        start.elapsed().as_secs_f64()
+    );
+    println!(
+        "  {d}/out/L*.laz          georeferenced strips with sigma_x/y/z, total_thu/tvu (nominal sensor: the injected errors show as strip differences)"
+    );
     println!("  {d}/truth/L*_points.las true returns (class, plane_id) to compare with");
-    println!("  {d}/truth.json          every injected error (boresight, lever arm, offsets per strip)");
+    println!(
+        "  {d}/truth.json          every injected error (boresight, lever arm, offsets per strip)"
+    );
     println!("  {d}/planes.json         the scene's planes; control_*.csv surveyed control");
     println!("  {d}/project.toml        the block, ready for the adjustment");
     Ok(())

@@ -64,7 +64,9 @@ pub fn run(a: Args) -> Result<()> {
         s.seconds,
         s.pulses() as f64 / s.seconds.max(1e-9) / 1e6
     );
-    println!("  project.toml, sensor.toml (nominal), L*.out/.smrmsg/.obs, control_*.csv, planes.json");
+    println!(
+        "  project.toml, sensor.toml (nominal), L*.out/.smrmsg/.obs, control_*.csv, planes.json"
+    );
     println!("  truth.json and truth/ (true sensor, trajectories, points)");
     Ok(())
 }

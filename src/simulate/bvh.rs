@@ -253,7 +253,11 @@ mod tests {
             for j in 0..30 {
                 let z = ((i * 7 + j * 3) % 11) as f64;
                 let v0 = Vec3::new(i as f64 * 2.0, j as f64 * 2.0, z);
-                prims.push(tri(v0, v0 + Vec3::new(3.0, 0.0, 0.5), v0 + Vec3::new(0.0, 3.0, 0.2)));
+                prims.push(tri(
+                    v0,
+                    v0 + Vec3::new(3.0, 0.0, 0.5),
+                    v0 + Vec3::new(0.0, 3.0, 0.2),
+                ));
             }
         }
         prims.push(Primitive::Crown {
@@ -268,7 +272,9 @@ mod tests {
                 .iter()
                 .filter_map(|p| p.intersect(&o, &d, 0.0).map(|h| h.0))
                 .fold(f64::INFINITY, f64::min);
-            let got = bvh.nearest(&o, &d, 0.0, f64::INFINITY).map_or(f64::INFINITY, |h| h.t);
+            let got = bvh
+                .nearest(&o, &d, 0.0, f64::INFINITY)
+                .map_or(f64::INFINITY, |h| h.t);
             assert_eq!(got, brute, "ray {k}");
         }
     }

@@ -407,13 +407,13 @@ impl SimConfig {
             &self.errors,
             &self.noise,
         );
-        if !(s.latitude_deg.abs() <= 80.0) {
+        if !(s.latitude_deg.is_finite() && s.latitude_deg.abs() <= 80.0) {
             return Err(format!(
                 "`site.latitude_deg` must lie within ±80° (UTM), found {}",
                 s.latitude_deg
             ));
         }
-        if !(s.longitude_deg.abs() <= 180.0) {
+        if !(s.longitude_deg.is_finite() && s.longitude_deg.abs() <= 180.0) {
             return Err(format!(
                 "`site.longitude_deg` must lie within ±180°, found {}",
                 s.longitude_deg
@@ -489,17 +489,17 @@ impl SimConfig {
                 k.max_returns
             ));
         }
-        nonneg(
-            "scanner.min_return_separation_m",
-            k.min_return_separation_m,
-        )?;
+        nonneg("scanner.min_return_separation_m", k.min_return_separation_m)?;
         for (key, v) in [
             ("errors.nominal_boresight_deg", &e.nominal_boresight_deg[..]),
             ("errors.nominal_lever_arm_m", &e.nominal_lever_arm_m[..]),
             ("errors.boresight_deg", &e.boresight_deg[..]),
             ("errors.lever_arm_m", &e.lever_arm_m[..]),
             ("errors.range_offset_m", &[e.range_offset_m][..]),
-            ("errors.scan_angle_offset_deg", &[e.scan_angle_offset_deg][..]),
+            (
+                "errors.scan_angle_offset_deg",
+                &[e.scan_angle_offset_deg][..],
+            ),
             ("errors.scan_angle_scale", &[e.scan_angle_scale][..]),
         ] {
             finite(key, v)?;
@@ -507,8 +507,14 @@ impl SimConfig {
         for (key, v) in [
             ("errors.strip_position_m", e.strip_position_m),
             ("errors.strip_attitude_deg", e.strip_attitude_deg),
-            ("errors.strip_position_drift_m_s", e.strip_position_drift_m_s),
-            ("errors.strip_attitude_drift_deg_s", e.strip_attitude_drift_deg_s),
+            (
+                "errors.strip_position_drift_m_s",
+                e.strip_position_drift_m_s,
+            ),
+            (
+                "errors.strip_attitude_drift_deg_s",
+                e.strip_attitude_drift_deg_s,
+            ),
             ("noise.position_m", n.position_m),
             ("noise.attitude_deg", n.attitude_deg),
         ] {
@@ -526,7 +532,9 @@ impl SimConfig {
             .parse::<crate::crs::Crs>()
             .map_err(|e| format!("`output.crs`: {e}"))?;
         if matches!(self.output.crs.parse(), Ok(crate::crs::Crs::Ecef)) {
-            return Err("`output.crs` must be a UTM CRS (control and planes are written in it)".into());
+            return Err(
+                "`output.crs` must be a UTM CRS (control and planes are written in it)".into(),
+            );
         }
         Ok(())
     }

@@ -16,8 +16,8 @@ use rand_distr::StandardNormal;
 use serde::Serialize;
 
 use super::config::SimConfig;
-use crate::frames::{Mat3, Vec3, ecef_to_enu_rotation, ecef_to_geodetic, geodetic_to_ecef};
 use crate::frames::r_lgf_to_ecef;
+use crate::frames::{Mat3, Vec3, ecef_to_enu_rotation, ecef_to_geodetic, geodetic_to_ecef};
 use crate::trajectory::Trajectory;
 use crate::trajectory::sbet::SbetRecord;
 use crate::trajectory::smrmsg::SmrmsgRecord;
@@ -107,7 +107,11 @@ pub fn plan(cfg: &SimConfig) -> Vec<StripPlan> {
             .collect()
     };
     for (i, off) in row(f.strips, f.height_agl_m).into_iter().enumerate() {
-        let c = if i % 2 == 0 { course } else { course + TAU / 2.0 };
+        let c = if i % 2 == 0 {
+            course
+        } else {
+            course + TAU / 2.0
+        };
         lines.push(("parallel", c, off, f.height_agl_m));
     }
     for off in row(f.cross_strips, f.height_agl_m) {
@@ -183,8 +187,14 @@ pub fn true_epochs(cfg: &SimConfig, frame: &LocalFrame, strip: &StripPlan) -> Ve
             let tau = time - strip.t_start;
             let lateral = wave(0.8, 23.0, p[0], tau);
             let vertical = wave(0.6, 17.0, p[1], tau);
-            let roll = add(wave(ar, period, p[2], tau), wave(0.25 * ar, period / 2.7, p[3], tau));
-            let pitch = add(wave(ap, 1.3 * period, p[4], tau), Wave(0.5f64.to_radians(), 0.0, 0.0));
+            let roll = add(
+                wave(ar, period, p[2], tau),
+                wave(0.25 * ar, period / 2.7, p[3], tau),
+            );
+            let pitch = add(
+                wave(ap, 1.3 * period, p[4], tau),
+                Wave(0.5f64.to_radians(), 0.0, 0.0),
+            );
             let yaw = wave(0.3f64.to_radians(), 0.8 * period, p[5], tau);
             let pos = start + u * (strip.speed * tau) + v * lateral.0 + Vec3::z() * vertical.0;
             let vel = u * strip.speed + v * lateral.1 + Vec3::z() * vertical.1;

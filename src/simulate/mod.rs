@@ -236,7 +236,11 @@ impl Simulation {
             let enc = self.recorded_angle(tau);
             let theta = model.beam_angle(enc);
             let (s, c) = theta.sin_cos();
-            let dir_e = body_to_ecef(model.r_sbf_to_ibf * Vec3::new(0.0, -s, c), &pose.sin, &pose.cos);
+            let dir_e = body_to_ecef(
+                model.r_sbf_to_ibf * Vec3::new(0.0, -s, c),
+                &pose.sin,
+                &pose.cos,
+            );
             let org_e = Vec3::from(pose.ecef) + body_to_ecef(origin_body, &pose.sin, &pose.cos);
             let o = self.frame.to_local(&org_e);
             let d = self.frame.rotate_to_local(&dir_e);

@@ -18,6 +18,7 @@ use nalgebra::SymmetricEigen;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
+use rayon::prelude::*;
 use serde_json::json;
 
 use super::scene::{NO_PLANE, ScenePlane};
@@ -103,11 +104,17 @@ pub const TRUE_POINTS_MAGIC: &[u8; 8] = b"RIGTRUE1";
 pub fn read_true_points(path: &Path) -> Result<Vec<TruePoint>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     if bytes.len() < 16 || &bytes[..8] != TRUE_POINTS_MAGIC {
-        return Err(Error::file(path, "not a rigor true-points file (bad magic)"));
+        return Err(Error::file(
+            path,
+            "not a rigor true-points file (bad magic)",
+        ));
     }
     let n = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
     if bytes.len() != 16 + 40 * n {
-        return Err(Error::file(path, format!("size does not match {n} records")));
+        return Err(Error::file(
+            path,
+            format!("size does not match {n} records"),
+        ));
     }
     let f = |b: &[u8]| f64::from_le_bytes(b.try_into().expect("8 bytes"));
     Ok(bytes[16..]
@@ -141,8 +148,12 @@ pub fn write_block(
     for (i, plan) in sim.strips.iter().enumerate() {
         let truth = sim.strip_truth(i);
         let name = plan.name.clone();
-        sbet::write(&truth_dir.join(format!("{name}.out")), truth.epochs.iter().cloned())?;
-        let (believed, acc) = super::flight::believed(&sim.config, i, &truth.epochs, &truth.offsets);
+        sbet::write(
+            &truth_dir.join(format!("{name}.out")),
+            truth.epochs.iter().cloned(),
+        )?;
+        let (believed, acc) =
+            super::flight::believed(&sim.config, i, &truth.epochs, &truth.offsets);
         let traj_path = dir.join(format!("{name}.out"));
         let acc_path = dir.join(format!("{name}.smrmsg"));
         sbet::write(&traj_path, believed)?;
@@ -186,10 +197,12 @@ pub fn write_block(
             if let Some(c) = csv.as_mut() {
                 c.write(&pulses)?;
             }
-            for p in &points {
-                let xyz = frame.project(p.ecef);
-                las.write(
-                    &LasPoint {
+            // Projection on all cores; the writer then only encodes.
+            let las_points: Vec<(LasPoint, f32)> = points
+                .par_iter()
+                .map(|p| {
+                    let xyz = frame.project(p.ecef);
+                    let point = LasPoint {
                         x: xyz[0],
                         y: xyz[1],
                         z: xyz[2],
@@ -200,9 +213,17 @@ pub fn write_block(
                         scan_angle_deg: p.beam_angle.to_degrees() as f32,
                         point_source_id: (i + 1) as u16,
                         classification: p.class,
-                    },
-                    &[if p.plane == NO_PLANE { -1.0 } else { p.plane as f32 }],
-                )?;
+                    };
+                    let plane = if p.plane == NO_PLANE {
+                        -1.0
+                    } else {
+                        p.plane as f32
+                    };
+                    (point, plane)
+                })
+                .collect();
+            for (point, plane) in &las_points {
+                las.write(point, &[*plane])?;
             }
             if let Some((f, count)) = bin.as_mut() {
                 let mut buf = Vec::with_capacity(points.len() * 40);
@@ -214,7 +235,9 @@ pub fn write_block(
                     buf.extend_from_slice(&p.plane.to_le_bytes());
                     buf.extend_from_slice(&[p.return_number, p.number_of_returns, p.class, 0]);
                 }
-                f.writer().write_all(&buf).map_err(|e| Error::io(&bin_path, e))?;
+                f.writer()
+                    .write_all(&buf)
+                    .map_err(|e| Error::io(&bin_path, e))?;
                 *count += points.len() as u64;
             }
             returns += pulses.len() as u64;
@@ -320,7 +343,11 @@ fn write_truth(
 
 /// A scene plane in the output CRS: fitted by least squares to its outline and interior
 /// points projected (the projection bends a plane by far under a millimetre over a roof).
-fn plane_in_crs(sim: &Simulation, frame: &OutputFrame, p: &ScenePlane) -> ([f64; 3], f64, Vec<[f64; 3]>) {
+fn plane_in_crs(
+    sim: &Simulation,
+    frame: &OutputFrame,
+    p: &ScenePlane,
+) -> ([f64; 3], f64, Vec<[f64; 3]>) {
     let to_crs = |v: Vec3| frame.project(sim.frame.to_ecef(&v).into());
     let outline: Vec<Vec3> = p.outline.iter().map(|v| Vec3::from(*v)).collect();
     let c = outline.iter().fold(Vec3::zeros(), |a, v| a + v) / outline.len() as f64;

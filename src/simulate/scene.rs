@@ -476,11 +476,31 @@ fn embankment(
     let zb = zt - h - 2.0 * ground.amplitude - BURY;
     let ht = top / 2.0;
     let hb = ht + (zt - zb) / side.tan();
-    let t = [f.at(-hl, -ht, zt), f.at(hl, -ht, zt), f.at(hl, ht, zt), f.at(-hl, ht, zt)];
-    let s = [f.at(-hl, -hb, zb), f.at(hl, -hb, zb), f.at(hl, hb, zb), f.at(-hl, hb, zb)];
+    let t = [
+        f.at(-hl, -ht, zt),
+        f.at(hl, -ht, zt),
+        f.at(hl, ht, zt),
+        f.at(-hl, ht, zt),
+    ];
+    let s = [
+        f.at(-hl, -hb, zb),
+        f.at(hl, -hb, zb),
+        f.at(hl, hb, zb),
+        f.at(-hl, hb, zb),
+    ];
     b.polygon("embankment_top", &t, CLASS_GROUND, 0.3);
-    b.polygon("embankment_side", &[s[0], s[1], t[1], t[0]], CLASS_GROUND, 0.3);
-    b.polygon("embankment_side", &[s[2], s[3], t[3], t[2]], CLASS_GROUND, 0.3);
+    b.polygon(
+        "embankment_side",
+        &[s[0], s[1], t[1], t[0]],
+        CLASS_GROUND,
+        0.3,
+    );
+    b.polygon(
+        "embankment_side",
+        &[s[2], s[3], t[3], t[2]],
+        CLASS_GROUND,
+        0.3,
+    );
     b.polygon("wall", &[s[1], s[2], t[2], t[1]], CLASS_GROUND, 0.3);
     b.polygon("wall", &[s[3], s[0], t[0], t[3]], CLASS_GROUND, 0.3);
 }
@@ -608,7 +628,11 @@ mod tests {
             .collect();
         assert!(roofs.len() > 10);
         for p in &roofs {
-            assert!(p.slope_deg > 4.999 && p.slope_deg < 45.001, "{}", p.slope_deg);
+            assert!(
+                p.slope_deg > 4.999 && p.slope_deg < 45.001,
+                "{}",
+                p.slope_deg
+            );
             let n = Vec3::from(p.normal);
             assert!(n.z > 0.0, "roof normals point up");
             for v in &p.outline {
@@ -619,9 +643,19 @@ mod tests {
         let mut rng = SmallRng::seed_from_u64(1);
         let mut out = Vec::new();
         let p = roofs[0];
-        let c = p.outline.iter().fold(Vec3::zeros(), |a, v| a + Vec3::from(*v))
+        let c = p
+            .outline
+            .iter()
+            .fold(Vec3::zeros(), |a, v| a + Vec3::from(*v))
             / p.outline.len() as f64;
-        s.cast(&(c + Vec3::new(0.0, 0.0, 500.0)), &Vec3::new(0.0, 0.0, -1.0), 5, 1.5, &mut rng, &mut out);
+        s.cast(
+            &(c + Vec3::new(0.0, 0.0, 500.0)),
+            &Vec3::new(0.0, 0.0, -1.0),
+            5,
+            1.5,
+            &mut rng,
+            &mut out,
+        );
         assert_eq!(out.last().unwrap().plane, p.id);
         assert!((out.last().unwrap().t - 500.0).abs() < 1e-9);
     }

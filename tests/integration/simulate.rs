@@ -6,8 +6,8 @@ use std::path::Path;
 use std::process::Command;
 
 use rigor::frames::{Mat3, Vec3};
-use rigor::georef::{GeorefPoint, georeference_par};
 use rigor::georef::cpu::SigmaModel;
+use rigor::georef::{GeorefPoint, georeference_par};
 use rigor::observations::{ObservationReader, Pulse};
 use rigor::sensor::Sensor;
 use rigor::simulate::output::read_true_points;
@@ -76,8 +76,13 @@ fn simulate_and_georef(
 fn exact_observations_and_true_parameters_reproduce_the_hits() {
     let mut cfg = small();
     cfg.noise.enabled = false;
-    let (pts, truth, pulses, _) =
-        simulate_and_georef(cfg.clone(), "truth/sensor.toml", "truth/L01.out", None, false);
+    let (pts, truth, pulses, _) = simulate_and_georef(
+        cfg.clone(),
+        "truth/sensor.toml",
+        "truth/L01.out",
+        None,
+        false,
+    );
     assert!(pulses.len() > 100_000);
     let multi = pulses.iter().filter(|p| p.number_of_returns > 1).count();
     assert!(multi > 1000, "vegetation gives multiple returns: {multi}");
@@ -162,7 +167,10 @@ fn noise_scatter_matches_the_propagated_covariance() {
     }
     assert!(flat_n > 5000 && slope_n > 2000, "{flat_n} {slope_n}");
     assert!((flat_ratio - 1.0).abs() < 0.05, "flat ground: {flat_ratio}");
-    assert!((slope_ratio - 1.0).abs() < 0.05, "sloped roofs: {slope_ratio}");
+    assert!(
+        (slope_ratio - 1.0).abs() < 0.05,
+        "sloped roofs: {slope_ratio}"
+    );
 }
 
 #[test]
@@ -180,15 +188,34 @@ fn same_seed_same_files_and_every_output_is_there() {
     };
     let (a, b) = (run(), run());
     for f in [
-        "L01.out", "L02.smrmsg", "L03.obs", "L03.csv", "sensor.toml", "project.toml",
-        "truth.json", "planes.json", "control_points.csv", "control_planes.csv", "sim.toml",
-        "truth/sensor.toml", "truth/L02.out", "truth/L03_points.las", "truth/L01_points.bin",
+        "L01.out",
+        "L02.smrmsg",
+        "L03.obs",
+        "L03.csv",
+        "sensor.toml",
+        "project.toml",
+        "truth.json",
+        "planes.json",
+        "control_points.csv",
+        "control_planes.csv",
+        "sim.toml",
+        "truth/sensor.toml",
+        "truth/L02.out",
+        "truth/L03_points.las",
+        "truth/L01_points.bin",
     ] {
         let (x, y) = (a.path().join(f), b.path().join(f));
-        assert_eq!(std::fs::read(&x).unwrap(), std::fs::read(&y).unwrap(), "{f}");
+        assert_eq!(
+            std::fs::read(&x).unwrap(),
+            std::fs::read(&y).unwrap(),
+            "{f}"
+        );
     }
     // The CSV and binary observations hold the same records.
-    let (bin, csv) = (read_pulses(&a.path().join("L02.obs")), read_pulses(&a.path().join("L02.csv")));
+    let (bin, csv) = (
+        read_pulses(&a.path().join("L02.obs")),
+        read_pulses(&a.path().join("L02.csv")),
+    );
     assert_eq!(bin, csv);
     // sim.toml reads back to the same configuration.
     assert_eq!(SimConfig::load(&a.path().join("sim.toml")).unwrap(), cfg);
