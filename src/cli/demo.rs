@@ -31,16 +31,7 @@ pub fn run(a: Args) -> Result<()> {
         a.output.display(),
         sim.seconds
     );
-    let crs: crate::crs::Crs = {
-        let text = std::fs::read_to_string(a.output.join("project.toml"))
-            .map_err(|e| crate::Error::io(a.output.join("project.toml"), e))?;
-        let line = text
-            .lines()
-            .find_map(|l| l.strip_prefix("crs = \""))
-            .and_then(|l| l.strip_suffix('"'))
-            .ok_or_else(|| crate::Error::Internal("project.toml without crs".into()))?;
-        line.parse()?
-    };
+    let crs = sim.crs;
     let out = a.output.join("out");
     std::fs::create_dir_all(&out).map_err(|e| crate::Error::io(&out, e))?;
     for (i, s) in sim.strips.iter().enumerate() {

@@ -555,6 +555,15 @@ mod tests {
     }
 
     #[test]
+    fn documented_example_is_the_block6_preset() {
+        let text = include_str!("../../fixtures/sim.toml");
+        assert_eq!(
+            SimConfig::from_toml(text).unwrap(),
+            SimConfig::preset("block6").unwrap()
+        );
+    }
+
+    #[test]
     fn bad_keys_and_values_are_named() {
         let err = SimConfig::from_toml("[scanner]\npulse_rate = 5\n").unwrap_err();
         assert!(err.contains("pulse_rate"), "{err}");

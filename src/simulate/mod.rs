@@ -292,3 +292,66 @@ impl Simulation {
         (pulses, points)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scan_patterns_sweep_the_whole_field_of_view() {
+        for pattern in [Pattern::Triangular, Pattern::Sinusoidal, Pattern::Sawtooth] {
+            let mut cfg = SimConfig::default();
+            cfg.scanner.pattern = pattern;
+            cfg.scene.buildings = 0;
+            cfg.scene.trees = 0;
+            let sim = Simulation::new(cfg).unwrap();
+            let amp = 10f64.to_radians(); // fov 40°, k = 2
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for k in 0..100_000 {
+                let a = sim.recorded_angle(k as f64 * 1e-5);
+                assert!(a.abs() <= amp * (1.0 + 1e-12), "{pattern:?}");
+                lo = lo.min(a);
+                hi = hi.max(a);
+            }
+            assert!(
+                lo < -0.99 * amp && hi > 0.99 * amp,
+                "{pattern:?}: {lo} {hi}"
+            );
+        }
+    }
+
+    #[test]
+    fn returns_are_ordered_separated_and_end_on_a_surface() {
+        let mut cfg = SimConfig::default();
+        cfg.scene.trees = 600;
+        cfg.scene.crown_density_per_m = 0.5;
+        cfg.noise.enabled = false;
+        cfg.flight.length_m = 60.0;
+        let sim = Simulation::new(cfg).unwrap();
+        let truth = sim.strip_truth(0);
+        let (pulses, points) = sim.cast(0, &truth, 0, 200_000);
+        let sep = sim.config.scanner.min_return_separation_m;
+        let mut multi = 0;
+        let mut i = 0;
+        while i < pulses.len() {
+            let n = pulses[i].number_of_returns as usize;
+            assert!((1..=5).contains(&n));
+            for j in 0..n {
+                assert_eq!(pulses[i + j].return_number as usize, j + 1);
+                assert_eq!(pulses[i + j].time, pulses[i].time);
+                if j > 0 {
+                    assert!(pulses[i + j].range - pulses[i + j - 1].range >= sep - 1e-9);
+                    assert_eq!(points[i + j - 1].class, scene::CLASS_VEGETATION);
+                }
+            }
+            assert_ne!(
+                points[i + n - 1].class,
+                scene::CLASS_VEGETATION,
+                "last is solid"
+            );
+            multi += usize::from(n > 1);
+            i += n;
+        }
+        assert!(multi > 1000, "{multi}");
+    }
+}

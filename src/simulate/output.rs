@@ -39,6 +39,8 @@ pub const CHUNK: u64 = 1 << 18;
 #[derive(Debug, Clone)]
 pub struct SimSummary {
     pub dir: PathBuf,
+    /// The output CRS of control and planes (the demo georeferences into it).
+    pub crs: crate::crs::Crs,
     pub strips: Vec<StripSummary>,
     pub planes: usize,
     pub seconds: f64,
@@ -287,6 +289,7 @@ pub fn write_block(
     write_project(sim, dir, &strips)?;
     Ok(SimSummary {
         dir: dir.to_path_buf(),
+        crs: sim.crs,
         strips,
         planes: sim.scene.planes.len(),
         seconds: start.elapsed().as_secs_f64(),
