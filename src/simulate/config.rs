@@ -452,6 +452,12 @@ impl SimConfig {
         pos("flight.height_agl_m", f.height_agl_m)?;
         pos("flight.second_height_agl_m", f.second_height_agl_m)?;
         pos("flight.length_m", f.length_m)?;
+        if f.length_m > 100_000.0 {
+            return Err(format!(
+                "`flight.length_m` must be at most 100000 m (one strip's trajectory is held in memory), found {}",
+                f.length_m
+            ));
+        }
         pos("flight.speed_m_s", f.speed_m_s)?;
         if !(50.0..=1000.0).contains(&f.trajectory_rate_hz) {
             return Err(format!(
