@@ -117,15 +117,18 @@ fn noise_scatter_matches_the_propagated_covariance() {
     cfg.errors.scan_angle_scale = 0.0;
     cfg.errors.strip_position_m = [0.0; 3];
     cfg.errors.strip_attitude_deg = [0.0; 3];
-    // Short-correlated trajectory errors at 1 kHz: many independent samples per strip, and
-    // linear interpolation between strongly correlated epochs keeps their variance.
+    // Short-correlated trajectory errors at 1 kHz over a 40 s strip: about 4000 independent
+    // trajectory errors, and linear interpolation between strongly correlated epochs keeps
+    // their variance (within 1 %). The ground is flat everywhere (one plane), so its height
+    // residuals sample the whole strip too.
     cfg.flight.trajectory_rate_hz = 1000.0;
-    cfg.noise.correlation_time_s = 0.02;
-    cfg.flight.length_m = 1200.0;
-    cfg.site.size_m = [600.0, 1400.0];
+    cfg.noise.correlation_time_s = 0.01;
+    cfg.flight.length_m = 2400.0;
+    cfg.site.size_m = [600.0, 2600.0];
     cfg.flight.course_deg = 0.0;
+    cfg.scene.rolling_amplitude_m = 0.0;
+    cfg.scene.buildings = 300;
     cfg.scanner.pulse_rate_hz = 10_000.0;
-    cfg.scene.buildings = 150;
     let (pts, truth, _, sim) =
         simulate_and_georef(cfg, "sensor.toml", "L01.out", Some("L01.smrmsg"), true);
     let r = sim.frame.r_enu;
