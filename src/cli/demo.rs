@@ -18,11 +18,14 @@ pub struct Args {
     /// Simulation preset (strip, demo, block, block6).
     #[arg(long, default_value = "demo")]
     preset: String,
+    /// A sim.toml instead of the preset.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> Result<()> {
     let start = std::time::Instant::now();
-    let cfg = super::simulate::config(Some(&a.preset), None)?;
+    let cfg = super::simulate::config(Some(&a.preset), a.config.as_deref())?;
     let sim = super::simulate::simulate(cfg, &a.output)?;
     println!(
         "simulated {} strips, {} pulses into {} ({:.1} s)",

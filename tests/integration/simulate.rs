@@ -258,3 +258,38 @@ fn bad_sim_toml_is_bad_input_naming_the_key() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("block6"));
 }
+
+#[test]
+fn demo_simulates_and_georeferences_every_strip() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = small();
+    cfg.flight.length_m = 60.0;
+    cfg.flight.strips = 2;
+    let toml = dir.path().join("sim.toml");
+    std::fs::write(&toml, cfg.to_toml()).unwrap();
+    let out = dir.path().join("demo");
+    let o = Command::new(rigor_bin())
+        .args(["demo", "--config"])
+        .arg(&toml)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for f in [
+        "out/L01.laz",
+        "out/L02.laz",
+        "truth/L02_points.las",
+        "project.toml",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing; stdout: {text}");
+    }
+    assert!(text.contains("Where to look"), "{text}");
+    let info = rigor::io::las::read_info(&out.join("out/L02.laz")).unwrap();
+    assert_eq!(info.point_format, 6);
+}
