@@ -1,11 +1,13 @@
 //! The command line: one module per verb. `anyhow` lives only at this edge; exit code 2 for
 //! bad input (including usage errors), 1 for internal failures.
 
+mod demo;
 mod georef;
 mod info;
 mod plots;
 mod precision;
 mod progress;
+mod simulate;
 
 use std::process::ExitCode;
 
@@ -25,6 +27,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    Demo(demo::Args),
+    Simulate(simulate::Args),
     Georef(georef::Args),
     Info(info::Args),
     Precision(precision::Args),
@@ -47,6 +51,8 @@ pub fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Simulate(a) => simulate::run(a),
         Command::Georef(a) => georef::run(a),
         Command::Info(a) => info::run(a),
         Command::Precision(a) => precision::run(a),
