@@ -273,8 +273,8 @@ pub struct SensorModel {
     pub scan_angle_offset: f64,
     pub scan_angle_scale: f64,
     pub lever_arm: Vec3,
-    /// E_Z: the boresight partials need R_Z^T(E_Z) alone.
-    pub boresight_z: f64,
+    /// R_Z^T(E_Z)·e_y: the E_Y rotation axis in the IMU body frame, for the boresight partials.
+    pub boresight_y_axis: Vec3,
     /// R_SBF^IBF.
     pub r_sbf_to_ibf: Mat3,
 }
@@ -288,7 +288,7 @@ impl SensorModel {
             scan_angle_offset: sensor.scan_angle_offset,
             scan_angle_scale: sensor.scan_angle_scale,
             lever_arm: Vec3::from(sensor.lever_arm),
-            boresight_z: ez,
+            boresight_y_axis: crate::frames::rot_z_t(ez) * Vec3::new(0.0, 1.0, 0.0),
             r_sbf_to_ibf: r_sbf_to_ibf(ex, ey, ez),
         }
     }

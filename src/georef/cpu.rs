@@ -10,7 +10,7 @@ use crate::observations::Pulse;
 use crate::sensor::{SensorModel, body_to_ecef};
 use crate::trajectory::{Interpolator, Pose};
 pub use crate::uncertainty::SigmaModel;
-use crate::uncertainty::{ObservationSigmas, covariance_ned, jacobian};
+use crate::uncertainty::{ObservationSigmas, ParameterCovariance, covariance_ned, jacobian};
 
 /// One georeferenced pulse.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -73,6 +73,7 @@ pub fn georeference_pulse_with_covariance(
         [pose.cos[2], pose.cos[3], pose.cos[4]],
         pulse.range,
         scan,
+        sigma.params != ParameterCovariance::None,
     );
     let s = ObservationSigmas {
         position: [

@@ -11,7 +11,7 @@
 //! with B = R_IBF^LGF and S = R_SBF^IBF. The beam terms are B S ∂X_P^SBF/∂θ and ∂/∂r, the lever
 //! arm −B S, and the position offsets the identity. ECEF partials are R_LGF^ECEF times these.
 
-use crate::frames::{Mat3, Vec3, rot_z_t};
+use crate::frames::{Mat3, Vec3};
 use crate::sensor::SensorModel;
 
 /// Observation order (MODEL.md §6): position north, east, down (m), roll, pitch, heading (rad),
@@ -69,7 +69,9 @@ pub fn body_to_ned(sin: [f64; 3], cos: [f64; 3]) -> Mat3 {
 }
 
 /// The Jacobian for one pulse with recorded scan angle `scan_obs` (rad) and range `range_obs`,
-/// attitude given by the sines and cosines of (roll, pitch, heading).
+/// attitude given by the sines and cosines of (roll, pitch, heading). The parameter partials
+/// are computed only when `parameters` is true (zero otherwise): most runs treat the
+/// calibration as exact, and they are a third of the work.
 #[inline]
 pub fn jacobian(
     model: &SensorModel,
@@ -77,6 +79,7 @@ pub fn jacobian(
     att_cos: [f64; 3],
     range_obs: f64,
     scan_obs: f64,
+    parameters: bool,
 ) -> Jacobian {
     let k = model.angle_factor;
     let theta = model.beam_angle(scan_obs);
@@ -89,7 +92,6 @@ pub fn jacobian(
     let d_range = bs * Vec3::new(0.0, -st, ct);
     let pitch_axis = Vec3::new(-att_sin[2], att_cos[2], 0.0);
     let ez = Vec3::new(0.0, 0.0, 1.0);
-    let ey_boresight = b * (rot_z_t(model.boresight_z) * Vec3::new(0.0, 1.0, 0.0));
     let obs = [
         Vec3::new(1.0, 0.0, 0.0),
         Vec3::new(0.0, 1.0, 0.0),
@@ -100,6 +102,14 @@ pub fn jacobian(
         d_theta * (k * (1.0 + model.scan_angle_scale)),
         d_range,
     ];
+    if !parameters {
+        return Jacobian {
+            offset: u,
+            obs,
+            params: [Vec3::zeros(); 9],
+        };
+    }
+    let ey_boresight = b * model.boresight_y_axis;
     let params = [
         d_range,
         d_theta * k,
@@ -237,6 +247,7 @@ mod tests {
                 [roll.cos(), pitch.cos(), heading.cos()],
                 range,
                 scan,
+                true,
             );
             let base = [0.0, 0.0, 0.0, roll, pitch, heading, scan, range];
             let value = model(&s, base.map(c), [c(0.0); 9]);

@@ -6,7 +6,9 @@
 use serde::Serialize;
 
 use super::jacobian::jacobian;
-use super::propagate::{ObservationSigmas, SigmaModel, congruence, covariance_ned};
+use super::propagate::{
+    ObservationSigmas, ParameterCovariance, SigmaModel, congruence, covariance_ned,
+};
 use crate::frames::{
     Vec3, ecef_to_enu_rotation, ecef_to_geodetic, geodetic_to_ecef, r_lgf_to_ecef,
 };
@@ -110,7 +112,14 @@ pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
                 &cos,
             );
         let range = ray_to_ellipsoid(origin, tip - origin) - model.range_offset;
-        let j = jacobian(&model, [0.0, 0.0, sin[4]], [1.0, 1.0, cos[4]], range, scan);
+        let j = jacobian(
+            &model,
+            [0.0, 0.0, sin[4]],
+            [1.0, 1.0, cos[4]],
+            range,
+            scan,
+            params != ParameterCovariance::None,
+        );
         let sig = ObservationSigmas {
             position: st.position,
             attitude: st.attitude,
