@@ -58,6 +58,7 @@ fn benches(c: &mut Criterion) {
             output: dir.path().join(format!("out.{ext}")),
             strip_id: 1,
             uncertainty: false,
+            device: rigor::gpu::DeviceChoice::Cpu,
         };
         g.bench_function(BenchmarkId::new("binary_to", format!("{crs}_{ext}")), |b| {
             b.iter(|| run(&job, &|_, _| {}).unwrap())

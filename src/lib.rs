@@ -8,6 +8,7 @@ pub mod crs;
 pub mod error;
 pub mod frames;
 pub mod georef;
+pub mod gpu;
 pub mod io;
 pub mod observations;
 pub mod sensor;

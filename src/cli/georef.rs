@@ -4,12 +4,13 @@ use std::path::PathBuf;
 
 use crate::crs::Crs;
 use crate::georef::{GeorefJob, run as georef_run};
+use crate::gpu::DeviceChoice;
 use anyhow::Result;
 
 /// Georeference one strip: trajectory + raw observations + sensor → LAS/LAZ 1.4.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Example:\n  rigor georef --trajectory L01.out --accuracy L01.smrmsg \\\n    --observations L01.obs --sensor sensor.toml --crs utm -o L01.laz"
+    after_help = "Example:\n  rigor georef --trajectory L01.out --accuracy L01.smrmsg \\\n    --observations L01.obs --sensor sensor.toml --crs utm -o L01.laz\n  rigor georef ... --device gpu -o L01.laz"
 )]
 pub struct Args {
     /// Trajectory: SBET (*.out, binary) or CSV (*.csv).
@@ -33,6 +34,10 @@ pub struct Args {
     /// Skip the covariance propagation (no sigma_x … total_tvu extra bytes).
     #[arg(long)]
     no_uncertainty: bool,
+    /// Where to compute: cpu (the f64 reference), gpu (any adapter, an error without one), or
+    /// auto (a hardware GPU if present, else the CPU). Default: env RIGOR_DEVICE, else cpu.
+    #[arg(long, value_name = "auto|cpu|gpu")]
+    device: Option<DeviceChoice>,
     /// Output point cloud: .las, or .laz for compressed.
     #[arg(short, long, value_name = "FILE")]
     output: PathBuf,
@@ -60,6 +65,7 @@ pub fn run(a: Args) -> Result<()> {
         output: a.output,
         strip_id: a.strip_id,
         uncertainty: !a.no_uncertainty,
+        device: DeviceChoice::resolve(a.device)?,
     };
     let bar = super::progress::bar("georef", "pulses");
     let report = georef_run(&job, &|done, total| {

@@ -11,11 +11,16 @@ use anyhow::Result;
 /// Describe a trajectory, accuracy, observation or LAS/LAZ file.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  rigor info L01.out\n  rigor info L01.obs\n  rigor info L01.laz"
+    after_help = "Examples:\n  rigor info L01.out\n  rigor info L01.obs\n  rigor info L01.laz\n  rigor info --device"
 )]
 pub struct Args {
     /// The file to describe.
-    file: PathBuf,
+    #[arg(required_unless_present = "device")]
+    file: Option<PathBuf>,
+    /// Describe the GPU adapters instead: the one `--device gpu` would use, its backend,
+    /// limits and features.
+    #[arg(long)]
+    device: bool,
 }
 
 /// What kind of file this is, from its name and first bytes.
@@ -54,8 +59,33 @@ fn kind(path: &Path) -> crate::Result<Kind> {
     Ok(Kind::Trajectory)
 }
 
+/// `rigor info --device`: every adapter found, then the one `--device gpu` opens in detail.
+fn device_info() -> Result<()> {
+    let all = crate::gpu::adapters();
+    if all.is_empty() {
+        println!("no GPU adapter (Vulkan, Metal, DX12); `--device gpu` fails, `auto` uses the CPU");
+        return Ok(());
+    }
+    for i in &all {
+        println!(
+            "found: {} ({:?}, {:?}){}",
+            i.name,
+            i.device_type,
+            i.backend,
+            if crate::gpu::is_software(i) { ", software: `auto` skips it" } else { "" }
+        );
+    }
+    if let Some(g) = crate::gpu::Gpu::open(false)? {
+        println!("{}", g.describe());
+    }
+    Ok(())
+}
+
 pub fn run(a: Args) -> Result<()> {
-    let path = a.file.as_path();
+    let Some(file) = a.file.as_ref().filter(|_| !a.device) else {
+        return device_info();
+    };
+    let path = file.as_path();
     println!("{}", path.display());
     match kind(path)? {
         Kind::Las => {

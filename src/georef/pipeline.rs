@@ -14,6 +14,8 @@ use rayon::prelude::*;
 use super::cpu::{GeorefPoint, SigmaModel, georeference_par};
 use super::output::OutputFrame;
 use crate::crs::Crs;
+use crate::gpu::{DeviceChoice, Gpu, GpuGeoreferencer};
+use super::twin::Host;
 use crate::io::las::{ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter};
 use crate::observations::{ObservationReader, Pulse, summarize};
 use crate::sensor::{Sensor, SensorModel};
@@ -39,6 +41,8 @@ pub struct GeorefJob {
     pub strip_id: u16,
     /// Propagate each point's covariance and write σ, THU and TVU as extra bytes.
     pub uncertainty: bool,
+    /// Where the compute stage runs: the f64 CPU reference or the GPU kernel.
+    pub device: DeviceChoice,
 }
 
 /// The extra bytes written with uncertainty on (FORMATS.md), float32 metres.
@@ -75,6 +79,8 @@ struct Batch {
 /// Runs the job; `progress` is called with (pulses done, pulses in all) after each chunk.
 pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<GeorefReport> {
     let start = Instant::now();
+    // First, so that `--device gpu` without an adapter fails before any work.
+    let gpu = Gpu::for_choice(job.device)?;
     let sensor = Sensor::load(&job.sensor)?;
     let summary = summarize(&job.observations)?;
     let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
@@ -107,6 +113,15 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             .collect();
     }
 
+    let gpu = match gpu {
+        Some(g) => Some((
+            // Four device chunks per pipeline chunk, so the driver's two slots overlap.
+            GpuGeoreferencer::new(g, CHUNK / 4)?,
+            Host::new(&model, sigma.as_ref(), &trajectory),
+        )),
+        None => None,
+    };
+
     let (pulse_tx, pulse_rx) = sync_channel::<Result<Vec<Pulse>>>(2);
     let (batch_tx, batch_rx) = sync_channel::<Batch>(2);
     let writer = LasWriter::create(&job.output, options)?;
@@ -116,7 +131,8 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
         s.spawn(move || read_chunks(&observations, pulse_tx));
         let writing = s.spawn(move || write_batches(writer, batch_rx));
         let report = |done| progress(done, summary.count);
-        let stage = Compute {
+        let mut stage = Compute {
+            gpu,
             model: &model,
             sigma: sigma.as_ref(),
             trajectory: &trajectory,
@@ -187,6 +203,8 @@ fn write_batches(mut writer: LasWriter, rx: Receiver<Batch>) -> Result<LasWriter
 
 /// The compute stage: georeferences, propagates and projects every chunk.
 struct Compute<'a> {
+    /// The GPU kernel and its host tables, when the job runs on a GPU.
+    gpu: Option<(GpuGeoreferencer, Host)>,
     model: &'a SensorModel,
     sigma: Option<&'a SigmaModel>,
     trajectory: &'a Trajectory,
@@ -197,7 +215,7 @@ struct Compute<'a> {
 impl Compute<'_> {
     /// Returns (pulses, outside, first outside record).
     fn run(
-        &self,
+        &mut self,
         rx: Receiver<Result<Vec<Pulse>>>,
         tx: SyncSender<Batch>,
         progress: &(dyn Fn(u64) + Sync),
@@ -209,7 +227,10 @@ impl Compute<'_> {
             let chunk = chunk?;
             geo.clear();
             geo.resize(chunk.len(), GeorefPoint::default());
-            let missed = georeference_par(self.model, self.sigma, &interp, &chunk, &mut geo);
+            let missed = match &mut self.gpu {
+                Some((g, host)) => g.run(host, &chunk, &mut geo)?,
+                None => georeference_par(self.model, self.sigma, &interp, &chunk, &mut geo),
+            };
             if missed > 0 && first_outside.is_none() {
                 let i = geo.iter().position(|g| !g.valid).unwrap_or(0);
                 first_outside = Some(pulses + i as u64 + 1);

@@ -4,4 +4,5 @@ mod cli;
 mod closed_form;
 mod common;
 mod examples;
+mod gpu_cpu;
 mod monte_carlo;

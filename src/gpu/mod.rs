@@ -1,0 +1,319 @@
+//! The GPU side: which device computes (`--device auto|cpu|gpu`, env `RIGOR_DEVICE`), the
+//! adapter and its limits, and the kernels' drivers ([`georeference`]).
+//!
+//! Every kernel in `shaders/` has a CPU twin listed in [`KERNELS`]; tests check that the list and
+//! the directory agree and that every shader validates with naga, without any device.
+
+pub mod georeference;
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::{Error, Result};
+
+pub use georeference::GpuGeoreferencer;
+
+/// Kernel name (`shaders/<name>.wgsl`) → its CPU twin (source file and function), so that a
+/// shader without a twin fails the tests.
+pub const KERNELS: &[Kernel] = &[Kernel {
+    name: "georeference",
+    source: include_str!("../../shaders/georeference.wgsl"),
+    twin_file: "src/georef/twin.rs",
+    twin_fn: "georeference",
+}];
+
+/// One GPU kernel and where its CPU twin lives.
+#[derive(Debug, Clone, Copy)]
+pub struct Kernel {
+    pub name: &'static str,
+    /// The WGSL text, compiled into the binary.
+    pub source: &'static str,
+    pub twin_file: &'static str,
+    pub twin_fn: &'static str,
+}
+
+/// The kernel `name`'s WGSL source.
+pub fn kernel_source(name: &str) -> Option<&'static str> {
+    KERNELS.iter().find(|k| k.name == name).map(|k| k.source)
+}
+
+/// Where georeferencing runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DeviceChoice {
+    /// A hardware GPU when one exists, else the CPU (with one line on stderr).
+    Auto,
+    /// The f64 CPU reference.
+    #[default]
+    Cpu,
+    /// A GPU adapter (software ones such as lavapipe included); an error when there is none.
+    Gpu,
+}
+
+impl FromStr for DeviceChoice {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "auto" => Ok(DeviceChoice::Auto),
+            "cpu" => Ok(DeviceChoice::Cpu),
+            "gpu" => Ok(DeviceChoice::Gpu),
+            other => Err(Error::Usage(format!(
+                "device '{other}': expected auto, cpu or gpu"
+            ))),
+        }
+    }
+}
+
+impl fmt::Display for DeviceChoice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            DeviceChoice::Auto => "auto",
+            DeviceChoice::Cpu => "cpu",
+            DeviceChoice::Gpu => "gpu",
+        })
+    }
+}
+
+impl DeviceChoice {
+    /// The flag's value, else `RIGOR_DEVICE`, else the CPU reference.
+    pub fn resolve(flag: Option<DeviceChoice>) -> Result<DeviceChoice> {
+        if let Some(d) = flag {
+            return Ok(d);
+        }
+        match std::env::var("RIGOR_DEVICE") {
+            Ok(v) if !v.trim().is_empty() => v.parse().map_err(|e: Error| {
+                Error::Usage(format!("environment variable RIGOR_DEVICE: {e}"))
+            }),
+            _ => Ok(DeviceChoice::Cpu),
+        }
+    }
+}
+
+/// An opened adapter, device and queue.
+pub struct Gpu {
+    pub adapter: wgpu::Adapter,
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+}
+
+impl fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Gpu").field("info", &self.info).finish()
+    }
+}
+
+/// True for software rasterisers (lavapipe, SwiftShader, WARP): correct but slower than the
+/// CPU path, so `auto` does not pick them.
+pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
+    info.device_type == wgpu::DeviceType::Cpu
+}
+
+fn instance() -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    // Vulkan, Metal, DX12: the GL backend lacks what compute needs on some drivers.
+    desc.backends = wgpu::Backends::PRIMARY;
+    wgpu::Instance::new(desc)
+}
+
+/// Every adapter the primary backends find.
+pub fn adapters() -> Vec<wgpu::AdapterInfo> {
+    pollster::block_on(instance().enumerate_adapters(wgpu::Backends::PRIMARY))
+        .iter()
+        .map(|a| a.get_info())
+        .collect()
+}
+
+impl Gpu {
+    /// Opens the best adapter (hardware before software); `None` when there is none, or only
+    /// software ones and `hardware_only`.
+    pub fn open(hardware_only: bool) -> Result<Option<Gpu>> {
+        let inst = instance();
+        let mut all = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::PRIMARY));
+        let rank = |a: &wgpu::Adapter| match a.get_info().device_type {
+            wgpu::DeviceType::DiscreteGpu => 0,
+            wgpu::DeviceType::IntegratedGpu => 1,
+            wgpu::DeviceType::VirtualGpu => 2,
+            wgpu::DeviceType::Other => 3,
+            wgpu::DeviceType::Cpu => 4,
+        };
+        all.sort_by_key(rank);
+        let Some(adapter) = all
+            .into_iter()
+            .find(|a| !(hardware_only && is_software(&a.get_info())))
+        else {
+            return Ok(None);
+        };
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("rigor"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| Error::Internal(format!("GPU device could not be opened: {e}")))?;
+        Ok(Some(Gpu {
+            info: adapter.get_info(),
+            adapter,
+            device,
+            queue,
+            limits,
+        }))
+    }
+
+    /// Opens what `choice` asks for: `None` for the CPU; for `auto` without a hardware GPU also
+    /// `None`, with one line on stderr; for `gpu` without any adapter a usage error (exit 2).
+    pub fn for_choice(choice: DeviceChoice) -> Result<Option<Gpu>> {
+        match choice {
+            DeviceChoice::Cpu => Ok(None),
+            DeviceChoice::Gpu => Gpu::open(false)?.map(Some).ok_or_else(|| {
+                Error::Usage(
+                    "--device gpu: no GPU adapter found (none on the Vulkan, Metal or DX12 \
+                     backends; on Linux without a GPU install Mesa's lavapipe: \
+                     apt-get install mesa-vulkan-drivers); use --device cpu or auto"
+                        .into(),
+                )
+            }),
+            DeviceChoice::Auto => {
+                let gpu = Gpu::open(true)?;
+                if gpu.is_none() {
+                    eprintln!(
+                        "rigor: no hardware GPU adapter found; georeferencing on the CPU (--device gpu uses a software adapter such as lavapipe if one exists)"
+                    );
+                }
+                Ok(gpu)
+            }
+        }
+    }
+
+    /// The adapter, backend, limits and features, for `rigor info --device`.
+    pub fn describe(&self) -> String {
+        let i = &self.info;
+        let l = &self.limits;
+        let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+        format!(
+            "adapter: {} ({:?}{})\nbackend: {:?}, driver: {} {}\nlimits: storage binding {:.0} MiB, buffer {:.0} MiB, {} storage buffers per stage, {} workgroups per dimension, {} invocations per workgroup, {} B workgroup memory\nfeatures: {:?}",
+            i.name,
+            i.device_type,
+            if is_software(i) { ", software" } else { "" },
+            i.backend,
+            i.driver,
+            i.driver_info,
+            mib(u64::from(l.max_storage_buffer_binding_size)),
+            mib(l.max_buffer_size),
+            l.max_storage_buffers_per_shader_stage,
+            l.max_compute_workgroups_per_dimension,
+            l.max_compute_invocations_per_workgroup,
+            l.max_compute_workgroup_storage_size,
+            self.adapter.features()
+        )
+    }
+}
+
+/// For tests: whether a missing adapter must fail (`RIGOR_REQUIRE_GPU=1`, set by CI).
+pub fn gpu_required() -> bool {
+    std::env::var("RIGOR_REQUIRE_GPU").is_ok_and(|v| v == "1")
+}
+
+/// For tests and benches: any adapter (software included), or `None` after a loud message;
+/// panics when `RIGOR_REQUIRE_GPU=1` so CI cannot skip silently.
+pub fn gpu_for_tests(what: &str) -> Option<Gpu> {
+    match Gpu::open(false) {
+        Ok(Some(g)) => Some(g),
+        other => {
+            let why = match other {
+                Err(e) => e.to_string(),
+                _ => "no adapter".into(),
+            };
+            assert!(
+                !gpu_required(),
+                "{what}: RIGOR_REQUIRE_GPU=1 but no GPU adapter ({why}); install mesa-vulkan-drivers"
+            );
+            eprintln!(
+                "\n*** SKIPPED {what}: no GPU adapter ({why}). Install mesa-vulkan-drivers (lavapipe) to run it; CI sets RIGOR_REQUIRE_GPU=1. ***\n"
+            );
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shader_validates_with_naga() {
+        for k in KERNELS {
+            let module = naga::front::wgsl::parse_str(k.source)
+                .unwrap_or_else(|e| panic!("{}: {}", k.name, e.emit_to_string(k.source)));
+            let mut v = naga::valid::Validator::new(
+                naga::valid::ValidationFlags::all(),
+                naga::valid::Capabilities::empty(),
+            );
+            v.validate(&module)
+                .unwrap_or_else(|e| panic!("{}: {}", k.name, e.emit_to_string(k.source)));
+            assert!(
+                module.entry_points.iter().any(|e| e.name == "main"),
+                "{}: no entry point `main`",
+                k.name
+            );
+        }
+    }
+
+    #[test]
+    fn every_kernel_has_a_cpu_twin_and_the_list_matches_the_shaders_directory() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut on_disk: Vec<String> = std::fs::read_dir(root.join("shaders"))
+            .unwrap()
+            .filter_map(|e| {
+                let p = e.unwrap().path();
+                (p.extension().is_some_and(|x| x == "wgsl"))
+                    .then(|| p.file_stem().unwrap().to_string_lossy().into_owned())
+            })
+            .collect();
+        on_disk.sort();
+        let mut listed: Vec<String> = KERNELS.iter().map(|k| k.name.to_string()).collect();
+        listed.sort();
+        assert_eq!(
+            on_disk, listed,
+            "every shaders/*.wgsl needs an entry in gpu::KERNELS naming its CPU twin"
+        );
+        for k in KERNELS {
+            let disk = std::fs::read_to_string(root.join(format!("shaders/{}.wgsl", k.name)))
+                .unwrap();
+            assert_eq!(disk, k.source, "{}: compiled-in source is stale", k.name);
+            let twin = std::fs::read_to_string(root.join(k.twin_file))
+                .unwrap_or_else(|e| panic!("{}: twin {} missing: {e}", k.name, k.twin_file));
+            assert!(
+                twin.contains(&format!("pub fn {}(", k.twin_fn)),
+                "{}: {} has no `pub fn {}`",
+                k.name,
+                k.twin_file,
+                k.twin_fn
+            );
+            let shader_path = format!("shaders/{}.wgsl", k.name);
+            assert!(
+                twin.contains(&format!("Keep in sync with {shader_path}")),
+                "{}: the twin does not name its shader",
+                k.name
+            );
+            assert!(
+                k.source.contains(&format!("Keep in sync with {}", k.twin_file)),
+                "{}: the shader does not name its twin",
+                k.name
+            );
+        }
+    }
+
+    #[test]
+    fn device_choice_parses_and_rejects_unknown_values() {
+        assert_eq!("GPU".parse::<DeviceChoice>().unwrap(), DeviceChoice::Gpu);
+        assert_eq!(" auto".parse::<DeviceChoice>().unwrap(), DeviceChoice::Auto);
+        let e = "cuda".parse::<DeviceChoice>().unwrap_err();
+        assert!(e.is_bad_input() && e.to_string().contains("cuda"));
+        assert_eq!(
+            DeviceChoice::resolve(Some(DeviceChoice::Gpu)).unwrap(),
+            DeviceChoice::Gpu
+        );
+    }
+}
