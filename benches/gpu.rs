@@ -37,10 +37,15 @@ fn benches(c: &mut Criterion) {
     let mut group = c.benchmark_group("georeference");
     group.throughput(Throughput::Elements(n));
     group.sample_size(10);
-    for (label, sigma) in [("points", None), ("points_and_covariance", Some(&sigma_model))] {
+    for (label, sigma) in [
+        ("points", None),
+        ("points_and_covariance", Some(&sigma_model)),
+    ] {
         let host = Host::new(&model, sigma, &trajectory);
         group.bench_function(BenchmarkId::new("cpu_f64_all_cores", label), |b| {
-            b.iter(|| georeference_par(&model, sigma, &trajectory.interpolator(), &pulses, &mut out))
+            b.iter(|| {
+                georeference_par(&model, sigma, &trajectory.interpolator(), &pulses, &mut out)
+            })
         });
         group.bench_function(BenchmarkId::new("twin_f32_all_cores", label), |b| {
             b.iter(|| twin::georeference_par(&host, &pulses, &mut out, twin::TWIN_CHUNK))

@@ -73,7 +73,7 @@ const FLAG_PARAMS_FULL: u32 = 4u;
 
 const PIO2_HI: f32 = 1.5703125;
 const PIO2_LO: f32 = 4.8382679e-4;
-const TWO_OVER_PI: f32 = 0.6366198;
+const TWO_OVER_PI: f32 = 0.63661977; // 2/π, f32::consts::FRAC_2_PI
 
 @group(0) @binding(0) var<storage, read> params: Params;
 @group(0) @binding(1) var<storage, read> nodes: array<Node>;

@@ -72,7 +72,11 @@ fn device_info() -> Result<()> {
             i.name,
             i.device_type,
             i.backend,
-            if crate::gpu::is_software(i) { ", software: `auto` skips it" } else { "" }
+            if crate::gpu::is_software(i) {
+                ", software: `auto` skips it"
+            } else {
+                ""
+            }
         );
     }
     if let Some(g) = crate::gpu::Gpu::open(false)? {

@@ -13,9 +13,9 @@ use rayon::prelude::*;
 
 use super::cpu::{GeorefPoint, SigmaModel, georeference_par};
 use super::output::OutputFrame;
+use super::twin::Host;
 use crate::crs::Crs;
 use crate::gpu::{DeviceChoice, Gpu, GpuGeoreferencer};
-use super::twin::Host;
 use crate::io::las::{ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter};
 use crate::observations::{ObservationReader, Pulse, summarize};
 use crate::sensor::{Sensor, SensorModel};
@@ -193,7 +193,11 @@ fn write_batches(mut writer: LasWriter, rx: Receiver<Batch>) -> Result<LasWriter
                 writer.write(p, &[])?;
             }
         } else {
-            for (p, e) in batch.points.iter().zip(batch.extras.chunks_exact(batch.dims)) {
+            for (p, e) in batch
+                .points
+                .iter()
+                .zip(batch.extras.chunks_exact(batch.dims))
+            {
                 writer.write(p, e)?;
             }
         }
@@ -247,7 +251,12 @@ impl Compute<'_> {
 
     /// LAS points (and σ extras) of the valid pulses, in order.
     fn batch(&self, chunk: &[Pulse], geo: &[GeorefPoint]) -> Batch {
-        let valid = || chunk.par_iter().zip(geo.par_iter()).filter(|(_, g)| g.valid);
+        let valid = || {
+            chunk
+                .par_iter()
+                .zip(geo.par_iter())
+                .filter(|(_, g)| g.valid)
+        };
         if self.sigma.is_none() {
             let points = valid()
                 .map(|(p, g)| self.las_point(p, g, self.frame.project(g.ecef)))

@@ -26,6 +26,9 @@
 //! Pulses outside the trajectory are decided on the host in f64 with the interpolator's own
 //! test, so the flag is exactly the CPU reference's; the kernel only carries it through.
 
+// Written in the shader's shape: index loops as in WGSL, and the shader's literals verbatim.
+#![allow(clippy::needless_range_loop, clippy::excessive_precision)]
+
 use std::f64::consts::{FRAC_PI_2, TAU};
 
 use bytemuck::{Pod, Zeroable};
@@ -158,7 +161,7 @@ pub struct GpuCov {
 /// exact for |q| < 2¹⁶.
 const PIO2_HI: f32 = 1.570_312_5;
 const PIO2_LO: f32 = 4.838_267_9e-4;
-const TWO_OVER_PI: f32 = 0.636_619_8;
+const TWO_OVER_PI: f32 = std::f32::consts::FRAC_2_PI;
 
 /// (sin x, cos x) in f32: reduction to |r| ≤ π/4, Taylor polynomials to r⁹ and r¹⁰ (truncation
 /// below 2e-9, under f32's rounding), then the quadrant. Same as `sincos` in the shader.
@@ -466,7 +469,9 @@ fn georeference_one(
         }
     }
     let e = |row: usize, col: usize| {
-        t[row * 3] * rl[col * 3] + t[row * 3 + 1] * rl[col * 3 + 1] + t[row * 3 + 2] * rl[col * 3 + 2]
+        t[row * 3] * rl[col * 3]
+            + t[row * 3 + 1] * rl[col * 3 + 1]
+            + t[row * 3 + 2] * rl[col * 3 + 2]
     };
     covs[i as usize] = GpuCov {
         c: [e(0, 0), e(0, 1), e(0, 2), e(1, 1), e(1, 2), e(2, 2)],
@@ -653,11 +658,16 @@ impl Host {
         out.any_valid = lo <= hi;
         if !out.any_valid {
             out.params = None;
-            out.pulses.extend(pulses.iter().map(|_| GpuPulse::default()));
+            out.pulses
+                .extend(pulses.iter().map(|_| GpuPulse::default()));
             return;
         }
         let n = self.time.len();
-        let i0 = self.time.partition_point(|&x| x <= lo).saturating_sub(1).min(n - 2);
+        let i0 = self
+            .time
+            .partition_point(|&x| x <= lo)
+            .saturating_sub(1)
+            .min(n - 2);
         let i1 = self.time.partition_point(|&x| x < hi).clamp(i0 + 1, n - 1);
         let t0 = self.time[i0];
         let origin = self.ecef[i0];
@@ -689,7 +699,10 @@ impl Host {
         }
         if self.sigma.is_some() && !self.acc_time.is_empty() {
             let m = self.acc_time.len();
-            let k0 = self.acc_time.partition_point(|&x| x <= lo).saturating_sub(1);
+            let k0 = self
+                .acc_time
+                .partition_point(|&x| x <= lo)
+                .saturating_sub(1);
             let k1 = self.acc_time.partition_point(|&x| x < hi).clamp(k0, m - 1);
             for k in k0..=k1 {
                 let inv_dt = if k < k1 {
@@ -842,7 +855,12 @@ pub const TWIN_CHUNK: usize = 1 << 16;
 /// The twin over a whole strip on all cores: chunks packed and unpacked exactly as the GPU
 /// driver does, so it gives the GPU's answer without a device (to f32 rounding). Returns the
 /// count outside the trajectory.
-pub fn georeference_par(host: &Host, pulses: &[Pulse], out: &mut [GeorefPoint], chunk: usize) -> u64 {
+pub fn georeference_par(
+    host: &Host,
+    pulses: &[Pulse],
+    out: &mut [GeorefPoint],
+    chunk: usize,
+) -> u64 {
     assert_eq!(pulses.len(), out.len(), "one output per pulse");
     let segments = host.segments(pulses, chunk);
     let mut outs: Vec<&mut [GeorefPoint]> = Vec::with_capacity(segments.len());
@@ -860,9 +878,23 @@ pub fn georeference_par(host: &Host, pulses: &[Pulse], out: &mut [GeorefPoint], 
             let chunk = &pulses[s];
             host.pack(chunk, &mut packed);
             let mut points = vec![GpuPoint::default(); chunk.len()];
-            let mut covs = vec![GpuCov::default(); if host.with_covariance() { chunk.len() } else { 0 }];
+            let mut covs = vec![
+                GpuCov::default();
+                if host.with_covariance() {
+                    chunk.len()
+                } else {
+                    0
+                }
+            ];
             if let Some(params) = &packed.params {
-                georeference(params, &packed.nodes, &packed.sigmas, &packed.pulses, &mut points, &mut covs);
+                georeference(
+                    params,
+                    &packed.nodes,
+                    &packed.sigmas,
+                    &packed.pulses,
+                    &mut points,
+                    &mut covs,
+                );
             }
             host.unpack(&packed, chunk, &points, &covs, o)
         })

@@ -44,7 +44,11 @@ struct Slot {
     packed: Packed,
     /// The pulse range of `out` this slot's results belong to, the map callbacks' tally
     /// (successes, plus 1 << 16 per failure) and the submission to wait for.
-    pending: Option<(std::ops::Range<usize>, Arc<AtomicU32>, wgpu::SubmissionIndex)>,
+    pending: Option<(
+        std::ops::Range<usize>,
+        Arc<AtomicU32>,
+        wgpu::SubmissionIndex,
+    )>,
 }
 
 /// Timings of the last [`GpuGeoreferencer::run`] (s): host packing/unpacking and waiting.
@@ -120,7 +124,9 @@ impl GpuGeoreferencer {
                 cache: None,
             });
         let layout = pipeline.get_bind_group_layout(0);
-        let binding = u64::from(gpu.limits.max_storage_buffer_binding_size)
+        let binding = gpu
+            .limits
+            .max_storage_buffer_binding_size
             .min(gpu.limits.max_buffer_size);
         let by_binding = (binding / COV.max(POINT).max(PULSE)) as usize;
         let by_dispatch =
@@ -254,7 +260,13 @@ impl GpuGeoreferencer {
                 // Nothing inside the trajectory: no dispatch.
                 let t = std::time::Instant::now();
                 let s = &self.slots[k];
-                missed += host.unpack(&s.packed, &pulses[range.clone()], &[], &[], &mut out[range.clone()]);
+                missed += host.unpack(
+                    &s.packed,
+                    &pulses[range.clone()],
+                    &[],
+                    &[],
+                    &mut out[range.clone()],
+                );
                 self.stats.unpack_s += t.elapsed().as_secs_f64();
                 continue;
             };
@@ -352,7 +364,13 @@ impl GpuGeoreferencer {
             } else {
                 &[]
             };
-            host.unpack(&s.packed, &pulses[range.clone()], points, covs, &mut out[range])
+            host.unpack(
+                &s.packed,
+                &pulses[range.clone()],
+                points,
+                covs,
+                &mut out[range],
+            )
         };
         s.staging_points.unmap();
         if cov {

@@ -199,7 +199,7 @@ impl Gpu {
             i.backend,
             i.driver,
             i.driver_info,
-            mib(u64::from(l.max_storage_buffer_binding_size)),
+            mib(l.max_storage_buffer_binding_size),
             mib(l.max_buffer_size),
             l.max_storage_buffers_per_shader_stage,
             l.max_compute_workgroups_per_dimension,
@@ -279,8 +279,8 @@ mod tests {
             "every shaders/*.wgsl needs an entry in gpu::KERNELS naming its CPU twin"
         );
         for k in KERNELS {
-            let disk = std::fs::read_to_string(root.join(format!("shaders/{}.wgsl", k.name)))
-                .unwrap();
+            let disk =
+                std::fs::read_to_string(root.join(format!("shaders/{}.wgsl", k.name))).unwrap();
             assert_eq!(disk, k.source, "{}: compiled-in source is stale", k.name);
             let twin = std::fs::read_to_string(root.join(k.twin_file))
                 .unwrap_or_else(|e| panic!("{}: twin {} missing: {e}", k.name, k.twin_file));
@@ -298,7 +298,8 @@ mod tests {
                 k.name
             );
             assert!(
-                k.source.contains(&format!("Keep in sync with {}", k.twin_file)),
+                k.source
+                    .contains(&format!("Keep in sync with {}", k.twin_file)),
                 "{}: the shader does not name its twin",
                 k.name
             );

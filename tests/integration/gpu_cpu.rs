@@ -112,7 +112,11 @@ fn compare(what: &str, want: &[GeorefPoint], got: &[GeorefPoint]) -> (f64, f64, 
     for (i, (a, b)) in want.iter().zip(got).enumerate() {
         assert_eq!(a.valid, b.valid, "{what}: validity differs at pulse {i}");
         if !a.valid {
-            assert_eq!(*b, GeorefPoint::default(), "{what}: invalid pulse {i} not cleared");
+            assert_eq!(
+                *b,
+                GeorefPoint::default(),
+                "{what}: invalid pulse {i} not cleared"
+            );
             continue;
         }
         let d2: f64 = (0..3).map(|k| (a.ecef[k] - b.ecef[k]).powi(2)).sum();
@@ -141,7 +145,10 @@ fn compare(what: &str, want: &[GeorefPoint], got: &[GeorefPoint]) -> (f64, f64, 
 fn assert_close(what: &str, want: &[GeorefPoint], got: &[GeorefPoint]) {
     let (max, _, sigma) = compare(what, want, got);
     assert!(max <= MAX_DISTANCE_M, "{what}: {:.4} mm > 1 mm", max * 1e3);
-    assert!(sigma <= MAX_SIGMA_REL, "{what}: σ off by {sigma:.2e} > 0.1 %");
+    assert!(
+        sigma <= MAX_SIGMA_REL,
+        "{what}: σ off by {sigma:.2e} > 0.1 %"
+    );
 }
 
 #[test]
@@ -274,7 +281,10 @@ fn georef_device_gpu_writes_the_same_las_as_cpu() {
             worst = worst.max(d.abs());
         }
     }
-    println!("LAS gpu vs cpu: worst coordinate difference {:.1} mm", worst * 1e3);
+    println!(
+        "LAS gpu vs cpu: worst coordinate difference {:.1} mm",
+        worst * 1e3
+    );
     assert!(worst <= 1.0005e-3, "{worst} m");
     for (x, y) in ea.iter().zip(&eb) {
         for (s, t) in x.iter().zip(y) {
@@ -285,11 +295,10 @@ fn georef_device_gpu_writes_the_same_las_as_cpu() {
 
 #[test]
 fn device_gpu_without_an_adapter_is_a_usage_error() {
-    // Only meaningful where no adapter exists; elsewhere the GPU tests above cover `gpu`.
-    if !rigor::gpu::adapters().is_empty() {
-        return;
-    }
+    // An empty Vulkan driver list hides every adapter (Linux; no other backend there).
     let o = Command::new(rigor_bin())
+        .env("VK_ICD_FILENAMES", "/nonexistent/rigor-no-icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/rigor-no-icd.json")
         .args(["georef", "--trajectory", "x.out", "--observations", "x.obs"])
         .args(["--sensor", "s.toml", "--device", "gpu", "-o", "x.las"])
         .output()
