@@ -58,6 +58,18 @@ fn benches(c: &mut Criterion) {
             group.bench_function(BenchmarkId::new("gpu_with_transfers", label), |b| {
                 b.iter(|| g.run(&host, &pulses, &mut out).unwrap())
             });
+            // Where the host's time goes in one run: packing, waiting for the device, unpacking.
+            g.run(&host, &pulses, &mut out).unwrap();
+            let st = g.stats;
+            eprintln!(
+                "gpu_with_transfers/{label}: {} chunks, host pack {:.1} ms ({:.0} M pulses/s), wait {:.1} ms, unpack {:.1} ms ({:.0} M pulses/s)",
+                st.chunks,
+                st.pack_s * 1e3,
+                n as f64 / st.pack_s / 1e6,
+                st.wait_s * 1e3,
+                st.unpack_s * 1e3,
+                n as f64 / st.unpack_s / 1e6
+            );
         }
     }
     group.finish();

@@ -717,7 +717,7 @@ impl Host {
                 });
             }
         }
-        out.pulses.extend(pulses.iter().map(|p| GpuPulse {
+        out.pulses.par_extend(pulses.par_iter().map(|p| GpuPulse {
             t: (p.time - t0) as f32,
             range: p.range as f32,
             scan: p.scan_angle_deg.to_radians() as f32,
@@ -742,32 +742,36 @@ impl Host {
         covs: &[GpuCov],
         out: &mut [GeorefPoint],
     ) -> u64 {
-        let mut missed = 0;
         let o = packed.origin;
-        for (i, (p, g)) in pulses.iter().zip(out.iter_mut()).enumerate() {
-            let point = points.get(i).copied().unwrap_or_default();
-            if !packed.any_valid || point.valid == 0 {
-                *g = GeorefPoint::default();
-                missed += 1;
-                continue;
-            }
-            let cov = if self.sigma.is_some() {
-                covs.get(i).map_or([0.0; 6], |c| c.c.map(f64::from))
-            } else {
-                [0.0; 6]
-            };
-            *g = GeorefPoint {
-                ecef: [
-                    o[0] + f64::from(point.x),
-                    o[1] + f64::from(point.y),
-                    o[2] + f64::from(point.z),
-                ],
-                beam_angle: self.model.beam_angle(p.scan_angle_deg.to_radians()),
-                cov,
-                valid: true,
-            };
-        }
-        missed
+        // On all cores: with a fast device this loop, not the device, sets the pace.
+        pulses
+            .par_iter()
+            .zip(out.par_iter_mut())
+            .enumerate()
+            .map(|(i, (p, g))| {
+                let point = points.get(i).copied().unwrap_or_default();
+                if !packed.any_valid || point.valid == 0 {
+                    *g = GeorefPoint::default();
+                    return 1;
+                }
+                let cov = if self.sigma.is_some() {
+                    covs.get(i).map_or([0.0; 6], |c| c.c.map(f64::from))
+                } else {
+                    [0.0; 6]
+                };
+                *g = GeorefPoint {
+                    ecef: [
+                        o[0] + f64::from(point.x),
+                        o[1] + f64::from(point.y),
+                        o[2] + f64::from(point.z),
+                    ],
+                    beam_angle: self.model.beam_angle(p.scan_angle_deg.to_radians()),
+                    cov,
+                    valid: true,
+                };
+                0
+            })
+            .sum()
     }
 }
 
