@@ -30,7 +30,8 @@ struct Case {
     outside: usize,
 }
 
-/// ≥ 1 M pulses at 2000 m over the ellipsoid, beams ±30° (±15° recorded, mirror), heading 37°,
+/// ≥ 1 M pulses at 2000 m over the ellipsoid, beams ±30° (±15° recorded, mirror), heading from
+/// 355° through north,
 /// a trajectory accuracy table at 1 Hz, a count that is no multiple of the workgroup size, and
 /// pulses before, after and between (a NaN-free gap is not possible in a line) the trajectory.
 fn case() -> Case {
@@ -49,6 +50,15 @@ fn case() -> Case {
     sbet::write(&path, epochs.iter().cloned()).unwrap();
     let mut trajectory = Trajectory::load(&path, None, None).unwrap();
     let (t0, t1) = trajectory.span();
+    // Attitude that moves (a turn through north stored wrapped to [0, 2π), roll and pitch
+    // oscillating), so every small rotation of the kernel matters; the pulses then no longer
+    // end on the ellipsoid, which this comparison does not need.
+    for i in 0..trajectory.len() {
+        let dt = trajectory.time[i] - t0;
+        trajectory.roll[i] += 0.05 * (dt * 2.1).sin();
+        trajectory.pitch[i] += 0.03 * (dt * 1.3).cos();
+        trajectory.heading[i] = (6.2 + 0.08 * dt).rem_euclid(std::f64::consts::TAU);
+    }
     let secs = (t1 - t0).ceil() as usize;
     trajectory.accuracy = Some(Accuracy {
         time: (0..=secs).map(|i| t0 + i as f64).collect(),
