@@ -2,7 +2,7 @@
 //!
 //! Three stages on their own threads, linked by bounded channels: a reader decodes fixed-size
 //! chunks of pulses, the compute stage georeferences and projects each chunk on all cores
-//! (rayon), and a writer encodes the points. At most a few chunks are alive at once, whatever
+//! (rayon; georeferencing on the GPU instead with `device`), and a writer encodes the points. At most a few chunks are alive at once, whatever
 //! the strip's size; the output appears under its name only when complete.
 
 use std::path::PathBuf;
