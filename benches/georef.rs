@@ -32,15 +32,7 @@ fn benches(c: &mut Criterion) {
     g.throughput(Throughput::Elements(n));
     g.sample_size(20);
     g.bench_function("cpu_1_thread", |b| {
-        b.iter(|| {
-            georeference(
-                &model,
-                None,
-                &mut trajectory.interpolator(),
-                &pulses,
-                &mut out,
-            )
-        })
+        b.iter(|| georeference(&model, None, &mut trajectory.interpolator(), &pulses, &mut out))
     });
     g.bench_function("cpu_all_cores", |b| {
         b.iter(|| georeference_par(&model, None, &trajectory.interpolator(), &pulses, &mut out))

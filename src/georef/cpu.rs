@@ -98,17 +98,7 @@ pub fn georeference_pulse(model: &SensorModel, pose: &Pose, pulse: &Pulse) -> Ge
 #[inline]
 fn lgf_to_ecef(pose: &Pose) -> Mat3 {
     let (sp, cp, sl, cl) = (pose.sin[0], pose.cos[0], pose.sin[1], pose.cos[1]);
-    Mat3::new(
-        -sp * cl,
-        -sl,
-        -cp * cl,
-        -sp * sl,
-        cl,
-        -cp * sl,
-        cp,
-        0.0,
-        -sp,
-    )
+    Mat3::new(-sp * cl, -sl, -cp * cl, -sp * sl, cl, -cp * sl, cp, 0.0, -sp)
 }
 
 /// The laser point and its ECEF covariance: the point from the Jacobian's own offset vector,
@@ -130,16 +120,8 @@ pub fn georeference_pulse_with_covariance(
         scan,
     );
     let s = ObservationSigmas {
-        position: [
-            trajectory_sigma[0],
-            trajectory_sigma[1],
-            trajectory_sigma[2],
-        ],
-        attitude: [
-            trajectory_sigma[3],
-            trajectory_sigma[4],
-            trajectory_sigma[5],
-        ],
+        position: [trajectory_sigma[0], trajectory_sigma[1], trajectory_sigma[2]],
+        attitude: [trajectory_sigma[3], trajectory_sigma[4], trajectory_sigma[5]],
         scan_angle: sigma.scan_angle,
         range: sigma.range_m + sigma.range_ppm * 1e-6 * pulse.range,
     };

@@ -193,11 +193,7 @@ fn write_batches(mut writer: LasWriter, rx: Receiver<Batch>) -> Result<LasWriter
                 writer.write(p, &[])?;
             }
         } else {
-            for (p, e) in batch
-                .points
-                .iter()
-                .zip(batch.extras.chunks_exact(batch.dims))
-            {
+            for (p, e) in batch.points.iter().zip(batch.extras.chunks_exact(batch.dims)) {
                 writer.write(p, e)?;
             }
         }
@@ -251,12 +247,7 @@ impl Compute<'_> {
 
     /// LAS points (and σ extras) of the valid pulses, in order.
     fn batch(&self, chunk: &[Pulse], geo: &[GeorefPoint]) -> Batch {
-        let valid = || {
-            chunk
-                .par_iter()
-                .zip(geo.par_iter())
-                .filter(|(_, g)| g.valid)
-        };
+        let valid = || chunk.par_iter().zip(geo.par_iter()).filter(|(_, g)| g.valid);
         if self.sigma.is_none() {
             let points = valid()
                 .map(|(p, g)| self.las_point(p, g, self.frame.project(g.ecef)))

@@ -9,7 +9,7 @@ use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::Path;
 
-use super::stream::WindowFilter;
+use super::stream::{WindowFilter};
 use super::{Checker, Columns, Epoch, TimeWindow, Trajectory, finite};
 use crate::{Error, Result};
 

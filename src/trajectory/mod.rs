@@ -96,10 +96,7 @@ impl Trajectory {
     /// The first and last epoch times of a trajectory file without loading it (an SBET is
     /// read at its two ends; a CSV trajectory, small by nature, is read through).
     pub fn span_of(path: &Path) -> Result<(f64, f64)> {
-        if path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
-        {
+        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
             Ok(csv::read(path, None)?.span())
         } else {
             sbet::span(path)

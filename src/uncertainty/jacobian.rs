@@ -194,19 +194,12 @@ mod tests {
     /// 9 parameter corrections, each a dual.
     fn model(s: &Sensor, l: [D; 8], p: [D; 9]) -> V {
         let k = c(s.angle_factor);
-        let theta =
-            k * ((c(1.0 + s.scan_angle_scale) + p[2]) * l[6] + c(s.scan_angle_offset) + p[1]);
+        let theta = k * ((c(1.0 + s.scan_angle_scale) + p[2]) * l[6] + c(s.scan_angle_offset) + p[1]);
         let r = l[7] + c(s.range_offset) + p[0];
         let xs = [c(0.0), -(r * sin(theta)), r * cos(theta)];
         let lever = [0, 1, 2].map(|i| c(s.lever_arm[i]) + p[6 + i]);
         let q = [xs[0] - lever[0], xs[1] - lever[1], xs[2] - lever[2]];
-        let rs = mm(
-            &mm(
-                &rzt(c(s.boresight[2]) + p[5]),
-                &ryt(c(s.boresight[1]) + p[4]),
-            ),
-            &rxt(c(s.boresight[0]) + p[3]),
-        );
+        let rs = mm(&mm(&rzt(c(s.boresight[2]) + p[5]), &ryt(c(s.boresight[1]) + p[4])), &rxt(c(s.boresight[0]) + p[3]));
         let rb = mm(&mm(&rzt(l[5]), &ryt(l[4])), &rxt(l[3]));
         let u = mv(&mm(&rb, &rs), &q);
         [l[0] + u[0], l[1] + u[1], l[2] + u[2]]
@@ -225,19 +218,8 @@ mod tests {
             (-3.0, 2.0, 200.0, 15.0, 830.0),
             (10.0, 5.0, 301.0, 20.0, 2400.0),
         ] {
-            let (roll, pitch, heading, scan) = (
-                roll.to_radians(),
-                pitch.to_radians(),
-                heading.to_radians(),
-                scan_deg.to_radians(),
-            );
-            let j = jacobian(
-                &m,
-                [roll.sin(), pitch.sin(), heading.sin()],
-                [roll.cos(), pitch.cos(), heading.cos()],
-                range,
-                scan,
-            );
+            let (roll, pitch, heading, scan) = (roll.to_radians(), pitch.to_radians(), heading.to_radians(), scan_deg.to_radians());
+            let j = jacobian(&m, [roll.sin(), pitch.sin(), heading.sin()], [roll.cos(), pitch.cos(), heading.cos()], range, scan);
             let base = [0.0, 0.0, 0.0, roll, pitch, heading, scan, range];
             let value = model(&s, base.map(c), [c(0.0); 9]);
             for i in 0..3 {
@@ -248,16 +230,9 @@ mod tests {
                 let p = std::array::from_fn(|i| D(0.0, (which == 8 + i) as u8 as f64));
                 let x = model(&s, l, p);
                 let dual = Vec3::new(x[0].1, x[1].1, x[2].1);
-                let analytic = if which < 8 {
-                    j.obs[which]
-                } else {
-                    j.params[which - 8]
-                };
+                let analytic = if which < 8 { j.obs[which] } else { j.params[which - 8] };
                 let err = (dual - analytic).norm() / dual.norm().max(1e-300);
-                assert!(
-                    err < 1e-9,
-                    "column {which}: analytic {analytic:?} dual {dual:?} (relative {err:e})"
-                );
+                assert!(err < 1e-9, "column {which}: analytic {analytic:?} dual {dual:?} (relative {err:e})");
             }
         }
     }

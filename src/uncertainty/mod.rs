@@ -3,8 +3,8 @@
 //! rotation into the output CRS's axes, and the precision pre-analysis (MODEL.md §7).
 
 pub mod jacobian;
-pub mod precision;
 pub mod propagate;
+pub mod precision;
 
 pub use jacobian::{Jacobian, OBSERVATIONS, PARAMETERS, jacobian};
 pub use propagate::{

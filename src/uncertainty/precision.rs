@@ -6,10 +6,8 @@
 use serde::Serialize;
 
 use super::jacobian::jacobian;
-use super::propagate::{ObservationSigmas, ParameterCovariance, congruence, covariance_ned};
-use crate::frames::{
-    Vec3, ecef_to_enu_rotation, ecef_to_geodetic, geodetic_to_ecef, r_lgf_to_ecef,
-};
+use super::propagate::{ObservationSigmas, ParameterCovariance, covariance_ned, congruence};
+use crate::frames::{Vec3, ecef_to_enu_rotation, ecef_to_geodetic, geodetic_to_ecef, r_lgf_to_ecef};
 use crate::sensor::{Sensor, body_to_ecef};
 use crate::simulate::flat::ray_to_ellipsoid;
 use crate::{Error, Result};
@@ -71,10 +69,7 @@ pub struct Precision {
 /// Runs the pre-analysis for `plan` with `sensor`'s calibration and σ values.
 pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
     if !(plan.agl.is_finite() && plan.agl > 0.0) {
-        return Err(Error::Usage(format!(
-            "--agl must be a positive height in metres, got {}",
-            plan.agl
-        )));
+        return Err(Error::Usage(format!("--agl must be a positive height in metres, got {}", plan.agl)));
     }
     if !(plan.half_fov.is_finite() && plan.half_fov >= 0.0 && plan.half_fov < 75f64.to_radians()) {
         return Err(Error::Usage(format!(
@@ -83,10 +78,7 @@ pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
         )));
     }
     if plan.samples < 201 {
-        return Err(Error::Usage(format!(
-            "--samples must be at least 201, got {}",
-            plan.samples
-        )));
+        return Err(Error::Usage(format!("--samples must be at least 201, got {}", plan.samples)));
     }
     let model = sensor.model();
     let st = &sensor.stochastic;
@@ -109,16 +101,9 @@ pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
     for i in 0..plan.samples {
         let theta = plan.half_fov * (2.0 * i as f64 / (plan.samples - 1) as f64 - 1.0);
         // The recorded angle that gives beam angle θ, and the range to the ground.
-        let scan =
-            (theta / model.angle_factor - model.scan_angle_offset) / (1.0 + model.scan_angle_scale);
-        let origin =
-            reference + body_to_ecef(model.body_vector(-model.range_offset, scan), &sin, &cos);
-        let tip = reference
-            + body_to_ecef(
-                model.body_vector(1.0 - model.range_offset, scan),
-                &sin,
-                &cos,
-            );
+        let scan = (theta / model.angle_factor - model.scan_angle_offset) / (1.0 + model.scan_angle_scale);
+        let origin = reference + body_to_ecef(model.body_vector(-model.range_offset, scan), &sin, &cos);
+        let tip = reference + body_to_ecef(model.body_vector(1.0 - model.range_offset, scan), &sin, &cos);
         let range = ray_to_ellipsoid(origin, tip - origin) - model.range_offset;
         let j = jacobian(&model, [0.0, 0.0, sin[4]], [1.0, 1.0, cos[4]], range, scan);
         let sig = ObservationSigmas {

@@ -130,13 +130,7 @@ fn georeference_matches_closed_form_to_a_tenth_of_a_millimetre() {
     let mut reader = rigor::observations::ObservationReader::open(&obs).unwrap();
     while reader.read_chunk(&mut read, 4096).unwrap() > 0 {}
     let mut out = vec![GeorefPoint::default(); n];
-    let outside = georeference_par(
-        &sensor.model(),
-        None,
-        &trajectory.interpolator(),
-        &read,
-        &mut out,
-    );
+    let outside = georeference_par(&sensor.model(), None, &trajectory.interpolator(), &read, &mut out);
     assert_eq!(outside, 0);
 
     let (mut max, mut max_h, mut sum2) = (0.0f64, 0.0f64, 0.0);

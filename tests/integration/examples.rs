@@ -99,12 +99,7 @@ fn constant_trajectory(p: [f64; 6]) -> Trajectory {
 fn close_rel(got: [f64; 3], want: [f64; 3], what: &str, name: &str) {
     for i in 0..3 {
         let rel = (got[i] - want[i]).abs() / want[i];
-        assert!(
-            rel < 1e-4,
-            "{name} {what}[{i}]: {} vs {} ({rel:e})",
-            got[i],
-            want[i]
-        );
+        assert!(rel < 1e-4, "{name} {what}[{i}]: {} vs {} ({rel:e})", got[i], want[i]);
     }
 }
 
@@ -121,55 +116,27 @@ fn worked_examples_match_to_a_tenth_of_a_millimetre_and_1e_4_in_sigma() {
             scan_angle_deg: ex.scan_deg,
             ..Pulse::default()
         };
-        let g = georeference_pulse_with_covariance(
-            &sensor.model(),
-            &sigma,
-            &pose,
-            &sigma.default_trajectory,
-            &pulse,
-        );
+        let g = georeference_pulse_with_covariance(&sensor.model(), &sigma, &pose, &sigma.default_trajectory, &pulse);
         let x = Vec3::from(g.ecef);
         let err = (x - Vec3::from(ex.ecef)).norm();
         assert!(err < 1e-4, "{}: ECEF off by {err} m", ex.name);
 
         let (lat, lon, h) = ecef_to_geodetic(&x);
-        assert!(
-            (lat.to_degrees() - ex.geodetic[0]).abs() < 2e-9,
-            "{} lat",
-            ex.name
-        );
-        assert!(
-            (lon.to_degrees() - ex.geodetic[1]).abs() < 2e-9,
-            "{} lon",
-            ex.name
-        );
+        assert!((lat.to_degrees() - ex.geodetic[0]).abs() < 2e-9, "{} lat", ex.name);
+        assert!((lon.to_degrees() - ex.geodetic[1]).abs() < 2e-9, "{} lon", ex.name);
         assert!((h - ex.geodetic[2]).abs() < 1e-4, "{} h {h}", ex.name);
 
         let r = ecef_to_enu_rotation(lat, lon);
         let c = r * g.covariance() * r.transpose();
-        close_rel(
-            [c.m11.sqrt(), c.m22.sqrt(), c.m33.sqrt()],
-            ex.sigma_enu,
-            "σ ENU",
-            ex.name,
-        );
+        close_rel([c.m11.sqrt(), c.m22.sqrt(), c.m33.sqrt()], ex.sigma_enu, "σ ENU", ex.name);
 
         let frame = OutputFrame::Utm(UtmZone::new(ex.zone.0, ex.zone.1).unwrap());
         let (xyz, s) = frame.project_with_sigma(&g);
         for i in 0..3 {
-            assert!(
-                (xyz[i] - ex.grid[i]).abs() < 1e-4,
-                "{} grid[{i}] {} vs {}",
-                ex.name,
-                xyz[i],
-                ex.grid[i]
-            );
+            assert!((xyz[i] - ex.grid[i]).abs() < 1e-4, "{} grid[{i}] {} vs {}", ex.name, xyz[i], ex.grid[i]);
         }
         close_rel(s.sigma, ex.sigma_grid, "σ grid", ex.name);
         let thu = 1.7308 * (ex.sigma_grid[0].powi(2) + ex.sigma_grid[1].powi(2)).sqrt();
-        assert!(
-            (s.total_thu - thu).abs() / thu < 1e-4
-                && (s.total_tvu - 1.96 * ex.sigma_grid[2]).abs() < 1e-5
-        );
+        assert!((s.total_thu - thu).abs() / thu < 1e-4 && (s.total_tvu - 1.96 * ex.sigma_grid[2]).abs() < 1e-5);
     }
 }

@@ -20,11 +20,7 @@ const PARAMS: &str = "boresight_deg = [0.002, 0.003, 0.006]\nlever_arm_m = [0.01
 
 fn check(sensor: &Sensor, scan_deg: f64, heading_deg: f64) {
     let (lat, lon, h) = (48.2f64.to_radians(), 11.3f64.to_radians(), 2000.0);
-    let (roll, pitch, heading) = (
-        1.2f64.to_radians(),
-        -0.7f64.to_radians(),
-        heading_deg.to_radians(),
-    );
+    let (roll, pitch, heading) = (1.2f64.to_radians(), -0.7f64.to_radians(), heading_deg.to_radians());
     let trajectory = Trajectory {
         time: vec![0.0, 1.0],
         lat: vec![lat; 2],
@@ -38,19 +34,8 @@ fn check(sensor: &Sensor, scan_deg: f64, heading_deg: f64) {
     let pose = trajectory.interpolator().pose(0.5).unwrap();
     let sigma = SigmaModel::from_sensor(sensor);
     let range = 2000.0 / (2.0 * scan_deg.to_radians()).cos();
-    let pulse = Pulse {
-        time: 0.5,
-        range,
-        scan_angle_deg: scan_deg,
-        ..Pulse::default()
-    };
-    let g = georeference_pulse_with_covariance(
-        &sensor.model(),
-        &sigma,
-        &pose,
-        &sigma.default_trajectory,
-        &pulse,
-    );
+    let pulse = Pulse { time: 0.5, range, scan_angle_deg: scan_deg, ..Pulse::default() };
+    let g = georeference_pulse_with_covariance(&sensor.model(), &sigma, &pose, &sigma.default_trajectory, &pulse);
     let frame = OutputFrame::Utm(UtmZone::containing(lat, lon));
     let (_, propagated) = frame.project_with_sigma(&g);
 
@@ -71,18 +56,8 @@ fn check(sensor: &Sensor, scan_deg: f64, heading_deg: f64) {
             s.boresight[i] += st.boresight[i] * z();
             s.lever_arm[i] += st.lever_arm[i] * z();
         }
-        let d_ned = Vec3::new(
-            st.position[0] * z(),
-            st.position[1] * z(),
-            st.position[2] * z(),
-        );
-        let ang = [
-            lat,
-            lon,
-            roll + st.attitude[0] * z(),
-            pitch + st.attitude[1] * z(),
-            heading + st.attitude[2] * z(),
-        ];
+        let d_ned = Vec3::new(st.position[0] * z(), st.position[1] * z(), st.position[2] * z());
+        let ang = [lat, lon, roll + st.attitude[0] * z(), pitch + st.attitude[1] * z(), heading + st.attitude[2] * z()];
         let scan = (scan_deg.to_radians()) + st.scan_angle * z();
         let r = range + st.sigma_range(range) * z();
         let v = s.model().body_vector(r, scan);
@@ -90,9 +65,7 @@ fn check(sensor: &Sensor, scan_deg: f64, heading_deg: f64) {
         let p = frame.project(x.into());
         draws.push(p);
     }
-    let mean: Vec<f64> = (0..3)
-        .map(|i| draws.iter().map(|p| p[i]).sum::<f64>() / DRAWS as f64)
-        .collect();
+    let mean: Vec<f64> = (0..3).map(|i| draws.iter().map(|p| p[i]).sum::<f64>() / DRAWS as f64).collect();
     for p in &draws {
         for i in 0..3 {
             sum[i] += p[i] - mean[i];
@@ -107,11 +80,7 @@ fn check(sensor: &Sensor, scan_deg: f64, heading_deg: f64) {
             propagated.sigma[i],
             100.0 * (propagated.sigma[i] - mc) / mc
         );
-        assert!(
-            rel < 0.03,
-            "axis {i}: propagated {} vs Monte Carlo {mc}",
-            propagated.sigma[i]
-        );
+        assert!(rel < 0.03, "axis {i}: propagated {} vs Monte Carlo {mc}", propagated.sigma[i]);
     }
     let _ = GeorefPoint::default();
 }
