@@ -64,6 +64,7 @@ fn benches(c: &mut Criterion) {
             strip_id: 1,
             uncertainty,
             precision_map: None,
+            device: rigor::gpu::DeviceChoice::Cpu,
         };
         g.bench_function(
             BenchmarkId::new(

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::georef::{GeorefJob, run as georef_run};
+use crate::gpu::DeviceChoice;
 
 /// Run the whole chain on simulated data: simulate → georef with uncertainty → LAZ.
 #[derive(clap::Args)]
@@ -18,6 +19,9 @@ pub struct Args {
     /// Simulation preset (strip, demo, block, block6).
     #[arg(long, default_value = "demo")]
     preset: String,
+    /// Where georeferencing runs: auto (default: a hardware GPU if present), cpu or gpu.
+    #[arg(long, value_name = "auto|cpu|gpu")]
+    device: Option<DeviceChoice>,
     /// A sim.toml instead of the preset.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -35,6 +39,12 @@ pub fn run(a: Args) -> Result<()> {
         sim.seconds
     );
     let crs = sim.crs;
+    // The demo takes a hardware GPU when there is one (RIGOR_DEVICE or --device override).
+    let device = match a.device {
+        Some(d) => d,
+        None if std::env::var_os("RIGOR_DEVICE").is_some() => DeviceChoice::resolve(None)?,
+        None => DeviceChoice::Auto,
+    };
     let out = a.output.join("out");
     std::fs::create_dir_all(&out).map_err(|e| crate::Error::io(&out, e))?;
     for (i, s) in sim.strips.iter().enumerate() {
@@ -48,6 +58,7 @@ pub fn run(a: Args) -> Result<()> {
             strip_id: (i + 1) as u16,
             uncertainty: true,
             precision_map: Some(out.join(format!("{}_precision.png", s.name))),
+            device,
         };
         let bar = super::progress::bar(&format!("georef {}", s.name), "pulses");
         let report = georef_run(&job, &|done, total| {

@@ -4,5 +4,6 @@ mod cli;
 mod closed_form;
 mod common;
 mod examples;
+mod gpu_cpu;
 mod monte_carlo;
 mod simulate;
