@@ -538,18 +538,7 @@ pub struct Host {
 
 impl Host {
     pub fn new(model: &SensorModel, sigma: Option<&SigmaModel>, t: &Trajectory) -> Host {
-        let n = [
-            t.time.len(),
-            t.lat.len(),
-            t.lon.len(),
-            t.height.len(),
-            t.roll.len(),
-            t.pitch.len(),
-            t.heading.len(),
-        ]
-        .into_iter()
-        .min()
-        .unwrap_or(0);
+        let n = t.common_len();
         let (time, ecef, angle) = if n >= 2 {
             (
                 t.time[..n].to_vec(),

@@ -193,18 +193,7 @@ struct Tables {
 impl Tables {
     fn new(t: &Trajectory) -> Tables {
         // Columns of a hand-built trajectory may differ in length: use what they share.
-        let n = [
-            t.time.len(),
-            t.lat.len(),
-            t.lon.len(),
-            t.height.len(),
-            t.roll.len(),
-            t.pitch.len(),
-            t.heading.len(),
-        ]
-        .into_iter()
-        .min()
-        .unwrap_or(0);
+        let n = t.common_len();
         if n < 2 {
             return Tables {
                 nodes: Vec::new(),

@@ -106,6 +106,23 @@ impl Trajectory {
         }
     }
 
+    /// Epochs that every column holds (a hand-built trajectory's columns may differ in
+    /// length; interpolation uses only what they share).
+    pub fn common_len(&self) -> usize {
+        [
+            self.time.len(),
+            self.lat.len(),
+            self.lon.len(),
+            self.height.len(),
+            self.roll.len(),
+            self.pitch.len(),
+            self.heading.len(),
+        ]
+        .into_iter()
+        .min()
+        .unwrap_or(0)
+    }
+
     /// Number of epochs.
     pub fn len(&self) -> usize {
         self.time.len()
