@@ -10,6 +10,8 @@ pub mod frames;
 pub mod georef;
 pub mod io;
 pub mod observations;
+pub mod planes;
+pub mod project;
 pub mod report;
 pub mod sensor;
 pub mod simulate;

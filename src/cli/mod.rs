@@ -4,6 +4,7 @@
 mod demo;
 mod georef;
 mod info;
+mod planes;
 mod plots;
 mod precision;
 mod progress;
@@ -32,6 +33,7 @@ enum Command {
     Georef(georef::Args),
     Info(info::Args),
     Precision(precision::Args),
+    Planes(planes::Args),
 }
 
 /// Runs the CLI and maps errors to exit codes.
@@ -56,6 +58,7 @@ pub fn main() -> ExitCode {
         Command::Georef(a) => georef::run(a),
         Command::Info(a) => info::run(a),
         Command::Precision(a) => precision::run(a),
+        Command::Planes(a) => planes::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,4 +5,5 @@ mod closed_form;
 mod common;
 mod examples;
 mod monte_carlo;
+mod planes;
 mod simulate;

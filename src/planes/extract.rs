@@ -1,0 +1,612 @@
+//! Per-strip plane extraction (ADJUSTMENT.md §2): cell moments → PCA plane per cell →
+//! acceptance against the points' own noise → region growing into patches.
+//!
+//! Coordinates are local: the output CRS (UTM) minus a block origin, so f64 sums stay exact
+//! and the grid of cells is shared by every strip of the block (overlap = shared cells).
+
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use rayon::prelude::*;
+
+/// Tuning of the extraction; the defaults suit 1–10 points/m² and σ of a few cm.
+#[derive(Debug, Clone)]
+pub struct ExtractConfig {
+    /// Cell edge (m); the block chooses it from the point density.
+    pub cell_m: f64,
+    /// Fewer points than this: the cell is not fitted.
+    pub min_cell_points: u32,
+    /// A cell is planar when its fit RMS ≤ factor · σ along the normal + floor.
+    pub rms_factor: f64,
+    pub rms_floor_m: f64,
+    /// σ used when the LAS carries no sigma extra bytes.
+    pub default_sigma_m: f64,
+    /// Growing: a neighbour joins when its normal is within this angle of the patch's...
+    pub grow_angle_deg: f64,
+    /// ...and its centroid within this distance (or 3 σ, the larger) of the patch plane.
+    pub grow_offset_m: f64,
+    /// Smaller patches are dropped: fewer points in all...
+    pub min_patch_points: usize,
+    /// ...or fewer in the cells that passed the planarity test (a patch must be more than its
+    /// edge points).
+    pub min_core_points: usize,
+    /// Steeper planes (walls) are not extracted: a horizontal grid cannot hold them.
+    pub max_slope_deg: f64,
+}
+
+impl Default for ExtractConfig {
+    fn default() -> Self {
+        ExtractConfig {
+            cell_m: 2.5,
+            min_cell_points: 8,
+            rms_factor: 1.5,
+            rms_floor_m: 0.01,
+            default_sigma_m: 0.03,
+            grow_angle_deg: 5.0,
+            grow_offset_m: 0.10,
+            min_patch_points: 40,
+            min_core_points: 24,
+            max_slope_deg: 75.0,
+        }
+    }
+}
+
+/// A point belongs to a patch within this many σ (along the normal) of its plane: wide enough
+/// for the noise, narrow enough that a neighbouring face meets it only along a thin band.
+pub const RING_SIGMAS: f64 = 2.0;
+
+/// Points per cell the automatic cell size aims at: enough for a stable normal, few enough for
+/// small roof faces.
+pub const POINTS_PER_CELL: f64 = 12.0;
+
+/// A cell size giving about [`POINTS_PER_CELL`] points per cell at the strip's median density
+/// (measured on a 10 m grid), clamped to 1–5 m.
+pub fn cell_size_for(points: &[[f64; 3]]) -> f64 {
+    use std::collections::HashMap;
+    let mut counts: HashMap<(i64, i64), u32> = HashMap::new();
+    for p in points {
+        *counts
+            .entry(((p[0] / 10.0).floor() as i64, (p[1] / 10.0).floor() as i64))
+            .or_default() += 1;
+    }
+    let mut v: Vec<u32> = counts.into_values().collect();
+    if v.is_empty() {
+        return ExtractConfig::default().cell_m;
+    }
+    v.sort_unstable();
+    let density = v[v.len() / 2].max(1) as f64 / 100.0;
+    (POINTS_PER_CELL / density).sqrt().clamp(1.0, 5.0)
+}
+
+/// First and second moments of a set of points about a reference point, plus the sum of their
+/// squared σ per axis. The sums combine exactly (f64) after [`Moments::about`]; this layout is
+/// what a GPU kernel twin would accumulate per cell.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Moments {
+    pub n: u32,
+    /// Σ (p − r).
+    pub s: [f64; 3],
+    /// Σ (p − r)(p − r)ᵀ: xx, xy, xz, yy, yz, zz.
+    pub ss: [f64; 6],
+    /// Σ σx², Σ σy², Σ σz².
+    pub sig2: [f64; 3],
+}
+
+/// A least-squares plane of a set of points.
+#[derive(Debug, Clone, Copy)]
+pub struct PlaneFit {
+    /// Unit normal, pointing up (nz ≥ 0).
+    pub normal: [f64; 3],
+    pub centroid: [f64; 3],
+    /// √(smallest eigenvalue): RMS distance of the points from the plane.
+    pub rms: f64,
+    /// √(middle eigenvalue): the smaller in-plane spread (a line of points has none).
+    pub spread: f64,
+    /// Mean σ projected on the normal (m).
+    pub sigma_n: f64,
+}
+
+impl Moments {
+    /// Adds a point given relative to the reference.
+    #[inline]
+    pub fn add(&mut self, q: [f64; 3], sig: [f32; 3]) {
+        self.n += 1;
+        for k in 0..3 {
+            self.s[k] += q[k];
+            self.sig2[k] += f64::from(sig[k]) * f64::from(sig[k]);
+        }
+        self.ss[0] += q[0] * q[0];
+        self.ss[1] += q[0] * q[1];
+        self.ss[2] += q[0] * q[2];
+        self.ss[3] += q[1] * q[1];
+        self.ss[4] += q[1] * q[2];
+        self.ss[5] += q[2] * q[2];
+    }
+
+    /// The same moments about a reference moved by `t` (new reference = old − t).
+    pub fn about(&self, t: [f64; 3]) -> Moments {
+        let n = f64::from(self.n);
+        let s = [
+            self.s[0] + n * t[0],
+            self.s[1] + n * t[1],
+            self.s[2] + n * t[2],
+        ];
+        let cross = |a: usize, b: usize| self.s[a] * t[b] + t[a] * self.s[b] + n * t[a] * t[b];
+        Moments {
+            n: self.n,
+            s,
+            ss: [
+                self.ss[0] + cross(0, 0),
+                self.ss[1] + cross(0, 1),
+                self.ss[2] + cross(0, 2),
+                self.ss[3] + cross(1, 1),
+                self.ss[4] + cross(1, 2),
+                self.ss[5] + cross(2, 2),
+            ],
+            sig2: self.sig2,
+        }
+    }
+
+    /// Sum of two moment sets about the same reference.
+    pub fn merge(&mut self, o: &Moments) {
+        self.n += o.n;
+        for k in 0..3 {
+            self.s[k] += o.s[k];
+            self.sig2[k] += o.sig2[k];
+        }
+        for k in 0..6 {
+            self.ss[k] += o.ss[k];
+        }
+    }
+
+    /// The principal-component plane, `reference` being the point the sums are about; `None`
+    /// for fewer than 3 points.
+    pub fn fit(&self, reference: [f64; 3]) -> Option<PlaneFit> {
+        if self.n < 3 {
+            return None;
+        }
+        let n = f64::from(self.n);
+        let m = Vector3::new(self.s[0] / n, self.s[1] / n, self.s[2] / n);
+        let s = &self.ss;
+        let c = Matrix3::new(s[0], s[1], s[2], s[1], s[3], s[4], s[2], s[4], s[5]) / n
+            - m * m.transpose();
+        let eig = SymmetricEigen::new(c);
+        let mut idx = [0usize, 1, 2];
+        idx.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+        let mut nv: Vector3<f64> = eig.eigenvectors.column(idx[0]).into_owned();
+        if nv.z < 0.0 {
+            nv = -nv;
+        }
+        let nv = nv.normalize();
+        let sigma_n = ((self.sig2[0] * nv.x * nv.x
+            + self.sig2[1] * nv.y * nv.y
+            + self.sig2[2] * nv.z * nv.z)
+            / n)
+            .sqrt();
+        Some(PlaneFit {
+            normal: [nv.x, nv.y, nv.z],
+            centroid: [reference[0] + m.x, reference[1] + m.y, reference[2] + m.z],
+            rms: eig.eigenvalues[idx[0]].max(0.0).sqrt(),
+            spread: eig.eigenvalues[idx[1]].max(0.0).sqrt(),
+            sigma_n,
+        })
+    }
+}
+
+/// A square grid of cells anchored at the local origin, so cell (i, j) is the same ground in
+/// every strip.
+#[derive(Debug, Clone, Copy)]
+pub struct Grid {
+    pub cell: f64,
+    /// Cell index of the first column and row.
+    pub i0: i64,
+    pub j0: i64,
+    pub ni: usize,
+    pub nj: usize,
+}
+
+impl Grid {
+    /// The grid covering `points`.
+    pub fn covering(points: &[[f64; 3]], cell: f64) -> Grid {
+        let (mut lo, mut hi) = ([i64::MAX; 2], [i64::MIN; 2]);
+        for p in points {
+            for k in 0..2 {
+                let c = (p[k] / cell).floor() as i64;
+                lo[k] = lo[k].min(c);
+                hi[k] = hi[k].max(c);
+            }
+        }
+        if points.is_empty() {
+            lo = [0, 0];
+            hi = [-1, -1];
+        }
+        Grid {
+            cell,
+            i0: lo[0],
+            j0: lo[1],
+            ni: (hi[0] - lo[0] + 1).max(0) as usize,
+            nj: (hi[1] - lo[1] + 1).max(0) as usize,
+        }
+    }
+
+    /// The dense index of the cell holding `p`.
+    #[inline]
+    pub fn index(&self, p: &[f64; 3]) -> usize {
+        let i = ((p[0] / self.cell).floor() as i64 - self.i0) as usize;
+        let j = ((p[1] / self.cell).floor() as i64 - self.j0) as usize;
+        j * self.ni + i
+    }
+
+    /// The block-wide key of a dense index (for overlap between strips).
+    pub fn key(&self, idx: usize) -> (i64, i64) {
+        (
+            self.i0 + (idx % self.ni) as i64,
+            self.j0 + (idx / self.ni) as i64,
+        )
+    }
+
+    /// The centre of a cell at height 0: the reference its moments are about.
+    pub fn centre(&self, idx: usize) -> [f64; 3] {
+        let (i, j) = self.key(idx);
+        [
+            (i as f64 + 0.5) * self.cell,
+            (j as f64 + 0.5) * self.cell,
+            0.0,
+        ]
+    }
+}
+
+/// Points sorted by cell: `order[start[c]..start[c + 1]]` are the indices of cell c's points.
+pub struct CellIndex {
+    pub grid: Grid,
+    pub start: Vec<u32>,
+    pub order: Vec<u32>,
+}
+
+impl CellIndex {
+    /// Counting sort of the points into the grid's cells.
+    pub fn new(points: &[[f64; 3]], grid: Grid) -> CellIndex {
+        let cells = grid.ni * grid.nj;
+        let idx: Vec<u32> = points.par_iter().map(|p| grid.index(p) as u32).collect();
+        let mut start = vec![0u32; cells + 1];
+        for &c in &idx {
+            start[c as usize + 1] += 1;
+        }
+        for c in 0..cells {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut order = vec![0u32; points.len()];
+        for (k, &c) in idx.iter().enumerate() {
+            order[fill[c as usize] as usize] = k as u32;
+            fill[c as usize] += 1;
+        }
+        CellIndex { grid, start, order }
+    }
+
+    pub fn points(&self, cell: usize) -> &[u32] {
+        &self.order[self.start[cell] as usize..self.start[cell + 1] as usize]
+    }
+}
+
+/// Moments of every cell about its centre (CPU reference; one work item per cell, so a GPU twin
+/// maps one thread block per cell).
+pub fn cell_moments(
+    points: &[[f64; 3]],
+    sigma: Option<&[[f32; 3]]>,
+    cells: &CellIndex,
+    default_sigma: f32,
+) -> Vec<Moments> {
+    (0..cells.grid.ni * cells.grid.nj)
+        .into_par_iter()
+        .map(|c| {
+            let r = cells.grid.centre(c);
+            let mut m = Moments::default();
+            for &k in cells.points(c) {
+                let p = points[k as usize];
+                let sig = sigma.map_or([default_sigma; 3], |s| s[k as usize]);
+                m.add([p[0] - r[0], p[1] - r[1], p[2] - r[2]], sig);
+            }
+            m
+        })
+        .collect()
+}
+
+/// A planar patch of one strip.
+#[derive(Debug, Clone)]
+pub struct Patch {
+    pub fit: PlaneFit,
+    /// Indices into the strip's points, ascending.
+    pub points: Vec<u32>,
+    /// Block-wide keys of the cells the patch grew over, sorted.
+    pub cells: Vec<(i64, i64)>,
+    /// Convex hull of the points, in the plane (local coordinates).
+    pub outline: Vec<[f64; 3]>,
+    /// Edge of the grid cells (m), to turn cell keys back into ground positions.
+    pub cell_m: f64,
+}
+
+fn angle_deg(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    let c = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]).abs().min(1.0);
+    c.acos().to_degrees()
+}
+
+fn dist(fit: &PlaneFit, p: &[f64; 3]) -> f64 {
+    let n = fit.normal;
+    let c = fit.centroid;
+    n[0] * (p[0] - c[0]) + n[1] * (p[1] - c[1]) + n[2] * (p[2] - c[2])
+}
+
+/// Extracts the planar patches of one strip.
+pub fn extract(points: &[[f64; 3]], sigma: Option<&[[f32; 3]]>, cfg: &ExtractConfig) -> Vec<Patch> {
+    let grid = Grid::covering(points, cfg.cell_m);
+    let cells = CellIndex::new(points, grid);
+    let moments = cell_moments(points, sigma, &cells, cfg.default_sigma_m as f32);
+    let min_spread = cfg.cell_m / 12f64.sqrt() * 0.3;
+    let max_slope = cfg.max_slope_deg;
+    let fits: Vec<Option<PlaneFit>> = moments
+        .par_iter()
+        .enumerate()
+        .map(|(c, m)| {
+            if m.n < cfg.min_cell_points {
+                return None;
+            }
+            let f = m.fit(grid.centre(c))?;
+            let planar = f.rms <= cfg.rms_factor * f.sigma_n + cfg.rms_floor_m;
+            let slope = f.normal[2].clamp(-1.0, 1.0).acos().to_degrees();
+            (planar && f.spread >= min_spread && slope <= max_slope).then_some(f)
+        })
+        .collect();
+    let mut seeds: Vec<usize> = (0..fits.len()).filter(|&c| fits[c].is_some()).collect();
+    seeds.sort_by(|&a, &b| fits[a].unwrap().rms.total_cmp(&fits[b].unwrap().rms));
+    let mut owner = vec![u32::MAX; fits.len()];
+    let mut cores: Vec<(PlaneFit, Vec<usize>, u32)> = Vec::new();
+    let (ni, nj) = (grid.ni as i64, grid.nj as i64);
+    let neighbours = |c: usize| {
+        let (i, j) = ((c % grid.ni) as i64, (c / grid.ni) as i64);
+        let mut v = [usize::MAX; 8];
+        let mut k = 0;
+        for dj in -1..=1 {
+            for di in -1..=1 {
+                if (di, dj) != (0, 0) && (0..ni).contains(&(i + di)) && (0..nj).contains(&(j + dj))
+                {
+                    v[k] = ((j + dj) * ni + i + di) as usize;
+                    k += 1;
+                }
+            }
+        }
+        v
+    };
+    for &seed in &seeds {
+        if owner[seed] != u32::MAX {
+            continue;
+        }
+        let id = cores.len() as u32;
+        let reference = fits[seed].unwrap().centroid;
+        let rel = |c: usize| {
+            let r = grid.centre(c);
+            moments[c].about([
+                r[0] - reference[0],
+                r[1] - reference[1],
+                r[2] - reference[2],
+            ])
+        };
+        let mut acc = rel(seed);
+        let mut plane = fits[seed].unwrap();
+        let mut members = vec![seed];
+        owner[seed] = id;
+        let mut queue = std::collections::VecDeque::from([seed]);
+        let mut since_fit = 0usize;
+        while let Some(c) = queue.pop_front() {
+            for nb in neighbours(c) {
+                if nb == usize::MAX || owner[nb] != u32::MAX {
+                    continue;
+                }
+                let Some(f) = fits[nb] else { continue };
+                let tol = cfg.grow_offset_m.max(3.0 * plane.sigma_n);
+                if angle_deg(&f.normal, &plane.normal) > cfg.grow_angle_deg
+                    || dist(&plane, &f.centroid).abs() > tol
+                {
+                    continue;
+                }
+                owner[nb] = id;
+                members.push(nb);
+                acc.merge(&rel(nb));
+                queue.push_back(nb);
+                since_fit += 1;
+                if since_fit * 4 >= members.len() {
+                    plane = acc.fit(reference).unwrap_or(plane);
+                    since_fit = 0;
+                }
+            }
+        }
+        plane = acc.fit(reference).unwrap_or(plane);
+        let core: u32 = members.iter().map(|&c| moments[c].n).sum();
+        cores.push((plane, members, core));
+    }
+    // Points: those of the member cells and of the ring around them that lie on the plane
+    // (edge cells mix surfaces and fail the cell test, yet most of their points belong). A
+    // point near two patches (a ridge, an eave) goes to the plane it is closest to, in σ.
+    let mut best = vec![(u32::MAX, f64::INFINITY); points.len()];
+    for (id, (plane, members, core)) in cores.iter().enumerate() {
+        if (*core as usize) < cfg.min_core_points {
+            continue;
+        }
+        let tol = RING_SIGMAS * plane.sigma_n.max(plane.rms).max(0.01);
+        let mut ring: Vec<usize> = members.clone();
+        for &c in members {
+            ring.extend(
+                neighbours(c)
+                    .into_iter()
+                    .filter(|&nb| nb != usize::MAX && owner[nb] == u32::MAX),
+            );
+        }
+        ring.sort_unstable();
+        ring.dedup();
+        for &c in &ring {
+            for &k in cells.points(c) {
+                let r = dist(plane, &points[k as usize]).abs() / tol;
+                if r <= 1.0 && r < best[k as usize].1 {
+                    best[k as usize] = (id as u32, r);
+                }
+            }
+        }
+    }
+    let mut members_of: Vec<Vec<u32>> = vec![Vec::new(); cores.len()];
+    for (k, &(id, _)) in best.iter().enumerate() {
+        if id != u32::MAX {
+            members_of[id as usize].push(k as u32);
+        }
+    }
+    let mut patches = Vec::new();
+    for ((_, members, _), pts) in cores.iter().zip(members_of) {
+        if pts.len() < cfg.min_patch_points {
+            continue;
+        }
+        // Refit on all the points, then keep those still on it (the core plane came from
+        // whole cells only).
+        let Some(f) = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32) else {
+            continue;
+        };
+        let tol = RING_SIGMAS * f.sigma_n.max(f.rms).max(0.01);
+        let pts: Vec<u32> = pts
+            .into_iter()
+            .filter(|&k| dist(&f, &points[k as usize]).abs() <= tol)
+            .collect();
+        if pts.len() < cfg.min_patch_points {
+            continue;
+        }
+        let fit = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32).unwrap_or(f);
+        // The whole patch must be as planar as its cells: a patch grown across a shallow bend
+        // (a low hip line) is not.
+        if fit.rms > cfg.rms_factor * fit.sigma_n + cfg.rms_floor_m {
+            continue;
+        }
+        let mut keys: Vec<(i64, i64)> = members.iter().map(|&c| grid.key(c)).collect();
+        keys.sort_unstable();
+        let outline = hull_in_plane(points, &pts, &fit);
+        patches.push(Patch {
+            fit,
+            points: pts,
+            cells: keys,
+            outline,
+            cell_m: cfg.cell_m,
+        });
+    }
+    patches
+}
+
+/// The plane of the listed points, summed about their first point.
+pub fn fit_points(
+    points: &[[f64; 3]],
+    sigma: Option<&[[f32; 3]]>,
+    idx: &[u32],
+    default_sigma: f32,
+) -> Option<PlaneFit> {
+    let r = points[*idx.first()? as usize];
+    let mut m = Moments::default();
+    for &k in idx {
+        let p = points[k as usize];
+        m.add(
+            [p[0] - r[0], p[1] - r[1], p[2] - r[2]],
+            sigma.map_or([default_sigma; 3], |s| s[k as usize]),
+        );
+    }
+    m.fit(r)
+}
+
+/// In-plane axes u, v orthogonal to n.
+pub fn plane_axes(n: &[f64; 3]) -> ([f64; 3], [f64; 3]) {
+    let n = Vector3::from(*n);
+    let a = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let u = n.cross(&a).normalize();
+    let v = n.cross(&u);
+    (u.into(), v.into())
+}
+
+/// Convex hull (monotone chain) of the points projected into the plane, back in 3D on it.
+fn hull_in_plane(points: &[[f64; 3]], idx: &[u32], fit: &PlaneFit) -> Vec<[f64; 3]> {
+    let (u, v) = plane_axes(&fit.normal);
+    let c = fit.centroid;
+    let dot = |a: &[f64; 3], b: &[f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let mut uv: Vec<[f64; 2]> = idx
+        .iter()
+        .map(|&k| {
+            let p = points[k as usize];
+            let q = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+            [dot(&q, &u), dot(&q, &v)]
+        })
+        .collect();
+    uv.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    uv.dedup();
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut h: Vec<[f64; 2]> = Vec::with_capacity(2 * uv.len());
+    for pass in 0..2 {
+        let base = h.len();
+        let iter: Box<dyn Iterator<Item = &[f64; 2]>> = if pass == 0 {
+            Box::new(uv.iter())
+        } else {
+            Box::new(uv.iter().rev())
+        };
+        for &p in iter {
+            while h.len() >= base + 2 && cross(h[h.len() - 2], h[h.len() - 1], p) <= 0.0 {
+                h.pop();
+            }
+            h.push(p);
+        }
+        h.pop();
+    }
+    h.iter()
+        .map(|q| {
+            [
+                c[0] + q[0] * u[0] + q[1] * v[0],
+                c[1] + q[0] * u[1] + q[1] * v[1],
+                c[2] + q[0] * u[2] + q[1] * v[2],
+            ]
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shifted_moments_fit_the_same_plane() {
+        let pts: Vec<[f64; 3]> = (0..50)
+            .map(|k| {
+                let (x, y) = ((k % 7) as f64 * 0.3, (k / 7) as f64 * 0.4);
+                [x, y, 0.2 * x - 0.1 * y + 3.0]
+            })
+            .collect();
+        let mut a = Moments::default();
+        for p in &pts {
+            a.add(*p, [0.02; 3]);
+        }
+        let b = a.about([-1.0, 2.0, -3.0]);
+        let fa = a.fit([0.0; 3]).unwrap();
+        let fb = b.fit([1.0, -2.0, 3.0]).unwrap();
+        assert!(angle_deg(&fa.normal, &fb.normal) < 1e-6);
+        assert!(fa.rms < 1e-6 && (fa.sigma_n - 0.02).abs() < 1e-9);
+        for k in 0..3 {
+            assert!((fa.centroid[k] - fb.centroid[k]).abs() < 1e-9);
+        }
+        let want = Vector3::new(-0.2, 0.1, 1.0).normalize();
+        assert!(angle_deg(&fa.normal, &want.into()) < 1e-6);
+    }
+
+    #[test]
+    fn hull_of_a_square_has_its_corners() {
+        let pts: Vec<[f64; 3]> = (0..121)
+            .map(|k| [(k % 11) as f64, (k / 11) as f64, 1.0])
+            .collect();
+        let idx: Vec<u32> = (0..121).collect();
+        let f = fit_points(&pts, None, &idx, 0.03).unwrap();
+        let h = hull_in_plane(&pts, &idx, &f);
+        assert_eq!(h.len(), 4, "{h:?}");
+    }
+}

@@ -1,0 +1,594 @@
+//! Correspondence across strips (ADJUSTMENT.md §2): patches of different strips that agree in
+//! normal, offset and ground cells become one tie plane; control planes from file; and the
+//! diversity of the planes per block and strip pair against the §6 determinability table.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use serde_json::{Value, json};
+
+use super::StripPoints;
+use super::extract::{Patch, PlaneFit, fit_points};
+use crate::{Error, Result};
+
+/// Tolerances of the correspondence.
+#[derive(Debug, Clone)]
+pub struct MatchConfig {
+    /// Normals of corresponding patches agree within this angle (deg)...
+    pub angle_deg: f64,
+    /// ...their planes within this distance along the normal at the overlap (m; strips still
+    /// carry their systematic errors, so a few dm)...
+    pub offset_m: f64,
+    /// ...and they share at least this many ground cells.
+    pub min_shared_cells: usize,
+    /// Points kept per tie plane and strip, evenly subsampled.
+    pub cap: usize,
+    /// Planes flatter than this count as horizontal (deg).
+    pub horizontal_deg: f64,
+}
+
+impl Default for MatchConfig {
+    fn default() -> Self {
+        MatchConfig {
+            angle_deg: 3.0,
+            offset_m: 0.3,
+            min_shared_cells: 2,
+            cap: 300,
+            horizontal_deg: 5.0,
+        }
+    }
+}
+
+/// One strip's part of a tie plane.
+#[derive(Debug, Clone)]
+pub struct Member {
+    pub strip: usize,
+    /// Indices of the patches of that strip that were merged.
+    pub patches: Vec<usize>,
+    /// The strip's own fit over all its points of this plane (local frame).
+    pub fit: PlaneFit,
+    pub point_count: usize,
+    /// Evenly subsampled point indices into the strip's LAS (0-based), at most `cap`.
+    pub sample: Vec<u32>,
+}
+
+/// A plane seen by two or more strips.
+#[derive(Debug, Clone)]
+pub struct TiePlane {
+    /// The fit over the members' samples (local frame).
+    pub fit: PlaneFit,
+    pub members: Vec<Member>,
+    /// Control planes that coincide with it (index into the control list).
+    pub control: Vec<usize>,
+}
+
+/// A surveyed plane: n·p = d in the output CRS.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlPlane {
+    pub id: String,
+    pub normal: [f64; 3],
+    pub d: f64,
+    pub sigma_d: f64,
+}
+
+/// Counts of plane kinds: horizontal, sloped (≥ 5°) with normals along the flight direction,
+/// sloped with normals across it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Diversity {
+    pub horizontal: usize,
+    pub slope_along: usize,
+    pub slope_across: usize,
+}
+
+/// Everything `rigor planes` found in a block.
+#[derive(Debug, Clone)]
+pub struct BlockPlanes {
+    pub origin: [f64; 3],
+    pub strip_names: Vec<String>,
+    /// Flight direction per strip (unit, horizontal), from the point cloud's long axis.
+    pub flight_dir: Vec<[f64; 2]>,
+    pub patches_per_strip: Vec<usize>,
+    pub ties: Vec<TiePlane>,
+    pub controls: Vec<ControlPlane>,
+    pub cap: usize,
+    pub horizontal_deg: f64,
+}
+
+fn dot3(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn angle_deg(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    dot3(a, b).abs().min(1.0).acos().to_degrees()
+}
+
+/// Distance between two near-parallel planes along their mean normal, at the horizontal point
+/// `o` (both planes are non-vertical: the extraction keeps slopes ≤ 75°).
+fn offset_at(a: &PlaneFit, b: &PlaneFit, o: [f64; 2]) -> f64 {
+    let z = |f: &PlaneFit| {
+        let n = f.normal;
+        let d = dot3(&n, &f.centroid);
+        (d - n[0] * o[0] - n[1] * o[1]) / n[2]
+    };
+    (z(a) - z(b)).abs() * 0.5 * (a.normal[2] + b.normal[2])
+}
+
+/// The long horizontal axis of a strip's points (its flight direction).
+pub fn flight_direction(xyz: &[[f64; 3]]) -> [f64; 2] {
+    let step = (xyz.len() / 20_000).max(1);
+    let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for p in xyz.iter().step_by(step) {
+        n += 1.0;
+        sx += p[0];
+        sy += p[1];
+        sxx += p[0] * p[0];
+        sxy += p[0] * p[1];
+        syy += p[1] * p[1];
+    }
+    if n < 2.0 {
+        return [0.0, 1.0];
+    }
+    let (mx, my) = (sx / n, sy / n);
+    let (cxx, cxy, cyy) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
+    let a = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+    [a.cos(), a.sin()]
+}
+
+/// Kind of a plane relative to a flight direction: 0 horizontal, 1 slope along, 2 across.
+fn kind(n: &[f64; 3], dir: [f64; 2], horizontal_deg: f64) -> usize {
+    let slope = n[2].clamp(-1.0, 1.0).acos().to_degrees();
+    if slope < horizontal_deg {
+        return 0;
+    }
+    let h = (n[0] * n[0] + n[1] * n[1]).sqrt();
+    let along = ((n[0] * dir[0] + n[1] * dir[1]) / h).abs();
+    if along >= std::f64::consts::FRAC_1_SQRT_2 {
+        1
+    } else {
+        2
+    }
+}
+
+struct UnionFind(Vec<usize>);
+
+impl UnionFind {
+    fn find(&mut self, mut a: usize) -> usize {
+        while self.0[a] != a {
+            self.0[a] = self.0[self.0[a]];
+            a = self.0[a];
+        }
+        a
+    }
+    fn union(&mut self, a: usize, b: usize) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra != rb {
+            self.0[ra.max(rb)] = ra.min(rb);
+        }
+    }
+}
+
+/// Evenly spaced entries, at most `cap` of them.
+pub fn subsample(idx: &[u32], cap: usize) -> Vec<u32> {
+    if idx.len() <= cap {
+        return idx.to_vec();
+    }
+    (0..cap).map(|i| idx[i * idx.len() / cap]).collect()
+}
+
+/// Links the patches of all strips into tie planes and attaches control planes (given in the
+/// output CRS; `origin` is the block origin subtracted from it).
+pub fn match_block(
+    strips: &[StripPoints],
+    patches: &[Vec<Patch>],
+    origin: [f64; 3],
+    controls: Vec<ControlPlane>,
+    cfg: &MatchConfig,
+) -> BlockPlanes {
+    let mut all: Vec<(usize, usize)> = Vec::new();
+    for (s, ps) in patches.iter().enumerate() {
+        all.extend((0..ps.len()).map(|k| (s, k)));
+    }
+    let patch = |g: usize| &patches[all[g].0][all[g].1];
+    let mut by_cell: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    for g in 0..all.len() {
+        for c in &patch(g).cells {
+            by_cell.entry(*c).or_default().push(g);
+        }
+    }
+    // Shared cells per candidate pair of patches from different strips.
+    let mut shared: HashMap<(usize, usize), Vec<(i64, i64)>> = HashMap::new();
+    for (c, list) in &by_cell {
+        for (x, &a) in list.iter().enumerate() {
+            for &b in &list[x + 1..] {
+                if all[a].0 != all[b].0 {
+                    shared.entry((a.min(b), a.max(b))).or_default().push(*c);
+                }
+            }
+        }
+    }
+    let cell = strips_cell(patches);
+    let mut uf = UnionFind((0..all.len()).collect());
+    let mut pairs: Vec<_> = shared.into_iter().collect();
+    pairs.sort_unstable_by_key(|p| p.0);
+    for ((a, b), cells) in pairs {
+        if cells.len() < cfg.min_shared_cells {
+            continue;
+        }
+        let (fa, fb) = (&patch(a).fit, &patch(b).fit);
+        if angle_deg(&fa.normal, &fb.normal) > cfg.angle_deg {
+            continue;
+        }
+        let k = cells.len() as f64;
+        let o = [
+            cells.iter().map(|c| (c.0 as f64 + 0.5) * cell).sum::<f64>() / k,
+            cells.iter().map(|c| (c.1 as f64 + 0.5) * cell).sum::<f64>() / k,
+        ];
+        if offset_at(fa, fb, o) <= cfg.offset_m {
+            uf.union(a, b);
+        }
+    }
+    let mut groups: HashMap<usize, Vec<usize>> = HashMap::new();
+    for g in 0..all.len() {
+        let r = uf.find(g);
+        groups.entry(r).or_default().push(g);
+    }
+    let mut roots: Vec<usize> = groups.keys().copied().collect();
+    roots.sort_unstable();
+    let mut ties = Vec::new();
+    for r in roots {
+        let g = &groups[&r];
+        let mut per_strip: Vec<(usize, Vec<usize>)> = Vec::new();
+        for &x in g {
+            let (s, k) = all[x];
+            match per_strip.iter_mut().find(|e| e.0 == s) {
+                Some(e) => e.1.push(k),
+                None => per_strip.push((s, vec![k])),
+            }
+        }
+        if per_strip.len() < 2 {
+            continue;
+        }
+        per_strip.sort_unstable_by_key(|e| e.0);
+        let mut members = Vec::new();
+        let mut pooled: Vec<[f64; 3]> = Vec::new();
+        for (s, ks) in per_strip {
+            let mut idx: Vec<u32> = ks
+                .iter()
+                .flat_map(|&k| patches[s][k].points.iter().copied())
+                .collect();
+            idx.sort_unstable();
+            idx.dedup();
+            let st = &strips[s];
+            let Some(fit) = fit_points(&st.xyz, st.sigma.as_deref(), &idx, 0.03) else {
+                continue;
+            };
+            let sample = subsample(&idx, cfg.cap);
+            pooled.extend(sample.iter().map(|&k| st.xyz[k as usize]));
+            members.push(Member {
+                strip: s,
+                patches: ks,
+                fit,
+                point_count: idx.len(),
+                sample,
+            });
+        }
+        let all_idx: Vec<u32> = (0..pooled.len() as u32).collect();
+        let Some(fit) = fit_points(&pooled, None, &all_idx, 0.03) else {
+            continue;
+        };
+        ties.push(TiePlane {
+            fit,
+            members,
+            control: Vec::new(),
+        });
+    }
+    // Control planes: same normal and offset (at the tie plane's centroid) as a tie plane.
+    for (ci, c) in controls.iter().enumerate() {
+        let d_local = c.d - dot3(&c.normal, &origin);
+        for t in ties.iter_mut() {
+            let off = (dot3(&c.normal, &t.fit.centroid) - d_local).abs();
+            if angle_deg(&c.normal, &t.fit.normal) <= cfg.angle_deg && off <= cfg.offset_m {
+                t.control.push(ci);
+            }
+        }
+    }
+    BlockPlanes {
+        origin,
+        strip_names: strips.iter().map(|s| s.name.clone()).collect(),
+        flight_dir: strips.iter().map(|s| flight_direction(&s.xyz)).collect(),
+        patches_per_strip: patches.iter().map(Vec::len).collect(),
+        ties,
+        controls,
+        cap: cfg.cap,
+        horizontal_deg: cfg.horizontal_deg,
+    }
+}
+
+/// The cell size the patches were grown on (the block shares one grid).
+fn strips_cell(patches: &[Vec<Patch>]) -> f64 {
+    patches.iter().flatten().next().map_or(1.0, |p| p.cell_m)
+}
+
+impl BlockPlanes {
+    /// Diversity of the tie planes that strip `a` (and `b`, when given) are members of, with
+    /// slopes classed against strip `a`'s flight direction.
+    pub fn diversity(&self, a: usize, b: Option<usize>) -> Diversity {
+        let mut d = Diversity::default();
+        for t in &self.ties {
+            let has = |s: usize| t.members.iter().any(|m| m.strip == s);
+            if !has(a) || b.is_some_and(|b| !has(b)) {
+                continue;
+            }
+            match kind(&t.fit.normal, self.flight_dir[a], self.horizontal_deg) {
+                0 => d.horizontal += 1,
+                1 => d.slope_along += 1,
+                _ => d.slope_across += 1,
+            }
+        }
+        d
+    }
+
+    /// Pairs of strips (i < j) that share at least one tie plane.
+    pub fn linked_pairs(&self) -> Vec<(usize, usize)> {
+        let n = self.strip_names.len();
+        let mut v = Vec::new();
+        for a in 0..n {
+            for b in a + 1..n {
+                if self.ties.iter().any(|t| {
+                    t.members.iter().any(|m| m.strip == a) && t.members.iter().any(|m| m.strip == b)
+                }) {
+                    v.push((a, b));
+                }
+            }
+        }
+        v
+    }
+
+    /// Warnings naming the parameters the planes cannot determine (ADJUSTMENT.md §6).
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        for (s, name) in self.strip_names.iter().enumerate() {
+            let d = self.diversity(s, None);
+            if d.horizontal == 0 {
+                w.push(format!("{name}: no horizontal tie planes: scan_angle_offset, scan_angle_scale and strip_down are not determined by it"));
+            }
+            if d.slope_along == 0 {
+                w.push(format!("{name}: no sloped tie planes (≥ {}°) with normals along the flight direction: boresight_y, boresight_z are not determined by it", self.horizontal_deg));
+            }
+            if d.slope_across == 0 {
+                w.push(format!("{name}: no sloped tie planes with normals across the flight direction: lever_arm_x, lever_arm_y need them (or two flying heights)"));
+            }
+        }
+        let n = self.strip_names.len();
+        let linked = self.linked_pairs();
+        for a in 0..n {
+            if !linked.iter().any(|&(x, y)| x == a || y == a) && n > 1 {
+                w.push(format!("{}: shares no tie plane with any other strip: its strip corrections cannot be estimated", self.strip_names[a]));
+            }
+        }
+        // Control: block position needs sloped (> 10°) control planes with perpendicular
+        // horizontal normals, and a horizontal one.
+        let used: Vec<&ControlPlane> = self
+            .ties
+            .iter()
+            .flat_map(|t| t.control.iter().map(|&c| &self.controls[c]))
+            .collect();
+        let slope = |c: &ControlPlane| c.normal[2].clamp(-1.0, 1.0).acos().to_degrees();
+        if !used.iter().any(|c| slope(c) < self.horizontal_deg) {
+            w.push("no horizontal control plane on a tie plane: block position down (strip_down of the fixed strip) is not determined".into());
+        }
+        let sloped: Vec<[f64; 2]> = used
+            .iter()
+            .filter(|c| slope(c) > 10.0)
+            .map(|c| {
+                let h = c.normal[0].hypot(c.normal[1]);
+                [c.normal[0] / h, c.normal[1] / h]
+            })
+            .collect();
+        let perpendicular = sloped.iter().enumerate().any(|(i, a)| {
+            sloped[i + 1..]
+                .iter()
+                .any(|b| (a[0] * b[0] + a[1] * b[1]).abs() < 0.5)
+        });
+        if !perpendicular {
+            w.push("no two sloped (> 10°) control planes with near-perpendicular normals on tie planes: block position north/east is not determined".into());
+        }
+        w.push("never separable (estimate one, fix the other): boresight_x vs scan_angle_offset; lever_arm_z vs strip_down; range_offset vs strip_down".into());
+        w
+    }
+
+    /// The diversity report, as printed by `rigor planes`.
+    pub fn report(&self) -> String {
+        let mut s = String::new();
+        s.push_str(&format!(
+            "{} tie planes ({} with control); patches per strip: {}\n",
+            self.ties.len(),
+            self.ties.iter().filter(|t| !t.control.is_empty()).count(),
+            self.strip_names
+                .iter()
+                .zip(&self.patches_per_strip)
+                .map(|(n, c)| format!("{n} {c}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+        s.push_str("strip / pair      horizontal  slope along  slope across\n");
+        let n = self.strip_names.len();
+        for a in 0..n {
+            let d = self.diversity(a, None);
+            s.push_str(&format!(
+                "{:<16}  {:>10}  {:>11}  {:>12}\n",
+                self.strip_names[a], d.horizontal, d.slope_along, d.slope_across
+            ));
+        }
+        for a in 0..n {
+            for b in a + 1..n {
+                let d = self.diversity(a, Some(b));
+                s.push_str(&format!(
+                    "{:<16}  {:>10}  {:>11}  {:>12}\n",
+                    format!("{}–{}", self.strip_names[a], self.strip_names[b]),
+                    d.horizontal,
+                    d.slope_along,
+                    d.slope_across
+                ));
+            }
+        }
+        s.push_str("(slopes classed against the first strip's flight direction)\n");
+        for w in self.warnings() {
+            s.push_str(&format!("warning: {w}\n"));
+        }
+        s
+    }
+
+    /// planes.json (README "Planes"): planes in the output CRS, members with subsampled point
+    /// indices into each strip's LAS and their CRS coordinates.
+    pub fn to_json(&self, strips: &[StripPoints], crs: &str) -> Value {
+        let o = self.origin;
+        let world = |p: &[f64; 3]| [p[0] + o[0], p[1] + o[1], p[2] + o[2]];
+        let plane = |f: &PlaneFit| {
+            let c = world(&f.centroid);
+            json!({"normal": f.normal, "d": dot3(&f.normal, &c), "centroid": c, "rms": f.rms, "sigma_n": f.sigma_n})
+        };
+        let ties: Vec<Value> = self
+            .ties
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let members: Vec<Value> = t
+                    .members
+                    .iter()
+                    .map(|m| {
+                        let st = &strips[m.strip];
+                        json!({
+                            "strip": self.strip_names[m.strip],
+                            "plane": plane(&m.fit),
+                            "point_count": m.point_count,
+                            "indices": m.sample,
+                            "points": m.sample.iter().map(|&k| world(&st.xyz[k as usize])).collect::<Vec<_>>(),
+                        })
+                    })
+                    .collect();
+                json!({
+                    "id": i,
+                    "plane": plane(&t.fit),
+                    "slope_deg": t.fit.normal[2].clamp(-1.0, 1.0).acos().to_degrees(),
+                    "control": t.control.iter().map(|&c| self.controls[c].id.clone()).collect::<Vec<_>>(),
+                    "members": members,
+                })
+            })
+            .collect();
+        let strips_v: Vec<Value> = (0..self.strip_names.len())
+            .map(|s| {
+                json!({"name": self.strip_names[s], "flight_direction": self.flight_dir[s],
+                       "patches": self.patches_per_strip[s], "diversity": self.diversity(s, None)})
+            })
+            .collect();
+        json!({
+            "about": "tie planes of rigor planes: n·p = d in the output CRS; per member (strip) its own plane fit, point count, and an even subsample (at most cap) of its points as 0-based indices into that strip's LAS and as CRS coordinates",
+            "crs": crs,
+            "origin": o,
+            "cap": self.cap,
+            "strips": strips_v,
+            "tie_planes": ties,
+            "controls": self.controls.iter().map(|c| json!({"id": c.id, "normal": c.normal, "d": c.d, "sigma_d": c.sigma_d})).collect::<Vec<_>>(),
+            "warnings": self.warnings(),
+        })
+    }
+}
+
+/// Reads a control planes CSV (FORMATS.md "Control": `id,nx,ny,nz,d,sigma_d`).
+pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut lines = text.lines().enumerate();
+    let want = ["id", "nx", "ny", "nz", "d", "sigma_d"];
+    match lines.next() {
+        Some((_, h)) if h.split(',').map(str::trim).eq(want.iter().copied()) => {}
+        _ => {
+            return Err(Error::file(
+                path,
+                format!("the header must be \"{}\"", want.join(",")),
+            ));
+        }
+    }
+    let mut out = Vec::new();
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let rec = i as u64 + 1;
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        if f.len() != 6 {
+            return Err(Error::record(
+                path,
+                rec,
+                "id",
+                format!("expected 6 fields, found {}", f.len()),
+            ));
+        }
+        let mut v = [0.0; 5];
+        for k in 0..5 {
+            v[k] = f[k + 1]
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| {
+                    Error::record(
+                        path,
+                        rec,
+                        want[k + 1],
+                        format!("not a finite number: \"{}\"", f[k + 1]),
+                    )
+                })?;
+        }
+        let norm = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if (norm - 1.0).abs() > 1e-3 {
+            return Err(Error::record(
+                path,
+                rec,
+                "nx",
+                format!("the normal must be a unit vector, its length is {norm}"),
+            ));
+        }
+        if v[4] <= 0.0 {
+            return Err(Error::record(path, rec, "sigma_d", "must be > 0"));
+        }
+        out.push(ControlPlane {
+            id: f[0].to_string(),
+            normal: [v[0] / norm, v[1] / norm, v[2] / norm],
+            d: v[3],
+            sigma_d: v[4],
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn subsample_is_even_and_capped() {
+        let idx: Vec<u32> = (0..1000).collect();
+        let s = subsample(&idx, 300);
+        assert_eq!(s.len(), 300);
+        assert_eq!(s[0], 0);
+        assert!(s.windows(2).all(|w| (3..=4).contains(&(w[1] - w[0]))));
+        assert_eq!(subsample(&idx[..10], 300).len(), 10);
+    }
+
+    #[test]
+    fn control_csv_errors_name_record_and_field() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("cp.csv");
+        std::fs::write(
+            &p,
+            "id,nx,ny,nz,d,sigma_d\nP1,0,0,1,420.5,0.02\nP2,0,0,1,x,0.02\n",
+        )
+        .unwrap();
+        let e = read_control_planes(&p).unwrap_err();
+        assert!(e.is_bad_input());
+        let m = e.to_string();
+        assert!(m.contains("record 3") && m.contains("'d'"), "{m}");
+        std::fs::write(&p, "id,nx,ny,nz,d,sigma_d\nP1,0,0,1,420.5,0.02\n").unwrap();
+        assert_eq!(read_control_planes(&p).unwrap()[0].d, 420.5);
+    }
+}

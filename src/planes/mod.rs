@@ -1,0 +1,88 @@
+//! Planar surfaces for the strip adjustment (ADJUSTMENT.md §1, §2, §6): per-strip extraction
+//! ([`extract`]), correspondence across strips into tie planes ([`matching`]), control planes,
+//! and the diversity report that says which parameters the planes can determine.
+
+pub mod extract;
+pub mod matching;
+
+use std::path::Path;
+
+use crate::io::las::{read_info, read_points};
+use crate::{Error, Result};
+
+pub use extract::{ExtractConfig, Patch, PlaneFit, extract};
+pub use matching::{
+    BlockPlanes, ControlPlane, Diversity, MatchConfig, TiePlane, match_block, read_control_planes,
+};
+
+/// One strip's points in the block's local frame (output CRS minus the block origin).
+#[derive(Debug, Clone)]
+pub struct StripPoints {
+    pub name: String,
+    pub xyz: Vec<[f64; 3]>,
+    /// σ along x, y, z per point, when the LAS carries them.
+    pub sigma: Option<Vec<[f32; 3]>>,
+}
+
+/// Reads a georeferenced strip (LAS/LAZ), subtracting `origin`; σ from the `sigma_x/y/z` extra
+/// bytes when present.
+pub fn read_strip(name: &str, path: &Path, origin: [f64; 3]) -> Result<StripPoints> {
+    let info = read_info(path)?;
+    let (pts, extras) = read_points(path)?;
+    let col = |n: &str| info.extra_dims.iter().position(|d| d == n);
+    let sigma = match (col("sigma_x"), col("sigma_y"), col("sigma_z")) {
+        (Some(a), Some(b), Some(c)) => {
+            let mut v = Vec::with_capacity(pts.len());
+            for (i, e) in extras.iter().enumerate() {
+                let s = [e[a], e[b], e[c]];
+                if s.iter().any(|x| !x.is_finite() || *x < 0.0) {
+                    return Err(Error::record(
+                        path,
+                        i as u64 + 1,
+                        "sigma_x/y/z",
+                        format!("σ must be finite and ≥ 0, found {s:?}"),
+                    ));
+                }
+                v.push(s);
+            }
+            Some(v)
+        }
+        _ => None,
+    };
+    Ok(StripPoints {
+        name: name.to_string(),
+        xyz: pts
+            .iter()
+            .map(|p| [p.x - origin[0], p.y - origin[1], p.z - origin[2]])
+            .collect(),
+        sigma,
+    })
+}
+
+/// The block origin: the centre of a LAS file's bounding box, rounded to the metre.
+pub fn origin_of(path: &Path) -> Result<[f64; 3]> {
+    let i = read_info(path)?;
+    Ok([
+        (0.5 * (i.min[0] + i.max[0])).round(),
+        (0.5 * (i.min[1] + i.max[1])).round(),
+        (0.5 * (i.min[2] + i.max[2])).round(),
+    ])
+}
+
+/// Extracts every strip's patches on one block-wide grid, its cell size chosen from the first
+/// strip's density unless `cfg.cell_m` is forced (`auto_cell`).
+pub fn extract_block(
+    strips: &[StripPoints],
+    cfg: &ExtractConfig,
+    auto_cell: bool,
+) -> (Vec<Vec<Patch>>, ExtractConfig) {
+    let mut cfg = cfg.clone();
+    if auto_cell && let Some(s) = strips.first() {
+        cfg.cell_m = extract::cell_size_for(&s.xyz);
+    }
+    let patches = strips
+        .iter()
+        .map(|s| extract(&s.xyz, s.sigma.as_deref(), &cfg))
+        .collect();
+    (patches, cfg)
+}

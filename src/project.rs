@@ -1,0 +1,224 @@
+//! The project file (FORMATS.md "Project file"): a block of strips in one TOML file.
+//!
+//! Paths in the file are relative to the file itself, so a project folder can move as a whole;
+//! [`Project::load`] resolves them. Unknown keys are errors, so a typo is not silently ignored.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::crs::Crs;
+use crate::{Error, Result};
+
+/// A block of strips, with paths resolved against the project file's folder.
+#[derive(Debug, Clone)]
+pub struct Project {
+    pub path: PathBuf,
+    pub sensor: PathBuf,
+    pub crs: Crs,
+    pub strips: Vec<Strip>,
+    pub adjust: Adjust,
+    /// Where georeferenced strips and results go.
+    pub output_dir: PathBuf,
+}
+
+/// One flight line.
+#[derive(Debug, Clone)]
+pub struct Strip {
+    pub name: String,
+    pub trajectory: PathBuf,
+    pub accuracy: Option<PathBuf>,
+    pub observations: PathBuf,
+}
+
+/// The `[adjust]` table.
+#[derive(Debug, Clone, Default)]
+pub struct Adjust {
+    pub estimate: Vec<String>,
+    pub fixed_strip: Option<String>,
+    pub control_planes: Option<PathBuf>,
+    pub control_points: Option<PathBuf>,
+    pub prior_sigma: BTreeMap<String, f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawProject {
+    sensor: String,
+    crs: String,
+    #[serde(default)]
+    strip: Vec<RawStrip>,
+    #[serde(default)]
+    adjust: Option<RawAdjust>,
+    #[serde(default)]
+    output: Option<RawOutput>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStrip {
+    name: String,
+    trajectory: String,
+    accuracy: Option<String>,
+    observations: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAdjust {
+    #[serde(default)]
+    estimate: Vec<String>,
+    fixed_strip: Option<String>,
+    control_planes: Option<String>,
+    control_points: Option<String>,
+    #[serde(default)]
+    prior_sigma: BTreeMap<String, f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawOutput {
+    dir: String,
+}
+
+/// The parameter names the adjustment knows (FORMATS.md).
+pub const PARAMETERS: [&str; 15] = [
+    "scan_angle_offset",
+    "scan_angle_scale",
+    "range_offset",
+    "boresight_x",
+    "boresight_y",
+    "boresight_z",
+    "lever_arm_x",
+    "lever_arm_y",
+    "lever_arm_z",
+    "strip_north",
+    "strip_east",
+    "strip_down",
+    "strip_roll",
+    "strip_pitch",
+    "strip_heading",
+];
+
+impl Project {
+    /// Reads and checks a project file.
+    pub fn load(path: &Path) -> Result<Project> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let raw: RawProject =
+            toml::from_str(&text).map_err(|e| Error::file(path, e.to_string()))?;
+        let base = path.parent().unwrap_or(Path::new("")).to_path_buf();
+        let rel = |s: &str| base.join(s);
+        let crs: Crs = raw
+            .crs
+            .parse()
+            .map_err(|e: Error| Error::file(path, format!("field 'crs': {e}")))?;
+        if raw.strip.is_empty() {
+            return Err(Error::file(
+                path,
+                "no [[strip]] table: a block needs strips",
+            ));
+        }
+        let mut strips: Vec<Strip> = Vec::with_capacity(raw.strip.len());
+        for (i, s) in raw.strip.iter().enumerate() {
+            if s.name.is_empty() || strips.iter().any(|t| t.name == s.name) {
+                return Err(Error::file(
+                    path,
+                    format!(
+                        "strip {} field 'name': \"{}\" is empty or used twice",
+                        i + 1,
+                        s.name
+                    ),
+                ));
+            }
+            strips.push(Strip {
+                name: s.name.clone(),
+                trajectory: rel(&s.trajectory),
+                accuracy: s.accuracy.as_deref().map(rel),
+                observations: rel(&s.observations),
+            });
+        }
+        let adjust = match raw.adjust {
+            None => Adjust::default(),
+            Some(a) => {
+                for name in a.estimate.iter().chain(a.prior_sigma.keys()) {
+                    if !PARAMETERS.contains(&name.as_str()) {
+                        return Err(Error::file(
+                            path,
+                            format!(
+                                "[adjust]: unknown parameter \"{name}\": expected one of {}",
+                                PARAMETERS.join(", ")
+                            ),
+                        ));
+                    }
+                }
+                if let Some(f) = &a.fixed_strip
+                    && !strips.iter().any(|s| &s.name == f)
+                {
+                    return Err(Error::file(
+                        path,
+                        format!("[adjust] field 'fixed_strip': no strip named \"{f}\""),
+                    ));
+                }
+                Adjust {
+                    estimate: a.estimate,
+                    fixed_strip: a.fixed_strip,
+                    control_planes: a.control_planes.as_deref().map(rel),
+                    control_points: a.control_points.as_deref().map(rel),
+                    prior_sigma: a.prior_sigma,
+                }
+            }
+        };
+        Ok(Project {
+            path: path.to_path_buf(),
+            sensor: rel(&raw.sensor),
+            crs,
+            strips,
+            adjust,
+            output_dir: rel(raw.output.as_ref().map_or("out", |o| o.dir.as_str())),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, text: &str) -> PathBuf {
+        let p = dir.join("project.toml");
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn paths_are_relative_to_the_file() {
+        let d = tempfile::tempdir().unwrap();
+        let p = write(
+            d.path(),
+            "sensor = \"s.toml\"\ncrs = \"utm\"\n[[strip]]\nname = \"L01\"\ntrajectory = \"a/L01.out\"\nobservations = \"L01.obs\"\n[output]\ndir = \"res\"\n",
+        );
+        let pr = Project::load(&p).unwrap();
+        assert_eq!(pr.sensor, d.path().join("s.toml"));
+        assert_eq!(pr.strips[0].trajectory, d.path().join("a/L01.out"));
+        assert_eq!(pr.strips[0].accuracy, None);
+        assert_eq!(pr.output_dir, d.path().join("res"));
+    }
+
+    #[test]
+    fn unknown_key_and_parameter_are_named() {
+        let d = tempfile::tempdir().unwrap();
+        let base = "sensor = \"s.toml\"\ncrs = \"utm\"\n[[strip]]\nname = \"L01\"\ntrajectory = \"t\"\nobservations = \"o\"\n";
+        let p = write(d.path(), &format!("{base}colour = 1\n"));
+        let e = Project::load(&p).unwrap_err().to_string();
+        assert!(e.contains("colour") && e.contains("project.toml"), "{e}");
+        let p = write(
+            d.path(),
+            &format!("{base}[adjust]\nestimate = [\"boresight_q\"]\n"),
+        );
+        let e = Project::load(&p).unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("boresight_q"),
+            "{e}"
+        );
+    }
+}

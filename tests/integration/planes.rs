@@ -1,0 +1,247 @@
+//! Plane extraction and correspondence scored against the simulator's truth: the true returns
+//! carry the scene plane they hit, and planes.json holds each plane's true normal and offset.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use rigor::georef::{GeorefJob, run as georef_run};
+use rigor::io::las::read_points;
+use rigor::planes::{
+    ExtractConfig, MatchConfig, StripPoints, extract_block, match_block, origin_of,
+    read_control_planes, read_strip,
+};
+use rigor::simulate::{SimConfig, Simulation, write_block};
+
+/// A true plane from planes.json, in the output CRS.
+struct Truth {
+    kind: String,
+    normal: [f64; 3],
+    d: f64,
+}
+
+/// What scoring a block found; every angle in degrees, distance in metres.
+#[derive(Debug)]
+struct Score {
+    eligible: usize,
+    found: usize,
+    mixed: Vec<String>,
+    vegetation: usize,
+    /// Per matched patch: normal angle to truth and centroid distance from the true plane.
+    angle_deg: Vec<f64>,
+    offset_m: Vec<f64>,
+    unlinked_pairs: Vec<(String, String)>,
+}
+
+fn simulate_georef_and_score(cfg: SimConfig) -> Score {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let sim = Simulation::new(cfg).unwrap();
+    let summary = write_block(&sim, p, &|_, _, _| {}).unwrap();
+    let out = p.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let mut files = Vec::new();
+    for (i, s) in summary.strips.iter().enumerate() {
+        let job = GeorefJob {
+            trajectory: s.trajectory.clone(),
+            accuracy: Some(s.accuracy.clone()),
+            observations: s.observations.clone(),
+            sensor: p.join("sensor.toml"),
+            crs: summary.crs,
+            output: out.join(format!("{}.las", s.name)),
+            strip_id: (i + 1) as u16,
+            uncertainty: true,
+            precision_map: None,
+        };
+        georef_run(&job, &|_, _| {}).unwrap();
+        files.push((s.name.clone(), job.output));
+    }
+    let origin = origin_of(&files[0].1).unwrap();
+    let strips: Vec<StripPoints> = files
+        .iter()
+        .map(|(n, f)| read_strip(n, f, origin).unwrap())
+        .collect();
+    assert!(strips.iter().all(|s| s.sigma.is_some()));
+    let (patches, _) = extract_block(&strips, &ExtractConfig::default(), true);
+    let controls = read_control_planes(&p.join("control_planes.csv")).unwrap();
+    let block = match_block(&strips, &patches, origin, controls, &MatchConfig::default());
+    let truth = read_truth(&p.join("planes.json"));
+    let mut score = Score {
+        eligible: 0,
+        found: 0,
+        mixed: Vec::new(),
+        vegetation: 0,
+        angle_deg: Vec::new(),
+        offset_m: Vec::new(),
+        unlinked_pairs: Vec::new(),
+    };
+    // Per strip: the true plane (or -1) and class of every georeferenced point.
+    let mut seen: Vec<HashMap<i64, usize>> = Vec::new();
+    for (s, (name, _)) in files.iter().enumerate() {
+        let (tp, te) = read_points(&p.join(format!("truth/{name}_points.las"))).unwrap();
+        let by_pulse: HashMap<(u64, u8), (i64, u8, [f64; 3])> = tp
+            .iter()
+            .zip(&te)
+            .map(|(q, e)| {
+                (
+                    (q.gps_time.to_bits(), q.return_number),
+                    (e[0] as i64, q.classification, [q.x, q.y, q.z]),
+                )
+            })
+            .collect();
+        let (gp, _) = read_points(&files[s].1).unwrap();
+        let label: Vec<(i64, u8, [f64; 3])> = gp
+            .iter()
+            .map(|q| by_pulse[&(q.gps_time.to_bits(), q.return_number)])
+            .collect();
+        let mut count: HashMap<i64, usize> = HashMap::new();
+        for l in &label {
+            *count.entry(l.0).or_default() += 1;
+        }
+        let eligible: Vec<i64> = count
+            .iter()
+            .filter(|&(&id, &c)| {
+                id >= 0 && c >= 50 && {
+                    let k = &truth[id as usize].kind;
+                    k == "ground" || k.starts_with("roof")
+                }
+            })
+            .map(|(&id, _)| id)
+            .collect();
+        let mut found_here = std::collections::HashSet::new();
+        for patch in &patches[s] {
+            let mut c: HashMap<i64, usize> = HashMap::new();
+            let mut veg = 0;
+            for &k in &patch.points {
+                let (id, class, _) = label[k as usize];
+                *c.entry(id).or_default() += 1;
+                veg += usize::from((3..=5).contains(&class));
+            }
+            let n = patch.points.len();
+            if veg * 2 > n {
+                score.vegetation += 1;
+            }
+            let mut ids: Vec<(i64, usize)> = c.into_iter().filter(|e| e.0 >= 0).collect();
+            ids.sort_by_key(|e| std::cmp::Reverse(e.1));
+            // Mixing: the majority plane holds under 80 % of the points on true planes, or points of another
+            // true plane truly lie more than 0.1 m (≈ 3 σ of the noise) off the majority's true plane
+            // (closer ones, along a ridge or hip line, lie on both planes within the noise).
+            if let Some(&(major, mc)) = ids.first() {
+                let t = &truth[major as usize];
+                let off = patch
+                    .points
+                    .iter()
+                    .filter(|&&k| {
+                        let (id, _, w) = label[k as usize];
+                        id >= 0
+                            && id != major
+                            && ((0..3).map(|i| t.normal[i] * w[i]).sum::<f64>() - t.d).abs() > 0.1
+                    })
+                    .count();
+                let labelled: usize = ids.iter().map(|e| e.1).sum();
+                if (labelled >= 20 && mc * 5 < labelled * 4) || off * 50 > n {
+                    score
+                        .mixed
+                        .push(format!("{name}: patch of {n} points: {ids:?}, {off} off"));
+                }
+            }
+            let Some(&(id, c)) = ids.first() else {
+                continue;
+            };
+            if c * 2 < n {
+                continue;
+            }
+            found_here.insert(id);
+            let t = &truth[id as usize];
+            let f = &patch.fit;
+            let cos = (0..3).map(|k| f.normal[k] * t.normal[k]).sum::<f64>();
+            score.angle_deg.push(cos.abs().min(1.0).acos().to_degrees());
+            let cw = [0, 1, 2].map(|k| f.centroid[k] + origin[k]);
+            score
+                .offset_m
+                .push(((0..3).map(|k| t.normal[k] * cw[k]).sum::<f64>() - t.d).abs());
+        }
+        score.eligible += eligible.len();
+        score.found += eligible.iter().filter(|id| found_here.contains(id)).count();
+        seen.push(eligible.iter().map(|&id| (id, count[&id])).collect());
+    }
+    // Strip pairs that both see some eligible plane overlap; each must share a tie plane.
+    let linked = block.linked_pairs();
+    for a in 0..files.len() {
+        for b in a + 1..files.len() {
+            let overlap = seen[a].keys().filter(|id| seen[b].contains_key(id)).count();
+            if overlap >= 3 && !linked.contains(&(a, b)) {
+                score
+                    .unlinked_pairs
+                    .push((files[a].0.clone(), files[b].0.clone()));
+            }
+        }
+    }
+    println!(
+        "{} patches, {} tie planes\n{}",
+        patches.iter().map(Vec::len).sum::<usize>(),
+        block.ties.len(),
+        block.report()
+    );
+    score
+}
+
+fn read_truth(path: &Path) -> Vec<Truth> {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    v["planes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            assert_eq!(p["id"].as_u64(), Some(i as u64));
+            let n = &p["crs"]["normal"];
+            Truth {
+                kind: p["kind"].as_str().unwrap().to_string(),
+                normal: [0, 1, 2].map(|k| n[k].as_f64().unwrap()),
+                d: p["crs"]["d"].as_f64().unwrap(),
+            }
+        })
+        .collect()
+}
+
+fn percentile(v: &[f64], q: f64) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((s.len() - 1) as f64 * q).round() as usize]
+}
+
+#[test]
+fn demo_block_planes_are_found_pure_accurate_and_tied() {
+    let s = simulate_georef_and_score(SimConfig::preset("demo").unwrap());
+    let found = s.found as f64 / s.eligible as f64;
+    let (a95, amax) = (
+        percentile(&s.angle_deg, 0.95),
+        percentile(&s.angle_deg, 1.0),
+    );
+    let (o95, omax) = (percentile(&s.offset_m, 0.95), percentile(&s.offset_m, 1.0));
+    println!(
+        "found {}/{} = {:.1} %; normal angle 95 % {a95:.3}° max {amax:.3}°; offset 95 % {o95:.3} m max {omax:.3} m; mixed {}; vegetation {}",
+        s.found,
+        s.eligible,
+        100.0 * found,
+        s.mixed.len(),
+        s.vegetation
+    );
+    assert!(s.eligible > 50, "{s:?}");
+    assert!(found >= 0.9, "found only {:.1} %", 100.0 * found);
+    assert!(s.mixed.is_empty(), "{:#?}", s.mixed);
+    assert_eq!(s.vegetation, 0);
+    assert!(
+        a95 <= 1.0 && amax <= 3.0,
+        "normals: 95 % {a95}°, max {amax}°"
+    );
+    // Offsets are measured from the true plane, so they include each strip's injected
+    // systematic errors (boresight, range offset, trajectory offsets; decimetres), which the
+    // adjustment is there to remove; the extraction itself is at the cm level (patch RMS).
+    assert!(
+        o95 <= 0.3 && omax <= 0.45,
+        "offsets: 95 % {o95} m, max {omax} m"
+    );
+    assert!(s.unlinked_pairs.is_empty(), "{:?}", s.unlinked_pairs);
+}
