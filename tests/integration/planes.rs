@@ -245,3 +245,62 @@ fn demo_block_planes_are_found_pure_accurate_and_tied() {
     );
     assert!(s.unlinked_pairs.is_empty(), "{:?}", s.unlinked_pairs);
 }
+
+#[test]
+fn cli_georeferences_missing_strips_writes_tie_planes_and_rejects_bad_projects() {
+    use std::process::Command;
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let cfg = p.join("sim.toml");
+    std::fs::write(
+        &cfg,
+        "[site]\nsize_m = [500.0, 500.0]\n[scene]\nbuildings = 20\ntrees = 40\n[flight]\nstrips = 2\nlength_m = 300.0\n[scanner]\npulse_rate_hz = 20000.0\n",
+    )
+    .unwrap();
+    let sim = p.join("sim");
+    let o = Command::new(super::common::rigor_bin())
+        .args(["simulate", "--config"])
+        .arg(&cfg)
+        .arg("-o")
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = Command::new(super::common::rigor_bin())
+        .args(["planes", "--project"])
+        .arg(sim.join("project.toml"))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(sim.join("out/L01.laz").is_file() && sim.join("out/L02.laz").is_file());
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sim.join("out/planes.json")).unwrap())
+            .unwrap();
+    let ties = doc["tie_planes"].as_array().unwrap();
+    assert!(!ties.is_empty(), "{out}");
+    for t in ties {
+        let m = t["members"].as_array().unwrap();
+        assert!(m.len() >= 2);
+        for x in m {
+            let k = x["indices"].as_array().unwrap().len();
+            assert!(k <= 300 && k == x["points"].as_array().unwrap().len());
+        }
+    }
+    assert!(out.contains("L01–L02"), "{out}");
+    // Bad input: exit 2, naming the file and the key.
+    let bad = p.join("bad.toml");
+    std::fs::write(
+        &bad,
+        "sensor = \"s.toml\"\ncrs = \"utm\"\nflavour = 1\n[[strip]]\nname = \"L01\"\ntrajectory = \"t\"\nobservations = \"o\"\n",
+    )
+    .unwrap();
+    let o = Command::new(super::common::rigor_bin())
+        .args(["planes", "--project"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("bad.toml") && err.contains("flavour"), "{err}");
+}
