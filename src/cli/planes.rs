@@ -105,7 +105,7 @@ pub fn run(a: Args) -> Result<()> {
         cfg.cell_m = c;
     }
     let t = std::time::Instant::now();
-    let (patches, cfg) = extract_block(&strips, &cfg, a.cell.is_none());
+    let (patches, cfg) = extract_block(&strips, &cfg, a.cell.is_none())?;
     let points: usize = strips.iter().map(|s| s.xyz.len()).sum();
     let secs = t.elapsed().as_secs_f64();
     println!(

@@ -69,20 +69,57 @@ pub fn origin_of(path: &Path) -> Result<[f64; 3]> {
     ])
 }
 
+/// Most cells one strip's grid may hold (a stray point kilometres away would otherwise ask for
+/// gigabytes).
+pub const MAX_CELLS: usize = 100_000_000;
+
 /// Extracts every strip's patches on one block-wide grid, its cell size chosen from the first
 /// strip's density unless `cfg.cell_m` is forced (`auto_cell`).
 pub fn extract_block(
     strips: &[StripPoints],
     cfg: &ExtractConfig,
     auto_cell: bool,
-) -> (Vec<Vec<Patch>>, ExtractConfig) {
+) -> Result<(Vec<Vec<Patch>>, ExtractConfig)> {
     let mut cfg = cfg.clone();
     if auto_cell && let Some(s) = strips.first() {
         cfg.cell_m = extract::cell_size_for(&s.xyz);
+    }
+    for s in strips {
+        let g = extract::Grid::covering(&s.xyz, cfg.cell_m);
+        if g.ni.saturating_mul(g.nj) > MAX_CELLS {
+            return Err(Error::Usage(format!(
+                "strip {}: its points span {:.0} m × {:.0} m, {} cells of {:.2} m (at most {MAX_CELLS}): remove stray points or give a larger --cell",
+                s.name,
+                g.ni as f64 * cfg.cell_m,
+                g.nj as f64 * cfg.cell_m,
+                g.ni.saturating_mul(g.nj),
+                cfg.cell_m
+            )));
+        }
     }
     let patches = strips
         .iter()
         .map(|s| extract(&s.xyz, s.sigma.as_deref(), &cfg))
         .collect();
-    (patches, cfg)
+    Ok((patches, cfg))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stray_point_far_away_is_an_error_not_an_allocation() {
+        let s = StripPoints {
+            name: "L07".into(),
+            xyz: vec![[0.0; 3], [900_000.0, 900_000.0, 0.0]],
+            sigma: None,
+        };
+        let cfg = ExtractConfig {
+            cell_m: 1.0,
+            ..Default::default()
+        };
+        let e = extract_block(&[s], &cfg, false).unwrap_err();
+        assert!(e.is_bad_input() && e.to_string().contains("L07"), "{e}");
+    }
 }

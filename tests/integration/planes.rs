@@ -61,7 +61,7 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
         .map(|(n, f)| read_strip(n, f, origin).unwrap())
         .collect();
     assert!(strips.iter().all(|s| s.sigma.is_some()));
-    let (patches, _) = extract_block(&strips, &ExtractConfig::default(), true);
+    let (patches, _) = extract_block(&strips, &ExtractConfig::default(), true).unwrap();
     let controls = read_control_planes(&p.join("control_planes.csv")).unwrap();
     let block = match_block(&strips, &patches, origin, controls, &MatchConfig::default());
     let truth = read_truth(&p.join("planes.json"));
@@ -213,7 +213,23 @@ fn percentile(v: &[f64], q: f64) -> f64 {
 
 #[test]
 fn demo_block_planes_are_found_pure_accurate_and_tied() {
-    let s = simulate_georef_and_score(SimConfig::preset("demo").unwrap());
+    check(simulate_georef_and_score(
+        SimConfig::preset("demo").unwrap(),
+    ));
+}
+
+/// The dense `block` preset (5 strips, ~8 points/m², ramps and embankments): two minutes here,
+/// so run it with `cargo test --release block_preset -- --ignored`. It does not pass yet: 89.1 %
+/// found, normals 3.8° (95 %) off, 5 mixed patches (open work, see README "Planes").
+#[test]
+#[ignore]
+fn block_preset_planes_are_found_pure_accurate_and_tied() {
+    check(simulate_georef_and_score(
+        SimConfig::preset("block").unwrap(),
+    ));
+}
+
+fn check(s: Score) {
     let found = s.found as f64 / s.eligible as f64;
     let (a95, amax) = (
         percentile(&s.angle_deg, 0.95),
