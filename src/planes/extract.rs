@@ -28,6 +28,9 @@ pub struct ExtractConfig {
     /// ...or fewer in the cells that passed the planarity test (a patch must be more than its
     /// edge points).
     pub min_core_points: usize,
+    /// ...or narrower than this (m, √ of the smaller in-plane eigenvalue): a normal is only as
+    /// good as σ / (spread · √n), so tiny dense patches tilt by degrees.
+    pub min_spread_m: f64,
     /// Steeper planes (walls) are not extracted: a horizontal grid cannot hold them.
     pub max_slope_deg: f64,
 }
@@ -44,6 +47,7 @@ impl Default for ExtractConfig {
             grow_offset_m: 0.10,
             min_patch_points: 40,
             min_core_points: 24,
+            min_spread_m: 0.8,
             max_slope_deg: 75.0,
         }
     }
@@ -477,7 +481,8 @@ pub fn extract(points: &[[f64; 3]], sigma: Option<&[[f32; 3]]>, cfg: &ExtractCon
         let fit = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32).unwrap_or(f);
         // The whole patch must be as planar as its cells: a patch grown across a shallow bend
         // (a low hip line) is not.
-        if fit.rms > cfg.rms_factor * fit.sigma_n + cfg.rms_floor_m {
+        if fit.rms > cfg.rms_factor * fit.sigma_n + cfg.rms_floor_m || fit.spread < cfg.min_spread_m
+        {
             continue;
         }
         let mut keys: Vec<(i64, i64)> = members.iter().map(|&c| grid.key(c)).collect();

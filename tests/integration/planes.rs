@@ -219,8 +219,8 @@ fn demo_block_planes_are_found_pure_accurate_and_tied() {
 }
 
 /// The dense `block` preset (5 strips, ~8 points/m², ramps and embankments): two minutes here,
-/// so run it with `cargo test --release block_preset -- --ignored`. It does not pass yet: 89.1 %
-/// found, normals 3.8° (95 %) off, 5 mixed patches (open work, see README "Planes").
+/// so run it with `cargo test --release block_preset -- --ignored`. It does not pass yet: 88.6 %
+/// found (bound 90 %), 1 mixed patch; normals 0.49° (95 %) / 0.8° (max) (open work, README "Planes").
 #[test]
 #[ignore]
 fn block_preset_planes_are_found_pure_accurate_and_tied() {
