@@ -11,6 +11,8 @@ pub mod georef;
 pub mod gpu;
 pub mod io;
 pub mod observations;
+pub mod planes;
+pub mod project;
 pub mod report;
 pub mod sensor;
 pub mod simulate;

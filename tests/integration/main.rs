@@ -6,4 +6,5 @@ mod common;
 mod examples;
 mod gpu_cpu;
 mod monte_carlo;
+mod planes;
 mod simulate;
