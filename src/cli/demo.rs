@@ -7,7 +7,7 @@ use anyhow::Result;
 use crate::georef::{GeorefJob, run as georef_run};
 use crate::gpu::DeviceChoice;
 
-/// Run the whole chain on simulated data: simulate → georef with uncertainty → LAZ.
+/// Run the whole chain on simulated data: simulate → georef with uncertainty → LAZ → planes.
 #[derive(clap::Args)]
 #[command(
     after_help = "Example:\n  rigor demo              # into ./rigor-demo\n  rigor demo -o /tmp/d --preset block6"
@@ -73,6 +73,14 @@ pub fn run(a: Args) -> Result<()> {
             report.seconds
         );
     }
+    println!("\nplanes: extraction and cross-strip matching");
+    super::planes::run(super::planes::Args {
+        project: a.output.join("project.toml"),
+        output: None,
+        las: None,
+        device: Some(device),
+        cell: None,
+    })?;
     let d = a.output.display();
     println!(
         "\ndone in {:.1} s. Where to look:",
@@ -80,6 +88,9 @@ pub fn run(a: Args) -> Result<()> {
     );
     println!(
         "  {d}/out/L*.laz          georeferenced strips with sigma_x/y/z, total_thu/tvu (nominal sensor: the injected errors show as strip differences)"
+    );
+    println!(
+        "  {d}/out/planes.json     tie planes matched across strips (input to the adjustment)"
     );
     println!("  {d}/out/L*_precision.png mean THU and TVU (95 %) per ground cell of each strip");
     println!("  {d}/truth/L*_points.las true returns (class, plane_id) to compare with");

@@ -23,20 +23,20 @@ use crate::project::Project;
 pub struct Args {
     /// The project file (FORMATS.md \"Project file\").
     #[arg(long, value_name = "FILE")]
-    project: PathBuf,
+    pub(super) project: PathBuf,
     /// Where to write the tie planes (default: <output dir>/planes.json).
     #[arg(short, long, value_name = "FILE")]
-    output: Option<PathBuf>,
+    pub(super) output: Option<PathBuf>,
     /// Take <DIR>/<strip>.laz or .las instead of the project's output folder.
     #[arg(long, value_name = "DIR")]
-    las: Option<PathBuf>,
+    pub(super) las: Option<PathBuf>,
     /// Where strips that need georeferencing are computed: auto, cpu or gpu (default: env
     /// RIGOR_DEVICE, else cpu).
     #[arg(long, value_name = "auto|cpu|gpu")]
-    device: Option<DeviceChoice>,
+    pub(super) device: Option<DeviceChoice>,
     /// Cell edge in metres (default: from the point density, ~12 points per cell).
     #[arg(long, value_name = "M")]
-    cell: Option<f64>,
+    pub(super) cell: Option<f64>,
 }
 
 fn existing(dir: &Path, name: &str) -> Option<PathBuf> {
