@@ -323,7 +323,7 @@ impl SimConfig {
                 c.scene.buildings = 40;
                 c.scene.trees = 200;
             }
-            "block" => {
+            "block" | "block6" => {
                 c.site.size_m = [1400.0, 1400.0];
                 c.flight.strips = 4;
                 c.flight.cross_strips = 1;
@@ -333,19 +333,11 @@ impl SimConfig {
                 c.scene.trees = 400;
                 c.scene.ramps = 4;
                 c.scene.embankments = 3;
-            }
-            "block6" => {
-                c.site.size_m = [1400.0, 1400.0];
-                c.flight.strips = 4;
-                c.flight.cross_strips = 1;
-                c.flight.second_height_strips = 1;
-                c.flight.length_m = 1100.0;
-                c.scanner.pulse_rate_hz = 200_000.0;
-                c.scene.buildings = 80;
-                c.scene.trees = 400;
-                c.scene.ramps = 4;
-                c.scene.embankments = 3;
-                c.errors.lever_arm_m = [0.02, -0.015, 0.0];
+                if name == "block6" {
+                    // A strip at a second height, so the lever arm becomes determinable.
+                    c.flight.second_height_strips = 1;
+                    c.errors.lever_arm_m = [0.02, -0.015, 0.0];
+                }
             }
             _ => {
                 return Err(Error::Usage(format!(

@@ -228,27 +228,25 @@ fn same_seed_same_files_and_every_output_is_there() {
 fn bad_sim_toml_is_bad_input_naming_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("sim.toml");
-    std::fs::write(&cfg, "[scanner]\npulse_rate_hz = -5\n").unwrap();
-    let o = Command::new(rigor_bin())
-        .args(["simulate", "--config"])
-        .arg(&cfg)
-        .arg("-o")
-        .arg(dir.path().join("out"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    let simulate = |text: &str| {
+        std::fs::write(&cfg, text).unwrap();
+        let o = Command::new(rigor_bin())
+            .args(["simulate", "--config"])
+            .arg(&cfg)
+            .arg("-o")
+            .arg(dir.path().join("out"))
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (code, err) = simulate("[scanner]\npulse_rate_hz = -5\n");
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("scanner.pulse_rate_hz"), "{err}");
-    std::fs::write(&cfg, "[flight]\nstrip = 3\n").unwrap();
-    let o = Command::new(rigor_bin())
-        .args(["simulate", "--config"])
-        .arg(&cfg)
-        .arg("-o")
-        .arg(dir.path().join("out"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    let (code, err) = simulate("[flight]\nstrip = 3\n");
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("strip"), "{err}");
     let o = Command::new(rigor_bin())
         .args(["simulate", "--preset", "huge", "-o"])
