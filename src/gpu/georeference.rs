@@ -280,19 +280,7 @@ impl GpuGeoreferencer {
             }
             q.write_buffer(&s.pulses, 0, bytemuck::cast_slice(&s.packed.pulses));
             let n = range.len() as u64;
-            let mut enc = self
-                .gpu
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-            {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("georeference"),
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(&self.pipeline);
-                pass.set_bind_group(0, &s.bind_group, &[]);
-                pass.dispatch_workgroups((n as u32).div_ceil(WORKGROUP_SIZE), 1, 1);
-            }
+            let mut enc = self.encode_dispatch(s, n as u32);
             enc.copy_buffer_to_buffer(&s.points, 0, &s.staging_points, 0, n * POINT);
             if cov {
                 enc.copy_buffer_to_buffer(&s.covs, 0, &s.staging_covs, 0, n * COV);
@@ -403,12 +391,8 @@ impl GpuGeoreferencer {
         true
     }
 
-    /// One dispatch over slot 0's prepared chunk, waited for: the kernel without transfers.
-    pub fn dispatch_prepared(&self) {
-        let Some(params) = self.slots[0].packed.params else {
-            return;
-        };
-        let s = &self.slots[0];
+    /// A command encoder holding the compute pass over `n` pulses of slot `s`.
+    fn encode_dispatch(&self, s: &Slot, n: u32) -> wgpu::CommandEncoder {
         let mut enc = self
             .gpu
             .device
@@ -420,8 +404,17 @@ impl GpuGeoreferencer {
             });
             pass.set_pipeline(&self.pipeline);
             pass.set_bind_group(0, &s.bind_group, &[]);
-            pass.dispatch_workgroups(params.n_pulses.div_ceil(WORKGROUP_SIZE), 1, 1);
+            pass.dispatch_workgroups(n.div_ceil(WORKGROUP_SIZE), 1, 1);
         }
+        enc
+    }
+
+    /// One dispatch over slot 0's prepared chunk, waited for: the kernel without transfers.
+    pub fn dispatch_prepared(&self) {
+        let Some(params) = self.slots[0].packed.params else {
+            return;
+        };
+        let enc = self.encode_dispatch(&self.slots[0], params.n_pulses);
         self.gpu.queue.submit([enc.finish()]);
         let _ = self.gpu.device.poll(wgpu::PollType::wait_indefinitely());
     }

@@ -102,3 +102,42 @@ pub fn laspy_check(path: &Path, count: usize, epsg: u32, dims: &[&str]) -> bool 
     );
     true
 }
+
+/// A trajectory constant in time over [0, 1] s: lat, lon (°), h (m), roll, pitch, heading (°).
+pub fn constant_trajectory(p: [f64; 6]) -> rigor::trajectory::Trajectory {
+    let r = |v: f64| vec![v.to_radians(); 2];
+    rigor::trajectory::Trajectory {
+        time: vec![0.0, 1.0],
+        lat: r(p[0]),
+        lon: r(p[1]),
+        height: vec![p[2]; 2],
+        roll: r(p[3]),
+        pitch: r(p[4]),
+        heading: r(p[5]),
+        accuracy: None,
+    }
+}
+
+/// One pulse at t = 0.5 s through the f64 kernel with covariance, the sensor's default σ.
+pub fn single_pulse(
+    sensor: &rigor::sensor::Sensor,
+    trajectory: &rigor::trajectory::Trajectory,
+    range: f64,
+    scan_angle_deg: f64,
+) -> rigor::georef::GeorefPoint {
+    let pose = trajectory.interpolator().pose(0.5).unwrap();
+    let sigma = rigor::georef::cpu::SigmaModel::from_sensor(sensor);
+    let pulse = Pulse {
+        time: 0.5,
+        range,
+        scan_angle_deg,
+        ..Pulse::default()
+    };
+    rigor::georef::cpu::georeference_pulse_with_covariance(
+        &sensor.model(),
+        &sigma,
+        &pose,
+        &sigma.default_trajectory,
+        &pulse,
+    )
+}

@@ -3,11 +3,10 @@
 //! 1e-4 relative (the printed values are rounded to 10 µm, which the tolerance allows for).
 
 use rigor::frames::{Vec3, ecef_to_enu_rotation, ecef_to_geodetic, utm::UtmZone};
-use rigor::georef::cpu::{SigmaModel, georeference_pulse_with_covariance};
 use rigor::georef::output::OutputFrame;
-use rigor::observations::Pulse;
 use rigor::sensor::Sensor;
-use rigor::trajectory::Trajectory;
+
+use super::common::{constant_trajectory, single_pulse};
 
 struct Example {
     name: &'static str,
@@ -82,20 +81,6 @@ const EXAMPLES: [Example; 4] = [
     },
 ];
 
-fn constant_trajectory(p: [f64; 6]) -> Trajectory {
-    let r = |v: f64| vec![v.to_radians(); 2];
-    Trajectory {
-        time: vec![0.0, 1.0],
-        lat: r(p[0]),
-        lon: r(p[1]),
-        height: vec![p[2]; 2],
-        roll: r(p[3]),
-        pitch: r(p[4]),
-        heading: r(p[5]),
-        accuracy: None,
-    }
-}
-
 fn close_rel(got: [f64; 3], want: [f64; 3], what: &str, name: &str) {
     for i in 0..3 {
         let rel = (got[i] - want[i]).abs() / want[i];
@@ -113,21 +98,7 @@ fn worked_examples_match_to_a_tenth_of_a_millimetre_and_1e_4_in_sigma() {
     for ex in &EXAMPLES {
         let sensor = Sensor::from_toml(ex.sensor).unwrap();
         let trajectory = constant_trajectory(ex.pose);
-        let pose = trajectory.interpolator().pose(0.5).unwrap();
-        let sigma = SigmaModel::from_sensor(&sensor);
-        let pulse = Pulse {
-            time: 0.5,
-            range: ex.range,
-            scan_angle_deg: ex.scan_deg,
-            ..Pulse::default()
-        };
-        let g = georeference_pulse_with_covariance(
-            &sensor.model(),
-            &sigma,
-            &pose,
-            &sigma.default_trajectory,
-            &pulse,
-        );
+        let g = single_pulse(&sensor, &trajectory, ex.range, ex.scan_deg);
         let x = Vec3::from(g.ecef);
         let err = (x - Vec3::from(ex.ecef)).norm();
         assert!(err < 1e-4, "{}: ECEF off by {err} m", ex.name);

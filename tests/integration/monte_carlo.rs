@@ -7,11 +7,10 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 use rigor::frames::{Vec3, geodetic_to_ecef, r_lgf_to_ecef, utm::UtmZone};
-use rigor::georef::cpu::{SigmaModel, georeference_pulse_with_covariance};
 use rigor::georef::output::OutputFrame;
-use rigor::observations::Pulse;
 use rigor::sensor::{Sensor, body_to_ecef};
-use rigor::trajectory::Trajectory;
+
+use super::common::{constant_trajectory, single_pulse};
 
 const DRAWS: usize = 20_000;
 
@@ -25,32 +24,9 @@ fn check(sensor: &Sensor, scan_deg: f64, heading_deg: f64) {
         -0.7f64.to_radians(),
         heading_deg.to_radians(),
     );
-    let trajectory = Trajectory {
-        time: vec![0.0, 1.0],
-        lat: vec![lat; 2],
-        lon: vec![lon; 2],
-        height: vec![h; 2],
-        roll: vec![roll; 2],
-        pitch: vec![pitch; 2],
-        heading: vec![heading; 2],
-        accuracy: None,
-    };
-    let pose = trajectory.interpolator().pose(0.5).unwrap();
-    let sigma = SigmaModel::from_sensor(sensor);
+    let trajectory = constant_trajectory([48.2, 11.3, h, 1.2, -0.7, heading_deg]);
     let range = 2000.0 / (2.0 * scan_deg.to_radians()).cos();
-    let pulse = Pulse {
-        time: 0.5,
-        range,
-        scan_angle_deg: scan_deg,
-        ..Pulse::default()
-    };
-    let g = georeference_pulse_with_covariance(
-        &sensor.model(),
-        &sigma,
-        &pose,
-        &sigma.default_trajectory,
-        &pulse,
-    );
+    let g = single_pulse(sensor, &trajectory, range, scan_deg);
     let frame = OutputFrame::Utm(UtmZone::containing(lat, lon));
     let (_, propagated) = frame.project_with_sigma(&g);
 
