@@ -65,6 +65,7 @@ fn benches(c: &mut Criterion) {
             uncertainty,
             precision_map: None,
             device: rigor::gpu::DeviceChoice::Cpu,
+            adjustment: None,
         };
         g.bench_function(
             BenchmarkId::new(

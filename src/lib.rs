@@ -3,6 +3,7 @@
 //!
 //! The mathematics is fixed in `shared/spec/MODEL.md`; each module implements one concept of it.
 
+pub mod adjust;
 pub mod cli;
 pub mod crs;
 pub mod error;

@@ -59,6 +59,7 @@ pub fn run(a: Args) -> Result<()> {
             uncertainty: true,
             precision_map: Some(out.join(format!("{}_precision.png", s.name))),
             device,
+            adjustment: None,
         };
         let bar = super::progress::bar(&format!("georef {}", s.name), "pulses");
         let report = georef_run(&job, &|done, total| {

@@ -70,6 +70,7 @@ pub fn run(a: Args) -> Result<()> {
         uncertainty: !a.no_uncertainty,
         precision_map: a.precision_map,
         device: DeviceChoice::resolve(a.device)?,
+        adjustment: None,
     };
     let bar = super::progress::bar("georef", "pulses");
     let report = georef_run(&job, &|done, total| {

@@ -1,6 +1,7 @@
 //! The command line: one module per verb. `anyhow` lives only at this edge; exit code 2 for
 //! bad input (including usage errors), 1 for internal failures.
 
+mod adjust;
 mod demo;
 mod georef;
 mod info;
@@ -34,6 +35,7 @@ enum Command {
     Info(info::Args),
     Precision(precision::Args),
     Planes(planes::Args),
+    Adjust(adjust::Args),
 }
 
 /// Runs the CLI and maps errors to exit codes.
@@ -59,6 +61,7 @@ pub fn main() -> ExitCode {
         Command::Info(a) => info::run(a),
         Command::Precision(a) => precision::run(a),
         Command::Planes(a) => planes::run(a),
+        Command::Adjust(a) => adjust::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

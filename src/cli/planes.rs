@@ -89,6 +89,7 @@ pub fn run(a: Args) -> Result<()> {
             uncertainty: true,
             precision_map: None,
             device: DeviceChoice::resolve(a.device)?,
+            adjustment: None,
         };
         let bar = super::progress::bar(&format!("georef {}", s.name), "pulses");
         georef_run(&job, &|done, total| {

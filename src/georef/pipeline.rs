@@ -23,6 +23,7 @@ use crate::io::las::{ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter};
 use crate::observations::{ObservationReader, Pulse, summarize};
 use crate::sensor::{Sensor, SensorModel};
 use crate::trajectory::{TimeWindow, Trajectory};
+use crate::uncertainty::ParameterCovariance;
 use crate::{Error, Result};
 
 /// Pulses per chunk: about 10 MB of pulses, so a handful of chunks in flight stay far below
@@ -48,7 +49,29 @@ pub struct GeorefJob {
     pub precision_map: Option<PathBuf>,
     /// Where the compute stage runs: the f64 CPU reference or the GPU kernel.
     pub device: DeviceChoice,
+    /// The block adjustment's corrections for this strip, when writing adjusted strips.
+    pub adjustment: Option<std::sync::Arc<StripAdjustment>>,
 }
+
+/// What the block adjustment changes in one strip's georeferencing (the sensor file it
+/// writes carries the calibration).
+#[derive(Debug, Clone, Default)]
+pub struct StripAdjustment {
+    /// Added to every trajectory epoch: ΔN, ΔE, ΔD (m), Δroll, Δpitch, Δheading (rad).
+    pub trajectory_correction: [f64; 6],
+    /// Replaces the sensor file's parameter σ in the propagation (with `uncertainty`).
+    /// [`ParameterCovariance::WithStrip`] is computed on the CPU.
+    pub parameter_covariance: Option<ParameterCovariance>,
+    /// (LAS point index, tie plane id, residual m), sorted by index: written as the
+    /// `plane_id` and `residual` extra bytes (−1 and 0 elsewhere).
+    pub tags: Vec<(u64, i32, f32)>,
+}
+
+/// The extra bytes of an adjusted strip, after the σ ones.
+pub const ADJUSTMENT_DIMS: [(&str, &str); 2] = [
+    ("plane_id", "tie plane (-1 none, -2 blunder)"),
+    ("residual", "distance to adjusted plane (m)"),
+];
 
 /// The extra bytes written with uncertainty on (FORMATS.md), float32 metres.
 pub const SIGMA_DIMS: [(&str, &str); 5] = [
@@ -103,7 +126,10 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             ),
         ));
     }
-    let trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), window)?;
+    let mut trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), window)?;
+    if let Some(a) = &job.adjustment {
+        trajectory.apply_offsets(&a.trajectory_correction);
+    }
     let frame = OutputFrame::new(resolve_crs(job.crs, &trajectory, summary.span))?;
     if job.precision_map.is_some() && !job.uncertainty {
         return Err(Error::Usage(
@@ -123,16 +149,40 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
         ))
     });
     let model = sensor.model();
-    let sigma = job.uncertainty.then(|| SigmaModel::from_sensor(&sensor));
-    if job.uncertainty {
-        options.extra_dims = SIGMA_DIMS
-            .iter()
-            .map(|(n, d)| ExtraDim {
-                name: n.to_string(),
-                description: d.to_string(),
-            })
-            .collect();
+    let mut sigma = job.uncertainty.then(|| SigmaModel::from_sensor(&sensor));
+    if let (Some(s), Some(Some(c))) = (
+        &mut sigma,
+        job.adjustment
+            .as_ref()
+            .map(|a| a.parameter_covariance.clone()),
+    ) {
+        s.params = c;
     }
+    let tags = job.adjustment.as_ref().map(|a| a.tags.as_slice());
+    let dims = job
+        .uncertainty
+        .then_some(&SIGMA_DIMS[..])
+        .into_iter()
+        .flatten()
+        .chain(
+            tags.is_some()
+                .then_some(&ADJUSTMENT_DIMS[..])
+                .into_iter()
+                .flatten(),
+        );
+    options.extra_dims = dims
+        .map(|(n, d)| ExtraDim {
+            name: n.to_string(),
+            description: d.to_string(),
+        })
+        .collect();
+    // The GPU kernel carries calibration covariances only.
+    let gpu = gpu.filter(|_| {
+        !matches!(
+            sigma.as_ref().map(|s| &s.params),
+            Some(ParameterCovariance::WithStrip(_))
+        )
+    });
 
     let gpu = match gpu {
         Some(g) => Some((
@@ -160,6 +210,9 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             frame: &frame,
             strip_id: job.strip_id,
             map: map.as_ref(),
+            tags,
+            written: 0,
+            tag_cursor: 0,
         };
         let computed = stage.run(pulse_rx, batch_tx, &report);
         let writer = writing
@@ -247,6 +300,11 @@ struct Compute<'a> {
     frame: &'a OutputFrame,
     strip_id: u16,
     map: Option<&'a Mutex<PrecisionMap>>,
+    /// The adjustment's per-point tags, when writing an adjusted strip.
+    tags: Option<&'a [(u64, i32, f32)]>,
+    /// Points passed to the writer so far, and the next tag.
+    written: u64,
+    tag_cursor: usize,
 }
 
 impl Compute<'_> {
@@ -274,7 +332,8 @@ impl Compute<'_> {
             }
             pulses += chunk.len() as u64;
             outside += missed;
-            let batch = self.batch(&chunk, &geo);
+            let mut batch = self.batch(&chunk, &geo);
+            self.add_tags(&mut batch);
             if let Some(map) = self.map {
                 let mut map = map.lock().expect("precision map lock");
                 for (p, e) in batch
@@ -329,6 +388,29 @@ impl Compute<'_> {
             extras: extras.into_flattened(),
             dims: SIGMA_DIMS.len(),
         }
+    }
+
+    /// Appends `plane_id` and `residual` to every point of the batch.
+    fn add_tags(&mut self, batch: &mut Batch) {
+        let Some(tags) = self.tags else { return };
+        let dims = batch.dims + 2;
+        let mut extras = Vec::with_capacity(batch.points.len() * dims);
+        for k in 0..batch.points.len() {
+            extras.extend_from_slice(&batch.extras[k * batch.dims..(k + 1) * batch.dims]);
+            let index = self.written + k as u64;
+            while self.tag_cursor < tags.len() && tags[self.tag_cursor].0 < index {
+                self.tag_cursor += 1;
+            }
+            match tags.get(self.tag_cursor) {
+                Some(&(i, plane, residual)) if i == index => {
+                    extras.extend_from_slice(&[plane as f32, residual]);
+                }
+                _ => extras.extend_from_slice(&[-1.0, 0.0]),
+            }
+        }
+        self.written += batch.points.len() as u64;
+        batch.extras = extras;
+        batch.dims = dims;
     }
 
     #[inline]

@@ -805,6 +805,8 @@ fn base_params(model: &SensorModel, sigma: Option<&SigmaModel>) -> Params {
                     p.param_cov[k] = (v * v) as f32;
                 }
             }
+            // The pipeline computes strips with a strip covariance on the CPU.
+            ParameterCovariance::WithStrip(_) => {}
             ParameterCovariance::Full(c) => {
                 p.flags |= FLAG_PARAMS_FULL;
                 for a in 0..9 {

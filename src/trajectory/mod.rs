@@ -57,6 +57,30 @@ pub struct TimeWindow {
 }
 
 impl Trajectory {
+    /// Adds constant corrections to every epoch: position (ΔN, ΔE, ΔD m, in each epoch's local
+    /// geodetic frame) and attitude (Δroll, Δpitch, Δheading rad): the per-strip corrections
+    /// of the block adjustment (ADJUSTMENT.md §3).
+    pub fn apply_offsets(&mut self, c: &[f64; 6]) {
+        use crate::frames::{Vec3, ecef_to_geodetic, geodetic_to_ecef, r_lgf_to_ecef};
+        let ned = Vec3::new(c[0], c[1], c[2]);
+        for i in 0..self.len() {
+            if ned != Vec3::zeros() {
+                let (lat, lon) = (self.lat[i], self.lon[i]);
+                let x = geodetic_to_ecef(lat, lon, self.height[i]) + r_lgf_to_ecef(lat, lon) * ned;
+                let (la, lo, h) = ecef_to_geodetic(&x);
+                // Keep the longitude's unwrapped branch.
+                let dlo = (lo - lon + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                self.lat[i] = la;
+                self.lon[i] = lon + dlo;
+                self.height[i] = h;
+            }
+            self.roll[i] += c[3];
+            self.pitch[i] += c[4];
+            self.heading[i] += c[5];
+        }
+    }
+
     /// Loads an SBET (any extension but `.csv`) or a CSV trajectory (`.csv`). An `accuracy`
     /// file (smrmsg) replaces the CSV's sigma columns; it must overlap the trajectory in time.
     pub fn load(

@@ -26,6 +26,10 @@ pub enum ParameterCovariance {
     Sigmas([f64; 9]),
     /// A full covariance (e.g. from the block adjustment).
     Full(Box<SMatrix<f64, 9, 9>>),
+    /// The block adjustment's joint covariance of the nine calibration parameters and one
+    /// strip's six trajectory corrections (ΔN, ΔE, ΔD m; Δroll, Δpitch, Δheading rad), whose
+    /// partials are the first six observation partials.
+    WithStrip(Box<SMatrix<f64, 15, 15>>),
 }
 
 impl ParameterCovariance {
@@ -37,6 +41,17 @@ impl ParameterCovariance {
             ParameterCovariance::Sigmas(s)
         }
     }
+}
+
+/// Adds the upper triangle of a propagated 3×3 (the caller mirrors it).
+#[inline]
+fn add_full(c: &mut Mat3, full: &Mat3) {
+    c.m11 += full[(0, 0)];
+    c.m12 += full[(0, 1)];
+    c.m13 += full[(0, 2)];
+    c.m22 += full[(1, 1)];
+    c.m23 += full[(1, 2)];
+    c.m33 += full[(2, 2)];
 }
 
 #[inline]
@@ -74,13 +89,13 @@ pub fn covariance_ned(j: &Jacobian, s: &ObservationSigmas, p: &ParameterCovarian
         }
         ParameterCovariance::Full(cpp) => {
             let jp = SMatrix::<f64, 3, 9>::from_columns(&j.params);
-            let full = jp * cpp.as_ref() * jp.transpose();
-            c.m11 += full[(0, 0)];
-            c.m12 += full[(0, 1)];
-            c.m13 += full[(0, 2)];
-            c.m22 += full[(1, 1)];
-            c.m23 += full[(1, 2)];
-            c.m33 += full[(2, 2)];
+            add_full(&mut c, &(jp * cpp.as_ref() * jp.transpose()));
+        }
+        ParameterCovariance::WithStrip(cpp) => {
+            let cols: [crate::frames::Vec3; 15] =
+                std::array::from_fn(|k| if k < 9 { j.params[k] } else { j.obs[k - 9] });
+            let jp = SMatrix::<f64, 3, 15>::from_columns(&cols);
+            add_full(&mut c, &(jp * cpp.as_ref() * jp.transpose()));
         }
     }
     c.m21 = c.m12;

@@ -52,6 +52,7 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
             uncertainty: true,
             precision_map: None,
             device: rigor::gpu::DeviceChoice::Cpu,
+            adjustment: None,
         };
         georef_run(&job, &|_, _| {}).unwrap();
         files.push((s.name.clone(), job.output));

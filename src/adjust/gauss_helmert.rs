@@ -1,0 +1,335 @@
+//! The iterated Gauss-Helmert adjustment (ADJUSTMENT.md §4–5).
+//!
+//! One iteration: evaluate and accumulate every active point at the current state (pass A:
+//! the GPU-able part), reduce and solve ([`super::solve`]), then evaluate every point again at
+//! the same state (pass B) to get its condition residual e = a·x̂ + w, its new observation
+//! residuals v = −C_ll Dᵀ w_i e (so the next linearisation point is l + v and the misclosure
+//! g(l + v, x) − D v stays consistent), and its normalised residual for data snooping. Then
+//! the state moves by x̂.
+//!
+//! Blunders (§5): after each solve, a point whose normalised residual
+//! |e|·√w / √r (r: its redundancy number, 1 − w a_jᵀ N_jj⁻¹ a_j) exceeds `snooping`·σ is left
+//! out of the next iteration, σ being max(1, the robust σ̂0 = 1.4826·median|normalised|) so
+//! that an optimistic stochastic model does not reject half the block. Every point is tested
+//! in every iteration, so a point rejected while the systematic errors were still large
+//! comes back. A plane whose points' robust spread of normalised residuals
+//! (1.4826·median) exceeds `plane_rms`·σ (a curved or mixed patch, vegetation, a wrong match)
+//! is dropped the same way; the median is blind to a few blunders, which snooping removes.
+//! Converged: the largest update of a reduced unknown is below `tolerance` times its σ and
+//! the active sets did not change.
+
+use rayon::prelude::*;
+
+use super::accumulate::{Pass, Sums};
+use super::model::{PlaneState, corrected_sensor};
+use super::solve::{Step, solve};
+use super::tieset::TieSet;
+use super::unknowns::Unknowns;
+use crate::sensor::Sensor;
+use crate::{Error, Result};
+
+/// Iteration control.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    pub max_iterations: usize,
+    /// Largest update / its σ at convergence.
+    pub tolerance: f64,
+    /// Normalised-residual threshold for a point (data snooping).
+    pub snooping: f64,
+    /// Robust spread (1.4826·median |normalised residual|) above which a plane is dropped.
+    pub plane_rms: f64,
+    /// Fewest active points a plane keeps to stay in the adjustment.
+    pub min_plane_points: usize,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            max_iterations: 12,
+            tolerance: 0.01,
+            snooping: 3.5,
+            plane_rms: 2.5,
+            min_plane_points: 5,
+        }
+    }
+}
+
+/// Where the accumulation (pass A) runs.
+pub trait Accumulator {
+    fn accumulate(&mut self, pass: &Pass<'_>) -> Result<Vec<Sums>>;
+}
+
+/// The rayon CPU path.
+pub struct CpuAccumulator;
+
+impl Accumulator for CpuAccumulator {
+    fn accumulate(&mut self, pass: &Pass<'_>) -> Result<Vec<Sums>> {
+        Ok(pass.accumulate())
+    }
+}
+
+/// One point's outcome.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PointResult {
+    /// Its distance from its plane before the adjustment (initial plane fit, sensor file) (m).
+    pub before: f32,
+    /// Its distance from its adjusted plane, observations uncorrected (m).
+    pub after: f32,
+    /// |normalised residual| of the last iteration.
+    pub normalised: f32,
+    pub rejected: bool,
+}
+
+/// The adjustment's result.
+#[derive(Debug, Clone)]
+pub struct Solution {
+    pub converged: bool,
+    pub iterations: usize,
+    pub sigma0: f64,
+    pub redundancy: f64,
+    /// Block-wide corrections (SI, [`crate::uncertainty::PARAMETERS`] order); zero where not
+    /// estimated.
+    pub calibration: [f64; 9],
+    /// Per strip (ΔN, ΔE, ΔD m, Δroll, Δpitch, Δheading rad).
+    pub strips: Vec<[f64; 6]>,
+    /// Values of the reduced unknowns, in [`Unknowns::list`] order.
+    pub x: Vec<f64>,
+    /// Their covariance σ̂0²·N̄⁻¹, row-major n × n.
+    pub covariance: Vec<f64>,
+    /// N̄⁻¹ (the covariance for σ0 = 1: what a pre-analysis predicts).
+    pub cofactor: Vec<f64>,
+    pub planes: Vec<PlaneState>,
+    pub plane_active: Vec<bool>,
+    pub points: Vec<PointResult>,
+    pub points_used: usize,
+    pub points_rejected: usize,
+    pub planes_used: usize,
+    pub planes_rejected: usize,
+    /// σ̂0 after each iteration.
+    pub history: Vec<f64>,
+    /// Seconds per iteration (mean).
+    pub seconds_per_iteration: f64,
+}
+
+impl Solution {
+    /// 1σ of reduced unknown i.
+    pub fn sigma(&self, i: usize) -> f64 {
+        let n = self.x.len();
+        self.covariance[i * n + i].max(0.0).sqrt()
+    }
+}
+
+/// Runs the adjustment from the sensor file's values and zero strip corrections.
+pub fn adjust(
+    set: &TieSet,
+    sensor: &Sensor,
+    unknowns: &Unknowns,
+    settings: &Settings,
+    accumulator: &mut dyn Accumulator,
+    progress: &dyn Fn(usize, f64),
+) -> Result<Solution> {
+    let n_pts = set.points.len();
+    let np = set.planes.len();
+    let n = unknowns.len();
+    if n_pts == 0 {
+        return Err(Error::Usage("no plane points to adjust".into()));
+    }
+    let mut planes: Vec<PlaneState> = set
+        .planes
+        .iter()
+        .map(|p| PlaneState::new(p.normal, p.centre))
+        .collect();
+    let mut x = vec![0.0; n];
+    let mut calibration = [0.0; 9];
+    let mut strips = vec![[0.0; 6]; set.strip_names.len()];
+    let mut v = vec![[0.0f32; 8]; n_pts];
+    let mut rejected = vec![false; n_pts];
+    let mut plane_active = vec![true; np];
+    let mut results = vec![PointResult::default(); n_pts];
+    let mut history = Vec::new();
+    let mut converged = false;
+    let mut last: Option<(Step, f64, f64)> = None;
+    let start = std::time::Instant::now();
+    let mut iterations = 0;
+    while iterations < settings.max_iterations {
+        iterations += 1;
+        let model = corrected_sensor(sensor, &calibration).model();
+        let active: Vec<bool> = (0..n_pts)
+            .map(|i| !rejected[i] && plane_active[set.points[i].plane as usize])
+            .collect();
+        let pass = Pass {
+            set,
+            model: &model,
+            strips: &strips,
+            planes: &planes,
+            unknowns,
+            v: &v,
+            active: &active,
+        };
+        let sums = accumulator.accumulate(&pass)?;
+        let step = solve(set, unknowns, &sums, &planes, &plane_active, &x)?;
+        // Pass B: residuals at the same state with the update.
+        let m = unknowns.row_len();
+        let nc = unknowns.calibration.len();
+        let first = iterations == 1;
+        let outcome: Vec<(f64, f64, f64, [f32; 8], f64)> = (0..n_pts)
+            .into_par_iter()
+            .map(|i| {
+                let p = &set.points[i];
+                let r = pass.row(i);
+                let j = p.plane as usize;
+                let mut a = vec![0.0; m];
+                super::accumulate::pack_row(&r, unknowns, &mut a);
+                let dp = step.planes[j];
+                let mut ax = a[0] * dp[0] + a[1] * dp[1] + a[2] * dp[2];
+                for k in 0..nc {
+                    ax += a[3 + k] * step.dx[k];
+                }
+                if let Some(b) = unknowns.strip_base[p.strip as usize] {
+                    for k in 0..unknowns.strip_kinds.len() {
+                        ax += a[3 + nc + k] * step.dx[b + k];
+                    }
+                }
+                let e = ax + r.misclosure;
+                let redundancy = match &step.blocks[j] {
+                    Some(b) => {
+                        let ap = nalgebra::Vector3::new(a[0], a[1], a[2]);
+                        (1.0 - r.weight * (ap.transpose() * b.inv * ap)[0]).clamp(0.05, 1.0)
+                    }
+                    None => 1.0,
+                };
+                let norm = e * r.weight.sqrt() / redundancy.sqrt();
+                let lambda = r.weight * e;
+                let mut vn = [0.0f32; 8];
+                if active[i] {
+                    for k in 0..8 {
+                        let s = f64::from(p.sigma[k]);
+                        vn[k] = (-s * s * r.d[k] * lambda) as f32;
+                    }
+                }
+                (r.misclosure, e, norm, vn, r.weight * e * e)
+            })
+            .collect();
+        // σ̂0 from this iteration's residuals.
+        let mut omega = step.omega_pseudo;
+        let mut used = 0usize;
+        for (i, o) in outcome.iter().enumerate() {
+            if active[i] {
+                omega += o.4; // vᵀ C_ll⁻¹ v = w e² for a scalar condition
+                used += 1;
+            }
+        }
+        let planes_used = (0..np)
+            .filter(|&j| plane_active[j] && step.blocks[j].is_some())
+            .count();
+        let redundancy = (used + step.pseudo_count) as f64 - (3 * planes_used + n) as f64;
+        let sigma0 = if redundancy > 0.0 {
+            (omega / redundancy).sqrt()
+        } else {
+            1.0
+        };
+        history.push(sigma0);
+        // Apply the update.
+        for (i, u) in unknowns.list.iter().enumerate() {
+            x[i] += step.dx[i];
+            match u.strip {
+                None => calibration[u.index] += step.dx[i],
+                Some(s) => strips[s][u.index] += step.dx[i],
+            }
+        }
+        for j in 0..np {
+            if step.blocks[j].is_some() {
+                planes[j].update(step.planes[j]);
+            }
+        }
+        for (i, o) in outcome.iter().enumerate() {
+            v[i] = o.3;
+            if first {
+                results[i].before = o.0 as f32;
+            }
+            results[i].after = o.1 as f32;
+            results[i].normalised = o.2.abs() as f32;
+        }
+        // Blunders for the next iteration.
+        let mut norms: Vec<f64> = outcome
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| active[*i])
+            .map(|(_, o)| o.2.abs())
+            .collect();
+        let robust = if norms.is_empty() {
+            1.0
+        } else {
+            let mid = norms.len() / 2;
+            norms.select_nth_unstable_by(mid, f64::total_cmp);
+            1.4826 * norms[mid]
+        };
+        let scale = robust.max(1.0);
+        let new_rejected: Vec<bool> = outcome
+            .iter()
+            .map(|o| o.2.abs() > settings.snooping * scale)
+            .collect();
+        // Planes: robust spread of all their points' normalised residuals (blunders do not
+        // move a median; a curved or mixed patch does), and enough points left.
+        let mut new_active = vec![false; np];
+        let mut start = 0;
+        while start < n_pts {
+            let j = set.points[start].plane as usize;
+            let mut end = start;
+            while end < n_pts && set.points[end].plane as usize == j {
+                end += 1;
+            }
+            let mut a: Vec<f64> = outcome[start..end].iter().map(|o| o.2.abs()).collect();
+            let kept = (start..end).filter(|&i| !new_rejected[i]).count();
+            let mid = a.len() / 2;
+            a.select_nth_unstable_by(mid, f64::total_cmp);
+            let spread = 1.4826 * a[mid];
+            new_active[j] =
+                kept >= settings.min_plane_points && spread <= settings.plane_rms * scale;
+            start = end;
+        }
+        let changed = new_rejected != rejected || new_active != plane_active;
+        let max_ratio = unknowns
+            .list
+            .iter()
+            .enumerate()
+            .map(|(i, _)| step.dx[i].abs() / (step.q[(i, i)].max(1e-300).sqrt() * sigma0.max(1e-9)))
+            .fold(0.0f64, f64::max);
+        progress(iterations, sigma0);
+        last = Some((step, sigma0, redundancy));
+        rejected = new_rejected;
+        plane_active = new_active;
+        if max_ratio < settings.tolerance && !changed && !first {
+            converged = true;
+            break;
+        }
+    }
+    let (step, sigma0, redundancy) = last.expect("at least one iteration");
+    let cofactor: Vec<f64> = (0..n * n).map(|k| step.q[(k / n, k % n)]).collect();
+    let covariance: Vec<f64> = cofactor.iter().map(|q| sigma0 * sigma0 * q).collect();
+    for (i, r) in results.iter_mut().enumerate() {
+        r.rejected = rejected[i] || !plane_active[set.points[i].plane as usize];
+    }
+    let points_rejected = rejected.iter().filter(|&&r| r).count();
+    let planes_rejected = plane_active.iter().filter(|&&a| !a).count();
+    Ok(Solution {
+        converged,
+        iterations,
+        sigma0,
+        redundancy,
+        calibration,
+        strips,
+        x,
+        covariance,
+        cofactor,
+        points_used: results.iter().filter(|r| !r.rejected).count(),
+        points_rejected,
+        planes_used: np - planes_rejected,
+        planes_rejected,
+        planes,
+        plane_active,
+        points: results,
+        history,
+        seconds_per_iteration: start.elapsed().as_secs_f64() / iterations as f64,
+    })
+}

@@ -1,0 +1,227 @@
+//! The normal equations of one iteration, solved by eliminating the planes (ADJUSTMENT.md §4).
+//!
+//! Each point touches its plane's 3 unknowns, the calibration and its strip's corrections, so
+//! the plane block of N is block-diagonal (3×3 per plane). With x = [planes | o] (o: the
+//! calibration and strip unknowns),
+//!
+//!   N̄ = N_oo − Σ_j N_oj N_jj⁻¹ N_jo,   b̄ = b_o − Σ_j N_oj N_jj⁻¹ b_j,
+//!
+//! the reduced system N̄ x̂_o = b̄ is small (calibration + 6 per strip) and dense, so faer's
+//! dense Cholesky factors it; each plane then follows by back-substitution,
+//! x̂_j = N_jj⁻¹ (b_j − N_jo x̂_o). C_x̂ₒx̂ₒ = N̄⁻¹ exactly (the Schur complement's inverse is the
+//! o-block of N⁻¹). Every reduced unknown has its pseudo-observation (prior 0 correction, prior
+//! σ), a control plane adds pseudo-observations of its tie plane's three parameters.
+
+use faer::linalg::solvers::{DenseSolveCore, Solve};
+use faer::{Mat, Side};
+use nalgebra::{Matrix3, Vector3};
+
+use super::accumulate::{Sums, packed};
+use super::model::PlaneState;
+use super::tieset::TieSet;
+use super::unknowns::Unknowns;
+use crate::{Error, Result};
+
+/// One plane's eliminated block, kept for back-substitution and redundancy numbers.
+#[derive(Debug, Clone)]
+pub struct PlaneBlock {
+    /// N_jj⁻¹ (including its control's pseudo-observations).
+    pub inv: Matrix3<f64>,
+    /// N_jo, 3 × n, row-major.
+    pub n_jo: Vec<f64>,
+    pub b_j: Vector3<f64>,
+}
+
+/// A solved iteration.
+#[derive(Debug, Clone)]
+pub struct Step {
+    /// Updates of the reduced unknowns (SI).
+    pub dx: Vec<f64>,
+    /// Updates of each plane's three unknowns (zero for dropped planes).
+    pub planes: Vec<[f64; 3]>,
+    /// N̄⁻¹, n × n column-major (the cofactor matrix of the reduced unknowns).
+    pub q: Mat<f64>,
+    /// Per plane, None when dropped.
+    pub blocks: Vec<Option<PlaneBlock>>,
+    /// vᵀPv of the pseudo-observations after the update (reduced unknowns and controls).
+    pub omega_pseudo: f64,
+    /// Count of pseudo-observations.
+    pub pseudo_count: usize,
+}
+
+/// Builds the reduced system from the group sums, solves it and back-substitutes the planes.
+/// `x` holds the current values of the reduced unknowns (their pseudo-observations say 0).
+pub fn solve(
+    set: &TieSet,
+    unknowns: &Unknowns,
+    sums: &[Sums],
+    planes: &[PlaneState],
+    plane_active: &[bool],
+    x: &[f64],
+) -> Result<Step> {
+    let n = unknowns.len();
+    let m = unknowns.row_len();
+    let nc = unknowns.calibration.len();
+    let ns = unknowns.strip_kinds.len();
+    // Where row entry r of a group in strip s goes in the reduced system.
+    let col = |s: usize, r: usize| -> Option<usize> {
+        if r < 3 + nc {
+            Some(r - 3)
+        } else {
+            unknowns.strip_base[s].map(|b| b + (r - 3 - nc))
+        }
+    };
+    let mut big = Mat::<f64>::zeros(n, n);
+    let mut rhs = vec![0.0; n];
+    // Per plane: N_jj, N_jo, b_j.
+    let np = set.planes.len();
+    let mut njj = vec![Matrix3::<f64>::zeros(); np];
+    let mut njo = vec![Vec::<f64>::new(); np];
+    let mut bj = vec![Vector3::<f64>::zeros(); np];
+    for (g, s) in set.groups.iter().zip(sums) {
+        let j = g.plane as usize;
+        if !plane_active[j] || s.count == 0 {
+            continue;
+        }
+        let strip = g.strip as usize;
+        if njo[j].is_empty() {
+            njo[j] = vec![0.0; 3 * n];
+        }
+        for a in 0..3 {
+            for b in 0..3 {
+                njj[j][(a, b)] += s.ata[packed(m, a.min(b), a.max(b))];
+            }
+            bj[j][a] += s.atb[a];
+            for r in 3..m {
+                if let Some(c) = col(strip, r) {
+                    njo[j][a * n + c] += s.ata[packed(m, a, r)];
+                }
+            }
+        }
+        for r in 3..m {
+            let Some(cr) = col(strip, r) else { continue };
+            rhs[cr] += s.atb[r];
+            for t in r..m {
+                let Some(ct) = col(strip, t) else { continue };
+                let v = s.ata[packed(m, r, t)];
+                big[(cr, ct)] += v;
+                if cr != ct {
+                    big[(ct, cr)] += v;
+                }
+            }
+        }
+    }
+    let _ = ns;
+    // Control planes: pseudo-observations of the plane's rotation (toward the control normal)
+    // and offset (toward the control plane through the centre's normal line).
+    let mut omega_pseudo = 0.0;
+    let mut pseudo_count = 0;
+    let mut control_target = vec![None; np];
+    for (j, tp) in set.planes.iter().enumerate() {
+        let (Some(c), true) = (&tp.control, plane_active[j]) else {
+            continue;
+        };
+        let ps = &planes[j];
+        let target = [
+            ps.t1.dot(&c.normal),
+            ps.t2.dot(&c.normal),
+            c.normal.dot(&(c.point - ps.centre)) - ps.offset,
+        ];
+        let w = [
+            1.0 / (c.sigma_normal * c.sigma_normal),
+            1.0 / (c.sigma_normal * c.sigma_normal),
+            1.0 / (c.sigma_d * c.sigma_d),
+        ];
+        for k in 0..3 {
+            njj[j][(k, k)] += w[k];
+            bj[j][k] += w[k] * target[k];
+        }
+        control_target[j] = Some((target, w));
+        pseudo_count += 3;
+    }
+    let mut blocks: Vec<Option<PlaneBlock>> = vec![None; np];
+    for j in 0..np {
+        if !plane_active[j] || njo[j].is_empty() {
+            continue;
+        }
+        let Some(inv) = njj[j]
+            .try_inverse()
+            .filter(|i| i.iter().all(|v| v.is_finite()))
+        else {
+            continue; // a degenerate plane (all points on a line) adds nothing
+        };
+        // N̄ −= N_oj N_jj⁻¹ N_jo, b̄ −= N_oj N_jj⁻¹ b_j, with K = N_jj⁻¹ N_jo (3 × n).
+        let nz: Vec<usize> = (0..n)
+            .filter(|&c| (0..3).any(|a| njo[j][a * n + c] != 0.0))
+            .collect();
+        let mut k = vec![0.0; 3 * n];
+        for a in 0..3 {
+            for &c in &nz {
+                k[a * n + c] = (0..3).map(|b| inv[(a, b)] * njo[j][b * n + c]).sum();
+            }
+        }
+        let kb = inv * bj[j];
+        for &r in &nz {
+            for &c in &nz {
+                let v: f64 = (0..3).map(|a| njo[j][a * n + r] * k[a * n + c]).sum();
+                big[(r, c)] -= v;
+            }
+            rhs[r] -= (0..3).map(|a| njo[j][a * n + r] * kb[a]).sum::<f64>();
+        }
+        blocks[j] = Some(PlaneBlock {
+            inv,
+            n_jo: std::mem::take(&mut njo[j]),
+            b_j: bj[j],
+        });
+    }
+    // Pseudo-observations of the reduced unknowns: value 0 (the sensor file / no strip
+    // correction) with the prior σ.
+    for (i, u) in unknowns.list.iter().enumerate() {
+        let w = 1.0 / (u.prior_sigma * u.prior_sigma);
+        big[(i, i)] += w;
+        rhs[i] -= w * x[i];
+        pseudo_count += 1;
+    }
+    let llt = big.llt(Side::Lower).map_err(|e| {
+        Error::Internal(format!(
+            "the reduced normal matrix ({n} unknowns) is not positive definite ({e:?}): a prior σ is too large for the data"
+        ))
+    })?;
+    let b = Mat::<f64>::from_fn(n, 1, |i, _| rhs[i]);
+    let sol = llt.solve(&b);
+    let dx: Vec<f64> = (0..n).map(|i| sol[(i, 0)]).collect();
+    if dx.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Internal(
+            "the reduced system gave a non-finite update".into(),
+        ));
+    }
+    let q = llt.inverse();
+    let mut plane_dx = vec![[0.0; 3]; np];
+    for (j, b) in blocks.iter().enumerate() {
+        let Some(b) = b else { continue };
+        let mut r = b.b_j;
+        for a in 0..3 {
+            r[a] -= (0..n).map(|c| b.n_jo[a * n + c] * dx[c]).sum::<f64>();
+        }
+        let d = b.inv * r;
+        plane_dx[j] = [d[0], d[1], d[2]];
+        if let Some((target, w)) = control_target[j] {
+            for k in 0..3 {
+                let res = d[k] - target[k];
+                omega_pseudo += w[k] * res * res;
+            }
+        }
+    }
+    for (i, u) in unknowns.list.iter().enumerate() {
+        let v = (x[i] + dx[i]) / u.prior_sigma;
+        omega_pseudo += v * v;
+    }
+    Ok(Step {
+        dx,
+        planes: plane_dx,
+        q,
+        blocks,
+        omega_pseudo,
+        pseudo_count,
+    })
+}

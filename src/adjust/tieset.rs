@@ -1,0 +1,467 @@
+//! The adjustment's input: the tie planes of planes.json with, for every sampled point, the
+//! raw observations it came from (ADJUSTMENT.md §3: x_i(l_i + v_i, p)), in the project-local
+//! east-north-up frame at the block centre.
+//!
+//! planes.json names points by their 0-based index in the strip's LAS, and the LAS holds the
+//! strip's pulses that fall inside its trajectory, in file order. So each strip's observation
+//! file is streamed once, counting those pulses, and only the sampled ones are kept: memory
+//! grows with the number of plane points (capped per plane and strip), not with the strip.
+//! Each kept pulse is georeferenced with the sensor file and compared with the coordinates
+//! planes.json recorded, so a planes.json made from other data is an error, not a silent
+//! misfit.
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use crate::crs::Crs;
+use crate::frames::{Mat3, Vec3, ecef_to_enu_rotation, geodetic_to_ecef};
+use crate::georef::cpu::georeference_pulse;
+use crate::georef::output::OutputFrame;
+use crate::georef::pipeline::resolve_crs;
+use crate::observations::{ObservationReader, Pulse, summarize};
+use crate::planes::extract::Moments;
+use crate::project::Project;
+use crate::sensor::Sensor;
+use crate::trajectory::{TimeWindow, Trajectory};
+use crate::uncertainty::SigmaModel;
+use crate::{Error, Result};
+
+/// The project-local Cartesian frame: east-north-up at the block centre (ADJUSTMENT.md §3:
+/// "never raw ECEF, for conditioning").
+#[derive(Debug, Clone, Copy)]
+pub struct LocalFrame {
+    pub origin_ecef: Vec3,
+    /// R_ECEF^ENU at the origin.
+    pub to_enu: Mat3,
+    /// The output CRS (resolved).
+    pub crs: Crs,
+    /// The output CRS coordinates of the origin.
+    pub origin_crs: [f64; 3],
+}
+
+impl LocalFrame {
+    /// The frame whose origin is the point `origin` of the (map) CRS.
+    pub fn new(crs: Crs, origin: [f64; 3]) -> Result<LocalFrame> {
+        let (lat, lon) = crs_to_geodetic(crs, origin)?;
+        Ok(LocalFrame {
+            origin_ecef: geodetic_to_ecef(lat, lon, origin[2]),
+            to_enu: ecef_to_enu_rotation(lat, lon),
+            crs,
+            origin_crs: origin,
+        })
+    }
+
+    #[inline]
+    pub fn from_ecef(&self, x: &Vec3) -> Vec3 {
+        self.to_enu * (x - self.origin_ecef)
+    }
+
+    /// A point of the output CRS in the local frame.
+    pub fn from_crs(&self, p: [f64; 3]) -> Result<Vec3> {
+        let (lat, lon) = crs_to_geodetic(self.crs, p)?;
+        Ok(self.from_ecef(&geodetic_to_ecef(lat, lon, p[2])))
+    }
+
+    /// A plane of the output CRS (n·p = d) as (unit normal, point) in the local frame, taken
+    /// at the plane's point nearest `near` (CRS): a map projection bends planes slightly, so
+    /// the conversion is exact where the plane is used.
+    pub fn plane_from_crs(&self, normal: [f64; 3], d: f64, near: [f64; 3]) -> Result<(Vec3, Vec3)> {
+        let n = Vec3::from(normal).normalize();
+        let c = Vec3::from(near);
+        let p0 = c + n * (d - n.dot(&c));
+        let helper = if n.z.abs() < 0.9 {
+            Vec3::z()
+        } else {
+            Vec3::x()
+        };
+        let t1 = n.cross(&helper).normalize();
+        let t2 = n.cross(&t1);
+        let q0 = self.from_crs(p0.into())?;
+        let q1 = self.from_crs((p0 + t1 * 10.0).into())?;
+        let q2 = self.from_crs((p0 + t2 * 10.0).into())?;
+        // t1 × t2 = n, so the sense of the CRS normal is kept.
+        let nl = (q1 - q0).cross(&(q2 - q0)).normalize();
+        Ok((nl, q0))
+    }
+}
+
+fn crs_to_geodetic(crs: Crs, p: [f64; 3]) -> Result<(f64, f64)> {
+    match crs {
+        Crs::Utm(z) => Ok(z.inverse(p[0], p[1])),
+        other => Err(Error::Usage(format!(
+            "the block adjustment works on planes in a map CRS (utm), not {other}"
+        ))),
+    }
+}
+
+/// One sampled plane point: its plane and strip, and the observations it came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanePoint {
+    pub plane: u32,
+    pub strip: u32,
+    /// Its index in the strip's LAS.
+    pub index: u32,
+    /// Trajectory reference point, ECEF (m), as interpolated from the believed trajectory.
+    pub position: [f64; 3],
+    /// sin φ, cos φ, sin λ, cos λ of the trajectory point (for R_LGF^ECEF).
+    pub lat_lon_trig: [f64; 4],
+    /// Roll, pitch, heading (rad).
+    pub attitude: [f64; 3],
+    pub range: f64,
+    /// Recorded scan angle (rad).
+    pub scan: f64,
+    /// 1σ of the eight observations (MODEL.md §6 order: N, E, D, roll, pitch, heading,
+    /// scan angle, range).
+    pub sigma: [f32; 8],
+}
+
+/// A tie plane as the adjustment starts from it.
+#[derive(Debug, Clone)]
+pub struct TiePlane {
+    /// planes.json's id.
+    pub id: u32,
+    /// Unit normal and centroid of the initial fit in the local frame.
+    pub normal: Vec3,
+    pub centre: Vec3,
+    /// The control plane it coincides with (local frame), if any.
+    pub control: Option<Control>,
+}
+
+/// A control plane in the local frame: the pseudo-observations of a tie plane's parameters.
+#[derive(Debug, Clone)]
+pub struct Control {
+    pub id: String,
+    pub normal: Vec3,
+    pub point: Vec3,
+    pub sigma_d: f64,
+    /// σ of each normal component (rad): σ_d over 10 m, a surveyed facet's size.
+    pub sigma_normal: f64,
+}
+
+/// Points of one (plane, strip) pair: `points[start..end]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Group {
+    pub plane: u32,
+    pub strip: u32,
+    pub start: usize,
+    pub end: usize,
+}
+
+/// Everything the adjustment reads.
+#[derive(Debug, Clone)]
+pub struct TieSet {
+    pub frame: LocalFrame,
+    pub strip_names: Vec<String>,
+    pub planes: Vec<TiePlane>,
+    /// Sorted by (plane, strip).
+    pub points: Vec<PlanePoint>,
+    pub groups: Vec<Group>,
+}
+
+#[derive(Deserialize)]
+struct PlanesDoc {
+    origin: [f64; 3],
+    tie_planes: Vec<TieDoc>,
+    #[serde(default)]
+    controls: Vec<ControlDoc>,
+}
+
+#[derive(Deserialize)]
+struct TieDoc {
+    id: u32,
+    plane: PlaneDoc,
+    #[serde(default)]
+    control: Vec<String>,
+    members: Vec<MemberDoc>,
+}
+
+#[derive(Deserialize)]
+struct PlaneDoc {
+    centroid: [f64; 3],
+}
+
+#[derive(Deserialize)]
+struct MemberDoc {
+    strip: String,
+    indices: Vec<u32>,
+    points: Vec<[f64; 3]>,
+}
+
+#[derive(Deserialize)]
+struct ControlDoc {
+    id: String,
+    normal: [f64; 3],
+    d: f64,
+    sigma_d: f64,
+}
+
+/// How far a recomputed point may lie from planes.json's copy (LAS quantisation is 1 mm).
+const MATCH_TOLERANCE_M: f64 = 0.01;
+
+/// One sampled point a strip must supply.
+struct Need {
+    index: u32,
+    plane: u32,
+    crs: [f64; 3],
+}
+
+impl TieSet {
+    /// Reads planes.json and gathers every sampled point's observations from the project's
+    /// files.
+    pub fn load(project: &Project, planes_json: &Path, progress: &dyn Fn(&str)) -> Result<TieSet> {
+        let text = std::fs::read_to_string(planes_json).map_err(|e| Error::io(planes_json, e))?;
+        let doc: PlanesDoc = serde_json::from_str(&text).map_err(|e| {
+            Error::file(
+                planes_json,
+                format!("not a planes.json of `rigor planes`: {e}"),
+            )
+        })?;
+        let sensor = Sensor::load(&project.sensor)?;
+        let strip_names: Vec<String> = project.strips.iter().map(|s| s.name.clone()).collect();
+        let mut needs: Vec<Vec<Need>> = (0..strip_names.len()).map(|_| Vec::new()).collect();
+        for (k, t) in doc.tie_planes.iter().enumerate() {
+            for m in &t.members {
+                let Some(s) = strip_names.iter().position(|n| *n == m.strip) else {
+                    return Err(Error::file(
+                        planes_json,
+                        format!(
+                            "tie plane {} names strip \"{}\", which {} does not have: run `rigor planes` for this project",
+                            t.id,
+                            m.strip,
+                            project.path.display()
+                        ),
+                    ));
+                };
+                if m.indices.len() != m.points.len() {
+                    return Err(Error::file(
+                        planes_json,
+                        format!(
+                            "tie plane {} strip {}: {} indices but {} points",
+                            t.id,
+                            m.strip,
+                            m.indices.len(),
+                            m.points.len()
+                        ),
+                    ));
+                }
+                for (&index, &crs) in m.indices.iter().zip(&m.points) {
+                    needs[s].push(Need {
+                        index,
+                        plane: k as u32,
+                        crs,
+                    });
+                }
+            }
+        }
+        let mut crs = None;
+        let mut points = Vec::new();
+        for (s, strip) in project.strips.iter().enumerate() {
+            if needs[s].is_empty() {
+                continue;
+            }
+            progress(&strip.name);
+            let c = gather_strip(
+                project,
+                s,
+                &sensor,
+                &mut needs[s],
+                planes_json,
+                crs,
+                &mut points,
+            )?;
+            crs.get_or_insert(c);
+        }
+        let crs = crs.ok_or_else(|| {
+            Error::file(planes_json, "no tie planes: the block has nothing to adjust (see `rigor planes`' diversity report)")
+        })?;
+        let frame = LocalFrame::new(crs, doc.origin)?;
+        // Points were gathered in the local frame's absence: their coordinates follow below.
+        points.sort_by_key(|p: &PlanePoint| (p.plane, p.strip, p.index));
+        let groups = groups_of(&points);
+        let model = sensor.model();
+        let mut moments = vec![(Moments::default(), Vec3::zeros()); doc.tie_planes.len()];
+        for p in &points {
+            let x = frame.from_ecef(&nominal_point(&model, p));
+            let (m, r) = &mut moments[p.plane as usize];
+            if m.n == 0 {
+                *r = x;
+            }
+            m.add((x - *r).into(), [0.0; 3]);
+        }
+        let mut planes = Vec::with_capacity(doc.tie_planes.len());
+        for (k, t) in doc.tie_planes.iter().enumerate() {
+            let (m, r) = &moments[k];
+            let fit = m.fit((*r).into());
+            let (normal, centre) = match fit {
+                Some(f) => (Vec3::from(f.normal), Vec3::from(f.centroid)),
+                None => (Vec3::z(), *r),
+            };
+            let control = match t.control.first() {
+                None => None,
+                Some(id) => {
+                    let c = doc.controls.iter().find(|c| &c.id == id).ok_or_else(|| {
+                        Error::file(planes_json, format!("tie plane {} names control plane \"{id}\", which is not in its controls list", t.id))
+                    })?;
+                    let (mut n, point) = frame.plane_from_crs(c.normal, c.d, t.plane.centroid)?;
+                    if n.dot(&normal) < 0.0 {
+                        n = -n;
+                    }
+                    Some(Control {
+                        id: c.id.clone(),
+                        normal: n,
+                        point,
+                        sigma_d: c.sigma_d,
+                        sigma_normal: c.sigma_d / 10.0,
+                    })
+                }
+            };
+            planes.push(TiePlane {
+                id: t.id,
+                normal,
+                centre,
+                control,
+            });
+        }
+        Ok(TieSet {
+            frame,
+            strip_names,
+            planes,
+            points,
+            groups,
+        })
+    }
+
+    /// Control planes as planes.json listed them (for the report).
+    pub fn control_count(&self) -> usize {
+        self.planes.iter().filter(|p| p.control.is_some()).count()
+    }
+}
+
+/// Consecutive runs of equal (plane, strip) in sorted points.
+pub fn groups_of(points: &[PlanePoint]) -> Vec<Group> {
+    let mut groups: Vec<Group> = Vec::new();
+    for (i, p) in points.iter().enumerate() {
+        match groups.last_mut() {
+            Some(g) if g.plane == p.plane && g.strip == p.strip => g.end = i + 1,
+            _ => groups.push(Group {
+                plane: p.plane,
+                strip: p.strip,
+                start: i,
+                end: i + 1,
+            }),
+        }
+    }
+    groups
+}
+
+/// The point with the sensor file's values and no corrections, ECEF.
+pub fn nominal_point(model: &crate::sensor::SensorModel, p: &PlanePoint) -> Vec3 {
+    let [sl, cl, so, co] = p.lat_lon_trig;
+    let r_l = crate::frames::lgf_to_ecef_from_trig(sl, cl, so, co);
+    let (sa, ca) = (p.attitude.map(f64::sin), p.attitude.map(f64::cos));
+    let u = crate::uncertainty::jacobian::body_to_ned(sa, ca) * model.body_vector(p.range, p.scan);
+    Vec3::from(p.position) + r_l * u
+}
+
+/// Streams one strip's observations and keeps the sampled pulses; returns the strip's CRS.
+fn gather_strip(
+    project: &Project,
+    s: usize,
+    sensor: &Sensor,
+    needs: &mut [Need],
+    planes_json: &Path,
+    crs_so_far: Option<Crs>,
+    out: &mut Vec<PlanePoint>,
+) -> Result<Crs> {
+    let strip = &project.strips[s];
+    needs.sort_by_key(|n| n.index);
+    let summary = summarize(&strip.observations)?;
+    let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
+    let trajectory = Trajectory::load(&strip.trajectory, strip.accuracy.as_deref(), window)?;
+    let crs = resolve_crs(project.crs, &trajectory, summary.span);
+    if let Some(c) = crs_so_far
+        && c != crs
+    {
+        return Err(Error::file(
+            &project.path,
+            format!(
+                "strip {} resolves to {crs} but earlier strips to {c}: give the zone explicitly (crs = \"utm:32N\")",
+                strip.name
+            ),
+        ));
+    }
+    let frame = OutputFrame::new(crs)?;
+    let model = sensor.model();
+    let sm = SigmaModel::from_sensor(sensor);
+    let mut interp = trajectory.interpolator();
+    let mut reader = ObservationReader::open(&strip.observations)?;
+    let mut chunk: Vec<Pulse> = Vec::new();
+    let (mut valid, mut record, mut next) = (0u64, 0u64, 0usize);
+    while next < needs.len() {
+        chunk.clear();
+        if reader.read_chunk(&mut chunk, 1 << 16)? == 0 {
+            break;
+        }
+        for pulse in &chunk {
+            record += 1;
+            let Some(pose) = interp.pose(pulse.time) else {
+                continue;
+            };
+            while next < needs.len() && u64::from(needs[next].index) == valid {
+                let need = &needs[next];
+                let xyz = frame.project(georeference_pulse(&model, &pose, pulse).ecef);
+                let off = (Vec3::from(xyz) - Vec3::from(need.crs)).norm();
+                if off > MATCH_TOLERANCE_M {
+                    return Err(Error::file(
+                        planes_json,
+                        format!(
+                            "strip {} point {} (tie plane {}): planes.json has {:?} but {} record {record} georeferenced with {} gives {:?} ({off:.3} m away): planes.json was made from other data or another sensor file; run `rigor planes` again",
+                            strip.name,
+                            need.index,
+                            need.plane,
+                            need.crs,
+                            strip.observations.display(),
+                            project.sensor.display(),
+                            xyz
+                        ),
+                    ));
+                }
+                let ts = interp.sigma(pulse.time).unwrap_or(sm.default_trajectory);
+                let range_sigma = sm.range_m + sm.range_ppm * 1e-6 * pulse.range;
+                out.push(PlanePoint {
+                    plane: need.plane,
+                    strip: s as u32,
+                    index: need.index,
+                    position: pose.ecef,
+                    lat_lon_trig: [pose.sin[0], pose.cos[0], pose.sin[1], pose.cos[1]],
+                    attitude: [pose.roll, pose.pitch, pose.heading],
+                    range: pulse.range,
+                    scan: pulse.scan_angle_deg.to_radians(),
+                    sigma: [
+                        ts[0] as f32,
+                        ts[1] as f32,
+                        ts[2] as f32,
+                        ts[3] as f32,
+                        ts[4] as f32,
+                        ts[5] as f32,
+                        sm.scan_angle as f32,
+                        range_sigma as f32,
+                    ],
+                });
+                next += 1;
+            }
+            valid += 1;
+        }
+    }
+    if next < needs.len() {
+        return Err(Error::file(
+            planes_json,
+            format!(
+                "strip {} point {} (tie plane {}): the strip has only {valid} points inside its trajectory: planes.json was made from other data; run `rigor planes` again",
+                strip.name, needs[next].index, needs[next].plane
+            ),
+        ));
+    }
+    Ok(crs)
+}

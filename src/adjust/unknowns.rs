@@ -1,0 +1,255 @@
+//! Which unknowns the block adjustment solves for (ADJUSTMENT.md §3), their order in the
+//! reduced system, their prior σ (the pseudo-observations) and their names and units in
+//! adjustment.json (FORMATS.md).
+//!
+//! The reduced system holds the estimated calibration parameters first, then, per strip that
+//! is not held fixed, the estimated strip corrections. Plane unknowns are not part of it: they
+//! are eliminated plane by plane (see [`super::solve`]).
+
+use std::collections::BTreeMap;
+
+use crate::uncertainty::PARAMETERS as CALIBRATION;
+use crate::{Error, Result};
+
+/// The per-strip corrections, in the order of the trajectory observations they correct
+/// (position north, east, down; roll, pitch, heading).
+pub const STRIP: [&str; 6] = [
+    "strip_north",
+    "strip_east",
+    "strip_down",
+    "strip_roll",
+    "strip_pitch",
+    "strip_heading",
+];
+
+/// How a parameter is reported: internally everything is SI (radians, metres, 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Unit {
+    Angle,
+    Length,
+    Scale,
+}
+
+impl Unit {
+    /// The suffix of the JSON key: `_deg`, `_m`, or none for scales.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Unit::Angle => "_deg",
+            Unit::Length => "_m",
+            Unit::Scale => "",
+        }
+    }
+
+    /// From the internal SI value to the reported unit.
+    pub fn report(self, v: f64) -> f64 {
+        match self {
+            Unit::Angle => v.to_degrees(),
+            _ => v,
+        }
+    }
+
+    /// From the reported unit (as in `[adjust.prior_sigma]`) to SI.
+    pub fn internal(self, v: f64) -> f64 {
+        match self {
+            Unit::Angle => v.to_radians(),
+            _ => v,
+        }
+    }
+}
+
+/// The unit of a calibration or strip parameter, by its project-file name.
+pub fn unit_of(name: &str) -> Unit {
+    match name {
+        "scan_angle_scale" => Unit::Scale,
+        "range_offset" | "lever_arm_x" | "lever_arm_y" | "lever_arm_z" | "strip_north"
+        | "strip_east" | "strip_down" => Unit::Length,
+        _ => Unit::Angle,
+    }
+}
+
+/// The prior σ when `[adjust.prior_sigma]` gives none (reported units): loose enough that the
+/// data, not the prior, decide, tight enough to keep the normal matrix well conditioned.
+pub fn default_prior(name: &str) -> f64 {
+    match name {
+        "scan_angle_scale" => 1e-2,
+        "scan_angle_offset" | "strip_roll" | "strip_pitch" | "strip_heading" => 0.1,
+        "boresight_x" | "boresight_y" | "boresight_z" => 0.5,
+        _ => 1.0, // lengths (m)
+    }
+}
+
+/// One unknown of the reduced system.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unknown {
+    /// The project-file parameter name.
+    pub name: &'static str,
+    /// The strip it belongs to (strip corrections only).
+    pub strip: Option<usize>,
+    /// Index into [`CALIBRATION`] or into [`STRIP`].
+    pub index: usize,
+    /// Prior σ (SI).
+    pub prior_sigma: f64,
+}
+
+impl Unknown {
+    pub fn unit(&self) -> Unit {
+        unit_of(self.name)
+    }
+
+    /// The key in adjustment.json: `boresight_y_deg`, or `down_m` for a strip correction.
+    pub fn key(&self) -> String {
+        let base = self.name.strip_prefix("strip_").unwrap_or(self.name);
+        format!("{base}{}", self.unit().suffix())
+    }
+
+    /// A name that says which strip: `L02.strip_down`.
+    pub fn label(&self, strips: &[String]) -> String {
+        match self.strip {
+            Some(s) => format!("{}.{}", strips[s], self.name),
+            None => self.name.to_string(),
+        }
+    }
+}
+
+/// The layout of the reduced system.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unknowns {
+    /// Estimated calibration parameters, as indices into [`CALIBRATION`], in column order.
+    pub calibration: Vec<usize>,
+    /// Estimated strip corrections, as indices into [`STRIP`].
+    pub strip_kinds: Vec<usize>,
+    /// Per strip, the column of its first strip correction; `None` for the fixed strip.
+    pub strip_base: Vec<Option<usize>>,
+    /// Every unknown in column order.
+    pub list: Vec<Unknown>,
+}
+
+impl Unknowns {
+    /// From the project's `[adjust]` table: `estimate`, `fixed_strip`, `prior_sigma` (reported
+    /// units: degrees, metres, plain scale).
+    pub fn new(
+        estimate: &[String],
+        fixed_strip: Option<&str>,
+        prior_sigma: &BTreeMap<String, f64>,
+        strips: &[String],
+    ) -> Result<Unknowns> {
+        for (k, v) in prior_sigma {
+            if !(v.is_finite() && *v > 0.0) {
+                return Err(Error::Usage(format!(
+                    "[adjust.prior_sigma] {k} = {v}: a prior σ must be a positive number (a large σ frees the parameter, a tiny one fixes it)"
+                )));
+            }
+        }
+        let prior = |name: &str| {
+            let u = unit_of(name);
+            u.internal(
+                prior_sigma
+                    .get(name)
+                    .copied()
+                    .unwrap_or_else(|| default_prior(name)),
+            )
+        };
+        let wanted = |name: &str| estimate.iter().any(|e| e == name);
+        let mut list = Vec::new();
+        let mut calibration = Vec::new();
+        for (i, name) in CALIBRATION.iter().enumerate() {
+            if wanted(name) {
+                calibration.push(i);
+                list.push(Unknown {
+                    name,
+                    strip: None,
+                    index: i,
+                    prior_sigma: prior(name),
+                });
+            }
+        }
+        let strip_kinds: Vec<usize> = (0..STRIP.len()).filter(|&k| wanted(STRIP[k])).collect();
+        let mut strip_base = Vec::with_capacity(strips.len());
+        for (s, sname) in strips.iter().enumerate() {
+            if strip_kinds.is_empty() || fixed_strip == Some(sname.as_str()) {
+                strip_base.push(None);
+                continue;
+            }
+            strip_base.push(Some(list.len()));
+            for &k in &strip_kinds {
+                list.push(Unknown {
+                    name: STRIP[k],
+                    strip: Some(s),
+                    index: k,
+                    prior_sigma: prior(STRIP[k]),
+                });
+            }
+        }
+        if list.is_empty() {
+            return Err(Error::Usage(
+                "[adjust] estimate is empty: name the parameters to estimate, e.g. estimate = [\"scan_angle_offset\", \"scan_angle_scale\", \"boresight_y\", \"boresight_z\", \"strip_down\"]".into(),
+            ));
+        }
+        Ok(Unknowns {
+            calibration,
+            strip_kinds,
+            strip_base,
+            list,
+        })
+    }
+
+    /// Columns of the reduced system.
+    pub fn len(&self) -> usize {
+        self.list.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.list.is_empty()
+    }
+
+    /// Unknowns per point row besides its plane's three: calibration, then its strip's.
+    pub fn row_len(&self) -> usize {
+        3 + self.calibration.len() + self.strip_kinds.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn layout_calibration_then_free_strips() {
+        let mut prior = BTreeMap::new();
+        prior.insert("boresight_y".to_string(), 0.01);
+        let u = Unknowns::new(
+            &names(&["strip_down", "boresight_y", "scan_angle_offset"]),
+            Some("L01"),
+            &prior,
+            &names(&["L01", "L02", "L03"]),
+        )
+        .unwrap();
+        assert_eq!(u.calibration, vec![1, 4]); // scan_angle_offset, boresight_y
+        assert_eq!(u.strip_base, vec![None, Some(2), Some(3)]);
+        assert_eq!(u.len(), 4);
+        assert_eq!(u.row_len(), 6);
+        assert!((u.list[1].prior_sigma - 0.01f64.to_radians()).abs() < 1e-15);
+        assert_eq!(u.list[2].key(), "down_m");
+        assert_eq!(u.list[1].key(), "boresight_y_deg");
+        assert_eq!(
+            u.list[3].label(&names(&["L01", "L02", "L03"])),
+            "L03.strip_down"
+        );
+    }
+
+    #[test]
+    fn empty_estimate_and_bad_prior_are_errors() {
+        let s = names(&["L01"]);
+        assert!(Unknowns::new(&[], None, &BTreeMap::new(), &s).is_err());
+        let mut prior = BTreeMap::new();
+        prior.insert("boresight_y".to_string(), -1.0);
+        let e = Unknowns::new(&names(&["boresight_y"]), None, &prior, &s).unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("boresight_y"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,374 @@
+//! `rigor adjust`: the block adjustment of a project (ADJUSTMENT.md), or its pre-analysis for
+//! a planned block.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::Result;
+use serde_json::{Map, json};
+
+use crate::adjust::gauss_helmert::Solution;
+use crate::adjust::report::{adjusted_sensor, strip_covariance, summary, to_json};
+use crate::adjust::{CpuAccumulator, Settings, TieSet, Unknowns, adjust};
+use crate::georef::pipeline::StripAdjustment;
+use crate::georef::{GeorefJob, run as georef_run};
+use crate::gpu::DeviceChoice;
+use crate::io::atomic::write_atomic;
+use crate::project::Project;
+use crate::report::plot::histogram;
+use crate::sensor::Sensor;
+use crate::uncertainty::ParameterCovariance;
+
+/// Adjust a block: calibration and per-strip corrections from tie planes (Gauss-Helmert),
+/// with σ, correlations, determinability, blunder rejection, and adjusted strips.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  rigor adjust --project sim/project.toml\n  rigor adjust --pre-analysis --config sim.toml --estimate scan_angle_offset,boresight_y\n\nReads <output dir>/planes.json (made by `rigor planes` when missing). Writes adjustment.json, sensor.adjusted.toml, residuals_before_after.png and adjusted/<strip>.laz (|.las) with post-adjustment σ, plane_id and residual into the project's output folder."
+)]
+pub struct Args {
+    /// The project file (FORMATS.md "Project file").
+    #[arg(long, value_name = "FILE", required_unless_present = "pre_analysis")]
+    project: Option<PathBuf>,
+    /// Tie planes (default: <output dir>/planes.json).
+    #[arg(long, value_name = "FILE")]
+    planes: Option<PathBuf>,
+    /// Where strips are georeferenced: auto, cpu or gpu (default: env RIGOR_DEVICE, else cpu).
+    #[arg(long, value_name = "auto|cpu|gpu")]
+    device: Option<DeviceChoice>,
+    /// Skip writing the adjusted strips.
+    #[arg(long)]
+    no_strips: bool,
+    /// Most iterations.
+    #[arg(long, default_value_t = 12)]
+    max_iterations: usize,
+    /// Data-snooping threshold on normalised residuals.
+    #[arg(long, default_value_t = 3.5)]
+    snooping: f64,
+    /// Predict parameter precision for a planned block (needs --config).
+    #[arg(long, requires = "config")]
+    pre_analysis: bool,
+    /// The planned block as a sim.toml (with --pre-analysis).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Parameters to estimate, comma-separated (default: the project's [adjust] estimate).
+    #[arg(long, value_delimiter = ',', value_name = "NAMES")]
+    estimate: Option<Vec<String>>,
+    /// With --pre-analysis: where the simulated block and the prediction go (default: a
+    /// temporary folder, removed afterwards; the prediction is printed and written to
+    /// ./pre_analysis.json).
+    #[arg(short, long, value_name = "DIR")]
+    output: Option<PathBuf>,
+}
+
+/// Everything an adjustment run produced.
+pub struct Outcome {
+    pub set: TieSet,
+    pub unknowns: Unknowns,
+    pub solution: Solution,
+    pub json: serde_json::Value,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    if a.pre_analysis {
+        return pre_analysis(&a);
+    }
+    let project = Project::load(a.project.as_deref().expect("clap requires --project"))?;
+    let outcome = adjust_project(&project, &a)?;
+    print!(
+        "{}",
+        summary(&outcome.set, &outcome.unknowns, &outcome.solution)
+    );
+    Ok(())
+}
+
+fn settings(a: &Args) -> crate::Result<Settings> {
+    if !(1..=100).contains(&a.max_iterations) {
+        return Err(crate::Error::Usage(format!(
+            "--max-iterations {}: expected 1 to 100",
+            a.max_iterations
+        )));
+    }
+    if !(a.snooping.is_finite() && a.snooping >= 2.0) {
+        return Err(crate::Error::Usage(format!(
+            "--snooping {}: expected a threshold ≥ 2 (3.5 is usual)",
+            a.snooping
+        )));
+    }
+    Ok(Settings {
+        max_iterations: a.max_iterations,
+        snooping: a.snooping,
+        ..Settings::default()
+    })
+}
+
+/// The adjustment of a project, with all its outputs.
+fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
+    let start = std::time::Instant::now();
+    let out = &project.output_dir;
+    let planes = a.planes.clone().unwrap_or_else(|| out.join("planes.json"));
+    if !planes.is_file() {
+        println!("{} missing: extracting planes first", planes.display());
+        super::planes::run(super::planes::Args {
+            project: project.path.clone(),
+            output: Some(planes.clone()),
+            las: None,
+            device: a.device,
+            cell: None,
+        })?;
+    }
+    let set = TieSet::load(project, &planes, &|s| {
+        eprintln!("gathering plane points of {s}")
+    })?;
+    let estimate = a
+        .estimate
+        .clone()
+        .unwrap_or_else(|| project.adjust.estimate.clone());
+    let strip_names = set.strip_names.clone();
+    let unknowns = Unknowns::new(
+        &estimate,
+        project.adjust.fixed_strip.as_deref(),
+        &project.adjust.prior_sigma,
+        &strip_names,
+    )?;
+    let sensor = Sensor::load(&project.sensor)?;
+    println!(
+        "adjusting {} plane points of {} tie planes ({} with control) in {} strips: {} unknowns",
+        set.points.len(),
+        set.planes.len(),
+        set.control_count(),
+        strip_names.len(),
+        unknowns.len()
+    );
+    let solution = adjust(
+        &set,
+        &sensor,
+        &unknowns,
+        &settings(a)?,
+        &mut CpuAccumulator,
+        &|it, s0| eprintln!("iteration {it}: σ̂0 = {s0:.3}"),
+    )?;
+    std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
+    let adjusted = adjusted_sensor(&sensor, &unknowns, &solution);
+    let sensor_out = out.join("sensor.adjusted.toml");
+    adjusted.save(&sensor_out)?;
+    let hist = out.join("residuals_before_after.png");
+    residual_histogram(&hist, &solution)?;
+    let mut extra = Map::new();
+    extra.insert("project".into(), json!(project.path.display().to_string()));
+    extra.insert("planes_file".into(), json!(planes.display().to_string()));
+    extra.insert(
+        "sensor_adjusted".into(),
+        json!(sensor_out.display().to_string()),
+    );
+    let doc = to_json(&set, &unknowns, &solution, extra);
+    let json_path = out.join("adjustment.json");
+    write_atomic(
+        &json_path,
+        serde_json::to_string_pretty(&doc)
+            .map_err(|e| crate::Error::Internal(e.to_string()))?
+            .as_bytes(),
+    )?;
+    println!(
+        "wrote {}, {}, {}",
+        json_path.display(),
+        sensor_out.display(),
+        hist.display()
+    );
+    if !a.no_strips {
+        write_adjusted_strips(
+            project,
+            &set,
+            &unknowns,
+            &solution,
+            &sensor,
+            &sensor_out,
+            a.device,
+        )?;
+    }
+    println!("adjustment done in {:.1} s", start.elapsed().as_secs_f64());
+    Ok(Outcome {
+        set,
+        unknowns,
+        solution,
+        json: doc,
+    })
+}
+
+/// Histograms of the tie-plane distances before and after.
+fn residual_histogram(path: &Path, s: &Solution) -> crate::Result<()> {
+    let used = || s.points.iter().filter(|p| !p.rejected);
+    let before: Vec<f64> = used().map(|p| f64::from(p.before)).collect();
+    let after: Vec<f64> = used().map(|p| f64::from(p.after)).collect();
+    histogram(
+        path,
+        "Distance of plane points from their tie plane",
+        "distance along the plane normal (m)",
+        &[("before adjustment", &before), ("after adjustment", &after)],
+        60,
+    )
+}
+
+/// Re-georeferences every strip with the adjusted sensor and the strip's corrections, with
+/// post-adjustment σ, `plane_id` and `residual`, into <output dir>/adjusted/.
+fn write_adjusted_strips(
+    project: &Project,
+    set: &TieSet,
+    u: &Unknowns,
+    s: &Solution,
+    sensor: &Sensor,
+    sensor_file: &Path,
+    device: Option<DeviceChoice>,
+) -> Result<()> {
+    let dir = project.output_dir.join("adjusted");
+    std::fs::create_dir_all(&dir).map_err(|e| crate::Error::io(&dir, e))?;
+    for (k, strip) in project.strips.iter().enumerate() {
+        let ext = if project
+            .output_dir
+            .join(format!("{}.las", strip.name))
+            .is_file()
+        {
+            "las"
+        } else {
+            "laz"
+        };
+        let mut tags: Vec<(u64, i32, f32)> = set
+            .points
+            .iter()
+            .zip(&s.points)
+            .filter(|(p, _)| p.strip as usize == k)
+            .map(|(p, r)| {
+                let id = set.planes[p.plane as usize].id as i32;
+                (
+                    u64::from(p.index),
+                    if r.rejected { -2 } else { id },
+                    r.after,
+                )
+            })
+            .collect();
+        tags.sort_by_key(|t| t.0);
+        tags.dedup_by_key(|t| t.0);
+        let job = GeorefJob {
+            trajectory: strip.trajectory.clone(),
+            accuracy: strip.accuracy.clone(),
+            observations: strip.observations.clone(),
+            sensor: sensor_file.to_path_buf(),
+            crs: set.frame.crs,
+            output: dir.join(format!("{}.{ext}", strip.name)),
+            strip_id: (k + 1) as u16,
+            uncertainty: true,
+            precision_map: None,
+            device: DeviceChoice::resolve(device)?,
+            adjustment: Some(Arc::new(StripAdjustment {
+                trajectory_correction: s.strips[k],
+                parameter_covariance: Some(ParameterCovariance::WithStrip(Box::new(
+                    strip_covariance(sensor, u, s, k),
+                ))),
+                tags,
+            })),
+        };
+        let bar = super::progress::bar(&format!("adjusted {}", strip.name), "pulses");
+        georef_run(&job, &|done, total| {
+            bar.set_length(total);
+            bar.set_position(done);
+        })?;
+        bar.finish_and_clear();
+        println!("wrote {}", job.output.display());
+    }
+    Ok(())
+}
+
+/// Simulates the planned block, extracts its planes and predicts the parameters' σ from one
+/// linearisation (a-priori σ0 = 1): what the block will determine, before flying.
+fn pre_analysis(a: &Args) -> Result<()> {
+    let cfg = super::simulate::config(None, a.config.as_deref())?;
+    let (dir, temporary) = match &a.output {
+        Some(d) => (d.clone(), false),
+        None => (
+            std::env::temp_dir().join(format!("rigor-pre-analysis-{}", std::process::id())),
+            true,
+        ),
+    };
+    let result = (|| -> Result<serde_json::Value> {
+        super::simulate::simulate(cfg, &dir)?;
+        let project = Project::load(&dir.join("project.toml"))?;
+        let args = Args {
+            project: Some(project.path.clone()),
+            planes: None,
+            device: a.device,
+            no_strips: true,
+            max_iterations: 1,
+            snooping: a.snooping,
+            pre_analysis: false,
+            config: None,
+            estimate: a.estimate.clone(),
+            output: None,
+        };
+        let o = adjust_project(&project, &args)?;
+        Ok(prediction(&o))
+    })();
+    if temporary {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let doc = result?;
+    let path = a.output.as_ref().map_or_else(
+        || PathBuf::from("pre_analysis.json"),
+        |d| d.join("pre_analysis.json"),
+    );
+    write_atomic(
+        &path,
+        serde_json::to_string_pretty(&doc)
+            .map_err(|e| crate::Error::Internal(e.to_string()))?
+            .as_bytes(),
+    )?;
+    println!(
+        "{:<28} {:>14} {:>10}  determinability",
+        "parameter", "predicted σ", "σ/prior"
+    );
+    for d in doc["parameters"].as_array().into_iter().flatten() {
+        println!(
+            "{:<28} {:>14.6} {:>10.3}  {}",
+            d["parameter"].as_str().unwrap_or(""),
+            d["predicted_sigma"].as_f64().unwrap_or(f64::NAN),
+            d["posterior_to_prior"].as_f64().unwrap_or(f64::NAN),
+            d["reason"].as_str().unwrap_or("")
+        );
+    }
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+/// The predicted σ (a-priori σ0 = 1) and determinability of every unknown.
+fn prediction(o: &Outcome) -> serde_json::Value {
+    let s = &o.solution;
+    let n = s.x.len();
+    let det = o.json["determinability"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    let params: Vec<serde_json::Value> = o
+        .unknowns
+        .list
+        .iter()
+        .enumerate()
+        .map(|(i, k)| {
+            let unit = k.unit();
+            let sigma = s.cofactor[i * n + i].max(0.0).sqrt();
+            json!({
+                "parameter": det.get(i).map(|d| d["parameter"].clone()).unwrap_or_default(),
+                "unit": unit.suffix().trim_start_matches('_'),
+                "predicted_sigma": unit.report(sigma),
+                "prior_sigma": unit.report(k.prior_sigma),
+                "posterior_to_prior": sigma / k.prior_sigma,
+                "reason": det.get(i).map(|d| d["reason"].clone()).unwrap_or_default(),
+            })
+        })
+        .collect();
+    json!({
+        "about": "pre-analysis: predicted 1σ of each estimated parameter for the planned block (a-priori σ0 = 1, one linearisation of a simulated block)",
+        "parameters": params,
+        "correlations": o.json["correlations"],
+        "diversity": o.json["diversity"],
+        "tie_planes": o.set.planes.len(),
+        "plane_points": o.set.points.len(),
+    })
+}
