@@ -105,6 +105,9 @@ pub struct Solution {
     pub points_rejected: usize,
     pub planes_used: usize,
     pub planes_rejected: usize,
+    /// Control planes used, and those left out as disagreeing with the block.
+    pub controls_used: usize,
+    pub controls_rejected: usize,
     /// σ̂0 after each iteration.
     pub history: Vec<f64>,
     /// Seconds per iteration (mean).
@@ -145,6 +148,7 @@ pub fn adjust(
     let mut v = vec![[0.0f32; 8]; n_pts];
     let mut rejected = vec![false; n_pts];
     let mut plane_active = vec![true; np];
+    let mut control_active: Vec<bool> = set.planes.iter().map(|p| p.control.is_some()).collect();
     let mut results = vec![PointResult::default(); n_pts];
     let mut history = Vec::new();
     let mut converged = false;
@@ -167,7 +171,15 @@ pub fn adjust(
             active: &active,
         };
         let sums = accumulator.accumulate(&pass)?;
-        let step = solve(set, unknowns, &sums, &planes, &plane_active, &x)?;
+        let step = solve(
+            set,
+            unknowns,
+            &sums,
+            &planes,
+            &plane_active,
+            &control_active,
+            &x,
+        )?;
         // Pass B: residuals at the same state with the update.
         let m = unknowns.row_len();
         let nc = unknowns.calibration.len();
@@ -288,7 +300,21 @@ pub fn adjust(
                 kept >= settings.min_plane_points && spread <= settings.plane_rms * scale;
             start = end;
         }
-        let changed = new_rejected != rejected || new_active != plane_active;
+        // Control planes: a control whose plane disagrees with the adjusted tie plane by more
+        // than `snooping` of its σ (a wrong match, a moved roof) is left out the same way.
+        let new_control: Vec<bool> = (0..np)
+            .map(|j| {
+                set.planes[j].control.as_ref().is_some_and(|c| {
+                    let p = &planes[j];
+                    let off = (c.normal.dot(&(c.point - p.centre)) - p.offset) / c.sigma_d;
+                    let tilt = p.normal.cross(&c.normal).norm() / c.sigma_normal;
+                    off.abs().max(tilt) <= settings.snooping * scale
+                })
+            })
+            .collect();
+        let changed =
+            new_rejected != rejected || new_active != plane_active || new_control != control_active;
+        control_active = new_control;
         let max_ratio = unknowns
             .list
             .iter()
@@ -311,6 +337,10 @@ pub fn adjust(
         r.rejected = rejected[i] || !plane_active[set.points[i].plane as usize];
     }
     let points_rejected = rejected.iter().filter(|&&r| r).count();
+    let controls_used = (0..np)
+        .filter(|&j| control_active[j] && plane_active[j])
+        .count();
+    let controls_rejected = set.control_count() - controls_used;
     let planes_rejected = plane_active.iter().filter(|&&a| !a).count();
     Ok(Solution {
         converged,
@@ -326,6 +356,8 @@ pub fn adjust(
         points_rejected,
         planes_used: np - planes_rejected,
         planes_rejected,
+        controls_used,
+        controls_rejected,
         planes,
         plane_active,
         points: results,

@@ -155,3 +155,127 @@ pub fn evaluate(
         weight: 1.0 / q.max(1e-18),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::crs::Crs;
+    use crate::frames::{geodetic_to_ecef, utm::UtmZone};
+
+    /// A point 1000 m below a tilted aircraft, on a sloped plane through it.
+    fn setup() -> (Sensor, LocalFrame, PlanePoint, PlaneState) {
+        let sensor = Sensor::from_toml(
+            "[scanner]\nangle_factor = 2.0\nrange_offset_m = 0.03\nscan_angle_offset_deg = 0.002\nscan_angle_scale = 5e-5\n[mounting]\nboresight_deg = [0.05, -0.03, 0.1]\nlever_arm_m = [0.3, -0.2, -1.1]\n",
+        )
+        .unwrap();
+        let zone = UtmZone::new(32, true).unwrap();
+        let (lat, lon) = (47.37f64.to_radians(), 8.54f64.to_radians());
+        let g = zone.forward(lat, lon);
+        let frame = LocalFrame::new(Crs::Utm(zone), [g.easting, g.northing, 400.0]).unwrap();
+        let (plat, plon) = (lat + 2e-5, lon - 3e-5);
+        let p = PlanePoint {
+            plane: 0,
+            strip: 0,
+            index: 0,
+            position: geodetic_to_ecef(plat, plon, 1400.0).into(),
+            lat_lon_trig: [plat.sin(), plat.cos(), plon.sin(), plon.cos()],
+            attitude: [0.03, -0.02, 0.7],
+            range: 1010.0,
+            scan: 8f64.to_radians(),
+            sigma: [0.02, 0.02, 0.03, 3e-5, 3e-5, 8e-5, 2e-5, 0.02],
+        };
+        let x = frame.from_ecef(&super::super::tieset::nominal_point(&sensor.model(), &p));
+        let n = Vec3::new(0.3, -0.2, 0.93).normalize();
+        let plane = PlaneState::new(n, x + Vec3::new(3.0, -2.0, 0.0));
+        (sensor, frame, p, plane)
+    }
+
+    #[test]
+    fn partials_match_central_differences() {
+        let (sensor, frame, p, plane) = setup();
+        let strip = [0.01, -0.02, 0.03, 1e-5, -2e-5, 3e-5];
+        let v = [0.0f32; 8];
+        let row = evaluate(&sensor.model(), &frame, &strip, &plane, &p, &v);
+        let g = |s: &Sensor, st: &[f64; 6], pl: &PlaneState, pp: &PlanePoint| {
+            evaluate(&s.model(), &frame, st, pl, pp, &v).distance
+        };
+        // Calibration: central differences of the corrected sensor.
+        let steps = [1e-3, 1e-6, 1e-5, 1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3];
+        for k in 0..9 {
+            let mut c = [0.0; 9];
+            c[k] = steps[k];
+            let up = g(&corrected_sensor(&sensor, &c), &strip, &plane, &p);
+            c[k] = -steps[k];
+            let dn = g(&corrected_sensor(&sensor, &c), &strip, &plane, &p);
+            let num = (up - dn) / (2.0 * steps[k]);
+            assert!(
+                (num - row.calibration[k]).abs() <= 1e-6 * num.abs().max(1.0),
+                "calibration {k}: numeric {num} vs analytic {}",
+                row.calibration[k]
+            );
+        }
+        // Observations through the strip corrections (first six) and the point's own values.
+        for k in 0..8 {
+            let h = if k < 3 || k == 7 { 1e-3 } else { 1e-6 };
+            let (mut a, mut b) = (p, p);
+            let (mut sa, mut sb) = (strip, strip);
+            match k {
+                0..=5 => {
+                    sa[k] += h;
+                    sb[k] -= h;
+                }
+                6 => {
+                    a.scan += h;
+                    b.scan -= h;
+                }
+                _ => {
+                    a.range += h;
+                    b.range -= h;
+                }
+            }
+            let num = (g(&sensor, &sa, &plane, &a) - g(&sensor, &sb, &plane, &b)) / (2.0 * h);
+            assert!(
+                (num - row.d[k]).abs() <= 1e-6 * num.abs().max(1.0),
+                "observation {k}: numeric {num} vs analytic {}",
+                row.d[k]
+            );
+        }
+        // Plane unknowns: rotate the normal about t1, t2 and shift the offset.
+        for k in 0..3 {
+            let h = 1e-6;
+            let mut d = [0.0; 3];
+            d[k] = h;
+            let mut up = plane;
+            up.update(d);
+            d[k] = -h;
+            let mut dn = plane;
+            dn.update(d);
+            let num = (g(&sensor, &strip, &up, &p) - g(&sensor, &strip, &dn, &p)) / (2.0 * h);
+            assert!(
+                (num - row.plane[k]).abs() <= 1e-5 * num.abs().max(1.0),
+                "plane {k}: numeric {num} vs analytic {}",
+                row.plane[k]
+            );
+        }
+    }
+
+    #[test]
+    fn weight_and_gauss_helmert_misclosure() {
+        let (sensor, frame, p, plane) = setup();
+        let strip = [0.0; 6];
+        let v = [0.01f32, -0.01, 0.02, 1e-5, -1e-5, 2e-5, 1e-5, 0.015];
+        let r0 = evaluate(&sensor.model(), &frame, &strip, &plane, &p, &[0.0; 8]);
+        let r = evaluate(&sensor.model(), &frame, &strip, &plane, &p, &v);
+        // g(l + v) − D v ≈ g(l): the model is linear in l to well below a micrometre here.
+        assert!(
+            (r.misclosure - r0.distance).abs() < 1e-6,
+            "{} {}",
+            r.misclosure,
+            r0.distance
+        );
+        let q: f64 = (0..8)
+            .map(|k| (r0.d[k] * f64::from(p.sigma[k])).powi(2))
+            .sum();
+        assert!((r0.weight * q - 1.0).abs() < 1e-12);
+    }
+}

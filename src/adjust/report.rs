@@ -265,6 +265,8 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
         "planes_used": s.planes_used,
         "planes_rejected": s.planes_rejected,
         "control_planes": set.control_count(),
+        "control_planes_used": s.controls_used,
+        "control_planes_rejected": s.controls_rejected,
         "parameters": params,
         "strips": strips,
         "correlations": correlations,
@@ -353,7 +355,7 @@ pub fn strip_covariance(
 /// A one-screen summary for the terminal.
 pub fn summary(set: &TieSet, u: &Unknowns, s: &Solution) -> String {
     let mut t = format!(
-        "{} after {} iterations: σ̂0 = {:.3}, redundancy {:.0}; {} points used, {} rejected; {} planes used, {} dropped; {:.2} s per iteration\n",
+        "{} after {} iterations: σ̂0 = {:.3}, redundancy {:.0}; {} points used, {} rejected; {} planes used, {} dropped; {} control planes used, {} left out; {:.2} s per iteration\n",
         if s.converged {
             "converged"
         } else {
@@ -366,6 +368,8 @@ pub fn summary(set: &TieSet, u: &Unknowns, s: &Solution) -> String {
         s.points_rejected,
         s.planes_used,
         s.planes_rejected,
+        s.controls_used,
+        s.controls_rejected,
         s.seconds_per_iteration
     );
     t.push_str(&format!(

@@ -57,6 +57,7 @@ pub fn solve(
     sums: &[Sums],
     planes: &[PlaneState],
     plane_active: &[bool],
+    control_active: &[bool],
     x: &[f64],
 ) -> Result<Step> {
     let n = unknowns.len();
@@ -118,7 +119,7 @@ pub fn solve(
     let mut pseudo_count = 0;
     let mut control_target = vec![None; np];
     for (j, tp) in set.planes.iter().enumerate() {
-        let (Some(c), true) = (&tp.control, plane_active[j]) else {
+        let (Some(c), true) = (&tp.control, plane_active[j] && control_active[j]) else {
             continue;
         };
         let ps = &planes[j];

@@ -276,27 +276,12 @@ impl TieSet {
             Error::file(planes_json, "no tie planes: the block has nothing to adjust (see `rigor planes`' diversity report)")
         })?;
         let frame = LocalFrame::new(crs, doc.origin)?;
-        // Points were gathered in the local frame's absence: their coordinates follow below.
         points.sort_by_key(|p: &PlanePoint| (p.plane, p.strip, p.index));
         let groups = groups_of(&points);
-        let model = sensor.model();
-        let mut moments = vec![(Moments::default(), Vec3::zeros()); doc.tie_planes.len()];
-        for p in &points {
-            let x = frame.from_ecef(&nominal_point(&model, p));
-            let (m, r) = &mut moments[p.plane as usize];
-            if m.n == 0 {
-                *r = x;
-            }
-            m.add((x - *r).into(), [0.0; 3]);
-        }
+        let initial = initial_fits(&sensor, &frame, &points, doc.tie_planes.len());
         let mut planes = Vec::with_capacity(doc.tie_planes.len());
         for (k, t) in doc.tie_planes.iter().enumerate() {
-            let (m, r) = &moments[k];
-            let fit = m.fit((*r).into());
-            let (normal, centre) = match fit {
-                Some(f) => (Vec3::from(f.normal), Vec3::from(f.centroid)),
-                None => (Vec3::z(), *r),
-            };
+            let (normal, centre) = initial[k];
             let control = match t.control.first() {
                 None => None,
                 Some(id) => {
@@ -332,10 +317,47 @@ impl TieSet {
         })
     }
 
-    /// Control planes as planes.json listed them (for the report).
+    /// Fits every plane anew to its points under the sensor file's values (the adjustment's
+    /// starting planes), e.g. after the observations were changed.
+    pub fn refit_planes(&mut self, sensor: &Sensor) {
+        let fits = initial_fits(sensor, &self.frame, &self.points, self.planes.len());
+        for (p, (n, c)) in self.planes.iter_mut().zip(fits) {
+            p.normal = n;
+            p.centre = c;
+        }
+    }
+
+    /// Tie planes with a control plane.
     pub fn control_count(&self) -> usize {
         self.planes.iter().filter(|p| p.control.is_some()).count()
     }
+}
+
+/// Principal-component fits (unit normal, centroid) of each plane's points computed with the
+/// sensor file's values, in the local frame.
+fn initial_fits(
+    sensor: &Sensor,
+    frame: &LocalFrame,
+    points: &[PlanePoint],
+    planes: usize,
+) -> Vec<(Vec3, Vec3)> {
+    let model = sensor.model();
+    let mut moments = vec![(Moments::default(), Vec3::zeros()); planes];
+    for p in points {
+        let x = frame.from_ecef(&nominal_point(&model, p));
+        let (m, r) = &mut moments[p.plane as usize];
+        if m.n == 0 {
+            *r = x;
+        }
+        m.add((x - *r).into(), [0.0; 3]);
+    }
+    moments
+        .iter()
+        .map(|(m, r)| match m.fit((*r).into()) {
+            Some(f) => (Vec3::from(f.normal), Vec3::from(f.centroid)),
+            None => (Vec3::z(), *r),
+        })
+        .collect()
 }
 
 /// Consecutive runs of equal (plane, strip) in sorted points.

@@ -68,6 +68,24 @@ pub struct Outcome {
     pub json: serde_json::Value,
 }
 
+impl Args {
+    /// The defaults for a project (what `rigor adjust --project P` does).
+    pub(super) fn for_project(project: PathBuf, device: Option<DeviceChoice>) -> Args {
+        Args {
+            project: Some(project),
+            planes: None,
+            device,
+            no_strips: false,
+            max_iterations: 12,
+            snooping: 3.5,
+            pre_analysis: false,
+            config: None,
+            estimate: None,
+            output: None,
+        }
+    }
+}
+
 pub fn run(a: Args) -> Result<()> {
     if a.pre_analysis {
         return pre_analysis(&a);
@@ -102,7 +120,7 @@ fn settings(a: &Args) -> crate::Result<Settings> {
 }
 
 /// The adjustment of a project, with all its outputs.
-fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
+pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
     let start = std::time::Instant::now();
     let out = &project.output_dir;
     let planes = a.planes.clone().unwrap_or_else(|| out.join("planes.json"));
@@ -292,16 +310,11 @@ fn pre_analysis(a: &Args) -> Result<()> {
         super::simulate::simulate(cfg, &dir)?;
         let project = Project::load(&dir.join("project.toml"))?;
         let args = Args {
-            project: Some(project.path.clone()),
-            planes: None,
-            device: a.device,
             no_strips: true,
             max_iterations: 1,
             snooping: a.snooping,
-            pre_analysis: false,
-            config: None,
             estimate: a.estimate.clone(),
-            output: None,
+            ..Args::for_project(project.path.clone(), a.device)
         };
         let o = adjust_project(&project, &args)?;
         Ok(prediction(&o))

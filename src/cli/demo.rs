@@ -1,4 +1,5 @@
-//! `rigor demo`: simulate a small block, then georeference every strip with uncertainty.
+//! `rigor demo`: simulate a small block, georeference every strip with uncertainty, extract
+//! and match planes, adjust the block, and compare the estimates with the truth.
 
 use std::path::PathBuf;
 
@@ -82,6 +83,17 @@ pub fn run(a: Args) -> Result<()> {
         device: Some(device),
         cell: None,
     })?;
+    println!("\nblock adjustment (Gauss-Helmert, planes as ties, strip L01 fixed)");
+    let project = crate::project::Project::load(&a.output.join("project.toml"))?;
+    let o = super::adjust::adjust_project(
+        &project,
+        &super::adjust::Args::for_project(project.path.clone(), Some(device)),
+    )?;
+    print!(
+        "{}",
+        crate::adjust::report::summary(&o.set, &o.unknowns, &o.solution)
+    );
+    print!("{}", against_truth(&a.output, &o.json)?);
     let d = a.output.display();
     println!(
         "\ndone in {:.1} s. Where to look:",
@@ -100,5 +112,45 @@ pub fn run(a: Args) -> Result<()> {
     );
     println!("  {d}/planes.json         the scene's planes; control_*.csv surveyed control");
     println!("  {d}/project.toml        the block, ready for the adjustment");
+    println!(
+        "  {d}/out/adjustment.json parameters with σ, correlations, determinability, residuals before/after"
+    );
+    println!("  {d}/out/adjusted/L*.laz adjusted strips: post-adjustment σ, plane_id, residual");
+    println!("  {d}/out/sensor.adjusted.toml, out/residuals_before_after.png");
     Ok(())
+}
+
+/// The estimates beside the simulator's truth (only a simulation knows it).
+fn against_truth(dir: &std::path::Path, adj: &serde_json::Value) -> crate::Result<String> {
+    let path = dir.join("truth.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| crate::Error::io(&path, e))?;
+    let truth: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| crate::Error::file(&path, e.to_string()))?;
+    let mut t = format!(
+        "\n{:<24} {:>12} {:>12} {:>10} {:>8}\n",
+        "estimate vs truth", "estimate", "truth", "σ", "z"
+    );
+    let mut row = |name: &str, v: &serde_json::Value, truth: Option<f64>| {
+        let (e, s) = (v["value"].as_f64(), v["sigma"].as_f64());
+        if let (Some(e), Some(s), Some(tr)) = (e, s, truth) {
+            t.push_str(&format!(
+                "{name:<24} {e:>12.6} {tr:>12.6} {s:>10.6} {:>8.2}\n",
+                (e - tr) / s
+            ));
+        }
+    };
+    for (k, v) in adj["parameters"].as_object().into_iter().flatten() {
+        row(k, v, truth["corrections"][k].as_f64());
+    }
+    for (s, params) in adj["strips"].as_object().into_iter().flatten() {
+        for (k, v) in params.as_object().into_iter().flatten() {
+            row(
+                &format!("{s}.{k}"),
+                v,
+                truth["strips"][s]["corrections"][k].as_f64(),
+            );
+        }
+    }
+    t.push_str("(the demo also injects errors that are not estimated, e.g. boresight_x, range offset and strip attitudes, so z values beyond 3 show what those leave behind)\n");
+    Ok(t)
 }

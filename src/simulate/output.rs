@@ -408,13 +408,15 @@ fn write_planes_and_control(sim: &Simulation, frame: &OutputFrame, dir: &Path) -
     let sigma = out.control_sigma_m;
     let mut rng = SmallRng::seed_from_u64(sim.config.seed ^ 0xC0_47_01);
     let noise = |rng: &mut SmallRng| sigma * rng.sample::<f64, _>(StandardNormal);
-    // Control planes: the flat ground, flat roofs, embankment tops and roof faces sloped by
-    // at least 10°, a few of each.
+    // Control planes: flat roofs, embankment tops, roof faces sloped by at least 10° and ramps,
+    // a few of each: small surveyed facets. Not the ground: it spans the whole site, and a
+    // plane in map coordinates cannot follow a surface that wide (the Earth's curvature
+    // alone bends it by 1.6 cm at 450 m), so a control plane for it would be wrong by more
+    // than its σ away from its centre.
     let mut cp = String::from("id,nx,ny,nz,d,sigma_d\n");
     let mut taken = [0usize; 4];
     for (p, (n, d)) in planes.iter().zip(&in_crs) {
         let class = match p.kind {
-            "ground" => 0,
             "roof_flat" | "embankment_top" => 1,
             "roof_gable" | "roof_hip" if p.slope_deg >= 10.0 => 2,
             "ramp" => 3,
@@ -478,7 +480,9 @@ fn write_project(sim: &Simulation, dir: &Path, strips: &[StripSummary]) -> Resul
         "boresight_z",
     ];
     if strips.len() > 1 {
-        estimate.extend(["strip_north", "strip_east", "strip_down"]);
+        // Heights per strip are what a block without sloped control planes determines
+        // (ADJUSTMENT.md §8); north/east would be reported as inseparable.
+        estimate.push("strip_down");
     }
     t.push_str(&format!(
         "\n[adjust]\nestimate = [{}]\nfixed_strip = \"{}\"\ncontrol_planes = \"control_planes.csv\"\ncontrol_points = \"control_points.csv\"\n\n[output]\ndir = \"out\"\n",

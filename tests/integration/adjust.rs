@@ -1,0 +1,279 @@
+//! The block adjustment against injected truth (issue 7's "done when"): simulated blocks with
+//! known calibration errors and per-strip height offsets, adjusted through the CLI, every
+//! estimate compared with the simulator's truth.json.
+//!
+//! The blocks inject exactly what is estimated (ΔΘ, Δs, ΔE_Y, ΔE_Z, ΔD per strip, strip L01
+//! fixed) and keep the trajectory's random errors off: they are time-correlated (a 1 s
+//! Gauss-Markov process shared by thousands of pulses), which the point-wise stochastic model
+//! of ADJUSTMENT.md §4 does not describe, so with them on the σ could not be honest by
+//! construction. Range and scan-angle noise stay on. The ground is flat between the objects:
+//! on rolling terrain plane extraction grows slightly curved ground patches, which the
+//! adjustment partly rejects but which bias strip heights by a few σ (README "Not done yet").
+
+use std::path::Path;
+use std::process::Command;
+
+use rigor::adjust::{CpuAccumulator, Settings, TieSet, Unknowns, adjust};
+use rigor::project::Project;
+use rigor::sensor::Sensor;
+use rigor::simulate::{SimConfig, Simulation, write_block};
+use serde_json::Value;
+
+use super::common::rigor_bin;
+
+const ESTIMATE: &str = "scan_angle_offset,scan_angle_scale,boresight_y,boresight_z,strip_down";
+
+/// The demo block, smaller, with only the estimated errors injected.
+fn config(seed: u64, length_m: f64, pulse_rate_hz: f64) -> SimConfig {
+    let mut c = SimConfig::preset("demo").unwrap();
+    c.seed = seed;
+    c.flight.length_m = length_m;
+    c.scanner.pulse_rate_hz = pulse_rate_hz;
+    let e = &mut c.errors;
+    e.boresight_deg = [0.0, -0.02, 0.05];
+    e.lever_arm_m = [0.0; 3];
+    e.range_offset_m = 0.0;
+    e.scan_angle_offset_deg = 0.002;
+    e.scan_angle_scale = 5e-5;
+    e.strip_position_m = [0.0, 0.0, 0.05];
+    e.strip_attitude_deg = [0.0; 3];
+    // Flat ground between the objects: rolling terrain makes slightly curved ground patches
+    // that the plane model cannot fit (README "Not done yet").
+    c.scene.rolling_amplitude_m = 0.0;
+    c.noise.position_m = [0.0; 3];
+    c.noise.attitude_deg = [0.0; 3];
+    c
+}
+
+/// Simulates the block into `dir` and extracts its tie planes with `rigor planes`.
+fn prepare(dir: &Path, cfg: SimConfig) {
+    let sim = Simulation::new(cfg).unwrap();
+    write_block(&sim, dir, &|_, _, _| {}).unwrap();
+    let out = Command::new(rigor_bin())
+        .args(["planes", "--project"])
+        .arg(dir.join("project.toml"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `rigor adjust` with `estimate`; returns adjustment.json.
+fn run_adjust(dir: &Path, estimate: &str, strips: bool) -> Value {
+    let mut cmd = Command::new(rigor_bin());
+    cmd.args(["adjust", "--estimate", estimate, "--project"])
+        .arg(dir.join("project.toml"));
+    if !strips {
+        cmd.arg("--no-strips");
+    }
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(dir.join("out/adjustment.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+/// (label, estimate, σ, truth) for every estimated unknown.
+fn compare(dir: &Path, doc: &Value) -> Vec<(String, f64, f64, f64)> {
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    let mut out = Vec::new();
+    for (k, v) in doc["parameters"].as_object().unwrap() {
+        let t = truth["corrections"][k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("truth of {k}"));
+        out.push((
+            k.clone(),
+            v["value"].as_f64().unwrap(),
+            v["sigma"].as_f64().unwrap(),
+            t,
+        ));
+    }
+    for (s, params) in doc["strips"].as_object().unwrap() {
+        for (k, v) in params.as_object().unwrap() {
+            let t = truth["strips"][s]["corrections"][k].as_f64().unwrap();
+            out.push((
+                format!("{s}.{k}"),
+                v["value"].as_f64().unwrap(),
+                v["sigma"].as_f64().unwrap(),
+                t,
+            ));
+        }
+    }
+    out
+}
+
+#[test]
+fn injected_calibration_and_strip_heights_are_recovered_within_3_sigma() {
+    let d = tempfile::tempdir().unwrap();
+    prepare(d.path(), config(1, 700.0, 50_000.0));
+    let doc = run_adjust(d.path(), ESTIMATE, true);
+    assert_eq!(doc["converged"], true, "{doc}");
+    let rows = compare(d.path(), &doc);
+    assert_eq!(rows.len(), 4 + 3, "{rows:?}");
+    for (name, est, sigma, truth) in &rows {
+        let z = (est - truth) / sigma;
+        eprintln!("{name:<24} estimate {est:+.6} truth {truth:+.6} σ {sigma:.6} z {z:+.2}");
+        assert!(z.abs() < 3.0, "{name}: {est} vs truth {truth}, σ {sigma}");
+    }
+    // Residuals at the tie planes fall to the noise level: the points' own σ along the normal
+    // is 2.6 cm here (2 cm + 10 ppm of range, scan-angle noise).
+    let before = doc["verification"]["before"]["rms_ds_m"].as_f64().unwrap();
+    let after = doc["verification"]["after"]["rms_ds_m"].as_f64().unwrap();
+    let s0 = doc["sigma0"].as_f64().unwrap();
+    eprintln!("rms before {before:.4} m after {after:.4} m σ̂0 {s0:.3}");
+    assert!(after < 0.03 && before > 2.0 * after, "{before} → {after}");
+    assert!((0.8..1.2).contains(&s0), "σ̂0 {s0}");
+    // The adjusted strips carry plane_id, residual and σ; the adjusted sensor file the values.
+    let info = rigor::io::las::read_info(&d.path().join("out/adjusted/L02.laz")).unwrap();
+    for dim in ["sigma_x", "sigma_z", "total_tvu", "plane_id", "residual"] {
+        assert!(
+            info.extra_dims.iter().any(|x| x == dim),
+            "{dim}: {:?}",
+            info.extra_dims
+        );
+    }
+    let adjusted = Sensor::load(&d.path().join("out/sensor.adjusted.toml")).unwrap();
+    let truth = Sensor::load(&d.path().join("truth/sensor.toml")).unwrap();
+    let z = (adjusted.boresight[2] - truth.boresight[2]).to_degrees()
+        / doc["parameters"]["boresight_z_deg"]["sigma"]
+            .as_f64()
+            .unwrap();
+    assert!(z.abs() < 3.0, "adjusted sensor boresight_z off by {z} σ");
+
+    // Asking for ΔE_X with ΔΘ: reported as inseparable, not silently answered.
+    let doc = run_adjust(
+        d.path(),
+        "scan_angle_offset,boresight_x,scan_angle_scale,boresight_y,boresight_z,strip_down",
+        false,
+    );
+    let pair = doc["correlations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| {
+            let (a, b) = (c["a"].as_str().unwrap(), c["b"].as_str().unwrap());
+            [a, b].contains(&"boresight_x_deg") && [a, b].contains(&"scan_angle_offset_deg")
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "no boresight_x / scan_angle_offset pair: {}",
+                doc["correlations"]
+            )
+        });
+    assert!(pair["rho"].as_f64().unwrap().abs() > 0.9, "{pair}");
+    let det = doc["determinability"].as_array().unwrap();
+    let bx = det
+        .iter()
+        .find(|d| d["parameter"] == "boresight_x_deg")
+        .unwrap();
+    assert_eq!(bx["determined"], false, "{bx}");
+    assert!(
+        bx["reason"].as_str().unwrap().contains("scan_angle_offset"),
+        "{bx}"
+    );
+}
+
+#[test]
+fn reported_sigma_match_the_spread_over_ten_seeds() {
+    let mut z_all = Vec::new();
+    let mut per_param: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    for seed in 1..=10 {
+        let d = tempfile::tempdir().unwrap();
+        prepare(d.path(), config(seed, 500.0, 30_000.0));
+        let doc = run_adjust(d.path(), ESTIMATE, false);
+        for (name, est, sigma, truth) in compare(d.path(), &doc) {
+            let z = (est - truth) / sigma;
+            z_all.push(z);
+            per_param.entry(name).or_default().push(z);
+        }
+    }
+    let rms = |v: &[f64]| (v.iter().map(|z| z * z).sum::<f64>() / v.len() as f64).sqrt();
+    for (name, z) in &per_param {
+        eprintln!("{name:<24} RMS z over {} seeds: {:.2}", z.len(), rms(z));
+        assert!(
+            rms(z) < 2.0,
+            "{name}: estimates scatter {:.2} × their σ",
+            rms(z)
+        );
+    }
+    let pooled = rms(&z_all);
+    eprintln!("pooled RMS z: {pooled:.3} over {} estimates", z_all.len());
+    // Honest σ: the spread of the estimates matches the reported σ within a factor 1.5.
+    assert!(
+        (1.0 / 1.5..1.5).contains(&pooled),
+        "estimates scatter {pooled:.2} × their reported σ"
+    );
+}
+
+#[test]
+fn one_percent_blunders_are_rejected_and_bias_nothing() {
+    let d = tempfile::tempdir().unwrap();
+    prepare(d.path(), config(2, 600.0, 40_000.0));
+    let project = Project::load(&d.path().join("project.toml")).unwrap();
+    let sensor = Sensor::load(&project.sensor).unwrap();
+    let mut set = TieSet::load(&project, &d.path().join("out/planes.json"), &|_| {}).unwrap();
+    let estimate: Vec<String> = ESTIMATE.split(',').map(String::from).collect();
+    let u = Unknowns::new(
+        &estimate,
+        Some("L01"),
+        &Default::default(),
+        &set.strip_names.clone(),
+    )
+    .unwrap();
+    let settings = Settings::default();
+    let clean = adjust(
+        &set,
+        &sensor,
+        &u,
+        &settings,
+        &mut CpuAccumulator,
+        &|_, _| {},
+    )
+    .unwrap();
+    // Every 100th plane point: its range 1 to 5 m too long or short.
+    let mut blunders = Vec::new();
+    for i in (37..set.points.len()).step_by(100) {
+        let size = 1.0 + 4.0 * ((i * 7919) % 1000) as f64 / 1000.0;
+        set.points[i].range += if i % 200 < 100 { size } else { -size };
+        blunders.push(i);
+    }
+    set.refit_planes(&sensor);
+    let dirty = adjust(
+        &set,
+        &sensor,
+        &u,
+        &settings,
+        &mut CpuAccumulator,
+        &|_, _| {},
+    )
+    .unwrap();
+    assert!(dirty.converged);
+    let found = blunders
+        .iter()
+        .filter(|&&i| dirty.points[i].rejected)
+        .count();
+    eprintln!(
+        "{} blunders among {} points: {found} rejected; {} rejected in all (clean run: {})",
+        blunders.len(),
+        set.points.len(),
+        dirty.points_rejected,
+        clean.points_rejected
+    );
+    assert_eq!(found, blunders.len(), "every 1–5 m blunder is rejected");
+    for (i, k) in u.list.iter().enumerate() {
+        let shift = (dirty.x[i] - clean.x[i]) / clean.sigma(i);
+        eprintln!(
+            "{:<20} shift by blunders: {shift:+.3} σ",
+            k.label(&set.strip_names)
+        );
+        assert!(shift.abs() < 1.0, "{}: biased by {shift} σ", k.name);
+    }
+}
