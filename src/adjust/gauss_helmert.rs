@@ -214,9 +214,9 @@ pub fn adjust(
                 let lambda = r.weight * e;
                 let mut vn = [0.0f32; 8];
                 if active[i] {
-                    for k in 0..8 {
+                    for (k, v) in vn.iter_mut().enumerate() {
                         let s = f64::from(p.sigma[k]);
-                        vn[k] = (-s * s * r.d[k] * lambda) as f32;
+                        *v = (-s * s * r.d[k] * lambda) as f32;
                     }
                 }
                 (r.misclosure, e, norm, vn, r.weight * e * e)
@@ -249,9 +249,9 @@ pub fn adjust(
                 Some(s) => strips[s][u.index] += step.dx[i],
             }
         }
-        for j in 0..np {
-            if step.blocks[j].is_some() {
-                planes[j].update(step.planes[j]);
+        for ((plane, block), d) in planes.iter_mut().zip(&step.blocks).zip(&step.planes) {
+            if block.is_some() {
+                plane.update(*d);
             }
         }
         for (i, o) in outcome.iter().enumerate() {
