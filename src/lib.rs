@@ -3,6 +3,7 @@
 //!
 //! The mathematics is fixed in `shared/spec/MODEL.md`; each module implements one concept of it.
 
+pub mod calibrate;
 pub mod cli;
 pub mod crs;
 pub mod error;
@@ -18,5 +19,6 @@ pub mod sensor;
 pub mod simulate;
 pub mod trajectory;
 pub mod uncertainty;
+pub mod verify;
 
 pub use error::{Error, Result};

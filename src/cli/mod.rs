@@ -1,6 +1,7 @@
 //! The command line: one module per verb. `anyhow` lives only at this edge; exit code 2 for
 //! bad input (including usage errors), 1 for internal failures.
 
+mod calibrate;
 mod demo;
 mod georef;
 mod info;
@@ -8,7 +9,9 @@ mod planes;
 mod plots;
 mod precision;
 mod progress;
+mod report;
 mod simulate;
+mod verify;
 
 use std::process::ExitCode;
 
@@ -34,6 +37,9 @@ enum Command {
     Info(info::Args),
     Precision(precision::Args),
     Planes(planes::Args),
+    Verify(verify::Args),
+    Calibrate(calibrate::Args),
+    Report(report::Args),
 }
 
 /// Runs the CLI and maps errors to exit codes.
@@ -59,6 +65,9 @@ pub fn main() -> ExitCode {
         Command::Info(a) => info::run(a),
         Command::Precision(a) => precision::run(a),
         Command::Planes(a) => planes::run(a),
+        Command::Verify(a) => verify::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
+        Command::Report(a) => report::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

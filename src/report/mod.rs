@@ -3,5 +3,7 @@
 //!
 //! - [`plot`]: line charts, raster maps with colour bars and histograms, written as PNG with
 //!   an embedded font, so they render the same on any machine (no system fonts needed).
+//! - [`html`]: the block report, one self-contained HTML page with every table and picture.
 
+pub mod html;
 pub mod plot;

@@ -16,6 +16,7 @@ pub mod bvh;
 pub mod config;
 pub mod flat;
 pub mod flight;
+pub mod lab;
 pub mod output;
 pub mod scene;
 

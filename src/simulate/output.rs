@@ -6,7 +6,9 @@
 //!   `planes.json` (every plane of the scene with its outline), `sim.toml` (the configuration);
 //! - `truth.json` (every injected value) and `truth/`: `sensor.toml` (true), `L01.out` (true
 //!   trajectory), `L01_points.las` (true returns in the output CRS, 0.1 mm scale, with the
-//!   plane id) and optionally `L01_points.bin` (exact f64 ECEF).
+//!   plane id) and optionally `L01_points.bin` (exact f64 ECEF);
+//! - `lab/range_targets.csv`, `lab/scanner_angles.csv`: lab calibration data of the true
+//!   sensor ([`super::lab`]).
 //!
 //! Pulses are cast and written in chunks, so memory stays bounded; every file appears under
 //! its name only when complete.
@@ -283,6 +285,12 @@ pub fn write_block(
     }
     sim.nominal.save(&dir.join("sensor.toml"))?;
     sim.truth.save(&truth_dir.join("sensor.toml"))?;
+    // Lab calibration data of the true sensor (`rigor calibrate range|scanner`).
+    let lab = super::lab::LabConfig {
+        noise: sim.config.noise.enabled,
+        ..super::lab::LabConfig::typical(sim.config.seed, sim.config.scanner.fov_deg)
+    };
+    super::lab::write_lab(&sim.truth, &lab, dir)?;
     write_atomic(&dir.join("sim.toml"), sim.config.to_toml().as_bytes())?;
     write_truth(sim, dir, truth_strips)?;
     write_planes_and_control(sim, &frame, dir)?;

@@ -1,5 +1,6 @@
 //! Integration tests: one binary, one module per concern.
 
+mod calibrate;
 mod cli;
 mod closed_form;
 mod common;
@@ -8,3 +9,4 @@ mod gpu_cpu;
 mod monte_carlo;
 mod planes;
 mod simulate;
+mod verify;

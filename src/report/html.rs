@@ -1,0 +1,662 @@
+//! The block report: one self-contained HTML page (inline CSS, every PNG embedded as base64,
+//! no script, no external resource) gathering the project's inputs, the sensor values with σ,
+//! the planes summary, the adjustment's parameters, correlations and determinability, the
+//! verification tables and every picture of the output folder.
+//!
+//! It reads what the other verbs wrote (`planes.json`, `adjustment.json`, `verification.json`,
+//! `*.png`) and tolerates any of them missing with a "not run" note, so it can be written at
+//! any point of the chain.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use base64::Engine as _;
+use serde_json::Value;
+
+use crate::io::atomic::write_atomic;
+use crate::io::las::read_info;
+use crate::project::Project;
+use crate::sensor::Sensor;
+use crate::verify::strip_file;
+use crate::{Error, Result};
+
+/// Writes `<out_dir>/report.html` from the results in `out_dir` (normally
+/// `project.output_dir`) and returns its path.
+pub fn write_report(project: &Project, out_dir: &Path) -> Result<PathBuf> {
+    let html = render_report(project, out_dir)?;
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    let path = out_dir.join("report.html");
+    write_atomic(&path, html.as_bytes())?;
+    Ok(path)
+}
+
+/// Escapes text for HTML.
+pub fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            _ => o.push(c),
+        }
+    }
+    o
+}
+
+const CSS: &str = "body{font-family:'DejaVu Sans',Arial,Helvetica,sans-serif;margin:24px auto;max-width:1240px;padding:0 16px;color:#1a1a1a;line-height:1.4}\
+h1{font-size:26px;border-bottom:3px solid #2166ac;padding-bottom:6px}h2{font-size:21px;margin-top:36px;border-bottom:1px solid #bbb}\
+h3{font-size:17px;margin-top:22px}table{border-collapse:collapse;margin:8px 0 16px 0;font-size:14px}\
+th,td{border:1px solid #c8c8c8;padding:3px 8px;text-align:right;vertical-align:top}th{background:#eef2f7}\
+td.l,th.l{text-align:left}.note{color:#555;font-style:italic}.warn{color:#9a3b00}\
+figure{margin:18px 0;border:1px solid #ddd;padding:8px;background:#fafafa}figure img{max-width:100%;height:auto;display:block}\
+figcaption{font-size:14px;color:#333;margin-top:4px}code{background:#f2f2f2;padding:0 3px}nav a{margin-right:14px}";
+
+fn read_json(path: &Path) -> Option<std::result::Result<Value, String>> {
+    if !path.is_file() {
+        return None;
+    }
+    Some(
+        std::fs::read_to_string(path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string())),
+    )
+}
+
+/// A number for a table: `scale` applied, `digits` after the point; "–" for null.
+fn num(v: &Value, scale: f64, digits: usize) -> String {
+    match v.as_f64() {
+        Some(x) if x.is_finite() => format!("{:.*}", digits, x * scale),
+        _ => "–".into(),
+    }
+}
+
+/// A JSON value as short text (numbers with sensible precision).
+fn text(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        Value::Number(n) => {
+            let x = n.as_f64().unwrap_or(f64::NAN);
+            if n.is_i64() || n.is_u64() {
+                n.to_string()
+            } else if x != 0.0 && (x.abs() < 1e-3 || x.abs() >= 1e6) {
+                format!("{x:.4e}")
+            } else {
+                format!("{x:.6}")
+            }
+        }
+        Value::Null => "–".into(),
+        Value::Array(a) => a.iter().map(text).collect::<Vec<_>>().join(", "),
+        Value::Object(o) => o
+            .iter()
+            .map(|(k, v)| format!("{k}: {}", text(v)))
+            .collect::<Vec<_>>()
+            .join("; "),
+        Value::Bool(b) => b.to_string(),
+    }
+}
+
+fn table(h: &mut String, head: &[&str], rows: &[Vec<String>], left_cols: usize) {
+    h.push_str("<table><tr>");
+    for (i, c) in head.iter().enumerate() {
+        let _ = write!(
+            h,
+            "<th{}>{}</th>",
+            if i < left_cols { " class=l" } else { "" },
+            esc(c)
+        );
+    }
+    h.push_str("</tr>");
+    for r in rows {
+        h.push_str("<tr>");
+        for (i, c) in r.iter().enumerate() {
+            let _ = write!(
+                h,
+                "<td{}>{}</td>",
+                if i < left_cols { " class=l" } else { "" },
+                esc(c)
+            );
+        }
+        h.push_str("</tr>");
+    }
+    h.push_str("</table>\n");
+}
+
+fn note(h: &mut String, s: &str) {
+    let _ = writeln!(h, "<p class=note>{}</p>", esc(s));
+}
+
+fn warnings(h: &mut String, list: &[String]) {
+    if list.is_empty() {
+        return;
+    }
+    h.push_str("<ul>");
+    for w in list {
+        let _ = write!(h, "<li class=warn>{}</li>", esc(w));
+    }
+    h.push_str("</ul>\n");
+}
+
+fn strings(v: &Value) -> Vec<String> {
+    v.as_array()
+        .map(|a| a.iter().map(text).collect())
+        .unwrap_or_default()
+}
+
+/// The report's HTML, from the results in `out_dir`.
+pub fn render_report(project: &Project, out_dir: &Path) -> Result<String> {
+    let mut h = String::with_capacity(1 << 20);
+    let title = format!("rigor report: {}", project.path.display());
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=en><head><meta charset=utf-8><meta name=viewport content=\"width=device-width\"><title>{}</title><style>{CSS}</style></head><body>\n<h1>{}</h1>\n",
+        esc(&title),
+        esc(&title)
+    );
+    h.push_str("<nav><a href=\"#inputs\">Inputs</a><a href=\"#planes\">Planes</a><a href=\"#adjustment\">Adjustment</a><a href=\"#verification\">Verification</a><a href=\"#pictures\">Pictures</a></nav>\n");
+    inputs(&mut h, project, out_dir);
+    planes(&mut h, out_dir);
+    adjustment(&mut h, out_dir);
+    verification(&mut h, out_dir);
+    pictures(&mut h, out_dir)?;
+    h.push_str("<p class=note>Written by rigor ");
+    h.push_str(env!("CARGO_PKG_VERSION"));
+    h.push_str(". Self-contained: the pictures are embedded.</p></body></html>\n");
+    Ok(h)
+}
+
+fn inputs(h: &mut String, project: &Project, out_dir: &Path) {
+    h.push_str("<h2 id=inputs>Inputs</h2>\n");
+    table(
+        h,
+        &["item", "value"],
+        &[
+            vec!["project".into(), project.path.display().to_string()],
+            vec!["CRS".into(), project.crs.to_string()],
+            vec!["sensor file".into(), project.sensor.display().to_string()],
+            vec!["output folder".into(), out_dir.display().to_string()],
+            vec!["estimated".into(), project.adjust.estimate.join(", ")],
+            vec![
+                "fixed strip".into(),
+                project.adjust.fixed_strip.clone().unwrap_or("–".into()),
+            ],
+            vec![
+                "control points".into(),
+                project
+                    .adjust
+                    .control_points
+                    .as_ref()
+                    .map_or("–".into(), |p| p.display().to_string()),
+            ],
+            vec![
+                "control planes".into(),
+                project
+                    .adjust
+                    .control_planes
+                    .as_ref()
+                    .map_or("–".into(), |p| p.display().to_string()),
+            ],
+        ],
+        2,
+    );
+    h.push_str("<h3>Strips</h3>\n");
+    let count = |p: Option<PathBuf>| match p {
+        Some(p) => match read_info(&p) {
+            Ok(i) => format!("{} ({} points)", p.display(), i.points),
+            Err(e) => format!("{}: {e}", p.display()),
+        },
+        None => "–".into(),
+    };
+    let rows: Vec<Vec<String>> = project
+        .strips
+        .iter()
+        .map(|s| {
+            vec![
+                s.name.clone(),
+                s.trajectory.display().to_string(),
+                s.accuracy
+                    .as_ref()
+                    .map_or("–".into(), |p| p.display().to_string()),
+                s.observations.display().to_string(),
+                count(strip_file(out_dir, &s.name)),
+                count(strip_file(&out_dir.join("adjusted"), &s.name)),
+            ]
+        })
+        .collect();
+    table(
+        h,
+        &[
+            "strip",
+            "trajectory",
+            "accuracy",
+            "observations",
+            "georeferenced (before)",
+            "adjusted (after)",
+        ],
+        &rows,
+        6,
+    );
+    h.push_str("<h3>Sensor</h3>\n");
+    match Sensor::load(&project.sensor) {
+        Ok(s) => {
+            let st = &s.stochastic;
+            let d = f64::to_degrees;
+            let rows = vec![
+                vec!["angle factor k".into(), format!("{}", s.angle_factor), "–".into()],
+                vec![
+                    "range offset Δr (m)".into(),
+                    format!("{:.5}", s.range_offset),
+                    format!("{:.2e}", st.range_offset),
+                ],
+                vec![
+                    "scan angle offset ΔΘ (°, recorded)".into(),
+                    format!("{:.6}", d(s.scan_angle_offset)),
+                    format!("{:.2e}", d(st.scan_angle_offset)),
+                ],
+                vec![
+                    "scan angle scale Δs".into(),
+                    format!("{:.3e}", s.scan_angle_scale),
+                    format!("{:.2e}", st.scan_angle_scale),
+                ],
+                vec![
+                    "boresight E_X, E_Y, E_Z (°)".into(),
+                    format!(
+                        "{:.5}, {:.5}, {:.5}",
+                        d(s.boresight[0]),
+                        d(s.boresight[1]),
+                        d(s.boresight[2])
+                    ),
+                    format!(
+                        "{:.1e}, {:.1e}, {:.1e}",
+                        d(st.boresight[0]),
+                        d(st.boresight[1]),
+                        d(st.boresight[2])
+                    ),
+                ],
+                vec![
+                    "lever arm x, y, z (m)".into(),
+                    format!(
+                        "{:.4}, {:.4}, {:.4}",
+                        s.lever_arm[0], s.lever_arm[1], s.lever_arm[2]
+                    ),
+                    format!(
+                        "{:.1e}, {:.1e}, {:.1e}",
+                        st.lever_arm[0], st.lever_arm[1], st.lever_arm[2]
+                    ),
+                ],
+                vec![
+                    "σ range (m + ppm)".into(),
+                    format!("{} m + {} ppm", st.range, st.range_ppm),
+                    "".into(),
+                ],
+                vec![
+                    "σ recorded scan angle (°)".into(),
+                    format!("{}", d(st.scan_angle)),
+                    "".into(),
+                ],
+                vec![
+                    "σ position N, E, D (m, default)".into(),
+                    format!(
+                        "{}, {}, {}",
+                        st.position[0], st.position[1], st.position[2]
+                    ),
+                    "".into(),
+                ],
+                vec![
+                    "σ roll, pitch, heading (°, default)".into(),
+                    format!(
+                        "{:.4}, {:.4}, {:.4}",
+                        d(st.attitude[0]),
+                        d(st.attitude[1]),
+                        d(st.attitude[2])
+                    ),
+                    "".into(),
+                ],
+            ];
+            table(h, &["parameter", "value", "σ"], &rows, 1);
+        }
+        Err(e) => note(h, &format!("sensor file not readable: {e}")),
+    }
+}
+
+fn planes(h: &mut String, out_dir: &Path) {
+    h.push_str("<h2 id=planes>Planes</h2>\n");
+    let path = out_dir.join("planes.json");
+    let v = match read_json(&path) {
+        None => return note(h, "not run: no planes.json (`rigor planes`)"),
+        Some(Err(e)) => return note(h, &format!("{}: {e}", path.display())),
+        Some(Ok(v)) => v,
+    };
+    let ties = v["tie_planes"].as_array().map_or(0, Vec::len);
+    let controls = v["controls"].as_array().map_or(0, Vec::len);
+    let linked = v["tie_planes"]
+        .as_array()
+        .map_or(0, |a| a.iter().filter(|t| !strings(&t["control"]).is_empty()).count());
+    let _ = writeln!(
+        h,
+        "<p>{ties} tie planes; {controls} control planes read, {linked} tie planes carry a control plane; at most {} points per plane and strip.</p>",
+        text(&v["cap"])
+    );
+    if let Some(strips) = v["strips"].as_array() {
+        let rows: Vec<Vec<String>> = strips
+            .iter()
+            .map(|s| {
+                vec![
+                    text(&s["name"]),
+                    text(&s["patches"]),
+                    text(&s["flight_direction"]),
+                    text(&s["diversity"]),
+                ]
+            })
+            .collect();
+        table(
+            h,
+            &["strip", "patches", "flight direction", "diversity"],
+            &rows,
+            1,
+        );
+    }
+    let w = strings(&v["warnings"]);
+    if !w.is_empty() {
+        h.push_str("<h3>Warnings</h3>\n");
+        warnings(h, &w);
+    }
+}
+
+fn adjustment(h: &mut String, out_dir: &Path) {
+    h.push_str("<h2 id=adjustment>Adjustment</h2>\n");
+    let path = out_dir.join("adjustment.json");
+    let v = match read_json(&path) {
+        None => return note(h, "not run: no adjustment.json (`rigor adjust`)"),
+        Some(Err(e)) => return note(h, &format!("{}: {e}", path.display())),
+        Some(Ok(v)) => v,
+    };
+    let keys = [
+        "converged",
+        "iterations",
+        "sigma0",
+        "points_used",
+        "points_rejected",
+        "planes_used",
+        "planes_rejected",
+    ];
+    let rows: Vec<Vec<String>> = keys
+        .iter()
+        .filter(|k| !v[**k].is_null())
+        .map(|k| vec![k.to_string(), text(&v[*k])])
+        .collect();
+    table(h, &["", "value"], &rows, 1);
+    if let Some(p) = v["parameters"].as_object() {
+        h.push_str("<h3>Parameters (corrections to the sensor file, with σ)</h3>\n");
+        let rows: Vec<Vec<String>> = p
+            .iter()
+            .map(|(k, e)| {
+                let (val, sig) = (e["value"].as_f64(), e["sigma"].as_f64());
+                vec![
+                    k.clone(),
+                    text(&e["value"]),
+                    text(&e["sigma"]),
+                    match (val, sig) {
+                        (Some(a), Some(s)) if s > 0.0 => format!("{:.1}", a / s),
+                        _ => "–".into(),
+                    },
+                ]
+            })
+            .collect();
+        table(h, &["parameter", "value", "σ", "value/σ"], &rows, 1);
+    }
+    if let Some(s) = v["strips"].as_object() {
+        h.push_str("<h3>Strip corrections</h3>\n");
+        let mut rows = Vec::new();
+        for (strip, params) in s {
+            if let Some(ps) = params.as_object() {
+                for (k, e) in ps {
+                    rows.push(vec![
+                        strip.clone(),
+                        k.clone(),
+                        text(&e["value"]),
+                        text(&e["sigma"]),
+                    ]);
+                }
+            }
+        }
+        table(h, &["strip", "parameter", "value", "σ"], &rows, 2);
+    }
+    if let Some(c) = v["correlations"].as_array() {
+        h.push_str("<h3>Correlations above 0.9</h3>\n");
+        if c.is_empty() {
+            note(h, "none");
+        } else {
+            let rows: Vec<Vec<String>> = c
+                .iter()
+                .map(|e| vec![text(&e["a"]), text(&e["b"]), num(&e["rho"], 1.0, 3)])
+                .collect();
+            table(h, &["a", "b", "ρ"], &rows, 2);
+        }
+    }
+    if let Some(d) = v["determinability"].as_array() {
+        h.push_str("<h3>Determinability</h3>\n");
+        let rows: Vec<Vec<String>> = d
+            .iter()
+            .map(|e| {
+                vec![
+                    text(&e["parameter"]),
+                    text(&e["reason"]),
+                    num(&e["posterior_to_prior"], 1.0, 3),
+                ]
+            })
+            .collect();
+        table(h, &["parameter", "reason", "σ posterior / prior"], &rows, 2);
+    }
+}
+
+fn stats_cells(v: &Value) -> Vec<String> {
+    ["min", "max", "rms"]
+        .iter()
+        .map(|k| num(&v[*k], 1e3, 1))
+        .collect()
+}
+
+fn verification(h: &mut String, out_dir: &Path) {
+    h.push_str("<h2 id=verification>Verification</h2>\n");
+    let path = out_dir.join("verification.json");
+    let v = match read_json(&path) {
+        None => return note(h, "not run: no verification.json (`rigor verify`)"),
+        Some(Err(e)) => return note(h, &format!("{}: {e}", path.display())),
+        Some(Ok(v)) => v,
+    };
+    let Some(sets) = v["sets"].as_object() else {
+        return note(h, "verification.json holds no sets");
+    };
+    for (label, s) in sets {
+        let _ = writeln!(h, "<h3>{} the adjustment</h3>", esc(label));
+        let tp = &s["tie_planes"];
+        if tp.is_object() {
+            let _ = writeln!(
+                h,
+                "<p>Tie-plane residuals, mm (min / max / RMS), {} planes:</p>",
+                tp["planes"].as_array().map_or(0, Vec::len)
+            );
+            let mut rows = Vec::new();
+            let mut row = |name: &str, r: &Value| {
+                let mut cells = vec![name.to_string(), text(&r["points"])];
+                for c in ["dx", "dy", "dz", "ds"] {
+                    cells.extend(stats_cells(&r[c]));
+                }
+                rows.push(cells);
+            };
+            if let Some(st) = tp["strips"].as_object() {
+                for (n, r) in st {
+                    row(n, r);
+                }
+            }
+            row("block", &tp["block"]);
+            table(
+                h,
+                &[
+                    "strip", "points", "dx min", "dx max", "dx RMS", "dy min", "dy max", "dy RMS",
+                    "dz min", "dz max", "dz RMS", "ds min", "ds max", "ds RMS",
+                ],
+                &rows,
+                1,
+            );
+        } else {
+            note(h, "tie planes: none (no planes.json)");
+        }
+        let c = &s["control"];
+        if c.is_object() {
+            let _ = writeln!(
+                h,
+                "<p>ΔH = H<sub>laser</sub> − H<sub>control</sub> at the control points of {}, mm (TIN of last returns within {} m):</p>",
+                esc(&text(&c["file"])),
+                text(&c["radius_m"])
+            );
+            let mut rows = Vec::new();
+            let mut row = |name: &str, r: &Value| {
+                rows.push(vec![
+                    name.to_string(),
+                    text(&r["count"]),
+                    num(&r["min"], 1e3, 1),
+                    num(&r["max"], 1e3, 1),
+                    num(&r["mean"], 1e3, 1),
+                    num(&r["rms"], 1e3, 1),
+                ]);
+            };
+            if let Some(st) = c["strips"].as_object() {
+                for (n, r) in st {
+                    row(n, r);
+                }
+            }
+            row("block", &c["block"]);
+            table(h, &["strip", "used", "min", "max", "mean", "RMS"], &rows, 1);
+            let unused = strings(&c["unused"]);
+            if !unused.is_empty() {
+                let _ = writeln!(
+                    h,
+                    "<p class=warn>Not used (no surface around them): {}</p>",
+                    esc(&unused.join(", "))
+                );
+            }
+        } else {
+            note(h, "control points: none given");
+        }
+        if let Some(d) = s["strip_differences"].as_array()
+            && !d.is_empty()
+        {
+            h.push_str("<p>Strip differences h<sub>b</sub> − h<sub>a</sub> on smooth surfaces, mm:</p>\n");
+            let rows: Vec<Vec<String>> = d
+                .iter()
+                .map(|e| {
+                    vec![
+                        format!("{} − {}", text(&e["b"]), text(&e["a"])),
+                        text(&e["cells"]),
+                        num(&e["mean_m"], 1e3, 1),
+                        num(&e["median_m"], 1e3, 1),
+                        num(&e["rms_m"], 1e3, 1),
+                        num(&e["p05_m"], 1e3, 1),
+                        num(&e["p95_m"], 1e3, 1),
+                    ]
+                })
+                .collect();
+            table(
+                h,
+                &["pair", "cells", "mean", "median", "RMS", "5 %", "95 %"],
+                &rows,
+                1,
+            );
+        }
+    }
+    let w = strings(&v["warnings"]);
+    if !w.is_empty() {
+        h.push_str("<h3>Warnings</h3>\n");
+        warnings(h, &w);
+    }
+}
+
+/// What a picture shows, from its name.
+fn caption(name: &str) -> String {
+    if let Some(s) = name.strip_suffix("_precision.png") {
+        format!("Strip {s}: mean predicted THU and TVU (95 %) per ground cell")
+    } else if let Some(rest) = name.strip_prefix("diff_").and_then(|r| r.strip_suffix(".png")) {
+        let parts: Vec<&str> = rest.rsplitn(2, '_').collect();
+        match parts.as_slice() {
+            [set, pair] => format!(
+                "Height differences {} ({set} the adjustment), smooth surfaces only",
+                pair.replacen('_', " vs ", 1)
+            ),
+            _ => name.to_string(),
+        }
+    } else if name == "verify_residuals.png" {
+        "Tie-plane residuals ds, before and after".into()
+    } else if name == "verify_dh.png" {
+        "ΔH at control points, before and after".into()
+    } else {
+        name.to_string()
+    }
+}
+
+fn pictures(h: &mut String, out_dir: &Path) -> Result<()> {
+    h.push_str("<h2 id=pictures>Pictures</h2>\n");
+    let mut files: Vec<PathBuf> = Vec::new();
+    for dir in [out_dir.to_path_buf(), out_dir.join("adjusted")] {
+        let Ok(rd) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in rd.flatten() {
+            let p = e.path();
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
+            if p.is_file()
+                && name
+                    .as_deref()
+                    .is_some_and(|n| n.ends_with(".png") && !n.starts_with('.'))
+            {
+                files.push(p);
+            }
+        }
+    }
+    // Precision maps, then difference maps (before, after), then the rest, each by name.
+    let rank = |p: &Path| {
+        let n = p.file_name().unwrap_or_default().to_string_lossy();
+        let group = if n.ends_with("_precision.png") {
+            0
+        } else if n.starts_with("diff_") {
+            1
+        } else if n.starts_with("verify_") {
+            2
+        } else {
+            3
+        };
+        (group, n.into_owned())
+    };
+    files.sort_by_key(|p| rank(p));
+    if files.is_empty() {
+        note(h, "no pictures in the output folder");
+    }
+    for p in files {
+        let bytes = std::fs::read(&p).map_err(|e| Error::io(&p, e))?;
+        let name = p.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        let _ = writeln!(
+            h,
+            "<figure><img alt=\"{}\" src=\"data:image/png;base64,{}\"><figcaption>{} <code>{}</code></figcaption></figure>",
+            esc(&name),
+            base64::engine::general_purpose::STANDARD.encode(&bytes),
+            esc(&caption(&name)),
+            esc(&name)
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn escapes_and_captions() {
+        assert_eq!(esc("<a & \"b\">"), "&lt;a &amp; &quot;b&quot;&gt;");
+        assert!(caption("diff_L01_L02_after.png").contains("L01 vs L02 (after"));
+        assert!(caption("L03_precision.png").contains("Strip L03"));
+    }
+}

@@ -1,0 +1,307 @@
+//! Strip-to-strip height differences (ADJUSTMENT.md §7): every strip's last and single returns
+//! on one grid shared by the block; per cell a least-squares plane z = a + b·dx + c·dy about the
+//! cell centre gives a robust height where the surface is smooth. A cell counts only with at
+//! least [`DiffConfig::min_points`] returns, a plane-fit RMS of at most
+//! [`DiffConfig::max_rms_m`] (vegetation, roof edges and walls fail it) and a slope of at most
+//! [`DiffConfig::max_slope_deg`]. Where two strips both have such a cell, the difference
+//! h_B − h_A is the raster value.
+
+use std::path::Path;
+
+use nalgebra::{Matrix3, Vector3};
+use serde_json::{Value, json};
+
+use super::Stats;
+use crate::io::las::LasPoint;
+use crate::report::plot::{ColourScale, Panel, Raster, raster_panels};
+use crate::Result;
+
+/// How cells are judged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiffConfig {
+    /// Cell edge (m).
+    pub cell_m: f64,
+    pub min_points: u32,
+    pub max_rms_m: f64,
+    pub max_slope_deg: f64,
+    /// A strip pair with fewer common cells does not overlap (no raster).
+    pub min_common_cells: usize,
+}
+
+impl Default for DiffConfig {
+    fn default() -> Self {
+        DiffConfig {
+            cell_m: 2.0,
+            min_points: 5,
+            max_rms_m: 0.12,
+            max_slope_deg: 50.0,
+            min_common_cells: 50,
+        }
+    }
+}
+
+impl DiffConfig {
+    /// A cell edge for a point density (points per m²): about 12 last returns per cell,
+    /// rounded to 0.5 m, from 1 to 5 m.
+    pub fn cell_for_density(density: f64) -> f64 {
+        if !(density.is_finite() && density > 0.0) {
+            return 2.0;
+        }
+        ((12.0 / density).sqrt() * 2.0).round().clamp(2.0, 10.0) / 2.0
+    }
+}
+
+/// The block's grid: origin (south-west corner) and size.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Grid {
+    pub origin: [f64; 2],
+    pub cell: f64,
+    pub width: usize,
+    pub height: usize,
+}
+
+impl Grid {
+    /// The grid covering `min..max` (x, y) with cells of `cell` on multiples of the cell.
+    pub fn covering(min: [f64; 2], max: [f64; 2], cell: f64) -> Grid {
+        let ox = (min[0] / cell).floor() * cell;
+        let oy = (min[1] / cell).floor() * cell;
+        Grid {
+            origin: [ox, oy],
+            cell,
+            width: ((max[0] - ox) / cell).floor() as usize + 1,
+            height: ((max[1] - oy) / cell).floor() as usize + 1,
+        }
+    }
+
+    fn index(&self, x: f64, y: f64) -> Option<usize> {
+        let c = (x - self.origin[0]) / self.cell;
+        let r = (y - self.origin[1]) / self.cell;
+        if c < 0.0 || r < 0.0 {
+            return None;
+        }
+        let (c, r) = (c as usize, r as usize);
+        (c < self.width && r < self.height).then(|| r * self.width + c)
+    }
+
+    fn centre(&self, i: usize) -> [f64; 2] {
+        let (c, r) = (i % self.width, i / self.width);
+        [
+            self.origin[0] + (c as f64 + 0.5) * self.cell,
+            self.origin[1] + (r as f64 + 0.5) * self.cell,
+        ]
+    }
+}
+
+/// Per cell moments of (1, dx, dy) and z about the cell centre, z relative to `z0`.
+#[derive(Clone, Copy, Default)]
+struct Moments {
+    n: u32,
+    s: [f64; 9], // Σdx Σdy Σz Σdx² Σdxdy Σdy² Σdx·z Σdy·z Σz²
+}
+
+/// One strip's smooth-surface heights on the grid (NaN: no smooth surface there).
+pub fn strip_heights(points: &[LasPoint], grid: &Grid, cfg: &DiffConfig) -> Vec<f32> {
+    let z0 = points.first().map_or(0.0, |p| p.z);
+    let mut m: Vec<Moments> = vec![Moments::default(); grid.width * grid.height];
+    for p in points {
+        if p.return_number < p.number_of_returns {
+            continue;
+        }
+        let Some(i) = grid.index(p.x, p.y) else {
+            continue;
+        };
+        let c = grid.centre(i);
+        let (dx, dy, z) = (p.x - c[0], p.y - c[1], p.z - z0);
+        let e = &mut m[i];
+        e.n += 1;
+        let s = &mut e.s;
+        s[0] += dx;
+        s[1] += dy;
+        s[2] += z;
+        s[3] += dx * dx;
+        s[4] += dx * dy;
+        s[5] += dy * dy;
+        s[6] += dx * z;
+        s[7] += dy * z;
+        s[8] += z * z;
+    }
+    let max_grad = cfg.max_slope_deg.to_radians().tan();
+    m.iter()
+        .map(|e| {
+            if e.n < cfg.min_points.max(4) {
+                return f32::NAN;
+            }
+            let s = &e.s;
+            let n = e.n as f64;
+            let a = Matrix3::new(n, s[0], s[1], s[0], s[3], s[4], s[1], s[4], s[5]);
+            let b = Vector3::new(s[2], s[6], s[7]);
+            let Some(beta) = a.cholesky().map(|c| c.solve(&b)) else {
+                return f32::NAN;
+            };
+            let ss = (s[8] - beta.dot(&b)).max(0.0);
+            let rms = (ss / (n - 3.0)).sqrt();
+            let grad = (beta[1] * beta[1] + beta[2] * beta[2]).sqrt();
+            if rms > cfg.max_rms_m || grad > max_grad {
+                return f32::NAN;
+            }
+            (beta[0] + z0) as f32
+        })
+        .collect()
+}
+
+/// The difference raster of one strip pair.
+#[derive(Debug, Clone)]
+pub struct PairDiff {
+    pub a: String,
+    pub b: String,
+    /// h_b − h_a (m), cropped to the common cells.
+    pub raster: Raster,
+    pub stats: Stats,
+    pub median: f64,
+    pub p05: f64,
+    pub p95: f64,
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let x = q * (sorted.len() - 1) as f64;
+    let (i, f) = (x.floor() as usize, x.fract());
+    if i + 1 < sorted.len() {
+        sorted[i] * (1.0 - f) + sorted[i + 1] * f
+    } else {
+        sorted[i]
+    }
+}
+
+/// The difference of two strips' heights, `None` when they share too few cells.
+pub fn pair_diff(
+    a: (&str, &[f32]),
+    b: (&str, &[f32]),
+    grid: &Grid,
+    cfg: &DiffConfig,
+) -> Option<PairDiff> {
+    let (mut c0, mut r0, mut c1, mut r1) = (usize::MAX, usize::MAX, 0, 0);
+    let mut values = Vec::new();
+    for (i, (ha, hb)) in a.1.iter().zip(b.1).enumerate() {
+        if ha.is_finite() && hb.is_finite() {
+            let (c, r) = (i % grid.width, i / grid.width);
+            c0 = c0.min(c);
+            r0 = r0.min(r);
+            c1 = c1.max(c);
+            r1 = r1.max(r);
+            values.push(i);
+        }
+    }
+    if values.len() < cfg.min_common_cells {
+        return None;
+    }
+    let (w, h) = (c1 - c0 + 1, r1 - r0 + 1);
+    let mut raster = Raster::new(
+        [
+            grid.origin[0] + c0 as f64 * grid.cell,
+            grid.origin[1] + r0 as f64 * grid.cell,
+        ],
+        grid.cell,
+        w,
+        h,
+    );
+    let mut stats = Stats::default();
+    let mut d = Vec::with_capacity(values.len());
+    for &i in &values {
+        let v = (b.1[i] - a.1[i]) as f64;
+        let (c, r) = (i % grid.width, i / grid.width);
+        raster.set(c - c0, r - r0, v as f32);
+        stats.push(v);
+        d.push(v);
+    }
+    d.sort_by(f64::total_cmp);
+    Some(PairDiff {
+        a: a.0.to_string(),
+        b: b.0.to_string(),
+        raster,
+        stats,
+        median: quantile(&d, 0.5),
+        p05: quantile(&d, 0.05),
+        p95: quantile(&d, 0.95),
+    })
+}
+
+impl PairDiff {
+    /// A colour range symmetric about 0 that shows most of the differences: the larger of
+    /// |p05| and |p95|, at least 2 cm, rounded up to the centimetre.
+    pub fn symmetric_range(&self) -> f64 {
+        let m = self.p05.abs().max(self.p95.abs()).max(0.02);
+        (m * 100.0).ceil() / 100.0
+    }
+
+    /// Draws the raster on a blue-white-red scale of ±`range` metres.
+    pub fn plot(&self, path: &Path, label: &str, range: f64) -> Result<()> {
+        let title = format!(
+            "Height difference {} − {} ({label}): mean {:+.3} m, RMS {:.3} m, {} cells of {} m",
+            self.b, self.a, self.stats.mean(), self.stats.rms(), self.stats.count, self.raster.cell
+        );
+        raster_panels(
+            path,
+            &title,
+            "m",
+            &[Panel::new(
+                format!("{} − {}, smooth surfaces only (grey: none)", self.b, self.a),
+                &self.raster,
+                ColourScale::Diverging,
+            )
+            .with_range(-range, range)],
+        )
+    }
+
+    pub fn to_json(&self) -> Value {
+        json!({
+            "a": self.a, "b": self.b, "what": "h_b − h_a (m) per cell",
+            "cells": self.stats.count, "cell_m": self.raster.cell,
+            "mean_m": self.stats.mean(), "rms_m": self.stats.rms(), "std_m": self.stats.std(),
+            "min_m": self.stats.min, "max_m": self.stats.max,
+            "median_m": self.median, "p05_m": self.p05, "p95_m": self.p95,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pt(x: f64, y: f64, z: f64) -> LasPoint {
+        LasPoint {
+            x,
+            y,
+            z,
+            return_number: 1,
+            number_of_returns: 1,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_sloped_plane_shifted_by_5cm_gives_5cm_and_rough_cells_drop() {
+        let grid = Grid::covering([0.0, 0.0], [39.9, 39.9], 2.0);
+        let cfg = DiffConfig::default();
+        let surface = |x: f64, y: f64| 100.0 + 0.2 * x - 0.1 * y;
+        let mut a = Vec::new();
+        let mut b = Vec::new();
+        for i in 0..160 {
+            for j in 0..160 {
+                let (x, y) = (i as f64 * 0.25 + 0.1, j as f64 * 0.25 + 0.05);
+                // Rough (vegetation-like) in the western quarter for strip a.
+                let rough = if x < 10.0 && (i + j) % 2 == 0 { 1.0 } else { 0.0 };
+                a.push(pt(x, y, surface(x, y) + rough));
+                b.push(pt(x + 0.05, y, surface(x + 0.05, y) + 0.05));
+            }
+        }
+        let ha = strip_heights(&a, &grid, &cfg);
+        let hb = strip_heights(&b, &grid, &cfg);
+        let d = pair_diff(("a", &ha), ("b", &hb), &grid, &cfg).unwrap();
+        assert_eq!(d.stats.count, 15 * 20);
+        assert!((d.stats.mean() - 0.05).abs() < 1e-4, "{}", d.stats.mean());
+        assert!(d.stats.std() < 1e-4);
+    }
+}

@@ -1,0 +1,573 @@
+//! Accuracy verification of a block (ADJUSTMENT.md §7), before and after the adjustment:
+//!
+//! - [`planes`]: residuals at the tie planes of `planes.json` (min, max, RMS of dx, dy, dz and
+//!   ds per plane, per strip and for the block);
+//! - [`control`]: ΔH = H_LP − H_CP at control points, H_LP from a local TIN of last returns;
+//! - [`diffmap`]: strip-to-strip height-difference rasters of the overlaps, as PNG.
+//!
+//! "Before" strips are `<output dir>/<strip>.laz` (or `.las`), what `rigor georef` and
+//! `rigor planes` write; "after" strips are `<output dir>/adjusted/<strip>.laz|las`, written by
+//! the adjustment in the same point order. [`verify`] reports the sets it finds, reads each
+//! strip once per set (memory: one strip's points at a time, plus one height grid per strip),
+//! and writes `verification.json`, the rasters and the histograms atomically.
+
+pub mod control;
+pub mod diffmap;
+pub mod planes;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde_json::{Value, json};
+
+use crate::io::atomic::write_atomic;
+use crate::io::las::{read_info, read_points};
+use crate::project::Project;
+use crate::report::plot::histogram;
+use crate::{Error, Result};
+
+/// Count, sum, sum of squares, min and max of a sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stats {
+    pub count: usize,
+    pub sum: f64,
+    pub sum_sq: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Default for Stats {
+    fn default() -> Self {
+        Stats {
+            count: 0,
+            sum: 0.0,
+            sum_sq: 0.0,
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+        }
+    }
+}
+
+impl Stats {
+    pub fn push(&mut self, v: f64) {
+        self.count += 1;
+        self.sum += v;
+        self.sum_sq += v * v;
+        self.min = self.min.min(v);
+        self.max = self.max.max(v);
+    }
+
+    /// The statistics of `values`.
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Stats {
+        let mut s = Stats::default();
+        for v in values {
+            s.push(v);
+        }
+        s
+    }
+
+    /// NaN when empty.
+    pub fn mean(&self) -> f64 {
+        if self.count == 0 {
+            f64::NAN
+        } else {
+            self.sum / self.count as f64
+        }
+    }
+
+    /// √(Σv²/n), NaN when empty.
+    pub fn rms(&self) -> f64 {
+        if self.count == 0 {
+            f64::NAN
+        } else {
+            (self.sum_sq / self.count as f64).sqrt()
+        }
+    }
+
+    /// The sample standard deviation (n − 1), NaN below two values.
+    pub fn std(&self) -> f64 {
+        if self.count < 2 {
+            return f64::NAN;
+        }
+        let n = self.count as f64;
+        ((self.sum_sq - self.sum * self.sum / n) / (n - 1.0))
+            .max(0.0)
+            .sqrt()
+    }
+
+    fn finite(v: f64) -> Value {
+        if v.is_finite() { json!(v) } else { Value::Null }
+    }
+
+    /// `{"count", "min", "max", "mean", "rms", "std"}` in metres (null when empty).
+    pub fn to_json(&self) -> Value {
+        json!({
+            "count": self.count,
+            "min": Self::finite(self.min), "max": Self::finite(self.max),
+            "mean": Self::finite(self.mean()), "rms": Self::finite(self.rms()),
+            "std": Self::finite(self.std()),
+        })
+    }
+
+    /// `{"min", "max", "rms", "mean"}` (residual components).
+    pub fn to_json_min_max_rms(&self) -> Value {
+        json!({
+            "min": Self::finite(self.min), "max": Self::finite(self.max),
+            "rms": Self::finite(self.rms()), "mean": Self::finite(self.mean()),
+        })
+    }
+}
+
+/// `dir/<name>.laz`, else `dir/<name>.las`, if either exists.
+pub fn strip_file(dir: &Path, name: &str) -> Option<PathBuf> {
+    ["laz", "las"]
+        .iter()
+        .map(|e| dir.join(format!("{name}.{e}")))
+        .find(|p| p.is_file())
+}
+
+/// One set of strips: "before" or "after" the adjustment.
+#[derive(Debug, Clone)]
+pub struct StripSet {
+    pub label: &'static str,
+    /// (strip name, file) in project order.
+    pub files: Vec<(String, PathBuf)>,
+}
+
+/// The sets present in the output folder: "before" (every strip required), then "after" when
+/// `adjusted/` holds every strip. A partial `adjusted/` gives a warning and is left out.
+pub fn strip_sets(project: &Project, warnings: &mut Vec<String>) -> Result<Vec<StripSet>> {
+    let dir = &project.output_dir;
+    let mut before = Vec::new();
+    for s in &project.strips {
+        match strip_file(dir, &s.name) {
+            Some(p) => before.push((s.name.clone(), p)),
+            None => {
+                return Err(Error::file(
+                    &project.path,
+                    format!(
+                        "strip {}: no {}.laz or {}.las in {}: run `rigor planes --project {}` (it georeferences the strips) first",
+                        s.name,
+                        s.name,
+                        s.name,
+                        dir.display(),
+                        project.path.display()
+                    ),
+                ));
+            }
+        }
+    }
+    let mut sets = vec![StripSet {
+        label: "before",
+        files: before,
+    }];
+    let adj = dir.join("adjusted");
+    if adj.is_dir() {
+        let after: Vec<(String, Option<PathBuf>)> = project
+            .strips
+            .iter()
+            .map(|s| (s.name.clone(), strip_file(&adj, &s.name)))
+            .collect();
+        if after.iter().all(|a| a.1.is_some()) {
+            sets.push(StripSet {
+                label: "after",
+                files: after.into_iter().map(|(n, p)| (n, p.expect("all some"))).collect(),
+            });
+        } else {
+            let missing: Vec<&str> = after
+                .iter()
+                .filter(|a| a.1.is_none())
+                .map(|a| a.0.as_str())
+                .collect();
+            warnings.push(format!(
+                "{} lacks strip(s) {}: the \"after\" set is left out",
+                adj.display(),
+                missing.join(", ")
+            ));
+        }
+    }
+    Ok(sets)
+}
+
+/// What [`verify`] does.
+#[derive(Debug, Clone, Default)]
+pub struct VerifyOptions {
+    /// Control points CSV (default: the project's `[adjust] control_points`).
+    pub control_points: Option<PathBuf>,
+    /// Grid cell of the difference rasters (default: from the point density).
+    pub cell_m: Option<f64>,
+    pub control: control::ControlConfig,
+    /// Write the PNGs (rasters, histograms).
+    pub plots: bool,
+}
+
+/// The verification of one set of strips.
+#[derive(Debug, Clone)]
+pub struct SetResult {
+    pub label: &'static str,
+    pub files: Vec<(String, PathBuf)>,
+    pub planes: Option<planes::PlaneStats>,
+    pub control: Option<control::ControlStats>,
+    pub diffs: Vec<diffmap::PairDiff>,
+}
+
+/// Everything [`verify`] found and wrote.
+#[derive(Debug, Clone)]
+pub struct Verification {
+    pub sets: Vec<SetResult>,
+    pub cell_m: f64,
+    pub warnings: Vec<String>,
+    /// Files written (JSON first, then the pictures).
+    pub written: Vec<PathBuf>,
+}
+
+/// Verifies the block of `project`: reads `<output dir>/planes.json` (if present), the control
+/// points (if any) and the strips of every set; writes `<output dir>/verification.json` and,
+/// with `plots`, `diff_<A>_<B>_<set>.png`, `verify_residuals.png`, `verify_dh.png`.
+/// `progress` receives one line per step.
+pub fn verify(project: &Project, opts: &VerifyOptions, progress: &dyn Fn(&str)) -> Result<Verification> {
+    let out = &project.output_dir;
+    let mut warnings = Vec::new();
+    let sets = strip_sets(project, &mut warnings)?;
+    let planes_path = out.join("planes.json");
+    let planes_file = if planes_path.is_file() {
+        let p = planes::read_planes(&planes_path)?;
+        if p.tie_planes.is_empty() {
+            warnings.push(format!("{}: no tie planes", planes_path.display()));
+        }
+        Some(p)
+    } else {
+        warnings.push(format!(
+            "no {}: tie-plane residuals left out (run `rigor planes` first)",
+            planes_path.display()
+        ));
+        None
+    };
+    let control_path = opts
+        .control_points
+        .clone()
+        .or_else(|| project.adjust.control_points.clone());
+    let control_points = match &control_path {
+        Some(p) => Some(control::read_control_points(p)?),
+        None => None,
+    };
+    // One grid for every strip of every set, from the headers.
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    let (mut count, mut area) = (0u64, 0.0);
+    for set in &sets {
+        for (_, f) in &set.files {
+            let i = read_info(f)?;
+            for k in 0..2 {
+                lo[k] = lo[k].min(i.min[k]);
+                hi[k] = hi[k].max(i.max[k]);
+            }
+            if set.label == "before" {
+                count += i.points;
+                area += (i.max[0] - i.min[0]) * (i.max[1] - i.min[1]);
+            }
+        }
+    }
+    let cell = match opts.cell_m {
+        Some(c) => c,
+        // The bounding boxes overestimate the area (strips lie askew), so the density is low.
+        None => diffmap::DiffConfig::cell_for_density(count as f64 / area.max(1.0) * 1.5),
+    };
+    let dcfg = diffmap::DiffConfig {
+        cell_m: cell,
+        ..Default::default()
+    };
+    let grid = diffmap::Grid::covering(lo, hi, cell);
+    if (grid.width as u64) * (grid.height as u64) > crate::planes::MAX_CELLS as u64 {
+        return Err(Error::Usage(format!(
+            "the strips span {:.0} × {:.0} m: {} × {} cells of {cell} m is too many; give a larger --cell",
+            hi[0] - lo[0],
+            hi[1] - lo[1],
+            grid.width,
+            grid.height
+        )));
+    }
+    let mut results = Vec::new();
+    for set in &sets {
+        let mut gathered = planes_file.as_ref().map(planes::Gathered::new);
+        let mut heights: Vec<(String, Vec<f32>)> = Vec::new();
+        let mut ctrl = control_points.as_ref().map(|pts| control::ControlStats {
+            file: control_path.clone().expect("with points"),
+            config: Some(opts.control),
+            points: pts.clone(),
+            dh: BTreeMap::new(),
+        });
+        for (name, file) in &set.files {
+            progress(&format!("{}: reading {}", set.label, file.display()));
+            let (points, _) = read_points(file)?;
+            if let (Some(g), Some(p)) = (gathered.as_mut(), planes_file.as_ref()) {
+                g.take(p, &planes_path, name, file, &points)?;
+            }
+            if let Some(c) = ctrl.as_mut() {
+                let near = control::nearby_last_returns(&points, &c.points, opts.control.radius_m);
+                let dh: Vec<std::result::Result<f64, control::Miss>> = near
+                    .iter()
+                    .zip(&c.points)
+                    .map(|(pts, cp)| {
+                        control::tin_height(pts, cp.x, cp.y, &opts.control).map(|h| h - cp.z)
+                    })
+                    .collect();
+                c.dh.insert(name.clone(), dh);
+            }
+            heights.push((name.clone(), diffmap::strip_heights(&points, &grid, &dcfg)));
+        }
+        let plane_stats = match (&planes_file, &gathered) {
+            (Some(p), Some(g)) => Some(planes::residuals(p, g)),
+            _ => None,
+        };
+        if let Some(c) = &ctrl {
+            warnings.extend(c.warnings(set.label));
+        }
+        let mut diffs = Vec::new();
+        for i in 0..heights.len() {
+            for j in i + 1..heights.len() {
+                let (a, b) = (&heights[i], &heights[j]);
+                if let Some(d) =
+                    diffmap::pair_diff((&a.0, &a.1), (&b.0, &b.1), &grid, &dcfg)
+                {
+                    diffs.push(d);
+                }
+            }
+        }
+        results.push(SetResult {
+            label: set.label,
+            files: set.files.clone(),
+            planes: plane_stats,
+            control: ctrl,
+            diffs,
+        });
+    }
+    let mut v = Verification {
+        sets: results,
+        cell_m: cell,
+        warnings,
+        written: Vec::new(),
+    };
+    let json_path = out.join("verification.json");
+    let text = serde_json::to_string_pretty(&v.to_json(project))
+        .map_err(|e| Error::Internal(e.to_string()))?;
+    write_atomic(&json_path, text.as_bytes())?;
+    v.written.push(json_path);
+    if opts.plots {
+        progress("drawing the pictures");
+        v.plot(out)?;
+    }
+    Ok(v)
+}
+
+impl Verification {
+    /// The set labelled `label`.
+    pub fn set(&self, label: &str) -> Option<&SetResult> {
+        self.sets.iter().find(|s| s.label == label)
+    }
+
+    fn plot(&mut self, out: &Path) -> Result<()> {
+        // One colour range per pair, from its "before" raster, so before and after compare.
+        let mut range: BTreeMap<(String, String), f64> = BTreeMap::new();
+        for set in &self.sets {
+            for d in &set.diffs {
+                let r = d.symmetric_range();
+                range.entry((d.a.clone(), d.b.clone())).or_insert(r);
+            }
+        }
+        for set in &self.sets {
+            for d in &set.diffs {
+                let path = out.join(format!("diff_{}_{}_{}.png", d.a, d.b, set.label));
+                d.plot(&path, set.label, range[&(d.a.clone(), d.b.clone())])?;
+                self.written.push(path);
+            }
+        }
+        let ds: Vec<(&str, Vec<f64>)> = self
+            .sets
+            .iter()
+            .filter_map(|s| s.planes.as_ref().map(|p| (s.label, p.all_ds.clone())))
+            .filter(|(_, v)| !v.is_empty())
+            .collect();
+        if !ds.is_empty() {
+            let path = out.join("verify_residuals.png");
+            let series: Vec<(&str, &[f64])> = ds.iter().map(|(l, v)| (*l, v.as_slice())).collect();
+            let cm: Vec<Vec<f64>> = series
+                .iter()
+                .map(|(_, v)| v.iter().map(|x| x * 100.0).collect())
+                .collect();
+            let series: Vec<(&str, &[f64])> = series
+                .iter()
+                .zip(&cm)
+                .map(|((l, _), v)| (*l, v.as_slice()))
+                .collect();
+            histogram(
+                &path,
+                "Residuals at the tie planes: offset ds along the normal",
+                "ds (cm)",
+                &series,
+                0,
+            )?;
+            self.written.push(path);
+        }
+        let dh: Vec<(&str, Vec<f64>)> = self
+            .sets
+            .iter()
+            .filter_map(|s| {
+                s.control
+                    .as_ref()
+                    .map(|c| (s.label, c.all().iter().map(|x| x * 100.0).collect()))
+            })
+            .filter(|(_, v): &(&str, Vec<f64>)| !v.is_empty())
+            .collect();
+        if !dh.is_empty() {
+            let path = out.join("verify_dh.png");
+            let series: Vec<(&str, &[f64])> = dh.iter().map(|(l, v)| (*l, v.as_slice())).collect();
+            histogram(
+                &path,
+                "Heights at control points: ΔH = H_laser − H_control",
+                "ΔH (cm)",
+                &series,
+                0,
+            )?;
+            self.written.push(path);
+        }
+        Ok(())
+    }
+
+    /// verification.json (README "verification.json").
+    pub fn to_json(&self, project: &Project) -> Value {
+        let mut sets = serde_json::Map::new();
+        let mut summary = serde_json::Map::new();
+        for s in &self.sets {
+            let mut v = json!({
+                "strips": s.files.iter().map(|(n, f)| (n.clone(), json!(f.display().to_string()))).collect::<serde_json::Map<_, _>>(),
+                "tie_planes": s.planes.as_ref().map(|p| p.to_json()),
+                "control": s.control.as_ref().map(|c| c.to_json()),
+                "strip_differences": s.diffs.iter().map(|d| {
+                    let mut j = d.to_json();
+                    j["png"] = json!(format!("diff_{}_{}_{}.png", d.a, d.b, s.label));
+                    j
+                }).collect::<Vec<_>>(),
+            });
+            let mut sm = serde_json::Map::new();
+            if let Some(p) = &s.planes {
+                sm.insert("rms_ds_m".into(), Stats::finite(p.block.ds.rms()));
+            }
+            if let Some(c) = &s.control {
+                let b = c.block();
+                sm.insert("mean_dh_m".into(), Stats::finite(b.mean()));
+                sm.insert("rms_dh_m".into(), Stats::finite(b.rms()));
+            }
+            let diffs = Stats::of(
+                s.diffs
+                    .iter()
+                    .flat_map(|d| d.raster.values.iter().filter(|v| v.is_finite()).map(|v| *v as f64)),
+            );
+            sm.insert("rms_strip_difference_m".into(), Stats::finite(diffs.rms()));
+            v["summary"] = Value::Object(sm.clone());
+            summary.insert(s.label.into(), Value::Object(sm));
+            sets.insert(s.label.into(), v);
+        }
+        json!({
+            "about": "rigor verify (ADJUSTMENT.md §7): tie-plane residuals (ds along the normal, dx/dy/dz its components, m), ΔH = H_laser − H_control at control points (m), strip-to-strip height differences h_b − h_a (m); per set of strips: before (<output dir>/<strip>.laz) and after (<output dir>/adjusted/<strip>.laz) the adjustment",
+            "project": project.path.display().to_string(),
+            "cell_m": self.cell_m,
+            "summary": summary,
+            "sets": sets,
+            "warnings": self.warnings,
+        })
+    }
+
+    /// The human summary: block and per-strip tables per set, then the warnings.
+    pub fn summary(&self) -> String {
+        let mm = |v: f64| {
+            if v.is_finite() {
+                format!("{:.1}", v * 1e3)
+            } else {
+                "–".into()
+            }
+        };
+        let mut s = String::new();
+        for set in &self.sets {
+            s.push_str(&format!("\n== {} ==\n", set.label));
+            if let Some(p) = &set.planes {
+                s.push_str(&format!(
+                    "tie planes: {} planes ({} skipped); residuals in mm (min / max / RMS)\n",
+                    p.planes.len(),
+                    p.skipped
+                ));
+                s.push_str(&format!(
+                    "{:<10} {:>7}  {:>22} {:>22} {:>22} {:>22}\n",
+                    "strip", "points", "dx", "dy", "dz", "ds"
+                ));
+                let row = |name: &str, r: &planes::Residuals| {
+                    let c = |st: &Stats| format!("{} / {} / {}", mm(st.min), mm(st.max), mm(st.rms()));
+                    format!(
+                        "{:<10} {:>7}  {:>22} {:>22} {:>22} {:>22}\n",
+                        name,
+                        r.ds.count,
+                        c(&r.dx),
+                        c(&r.dy),
+                        c(&r.dz),
+                        c(&r.ds)
+                    )
+                };
+                for (name, r) in &p.strips {
+                    s.push_str(&row(name, r));
+                }
+                s.push_str(&row("block", &p.block));
+            }
+            if let Some(c) = &set.control {
+                s.push_str(&format!(
+                    "control points ({}): ΔH = H_laser − H_control in mm\n{:<10} {:>5} {:>8} {:>8} {:>8} {:>8}\n",
+                    c.file.display(),
+                    "strip",
+                    "used",
+                    "min",
+                    "max",
+                    "mean",
+                    "RMS"
+                ));
+                let row = |name: &str, st: &Stats| {
+                    format!(
+                        "{:<10} {:>5} {:>8} {:>8} {:>8} {:>8}\n",
+                        name,
+                        st.count,
+                        mm(st.min),
+                        mm(st.max),
+                        mm(st.mean()),
+                        mm(st.rms())
+                    )
+                };
+                for name in c.dh.keys() {
+                    s.push_str(&row(name, &c.strip(name)));
+                }
+                s.push_str(&row("block", &c.block()));
+                s.push_str(&format!(
+                    "{} of {} control points used\n",
+                    c.points.len() - c.unused().len(),
+                    c.points.len()
+                ));
+            }
+            if !set.diffs.is_empty() {
+                s.push_str(&format!(
+                    "strip differences h_b − h_a ({} m cells, smooth surfaces) in mm\n{:<16} {:>7} {:>8} {:>8} {:>8}\n",
+                    self.cell_m, "pair", "cells", "mean", "median", "RMS"
+                ));
+                for d in &set.diffs {
+                    s.push_str(&format!(
+                        "{:<16} {:>7} {:>8} {:>8} {:>8}\n",
+                        format!("{} − {}", d.b, d.a),
+                        d.stats.count,
+                        mm(d.stats.mean()),
+                        mm(d.median),
+                        mm(d.stats.rms())
+                    ));
+                }
+            }
+        }
+        for w in &self.warnings {
+            s.push_str(&format!("warning: {w}\n"));
+        }
+        s
+    }
+}
