@@ -8,8 +8,9 @@
 //!
 //! CSV (FORMATS-style: header matched case-insensitively, any column order, `#` comments):
 //! `target_id,true_distance_m,measured_range_m`. A target id may appear on several lines
-//! (repeated shots) but always with the same true distance; a line repeating another exactly
-//! is an error (a copy-paste), as is any non-finite or non-positive distance.
+//! (repeated shots, identical readings included) but always with the same true distance; the
+//! same reading for targets more than 0.5 m apart is an error (a duplicated value), as is any
+//! non-finite or non-positive distance.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -25,6 +26,9 @@ use crate::{Error, Result};
 
 /// The columns of a targets file.
 pub const COLUMNS: [&str; 3] = ["target_id", "true_distance_m", "measured_range_m"];
+
+/// Two targets whose true distances differ by more than this cannot give the same reading.
+const DUPLICATE_M: f64 = 0.5;
 
 /// One shot at a target.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,7 +53,7 @@ pub fn read_targets(path: &Path) -> Result<Vec<RangeShot>> {
     let idx = |k: usize| cols.index[k].expect("required column");
     let mut shots: Vec<RangeShot> = Vec::new();
     let mut first_of: HashMap<String, usize> = HashMap::new();
-    let mut seen: HashMap<(String, u64, u64), u64> = HashMap::new();
+    let mut seen: HashMap<u64, (u64, f64)> = HashMap::new();
     while let Some((n, line)) = lines.next_line()? {
         let f = split_fields(path, n, line, cols.width)?;
         let id = f[idx(0)].to_string();
@@ -68,15 +72,22 @@ pub fn read_targets(path: &Path) -> Result<Vec<RangeShot>> {
                 ));
             }
         }
-        let key = (id.clone(), true_distance.to_bits(), measured_range.to_bits());
-        if let Some(first) = seen.insert(key, n) {
+        // Repeated shots may give the same reading; the same reading for targets metres apart
+        // is a copy error.
+        if let Some(&(first, d)) = seen.get(&measured_range.to_bits())
+            && (d - true_distance).abs() > DUPLICATE_M
+        {
             return Err(Error::record(
                 path,
                 n,
-                COLUMNS[0],
-                format!("repeats line {first} exactly (a copied line?): remove one of them"),
+                COLUMNS[2],
+                format!(
+                    "{measured_range} m is also the reading on line {first}, for a target at {d} m (here {true_distance} m): a duplicated value? fix one of them"
+                ),
             ));
         }
+        seen.entry(measured_range.to_bits())
+            .or_insert((n, true_distance));
         if let Some(&k) = first_of.get(&id) {
             let other = &shots[k];
             if other.true_distance != true_distance {
@@ -277,9 +288,11 @@ mod tests {
         let (_d, p) = write(&format!("{h}T1,10,9.97\nT1,11,10.97\n"));
         let e = read_targets(&p).unwrap_err().to_string();
         assert!(e.contains("record 3") && e.contains("true_distance_m"), "{e}");
-        let (_d, p) = write(&format!("{h}T1,10,9.97\nT1,10,9.97\n"));
+        let (_d, p) = write(&format!("{h}T1,10,9.97\nT2,20,9.97\n"));
         let e = read_targets(&p).unwrap_err().to_string();
-        assert!(e.contains("record 3") && e.contains("repeats line 2"), "{e}");
+        assert!(e.contains("record 3") && e.contains("measured_range_m") && e.contains("line 2"), "{e}");
+        let (_d, p) = write(&format!("{h}T1,10,9.97\nT1,10,9.97\n"));
+        assert_eq!(read_targets(&p).unwrap().len(), 2);
         let (_d, p) = write(&format!("{h}T1,NaN,9.97\n"));
         let e = read_targets(&p).unwrap_err().to_string();
         assert!(e.contains("record 2") && e.contains("true_distance_m"), "{e}");

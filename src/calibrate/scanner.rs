@@ -28,6 +28,9 @@ use crate::{Error, Result};
 /// The columns of an angles file.
 pub const COLUMNS: [&str; 2] = ["true_angle_deg", "measured_angle_deg"];
 
+/// Readings of true angles further apart than this cannot be equal (degrees).
+const DUPLICATE_DEG: f64 = 0.05;
+
 /// One reading.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AngleReading {
@@ -54,7 +57,7 @@ pub fn read_angles(path: &Path) -> Result<Vec<AngleReading>> {
         cols.index[1].expect("required"),
     );
     let mut out = Vec::new();
-    let mut seen: HashMap<(u64, u64), u64> = HashMap::new();
+    let mut seen: HashMap<u64, (u64, f64)> = HashMap::new();
     while let Some((n, line)) = lines.next_line()? {
         let f = split_fields(path, n, line, cols.width)?;
         let t = parse_f64(path, n, COLUMNS[0], f[it])?;
@@ -69,14 +72,21 @@ pub fn read_angles(path: &Path) -> Result<Vec<AngleReading>> {
                 ));
             }
         }
-        if let Some(first) = seen.insert((t.to_bits(), m.to_bits()), n) {
+        // Repeated readings at one angle may be equal; the same reading for true angles far
+        // apart is a copy error.
+        if let Some(&(first, t0)) = seen.get(&m.to_bits())
+            && (t0 - t).abs() > DUPLICATE_DEG
+        {
             return Err(Error::record(
                 path,
                 n,
-                COLUMNS[0],
-                format!("repeats line {first} exactly (a copied line?): remove one of them"),
+                COLUMNS[1],
+                format!(
+                    "{m}° is also the reading on line {first}, for a true angle of {t0}° (here {t}°): a duplicated value? fix one of them"
+                ),
             ));
         }
+        seen.entry(m.to_bits()).or_insert((n, t));
         out.push(AngleReading {
             line: n,
             true_angle_deg: t,

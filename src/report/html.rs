@@ -470,7 +470,15 @@ fn verification(h: &mut String, out_dir: &Path) {
     let Some(sets) = v["sets"].as_object() else {
         return note(h, "verification.json holds no sets");
     };
-    for (label, s) in sets {
+    // Before, then after, then anything else.
+    let mut labels: Vec<&String> = sets.keys().collect();
+    labels.sort_by_key(|l| match l.as_str() {
+        "before" => 0,
+        "after" => 1,
+        _ => 2,
+    });
+    for label in labels {
+        let s = &sets[label];
         let _ = writeln!(h, "<h3>{} the adjustment</h3>", esc(label));
         let tp = &s["tie_planes"];
         if tp.is_object() {
@@ -511,7 +519,7 @@ fn verification(h: &mut String, out_dir: &Path) {
                 h,
                 "<p>ΔH = H<sub>laser</sub> − H<sub>control</sub> at the control points of {}, mm (TIN of last returns within {} m):</p>",
                 esc(&text(&c["file"])),
-                text(&c["radius_m"])
+                num(&c["radius_m"], 1.0, 1)
             );
             let mut rows = Vec::new();
             let mut row = |name: &str, r: &Value| {
@@ -582,10 +590,12 @@ fn caption(name: &str) -> String {
     } else if let Some(rest) = name.strip_prefix("diff_").and_then(|r| r.strip_suffix(".png")) {
         let parts: Vec<&str> = rest.rsplitn(2, '_').collect();
         match parts.as_slice() {
-            [set, pair] => format!(
-                "Height differences {} ({set} the adjustment), smooth surfaces only",
-                pair.replacen('_', " vs ", 1)
-            ),
+            [set, pair] => match pair.split_once('_') {
+                Some((a, b)) => format!(
+                    "Height differences {b} − {a} ({set} the adjustment), smooth surfaces only"
+                ),
+                None => name.to_string(),
+            },
             _ => name.to_string(),
         }
     } else if name == "verify_residuals.png" {
@@ -656,7 +666,7 @@ mod tests {
     #[test]
     fn escapes_and_captions() {
         assert_eq!(esc("<a & \"b\">"), "&lt;a &amp; &quot;b&quot;&gt;");
-        assert!(caption("diff_L01_L02_after.png").contains("L01 vs L02 (after"));
+        assert!(caption("diff_L01_L02_after.png").contains("L02 − L01 (after"));
         assert!(caption("L03_precision.png").contains("Strip L03"));
     }
 }

@@ -199,6 +199,18 @@ pub struct VerifyOptions {
     pub control: control::ControlConfig,
     /// Write the PNGs (rasters, histograms).
     pub plots: bool,
+    /// A tie plane whose member lies further than this RMS off its own plane is left out of
+    /// the statistics (m; default [`DEFAULT_MAX_MEMBER_RMS_M`]).
+    pub max_member_rms_m: Option<f64>,
+}
+
+/// Default of [`VerifyOptions::max_member_rms_m`]: five times a typical 3 cm point noise.
+pub const DEFAULT_MAX_MEMBER_RMS_M: f64 = 0.15;
+
+impl VerifyOptions {
+    fn max_member_rms_m(&self) -> f64 {
+        self.max_member_rms_m.unwrap_or(DEFAULT_MAX_MEMBER_RMS_M)
+    }
 }
 
 /// The verification of one set of strips.
@@ -287,6 +299,7 @@ pub fn verify(project: &Project, opts: &VerifyOptions, progress: &dyn Fn(&str)) 
         )));
     }
     let mut results = Vec::new();
+    let mut not_planar: Option<BTreeMap<u64, f64>> = None;
     for set in &sets {
         let mut gathered = planes_file.as_ref().map(planes::Gathered::new);
         let mut heights: Vec<(String, Vec<f32>)> = Vec::new();
@@ -316,7 +329,20 @@ pub fn verify(project: &Project, opts: &VerifyOptions, progress: &dyn Fn(&str)) 
             heights.push((name.clone(), diffmap::strip_heights(&points, &grid, &dcfg)));
         }
         let plane_stats = match (&planes_file, &gathered) {
-            (Some(p), Some(g)) => Some(planes::residuals(p, g)),
+            (Some(p), Some(g)) => {
+                // Planarity is the surface's, not the adjustment's: judged on the first set.
+                let bad = not_planar
+                    .get_or_insert_with(|| planes::not_planar(p, g, opts.max_member_rms_m()));
+                if set.label == sets[0].label {
+                    for (id, rms) in bad.iter() {
+                        warnings.push(format!(
+                            "tie plane {id} of {}: a member lies {rms:.2} m RMS off its own plane (not planar: curved ground or a wrong patch); left out of the statistics",
+                            planes_path.display()
+                        ));
+                    }
+                }
+                Some(planes::residuals(p, g, bad))
+            }
             _ => None,
         };
         if let Some(c) = &ctrl {
@@ -491,8 +517,10 @@ impl Verification {
             s.push_str(&format!("\n== {} ==\n", set.label));
             if let Some(p) = &set.planes {
                 s.push_str(&format!(
-                    "tie planes: {} planes ({} skipped); residuals in mm (min / max / RMS)\n",
-                    p.planes.len(),
+                    "tie planes: {} of {} planes ({} not planar, {} without points); residuals in mm (min / max / RMS)\n",
+                    p.planes.len().saturating_sub(p.excluded.len()),
+                    p.planes.len() + p.skipped,
+                    p.excluded.len(),
                     p.skipped
                 ));
                 s.push_str(&format!(

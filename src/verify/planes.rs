@@ -140,6 +140,8 @@ impl Residuals {
 #[derive(Debug, Clone)]
 pub struct PlaneResult {
     pub id: u64,
+    /// Left out of the strip and block statistics (see [`not_planar`]).
+    pub excluded: bool,
     pub slope_deg: f64,
     pub normal: [f64; 3],
     pub residuals: Residuals,
@@ -157,6 +159,8 @@ pub struct PlaneStats {
     pub all_ds: Vec<f64>,
     /// Planes left out (fewer than 3 points in all).
     pub skipped: usize,
+    /// Planes kept out of the statistics: id → the worst member's RMS about its own plane (m).
+    pub excluded: BTreeMap<u64, f64>,
 }
 
 /// A plane by principal components: (centroid, unit normal with n_z ≥ 0).
@@ -184,29 +188,77 @@ pub fn fit_plane(points: &[[f64; 3]]) -> Option<([f64; 3], Vector3<f64>)> {
     Some((c.into(), normal))
 }
 
-/// Fits every tie plane to the gathered points and collects the residual statistics.
-pub fn residuals(planes: &PlanesFile, gathered: &Gathered) -> PlaneStats {
-    let mut out = PlaneStats::default();
+/// The RMS of `points` about their own principal-component plane (NaN below 3 points).
+pub fn own_rms(points: &[[f64; 3]]) -> f64 {
+    let Some((c, n)) = fit_plane(points) else {
+        return f64::NAN;
+    };
+    let c = Vector3::from(c);
+    let ss: f64 = points
+        .iter()
+        .map(|p| n.dot(&(Vector3::from(*p) - c)).powi(2))
+        .sum();
+    (ss / points.len() as f64).sqrt()
+}
+
+/// Tie planes one of whose members is not planar by itself: its points lie more than
+/// `max_member_rms` (RMS, m) off their own plane (curved ground, a wrong patch). Their
+/// residuals say nothing about the strips' agreement, so [`residuals`] leaves them out.
+pub fn not_planar(
+    planes: &PlanesFile,
+    gathered: &Gathered,
+    max_member_rms: f64,
+) -> BTreeMap<u64, f64> {
+    let mut out = BTreeMap::new();
+    for (t, plane) in planes.tie_planes.iter().enumerate() {
+        let worst = gathered.points[t]
+            .iter()
+            .map(|p| own_rms(p))
+            .filter(|r| r.is_finite())
+            .fold(0.0, f64::max);
+        if worst > max_member_rms {
+            out.insert(plane.id, worst);
+        }
+    }
+    out
+}
+
+/// Fits every tie plane to the gathered points and collects the residual statistics; planes
+/// in `exclude` are fitted and listed but kept out of the strip and block statistics.
+pub fn residuals(
+    planes: &PlanesFile,
+    gathered: &Gathered,
+    exclude: &BTreeMap<u64, f64>,
+) -> PlaneStats {
+    let mut out = PlaneStats {
+        excluded: exclude.clone(),
+        ..Default::default()
+    };
     for (t, plane) in planes.tie_planes.iter().enumerate() {
         let all: Vec<[f64; 3]> = gathered.points[t].iter().flatten().copied().collect();
         let Some((c, n)) = fit_plane(&all) else {
             out.skipped += 1;
             continue;
         };
+        let excluded = exclude.contains_key(&plane.id);
         let c = Vector3::from(c);
         let mut res = Residuals::default();
         let mut members = Vec::new();
         for (m, member) in plane.members.iter().enumerate() {
             let pts = &gathered.points[t][m];
-            let strip = out.strips.entry(member.strip.clone()).or_default();
             let mut sum = 0.0;
             for p in pts {
                 let ds = n.dot(&(Vector3::from(*p) - c));
                 res.push(ds, &n);
-                strip.push(ds, &n);
-                out.block.push(ds, &n);
-                out.all_ds.push(ds);
                 sum += ds;
+                if !excluded {
+                    out.strips
+                        .entry(member.strip.clone())
+                        .or_default()
+                        .push(ds, &n);
+                    out.block.push(ds, &n);
+                    out.all_ds.push(ds);
+                }
             }
             members.push((
                 member.strip.clone(),
@@ -215,6 +267,7 @@ pub fn residuals(planes: &PlanesFile, gathered: &Gathered) -> PlaneStats {
             ));
         }
         out.planes.push(PlaneResult {
+            excluded,
             id: plane.id,
             slope_deg: n.z.clamp(-1.0, 1.0).acos().to_degrees(),
             normal: n.into(),
@@ -234,11 +287,13 @@ impl PlaneStats {
                 let mut v = p.residuals.to_json();
                 v["id"] = json!(p.id);
                 v["slope_deg"] = json!(p.slope_deg);
+                v["excluded"] = json!(p.excluded);
                 v["normal"] = json!(p.normal);
                 v["members"] = json!(p.members.iter().map(|(s, m, n)| json!({"strip": s, "mean_ds_m": m, "points": n})).collect::<Vec<_>>());
                 v
             }).collect::<Vec<_>>(),
             "planes_skipped": self.skipped,
+            "planes_excluded": self.excluded.iter().map(|(id, rms)| json!({"id": id, "member_rms_m": rms})).collect::<Vec<_>>(),
         })
     }
 }
@@ -276,7 +331,8 @@ mod tests {
         let g = Gathered {
             points: vec![vec![grid(0.0), grid(0.1)]],
         };
-        let r = residuals(&planes, &g);
+        assert!(not_planar(&planes, &g, 0.01).is_empty());
+        let r = residuals(&planes, &g, &BTreeMap::new());
         assert!((r.block.ds.rms() - 0.05).abs() < 1e-12);
         assert!((r.block.dz.rms() - 0.05).abs() < 1e-12);
         assert!(r.block.dx.rms() < 1e-12);

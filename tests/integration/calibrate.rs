@@ -164,7 +164,7 @@ fn calibrate_cli_writes_a_sensor_and_refuses_bad_files() {
     .unwrap();
     std::fs::write(
         p.join("dup.csv"),
-        "true_angle_deg,measured_angle_deg\n10,5.001\n-10,-4.999\n10,5.001\n",
+        "true_angle_deg,measured_angle_deg\n10,5.001\n-10,-4.999\n12,5.001\n",
     )
     .unwrap();
     for (args, want) in [
@@ -178,7 +178,7 @@ fn calibrate_cli_writes_a_sensor_and_refuses_bad_files() {
         ),
         (
             vec!["calibrate", "scanner", "--angles", "dup.csv", "--angle-factor", "2"],
-            vec!["dup.csv", "record 4", "repeats line 2"],
+            vec!["dup.csv", "record 4", "measured_angle_deg", "line 2"],
         ),
         (
             vec!["calibrate", "scanner", "--angles", "angles.csv"],
