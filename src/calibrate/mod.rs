@@ -193,6 +193,9 @@ mod tests {
         let a = DMatrix::from_element(5, 2, 1.0);
         let y = DVector::from_element(5, 1.0);
         let e = least_squares(&["a", "b"], &a, &y, "t.csv".as_ref()).unwrap_err();
-        assert!(e.is_bad_input() && e.to_string().contains("cannot be separated"), "{e}");
+        assert!(
+            e.is_bad_input() && e.to_string().contains("cannot be separated"),
+            "{e}"
+        );
     }
 }

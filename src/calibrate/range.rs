@@ -58,7 +58,12 @@ pub fn read_targets(path: &Path) -> Result<Vec<RangeShot>> {
         let f = split_fields(path, n, line, cols.width)?;
         let id = f[idx(0)].to_string();
         if id.is_empty() {
-            return Err(Error::record(path, n, COLUMNS[0], "is empty: name the target"));
+            return Err(Error::record(
+                path,
+                n,
+                COLUMNS[0],
+                "is empty: name the target",
+            ));
         }
         let true_distance = parse_f64(path, n, COLUMNS[1], f[idx(1)])?;
         let measured_range = parse_f64(path, n, COLUMNS[2], f[idx(2)])?;
@@ -216,8 +221,12 @@ impl RangeCalibration {
         }
         per_target.sort_by(|a, b| a.0.total_cmp(&b.0));
         let e = self.range_offset();
+        let scale = match self.fit.parameters.get(1) {
+            Some(m) => format!(", scale {:.1} ± {:.1} ppm", m.value * 1e6, m.sigma * 1e6),
+            None => String::new(),
+        };
         let title = format!(
-            "Range calibration: Δr = {:.2} ± {:.2} mm, σ̂0 = {:.1} mm ({} shots)",
+            "Range calibration: Δr = {:.2} ± {:.2} mm{scale}, σ̂0 = {:.1} mm ({} shots)",
             e.value * 1e3,
             e.sigma * 1e3,
             self.fit.sigma0 * 1e3,
@@ -231,7 +240,7 @@ impl RangeCalibration {
             path,
             &title,
             "true distance (m)",
-            "residual: true − (measured + Δr) (mm)",
+            "residual: true − calibrated range (mm)",
             &[
                 Series::new(
                     "shots",
@@ -287,15 +296,24 @@ mod tests {
         let h = "target_id,true_distance_m,measured_range_m\n";
         let (_d, p) = write(&format!("{h}T1,10,9.97\nT1,11,10.97\n"));
         let e = read_targets(&p).unwrap_err().to_string();
-        assert!(e.contains("record 3") && e.contains("true_distance_m"), "{e}");
+        assert!(
+            e.contains("record 3") && e.contains("true_distance_m"),
+            "{e}"
+        );
         let (_d, p) = write(&format!("{h}T1,10,9.97\nT2,20,9.97\n"));
         let e = read_targets(&p).unwrap_err().to_string();
-        assert!(e.contains("record 3") && e.contains("measured_range_m") && e.contains("line 2"), "{e}");
+        assert!(
+            e.contains("record 3") && e.contains("measured_range_m") && e.contains("line 2"),
+            "{e}"
+        );
         let (_d, p) = write(&format!("{h}T1,10,9.97\nT1,10,9.97\n"));
         assert_eq!(read_targets(&p).unwrap().len(), 2);
         let (_d, p) = write(&format!("{h}T1,NaN,9.97\n"));
         let e = read_targets(&p).unwrap_err().to_string();
-        assert!(e.contains("record 2") && e.contains("true_distance_m"), "{e}");
+        assert!(
+            e.contains("record 2") && e.contains("true_distance_m"),
+            "{e}"
+        );
         let (_d, p) = write("target,distance\n");
         let e = read_targets(&p).unwrap_err().to_string();
         assert!(e.contains("missing column"), "{e}");
@@ -303,7 +321,10 @@ mod tests {
         let (_d, p) = write(&format!("{h}T1,10,9.97\n"));
         let shots = read_targets(&p).unwrap();
         let e = calibrate(&p, &shots, false).unwrap_err();
-        assert!(e.is_bad_input() && e.to_string().contains("targets.csv"), "{e}");
+        assert!(
+            e.is_bad_input() && e.to_string().contains("targets.csv"),
+            "{e}"
+        );
         // A scale from one distance.
         let (_d, p) = write(&format!("{h}T1,10,9.97\nT1,10,9.98\nT1,10,9.96\n"));
         let shots = read_targets(&p).unwrap();

@@ -244,7 +244,11 @@ fn inputs(h: &mut String, project: &Project, out_dir: &Path) {
             let st = &s.stochastic;
             let d = f64::to_degrees;
             let rows = vec![
-                vec!["angle factor k".into(), format!("{}", s.angle_factor), "–".into()],
+                vec![
+                    "angle factor k".into(),
+                    format!("{}", s.angle_factor),
+                    "–".into(),
+                ],
                 vec![
                     "range offset Δr (m)".into(),
                     format!("{:.5}", s.range_offset),
@@ -298,10 +302,7 @@ fn inputs(h: &mut String, project: &Project, out_dir: &Path) {
                 ],
                 vec![
                     "σ position N, E, D (m, default)".into(),
-                    format!(
-                        "{}, {}, {}",
-                        st.position[0], st.position[1], st.position[2]
-                    ),
+                    format!("{}, {}, {}", st.position[0], st.position[1], st.position[2]),
                     "".into(),
                 ],
                 vec![
@@ -331,9 +332,11 @@ fn planes(h: &mut String, out_dir: &Path) {
     };
     let ties = v["tie_planes"].as_array().map_or(0, Vec::len);
     let controls = v["controls"].as_array().map_or(0, Vec::len);
-    let linked = v["tie_planes"]
-        .as_array()
-        .map_or(0, |a| a.iter().filter(|t| !strings(&t["control"]).is_empty()).count());
+    let linked = v["tie_planes"].as_array().map_or(0, |a| {
+        a.iter()
+            .filter(|t| !strings(&t["control"]).is_empty())
+            .count()
+    });
     let _ = writeln!(
         h,
         "<p>{ties} tie planes; {controls} control planes read, {linked} tie planes carry a control plane; at most {} points per plane and strip.</p>",
@@ -553,7 +556,9 @@ fn verification(h: &mut String, out_dir: &Path) {
         if let Some(d) = s["strip_differences"].as_array()
             && !d.is_empty()
         {
-            h.push_str("<p>Strip differences h<sub>b</sub> − h<sub>a</sub> on smooth surfaces, mm:</p>\n");
+            h.push_str(
+                "<p>Strip differences h<sub>b</sub> − h<sub>a</sub> on smooth surfaces, mm:</p>\n",
+            );
             let rows: Vec<Vec<String>> = d
                 .iter()
                 .map(|e| {
@@ -587,7 +592,10 @@ fn verification(h: &mut String, out_dir: &Path) {
 fn caption(name: &str) -> String {
     if let Some(s) = name.strip_suffix("_precision.png") {
         format!("Strip {s}: mean predicted THU and TVU (95 %) per ground cell")
-    } else if let Some(rest) = name.strip_prefix("diff_").and_then(|r| r.strip_suffix(".png")) {
+    } else if let Some(rest) = name
+        .strip_prefix("diff_")
+        .and_then(|r| r.strip_suffix(".png"))
+    {
         let parts: Vec<&str> = rest.rsplitn(2, '_').collect();
         match parts.as_slice() {
             [set, pair] => match pair.split_once('_') {
@@ -646,7 +654,11 @@ fn pictures(h: &mut String, out_dir: &Path) -> Result<()> {
     }
     for p in files {
         let bytes = std::fs::read(&p).map_err(|e| Error::io(&p, e))?;
-        let name = p.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        let name = p
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned();
         let _ = writeln!(
             h,
             "<figure><img alt=\"{}\" src=\"data:image/png;base64,{}\"><figcaption>{} <code>{}</code></figcaption></figure>",

@@ -355,11 +355,34 @@ mod tests {
     use super::*;
 
     #[test]
+    fn bad_control_files_name_line_and_field() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("cp.csv");
+        let h = "id,x,y,z,sigma_z\n";
+        for (body, want) in [
+            ("C1,1,2,3,0.01\nC1,4,5,6,0.01\n", "record 3, field 'id'"),
+            ("C1,1,2,nan,0.01\n", "record 2, field 'z'"),
+            ("C1,1,2,3,0\n", "record 2, field 'sigma_z'"),
+            ("", "no control points"),
+        ] {
+            std::fs::write(&p, format!("{h}{body}")).unwrap();
+            let e = read_control_points(&p).unwrap_err();
+            assert!(e.is_bad_input() && e.to_string().contains(want), "{e}");
+        }
+        std::fs::write(&p, "sigma_z,z,y,x,id\n0.01,3,2,1,C1\n").unwrap();
+        let c = read_control_points(&p).unwrap();
+        assert_eq!((c[0].x, c[0].y, c[0].z), (1.0, 2.0, 3.0));
+    }
+
+    #[test]
     fn tin_reproduces_a_plane_and_refuses_outside() {
         // Points on z = 10 + 0.1x − 0.2y on a jittered grid: the TIN is exact for a plane.
         let pts: Vec<[f64; 3]> = (0..49)
             .map(|i| {
-                let (x, y) = ((i % 7) as f64 - 3.0, (i / 7) as f64 - 3.0 + 0.1 * (i % 3) as f64);
+                let (x, y) = (
+                    (i % 7) as f64 - 3.0,
+                    (i / 7) as f64 - 3.0 + 0.1 * (i % 3) as f64,
+                );
                 [x, y, 10.0 + 0.1 * x - 0.2 * y]
             })
             .collect();
@@ -370,7 +393,11 @@ mod tests {
         assert_eq!(tin_height(&pts[..2], 0.0, 0.0, &cfg), Err(Miss::NoPoints));
         let mut rough = pts.clone();
         for p in rough.iter_mut() {
-            p[2] += if (p[0] + p[1]) as i64 % 2 == 0 { 1.0 } else { 0.0 };
+            p[2] += if (p[0] + p[1]) as i64 % 2 == 0 {
+                1.0
+            } else {
+                0.0
+            };
         }
         assert_eq!(tin_height(&rough, 0.3, -0.45, &cfg), Err(Miss::Rough));
     }

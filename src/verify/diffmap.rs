@@ -12,9 +12,9 @@ use nalgebra::{Matrix3, Vector3};
 use serde_json::{Value, json};
 
 use super::Stats;
+use crate::Result;
 use crate::io::las::LasPoint;
 use crate::report::plot::{ColourScale, Panel, Raster, raster_panels};
-use crate::Result;
 
 /// How cells are judged.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -240,7 +240,12 @@ impl PairDiff {
     pub fn plot(&self, path: &Path, label: &str, range: f64) -> Result<()> {
         let title = format!(
             "Height difference {} − {} ({label}): mean {:+.3} m, RMS {:.3} m, {} cells of {} m",
-            self.b, self.a, self.stats.mean(), self.stats.rms(), self.stats.count, self.raster.cell
+            self.b,
+            self.a,
+            self.stats.mean(),
+            self.stats.rms(),
+            self.stats.count,
+            self.raster.cell
         );
         raster_panels(
             path,
@@ -292,7 +297,11 @@ mod tests {
             for j in 0..160 {
                 let (x, y) = (i as f64 * 0.25 + 0.1, j as f64 * 0.25 + 0.05);
                 // Rough (vegetation-like) in the western quarter for strip a.
-                let rough = if x < 10.0 && (i + j) % 2 == 0 { 1.0 } else { 0.0 };
+                let rough = if x < 10.0 && (i + j) % 2 == 0 {
+                    1.0
+                } else {
+                    0.0
+                };
                 a.push(pt(x, y, surface(x, y) + rough));
                 b.push(pt(x + 0.05, y, surface(x + 0.05, y) + 0.05));
             }

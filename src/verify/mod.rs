@@ -171,7 +171,10 @@ pub fn strip_sets(project: &Project, warnings: &mut Vec<String>) -> Result<Vec<S
         if after.iter().all(|a| a.1.is_some()) {
             sets.push(StripSet {
                 label: "after",
-                files: after.into_iter().map(|(n, p)| (n, p.expect("all some"))).collect(),
+                files: after
+                    .into_iter()
+                    .map(|(n, p)| (n, p.expect("all some")))
+                    .collect(),
             });
         } else {
             let missing: Vec<&str> = after
@@ -237,7 +240,11 @@ pub struct Verification {
 /// points (if any) and the strips of every set; writes `<output dir>/verification.json` and,
 /// with `plots`, `diff_<A>_<B>_<set>.png`, `verify_residuals.png`, `verify_dh.png`.
 /// `progress` receives one line per step.
-pub fn verify(project: &Project, opts: &VerifyOptions, progress: &dyn Fn(&str)) -> Result<Verification> {
+pub fn verify(
+    project: &Project,
+    opts: &VerifyOptions,
+    progress: &dyn Fn(&str),
+) -> Result<Verification> {
     let out = &project.output_dir;
     let mut warnings = Vec::new();
     let sets = strip_sets(project, &mut warnings)?;
@@ -352,9 +359,7 @@ pub fn verify(project: &Project, opts: &VerifyOptions, progress: &dyn Fn(&str)) 
         for i in 0..heights.len() {
             for j in i + 1..heights.len() {
                 let (a, b) = (&heights[i], &heights[j]);
-                if let Some(d) =
-                    diffmap::pair_diff((&a.0, &a.1), (&b.0, &b.1), &grid, &dcfg)
-                {
+                if let Some(d) = diffmap::pair_diff((&a.0, &a.1), (&b.0, &b.1), &grid, &dcfg) {
                     diffs.push(d);
                 }
             }
@@ -483,11 +488,13 @@ impl Verification {
                 sm.insert("mean_dh_m".into(), Stats::finite(b.mean()));
                 sm.insert("rms_dh_m".into(), Stats::finite(b.rms()));
             }
-            let diffs = Stats::of(
-                s.diffs
+            let diffs = Stats::of(s.diffs.iter().flat_map(|d| {
+                d.raster
+                    .values
                     .iter()
-                    .flat_map(|d| d.raster.values.iter().filter(|v| v.is_finite()).map(|v| *v as f64)),
-            );
+                    .filter(|v| v.is_finite())
+                    .map(|v| *v as f64)
+            }));
             sm.insert("rms_strip_difference_m".into(), Stats::finite(diffs.rms()));
             v["summary"] = Value::Object(sm.clone());
             summary.insert(s.label.into(), Value::Object(sm));
@@ -528,7 +535,8 @@ impl Verification {
                     "strip", "points", "dx", "dy", "dz", "ds"
                 ));
                 let row = |name: &str, r: &planes::Residuals| {
-                    let c = |st: &Stats| format!("{} / {} / {}", mm(st.min), mm(st.max), mm(st.rms()));
+                    let c =
+                        |st: &Stats| format!("{} / {} / {}", mm(st.min), mm(st.max), mm(st.rms()));
                     format!(
                         "{:<10} {:>7}  {:>22} {:>22} {:>22} {:>22}\n",
                         name,

@@ -25,7 +25,11 @@ fn truth() -> (Sensor, f64, f64, f64, f64) {
     )
 }
 
-fn calibrate_seed(truth: &Sensor, fov: f64, seed: u64) -> (range::RangeCalibration, scanner::ScannerCalibration) {
+fn calibrate_seed(
+    truth: &Sensor,
+    fov: f64,
+    seed: u64,
+) -> (range::RangeCalibration, scanner::ScannerCalibration) {
     let d = tempfile::tempdir().unwrap();
     let lab = LabConfig::typical(seed, fov);
     let rp = d.path().join("range_targets.csv");
@@ -33,7 +37,8 @@ fn calibrate_seed(truth: &Sensor, fov: f64, seed: u64) -> (range::RangeCalibrati
     std::fs::write(&rp, range_targets_csv(truth, &lab)).unwrap();
     std::fs::write(&ap, scanner_angles_csv(truth, &lab)).unwrap();
     let r = range::calibrate(&rp, &range::read_targets(&rp).unwrap(), false).unwrap();
-    let s = scanner::calibrate(&ap, &scanner::read_angles(&ap).unwrap(), truth.angle_factor).unwrap();
+    let s =
+        scanner::calibrate(&ap, &scanner::read_angles(&ap).unwrap(), truth.angle_factor).unwrap();
     (r, s)
 }
 
@@ -66,14 +71,23 @@ fn lab_calibration_recovers_the_injected_values_within_3_sigma() {
     // Significant: the calibration sees the injected values.
     assert!(o.value / o.sigma > 5.0 && k.value / k.sigma > 3.0);
     // The claimed σ of the recorded angle (0.001°) comes back as σ̂0.
-    assert!((s.fit.sigma0 / 0.001 - 1.0).abs() < 0.15, "σ̂0 {}", s.fit.sigma0);
+    assert!(
+        (s.fit.sigma0 / 0.001 - 1.0).abs() < 0.15,
+        "σ̂0 {}",
+        s.fit.sigma0
+    );
     // A range scale, estimated for diagnosis, is zero within its σ (the model has none).
     let rp = tempfile::tempdir().unwrap();
     let p = rp.path().join("t.csv");
     std::fs::write(&p, range_targets_csv(&truth, &LabConfig::typical(1, fov))).unwrap();
     let rs = range::calibrate(&p, &range::read_targets(&p).unwrap(), true).unwrap();
     let m = &rs.fit.parameters[1];
-    assert!(m.value.abs() < 3.0 * m.sigma, "scale {} ± {}", m.value, m.sigma);
+    assert!(
+        m.value.abs() < 3.0 * m.sigma,
+        "scale {} ± {}",
+        m.value,
+        m.sigma
+    );
 }
 
 #[test]
@@ -126,13 +140,27 @@ fn calibrate_cli_writes_a_sensor_and_refuses_bad_files() {
             .unwrap()
     };
     let o = run(&[
-        "calibrate", "range", "--targets", "range.csv", "--sensor", "sensor.toml", "--write",
+        "calibrate",
+        "range",
+        "--targets",
+        "range.csv",
+        "--sensor",
+        "sensor.toml",
+        "--write",
         "s1.toml",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = run(&[
-        "calibrate", "scanner", "--angles", "angles.csv", "--sensor", "s1.toml", "--write",
-        "s2.toml", "--plot", "angles.png",
+        "calibrate",
+        "scanner",
+        "--angles",
+        "angles.csv",
+        "--sensor",
+        "s1.toml",
+        "--write",
+        "s2.toml",
+        "--plot",
+        "angles.png",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s = Sensor::load(&p.join("s2.toml")).unwrap();
@@ -177,7 +205,14 @@ fn calibrate_cli_writes_a_sensor_and_refuses_bad_files() {
             vec!["nan.csv", "record 3", "measured_range_m"],
         ),
         (
-            vec!["calibrate", "scanner", "--angles", "dup.csv", "--angle-factor", "2"],
+            vec![
+                "calibrate",
+                "scanner",
+                "--angles",
+                "dup.csv",
+                "--angle-factor",
+                "2",
+            ],
             vec!["dup.csv", "record 4", "measured_angle_deg", "line 2"],
         ),
         (
@@ -186,8 +221,15 @@ fn calibrate_cli_writes_a_sensor_and_refuses_bad_files() {
         ),
         (
             vec![
-                "calibrate", "range", "--targets", "range.csv", "--scale", "--sensor",
-                "sensor.toml", "--write", "x.toml",
+                "calibrate",
+                "range",
+                "--targets",
+                "range.csv",
+                "--scale",
+                "--sensor",
+                "sensor.toml",
+                "--write",
+                "x.toml",
             ],
             vec!["no range scale"],
         ),

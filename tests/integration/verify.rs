@@ -195,7 +195,10 @@ fn verify_and_report_on_a_simulated_block_match_the_truth() {
     // Before: verify with only the nominal strips works (no adjusted/ yet).
     run(&["planes", "--project", "project.toml"]);
     let early = run(&["verify", "--project", "project.toml"]);
-    assert!(early.contains("== before ==") && !early.contains("== after =="), "{early}");
+    assert!(
+        early.contains("== before ==") && !early.contains("== after =="),
+        "{early}"
+    );
     // After: the true returns in the georeferenced order.
     let out = p.join("out");
     std::fs::create_dir_all(out.join("adjusted")).unwrap();
@@ -210,12 +213,33 @@ fn verify_and_report_on_a_simulated_block_match_the_truth() {
     }
     // A control point far outside the data.
     let mut cps = std::fs::read_to_string(p.join("control_points.csv")).unwrap();
-    let first: Vec<f64> = cps.lines().nth(1).unwrap().split(',').skip(1).map(|v| v.parse().unwrap()).collect();
-    cps.push_str(&format!("FAR,{},{},{},0.01\n", first[0] + 5000.0, first[1], first[2]));
+    let first: Vec<f64> = cps
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .skip(1)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    cps.push_str(&format!(
+        "FAR,{},{},{},0.01\n",
+        first[0] + 5000.0,
+        first[1],
+        first[2]
+    ));
     std::fs::write(p.join("cps.csv"), &cps).unwrap();
-    let text = run(&["verify", "--project", "project.toml", "--control-points", "cps.csv"]);
+    let text = run(&[
+        "verify",
+        "--project",
+        "project.toml",
+        "--control-points",
+        "cps.csv",
+    ]);
     println!("{text}");
-    assert!(text.contains("control point FAR") && text.contains("not used"), "{text}");
+    assert!(
+        text.contains("control point FAR") && text.contains("not used"),
+        "{text}"
+    );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("verification.json")).unwrap())
             .unwrap();
@@ -232,11 +256,11 @@ fn verify_and_report_on_a_simulated_block_match_the_truth() {
             c["y"].as_f64().unwrap(),
             c["z"].as_f64().unwrap(),
         );
-        let Some(f) = flats
-            .iter()
-            .filter(|f| f.contains(x, y))
-            .min_by(|a, b| (a.height(x, y) - z).abs().total_cmp(&(b.height(x, y) - z).abs()))
-        else {
+        let Some(f) = flats.iter().filter(|f| f.contains(x, y)).min_by(|a, b| {
+            (a.height(x, y) - z)
+                .abs()
+                .total_cmp(&(b.height(x, y) - z).abs())
+        }) else {
             assert_eq!(id, "FAR");
             continue;
         };
@@ -253,7 +277,11 @@ fn verify_and_report_on_a_simulated_block_match_the_truth() {
             }
         }
     }
-    assert!(d_after.len() >= 8, "only {} (control point, strip) pairs", d_after.len());
+    assert!(
+        d_after.len() >= 8,
+        "only {} (control point, strip) pairs",
+        d_after.len()
+    );
     let block = &v["sets"]["after"]["control"]["block"];
     assert!((block["mean"].as_f64().unwrap() - mean(&e_after)).abs() < 1e-3);
     assert!((block["rms"].as_f64().unwrap() - rms(&e_after)).abs() < 1e-3);
@@ -304,16 +332,33 @@ fn verify_and_report_on_a_simulated_block_match_the_truth() {
     assert!(n >= 8.0);
     // The TIN interpolates three noisy returns (σ_z ≈ 3 cm at 600 m): about 2 cm of noise.
     assert!(rms(&delta) < 0.03, "RMS of ΔH − truth {}", rms(&delta));
-    assert!(mean(&delta).abs() < 3.0 * 0.03 / n.sqrt(), "bias {}", mean(&delta));
+    assert!(
+        mean(&delta).abs() < 3.0 * 0.03 / n.sqrt(),
+        "bias {}",
+        mean(&delta)
+    );
 
     // Tie planes: the true returns lie on their planes; the nominal strips do not.
-    let ds = |set: &str| v["sets"][set]["tie_planes"]["block"]["ds"]["rms"].as_f64().unwrap();
-    println!("tie planes RMS ds before {:.4}, after {:.4}", ds("before"), ds("after"));
+    let ds = |set: &str| {
+        v["sets"][set]["tie_planes"]["block"]["ds"]["rms"]
+            .as_f64()
+            .unwrap()
+    };
+    println!(
+        "tie planes RMS ds before {:.4}, after {:.4}",
+        ds("before"),
+        ds("after")
+    );
     assert!(ds("after") < 0.01, "after {}", ds("after"));
     assert!(ds("before") > 2.0 * ds("after"));
 
     // Strip differences: about zero after, larger before.
-    let diffs = |set: &str| v["sets"][set]["strip_differences"].as_array().unwrap().clone();
+    let diffs = |set: &str| {
+        v["sets"][set]["strip_differences"]
+            .as_array()
+            .unwrap()
+            .clone()
+    };
     assert!(!diffs("after").is_empty());
     assert_eq!(diffs("after").len(), diffs("before").len());
     for (b, a) in diffs("before").iter().zip(&diffs("after")) {
@@ -338,7 +383,13 @@ fn verify_and_report_on_a_simulated_block_match_the_truth() {
     let html = std::fs::read_to_string(&html_path).unwrap();
     let pngs = std::fs::read_dir(&out)
         .unwrap()
-        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png"))
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "png")
+        })
         .count();
     assert!(pngs >= 8);
     assert_eq!(html.matches("src=\"data:image/png;base64,").count(), pngs);
@@ -348,8 +399,14 @@ fn verify_and_report_on_a_simulated_block_match_the_truth() {
     let shot = out.join("report.png");
     if screenshot(&html_path, &shot).is_some() {
         let (inked, colours) = ink(&shot);
-        println!("screenshot: {:.1} % inked, {colours} colours", inked * 100.0);
-        assert!(inked > 0.05 && colours > 50, "blank screenshot? {inked} {colours}");
+        println!(
+            "screenshot: {:.1} % inked, {colours} colours",
+            inked * 100.0
+        );
+        assert!(
+            inked > 0.05 && colours > 50,
+            "blank screenshot? {inked} {colours}"
+        );
         if let Ok(keep) = std::env::var("RIGOR_KEEP_SCREENSHOT") {
             std::fs::copy(&shot, keep).unwrap();
         }
