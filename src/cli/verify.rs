@@ -46,7 +46,6 @@ pub fn run(a: Args) -> Result<()> {
     let mut opts = VerifyOptions {
         control_points: a.control_points,
         cell_m: a.cell,
-        plots: true,
         ..Default::default()
     };
     opts.control.radius_m = a.radius;

@@ -192,8 +192,8 @@ pub fn strip_sets(project: &Project, warnings: &mut Vec<String>) -> Result<Vec<S
     Ok(sets)
 }
 
-/// What [`verify`] does.
-#[derive(Debug, Clone, Default)]
+/// What [`verify`] does; the default draws the pictures and takes the project's control points.
+#[derive(Debug, Clone)]
 pub struct VerifyOptions {
     /// Control points CSV (default: the project's `[adjust] control_points`).
     pub control_points: Option<PathBuf>,
@@ -205,6 +205,18 @@ pub struct VerifyOptions {
     /// A tie plane whose member lies further than this RMS off its own plane is left out of
     /// the statistics (m; default [`DEFAULT_MAX_MEMBER_RMS_M`]).
     pub max_member_rms_m: Option<f64>,
+}
+
+impl Default for VerifyOptions {
+    fn default() -> Self {
+        VerifyOptions {
+            control_points: None,
+            cell_m: None,
+            control: control::ControlConfig::default(),
+            plots: true,
+            max_member_rms_m: None,
+        }
+    }
 }
 
 /// Default of [`VerifyOptions::max_member_rms_m`]: five times a typical 3 cm point noise.
