@@ -6,7 +6,9 @@
 //! scan angle field); `measured_angle_deg` is the recorded encoder angle Θ_obs, as the
 //! observation files hold it. With the angle factor k of the sensor file,
 //!
-//!     θ = k·((1 + Δs)·Θ_obs + ΔΘ)   ⇒   θ/k − Θ_obs = ΔΘ + Δs·Θ_obs + v
+//! ```text
+//! θ = k·((1 + Δs)·Θ_obs + ΔΘ)   ⇒   θ/k − Θ_obs = ΔΘ + Δs·Θ_obs + v
+//! ```
 //!
 //! a linear model in ΔΘ (degrees, recorded units, before k, as `scan_angle_offset_deg`) and Δs
 //! (dimensionless); residuals v are in recorded degrees. The regressor Θ_obs carries the
