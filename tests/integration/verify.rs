@@ -412,3 +412,104 @@ fn verify_and_report_on_a_simulated_block_match_the_truth() {
         }
     }
 }
+
+#[test]
+fn verify_bad_input_is_exit_2_with_a_clear_message() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path();
+    std::fs::write(
+        p.join("project.toml"),
+        "sensor = \"s.toml\"\ncrs = \"utm:32N\"\n[[strip]]\nname = \"L01\"\ntrajectory = \"L01.out\"\nobservations = \"L01.obs\"\n",
+    )
+    .unwrap();
+    let verify = |extra: &[&str]| {
+        let o = Command::new(rigor_bin())
+            .current_dir(p)
+            .args(["verify", "--project", "project.toml"])
+            .args(extra)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(!err.contains("panicked"), "{err}");
+        (o.status.code(), err)
+    };
+    // No georeferenced strip yet.
+    let (code, err) = verify(&[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("L01.laz") && err.contains("rigor planes"),
+        "{err}"
+    );
+    // A strip of 100 points on a 1 m grid.
+    std::fs::create_dir_all(p.join("out")).unwrap();
+    let wkt = "utm:32N".parse::<rigor::crs::Crs>().unwrap().wkt().unwrap();
+    let mut w = LasWriter::create(
+        &p.join("out/L01.las"),
+        LasOptions {
+            crs_wkt: wkt,
+            offset: [500000.0, 5000000.0, 0.0],
+            scale: [0.001; 3],
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    for i in 0..100 {
+        let pt = rigor::io::las::LasPoint {
+            x: 500000.0 + (i % 10) as f64,
+            y: 5000000.0 + (i / 10) as f64,
+            z: 100.0,
+            return_number: 1,
+            number_of_returns: 1,
+            ..Default::default()
+        };
+        w.write(&pt, &[]).unwrap();
+    }
+    w.finish().unwrap();
+    std::fs::write(
+        p.join("cp.csv"),
+        "id,x,y,z,sigma_z\nC1,500004.5,5000004.5,nan,0.01\n",
+    )
+    .unwrap();
+    let (code, err) = verify(&["--control-points", "cp.csv"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("cp.csv, record 2, field 'z'"), "{err}");
+    // planes.json of another block: an index beyond the strip.
+    std::fs::write(
+        p.join("out/planes.json"),
+        r#"{"tie_planes": [{"id": 4, "members": [{"strip": "L01", "indices": [5, 500]}]}]}"#,
+    )
+    .unwrap();
+    let (code, err) = verify(&[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("planes.json") && err.contains("tie plane 4") && err.contains("point 500"),
+        "{err}"
+    );
+    // A good control point inside and one outside: ΔH 0.05 m, a warning for the other, exit 0.
+    std::fs::write(p.join("out/planes.json"), r#"{"tie_planes": []}"#).unwrap();
+    std::fs::write(
+        p.join("cp.csv"),
+        "id,x,y,z,sigma_z\nIN,500004.5,5000004.3,99.95,0.01\nOUT,500050,5000004,100,0.01\n",
+    )
+    .unwrap();
+    let o = Command::new(rigor_bin())
+        .current_dir(p)
+        .args([
+            "verify",
+            "--project",
+            "project.toml",
+            "--control-points",
+            "cp.csv",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let dh = v["sets"]["before"]["control"]["points"][0]["dh_m"]["L01"]
+        .as_f64()
+        .unwrap();
+    assert!((dh - 0.05).abs() < 1e-6, "{dh}");
+    assert_eq!(v["sets"]["before"]["control"]["unused"][0], "OUT");
+    assert!(v["warnings"].to_string().contains("control point OUT"));
+}
