@@ -260,6 +260,12 @@ impl PairDiff {
         )
     }
 
+    /// Writes the raster as a float32 GeoTIFF (`tiff` crate; GeoTIFF 1.0 keys: projected model,
+    /// pixel is area, EPSG `epsg` when known; NaN = no data, GDAL_NODATA "nan"), atomically.
+    pub fn write_geotiff(&self, path: &Path, epsg: Option<u32>) -> Result<()> {
+        write_geotiff(path, &self.raster, epsg)
+    }
+
     pub fn to_json(&self) -> Value {
         json!({
             "a": self.a, "b": self.b, "what": "h_b − h_a (m) per cell",
@@ -269,6 +275,56 @@ impl PairDiff {
             "median_m": self.median, "p05_m": self.p05, "p95_m": self.p95,
         })
     }
+}
+
+/// Writes `raster` (row 0 south) as a north-up float32 GeoTIFF.
+pub fn write_geotiff(path: &Path, raster: &Raster, epsg: Option<u32>) -> Result<()> {
+    use tiff::encoder::{TiffEncoder, colortype::Gray32Float};
+    use tiff::tags::Tag;
+    let (w, h) = (raster.width, raster.height);
+    if w == 0 || h == 0 || raster.values.len() != w * h {
+        return Err(crate::Error::Internal(format!(
+            "GeoTIFF of {w} × {h} cells with {} values",
+            raster.values.len()
+        )));
+    }
+    // North-up: the file's first row is the raster's last (northern-most).
+    let mut data = Vec::with_capacity(w * h);
+    for r in (0..h).rev() {
+        data.extend_from_slice(&raster.values[r * w..(r + 1) * w]);
+    }
+    let north = raster.origin[1] + h as f64 * raster.cell;
+    // GeoKeyDirectory: version 1.1.0, then (key, location, count, value) per key.
+    let mut keys: Vec<u16> = vec![1, 1, 0, 0, 1024, 0, 1, 1, 1025, 0, 1, 1];
+    if let Some(code) = epsg.and_then(|e| u16::try_from(e).ok()) {
+        keys.extend([3072, 0, 1, code]);
+    }
+    keys[3] = ((keys.len() - 4) / 4) as u16;
+    let tiff_err =
+        |e: tiff::TiffError| crate::Error::io(path, std::io::Error::other(e.to_string()));
+    let mut file = crate::io::atomic::AtomicFile::create(path)?;
+    {
+        let mut enc = TiffEncoder::new(file.writer()).map_err(tiff_err)?;
+        let mut img = enc
+            .new_image::<Gray32Float>(w as u32, h as u32)
+            .map_err(tiff_err)?;
+        let d = img.encoder();
+        d.write_tag(
+            Tag::ModelPixelScaleTag,
+            &[raster.cell, raster.cell, 0.0][..],
+        )
+        .map_err(tiff_err)?;
+        d.write_tag(
+            Tag::ModelTiepointTag,
+            &[0.0, 0.0, 0.0, raster.origin[0], north, 0.0][..],
+        )
+        .map_err(tiff_err)?;
+        d.write_tag(Tag::GeoKeyDirectoryTag, &keys[..])
+            .map_err(tiff_err)?;
+        d.write_tag(Tag::GdalNodata, "nan").map_err(tiff_err)?;
+        img.write_data(&data).map_err(tiff_err)?;
+    }
+    file.commit()
 }
 
 #[cfg(test)]
@@ -312,5 +368,30 @@ mod tests {
         assert_eq!(d.stats.count, 15 * 20);
         assert!((d.stats.mean() - 0.05).abs() < 1e-4, "{}", d.stats.mean());
         assert!(d.stats.std() < 1e-4);
+        // The GeoTIFF reads back north-up with its georeferencing.
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("d.tif");
+        d.write_geotiff(&f, Some(32632)).unwrap();
+        let mut dec = tiff::decoder::Decoder::new(std::fs::File::open(&f).unwrap()).unwrap();
+        assert_eq!(
+            dec.dimensions().unwrap(),
+            (d.raster.width as u32, d.raster.height as u32)
+        );
+        let tie = dec
+            .get_tag_f64_vec(tiff::tags::Tag::ModelTiepointTag)
+            .unwrap();
+        let top = d.raster.origin[1] + d.raster.height as f64 * d.raster.cell;
+        assert_eq!(tie[3..5], [d.raster.origin[0], top]);
+        let keys = dec
+            .get_tag_u16_vec(tiff::tags::Tag::GeoKeyDirectoryTag)
+            .unwrap();
+        assert_eq!(keys[keys.len() - 1], 32632);
+        let tiff::decoder::DecodingResult::F32(v) = dec.read_image().unwrap() else {
+            panic!("not f32")
+        };
+        let (w, h) = (d.raster.width, d.raster.height);
+        // First file row = northern-most raster row.
+        assert_eq!(v[0].to_bits(), d.raster.values[(h - 1) * w].to_bits());
+        assert_eq!(v[w * h - 1].to_bits(), d.raster.values[w - 1].to_bits());
     }
 }

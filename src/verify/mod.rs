@@ -3,7 +3,8 @@
 //! - [`planes`]: residuals at the tie planes of `planes.json` (min, max, RMS of dx, dy, dz and
 //!   ds per plane, per strip and for the block);
 //! - [`control`]: ΔH = H_LP − H_CP at control points, H_LP from a local TIN of last returns;
-//! - [`diffmap`]: strip-to-strip height-difference rasters of the overlaps, as PNG.
+//! - [`diffmap`]: strip-to-strip height-difference rasters of the overlaps, as PNG and
+//!   float32 GeoTIFF.
 //!
 //! "Before" strips are `<output dir>/<strip>.laz` (or `.las`), what `rigor georef` and
 //! `rigor planes` write; "after" strips are `<output dir>/adjusted/<strip>.laz|las`, written by
@@ -243,6 +244,8 @@ pub struct SetResult {
 pub struct Verification {
     pub sets: Vec<SetResult>,
     pub cell_m: f64,
+    /// The CRS's EPSG code for the GeoTIFFs (None: "utm" without a zone).
+    pub epsg: Option<u32>,
     pub warnings: Vec<String>,
     /// Files written (JSON first, then the pictures).
     pub written: Vec<PathBuf>,
@@ -250,7 +253,7 @@ pub struct Verification {
 
 /// Verifies the block of `project`: reads `<output dir>/planes.json` (if present), the control
 /// points (if any) and the strips of every set; writes `<output dir>/verification.json` and,
-/// with `plots`, `diff_<A>_<B>_<set>.png`, `verify_residuals.png`, `verify_dh.png`.
+/// with `plots`, `diff_<A>_<B>_<set>.png` and `.tif`, `verify_residuals.png`, `verify_dh.png`.
 /// `progress` receives one line per step.
 pub fn verify(
     project: &Project,
@@ -387,6 +390,7 @@ pub fn verify(
     let mut v = Verification {
         sets: results,
         cell_m: cell,
+        epsg: project.crs.epsg(),
         warnings,
         written: Vec::new(),
     };
@@ -422,6 +426,9 @@ impl Verification {
                 let path = out.join(format!("diff_{}_{}_{}.png", d.a, d.b, set.label));
                 d.plot(&path, set.label, range[&(d.a.clone(), d.b.clone())])?;
                 self.written.push(path);
+                let tif = out.join(format!("diff_{}_{}_{}.tif", d.a, d.b, set.label));
+                d.write_geotiff(&tif, self.epsg)?;
+                self.written.push(tif);
             }
         }
         let ds: Vec<(&str, Vec<f64>)> = self
