@@ -1,5 +1,6 @@
 //! `rigor demo`: simulate a small block, georeference every strip with uncertainty, extract
-//! and match planes, adjust the block, and compare the estimates with the truth.
+//! and match planes, adjust the block, compare the estimates with the truth, verify before and
+//! after, and write the HTML report.
 
 use std::path::PathBuf;
 
@@ -94,6 +95,10 @@ pub fn run(a: Args) -> Result<()> {
         crate::adjust::report::summary(&o.set, &o.unknowns, &o.solution)
     );
     print!("{}", against_truth(&a.output, &o.json)?);
+    println!("\nverification: tie planes, control points, strip differences, before and after");
+    let v = crate::verify::verify(&project, &Default::default(), &|l| eprintln!("{l}"))?;
+    print!("{}", v.summary());
+    let report = crate::report::html::write_report(&project, &project.output_dir)?;
     let d = a.output.display();
     println!(
         "\ndone in {:.1} s. Where to look:",
@@ -117,6 +122,10 @@ pub fn run(a: Args) -> Result<()> {
     );
     println!("  {d}/out/adjusted/L*.laz adjusted strips: post-adjustment σ, plane_id, residual");
     println!("  {d}/out/sensor.adjusted.toml, out/residuals_before_after.png");
+    println!(
+        "  {d}/out/verification.json tie-plane residuals, ΔH at control points, strip differences (PNG, GeoTIFF)"
+    );
+    println!("\nreport: {}", report.display());
     Ok(())
 }
 

@@ -2,6 +2,7 @@
 //! bad input (including usage errors), 1 for internal failures.
 
 mod adjust;
+mod calibrate;
 mod demo;
 mod georef;
 mod info;
@@ -9,7 +10,9 @@ mod planes;
 mod plots;
 mod precision;
 mod progress;
+mod report;
 mod simulate;
+mod verify;
 
 use std::process::ExitCode;
 
@@ -36,6 +39,9 @@ enum Command {
     Precision(precision::Args),
     Planes(planes::Args),
     Adjust(adjust::Args),
+    Verify(verify::Args),
+    Calibrate(calibrate::Args),
+    Report(report::Args),
 }
 
 /// Runs the CLI and maps errors to exit codes.
@@ -62,6 +68,9 @@ pub fn main() -> ExitCode {
         Command::Precision(a) => precision::run(a),
         Command::Planes(a) => planes::run(a),
         Command::Adjust(a) => adjust::run(a),
+        Command::Verify(a) => verify::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
+        Command::Report(a) => report::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

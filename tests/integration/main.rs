@@ -1,6 +1,7 @@
 //! Integration tests: one binary, one module per concern.
 
 mod adjust;
+mod calibrate;
 mod cli;
 mod closed_form;
 mod common;
@@ -9,3 +10,4 @@ mod gpu_cpu;
 mod monte_carlo;
 mod planes;
 mod simulate;
+mod verify;
