@@ -8,15 +8,22 @@
 //! - [`accumulate`]: normal-equation sums per (plane, strip).
 //! - [`solve`]: plane elimination (Schur complement) and the faer solve.
 //! - [`gauss_helmert`]: iterations, σ̂0, blunders.
+//! - [`twin`], [`gpu`]: the accumulation as a GPU kernel (`shaders/accumulate.wgsl`) and its
+//!   f32 CPU twin; [`synthetic`]: large synthetic tie sets for benchmarks.
 
 pub mod accumulate;
 pub mod gauss_helmert;
+pub mod gpu;
 pub mod model;
 pub mod report;
 pub mod solve;
+pub mod synthetic;
 pub mod tieset;
+pub mod twin;
 pub mod unknowns;
 
 pub use gauss_helmert::{Accumulator, CpuAccumulator, Settings, Solution, adjust};
+pub use gpu::GpuAccumulator;
 pub use tieset::TieSet;
+pub use twin::TwinAccumulator;
 pub use unknowns::Unknowns;

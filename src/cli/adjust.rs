@@ -9,7 +9,9 @@ use serde_json::{Map, json};
 
 use crate::adjust::gauss_helmert::Solution;
 use crate::adjust::report::{adjusted_sensor, strip_covariance, summary, to_json};
-use crate::adjust::{CpuAccumulator, Settings, TieSet, Unknowns, adjust};
+use crate::adjust::{
+    Accumulator, CpuAccumulator, GpuAccumulator, Settings, TieSet, Unknowns, adjust,
+};
 use crate::georef::pipeline::StripAdjustment;
 use crate::georef::{GeorefJob, run as georef_run};
 use crate::gpu::DeviceChoice;
@@ -32,7 +34,8 @@ pub struct Args {
     /// Tie planes (default: <output dir>/planes.json).
     #[arg(long, value_name = "FILE")]
     planes: Option<PathBuf>,
-    /// Where strips are georeferenced: auto, cpu or gpu (default: env RIGOR_DEVICE, else cpu).
+    /// Where strips are georeferenced and the normal equations accumulated: auto, cpu or gpu
+    /// (default: env RIGOR_DEVICE, else cpu).
     #[arg(long, value_name = "auto|cpu|gpu")]
     device: Option<DeviceChoice>,
     /// Skip writing the adjusted strips.
@@ -139,12 +142,20 @@ fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         strip_names.len(),
         unknowns.len()
     );
+    let mut accumulator: Box<dyn Accumulator> =
+        match crate::gpu::Gpu::for_choice(DeviceChoice::resolve(a.device)?)? {
+            Some(gpu) => {
+                println!("accumulating the normal equations on {}", gpu.info.name);
+                Box::new(GpuAccumulator::new(gpu)?)
+            }
+            None => Box::new(CpuAccumulator),
+        };
     let solution = adjust(
         &set,
         &sensor,
         &unknowns,
         &settings(a)?,
-        &mut CpuAccumulator,
+        &mut *accumulator,
         &|it, s0| eprintln!("iteration {it}: σ̂0 = {s0:.3}"),
     )?;
     std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;

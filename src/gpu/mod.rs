@@ -15,12 +15,20 @@ pub use georeference::GpuGeoreferencer;
 
 /// Kernel name (`shaders/<name>.wgsl`) → its CPU twin (source file and function), so that a
 /// shader without a twin fails the tests.
-pub const KERNELS: &[Kernel] = &[Kernel {
-    name: "georeference",
-    source: include_str!("../../shaders/georeference.wgsl"),
-    twin_file: "src/georef/twin.rs",
-    twin_fn: "georeference",
-}];
+pub const KERNELS: &[Kernel] = &[
+    Kernel {
+        name: "georeference",
+        source: include_str!("../../shaders/georeference.wgsl"),
+        twin_file: "src/georef/twin.rs",
+        twin_fn: "georeference",
+    },
+    Kernel {
+        name: "accumulate",
+        source: include_str!("../../shaders/accumulate.wgsl"),
+        twin_file: "src/adjust/twin.rs",
+        twin_fn: "accumulate",
+    },
+];
 
 /// One GPU kernel and where its CPU twin lives.
 #[derive(Debug, Clone, Copy)]

@@ -1,5 +1,6 @@
 //! Integration tests: one binary, one module per concern.
 
+mod adjust_gpu;
 mod cli;
 mod closed_form;
 mod common;

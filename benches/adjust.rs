@@ -1,0 +1,98 @@
+//! One accumulation pass of the block adjustment (pass A: every point's condition, A row and
+//! weight, summed per (plane, strip)) on ~1 M plane points / ~1000 planes / 6 strips, by the
+//! f64 CPU reference, the f32 CPU twin and the GPU kernel side by side, in points per second;
+//! and one full iteration (accumulate, solve, residual pass) on the CPU.
+//!
+//!   cargo bench --bench adjust -- --warm-up-time 1 --measurement-time 3
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use rigor::adjust::accumulate::Pass;
+use rigor::adjust::model::PlaneState;
+use rigor::adjust::synthetic::synthetic;
+use rigor::adjust::unknowns::Unknowns;
+use rigor::adjust::{
+    Accumulator, CpuAccumulator, GpuAccumulator, Settings, TwinAccumulator, adjust,
+};
+use rigor::gpu::gpu_for_tests;
+
+const ESTIMATE: [&str; 8] = [
+    "range_offset",
+    "scan_angle_offset",
+    "boresight_x",
+    "boresight_y",
+    "boresight_z",
+    "strip_north",
+    "strip_east",
+    "strip_down",
+];
+
+fn benches(c: &mut Criterion) {
+    let (set, sensor) = synthetic(1_000_000, 1000, 6, 1);
+    let names: Vec<String> = ESTIMATE.iter().map(|s| s.to_string()).collect();
+    let u = Unknowns::new(&names, Some("S01"), &Default::default(), &set.strip_names).unwrap();
+    let planes: Vec<PlaneState> = set
+        .planes
+        .iter()
+        .map(|p| PlaneState::new(p.normal, p.centre))
+        .collect();
+    let n = set.points.len();
+    let v = vec![[0.0f32; 8]; n];
+    let active = vec![true; n];
+    let strips = vec![[0.0; 6]; set.strip_names.len()];
+    let model = sensor.model();
+    let pass = Pass {
+        set: &set,
+        model: &model,
+        strips: &strips,
+        planes: &planes,
+        unknowns: &u,
+        v: &v,
+        active: &active,
+    };
+    eprintln!(
+        "synthetic block: {n} points, {} planes, {} groups, {} strips, row length {}",
+        set.planes.len(),
+        set.groups.len(),
+        set.strip_names.len(),
+        u.row_len()
+    );
+    let mut g = c.benchmark_group("accumulate_1M");
+    g.throughput(Throughput::Elements(n as u64));
+    g.sample_size(10);
+    g.bench_function("cpu_f64", |b| {
+        b.iter(|| CpuAccumulator.accumulate(&pass).unwrap())
+    });
+    let mut twin = TwinAccumulator::new();
+    twin.accumulate(&pass).unwrap();
+    g.bench_function("twin_f32", |b| b.iter(|| twin.accumulate(&pass).unwrap()));
+    if let Some(gpu) = gpu_for_tests("bench accumulate_1M/gpu") {
+        let name = format!("gpu ({})", gpu.info.name);
+        let mut acc = GpuAccumulator::new(gpu).unwrap();
+        acc.accumulate(&pass).unwrap(); // the one-time upload
+        g.bench_function(&name, |b| b.iter(|| acc.accumulate(&pass).unwrap()));
+    }
+    g.finish();
+    let mut g = c.benchmark_group("iteration_1M");
+    g.sample_size(10);
+    let settings = Settings {
+        max_iterations: 1,
+        ..Settings::default()
+    };
+    g.bench_function("cpu_one_iteration", |b| {
+        b.iter(|| {
+            adjust(
+                &set,
+                &sensor,
+                &u,
+                &settings,
+                &mut CpuAccumulator,
+                &|_, _| {},
+            )
+            .unwrap()
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(adjust_benches, benches);
+criterion_main!(adjust_benches);

@@ -1,0 +1,830 @@
+//! The f32 CPU twin of `shaders/accumulate.wgsl` (normal-equation sums per (plane, strip)
+//! group, ADJUSTMENT.md §4), and the host side both share: packing the tie set into f32
+//! buffers once, packing the state of each iteration, and combining the per-slice partial
+//! sums into [`Sums`] in f64.
+//!
+//! Keep in sync with shaders/accumulate.wgsl: the structs below mirror the shader's structs
+//! field by field (`#[repr(C)]`, all 4-byte fields), and [`accumulate`] is the kernel written
+//! in Rust, same operations in the same order, so the two can be read side by side.
+//!
+//! Precision (ARCHITECTURE.md "GPU precision"). A misclosure is a few centimetres, a laser
+//! vector a kilometre: f32 (ulp 61 µm at 1 km) cannot form g = n·(x − c) − δ from absolute
+//! vectors. So the host evaluates every point once, in f64, at the state of the first pass
+//! (the *base*: its sensor model, zero strip corrections and residuals, its planes) and
+//! uploads what stays fixed:
+//!
+//! - x₀ = x_base − c, the base point relative to its plane's centroid (metres, f32 keeps µm),
+//!   and h₀ = n₀·x₀ − δ₀, the base distance from the base plane (f64 → f32: sub-µm);
+//! - M = R_ECEF^ENU R_LGF^ECEF at the trajectory point, the sines and cosines of the recorded
+//!   attitude and of the base beam angle, the base range, the recorded scan angle, the σ.
+//!
+//! Each pass the kernel then computes only *changes* from the base, all small and so accurate
+//! in f32: the beam through sin/cos of the change of beam angle, the boresight through
+//! S′ − S (formed in f64 on the host), and each attitude rotation R(a + δ) = R(a)·R(δ) applied
+//! as base + correction with (R(δ) − I) from sin δ and cos δ − 1 (polynomials, not the device's
+//! 2⁻¹¹-accurate sin). The distance is h₀ + Δn·x₀ + (Mᵀn)·(Δu + shift) − Δδ, every term small.
+//! The linearisation (A row, D row, weight) needs only relative accuracy and is formed from the
+//! current values directly.
+//!
+//! Reduction: one workgroup of 64 threads per *slice* (≤ 64 consecutive points of one group).
+//! Each thread writes its point's row z = √w·[a, misclosure, 1] to workgroup memory; after one
+//! barrier, thread t sums the products z_i z_j of entries t, t + 64, t + 128 over the slice's
+//! points (≤ 64 f32 terms in order), and writes them out. The host adds the slices of a group
+//! in f64. No float atomics, and the result does not depend on thread scheduling.
+
+// Written in the shader's shape: index loops as in WGSL, and the shader's literals verbatim.
+#![allow(clippy::needless_range_loop, clippy::excessive_precision)]
+
+use bytemuck::{Pod, Zeroable};
+use rayon::prelude::*;
+
+use super::accumulate::{Pass, Sums};
+use super::tieset::TieSet;
+use crate::Result;
+use crate::frames::{Mat3, Vec3, lgf_to_ecef_from_trig};
+use crate::sensor::SensorModel;
+use crate::uncertainty::jacobian::body_to_ned;
+
+/// Threads per workgroup and points per slice. Keep in sync with shaders/accumulate.wgsl.
+pub const WORKGROUP_SIZE: u32 = 64;
+/// Floats per point row in workgroup memory: 18 row entries, √w·misclosure, active.
+pub const ROW: usize = 20;
+/// Output floats per slice (≥ the most entries, 171 + 18 + 2).
+pub const ENTRIES: usize = 192;
+
+/// Per-pass constants. Keep in sync with `struct Params` in shaders/accumulate.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct Params {
+    pub n_slices: u32,
+    /// Row length m = 3 + nc + ns.
+    pub m: u32,
+    pub n_entries: u32,
+    /// Workgroups per row of the dispatch grid (slice = x + y·width).
+    pub width: u32,
+    pub nc: u32,
+    pub ns: u32,
+    /// k, 1 + Δs (current), Δs − Δs₀, ΔΘ − ΔΘ₀ (rad), Δr − Δr₀ (m).
+    pub angle_factor: f32,
+    pub scale1: f32,
+    pub d_scale: f32,
+    pub d_offset: f32,
+    pub d_range: f32,
+    /// Base lever arm X_ref^SBF and its change (m).
+    pub lever0: [f32; 3],
+    pub d_lever: [f32; 3],
+    /// Base R_SBF^IBF, its change (formed in f64), and the current one, row-major.
+    pub s0: [f32; 9],
+    pub ds: [f32; 9],
+    pub s1: [f32; 9],
+    /// Current R_Z^T(E_Z)·e_y.
+    pub ey: [f32; 3],
+    /// Which of the nine calibration partials and six strip partials the row holds.
+    pub cal_idx: [u32; 9],
+    pub strip_idx: [u32; 6],
+    /// Entry e is Σ z_i z_j with (i, j) = (pairs[e] & 255, pairs[e] >> 8).
+    pub pairs: [u32; ENTRIES],
+}
+
+/// One point's fixed data. Keep in sync with `struct PointIn` in shaders/accumulate.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
+pub struct PointIn {
+    /// Base point relative to its plane's centroid, local ENU (m).
+    pub x0: [f32; 3],
+    /// Base distance n₀·x₀ − δ₀ (m).
+    pub h0: f32,
+    /// M = R_ECEF^ENU R_LGF^ECEF (NED → local ENU), row-major.
+    pub m: [f32; 9],
+    /// sin and cos of the recorded roll, pitch, heading.
+    pub sa: [f32; 3],
+    pub ca: [f32; 3],
+    /// Base range r_obs + Δr₀ (m), sin and cos of the base beam angle, recorded scan (rad).
+    pub r: f32,
+    pub st: f32,
+    pub ct: f32,
+    pub scan: f32,
+    /// 1σ of the eight observations.
+    pub sigma: [f32; 8],
+}
+
+/// One point's per-pass data. Keep in sync with `struct Dyn` in shaders/accumulate.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
+pub struct Dyn {
+    pub v: [f32; 8],
+    /// 1 when the point takes part.
+    pub on: u32,
+}
+
+/// A plane's current state. Keep in sync with `struct GpuPlane` in shaders/accumulate.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
+pub struct GpuPlane {
+    pub n: [f32; 3],
+    /// n − n₀ and δ − δ₀ (formed in f64).
+    pub dn: [f32; 3],
+    pub t1: [f32; 3],
+    pub t2: [f32; 3],
+    pub d_offset: f32,
+}
+
+/// A strip's corrections. Keep in sync with `struct GpuStrip` in shaders/accumulate.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
+pub struct GpuStrip {
+    pub c: [f32; 6],
+}
+
+/// ≤ 64 consecutive points of one group. Keep in sync with `struct GpuSlice` in
+/// shaders/accumulate.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
+pub struct GpuSlice {
+    pub start: u32,
+    pub count: u32,
+    pub plane: u32,
+    pub strip: u32,
+}
+
+// ---- the kernel, in the shader's shape ----------------------------------------------------
+
+const PIO2_HI: f32 = 1.570_312_5;
+const PIO2_LO: f32 = 4.838_267_9e-4;
+const TWO_OVER_PI: f32 = std::f32::consts::FRAC_2_PI;
+
+/// (sin x, cos x): Cody–Waite reduction, Taylor to r⁹ / r¹⁰ (as in shaders/georeference.wgsl).
+#[inline(always)]
+fn sincos(x: f32) -> (f32, f32) {
+    let q = (x * TWO_OVER_PI).round_ties_even();
+    let r = (x - q * PIO2_HI) - q * PIO2_LO;
+    let r2 = r * r;
+    let s = r + r
+        * r2
+        * (-1.666_666_7e-1 + r2 * (8.333_333_3e-3 + r2 * (-1.984_127e-4 + r2 * 2.755_731_9e-6)));
+    let c = 1.0
+        + r2 * (-0.5
+            + r2 * (4.166_666_8e-2
+                + r2 * (-1.388_888_9e-3 + r2 * (2.480_158_7e-5 + r2 * -2.755_731_9e-7))));
+    match (q as i32) & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
+/// (sin δ, cos δ − 1) without cancellation.
+#[inline(always)]
+fn sin_cosm1(d: f32) -> (f32, f32) {
+    let (sh, ch) = sincos(0.5 * d);
+    (2.0 * sh * ch, -2.0 * sh * sh)
+}
+
+type V3 = [f32; 3];
+
+#[inline(always)]
+fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+#[inline(always)]
+fn scale(a: V3, k: f32) -> V3 {
+    [a[0] * k, a[1] * k, a[2] * k]
+}
+#[inline(always)]
+fn dot(a: V3, b: V3) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline(always)]
+fn cross(a: V3, b: V3) -> V3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+/// Row-major 3×3 times a vector.
+#[inline(always)]
+fn mul(m: &[f32], v: V3) -> V3 {
+    [
+        m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
+        m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+        m[6] * v[0] + m[7] * v[1] + m[8] * v[2],
+    ]
+}
+/// Transposed row-major 3×3 times a vector.
+#[inline(always)]
+fn mul_t(m: &[f32], v: V3) -> V3 {
+    [
+        m[0] * v[0] + m[3] * v[1] + m[6] * v[2],
+        m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+        m[2] * v[0] + m[5] * v[1] + m[8] * v[2],
+    ]
+}
+
+/// One point's row z = √w·[a (m), misclosure, 1] into `z` (length ≥ m + 2): the condition of
+/// [`super::model::evaluate`], as changes from the base. Same as `point_row` in the shader.
+#[inline(always)]
+pub fn point_row(
+    params: &Params,
+    p: &PointIn,
+    d: &Dyn,
+    pl: &GpuPlane,
+    sc: &GpuStrip,
+    z: &mut [f32],
+) {
+    let v = d.v;
+    let k = params.angle_factor;
+    // Changes of the observations from the base.
+    let shift = [sc.c[0] + v[0], sc.c[1] + v[1], sc.c[2] + v[2]];
+    let d_r = params.d_range + v[7];
+    let d_theta = k * (params.d_scale * p.scan + (params.scale1 * v[6] + params.d_offset));
+    // The beam: sin θ′ − sin θ, cos θ′ − cos θ.
+    let (sn, cm) = sin_cosm1(d_theta);
+    let dst = p.st * cm + p.ct * sn;
+    let dct = p.ct * cm - p.st * sn;
+    let st1 = p.st + dst;
+    let ct1 = p.ct + dct;
+    let r1 = p.r + d_r;
+    // x = X_P^SBF − X_ref^SBF at the base, and its change.
+    let l0 = params.lever0;
+    let dl = params.d_lever;
+    let xb = [-l0[0], -(p.r * p.st) - l0[1], p.r * p.ct - l0[2]];
+    let dx = [
+        -dl[0],
+        -(d_r * st1 + p.r * dst) - dl[1],
+        (d_r * ct1 + p.r * dct) - dl[2],
+    ];
+    // y = S x, dy = S′ dx + (S′ − S) x.
+    let mut y = mul(&params.s0, xb);
+    let mut dy = add(mul(&params.s1, dx), mul(&params.ds, xb));
+    // Roll: R_X^T(η + δ) = R_X^T(η) R_X^T(δ); base + correction.
+    let (s_r, c_r) = sin_cosm1(shift_att(sc, &v, 0));
+    let w = add(y, dy);
+    let e = add(dy, [0.0, c_r * w[1] - s_r * w[2], s_r * w[1] + c_r * w[2]]);
+    y = [
+        y[0],
+        p.ca[0] * y[1] - p.sa[0] * y[2],
+        p.sa[0] * y[1] + p.ca[0] * y[2],
+    ];
+    dy = [
+        e[0],
+        p.ca[0] * e[1] - p.sa[0] * e[2],
+        p.sa[0] * e[1] + p.ca[0] * e[2],
+    ];
+    // Pitch: R_Y^T.
+    let (s_p, c_p) = sin_cosm1(shift_att(sc, &v, 1));
+    let w = add(y, dy);
+    let e = add(dy, [c_p * w[0] + s_p * w[2], 0.0, -s_p * w[0] + c_p * w[2]]);
+    y = [
+        p.ca[1] * y[0] + p.sa[1] * y[2],
+        y[1],
+        -p.sa[1] * y[0] + p.ca[1] * y[2],
+    ];
+    dy = [
+        p.ca[1] * e[0] + p.sa[1] * e[2],
+        e[1],
+        -p.sa[1] * e[0] + p.ca[1] * e[2],
+    ];
+    // Heading: R_Z^T.
+    let (s_h, c_h) = sin_cosm1(shift_att(sc, &v, 2));
+    let w = add(y, dy);
+    let e = add(dy, [c_h * w[0] - s_h * w[1], s_h * w[0] + c_h * w[1], 0.0]);
+    y = [
+        p.ca[2] * y[0] - p.sa[2] * y[1],
+        p.sa[2] * y[0] + p.ca[2] * y[1],
+        y[2],
+    ];
+    dy = [
+        p.ca[2] * e[0] - p.sa[2] * e[1],
+        p.sa[2] * e[0] + p.ca[2] * e[1],
+        e[2],
+    ];
+    // The distance, every term small.
+    let mv = mul_t(&p.m, pl.n);
+    let du = add(dy, shift);
+    let distance = p.h0 + dot(pl.dn, p.x0) + (dot(mv, du) - pl.d_offset);
+    let rel = add(p.x0, mul(&p.m, du));
+    // The current attitude's sines and cosines, and B = R_IBF^LGF.
+    let sr = p.sa[0] + (p.sa[0] * c_r + p.ca[0] * s_r);
+    let cr = p.ca[0] + (p.ca[0] * c_r - p.sa[0] * s_r);
+    let sp = p.sa[1] + (p.sa[1] * c_p + p.ca[1] * s_p);
+    let cp = p.ca[1] + (p.ca[1] * c_p - p.sa[1] * s_p);
+    let sh = p.sa[2] + (p.sa[2] * c_h + p.ca[2] * s_h);
+    let ch = p.ca[2] + (p.ca[2] * c_h - p.sa[2] * s_h);
+    let b = [
+        cp * ch,
+        sr * sp * ch - cr * sh,
+        cr * sp * ch + sr * sh,
+        cp * sh,
+        sr * sp * sh + cr * ch,
+        cr * sp * sh - sr * ch,
+        -sp,
+        sr * cp,
+        cr * cp,
+    ];
+    // B·S′ (row-major).
+    let s1 = params.s1;
+    let mut bs = [0.0f32; 9];
+    for i in 0..3 {
+        for j in 0..3 {
+            bs[3 * i + j] = b[3 * i] * s1[j] + b[3 * i + 1] * s1[3 + j] + b[3 * i + 2] * s1[6 + j];
+        }
+    }
+    // The Jacobian of src/uncertainty/jacobian.rs at the current values.
+    let u = add(y, dy);
+    let d_th = mul(&bs, [0.0, -(r1 * ct1), -(r1 * st1)]);
+    let d_rg = mul(&bs, [0.0, -st1, ct1]);
+    let b_col0 = [b[0], b[3], b[6]];
+    let b_col2 = [b[2], b[5], b[8]];
+    let bs_col0 = [bs[0], bs[3], bs[6]];
+    let bs_col1 = [bs[1], bs[4], bs[7]];
+    let bs_col2 = [bs[2], bs[5], bs[8]];
+    let ez = [0.0, 0.0, 1.0];
+    let obs = [
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        ez,
+        cross(b_col0, u),
+        cross([-sh, ch, 0.0], u),
+        cross(ez, u),
+        scale(d_th, k * params.scale1),
+        d_rg,
+    ];
+    let mut dd = [0.0f32; 8];
+    let mut q = 0.0f32;
+    let mut dv = 0.0f32;
+    for i in 0..8 {
+        dd[i] = dot(mv, obs[i]);
+        let s = p.sigma[i];
+        q += dd[i] * dd[i] * (s * s);
+        dv += dd[i] * v[i];
+    }
+    let ey = mul(&b, params.ey);
+    let jp = [
+        d_rg,
+        scale(d_th, k),
+        scale(d_th, k * (p.scan + v[6])),
+        cross(bs_col0, u),
+        cross(ey, u),
+        cross(b_col2, u),
+        scale(bs_col0, -1.0),
+        scale(bs_col1, -1.0),
+        scale(bs_col2, -1.0),
+    ];
+    let sw = 1.0 / q.max(1e-18).sqrt();
+    let misclosure = distance - dv;
+    z[0] = sw * dot(pl.t1, rel);
+    z[1] = sw * dot(pl.t2, rel);
+    z[2] = -sw;
+    let nc = params.nc as usize;
+    for c in 0..nc {
+        z[3 + c] = sw * dot(mv, jp[params.cal_idx[c] as usize]);
+    }
+    for s in 0..params.ns as usize {
+        z[3 + nc + s] = sw * dd[params.strip_idx[s] as usize];
+    }
+    let m = params.m as usize;
+    z[m] = sw * misclosure;
+    z[m + 1] = 1.0;
+}
+
+/// The change of attitude angle `k`: strip correction plus residual.
+#[inline(always)]
+fn shift_att(sc: &GpuStrip, v: &[f32; 8], k: usize) -> f32 {
+    sc.c[3 + k] + v[3 + k]
+}
+
+/// The kernel: per slice, the [`ENTRIES`] partial sums (the first `n_entries` used).
+pub fn accumulate(
+    params: &Params,
+    points: &[PointIn],
+    dyns: &[Dyn],
+    planes: &[GpuPlane],
+    strips: &[GpuStrip],
+    slices: &[GpuSlice],
+) -> Vec<f32> {
+    let mut out = vec![0.0f32; slices.len() * ENTRIES];
+    out.par_chunks_mut(ENTRIES)
+        .zip(slices.par_iter())
+        .for_each(|(o, sl)| {
+            let wg = WORKGROUP_SIZE as usize;
+            let mut z = [0.0f32; 64 * ROW];
+            let m = params.m as usize;
+            for lid in 0..wg {
+                let row = &mut z[lid * ROW..lid * ROW + ROW];
+                let i = sl.start as usize + lid;
+                if lid < sl.count as usize && dyns[i].on != 0 {
+                    point_row(
+                        params,
+                        &points[i],
+                        &dyns[i],
+                        &planes[sl.plane as usize],
+                        &strips[sl.strip as usize],
+                        row,
+                    );
+                } else {
+                    for k in 0..m + 2 {
+                        row[k] = 0.0;
+                    }
+                }
+            }
+            // workgroupBarrier()
+            for e in 0..params.n_entries as usize {
+                let pair = params.pairs[e];
+                let i = (pair & 255) as usize;
+                let j = (pair >> 8) as usize;
+                let mut acc = 0.0f32;
+                for pt in 0..sl.count as usize {
+                    acc += z[pt * ROW + i] * z[pt * ROW + j];
+                }
+                o[e] = acc;
+            }
+        });
+    out
+}
+
+// ---- host side ----------------------------------------------------------------------------
+
+/// The tie set packed for the kernel, fixed across iterations: the base state it was packed
+/// at, the points, and the slices.
+#[derive(Debug, Clone)]
+pub struct Packed {
+    base: SensorModel,
+    /// Per plane: centroid, base normal, base offset (f64).
+    base_planes: Vec<(Vec3, Vec3, f64)>,
+    n_points: usize,
+    pub points: Vec<PointIn>,
+    pub slices: Vec<GpuSlice>,
+    /// The group (index into `TieSet::groups`) of each slice.
+    pub slice_group: Vec<u32>,
+}
+
+fn f32s<const N: usize>(v: impl IntoIterator<Item = f64>) -> [f32; N] {
+    let mut o = [0.0f32; N];
+    for (k, x) in v.into_iter().enumerate() {
+        o[k] = x as f32;
+    }
+    o
+}
+
+fn mat(m: &Mat3) -> [f32; 9] {
+    f32s((0..9).map(|k| m[(k / 3, k % 3)]))
+}
+
+impl Packed {
+    /// Packs `pass`'s tie set at `pass`'s state (the base).
+    pub fn new(pass: &Pass<'_>) -> Packed {
+        let set: &TieSet = pass.set;
+        let base = *pass.model;
+        let frame = &set.frame;
+        let points = set
+            .points
+            .par_iter()
+            .map(|p| {
+                let pl = &pass.planes[p.plane as usize];
+                let (sa, ca) = (p.attitude.map(f64::sin), p.attitude.map(f64::cos));
+                let u0 = body_to_ned(sa, ca) * base.body_vector(p.range, p.scan);
+                let [sl, cl, so, co] = p.lat_lon_trig;
+                let m3 = frame.to_enu * lgf_to_ecef_from_trig(sl, cl, so, co);
+                let x0 = frame.to_enu * (Vec3::from(p.position) - frame.origin_ecef) + m3 * u0
+                    - pl.centre;
+                let (st, ct) = base.beam_angle(p.scan).sin_cos();
+                PointIn {
+                    x0: f32s(x0.iter().copied()),
+                    h0: (pl.normal.dot(&x0) - pl.offset) as f32,
+                    m: mat(&m3),
+                    sa: f32s(sa),
+                    ca: f32s(ca),
+                    r: base.range(p.range) as f32,
+                    st: st as f32,
+                    ct: ct as f32,
+                    scan: p.scan as f32,
+                    sigma: p.sigma,
+                }
+            })
+            .collect();
+        let wg = WORKGROUP_SIZE as usize;
+        let mut slices = Vec::new();
+        let mut slice_group = Vec::new();
+        for (gi, g) in set.groups.iter().enumerate() {
+            let mut s = g.start;
+            while s < g.end {
+                let e = (s + wg).min(g.end);
+                slices.push(GpuSlice {
+                    start: s as u32,
+                    count: (e - s) as u32,
+                    plane: g.plane,
+                    strip: g.strip,
+                });
+                slice_group.push(gi as u32);
+                s = e;
+            }
+        }
+        Packed {
+            base,
+            base_planes: pass
+                .planes
+                .iter()
+                .map(|p| (p.centre, p.normal, p.offset))
+                .collect(),
+            n_points: set.points.len(),
+            points,
+            slices,
+            slice_group,
+        }
+    }
+
+    /// Whether this packing serves `pass` (same points, same plane centroids).
+    pub fn matches(&self, pass: &Pass<'_>) -> bool {
+        self.n_points == pass.set.points.len()
+            && self.base_planes.len() == pass.planes.len()
+            && self
+                .base_planes
+                .iter()
+                .zip(pass.planes)
+                .all(|(b, p)| b.0 == p.centre)
+    }
+
+    /// The pass's constants; `n_slices` and `width` are left for the caller.
+    pub fn params(&self, pass: &Pass<'_>) -> Params {
+        let (b, c) = (&self.base, pass.model);
+        let u = pass.unknowns;
+        let m = u.row_len();
+        let mut pairs = [0u32; ENTRIES];
+        let mut e = 0;
+        let mut push = |i: usize, j: usize| {
+            pairs[e] = (i | (j << 8)) as u32;
+            e += 1;
+        };
+        for i in 0..m {
+            for j in i..m {
+                push(i, j);
+            }
+        }
+        for i in 0..m {
+            push(i, m);
+        }
+        push(m, m);
+        push(m + 1, m + 1);
+        let n_entries = (m * (m + 1) / 2 + m + 2) as u32;
+        let mut cal_idx = [0u32; 9];
+        for (k, &i) in u.calibration.iter().enumerate() {
+            cal_idx[k] = i as u32;
+        }
+        let mut strip_idx = [0u32; 6];
+        for (k, &i) in u.strip_kinds.iter().enumerate() {
+            strip_idx[k] = i as u32;
+        }
+        Params {
+            n_slices: 0,
+            m: m as u32,
+            n_entries,
+            width: 0,
+            nc: u.calibration.len() as u32,
+            ns: u.strip_kinds.len() as u32,
+            angle_factor: c.angle_factor as f32,
+            scale1: (1.0 + c.scan_angle_scale) as f32,
+            d_scale: (c.scan_angle_scale - b.scan_angle_scale) as f32,
+            d_offset: (c.scan_angle_offset - b.scan_angle_offset) as f32,
+            d_range: (c.range_offset - b.range_offset) as f32,
+            lever0: f32s(b.lever_arm.iter().copied()),
+            d_lever: f32s((c.lever_arm - b.lever_arm).iter().copied()),
+            s0: mat(&b.r_sbf_to_ibf),
+            ds: mat(&(c.r_sbf_to_ibf - b.r_sbf_to_ibf)),
+            s1: mat(&c.r_sbf_to_ibf),
+            ey: f32s(c.boresight_y_axis.iter().copied()),
+            cal_idx,
+            strip_idx,
+            pairs,
+        }
+    }
+
+    /// The planes' current state relative to the base.
+    pub fn planes(&self, pass: &Pass<'_>) -> Vec<GpuPlane> {
+        pass.planes
+            .iter()
+            .zip(&self.base_planes)
+            .map(|(p, b)| GpuPlane {
+                n: f32s(p.normal.iter().copied()),
+                dn: f32s((p.normal - b.1).iter().copied()),
+                t1: f32s(p.t1.iter().copied()),
+                t2: f32s(p.t2.iter().copied()),
+                d_offset: (p.offset - b.2) as f32,
+            })
+            .collect()
+    }
+
+    /// The strips' corrections.
+    pub fn strips(pass: &Pass<'_>) -> Vec<GpuStrip> {
+        pass.strips
+            .iter()
+            .map(|s| GpuStrip {
+                c: f32s(s.iter().copied()),
+            })
+            .collect()
+    }
+
+    /// Residuals and active flags of points `range`, into `out`.
+    pub fn dyns_into(pass: &Pass<'_>, range: std::ops::Range<usize>, out: &mut [Dyn]) {
+        out.par_iter_mut()
+            .zip(&pass.v[range.clone()])
+            .zip(&pass.active[range])
+            .for_each(|((o, v), &a)| {
+                *o = Dyn {
+                    v: *v,
+                    on: u32::from(a),
+                }
+            });
+    }
+
+    /// Adds the slices' partial sums (`out[k]` for slice `first + k`) into per-group [`Sums`].
+    pub fn combine_into(&self, m: usize, first: usize, out: &[f32], sums: &mut [Sums]) {
+        let nt = m * (m + 1) / 2;
+        for (k, o) in out.chunks_exact(ENTRIES).enumerate() {
+            let s = &mut sums[self.slice_group[first + k] as usize];
+            for e in 0..nt {
+                s.ata[e] += f64::from(o[e]);
+            }
+            for i in 0..m {
+                s.atb[i] -= f64::from(o[nt + i]);
+            }
+            s.omega += f64::from(o[nt + m]);
+            s.count += o[nt + m + 1].round() as u32;
+        }
+    }
+}
+
+/// The f32 twin as an [`super::Accumulator`]: packs on the first pass, then each pass runs
+/// [`accumulate`] on the CPU (rayon over slices).
+#[derive(Debug, Default)]
+pub struct TwinAccumulator {
+    packed: Option<Packed>,
+}
+
+impl TwinAccumulator {
+    pub fn new() -> TwinAccumulator {
+        TwinAccumulator::default()
+    }
+}
+
+impl super::Accumulator for TwinAccumulator {
+    fn accumulate(&mut self, pass: &Pass<'_>) -> Result<Vec<Sums>> {
+        if !self.packed.as_ref().is_some_and(|p| p.matches(pass)) {
+            self.packed = Some(Packed::new(pass));
+        }
+        let packed = self.packed.as_ref().expect("packed above");
+        let mut params = packed.params(pass);
+        params.n_slices = packed.slices.len() as u32;
+        let planes = packed.planes(pass);
+        let strips = Packed::strips(pass);
+        let mut dyns = vec![Dyn::default(); pass.set.points.len()];
+        Packed::dyns_into(pass, 0..dyns.len(), &mut dyns);
+        let out = accumulate(
+            &params,
+            &packed.points,
+            &dyns,
+            &planes,
+            &strips,
+            &packed.slices,
+        );
+        let m = pass.unknowns.row_len();
+        let mut sums = vec![Sums::zeros(m); pass.set.groups.len()];
+        packed.combine_into(m, 0, &out, &mut sums);
+        Ok(sums)
+    }
+}
+
+/// How far one set of group sums is from a reference, each entry relative to the scale the
+/// normal equations give it (so that an entry that cancels to near zero is not divided by
+/// itself): N_ij by √(N_ii N_jj), b_i by √(N_ii Ω) (Cauchy–Schwarz: |b_i| ≤ √(N_ii Ω)), Ω by
+/// Ω; the maximum over all groups. Counts must agree exactly (`count_mismatches`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SumsDifference {
+    pub ata: f64,
+    pub atb: f64,
+    pub omega: f64,
+    pub count_mismatches: usize,
+}
+
+impl SumsDifference {
+    pub fn max(&self) -> f64 {
+        self.ata.max(self.atb).max(self.omega)
+    }
+}
+
+/// Compares `other` with `reference` (same groups, same row length `m`).
+pub fn sums_difference(m: usize, reference: &[Sums], other: &[Sums]) -> SumsDifference {
+    use super::accumulate::packed;
+    assert_eq!(reference.len(), other.len(), "different group counts");
+    let mut d = SumsDifference::default();
+    for (r, o) in reference.iter().zip(other) {
+        if r.count != o.count {
+            d.count_mismatches += 1;
+        }
+        if r.count == 0 {
+            continue;
+        }
+        let diag = |i: usize| r.ata[packed(m, i, i)].max(1e-300);
+        for i in 0..m {
+            for j in i..m {
+                let k = packed(m, i, j);
+                d.ata = d
+                    .ata
+                    .max((o.ata[k] - r.ata[k]).abs() / (diag(i) * diag(j)).sqrt());
+            }
+            let scale = (diag(i) * r.omega.max(1e-300)).sqrt();
+            d.atb = d.atb.max((o.atb[i] - r.atb[i]).abs() / scale);
+        }
+        d.omega = d.omega.max((o.omega - r.omega).abs() / r.omega.max(1e-300));
+    }
+    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::adjust::gauss_helmert::Accumulator;
+    use crate::adjust::model::{PlaneState, corrected_sensor};
+    use crate::adjust::synthetic::synthetic;
+    use crate::adjust::unknowns::{STRIP, Unknowns};
+    use crate::uncertainty::PARAMETERS;
+    use rand::{Rng, SeedableRng};
+
+    /// Relative 1e-5 (see [`sums_difference`]) between the f32 twin and the f64 reference, at
+    /// the base state and at a state moved by calibration and strip corrections, plane
+    /// updates, residuals and inactive points, with the longest row (3 + 9 + 6).
+    #[test]
+    fn twin_sums_match_the_f64_reference_to_1e_5() {
+        let (set, sensor) = synthetic(20_000 + 37, 40, 3, 7);
+        let names: Vec<String> = PARAMETERS
+            .iter()
+            .chain(STRIP.iter())
+            .map(|s| s.to_string())
+            .collect();
+        let u = Unknowns::new(&names, Some("S01"), &Default::default(), &set.strip_names).unwrap();
+        assert_eq!(u.row_len(), 18);
+        let mut planes: Vec<PlaneState> = set
+            .planes
+            .iter()
+            .map(|p| PlaneState::new(p.normal, p.centre))
+            .collect();
+        let n = set.points.len();
+        let mut v = vec![[0.0f32; 8]; n];
+        let mut active = vec![true; n];
+        let mut strips = vec![[0.0; 6]; set.strip_names.len()];
+        let mut cal = [0.0; 9];
+        let mut twin = TwinAccumulator::new();
+        for state in 0..2 {
+            if state == 1 {
+                let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+                cal = [0.02, 2e-5, 3e-5, 1e-4, -2e-4, 3e-4, 0.01, -0.02, 0.03];
+                for (s, c) in strips.iter_mut().enumerate() {
+                    let k = s as f64 + 1.0;
+                    *c = [0.05 * k, -0.03 * k, 0.08, 1e-4 * k, -2e-4, 5e-4 * k];
+                }
+                for p in planes.iter_mut() {
+                    p.update([2e-3, -1e-3, 0.07]);
+                }
+                for (i, p) in set.points.iter().enumerate() {
+                    for k in 0..8 {
+                        v[i][k] = p.sigma[k] * rng.random_range(-2.0f32..2.0);
+                    }
+                    active[i] = rng.random_range(0.0..1.0) > 0.05;
+                }
+            }
+            let model = corrected_sensor(&sensor, &cal).model();
+            let pass = Pass {
+                set: &set,
+                model: &model,
+                strips: &strips,
+                planes: &planes,
+                unknowns: &u,
+                v: &v,
+                active: &active,
+            };
+            let reference = pass.accumulate();
+            let got = twin.accumulate(&pass).unwrap();
+            let d = sums_difference(u.row_len(), &reference, &got);
+            eprintln!("state {state}: {d:?}");
+            assert_eq!(d.count_mismatches, 0);
+            assert!(d.max() < 1e-5, "state {state}: {d:?}");
+        }
+    }
+
+    /// A broken twin is caught: a misclosure off by 0.1 mm fails the comparison.
+    #[test]
+    fn sums_difference_sees_a_0_1_mm_misclosure_error() {
+        let m = 4;
+        let mut a = Sums::zeros(m);
+        let mut b = Sums::zeros(m);
+        for k in 0..100 {
+            let row = [1.0, (k as f64).sin(), -1.0, 3.0 * (k as f64).cos()];
+            let g = 0.01 * (k as f64 * 0.7).sin();
+            a.add(&row, 400.0, g);
+            b.add(&row, 400.0, g + 1e-4);
+        }
+        assert!(sums_difference(m, &[a.clone()], &[a.clone()]).max() == 0.0);
+        assert!(sums_difference(m, &[a], &[b]).max() > 1e-5);
+    }
+}

@@ -1,0 +1,240 @@
+//! The normal-equation accumulation on the GPU (shaders/accumulate.wgsl), its f32 CPU twin and
+//! the f64 CPU reference, on the demo block (simulated, georeferenced and its planes matched by
+//! the `rigor` binary): sums within a relative 1e-5 (each entry relative to the scale the
+//! normal equations give it: N_ij by √(N_ii N_jj), b_i by √(N_ii Ω), Ω by Ω; see
+//! `rigor::adjust::twin::sums_difference`), and a full adjustment with GPU accumulation within
+//! 1 % of each parameter's σ of the CPU one. GPU tests run on any adapter (lavapipe in CI);
+//! without one they skip loudly, or fail under RIGOR_REQUIRE_GPU=1.
+
+use std::process::Command;
+use std::sync::OnceLock;
+
+use rand::{Rng, SeedableRng};
+use rigor::adjust::accumulate::Pass;
+use rigor::adjust::model::{PlaneState, corrected_sensor};
+use rigor::adjust::twin::{SumsDifference, sums_difference};
+use rigor::adjust::{
+    Accumulator, CpuAccumulator, GpuAccumulator, Settings, Solution, TieSet, TwinAccumulator,
+    Unknowns, adjust,
+};
+use rigor::gpu::gpu_for_tests;
+use rigor::project::Project;
+use rigor::sensor::Sensor;
+
+use super::common::rigor_bin;
+
+const MAX_SUMS_REL: f64 = 1e-5;
+const MAX_PARAMETER_SIGMA: f64 = 0.01;
+
+struct Block {
+    dir: tempfile::TempDir,
+    set: TieSet,
+    sensor: Sensor,
+    unknowns: Unknowns,
+}
+
+/// The demo block through the CLI, once per test binary.
+fn block() -> &'static Block {
+    static BLOCK: OnceLock<Block> = OnceLock::new();
+    BLOCK.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let out = Command::new(rigor_bin())
+            .args(["demo", "--device", "cpu", "-o"])
+            .arg(dir.path())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "rigor demo: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let project = Project::load(&dir.path().join("project.toml")).unwrap();
+        let set = TieSet::load(&project, &project.output_dir.join("planes.json"), &|_| {}).unwrap();
+        assert!(set.points.len() > 1000 && set.groups.len() > 20);
+        let unknowns = Unknowns::new(
+            &project.adjust.estimate,
+            project.adjust.fixed_strip.as_deref(),
+            &project.adjust.prior_sigma,
+            &set.strip_names,
+        )
+        .unwrap();
+        let sensor = Sensor::load(&project.sensor).unwrap();
+        Block {
+            dir,
+            set,
+            sensor,
+            unknowns,
+        }
+    })
+}
+
+/// The sums of `acc` against the f64 reference at the base state, then at a state moved by a
+/// few iterations' worth of corrections, residuals and inactive points (the same accumulator,
+/// so the second pass reuses the uploaded points).
+fn compare(acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDifference> {
+    let b = block();
+    let set = &b.set;
+    let n = set.points.len();
+    let mut planes: Vec<PlaneState> = set
+        .planes
+        .iter()
+        .map(|p| PlaneState::new(p.normal, p.centre))
+        .collect();
+    let mut v = vec![[0.0f32; 8]; n];
+    let mut active = vec![true; n];
+    let mut strips = vec![[0.0; 6]; set.strip_names.len()];
+    let mut cal = [0.0; 9];
+    let mut out = Vec::new();
+    for state in 0..2 {
+        if state == 1 {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+            cal = [0.02, 2e-5, 3e-5, 1e-4, -2e-4, 3e-4, 0.01, -0.02, 0.03];
+            for (s, c) in strips.iter_mut().enumerate() {
+                let k = s as f64 + 1.0;
+                *c = [0.05 * k, -0.03 * k, 0.08, 1e-4 * k, -2e-4, 5e-4 * k];
+            }
+            for p in planes.iter_mut() {
+                p.update([2e-3, -1e-3, 0.07]);
+            }
+            for (i, p) in set.points.iter().enumerate() {
+                for k in 0..8 {
+                    v[i][k] = p.sigma[k] * rng.random_range(-2.0f32..2.0);
+                }
+                active[i] = rng.random_range(0.0..1.0) > 0.05;
+            }
+        }
+        let model = corrected_sensor(&b.sensor, &cal).model();
+        let pass = Pass {
+            set,
+            model: &model,
+            strips: &strips,
+            planes: &planes,
+            unknowns: &b.unknowns,
+            v: &v,
+            active: &active,
+        };
+        let reference = pass.accumulate();
+        let got = acc.accumulate(&pass).unwrap();
+        let d = sums_difference(b.unknowns.row_len(), &reference, &got);
+        eprintln!("{what}, state {state}: {d:?}");
+        assert_eq!(d.count_mismatches, 0, "{what}: counts differ");
+        assert!(d.max() < MAX_SUMS_REL, "{what}, state {state}: {d:?}");
+        out.push(d);
+    }
+    out
+}
+
+#[test]
+fn twin_sums_match_the_f64_reference_on_the_demo_block() {
+    compare(&mut TwinAccumulator::new(), "f32 twin");
+}
+
+#[test]
+fn gpu_sums_match_the_f64_reference_and_the_twin_on_the_demo_block() {
+    let Some(gpu) = gpu_for_tests("gpu_sums_match_the_f64_reference_and_the_twin") else {
+        return;
+    };
+    let mut acc = GpuAccumulator::new(gpu).unwrap();
+    compare(&mut acc, "GPU");
+    // Many chunks (64-point ones, the smallest) give the same sums.
+    acc.set_max_chunk_points(64);
+    compare(&mut acc, "GPU, 64-point chunks");
+    // And the GPU against the twin directly.
+    let b = block();
+    let planes: Vec<PlaneState> = b
+        .set
+        .planes
+        .iter()
+        .map(|p| PlaneState::new(p.normal, p.centre))
+        .collect();
+    let n = b.set.points.len();
+    let (v, active) = (vec![[0.0f32; 8]; n], vec![true; n]);
+    let strips = vec![[0.0; 6]; b.set.strip_names.len()];
+    let model = b.sensor.model();
+    let pass = Pass {
+        set: &b.set,
+        model: &model,
+        strips: &strips,
+        planes: &planes,
+        unknowns: &b.unknowns,
+        v: &v,
+        active: &active,
+    };
+    let twin = TwinAccumulator::new().accumulate(&pass).unwrap();
+    let gpu = acc.accumulate(&pass).unwrap();
+    let d = sums_difference(b.unknowns.row_len(), &twin, &gpu);
+    eprintln!("GPU vs twin: {d:?}");
+    assert!(d.max() < MAX_SUMS_REL && d.count_mismatches == 0, "{d:?}");
+}
+
+fn run(acc: &mut dyn Accumulator) -> Solution {
+    let b = block();
+    adjust(
+        &b.set,
+        &b.sensor,
+        &b.unknowns,
+        &Settings::default(),
+        acc,
+        &|_, _| {},
+    )
+    .unwrap()
+}
+
+/// Every reduced unknown of `got` within 1 % of its σ of `reference`.
+fn assert_same_solution(reference: &Solution, got: &Solution, what: &str) {
+    let b = block();
+    let mut worst = 0.0f64;
+    for i in 0..reference.x.len() {
+        let r = (got.x[i] - reference.x[i]).abs() / reference.sigma(i);
+        worst = worst.max(r);
+        assert!(
+            r < MAX_PARAMETER_SIGMA,
+            "{what}: {} differs by {r:.4} σ ({} vs {})",
+            b.unknowns.list[i].label(&b.set.strip_names),
+            got.x[i],
+            reference.x[i]
+        );
+    }
+    eprintln!(
+        "{what}: worst parameter difference {worst:.2e} σ; σ̂0 {} vs {}, {} vs {} iterations",
+        got.sigma0, reference.sigma0, got.iterations, reference.iterations
+    );
+    assert!((got.sigma0 / reference.sigma0 - 1.0).abs() < 1e-3);
+}
+
+#[test]
+fn adjustment_with_gpu_or_twin_accumulation_matches_the_cpu_one_to_1_percent_of_sigma() {
+    let cpu = run(&mut CpuAccumulator);
+    assert!(cpu.converged);
+    let twin = run(&mut TwinAccumulator::new());
+    assert_same_solution(&cpu, &twin, "f32 twin");
+    let Some(gpu) = gpu_for_tests("adjustment_with_gpu_accumulation") else {
+        return;
+    };
+    let g = run(&mut GpuAccumulator::new(gpu).unwrap());
+    assert_same_solution(&cpu, &g, "GPU");
+}
+
+#[test]
+fn cli_adjust_accumulates_on_the_gpu_with_device_gpu() {
+    if gpu_for_tests("cli_adjust_accumulates_on_the_gpu_with_device_gpu").is_none() {
+        return;
+    }
+    let b = block();
+    let out = Command::new(rigor_bin())
+        .args(["adjust", "--device", "gpu", "--no-strips", "--project"])
+        .arg(b.dir.path().join("project.toml"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("accumulating the normal equations on"),
+        "{stdout}"
+    );
+    assert!(b.dir.path().join("out/adjustment.json").is_file());
+}
