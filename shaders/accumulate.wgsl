@@ -33,6 +33,7 @@ struct Params {
 struct PointIn {
     x0: array<f32, 3>,
     h0: f32,
+    u0: array<f32, 3>,
     m: array<f32, 9>,
     sa: array<f32, 3>,
     ca: array<f32, 3>,
@@ -170,7 +171,7 @@ fn point_row(pin: PointIn, din: Dyn, pl: GpuPlane, sc: GpuStrip, base: u32) {
     let c_h = rh.y;
     w = y + dy;
     e = dy + vec3<f32>(c_h * w.x - s_h * w.y, s_h * w.x + c_h * w.y, 0.0);
-    y = vec3<f32>(p.ca[2] * y.x - p.sa[2] * y.y, p.sa[2] * y.x + p.ca[2] * y.y, y.z);
+    // (The base vector itself is not needed after the last rotation: u₀ comes from the host.)
     dy = vec3<f32>(p.ca[2] * e.x - p.sa[2] * e.y, p.sa[2] * e.x + p.ca[2] * e.y, e.z);
     // The distance, every term small.
     let mv = mul9_t(p.m, v3(pl.n));
@@ -192,7 +193,7 @@ fn point_row(pin: PointIn, din: Dyn, pl: GpuPlane, sc: GpuStrip, base: u32) {
             bs[3u * i + j] = b[3u * i] * s1[j] + b[3u * i + 1u] * s1[3u + j] + b[3u * i + 2u] * s1[6u + j];
         }
     }
-    let u = y + dy;
+    let u = v3(p.u0) + dy;
     let d_th = mul9(bs, vec3<f32>(0.0, -(r1 * ct1), -(r1 * st1)));
     let d_rg = mul9(bs, vec3<f32>(0.0, -st1, ct1));
     let b_col0 = vec3<f32>(b[0], b[3], b[6]);

@@ -90,7 +90,7 @@ pub fn synthetic(points: usize, planes: usize, strips: usize, seed: u64) -> (Tie
                     rng.random_range(-4.0..4.0),
                     0.0,
                 );
-            let heading: f64 = if s % 2 == 0 {
+            let heading: f64 = if s.is_multiple_of(2) {
                 0.0
             } else {
                 std::f64::consts::PI

@@ -14,7 +14,8 @@
 //! uploads what stays fixed:
 //!
 //! - x₀ = x_base − c, the base point relative to its plane's centroid (metres, f32 keeps µm),
-//!   and h₀ = n₀·x₀ − δ₀, the base distance from the base plane (f64 → f32: sub-µm);
+//!   h₀ = n₀·x₀ − δ₀, the base distance from the base plane (f64 → f32: sub-µm), and the base
+//!   laser vector u₀ (rounded per component, for the partials);
 //! - M = R_ECEF^ENU R_LGF^ECEF at the trajectory point, the sines and cosines of the recorded
 //!   attitude and of the base beam angle, the base range, the recorded scan angle, the σ.
 //!
@@ -94,6 +95,10 @@ pub struct PointIn {
     pub x0: [f32; 3],
     /// Base distance n₀·x₀ − δ₀ (m).
     pub h0: f32,
+    /// Base laser vector u₀ = R_IBF^LGF R_SBF^IBF (X_P^SBF − X_ref^SBF), NED (m), rounded from
+    /// f64 per component: the partials m·(axis × u) of a near-horizontal plane are small
+    /// differences, and u from the f32 chain would carry its 1 km magnitude's rounding.
+    pub u0: [f32; 3],
     /// M = R_ECEF^ENU R_LGF^ECEF (NED → local ENU), row-major.
     pub m: [f32; 9],
     /// sin and cos of the recorded roll, pitch, heading.
@@ -290,11 +295,7 @@ pub fn point_row(
     let (s_h, c_h) = sin_cosm1(shift_att(sc, &v, 2));
     let w = add(y, dy);
     let e = add(dy, [c_h * w[0] - s_h * w[1], s_h * w[0] + c_h * w[1], 0.0]);
-    y = [
-        p.ca[2] * y[0] - p.sa[2] * y[1],
-        p.sa[2] * y[0] + p.ca[2] * y[1],
-        y[2],
-    ];
+    // (The base vector itself is not needed after the last rotation: u₀ comes from the host.)
     dy = [
         p.ca[2] * e[0] - p.sa[2] * e[1],
         p.sa[2] * e[0] + p.ca[2] * e[1],
@@ -332,7 +333,7 @@ pub fn point_row(
         }
     }
     // The Jacobian of src/uncertainty/jacobian.rs at the current values.
-    let u = add(y, dy);
+    let u = add(p.u0, dy);
     let d_th = mul(&bs, [0.0, -(r1 * ct1), -(r1 * st1)]);
     let d_rg = mul(&bs, [0.0, -st1, ct1]);
     let b_col0 = [b[0], b[3], b[6]];
@@ -493,6 +494,7 @@ impl Packed {
                 PointIn {
                     x0: f32s(x0.iter().copied()),
                     h0: (pl.normal.dot(&x0) - pl.offset) as f32,
+                    u0: f32s(u0.iter().copied()),
                     m: mat(&m3),
                     sa: f32s(sa),
                     ca: f32s(ca),
