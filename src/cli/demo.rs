@@ -80,6 +80,7 @@ pub fn run(a: Args) -> Result<()> {
         las: None,
         device: Some(device),
         cell: None,
+        write_las: None,
     })?;
     let d = a.output.display();
     println!(

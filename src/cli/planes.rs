@@ -7,13 +7,15 @@ use anyhow::Result;
 
 use crate::crs::Crs;
 use crate::georef::{GeorefJob, run as georef_run};
-use crate::gpu::DeviceChoice;
+use crate::gpu::{DeviceChoice, Gpu, GpuMoments};
 use crate::io::atomic::write_atomic;
 use crate::planes::{
-    ExtractConfig, MatchConfig, StripPoints, extract_block, match_block, origin_of,
-    read_control_planes, read_strip,
+    ExtractConfig, MatchConfig, StripPoints, extract_block_on, match_block,
+    matching::trajectory_direction, origin_of, read_control_planes, read_strip_and_span,
+    write_with_plane_ids,
 };
 use crate::project::Project;
+use crate::trajectory::Trajectory;
 
 /// Find planes in every strip of a block and link them into tie planes for the adjustment.
 #[derive(clap::Args)]
@@ -30,10 +32,14 @@ pub struct Args {
     /// Take <DIR>/<strip>.laz or .las instead of the project's output folder.
     #[arg(long, value_name = "DIR")]
     pub(super) las: Option<PathBuf>,
-    /// Where strips that need georeferencing are computed: auto, cpu or gpu (default: env
-    /// RIGOR_DEVICE, else cpu).
+    /// Where strips that need georeferencing and the per-cell moments of the extraction are
+    /// computed: auto, cpu or gpu (default: env RIGOR_DEVICE, else cpu).
     #[arg(long, value_name = "auto|cpu|gpu")]
     pub(super) device: Option<DeviceChoice>,
+    /// Also write every strip again as <DIR>/<strip>.laz (or .las, as read) with a `plane_id`
+    /// extra dimension (i32: the tie plane's id in planes.json, -1 for none).
+    #[arg(long, value_name = "DIR")]
+    pub(super) write_las: Option<PathBuf>,
     /// Cell edge in metres (default: from the point density, ~12 points per cell).
     #[arg(long, value_name = "M")]
     pub(super) cell: Option<f64>,
@@ -100,18 +106,27 @@ pub fn run(a: Args) -> Result<()> {
         files.push(job.output);
     }
     let origin = origin_of(&files[0])?;
-    let strips: Vec<StripPoints> = project
+    let (strips, spans): (Vec<StripPoints>, Vec<Option<(f64, f64)>>) = project
         .strips
         .iter()
         .zip(&files)
-        .map(|(s, f)| read_strip(&s.name, f, origin))
-        .collect::<crate::Result<_>>()?;
+        .map(|(s, f)| read_strip_and_span(&s.name, f, origin))
+        .collect::<crate::Result<Vec<_>>>()?
+        .into_iter()
+        .unzip();
     let mut cfg = ExtractConfig::default();
     if let Some(c) = a.cell {
         cfg.cell_m = c;
     }
     let t = std::time::Instant::now();
-    let (patches, cfg) = extract_block(&strips, &cfg, a.cell.is_none())?;
+    let device = DeviceChoice::resolve(a.device)?;
+    let mut gpu = Gpu::for_choice(device)?
+        .map(GpuMoments::with_default_chunk)
+        .transpose()?;
+    if let Some(g) = &gpu {
+        println!("cell moments on {}", g.gpu().info.name);
+    }
+    let (patches, cfg) = extract_block_on(&strips, &cfg, a.cell.is_none(), gpu.as_mut())?;
     let points: usize = strips.iter().map(|s| s.xyz.len()).sum();
     let secs = t.elapsed().as_secs_f64();
     println!(
@@ -126,7 +141,25 @@ pub fn run(a: Args) -> Result<()> {
         Some(p) => read_control_planes(p)?,
         None => Vec::new(),
     };
-    let block = match_block(&strips, &patches, origin, controls, &MatchConfig::default());
+    let mut block = match_block(&strips, &patches, origin, controls, &MatchConfig::default());
+    // Flight directions from the trajectories over each strip's time span; the point cloud's
+    // long axis where a trajectory is missing or has no dominant direction.
+    for (i, s) in project.strips.iter().enumerate() {
+        let dir = if s.trajectory.is_file() {
+            let t = Trajectory::load(&s.trajectory, None, None)?;
+            trajectory_direction(&t, project.crs, spans[i])
+        } else {
+            None
+        };
+        match dir {
+            Some(d) => block.set_flight_direction(i, d),
+            None => println!(
+                "{}: flight direction from the point cloud's long axis (no usable trajectory {})",
+                s.name,
+                s.trajectory.display()
+            ),
+        }
+    }
     let out = a
         .output
         .unwrap_or_else(|| project.output_dir.join("planes.json"));
@@ -140,6 +173,21 @@ pub fn run(a: Args) -> Result<()> {
             .map_err(|e| crate::Error::Internal(e.to_string()))?
             .as_bytes(),
     )?;
+    if let Some(dir) = &a.write_las {
+        std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
+        for (i, f) in files.iter().enumerate() {
+            let ext = f.extension().and_then(|e| e.to_str()).unwrap_or("laz");
+            let dst = dir.join(format!("{}.{ext}", strips[i].name));
+            let ids = block.plane_ids(i, &patches[i], strips[i].xyz.len());
+            write_with_plane_ids(f, &dst, &ids)?;
+            println!(
+                "wrote {} ({} of {} points on tie planes)",
+                dst.display(),
+                ids.iter().filter(|&&k| k >= 0).count(),
+                ids.len()
+            );
+        }
+    }
     print!("{}", block.report());
     println!(
         "wrote {} ({:.1} s)",

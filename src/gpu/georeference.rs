@@ -393,20 +393,13 @@ impl GpuGeoreferencer {
 
     /// A command encoder holding the compute pass over `n` pulses of slot `s`.
     fn encode_dispatch(&self, s: &Slot, n: u32) -> wgpu::CommandEncoder {
-        let mut enc = self
-            .gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("georeference"),
-                timestamp_writes: None,
-            });
-            pass.set_pipeline(&self.pipeline);
-            pass.set_bind_group(0, &s.bind_group, &[]);
-            pass.dispatch_workgroups(n.div_ceil(WORKGROUP_SIZE), 1, 1);
-        }
-        enc
+        super::compute_pass_encoder(
+            &self.gpu.device,
+            "georeference",
+            &self.pipeline,
+            &s.bind_group,
+            (n.div_ceil(WORKGROUP_SIZE), 1),
+        )
     }
 
     /// One dispatch over slot 0's prepared chunk, waited for: the kernel without transfers.

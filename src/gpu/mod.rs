@@ -5,6 +5,7 @@
 //! the directory agree and that every shader validates with naga, without any device.
 
 pub mod georeference;
+pub mod moments;
 
 use std::fmt;
 use std::str::FromStr;
@@ -12,15 +13,24 @@ use std::str::FromStr;
 use crate::{Error, Result};
 
 pub use georeference::GpuGeoreferencer;
+pub use moments::GpuMoments;
 
 /// Kernel name (`shaders/<name>.wgsl`) → its CPU twin (source file and function), so that a
 /// shader without a twin fails the tests.
-pub const KERNELS: &[Kernel] = &[Kernel {
-    name: "georeference",
-    source: include_str!("../../shaders/georeference.wgsl"),
-    twin_file: "src/georef/twin.rs",
-    twin_fn: "georeference",
-}];
+pub const KERNELS: &[Kernel] = &[
+    Kernel {
+        name: "georeference",
+        source: include_str!("../../shaders/georeference.wgsl"),
+        twin_file: "src/georef/twin.rs",
+        twin_fn: "georeference",
+    },
+    Kernel {
+        name: "cell_moments",
+        source: include_str!("../../shaders/cell_moments.wgsl"),
+        twin_file: "src/planes/moments_twin.rs",
+        twin_fn: "cell_moments_f32",
+    },
+];
 
 /// One GPU kernel and where its CPU twin lives.
 #[derive(Debug, Clone, Copy)]
@@ -86,6 +96,28 @@ impl DeviceChoice {
             _ => Ok(DeviceChoice::Cpu),
         }
     }
+}
+
+/// A command encoder holding one compute pass: `pipeline` with `bind_group` at group 0 over
+/// `groups` (x, y) workgroups. Every kernel's driver records its dispatch through this.
+pub fn compute_pass_encoder(
+    device: &wgpu::Device,
+    label: &str,
+    pipeline: &wgpu::ComputePipeline,
+    bind_group: &wgpu::BindGroup,
+    groups: (u32, u32),
+) -> wgpu::CommandEncoder {
+    let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+    {
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(label),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, bind_group, &[]);
+        pass.dispatch_workgroups(groups.0, groups.1, 1);
+    }
+    enc
 }
 
 /// An opened adapter, device and queue.

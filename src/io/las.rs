@@ -44,6 +44,19 @@ const SCAN_ANGLE_MAX_UNITS: f64 = 30_000.0;
 const DESCRIPTOR_LEN: usize = 192;
 /// Extra Bytes data type for a float32.
 const DATA_TYPE_F32: u8 = 9;
+/// Extra Bytes data type for a signed 32-bit integer.
+const DATA_TYPE_I32: u8 = 6;
+
+/// How an extra dimension is stored ([`LasWriter::create_typed`]); its values are always given
+/// to [`LasWriter::write`] as f32.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ExtraType {
+    #[default]
+    F32,
+    /// A signed 32-bit integer, the f32 value truncated toward zero: exact for integers up to
+    /// 2²⁴ in magnitude (ids, counts).
+    I32,
+}
 
 /// One point as written to (and read back from) the point cloud.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -152,6 +165,8 @@ pub struct LasWriter {
     in_slab: usize,
     record_len: usize,
     extra_count: usize,
+    /// Positions of the extra dims stored as i32.
+    int_dims: Vec<usize>,
     scale: [f64; 3],
     /// 1 / scale: a multiplication instead of a division per coordinate. It can differ from the
     /// division only at exact rounding ties, so points stay within scale/2 of their input.
@@ -206,7 +221,25 @@ impl std::fmt::Debug for LasWriter {
 impl LasWriter {
     /// Writes to a temporary file beside `path`; `finish` renames it into place.
     pub fn create(path: &Path, options: LasOptions) -> Result<LasWriter> {
+        let types = vec![ExtraType::F32; options.extra_dims.len()];
+        LasWriter::create_typed(path, options, &types)
+    }
+
+    /// [`LasWriter::create`] with a storage type per extra dimension (`types[i]` for
+    /// `options.extra_dims[i]`).
+    pub fn create_typed(
+        path: &Path,
+        options: LasOptions,
+        types: &[ExtraType],
+    ) -> Result<LasWriter> {
         check_options(&options)?;
+        if types.len() != options.extra_dims.len() {
+            return Err(Error::Internal(format!(
+                "LAS writer: {} extra types for {} extra dimensions",
+                types.len(),
+                options.extra_dims.len()
+            )));
+        }
         let compressed = path
             .extension()
             .and_then(|e| e.to_str())
@@ -219,7 +252,7 @@ impl LasWriter {
         let mut format = Format::new(6).map_err(|e| internal("point format 6", e))?;
         format.extra_bytes = (4 * options.extra_dims.len()) as u16;
         format.is_compressed = compressed;
-        let header = build_header(&options, format)?;
+        let header = build_header(&options, format, types)?;
         let record_len = usize::from(format.len());
         debug_assert_eq!(record_len, FORMAT6_LEN + 4 * options.extra_dims.len());
 
@@ -263,6 +296,9 @@ impl LasWriter {
             in_slab: 0,
             record_len,
             extra_count: options.extra_dims.len(),
+            int_dims: (0..types.len())
+                .filter(|&i| types[i] == ExtraType::I32)
+                .collect(),
             scale: options.scale,
             inv_scale: options.scale.map(|s| 1.0 / s),
             offset: options.offset,
@@ -320,6 +356,9 @@ impl LasWriter {
         fixed[20..22].copy_from_slice(&point.point_source_id.to_le_bytes());
         fixed[22..30].copy_from_slice(&point.gps_time.to_le_bytes());
         put_f32s(extra, extras);
+        for &i in &self.int_dims {
+            extra[4 * i..4 * i + 4].copy_from_slice(&(extras[i] as i32).to_le_bytes());
+        }
 
         let stats = &mut self.stats;
         stats.points += 1;
@@ -630,7 +669,7 @@ fn check_options(options: &LasOptions) -> Result<()> {
     Ok(())
 }
 
-fn build_header(options: &LasOptions, format: Format) -> Result<las::Header> {
+fn build_header(options: &LasOptions, format: Format, types: &[ExtraType]) -> Result<las::Header> {
     // Going through a raw header is the crate's only way to set the creation date without a
     // chrono dependency of our own.
     let (year, day) = today_utc();
@@ -668,17 +707,23 @@ fn build_header(options: &LasOptions, format: Format) -> Result<las::Header> {
         });
     }
     if !options.extra_dims.is_empty() {
-        builder.vlrs.push(extra_bytes_vlr(&options.extra_dims));
+        builder
+            .vlrs
+            .push(extra_bytes_vlr(&options.extra_dims, types));
     }
     builder.into_header().map_err(|e| internal("LAS header", e))
 }
 
-/// The Extra Bytes VLR: one 192-byte descriptor per float32 field (LAS 1.4 R15, Table 24).
-fn extra_bytes_vlr(dims: &[ExtraDim]) -> Vlr {
+/// The Extra Bytes VLR: one 192-byte descriptor per float32 or int32 field (LAS 1.4 R15,
+/// Table 24).
+fn extra_bytes_vlr(dims: &[ExtraDim], types: &[ExtraType]) -> Vlr {
     let mut data = vec![0u8; DESCRIPTOR_LEN * dims.len()];
-    for (d, dim) in data.chunks_exact_mut(DESCRIPTOR_LEN).zip(dims) {
+    for ((d, dim), t) in data.chunks_exact_mut(DESCRIPTOR_LEN).zip(dims).zip(types) {
         // 0..2 reserved; 3 options = 0: no no_data, min, max, scale or offset.
-        d[2] = DATA_TYPE_F32;
+        d[2] = match t {
+            ExtraType::F32 => DATA_TYPE_F32,
+            ExtraType::I32 => DATA_TYPE_I32,
+        };
         d[4..4 + dim.name.len()].copy_from_slice(dim.name.as_bytes());
         d[160..160 + dim.description.len()].copy_from_slice(dim.description.as_bytes());
     }

@@ -339,11 +339,39 @@ fn dist(fit: &PlaneFit, p: &[f64; 3]) -> f64 {
     n[0] * (p[0] - c[0]) + n[1] * (p[1] - c[1]) + n[2] * (p[2] - c[2])
 }
 
-/// Extracts the planar patches of one strip.
+/// Extracts the planar patches of one strip (cell moments on the CPU, f64).
 pub fn extract(points: &[[f64; 3]], sigma: Option<&[[f32; 3]]>, cfg: &ExtractConfig) -> Vec<Patch> {
-    let grid = Grid::covering(points, cfg.cell_m);
-    let cells = CellIndex::new(points, grid);
+    let cells = CellIndex::new(points, Grid::covering(points, cfg.cell_m));
     let moments = cell_moments(points, sigma, &cells, cfg.default_sigma_m as f32);
+    extract_from_moments(points, sigma, cfg, &cells, &moments)
+}
+
+/// [`extract`] with the cell moments accumulated on `gpu` when given (f32 on the device, the
+/// chunks combined in f64; `shaders/cell_moments.wgsl`), else on the CPU.
+pub fn extract_on(
+    points: &[[f64; 3]],
+    sigma: Option<&[[f32; 3]]>,
+    cfg: &ExtractConfig,
+    gpu: Option<&mut crate::gpu::GpuMoments>,
+) -> crate::Result<Vec<Patch>> {
+    let Some(gpu) = gpu else {
+        return Ok(extract(points, sigma, cfg));
+    };
+    let cells = CellIndex::new(points, Grid::covering(points, cfg.cell_m));
+    let moments = gpu.cell_moments(points, sigma, &cells, cfg.default_sigma_m as f32)?;
+    Ok(extract_from_moments(points, sigma, cfg, &cells, &moments))
+}
+
+/// The patches of one strip from its cells and their moments about the cell centres
+/// ([`cell_moments`] or a twin of it).
+pub fn extract_from_moments(
+    points: &[[f64; 3]],
+    sigma: Option<&[[f32; 3]]>,
+    cfg: &ExtractConfig,
+    cells: &CellIndex,
+    moments: &[Moments],
+) -> Vec<Patch> {
+    let grid = cells.grid;
     let min_spread = cfg.cell_m / 12f64.sqrt() * 0.3;
     let max_slope = cfg.max_slope_deg;
     let fits: Vec<Option<PlaneFit>> = moments

@@ -9,7 +9,7 @@ use serde_json::{Value, json};
 
 use super::StripPoints;
 use super::extract::{Patch, PlaneFit, fit_points};
-use crate::{Error, Result};
+use crate::{Error, Result, crs};
 
 /// Tolerances of the correspondence.
 #[derive(Debug, Clone)]
@@ -85,8 +85,11 @@ pub struct Diversity {
 pub struct BlockPlanes {
     pub origin: [f64; 3],
     pub strip_names: Vec<String>,
-    /// Flight direction per strip (unit, horizontal), from the point cloud's long axis.
+    /// Flight direction per strip (unit, horizontal), from the point cloud's long axis unless
+    /// [`BlockPlanes::set_flight_direction`] gave the trajectory's.
     pub flight_dir: Vec<[f64; 2]>,
+    /// Per strip, where its flight direction came from: "points" or "trajectory".
+    pub flight_dir_source: Vec<&'static str>,
     pub patches_per_strip: Vec<usize>,
     pub ties: Vec<TiePlane>,
     pub controls: Vec<ControlPlane>,
@@ -111,6 +114,51 @@ fn offset_at(a: &PlaneFit, b: &PlaneFit, o: [f64; 2]) -> f64 {
         (d - n[0] * o[0] - n[1] * o[1]) / n[2]
     };
     (z(a) - z(b)).abs() * 0.5 * (a.normal[2] + b.normal[2])
+}
+
+/// A strip's flight direction from its trajectory: the positions over `span` (s; the whole
+/// trajectory when `None`) projected into the output CRS (`crs`, UTM; an automatic zone is
+/// resolved as georeferencing does), and the axial mean of their track directions weighted by
+/// the distance flown (angles doubled, so a line flown either way, or out and back, has one
+/// axis). `None` under 10 m flown, with fewer than 2 positions, for ECEF, or when no direction
+/// dominates (a circle): the caller then falls back to [`flight_direction`].
+pub fn trajectory_direction(
+    trajectory: &crate::trajectory::Trajectory,
+    crs: crate::crs::Crs,
+    span: Option<(f64, f64)>,
+) -> Option<[f64; 2]> {
+    let crs::Crs::Utm(zone) = crate::georef::pipeline::resolve_crs(crs, trajectory, span) else {
+        return None;
+    };
+    let (a, b) = span.unwrap_or_else(|| trajectory.span());
+    let inside: Vec<usize> = (0..trajectory.len())
+        .filter(|&i| (a..=b).contains(&trajectory.time[i]))
+        .collect();
+    let step = (inside.len() / 5000).max(1);
+    let xy: Vec<[f64; 2]> = inside
+        .iter()
+        .step_by(step)
+        .map(|&i| {
+            let g = zone.forward(trajectory.lat[i], trajectory.lon[i]);
+            [g.easting, g.northing]
+        })
+        .collect();
+    let (mut c2, mut s2, mut flown) = (0.0, 0.0, 0.0);
+    for w in xy.windows(2) {
+        let (dx, dy) = (w[1][0] - w[0][0], w[1][1] - w[0][1]);
+        let l = dx.hypot(dy);
+        if l > 0.0 {
+            // l·cos 2θ, l·sin 2θ.
+            c2 += (dx * dx - dy * dy) / l;
+            s2 += 2.0 * dx * dy / l;
+            flown += l;
+        }
+    }
+    if flown < 10.0 || c2.hypot(s2) < 0.5 * flown {
+        return None;
+    }
+    let t = 0.5 * s2.atan2(c2);
+    Some([t.cos(), t.sin()])
 }
 
 /// The long horizontal axis of a strip's points (its flight direction).
@@ -296,6 +344,7 @@ pub fn match_block(
         origin,
         strip_names: strips.iter().map(|s| s.name.clone()).collect(),
         flight_dir: strips.iter().map(|s| flight_direction(&s.xyz)).collect(),
+        flight_dir_source: vec!["points"; strips.len()],
         patches_per_strip: patches.iter().map(Vec::len).collect(),
         ties,
         controls,
@@ -310,6 +359,30 @@ fn strips_cell(patches: &[Vec<Patch>]) -> f64 {
 }
 
 impl BlockPlanes {
+    /// Replaces strip `s`'s flight direction (from the point cloud's long axis) by one from its
+    /// trajectory ([`trajectory_direction`]).
+    pub fn set_flight_direction(&mut self, s: usize, dir: [f64; 2]) {
+        self.flight_dir[s] = dir;
+        self.flight_dir_source[s] = "trajectory";
+    }
+
+    /// Per point of strip `s` (`n_points` of them), the id of the tie plane it belongs to in
+    /// planes.json (its index in [`BlockPlanes::ties`]), or −1: every point of the strip's
+    /// patches that were merged into a tie plane, not only the sample.
+    pub fn plane_ids(&self, s: usize, patches: &[Patch], n_points: usize) -> Vec<i32> {
+        let mut id = vec![-1i32; n_points];
+        for (t, tie) in self.ties.iter().enumerate() {
+            for m in tie.members.iter().filter(|m| m.strip == s) {
+                for &k in &m.patches {
+                    for &p in &patches[k].points {
+                        id[p as usize] = t as i32;
+                    }
+                }
+            }
+        }
+        id
+    }
+
     /// Diversity of the tie planes that strip `a` (and `b`, when given) are members of, with
     /// slopes classed against strip `a`'s flight direction.
     pub fn diversity(&self, a: usize, b: Option<usize>) -> Diversity {
@@ -479,6 +552,7 @@ impl BlockPlanes {
         let strips_v: Vec<Value> = (0..self.strip_names.len())
             .map(|s| {
                 json!({"name": self.strip_names[s], "flight_direction": self.flight_dir[s],
+                       "flight_direction_from": self.flight_dir_source[s],
                        "patches": self.patches_per_strip[s], "diversity": self.diversity(s, None)})
             })
             .collect();

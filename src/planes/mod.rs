@@ -4,10 +4,14 @@
 
 pub mod extract;
 pub mod matching;
+pub mod moments_twin;
+pub mod synthetic;
 
 use std::path::Path;
 
-use crate::io::las::{read_info, read_points};
+use crate::io::las::{
+    ExtraDim, ExtraType, LasOptions, LasSummary, LasWriter, read_info, read_points,
+};
 use crate::{Error, Result};
 
 pub use extract::{ExtractConfig, Patch, PlaneFit, extract};
@@ -27,6 +31,16 @@ pub struct StripPoints {
 /// Reads a georeferenced strip (LAS/LAZ), subtracting `origin`; σ from the `sigma_x/y/z` extra
 /// bytes when present.
 pub fn read_strip(name: &str, path: &Path, origin: [f64; 3]) -> Result<StripPoints> {
+    Ok(read_strip_and_span(name, path, origin)?.0)
+}
+
+/// [`read_strip`], and the span of its points' GPS times (`None` without points): the part of
+/// the trajectory the strip was flown over.
+pub fn read_strip_and_span(
+    name: &str,
+    path: &Path,
+    origin: [f64; 3],
+) -> Result<(StripPoints, Option<(f64, f64)>)> {
     let info = read_info(path)?;
     let (pts, extras) = read_points(path)?;
     let col = |n: &str| info.extra_dims.iter().position(|d| d == n);
@@ -49,14 +63,69 @@ pub fn read_strip(name: &str, path: &Path, origin: [f64; 3]) -> Result<StripPoin
         }
         _ => None,
     };
-    Ok(StripPoints {
+    let span = pts.iter().fold(None, |s: Option<(f64, f64)>, p| {
+        let t = p.gps_time;
+        Some(s.map_or((t, t), |(a, b)| (a.min(t), b.max(t))))
+    });
+    let strip = StripPoints {
         name: name.to_string(),
         xyz: pts
             .iter()
             .map(|p| [p.x - origin[0], p.y - origin[1], p.z - origin[2]])
             .collect(),
         sigma,
-    })
+    };
+    Ok((strip, span))
+}
+
+/// Name of the extra dimension [`write_with_plane_ids`] adds.
+pub const PLANE_ID_DIM: &str = "plane_id";
+
+/// Writes the LAS/LAZ `src` again as `dst` (atomically; LAZ by a `.laz` name) with one more
+/// extra dimension, `plane_id` (i32): per point, the id of its tie plane in planes.json, −1 for
+/// none. Points, header scale/offset, CRS and the other extra dimensions are kept (those as
+/// float32; a `plane_id` already there is replaced).
+pub fn write_with_plane_ids(src: &Path, dst: &Path, ids: &[i32]) -> Result<LasSummary> {
+    let info = read_info(src)?;
+    let (pts, extras) = read_points(src)?;
+    if ids.len() != pts.len() {
+        return Err(Error::Internal(format!(
+            "{}: {} plane ids for {} points",
+            src.display(),
+            ids.len(),
+            pts.len()
+        )));
+    }
+    let keep: Vec<usize> = (0..info.extra_dims.len())
+        .filter(|&i| info.extra_dims[i] != PLANE_ID_DIM)
+        .collect();
+    let mut dims: Vec<ExtraDim> = keep
+        .iter()
+        .map(|&i| ExtraDim::new(info.extra_dims[i].clone(), ""))
+        .collect();
+    dims.push(ExtraDim::new(
+        PLANE_ID_DIM,
+        "tie plane id, planes.json; -1 none",
+    ));
+    let mut types = vec![ExtraType::F32; dims.len()];
+    *types.last_mut().expect("plane_id") = ExtraType::I32;
+    let options = LasOptions {
+        crs_wkt: info.crs_wkt.clone().unwrap_or_default(),
+        offset: info.offset,
+        scale: info.scale,
+        extra_dims: dims,
+        system_identifier: info.system_identifier.clone(),
+        ..Default::default()
+    };
+    let mut w = LasWriter::create_typed(dst, options, &types)?;
+    let mut row = Vec::with_capacity(keep.len() + 1);
+    for ((p, e), &id) in pts.iter().zip(&extras).zip(ids) {
+        row.clear();
+        row.extend(keep.iter().map(|&i| e[i]));
+        row.push(id as f32);
+        w.write(p, &row)?;
+    }
+    w.finish()
 }
 
 /// The block origin: the centre of a LAS file's bounding box, rounded to the metre.
@@ -80,6 +149,16 @@ pub fn extract_block(
     cfg: &ExtractConfig,
     auto_cell: bool,
 ) -> Result<(Vec<Vec<Patch>>, ExtractConfig)> {
+    extract_block_on(strips, cfg, auto_cell, None)
+}
+
+/// [`extract_block`] with the cell moments on `gpu` when given (strip after strip).
+pub fn extract_block_on(
+    strips: &[StripPoints],
+    cfg: &ExtractConfig,
+    auto_cell: bool,
+    gpu: Option<&mut crate::gpu::GpuMoments>,
+) -> Result<(Vec<Vec<Patch>>, ExtractConfig)> {
     let mut cfg = cfg.clone();
     if auto_cell && let Some(s) = strips.first() {
         cfg.cell_m = extract::cell_size_for(&s.xyz);
@@ -97,10 +176,16 @@ pub fn extract_block(
             )));
         }
     }
-    let patches = strips
-        .iter()
-        .map(|s| extract(&s.xyz, s.sigma.as_deref(), &cfg))
-        .collect();
+    let patches = match gpu {
+        None => strips
+            .iter()
+            .map(|s| extract(&s.xyz, s.sigma.as_deref(), &cfg))
+            .collect(),
+        Some(g) => strips
+            .iter()
+            .map(|s| extract::extract_on(&s.xyz, s.sigma.as_deref(), &cfg, Some(&mut *g)))
+            .collect::<Result<_>>()?,
+    };
     Ok((patches, cfg))
 }
 

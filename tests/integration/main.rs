@@ -5,6 +5,7 @@ mod closed_form;
 mod common;
 mod examples;
 mod gpu_cpu;
+mod moments_gpu;
 mod monte_carlo;
 mod planes;
 mod simulate;

@@ -15,6 +15,7 @@ use rigor::simulate::{SimConfig, Simulation, write_block};
 /// A true plane from planes.json, in the output CRS.
 struct Truth {
     kind: String,
+    slope_deg: f64,
     normal: [f64; 3],
     d: f64,
 }
@@ -34,27 +35,48 @@ struct Score {
 
 fn simulate_georef_and_score(cfg: SimConfig) -> Score {
     let dir = tempfile::tempdir().unwrap();
-    let p = dir.path();
+    // Development aid: RIGOR_PLANES_CACHE=DIR keeps the simulated and georeferenced block there
+    // (one folder per configuration) and reuses it, so tuning the extraction skips the georef.
+    let cache = std::env::var("RIGOR_PLANES_CACHE").ok().map(|c| {
+        let key = format!("{:016x}", {
+            use std::hash::{Hash, Hasher};
+            let mut h = std::collections::hash_map::DefaultHasher::new();
+            cfg.to_toml().hash(&mut h);
+            h.finish()
+        });
+        Path::new(&c).join(key)
+    });
+    let p = cache.as_deref().unwrap_or(dir.path());
+    let cached = p.join("done").is_file();
     let sim = Simulation::new(cfg).unwrap();
-    let summary = write_block(&sim, p, &|_, _, _| {}).unwrap();
     let out = p.join("out");
-    std::fs::create_dir_all(&out).unwrap();
     let mut files = Vec::new();
-    for (i, s) in summary.strips.iter().enumerate() {
-        let job = GeorefJob {
-            trajectory: s.trajectory.clone(),
-            accuracy: Some(s.accuracy.clone()),
-            observations: s.observations.clone(),
-            sensor: p.join("sensor.toml"),
-            crs: summary.crs,
-            output: out.join(format!("{}.las", s.name)),
-            strip_id: (i + 1) as u16,
-            uncertainty: true,
-            precision_map: None,
-            device: rigor::gpu::DeviceChoice::Cpu,
-        };
-        georef_run(&job, &|_, _| {}).unwrap();
-        files.push((s.name.clone(), job.output));
+    if cached {
+        for plan in &sim.strips {
+            files.push((plan.name.clone(), out.join(format!("{}.las", plan.name))));
+        }
+    } else {
+        let summary = write_block(&sim, p, &|_, _, _| {}).unwrap();
+        std::fs::create_dir_all(&out).unwrap();
+        for (i, s) in summary.strips.iter().enumerate() {
+            let job = GeorefJob {
+                trajectory: s.trajectory.clone(),
+                accuracy: Some(s.accuracy.clone()),
+                observations: s.observations.clone(),
+                sensor: p.join("sensor.toml"),
+                crs: summary.crs,
+                output: out.join(format!("{}.las", s.name)),
+                strip_id: (i + 1) as u16,
+                uncertainty: true,
+                precision_map: None,
+                device: rigor::gpu::DeviceChoice::Cpu,
+            };
+            georef_run(&job, &|_, _| {}).unwrap();
+            files.push((s.name.clone(), job.output));
+        }
+    }
+    if cache.is_some() {
+        std::fs::write(p.join("done"), "").unwrap();
     }
     let origin = origin_of(&files[0].1).unwrap();
     let strips: Vec<StripPoints> = files
@@ -140,9 +162,18 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
                     .count();
                 let labelled: usize = ids.iter().map(|e| e.1).sum();
                 if (labelled >= 20 && mc * 5 < labelled * 4) || off * 50 > n {
-                    score
-                        .mixed
-                        .push(format!("{name}: patch of {n} points: {ids:?}, {off} off"));
+                    let kinds: Vec<String> = ids
+                        .iter()
+                        .map(|e| {
+                            format!(
+                                "{} {:.1}°",
+                                truth[e.0 as usize].kind, truth[e.0 as usize].slope_deg
+                            )
+                        })
+                        .collect();
+                    score.mixed.push(format!(
+                        "{name}: patch of {n} points: {ids:?} ({kinds:?}), {off} off"
+                    ));
                 }
             }
             let Some(&(id, c)) = ids.first() else {
@@ -160,6 +191,26 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
             score
                 .offset_m
                 .push(((0..3).map(|k| t.normal[k] * cw[k]).sum::<f64>() - t.d).abs());
+        }
+        if std::env::var("RIGOR_PLANES_DIAG").is_ok() {
+            for id in eligible.iter().filter(|id| !found_here.contains(id)) {
+                let mut took: Vec<(usize, usize, usize)> = Vec::new();
+                for (pi, patch) in patches[s].iter().enumerate() {
+                    let c = patch
+                        .points
+                        .iter()
+                        .filter(|&&k| label[k as usize].0 == *id)
+                        .count();
+                    if c > 0 {
+                        took.push((pi, c, patch.points.len()));
+                    }
+                }
+                let t = &truth[*id as usize];
+                println!(
+                    "DIAG {name}: missed plane {id} {} slope {:.1}° with {} points; patches (idx, its points, size): {took:?}",
+                    t.kind, t.slope_deg, count[id]
+                );
+            }
         }
         score.eligible += eligible.len();
         score.found += eligible.iter().filter(|id| found_here.contains(id)).count();
@@ -199,6 +250,7 @@ fn read_truth(path: &Path) -> Vec<Truth> {
             let n = &p["crs"]["normal"];
             Truth {
                 kind: p["kind"].as_str().unwrap().to_string(),
+                slope_deg: p["slope_deg"].as_f64().unwrap_or(f64::NAN),
                 normal: [0, 1, 2].map(|k| n[k].as_f64().unwrap()),
                 d: p["crs"]["d"].as_f64().unwrap(),
             }
