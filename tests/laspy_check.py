@@ -4,8 +4,8 @@
 Usage: laspy_check.py FILE EXPECTED_COUNT EXPECTED_EPSG [DIM ...] [--scale S]
 
 Checks the point count, the x/y/z scales (0.001 unless --scale is given), that the WKT CRS
-parses to EXPECTED_EPSG, and that each named extra dimension exists as float32 and is readable
-(finite values). Exits 0 when all hold, 1 with one line per failure otherwise, 2 on bad usage
+parses to EXPECTED_EPSG, and that each named extra dimension exists as float32 (or as the type
+after a colon: DIM:int32) and is readable (finite values). Exits 0 when all hold, 1 with one line per failure otherwise, 2 on bad usage
 or a missing Python package.
 """
 
@@ -62,18 +62,20 @@ def main() -> int:
         failures.append("global encoding WKT bit is not set")
 
     extra = {d.name: d for d in header.point_format.extra_dimensions}
-    for name in args.dims:
+    for spec in args.dims:
+        name, _, want = spec.partition(":")
+        want = np.dtype(want or "float32")
         if name not in extra:
             failures.append(f"extra dimension '{name}' missing (have: {sorted(extra)})")
             continue
         dtype = np.dtype(extra[name].dtype)
-        if dtype != np.float32:
-            failures.append(f"extra dimension '{name}' is {dtype}, expected float32")
+        if dtype != want:
+            failures.append(f"extra dimension '{name}' is {dtype}, expected {want}")
             continue
         values = np.asarray(las[name])
-        if values.dtype != np.float32 or len(values) != len(las.points):
+        if values.dtype != want or len(values) != len(las.points):
             failures.append(f"extra dimension '{name}' reads as {values.dtype} x {len(values)}")
-        elif len(values) and not np.all(np.isfinite(values)):
+        elif want.kind == "f" and len(values) and not np.all(np.isfinite(values)):
             failures.append(f"extra dimension '{name}' holds non-finite values")
 
     for f in failures:

@@ -47,8 +47,8 @@ impl Default for ExtractConfig {
             grow_offset_m: 0.10,
             min_patch_points: 40,
             min_core_points: 24,
-            min_spread_m: 0.8,
-            max_slope_deg: 75.0,
+            min_spread_m: 1.2,
+            max_slope_deg: 60.0,
         }
     }
 }
@@ -56,6 +56,13 @@ impl Default for ExtractConfig {
 /// A point belongs to a patch within this many σ (along the normal) of its plane: wide enough
 /// for the noise, narrow enough that a neighbouring face meets it only along a thin band.
 pub const RING_SIGMAS: f64 = 2.0;
+
+/// The noise a patch's points are taken within [`RING_SIGMAS`] of: the patch's own RMS when
+/// the points' σ is larger (σ from the LAS includes the strip's systematic errors, which move a
+/// patch but do not scatter its points), at least 1 cm.
+fn ring_noise(f: &PlaneFit) -> f64 {
+    f.sigma_n.min(f.rms.max(0.5 * f.sigma_n)).max(0.01)
+}
 
 /// Points per cell the automatic cell size aims at: enough for a stable normal, few enough for
 /// small roof faces.
@@ -78,6 +85,45 @@ pub fn cell_size_for(points: &[[f64; 3]]) -> f64 {
     v.sort_unstable();
     let density = v[v.len() / 2].max(1) as f64 / 100.0;
     (POINTS_PER_CELL / density).sqrt().clamp(1.0, 5.0)
+}
+
+/// Most cells of the automatic size that may hold their points on a line (a single scan line:
+/// spread across under [`min_cell_spread`]) before the size grows.
+pub const MAX_LINEAR_CELLS: f64 = 0.25;
+
+/// The smallest in-plane spread a cell's points need (m): 30 % of a uniform fill's.
+pub fn min_cell_spread(cell_m: f64) -> f64 {
+    cell_m / 12f64.sqrt() * 0.3
+}
+
+/// The automatic cell size: [`cell_size_for`] (≈ [`POINTS_PER_CELL`] points per cell), grown by
+/// 25 % steps (up to 5 m) while more than [`MAX_LINEAR_CELLS`] of the cells holding enough points
+/// see them on a line. Scan lines are far apart where a zigzag pattern turns at the swath edge
+/// (up to twice the mean spacing): a cell narrower than that holds one line, no plane.
+pub fn auto_cell_size(points: &[[f64; 3]], cfg: &ExtractConfig) -> f64 {
+    let mut cell = cell_size_for(points);
+    loop {
+        let cells = CellIndex::new(points, Grid::covering(points, cell));
+        let m = cell_moments(points, None, &cells, cfg.default_sigma_m as f32);
+        let min_n = cfg.min_cell_points;
+        let (mut full, mut linear) = (0usize, 0usize);
+        for (c, mc) in m.iter().enumerate() {
+            if mc.n < min_n {
+                continue;
+            }
+            if let Some(f) = mc.fit(cells.grid.centre(c)) {
+                full += 1;
+                linear += usize::from(f.spread < min_cell_spread(cell));
+            }
+        }
+        if std::env::var("RIGOR_EXTRACT_TRACE").is_ok() {
+            eprintln!("TRACE cell {cell:.2}: {linear} of {full} linear");
+        }
+        if full == 0 || (linear as f64) <= MAX_LINEAR_CELLS * full as f64 || cell >= 5.0 {
+            return cell;
+        }
+        cell = (cell * 1.25).min(5.0);
+    }
 }
 
 /// First and second moments of a set of points about a reference point, plus the sum of their
@@ -372,7 +418,7 @@ pub fn extract_from_moments(
     moments: &[Moments],
 ) -> Vec<Patch> {
     let grid = cells.grid;
-    let min_spread = cfg.cell_m / 12f64.sqrt() * 0.3;
+    let min_spread = min_cell_spread(cfg.cell_m);
     let max_slope = cfg.max_slope_deg;
     let fits: Vec<Option<PlaneFit>> = moments
         .par_iter()
@@ -454,6 +500,35 @@ pub fn extract_from_moments(
         let core: u32 = members.iter().map(|&c| moments[c].n).sum();
         cores.push((plane, members, core));
     }
+    if let Ok(at) = std::env::var("RIGOR_EXTRACT_AT") {
+        let v: Vec<f64> = at.split(',').map(|x| x.parse().unwrap()).collect();
+        for c in 0..fits.len() {
+            let r = grid.centre(c);
+            if (r[0] - v[0]).abs() > 4.0 || (r[1] - v[1]).abs() > 4.0 {
+                continue;
+            }
+            let m = &moments[c];
+            let f = m.fit(r);
+            let o = owner[c];
+            eprintln!(
+                "AT cell {:?} n {} fit {:?} accepted {} owner {} {:?}",
+                grid.key(c),
+                m.n,
+                f.map(|f| (
+                    f.rms,
+                    f.sigma_n,
+                    f.spread,
+                    f.normal[2].acos().to_degrees(),
+                    f.centroid[2]
+                )),
+                fits[c].is_some(),
+                o,
+                cores
+                    .get(o as usize)
+                    .map(|k| (k.1.len(), k.2, k.0.centroid))
+            );
+        }
+    }
     // Points: those of the member cells and of the ring around them that lie on the plane
     // (edge cells mix surfaces and fail the cell test, yet most of their points belong). A
     // point near two patches (a ridge, an eave) goes to the plane it is closest to, in σ.
@@ -462,7 +537,7 @@ pub fn extract_from_moments(
         if (*core as usize) < cfg.min_core_points {
             continue;
         }
-        let tol = RING_SIGMAS * plane.sigma_n.max(plane.rms).max(0.01);
+        let tol = RING_SIGMAS * ring_noise(plane);
         let mut ring: Vec<usize> = members.clone();
         for &c in members {
             ring.extend(
@@ -488,8 +563,26 @@ pub fn extract_from_moments(
             members_of[id as usize].push(k as u32);
         }
     }
+    let trace = std::env::var("RIGOR_EXTRACT_TRACE").is_ok();
+    if trace {
+        eprintln!("TRACE strip of {} points", points.len());
+    }
     let mut patches = Vec::new();
-    for ((_, members, _), pts) in cores.iter().zip(members_of) {
+    for ((core_plane, members, core_n), pts) in cores.iter().zip(members_of) {
+        if trace && *core_n >= 40 {
+            let f = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32);
+            eprintln!(
+                "TRACE core {} cells {} core pts, {} pts, core centroid {:.1?} n {:.3?} rms {:.3} sn {:.3}; refit {:?}",
+                members.len(),
+                core_n,
+                pts.len(),
+                core_plane.centroid,
+                core_plane.normal,
+                core_plane.rms,
+                core_plane.sigma_n,
+                f.map(|f| (f.rms, f.sigma_n, f.spread))
+            );
+        }
         if pts.len() < cfg.min_patch_points {
             continue;
         }
@@ -498,7 +591,7 @@ pub fn extract_from_moments(
         let Some(f) = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32) else {
             continue;
         };
-        let tol = RING_SIGMAS * f.sigma_n.max(f.rms).max(0.01);
+        let tol = RING_SIGMAS * ring_noise(&f);
         let pts: Vec<u32> = pts
             .into_iter()
             .filter(|&k| dist(&f, &points[k as usize]).abs() <= tol)
@@ -508,11 +601,18 @@ pub fn extract_from_moments(
         }
         let fit = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32).unwrap_or(f);
         // The whole patch must be as planar as its cells: a patch grown across a shallow bend
-        // (a low hip line) is not.
+        // (a low hip line) is not...
         if fit.rms > cfg.rms_factor * fit.sigma_n + cfg.rms_floor_m || fit.spread < cfg.min_spread_m
         {
             continue;
         }
+        // ...nor bent: its two halves (either side of the centroid, along four directions)
+        // have the same normal within their noise. Two roof faces a few degrees apart (a 5° hip
+        // roof) stay within the RMS test over a small patch, not within this one.
+        if bent(points, sigma, &pts, &fit, cfg) {
+            continue;
+        }
+
         let mut keys: Vec<(i64, i64)> = members.iter().map(|&c| grid.key(c)).collect();
         keys.sort_unstable();
         let outline = hull_in_plane(points, &pts, &fit);
@@ -525,6 +625,53 @@ pub fn extract_from_moments(
         });
     }
     patches
+}
+
+/// Smallest angle (deg) by which the two halves of a patch may be told apart...
+pub const BENT_MIN_DEG: f64 = 1.5;
+/// ...and how many of their combined normal σ the difference must exceed.
+pub const BENT_SIGMAS: f64 = 3.0;
+
+/// Whether the halves of a patch either side of its centroid, along one of four in-plane
+/// directions 45° apart (a hip line runs diagonally across a face), have
+/// normals further apart than max([`BENT_MIN_DEG`], [`BENT_SIGMAS`] · their σ); a half's normal
+/// σ is its RMS / (spread · √n) (rad).
+fn bent(
+    points: &[[f64; 3]],
+    sigma: Option<&[[f32; 3]]>,
+    idx: &[u32],
+    fit: &PlaneFit,
+    cfg: &ExtractConfig,
+) -> bool {
+    let (u, v) = plane_axes(&fit.normal);
+    let c = fit.centroid;
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    let diag = |s: f64| [0, 1, 2].map(|i| h * (u[i] + s * v[i]));
+    for axis in [u, v, diag(1.0), diag(-1.0)] {
+        let (mut a, mut b): (Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new());
+        for &k in idx {
+            let p = points[k as usize];
+            let t = (0..3).map(|i| (p[i] - c[i]) * axis[i]).sum::<f64>();
+            if t < 0.0 { a.push(k) } else { b.push(k) }
+        }
+        if a.len() < 10 || b.len() < 10 {
+            continue;
+        }
+        let ds = cfg.default_sigma_m as f32;
+        let (Some(fa), Some(fb)) = (
+            fit_points(points, sigma, &a, ds),
+            fit_points(points, sigma, &b, ds),
+        ) else {
+            continue;
+        };
+        let sig =
+            |f: &PlaneFit, n: usize| f.rms.max(0.005) / (f.spread.max(1e-3) * (n as f64).sqrt());
+        let s = sig(&fa, a.len()).hypot(sig(&fb, b.len())).to_degrees();
+        if angle_deg(&fa.normal, &fb.normal) > BENT_MIN_DEG.max(BENT_SIGMAS * s) {
+            return true;
+        }
+    }
+    false
 }
 
 /// The plane of the listed points, summed about their first point.

@@ -106,7 +106,7 @@ fn angle_deg(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 }
 
 /// Distance between two near-parallel planes along their mean normal, at the horizontal point
-/// `o` (both planes are non-vertical: the extraction keeps slopes ≤ 75°).
+/// `o` (both planes are non-vertical: the extraction keeps slopes ≤ 60°).
 fn offset_at(a: &PlaneFit, b: &PlaneFit, o: [f64; 2]) -> f64 {
     let z = |f: &PlaneFit| {
         let n = f.normal;

@@ -161,7 +161,7 @@ pub fn extract_block_on(
 ) -> Result<(Vec<Vec<Patch>>, ExtractConfig)> {
     let mut cfg = cfg.clone();
     if auto_cell && let Some(s) = strips.first() {
-        cfg.cell_m = extract::cell_size_for(&s.xyz);
+        cfg.cell_m = extract::auto_cell_size(&s.xyz, &cfg);
     }
     for s in strips {
         let g = extract::Grid::covering(&s.xyz, cfg.cell_m);

@@ -84,7 +84,15 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
         .map(|(n, f)| read_strip(n, f, origin).unwrap())
         .collect();
     assert!(strips.iter().all(|s| s.sigma.is_some()));
-    let (patches, _) = extract_block(&strips, &ExtractConfig::default(), true).unwrap();
+    let forced: Option<f64> = std::env::var("RIGOR_PLANES_CELL")
+        .ok()
+        .map(|c| c.parse().unwrap());
+    let cfg0 = ExtractConfig {
+        cell_m: forced.unwrap_or(2.5),
+        ..Default::default()
+    };
+    let (patches, used) = extract_block(&strips, &cfg0, forced.is_none()).unwrap();
+    println!("cell {:.2} m", used.cell_m);
     let controls = read_control_planes(&p.join("control_planes.csv")).unwrap();
     let block = match_block(&strips, &patches, origin, controls, &MatchConfig::default());
     let truth = read_truth(&p.join("planes.json"));
@@ -161,7 +169,10 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
                     })
                     .count();
                 let labelled: usize = ids.iter().map(|e| e.1).sum();
-                if (labelled >= 20 && mc * 5 < labelled * 4) || off * 50 > n {
+                // (The first test applies to patches on true planes: a patch of the rolling,
+                // unlabelled ground with a few stray points of an embankment's foot is not mixed
+                // by it, while the second test still applies.)
+                if (labelled >= 20 && labelled * 2 >= n && mc * 5 < labelled * 4) || off * 50 > n {
                     let kinds: Vec<String> = ids
                         .iter()
                         .map(|e| {
@@ -187,6 +198,14 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
             let f = &patch.fit;
             let cos = (0..3).map(|k| f.normal[k] * t.normal[k]).sum::<f64>();
             score.angle_deg.push(cos.abs().min(1.0).acos().to_degrees());
+            if cos.abs().min(1.0).acos().to_degrees() > 3.0
+                && std::env::var("RIGOR_PLANES_DIAG").is_ok()
+            {
+                println!(
+                    "DIAG {name}: patch of {n} points {ids:?} normal {:?} vs {:?}, rms {}, spread {}",
+                    f.normal, t.normal, f.rms, f.spread
+                );
+            }
             let cw = [0, 1, 2].map(|k| f.centroid[k] + origin[k]);
             score
                 .offset_m
@@ -206,9 +225,21 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
                     }
                 }
                 let t = &truth[*id as usize];
+                let (mut c, mut n) = ([0.0; 3], 0.0);
+                for (k, l) in label.iter().enumerate() {
+                    if l.0 == *id {
+                        for i in 0..3 {
+                            c[i] += strips[s].xyz[k][i];
+                        }
+                        n += 1.0;
+                    }
+                }
                 println!(
-                    "DIAG {name}: missed plane {id} {} slope {:.1}° with {} points; patches (idx, its points, size): {took:?}",
-                    t.kind, t.slope_deg, count[id]
+                    "DIAG {name}: missed plane {id} {} slope {:.1}° with {} points at {:.1?}; patches (idx, its points, size): {took:?}",
+                    t.kind,
+                    t.slope_deg,
+                    count[id],
+                    c.map(|v| v / n)
                 );
             }
         }
@@ -335,9 +366,12 @@ fn cli_georeferences_missing_strips_writes_tie_planes_and_rejects_bad_projects()
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let tagged = p.join("tagged");
     let o = Command::new(super::common::rigor_bin())
         .args(["planes", "--project"])
         .arg(sim.join("project.toml"))
+        .arg("--write-las")
+        .arg(&tagged)
         .output()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
@@ -357,6 +391,8 @@ fn cli_georeferences_missing_strips_writes_tie_planes_and_rejects_bad_projects()
         }
     }
     assert!(out.contains("L01–L02"), "{out}");
+    check_flight_directions(&sim, &doc);
+    check_plane_ids(&sim, &tagged, &doc);
     // Bad input: exit 2, naming the file and the key.
     let bad = p.join("bad.toml");
     std::fs::write(
@@ -372,4 +408,97 @@ fn cli_georeferences_missing_strips_writes_tie_planes_and_rejects_bad_projects()
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("bad.toml") && err.contains("flavour"), "{err}");
+}
+
+/// Each strip's flight direction comes from its trajectory and is the planned course (truth.json,
+/// clockwise from true north) in grid axes: minus the meridian convergence, within 0.3° (the
+/// simulated flight wobbles; the axis, not the sense, counts).
+fn check_flight_directions(sim: &Path, doc: &serde_json::Value) {
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sim.join("truth.json")).unwrap()).unwrap();
+    let rigor::crs::Crs::Utm(zone) = truth_crs(sim) else {
+        panic!("the simulation writes UTM");
+    };
+    let f = &truth["local_frame"];
+    let lat = f["origin_latitude_deg"].as_f64().unwrap().to_radians();
+    let lon = f["origin_longitude_deg"].as_f64().unwrap().to_radians();
+    let gamma = zone.forward(lat, lon).convergence;
+    for s in doc["strips"].as_array().unwrap() {
+        let name = s["name"].as_str().unwrap();
+        assert_eq!(s["flight_direction_from"], "trajectory", "{name}");
+        let d = [0, 1].map(|k| s["flight_direction"][k].as_f64().unwrap());
+        let course = truth["strips"][name]["course_deg"]
+            .as_f64()
+            .unwrap()
+            .to_radians()
+            - gamma;
+        let cos = (d[0] * course.sin() + d[1] * course.cos()).abs().min(1.0);
+        let err = cos.acos().to_degrees();
+        assert!(
+            err <= 0.3,
+            "{name}: flight direction {d:?} is {err:.3}° off the course"
+        );
+    }
+}
+
+/// `--write-las`: every strip again with `plane_id` (i32): the same points, and per tie plane
+/// exactly the member's point count carrying its id, −1 elsewhere; laspy reads it as int32.
+fn check_plane_ids(sim: &Path, tagged: &Path, doc: &serde_json::Value) {
+    use rigor::io::las::read_info;
+    let first = read_info(&sim.join("out/L01.laz")).unwrap();
+    for s in doc["strips"].as_array().unwrap() {
+        let name = s["name"].as_str().unwrap();
+        let (src, _) = read_points(&sim.join(format!("out/{name}.laz"))).unwrap();
+        let path = tagged.join(format!("{name}.laz"));
+        let info = read_info(&path).unwrap();
+        let col = info
+            .extra_dims
+            .iter()
+            .position(|d| d == "plane_id")
+            .unwrap();
+        assert!(
+            info.extra_dims.iter().any(|d| d == "sigma_x"),
+            "{:?}",
+            info.extra_dims
+        );
+        assert_eq!(
+            (info.crs_wkt.clone(), info.scale),
+            (first.crs_wkt.clone(), first.scale)
+        );
+        let (pts, extras) = read_points(&path).unwrap();
+        assert_eq!(pts, src, "{name}: the points must be unchanged");
+        let mut count: HashMap<i64, usize> = HashMap::new();
+        for e in &extras {
+            *count.entry(e[col] as i64).or_default() += 1;
+        }
+        let mut want: HashMap<i64, usize> = HashMap::new();
+        for t in doc["tie_planes"].as_array().unwrap() {
+            for m in t["members"].as_array().unwrap() {
+                if m["strip"] == name {
+                    want.insert(
+                        t["id"].as_i64().unwrap(),
+                        m["point_count"].as_u64().unwrap() as usize,
+                    );
+                }
+            }
+        }
+        let tied: usize = want.values().sum();
+        assert!(tied > 0, "{name}: no tie plane");
+        want.insert(-1, pts.len() - tied);
+        assert_eq!(count, want, "{name}: points per plane_id");
+        let crs: rigor::crs::Crs = truth_crs(sim);
+        super::common::laspy_check(
+            &path,
+            pts.len(),
+            crs.epsg().unwrap(),
+            &["sigma_x", "plane_id:int32"],
+        );
+    }
+}
+
+/// The resolved output CRS of a simulation (truth.json).
+fn truth_crs(sim: &Path) -> rigor::crs::Crs {
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sim.join("truth.json")).unwrap()).unwrap();
+    truth["crs"].as_str().unwrap().parse().unwrap()
 }
