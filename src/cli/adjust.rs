@@ -135,6 +135,7 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
             las: None,
             device: a.device,
             cell: None,
+            write_las: None,
         })?;
     }
     let set = TieSet::load(project, &planes, &|s| {

@@ -83,6 +83,7 @@ pub fn run(a: Args) -> Result<()> {
         las: None,
         device: Some(device),
         cell: None,
+        write_las: None,
     })?;
     println!("\nblock adjustment (Gauss-Helmert, planes as ties, strip L01 fixed)");
     let project = crate::project::Project::load(&a.output.join("project.toml"))?;
