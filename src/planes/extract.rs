@@ -116,9 +116,6 @@ pub fn auto_cell_size(points: &[[f64; 3]], cfg: &ExtractConfig) -> f64 {
                 linear += usize::from(f.spread < min_cell_spread(cell));
             }
         }
-        if std::env::var("RIGOR_EXTRACT_TRACE").is_ok() {
-            eprintln!("TRACE cell {cell:.2}: {linear} of {full} linear");
-        }
         if full == 0 || (linear as f64) <= MAX_LINEAR_CELLS * full as f64 || cell >= 5.0 {
             return cell;
         }
@@ -420,6 +417,10 @@ pub fn extract_from_moments(
     let grid = cells.grid;
     let min_spread = min_cell_spread(cfg.cell_m);
     let max_slope = cfg.max_slope_deg;
+    let planar = |f: &PlaneFit| {
+        f.rms <= cfg.rms_factor * f.sigma_n + cfg.rms_floor_m
+            && f.normal[2].clamp(-1.0, 1.0).acos().to_degrees() <= max_slope
+    };
     let fits: Vec<Option<PlaneFit>> = moments
         .par_iter()
         .enumerate()
@@ -427,10 +428,41 @@ pub fn extract_from_moments(
             if m.n < cfg.min_cell_points {
                 return None;
             }
-            let f = m.fit(grid.centre(c))?;
-            let planar = f.rms <= cfg.rms_factor * f.sigma_n + cfg.rms_floor_m;
-            let slope = f.normal[2].clamp(-1.0, 1.0).acos().to_degrees();
-            (planar && f.spread >= min_spread && slope <= max_slope).then_some(f)
+            let centre = grid.centre(c);
+            let f = m.fit(centre)?;
+            if !planar(&f) {
+                return None;
+            }
+            if f.spread >= min_spread {
+                return Some(f);
+            }
+            // The points lie on a line (one scan line: where a zigzag pattern turns, lines are
+            // up to twice their mean spacing apart). The 3 × 3 cells around give the plane when
+            // they are planar together and this cell's points lie on it.
+            let (i, j) = ((c % grid.ni) as i64, (c / grid.ni) as i64);
+            let mut w = Moments::default();
+            for dj in -1..=1 {
+                for di in -1..=1 {
+                    let (a, b) = (i + di, j + dj);
+                    if !(0..grid.ni as i64).contains(&a) || !(0..grid.nj as i64).contains(&b) {
+                        continue;
+                    }
+                    let nb = (b * grid.ni as i64 + a) as usize;
+                    let r = grid.centre(nb);
+                    w.merge(&moments[nb].about([
+                        r[0] - centre[0],
+                        r[1] - centre[1],
+                        r[2] - centre[2],
+                    ]));
+                }
+            }
+            let wf = w.fit(centre)?;
+            let tol = cfg.grow_offset_m.max(3.0 * wf.sigma_n);
+            (planar(&wf)
+                && wf.spread >= min_spread
+                && angle_deg(&wf.normal, &f.normal) <= cfg.grow_angle_deg
+                && dist(&wf, &f.centroid).abs() <= tol)
+                .then_some(wf)
         })
         .collect();
     let mut seeds: Vec<usize> = (0..fits.len()).filter(|&c| fits[c].is_some()).collect();
@@ -500,35 +532,6 @@ pub fn extract_from_moments(
         let core: u32 = members.iter().map(|&c| moments[c].n).sum();
         cores.push((plane, members, core));
     }
-    if let Ok(at) = std::env::var("RIGOR_EXTRACT_AT") {
-        let v: Vec<f64> = at.split(',').map(|x| x.parse().unwrap()).collect();
-        for c in 0..fits.len() {
-            let r = grid.centre(c);
-            if (r[0] - v[0]).abs() > 4.0 || (r[1] - v[1]).abs() > 4.0 {
-                continue;
-            }
-            let m = &moments[c];
-            let f = m.fit(r);
-            let o = owner[c];
-            eprintln!(
-                "AT cell {:?} n {} fit {:?} accepted {} owner {} {:?}",
-                grid.key(c),
-                m.n,
-                f.map(|f| (
-                    f.rms,
-                    f.sigma_n,
-                    f.spread,
-                    f.normal[2].acos().to_degrees(),
-                    f.centroid[2]
-                )),
-                fits[c].is_some(),
-                o,
-                cores
-                    .get(o as usize)
-                    .map(|k| (k.1.len(), k.2, k.0.centroid))
-            );
-        }
-    }
     // Points: those of the member cells and of the ring around them that lie on the plane
     // (edge cells mix surfaces and fail the cell test, yet most of their points belong). A
     // point near two patches (a ridge, an eave) goes to the plane it is closest to, in σ.
@@ -563,26 +566,8 @@ pub fn extract_from_moments(
             members_of[id as usize].push(k as u32);
         }
     }
-    let trace = std::env::var("RIGOR_EXTRACT_TRACE").is_ok();
-    if trace {
-        eprintln!("TRACE strip of {} points", points.len());
-    }
     let mut patches = Vec::new();
-    for ((core_plane, members, core_n), pts) in cores.iter().zip(members_of) {
-        if trace && *core_n >= 40 {
-            let f = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32);
-            eprintln!(
-                "TRACE core {} cells {} core pts, {} pts, core centroid {:.1?} n {:.3?} rms {:.3} sn {:.3}; refit {:?}",
-                members.len(),
-                core_n,
-                pts.len(),
-                core_plane.centroid,
-                core_plane.normal,
-                core_plane.rms,
-                core_plane.sigma_n,
-                f.map(|f| (f.rms, f.sigma_n, f.spread))
-            );
-        }
+    for ((_, members, _), pts) in cores.iter().zip(members_of) {
         if pts.len() < cfg.min_patch_points {
             continue;
         }

@@ -228,8 +228,8 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
                 let (mut c, mut n) = ([0.0; 3], 0.0);
                 for (k, l) in label.iter().enumerate() {
                     if l.0 == *id {
-                        for i in 0..3 {
-                            c[i] += strips[s].xyz[k][i];
+                        for (ci, x) in c.iter_mut().zip(strips[s].xyz[k]) {
+                            *ci += x;
                         }
                         n += 1.0;
                     }
@@ -302,11 +302,10 @@ fn demo_block_planes_are_found_pure_accurate_and_tied() {
     ));
 }
 
-/// The dense `block` preset (5 strips, ~8 points/m², ramps and embankments): two minutes here,
-/// so run it with `cargo test --release block_preset -- --ignored`. It does not pass yet: 88.6 %
-/// found (bound 90 %), 1 mixed patch; normals 0.49° (95 %) / 0.8° (max) (open work, README "Planes").
+/// The dense `block` preset (4 strips and a cross strip over 1400 m × 1400 m, ~8 points/m²,
+/// ramps and embankments): about 2.5 minutes on a 2-core machine, most of it simulating and
+/// georeferencing 18 M points.
 #[test]
-#[ignore]
 fn block_preset_planes_are_found_pure_accurate_and_tied() {
     check(simulate_georef_and_score(
         SimConfig::preset("block").unwrap(),
