@@ -314,11 +314,13 @@ mod tests {
             let got = host.to_centres(&acc);
             for (g, w) in got.iter().zip(&want) {
                 assert_eq!(g.n, w.n);
-                for k in 0..6 {
-                    // Σzz about height 0 is ~n·120²: 1e-9 relative is far below f32 rounding of
-                    // the raw values, so the f32 sums must have been about the reference.
+                // Each product sum against its Cauchy-Schwarz scale √(Σaa·Σbb): f32 rounding
+                // of the offsets about the reference stays below 1e-6 of it.
+                const PAIRS: [(usize, usize); 6] = [(0, 0), (0, 3), (0, 5), (3, 3), (3, 5), (5, 5)];
+                for (k, (a, b)) in PAIRS.iter().enumerate() {
+                    let scale = (w.ss[*a].abs() * w.ss[*b].abs()).sqrt();
                     assert!(
-                        (g.ss[k] - w.ss[k]).abs() <= 1e-9 * w.ss[k].abs() + 1e-6,
+                        (g.ss[k] - w.ss[k]).abs() <= 1e-6 * scale + 1e-6,
                         "{g:?} {w:?}"
                     );
                 }
