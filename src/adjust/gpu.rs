@@ -81,29 +81,8 @@ fn buffer(
 impl GpuAccumulator {
     /// Compiles the kernel on `gpu`.
     pub fn new(gpu: Gpu) -> Result<GpuAccumulator> {
-        let source = crate::gpu::kernel_source("accumulate")
-            .ok_or_else(|| Error::Internal("accumulate kernel missing".into()))?;
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("accumulate.wgsl"),
-                source: wgpu::ShaderSource::Wgsl(source.into()),
-            });
-        let pipeline = gpu
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some("accumulate"),
-                layout: None,
-                module: &module,
-                entry_point: Some("main"),
-                compilation_options: Default::default(),
-                cache: None,
-            });
-        let layout = pipeline.get_bind_group_layout(0);
-        let binding = gpu
-            .limits
-            .max_storage_buffer_binding_size
-            .min(gpu.limits.max_buffer_size);
+        let (pipeline, layout) = gpu.kernel_pipeline("accumulate")?;
+        let binding = gpu.max_binding();
         // Points per chunk: the point buffer (the largest per point) under the binding limit,
         // and at most 1 Mi points so the output of a chunk stays small too.
         let max_chunk_points = ((binding / POINT) as usize).clamp(64, 1 << 20);

@@ -105,29 +105,8 @@ fn staging(device: &wgpu::Device, label: &str, size: u64) -> wgpu::Buffer {
 impl GpuGeoreferencer {
     /// Compiles the kernel and allocates two slots of `chunk` pulses (capped by the limits).
     pub fn new(gpu: Gpu, chunk: usize) -> Result<GpuGeoreferencer> {
-        let source = super::kernel_source("georeference")
-            .ok_or_else(|| Error::Internal("georeference kernel missing".into()))?;
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("georeference.wgsl"),
-                source: wgpu::ShaderSource::Wgsl(source.into()),
-            });
-        let pipeline = gpu
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some("georeference"),
-                layout: None,
-                module: &module,
-                entry_point: Some("main"),
-                compilation_options: Default::default(),
-                cache: None,
-            });
-        let layout = pipeline.get_bind_group_layout(0);
-        let binding = gpu
-            .limits
-            .max_storage_buffer_binding_size
-            .min(gpu.limits.max_buffer_size);
+        let (pipeline, layout) = gpu.kernel_pipeline("georeference")?;
+        let binding = gpu.max_binding();
         let by_binding = (binding / COV.max(POINT).max(PULSE)) as usize;
         let by_dispatch =
             gpu.limits.max_compute_workgroups_per_dimension as usize * WORKGROUP_SIZE as usize;

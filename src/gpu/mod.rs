@@ -135,6 +135,43 @@ pub struct Gpu {
     pub limits: wgpu::Limits,
 }
 
+impl Gpu {
+    /// Compiles kernel `name` of [`KERNELS`] (entry point `main`) into a compute pipeline, with
+    /// its bind-group layout 0: the one place every GPU driver builds its pipeline.
+    pub fn kernel_pipeline(
+        &self,
+        name: &str,
+    ) -> crate::Result<(wgpu::ComputePipeline, wgpu::BindGroupLayout)> {
+        let source = kernel_source(name)
+            .ok_or_else(|| crate::Error::Internal(format!("{name} kernel missing")))?;
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(name),
+                source: wgpu::ShaderSource::Wgsl(source.into()),
+            });
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(name),
+                layout: None,
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        let layout = pipeline.get_bind_group_layout(0);
+        Ok((pipeline, layout))
+    }
+
+    /// The largest storage buffer one binding may hold (bytes).
+    pub fn max_binding(&self) -> u64 {
+        self.limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size)
+    }
+}
+
 impl fmt::Debug for Gpu {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Gpu").field("info", &self.info).finish()

@@ -53,29 +53,8 @@ impl std::fmt::Debug for GpuMoments {
 impl GpuMoments {
     /// Compiles the kernel; chunks of at most `chunk_points` points (capped by the limits).
     pub fn new(gpu: Gpu, chunk_points: usize) -> Result<GpuMoments> {
-        let source = super::kernel_source("cell_moments")
-            .ok_or_else(|| Error::Internal("cell_moments kernel missing".into()))?;
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("cell_moments.wgsl"),
-                source: wgpu::ShaderSource::Wgsl(source.into()),
-            });
-        let pipeline = gpu
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some("cell_moments"),
-                layout: None,
-                module: &module,
-                entry_point: Some("main"),
-                compilation_options: Default::default(),
-                cache: None,
-            });
-        let layout = pipeline.get_bind_group_layout(0);
-        let binding = gpu
-            .limits
-            .max_storage_buffer_binding_size
-            .min(gpu.limits.max_buffer_size);
+        let (pipeline, layout) = gpu.kernel_pipeline("cell_moments")?;
+        let binding = gpu.max_binding();
         let chunk_points = chunk_points.clamp(1, (binding / POINT) as usize);
         let per_dim = u64::from(gpu.limits.max_compute_workgroups_per_dimension);
         let by_dispatch = per_dim * per_dim * u64::from(WORKGROUP_SIZE);
