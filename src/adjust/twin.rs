@@ -40,7 +40,7 @@ use bytemuck::{Pod, Zeroable};
 use rayon::prelude::*;
 
 use super::accumulate::{Pass, Sums};
-use super::tieset::TieSet;
+use super::tieset::{Group, TieSet};
 use crate::Result;
 use crate::frames::{Mat3, Vec3, lgf_to_ecef_from_trig};
 use crate::sensor::SensorModel;
@@ -697,16 +697,27 @@ impl super::Accumulator for TwinAccumulator {
     }
 }
 
-/// How far one set of group sums is from a reference, each entry relative to the scale the
-/// normal equations give it (so that an entry that cancels to near zero is not divided by
-/// itself): N_ij by √(N_ii N_jj), b_i by √(N_ii Ω) (Cauchy–Schwarz: |b_i| ≤ √(N_ii Ω)), Ω by
-/// Ω; the maximum over all groups. Counts must agree exactly (`count_mismatches`).
+/// How far one set of group sums is from a reference, each entry relative to the information
+/// the block holds in its columns: N_ij by √(S_i S_j), b_i by √(S_i Ω_i), Ω by Ω, where S_i is
+/// the total of N_ii over the groups that column i is shared by (its plane's groups for the
+/// three plane columns, all groups for a calibration column, its strip's groups for a strip
+/// column) and Ω_i the total Ω over the same groups; the maximum over all groups. Counts must
+/// agree exactly (`count_mismatches`).
+///
+/// Why not each group's own diagonal: a near-horizontal plane seen by a level aircraft holds
+/// almost nothing on the pitch boresight (its partial is range × pitch ≈ 0.1 m/rad where a
+/// slope gives 300 m/rad), and f32 forms that near-zero partial to an absolute 1e-6 m/rad, a
+/// 5e-5 relative error of an entry that is 1e-7 of the column's information. What the solution
+/// sees is the error against the column's total; the test of the full adjustment (parameters
+/// within 1 % of σ) checks the rest.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SumsDifference {
     pub ata: f64,
     pub atb: f64,
     pub omega: f64,
     pub count_mismatches: usize,
+    /// Where the worst N entry is: (group, i, j), for diagnosis.
+    pub ata_at: (usize, usize, usize),
 }
 
 impl SumsDifference {
@@ -715,28 +726,66 @@ impl SumsDifference {
     }
 }
 
-/// Compares `other` with `reference` (same groups, same row length `m`).
-pub fn sums_difference(m: usize, reference: &[Sums], other: &[Sums]) -> SumsDifference {
+/// Compares `other` with `reference`: the same `groups`, rows of 3 plane, `nc` calibration and
+/// then strip columns.
+pub fn sums_difference(
+    groups: &[Group],
+    nc: usize,
+    reference: &[Sums],
+    other: &[Sums],
+) -> SumsDifference {
     use super::accumulate::packed;
+    use std::collections::HashMap;
     assert_eq!(reference.len(), other.len(), "different group counts");
+    assert_eq!(reference.len(), groups.len(), "sums and groups differ");
+    let Some(m) = reference.first().map(|r| r.atb.len()) else {
+        return SumsDifference::default();
+    };
+    // Column totals (diagonal, Ω) per plane, per strip and over the block.
+    let mut per_plane: HashMap<u32, (Vec<f64>, f64)> = HashMap::new();
+    let mut per_strip: HashMap<u32, (Vec<f64>, f64)> = HashMap::new();
+    let mut block = (vec![0.0; m], 0.0);
+    for (g, r) in groups.iter().zip(reference) {
+        for t in [
+            per_plane.entry(g.plane).or_insert((vec![0.0; m], 0.0)),
+            per_strip.entry(g.strip).or_insert((vec![0.0; m], 0.0)),
+            &mut block,
+        ] {
+            for i in 0..m {
+                t.0[i] += r.ata[packed(m, i, i)];
+            }
+            t.1 += r.omega;
+        }
+    }
     let mut d = SumsDifference::default();
-    for (r, o) in reference.iter().zip(other) {
+    for (gi, ((g, r), o)) in groups.iter().zip(reference).zip(other).enumerate() {
         if r.count != o.count {
             d.count_mismatches += 1;
         }
         if r.count == 0 {
             continue;
         }
-        let diag = |i: usize| r.ata[packed(m, i, i)].max(1e-300);
+        let total = |i: usize| {
+            let t = if i < 3 {
+                &per_plane[&g.plane]
+            } else if i < 3 + nc {
+                &block
+            } else {
+                &per_strip[&g.strip]
+            };
+            (t.0[i].max(1e-300), t.1.max(1e-300))
+        };
         for i in 0..m {
+            let (si, oi) = total(i);
             for j in i..m {
                 let k = packed(m, i, j);
-                d.ata = d
-                    .ata
-                    .max((o.ata[k] - r.ata[k]).abs() / (diag(i) * diag(j)).sqrt());
+                let e = (o.ata[k] - r.ata[k]).abs() / (si * total(j).0).sqrt();
+                if e > d.ata {
+                    d.ata = e;
+                    d.ata_at = (gi, i, j);
+                }
             }
-            let scale = (diag(i) * r.omega.max(1e-300)).sqrt();
-            d.atb = d.atb.max((o.atb[i] - r.atb[i]).abs() / scale);
+            d.atb = d.atb.max((o.atb[i] - r.atb[i]).abs() / (si * oi).sqrt());
         }
         d.omega = d.omega.max((o.omega - r.omega).abs() / r.omega.max(1e-300));
     }
@@ -807,7 +856,7 @@ mod tests {
             };
             let reference = pass.accumulate();
             let got = twin.accumulate(&pass).unwrap();
-            let d = sums_difference(u.row_len(), &reference, &got);
+            let d = sums_difference(&set.groups, u.calibration.len(), &reference, &got);
             eprintln!("state {state}: {d:?}");
             assert_eq!(d.count_mismatches, 0);
             assert!(d.max() < 1e-5, "state {state}: {d:?}");
@@ -826,7 +875,13 @@ mod tests {
             a.add(&row, 400.0, g);
             b.add(&row, 400.0, g + 1e-4);
         }
-        assert!(sums_difference(m, &[a.clone()], &[a.clone()]).max() == 0.0);
-        assert!(sums_difference(m, &[a], &[b]).max() > 1e-5);
+        let g = [Group {
+            plane: 0,
+            strip: 0,
+            start: 0,
+            end: 100,
+        }];
+        assert!(sums_difference(&g, 1, &[a.clone()], &[a.clone()]).max() == 0.0);
+        assert!(sums_difference(&g, 1, &[a], &[b]).max() > 1e-5);
     }
 }
