@@ -105,7 +105,7 @@ pub fn write_with_plane_ids(src: &Path, dst: &Path, ids: &[i32]) -> Result<LasSu
         .collect();
     dims.push(ExtraDim::new(
         PLANE_ID_DIM,
-        "tie plane id, planes.json; -1 none",
+        "planes.json tie id; -1 none",
     ));
     let mut types = vec![ExtraType::F32; dims.len()];
     *types.last_mut().expect("plane_id") = ExtraType::I32;

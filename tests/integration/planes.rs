@@ -347,7 +347,6 @@ fn check(s: Score) {
 }
 
 #[test]
-#[ignore = "fails since the planes merge of session 2 (853bf8b); see README Not done yet"]
 fn cli_georeferences_missing_strips_writes_tie_planes_and_rejects_bad_projects() {
     use std::process::Command;
     let dir = tempfile::tempdir().unwrap();
