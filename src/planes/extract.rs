@@ -57,6 +57,25 @@ impl Default for ExtractConfig {
 /// for the noise, narrow enough that a neighbouring face meets it only along a thin band.
 pub const RING_SIGMAS: f64 = 2.0;
 
+/// The adjustment's points of a patch lie within this many σ of its plane. Far wider than
+/// [`RING_SIGMAS`]: a point kept only while its own noise is small has a truncated error, the
+/// residuals then underestimate the noise (σ̂0 ≈ 0.82 with the 2σ band) while each plane still
+/// carries the whole sample's error, and the adjustment's σ come out too small (the boresight
+/// heading scattered 1.7 × its σ over repeated noise on one scene; with the points chosen
+/// independently of their noise, 1.0–1.2 ×). Blunders beyond the band's edge are the
+/// adjustment's data snooping's job.
+pub const TIE_SIGMAS: f64 = 3.5;
+
+/// Points closer than this (m, in 3D) to a point clearly off the patch's plane (beyond twice
+/// the band of [`RING_SIGMAS`]) are left out of the patch. Where two faces meet (a ridge, a hip
+/// line, an embankment's edge) the band takes the points of the neighbouring face that lie
+/// within noise of this plane's extension: a thin strip of points all on one side of the
+/// plane, a different strip in each flight line (each sees the edge from its own side), which
+/// biases the strips' planes against each other by millimetres and reads as boresight. On the
+/// small adjustment test block 1.2 % of the tie points came from another true plane and the
+/// boresight heading scattered 2.2 × its σ over ten seeds.
+pub const EDGE_CLEARANCE_M: f64 = 1.0;
+
 /// The noise a patch's points are taken within [`RING_SIGMAS`] of: the patch's own RMS when
 /// the points' σ is larger (σ from the LAS includes the strip's systematic errors, which move a
 /// patch but do not scatter its points), at least 1 cm.
@@ -361,8 +380,12 @@ pub fn cell_moments(
 #[derive(Debug, Clone)]
 pub struct Patch {
     pub fit: PlaneFit,
-    /// Indices into the strip's points, ascending.
+    /// Indices into the strip's points, ascending: within [`RING_SIGMAS`] of the plane, the
+    /// set the plane is fitted to.
     pub points: Vec<u32>,
+    /// The points offered to the adjustment, ascending: within [`TIE_SIGMAS`] of the plane,
+    /// clear of edges (see there).
+    pub tie_points: Vec<u32>,
     /// Block-wide keys of the cells the patch grew over, sorted.
     pub cells: Vec<(i64, i64)>,
     /// Convex hull of the points, in the plane (local coordinates).
@@ -535,13 +558,9 @@ pub fn extract_from_moments(
     // Points: those of the member cells and of the ring around them that lie on the plane
     // (edge cells mix surfaces and fail the cell test, yet most of their points belong). A
     // point near two patches (a ridge, an eave) goes to the plane it is closest to, in σ.
-    let mut best = vec![(u32::MAX, f64::INFINITY); points.len()];
-    for (id, (plane, members, core)) in cores.iter().enumerate() {
-        if (*core as usize) < cfg.min_core_points {
-            continue;
-        }
-        let tol = RING_SIGMAS * ring_noise(plane);
-        let mut ring: Vec<usize> = members.clone();
+    // A patch's cells and the unowned cells around them.
+    let ring_of = |members: &[usize]| {
+        let mut ring: Vec<usize> = members.to_vec();
         for &c in members {
             ring.extend(
                 neighbours(c)
@@ -551,7 +570,15 @@ pub fn extract_from_moments(
         }
         ring.sort_unstable();
         ring.dedup();
-        for &c in &ring {
+        ring
+    };
+    let mut best = vec![(u32::MAX, f64::INFINITY); points.len()];
+    for (id, (plane, members, core)) in cores.iter().enumerate() {
+        if (*core as usize) < cfg.min_core_points {
+            continue;
+        }
+        let tol = RING_SIGMAS * ring_noise(plane);
+        for &c in &ring_of(members) {
             for &k in cells.points(c) {
                 let r = dist(plane, &points[k as usize]).abs() / tol;
                 if r <= 1.0 && r < best[k as usize].1 {
@@ -567,6 +594,7 @@ pub fn extract_from_moments(
         }
     }
     let mut patches = Vec::new();
+    let mut rings: Vec<Vec<usize>> = Vec::new();
     for ((_, members, _), pts) in cores.iter().zip(members_of) {
         if pts.len() < cfg.min_patch_points {
             continue;
@@ -581,6 +609,7 @@ pub fn extract_from_moments(
             .into_iter()
             .filter(|&k| dist(&f, &points[k as usize]).abs() <= tol)
             .collect();
+        let pts = clear_of_edges(points, cells, pts, &f, 2.0 * tol);
         if pts.len() < cfg.min_patch_points {
             continue;
         }
@@ -604,12 +633,80 @@ pub fn extract_from_moments(
         patches.push(Patch {
             fit,
             points: pts,
+            tie_points: Vec::new(),
             cells: keys,
             outline,
             cell_m: cfg.cell_m,
         });
+        rings.push(ring_of(members));
+    }
+    // The adjustment's points: the same cells and ring, the wide band, each point to the plane
+    // it is closest to in σ.
+    let mut best = vec![(u32::MAX, f64::INFINITY); points.len()];
+    for (id, (patch, ring)) in patches.iter().zip(&rings).enumerate() {
+        let tol = TIE_SIGMAS * tie_noise(&patch.fit);
+        for &c in ring {
+            for &k in cells.points(c) {
+                let r = dist(&patch.fit, &points[k as usize]).abs() / tol;
+                if r <= 1.0 && r < best[k as usize].1 {
+                    best[k as usize] = (id as u32, r);
+                }
+            }
+        }
+    }
+    let mut tie_of: Vec<Vec<u32>> = vec![Vec::new(); patches.len()];
+    for (k, &(id, _)) in best.iter().enumerate() {
+        if id != u32::MAX {
+            tie_of[id as usize].push(k as u32);
+        }
+    }
+    for (patch, tie) in patches.iter_mut().zip(tie_of) {
+        let tol = TIE_SIGMAS * tie_noise(&patch.fit);
+        patch.tie_points = clear_of_edges(points, cells, tie, &patch.fit, 1.5 * tol);
     }
     patches
+}
+
+/// The points' noise along the normal for the adjustment's band: the patch's RMS undoes the
+/// 2σ band's truncation (a Gaussian cut at ±2σ keeps an RMS of 0.88σ, hence 1.25), capped by
+/// the points' σ (which also holds the strip's systematic errors), at least 1 cm.
+fn tie_noise(f: &PlaneFit) -> f64 {
+    f.sigma_n.min(1.25 * f.rms).max(0.01)
+}
+
+/// The points of `pts` with no point farther than `off` from the plane `fit` within
+/// [`EDGE_CLEARANCE_M`] of them (see there).
+fn clear_of_edges(
+    points: &[[f64; 3]],
+    cells: &CellIndex,
+    pts: Vec<u32>,
+    fit: &PlaneFit,
+    off: f64,
+) -> Vec<u32> {
+    let grid = cells.grid;
+    let reach = (EDGE_CLEARANCE_M / grid.cell).ceil() as i64;
+    let r2 = EDGE_CLEARANCE_M * EDGE_CLEARANCE_M;
+    let (ni, nj) = (grid.ni as i64, grid.nj as i64);
+    pts.into_par_iter()
+        .filter(|&k| {
+            let p = points[k as usize];
+            let c = grid.index(&p);
+            let (i, j) = ((c % grid.ni) as i64, (c / grid.ni) as i64);
+            for b in (j - reach).max(0)..=(j + reach).min(nj - 1) {
+                for a in (i - reach).max(0)..=(i + reach).min(ni - 1) {
+                    for &q in cells.points((b * ni + a) as usize) {
+                        let x = &points[q as usize];
+                        let d2 =
+                            (x[0] - p[0]).powi(2) + (x[1] - p[1]).powi(2) + (x[2] - p[2]).powi(2);
+                        if d2 < r2 && dist(fit, x).abs() > off {
+                            return false;
+                        }
+                    }
+                }
+            }
+            true
+        })
+        .collect()
 }
 
 /// Smallest angle (deg) by which the two halves of a patch may be told apart...

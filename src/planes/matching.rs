@@ -310,7 +310,17 @@ pub fn match_block(
             let Some(fit) = fit_points(&st.xyz, st.sigma.as_deref(), &idx, 0.03) else {
                 continue;
             };
-            let sample = subsample(&idx, cfg.cap);
+            // The adjustment's points: the patches' wide band (see `TIE_SIGMAS`).
+            let mut tie: Vec<u32> = ks
+                .iter()
+                .flat_map(|&k| patches[s][k].tie_points.iter().copied())
+                .collect();
+            tie.sort_unstable();
+            tie.dedup();
+            if tie.is_empty() {
+                continue;
+            }
+            let sample = subsample(&tie, cfg.cap);
             pooled.extend(sample.iter().map(|&k| st.xyz[k as usize]));
             members.push(Member {
                 strip: s,
@@ -319,6 +329,9 @@ pub fn match_block(
                 point_count: idx.len(),
                 sample,
             });
+        }
+        if members.len() < 2 {
+            continue;
         }
         let all_idx: Vec<u32> = (0..pooled.len() as u32).collect();
         let Some(fit) = fit_points(&pooled, None, &all_idx, 0.03) else {

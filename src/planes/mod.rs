@@ -103,10 +103,7 @@ pub fn write_with_plane_ids(src: &Path, dst: &Path, ids: &[i32]) -> Result<LasSu
         .iter()
         .map(|&i| ExtraDim::new(info.extra_dims[i].clone(), ""))
         .collect();
-    dims.push(ExtraDim::new(
-        PLANE_ID_DIM,
-        "planes.json tie id; -1 none",
-    ));
+    dims.push(ExtraDim::new(PLANE_ID_DIM, "planes.json tie id; -1 none"));
     let mut types = vec![ExtraType::F32; dims.len()];
     *types.last_mut().expect("plane_id") = ExtraType::I32;
     let options = LasOptions {

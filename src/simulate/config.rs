@@ -162,6 +162,18 @@ pub struct Noise {
     /// Correlation time of the trajectory errors (first-order Gauss-Markov, s); 0 is white
     /// noise per epoch.
     pub correlation_time_s: f64,
+    /// Seed of the random observation and trajectory noise (and of which tree scatterers a beam
+    /// hits); the block's `seed` when absent. Changing it alone repeats the same scene, flight
+    /// and injected errors with fresh noise: a Monte Carlo of everything downstream.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+}
+
+impl Noise {
+    /// The seed the noise streams start from.
+    pub fn seed_or(&self, block_seed: u64) -> u64 {
+        self.seed.unwrap_or(block_seed)
+    }
 }
 
 /// What to write.
@@ -273,6 +285,7 @@ impl Default for Noise {
             position_m: [0.02, 0.02, 0.03],
             attitude_deg: [0.002, 0.002, 0.005],
             correlation_time_s: 1.0,
+            seed: None,
         }
     }
 }

@@ -242,7 +242,7 @@ pub fn trajectory_of(records: &[SbetRecord]) -> Trajectory {
 /// The per-strip corrections of MODEL.md §3 that the adjustment should find: the true
 /// trajectory is the believed one plus these (ΔN, ΔE, ΔD in the local geodetic frame; Δroll,
 /// Δpitch, Δheading), each `value + drift·(t − reference_time)`.
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct StripOffsets {
     pub north_m: f64,
     pub east_m: f64,
@@ -331,7 +331,9 @@ pub fn believed(
         0.0
     };
     let innovation = (1.0 - rho * rho).sqrt();
-    let mut rng = SmallRng::seed_from_u64(cfg.seed ^ (0x7EA1 + strip_index as u64 * 104_729));
+    let mut rng = SmallRng::seed_from_u64(
+        cfg.noise.seed_or(cfg.seed) ^ (0x7EA1 + strip_index as u64 * 104_729),
+    );
     let mut e = [0.0f64; 6];
     let mut first = true;
     let out = truth

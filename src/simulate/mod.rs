@@ -221,7 +221,9 @@ impl Simulation {
         let strip = &self.strips[i];
         let model = self.truth.model();
         let mut interp = truth.trajectory.interpolator();
-        let seed = cfg.seed ^ ((i as u64 + 1) << 40) ^ block.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let seed = noise.seed_or(cfg.seed)
+            ^ ((i as u64 + 1) << 40)
+            ^ block.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         let mut rng = SmallRng::seed_from_u64(seed);
         let sigma_angle = noise.scan_angle_deg.to_radians();
         let origin_body = -(model.r_sbf_to_ibf * model.lever_arm);
@@ -319,6 +321,42 @@ mod tests {
                 "{pattern:?}: {lo} {hi}"
             );
         }
+    }
+
+    /// A noise seed of its own repeats the block (scene, flight, injected offsets) with other
+    /// noise; absent, it is the block's seed.
+    #[test]
+    fn noise_seed_changes_only_the_noise() {
+        let mut cfg = SimConfig::default();
+        cfg.scene.trees = 0;
+        cfg.flight.length_m = 60.0;
+        let cast = |noise_seed: Option<u64>| {
+            let mut c = cfg.clone();
+            c.noise.seed = noise_seed;
+            let sim = Simulation::new(c).unwrap();
+            let truth = sim.strip_truth(0);
+            let (pulses, points) = sim.cast(0, &truth, 0, 20_000);
+            (pulses, points, truth.offsets)
+        };
+        let (p1, t1, o1) = cast(None);
+        let (p2, _, o2) = cast(Some(cfg.seed));
+        let (p3, t3, o3) = cast(Some(cfg.seed + 1));
+        assert_eq!(p1, p2);
+        assert_eq!((t1.len(), o1), (t3.len(), o3));
+        assert_eq!(o1, o2);
+        for ((a, b), (ta, tb)) in p1.iter().zip(&p3).zip(t1.iter().zip(&t3)) {
+            assert_eq!(
+                (a.time, ta.ecef),
+                (b.time, tb.ecef),
+                "same pulses, same true points"
+            );
+        }
+        let moved = p1
+            .iter()
+            .zip(&p3)
+            .filter(|(a, b)| a.range != b.range)
+            .count();
+        assert_eq!(moved, p1.len(), "every range draws new noise");
     }
 
     #[test]

@@ -185,7 +185,6 @@ fn injected_calibration_and_strip_heights_are_recovered_within_3_sigma() {
 }
 
 #[test]
-#[ignore = "fails since the planes merge of session 2 (853bf8b); see README Not done yet"]
 fn reported_sigma_match_the_spread_over_ten_seeds() {
     let mut z_all = Vec::new();
     let mut per_param: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
@@ -215,6 +214,69 @@ fn reported_sigma_match_the_spread_over_ten_seeds() {
         (1.0 / 1.5..1.5).contains(&pooled),
         "estimates scatter {pooled:.2} × their reported σ"
     );
+}
+
+/// The adjustment alone, without plane extraction in the loop: one block simulated without
+/// noise, its tie set adjusted again and again with fresh Gaussian range and scan-angle noise
+/// of the stochastic model's σ (drawn here, independently of which points extraction chose).
+/// The estimates' spread about the noise-free solution must match the reported σ.
+#[test]
+fn reported_sigma_match_the_spread_over_fresh_noise_on_one_tie_set() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let d = tempfile::tempdir().unwrap();
+    let mut cfg = config(7, 500.0, 30_000.0);
+    cfg.noise.enabled = false;
+    prepare(d.path(), cfg);
+    let project = Project::load(&d.path().join("project.toml")).unwrap();
+    let sensor = Sensor::load(&project.sensor).unwrap();
+    let exact = TieSet::load(&project, &d.path().join("out/planes.json"), &|_| {}).unwrap();
+    let estimate: Vec<String> = ESTIMATE.split(',').map(String::from).collect();
+    let u = Unknowns::new(
+        &estimate,
+        Some("L01"),
+        &Default::default(),
+        &exact.strip_names,
+    )
+    .unwrap();
+    let settings = Settings::default();
+    let run = |set: &TieSet| {
+        adjust(set, &sensor, &u, &settings, &mut CpuAccumulator, &|_, _| {}).unwrap()
+    };
+    let base = run(&exact);
+    let n = base.x.len();
+    let runs = 40;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let mut z2 = vec![0.0; n];
+    for _ in 0..runs {
+        let mut set = exact.clone();
+        for p in set.points.iter_mut() {
+            let (a, b): (f64, f64) = (
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            );
+            p.range += f64::from(p.sigma[7]) * a;
+            p.scan += f64::from(p.sigma[6]) * b;
+        }
+        set.refit_planes(&sensor);
+        let sol = run(&set);
+        for (i, z2) in z2.iter_mut().enumerate() {
+            *z2 += ((sol.x[i] - base.x[i]) / sol.sigma(i)).powi(2) / runs as f64;
+        }
+    }
+    let names: Vec<String> = u.list.iter().map(|k| k.label(&exact.strip_names)).collect();
+    for (name, z2) in names.iter().zip(&z2) {
+        eprintln!("{name:<24} RMS z over {runs} noise draws: {:.2}", z2.sqrt());
+        // 40 draws: the RMS of 40 standard normals is 1 ± 0.11.
+        assert!(
+            (0.65..1.4).contains(&z2.sqrt()),
+            "{name}: RMS z {:.2}",
+            z2.sqrt()
+        );
+    }
+    let pooled = (z2.iter().sum::<f64>() / n as f64).sqrt();
+    eprintln!("pooled RMS z: {pooled:.3}");
+    assert!((0.8..1.2).contains(&pooled), "pooled RMS z {pooled:.2}");
 }
 
 #[test]
