@@ -66,14 +66,13 @@ pub const RING_SIGMAS: f64 = 2.0;
 /// adjustment's data snooping's job.
 pub const TIE_SIGMAS: f64 = 3.5;
 
-/// Points closer than this (m, in 3D) to a point clearly off the patch's plane (beyond twice
-/// the band of [`RING_SIGMAS`]) are left out of the patch. Where two faces meet (a ridge, a hip
-/// line, an embankment's edge) the band takes the points of the neighbouring face that lie
-/// within noise of this plane's extension: a thin strip of points all on one side of the
-/// plane, a different strip in each flight line (each sees the edge from its own side), which
-/// biases the strips' planes against each other by millimetres and reads as boresight. On the
-/// small adjustment test block 1.2 % of the tie points came from another true plane and the
-/// boresight heading scattered 2.2 × its σ over ten seeds.
+/// Points closer than this (m, in 3D) to a point clearly off the patch's plane (beyond 1.5 ×
+/// the band of [`TIE_SIGMAS`]) are left out of the patch's tie points. Where two faces meet (a
+/// ridge, a hip line, an embankment's edge) the band takes the points of the neighbouring face
+/// that lie within noise of this plane's extension: a thin strip of points all on one side of
+/// the plane, a different strip in each flight line (each sees the edge from its own side),
+/// which biases the strips' planes against each other. On the small adjustment test block
+/// 1.2 % of the tie points came from another true plane without this rule, 0.2 % with it.
 pub const EDGE_CLEARANCE_M: f64 = 1.0;
 
 /// The noise a patch's points are taken within [`RING_SIGMAS`] of: the patch's own RMS when
@@ -572,99 +571,117 @@ pub fn extract_from_moments(
         ring.dedup();
         ring
     };
-    let mut best = vec![(u32::MAX, f64::INFINITY); points.len()];
-    for (id, (plane, members, core)) in cores.iter().enumerate() {
-        if (*core as usize) < cfg.min_core_points {
-            continue;
-        }
-        let tol = RING_SIGMAS * ring_noise(plane);
-        for &c in &ring_of(members) {
-            for &k in cells.points(c) {
-                let r = dist(plane, &points[k as usize]).abs() / tol;
-                if r <= 1.0 && r < best[k as usize].1 {
-                    best[k as usize] = (id as u32, r);
-                }
+    let bands: Vec<Option<(PlaneFit, f64, Vec<usize>)>> = cores
+        .par_iter()
+        .map(|(plane, members, core)| {
+            ((*core as usize) >= cfg.min_core_points)
+                .then(|| (*plane, RING_SIGMAS * ring_noise(plane), ring_of(members)))
+        })
+        .collect();
+    let members_of = closest_in_band(points, cells, &bands);
+    // Each patch on its own: independent, so in parallel (order kept).
+    let kept: Vec<(Patch, Vec<usize>)> = cores
+        .par_iter()
+        .zip(members_of)
+        .filter_map(|((_, members, _), pts)| {
+            if pts.len() < cfg.min_patch_points {
+                return None;
             }
-        }
-    }
-    let mut members_of: Vec<Vec<u32>> = vec![Vec::new(); cores.len()];
-    for (k, &(id, _)) in best.iter().enumerate() {
-        if id != u32::MAX {
-            members_of[id as usize].push(k as u32);
-        }
-    }
-    let mut patches = Vec::new();
-    let mut rings: Vec<Vec<usize>> = Vec::new();
-    for ((_, members, _), pts) in cores.iter().zip(members_of) {
-        if pts.len() < cfg.min_patch_points {
-            continue;
-        }
-        // Refit on all the points, then keep those still on it (the core plane came from
-        // whole cells only).
-        let Some(f) = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32) else {
-            continue;
-        };
-        let tol = RING_SIGMAS * ring_noise(&f);
-        let pts: Vec<u32> = pts
-            .into_iter()
-            .filter(|&k| dist(&f, &points[k as usize]).abs() <= tol)
-            .collect();
-        let pts = clear_of_edges(points, cells, pts, &f, 2.0 * tol);
-        if pts.len() < cfg.min_patch_points {
-            continue;
-        }
-        let fit = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32).unwrap_or(f);
-        // The whole patch must be as planar as its cells: a patch grown across a shallow bend
-        // (a low hip line) is not...
-        if fit.rms > cfg.rms_factor * fit.sigma_n + cfg.rms_floor_m || fit.spread < cfg.min_spread_m
-        {
-            continue;
-        }
-        // ...nor bent: its two halves (either side of the centroid, along four directions)
-        // have the same normal within their noise. Two roof faces a few degrees apart (a 5° hip
-        // roof) stay within the RMS test over a small patch, not within this one.
-        if bent(points, sigma, &pts, &fit, cfg) {
-            continue;
-        }
-
-        let mut keys: Vec<(i64, i64)> = members.iter().map(|&c| grid.key(c)).collect();
-        keys.sort_unstable();
-        let outline = hull_in_plane(points, &pts, &fit);
-        patches.push(Patch {
-            fit,
-            points: pts,
-            tie_points: Vec::new(),
-            cells: keys,
-            outline,
-            cell_m: cfg.cell_m,
-        });
-        rings.push(ring_of(members));
-    }
+            // Refit on all the points, then keep those still on it (the core plane came from
+            // whole cells only).
+            let f = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32)?;
+            let tol = RING_SIGMAS * ring_noise(&f);
+            let pts: Vec<u32> = pts
+                .into_iter()
+                .filter(|&k| dist(&f, &points[k as usize]).abs() <= tol)
+                .collect();
+            if pts.len() < cfg.min_patch_points {
+                return None;
+            }
+            let fit = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32).unwrap_or(f);
+            // The whole patch must be as planar as its cells: a patch grown across a shallow
+            // bend (a low hip line) is not...
+            if fit.rms > cfg.rms_factor * fit.sigma_n + cfg.rms_floor_m
+                || fit.spread < cfg.min_spread_m
+            {
+                return None;
+            }
+            // ...nor bent: its two halves (either side of the centroid, along four
+            // directions) have the same normal within their noise. Two roof faces a few
+            // degrees apart (a 5° hip roof) stay within the RMS test over a small patch, not
+            // within this one.
+            if bent(points, sigma, &pts, &fit, cfg) {
+                return None;
+            }
+            let mut keys: Vec<(i64, i64)> = members.iter().map(|&c| grid.key(c)).collect();
+            keys.sort_unstable();
+            let outline = hull_in_plane(points, &pts, &fit);
+            let patch = Patch {
+                fit,
+                points: pts,
+                tie_points: Vec::new(),
+                cells: keys,
+                outline,
+                cell_m: cfg.cell_m,
+            };
+            Some((patch, ring_of(members)))
+        })
+        .collect();
+    let (mut patches, rings): (Vec<Patch>, Vec<Vec<usize>>) = kept.into_iter().unzip();
     // The adjustment's points: the same cells and ring, the wide band, each point to the plane
     // it is closest to in σ.
-    let mut best = vec![(u32::MAX, f64::INFINITY); points.len()];
-    for (id, (patch, ring)) in patches.iter().zip(&rings).enumerate() {
+    let bands: Vec<Option<(PlaneFit, f64, Vec<usize>)>> = patches
+        .iter()
+        .zip(rings)
+        .map(|(p, ring)| Some((p.fit, TIE_SIGMAS * tie_noise(&p.fit), ring)))
+        .collect();
+    let tie_of = closest_in_band(points, cells, &bands);
+    patches.par_iter_mut().zip(tie_of).for_each(|(patch, tie)| {
         let tol = TIE_SIGMAS * tie_noise(&patch.fit);
-        for &c in ring {
-            for &k in cells.points(c) {
-                let r = dist(&patch.fit, &points[k as usize]).abs() / tol;
-                if r <= 1.0 && r < best[k as usize].1 {
-                    best[k as usize] = (id as u32, r);
-                }
+        patch.tie_points = clear_of_edges(points, cells, tie, &patch.fit, tol, 1.5 * tol);
+    });
+    patches
+}
+
+/// For each band (a plane, its half-width and the cells it covers; `None` takes no points),
+/// the points of its cells within the band, each point to the band it lies deepest in
+/// (smallest |distance| / half-width; ties to the first). Candidates per band in parallel, the
+/// choice in one pass.
+fn closest_in_band(
+    points: &[[f64; 3]],
+    cells: &CellIndex,
+    bands: &[Option<(PlaneFit, f64, Vec<usize>)>],
+) -> Vec<Vec<u32>> {
+    let candidates: Vec<Vec<(u32, f64)>> = bands
+        .par_iter()
+        .map(|band| {
+            let Some((plane, tol, ring)) = band else {
+                return Vec::new();
+            };
+            ring.iter()
+                .flat_map(|&c| cells.points(c).iter().copied())
+                .filter_map(|k| {
+                    let r = dist(plane, &points[k as usize]).abs() / tol;
+                    (r <= 1.0).then_some((k, r))
+                })
+                .collect()
+        })
+        .collect();
+    let mut best = vec![(u32::MAX, f64::INFINITY); points.len()];
+    for (id, cand) in candidates.iter().enumerate() {
+        for &(k, r) in cand {
+            if r < best[k as usize].1 {
+                best[k as usize] = (id as u32, r);
             }
         }
     }
-    let mut tie_of: Vec<Vec<u32>> = vec![Vec::new(); patches.len()];
+    let mut of: Vec<Vec<u32>> = vec![Vec::new(); bands.len()];
     for (k, &(id, _)) in best.iter().enumerate() {
         if id != u32::MAX {
-            tie_of[id as usize].push(k as u32);
+            of[id as usize].push(k as u32);
         }
     }
-    for (patch, tie) in patches.iter_mut().zip(tie_of) {
-        let tol = TIE_SIGMAS * tie_noise(&patch.fit);
-        patch.tie_points = clear_of_edges(points, cells, tie, &patch.fit, 1.5 * tol);
-    }
-    patches
+    of
 }
 
 /// The points' noise along the normal for the adjustment's band: the patch's RMS undoes the
@@ -674,31 +691,78 @@ fn tie_noise(f: &PlaneFit) -> f64 {
     f.sigma_n.min(1.25 * f.rms).max(0.01)
 }
 
-/// The points of `pts` with no point farther than `off` from the plane `fit` within
-/// [`EDGE_CLEARANCE_M`] of them (see there).
+/// The points of `pts` (all within `band` of the plane `fit`) with no point farther than `off`
+/// from the plane within [`EDGE_CLEARANCE_M`] of them (see there). The points off the plane are found once per cell
+/// around the patch and held per cell of the patch's bounding box, so a point far from any
+/// costs a look at its neighbouring cells' (empty) lists.
 fn clear_of_edges(
     points: &[[f64; 3]],
     cells: &CellIndex,
     pts: Vec<u32>,
     fit: &PlaneFit,
+    band: f64,
     off: f64,
 ) -> Vec<u32> {
     let grid = cells.grid;
     let reach = (EDGE_CLEARANCE_M / grid.cell).ceil() as i64;
     let r2 = EDGE_CLEARANCE_M * EDGE_CLEARANCE_M;
-    let (ni, nj) = (grid.ni as i64, grid.nj as i64);
-    pts.into_par_iter()
-        .filter(|&k| {
+    let ij = |p: &[f64; 3]| {
+        let c = grid.index(p);
+        ((c % grid.ni) as i64, (c / grid.ni) as i64)
+    };
+    let own: Vec<(i64, i64)> = pts.iter().map(|&k| ij(&points[k as usize])).collect();
+    let Some(i0) = own.iter().map(|c| c.0).min() else {
+        return pts;
+    };
+    let (i0, j0) = (
+        (i0 - reach).max(0),
+        (own.iter().map(|c| c.1).min().unwrap() - reach).max(0),
+    );
+    let i1 = (own.iter().map(|c| c.0).max().unwrap() + reach).min(grid.ni as i64 - 1);
+    let j1 = (own.iter().map(|c| c.1).max().unwrap() + reach).min(grid.nj as i64 - 1);
+    let w = (i1 - i0 + 1) as usize;
+    let local = |i: i64, j: i64| (j - j0) as usize * w + (i - i0) as usize;
+    // The cells within reach of the patch's points, then the off-plane points of each.
+    let mut near = vec![false; w * (j1 - j0 + 1) as usize];
+    let mut own_cells = own.clone();
+    own_cells.sort_unstable();
+    own_cells.dedup();
+    for &(i, j) in &own_cells {
+        for b in (j - reach).max(j0)..=(j + reach).min(j1) {
+            for a in (i - reach).max(i0)..=(i + reach).min(i1) {
+                near[local(a, b)] = true;
+            }
+        }
+    }
+    let mut start = vec![0u32; near.len() + 1];
+    let mut foreign: Vec<u32> = Vec::new();
+    for (l, &is_near) in near.iter().enumerate() {
+        if is_near {
+            let (a, b) = (i0 + (l % w) as i64, j0 + (l / w) as i64);
+            let c = (b * grid.ni as i64 + a) as usize;
+            foreign.extend(cells.points(c).iter().filter(|&&q| {
+                // Farther than the clearance from the band cannot be near a point of it.
+                let d = dist(fit, &points[q as usize]).abs();
+                d > off && d < band + EDGE_CLEARANCE_M
+            }));
+        }
+        start[l + 1] = foreign.len() as u32;
+    }
+    if foreign.is_empty() {
+        return pts;
+    }
+    pts.into_iter()
+        .zip(own)
+        .filter(|&(k, (i, j))| {
             let p = points[k as usize];
-            let c = grid.index(&p);
-            let (i, j) = ((c % grid.ni) as i64, (c / grid.ni) as i64);
-            for b in (j - reach).max(0)..=(j + reach).min(nj - 1) {
-                for a in (i - reach).max(0)..=(i + reach).min(ni - 1) {
-                    for &q in cells.points((b * ni + a) as usize) {
+            for b in (j - reach).max(j0)..=(j + reach).min(j1) {
+                for a in (i - reach).max(i0)..=(i + reach).min(i1) {
+                    let l = local(a, b);
+                    for &q in &foreign[start[l] as usize..start[l + 1] as usize] {
                         let x = &points[q as usize];
-                        let d2 =
-                            (x[0] - p[0]).powi(2) + (x[1] - p[1]).powi(2) + (x[2] - p[2]).powi(2);
-                        if d2 < r2 && dist(fit, x).abs() > off {
+                        if (x[0] - p[0]).powi(2) + (x[1] - p[1]).powi(2) + (x[2] - p[2]).powi(2)
+                            < r2
+                        {
                             return false;
                         }
                     }
@@ -706,6 +770,7 @@ fn clear_of_edges(
             }
             true
         })
+        .map(|(k, _)| k)
         .collect()
 }
 

@@ -300,23 +300,23 @@ pub fn match_block(
         let mut members = Vec::new();
         let mut pooled: Vec<[f64; 3]> = Vec::new();
         for (s, ks) in per_strip {
-            let mut idx: Vec<u32> = ks
-                .iter()
-                .flat_map(|&k| patches[s][k].points.iter().copied())
-                .collect();
-            idx.sort_unstable();
-            idx.dedup();
+            // The union of the member patches' points of one kind.
+            let union = |of: fn(&Patch) -> &[u32]| {
+                let mut v: Vec<u32> = ks
+                    .iter()
+                    .flat_map(|&k| of(&patches[s][k]).iter().copied())
+                    .collect();
+                v.sort_unstable();
+                v.dedup();
+                v
+            };
+            let idx = union(|p| &p.points);
             let st = &strips[s];
             let Some(fit) = fit_points(&st.xyz, st.sigma.as_deref(), &idx, 0.03) else {
                 continue;
             };
             // The adjustment's points: the patches' wide band (see `TIE_SIGMAS`).
-            let mut tie: Vec<u32> = ks
-                .iter()
-                .flat_map(|&k| patches[s][k].tie_points.iter().copied())
-                .collect();
-            tie.sort_unstable();
-            tie.dedup();
+            let tie = union(|p| &p.tie_points);
             if tie.is_empty() {
                 continue;
             }
