@@ -6,6 +6,7 @@
 
 pub mod georeference;
 pub mod moments;
+pub mod twin_math;
 
 use std::fmt;
 use std::str::FromStr;
