@@ -407,8 +407,14 @@ fn dist(fit: &PlaneFit, p: &[f64; 3]) -> f64 {
 /// Extracts the planar patches of one strip (cell moments on the CPU, f64).
 pub fn extract(points: &[[f64; 3]], sigma: Option<&[[f32; 3]]>, cfg: &ExtractConfig) -> Vec<Patch> {
     let cells = CellIndex::new(points, Grid::covering(points, cfg.cell_m));
-    let moments = cell_moments(points, sigma, &cells, cfg.default_sigma_m as f32);
-    extract_from_moments(points, sigma, cfg, &cells, &moments)
+    let sorted = CellOrdered::new(points, sigma, &cells);
+    let moments = cell_moments(
+        &sorted.points,
+        sorted.sigma.as_deref(),
+        &sorted.cells,
+        cfg.default_sigma_m as f32,
+    );
+    sorted.extract(cfg, &moments)
 }
 
 /// [`extract`] with the cell moments accumulated on `gpu` when given (f32 on the device, the
@@ -430,6 +436,68 @@ pub fn extract_on(
 /// The patches of one strip from its cells and their moments about the cell centres
 /// ([`cell_moments`] or a twin of it).
 pub fn extract_from_moments(
+    points: &[[f64; 3]],
+    sigma: Option<&[[f32; 3]]>,
+    cfg: &ExtractConfig,
+    cells: &CellIndex,
+    moments: &[Moments],
+) -> Vec<Patch> {
+    CellOrdered::new(points, sigma, cells).extract(cfg, moments)
+}
+
+/// A strip's points (and σ) copied into cell order. Every step after the cell moments visits
+/// points cell by cell; in a strip's own order (or a shuffled one) a cell's points lie
+/// scattered through memory, and the cache misses cost more than the copy (measured: 25 % of
+/// the extraction time on the 1 M-point bench strip).
+struct CellOrdered<'a> {
+    points: Vec<[f64; 3]>,
+    sigma: Option<Vec<[f32; 3]>>,
+    /// The same cells over the copies (`order` the identity).
+    cells: CellIndex,
+    /// The strip's own cell index: copy position → strip index.
+    strip: &'a CellIndex,
+}
+
+impl<'a> CellOrdered<'a> {
+    fn new(points: &[[f64; 3]], sigma: Option<&[[f32; 3]]>, strip: &'a CellIndex) -> Self {
+        let gather = |k: &u32| points[*k as usize];
+        CellOrdered {
+            points: strip.order.par_iter().map(gather).collect(),
+            sigma: sigma.map(|s| strip.order.par_iter().map(|&k| s[k as usize]).collect()),
+            cells: CellIndex {
+                grid: strip.grid,
+                start: strip.start.clone(),
+                order: (0..points.len() as u32).collect(),
+            },
+            strip,
+        }
+    }
+
+    /// The patches, their indices back in the strip's order (ascending).
+    fn extract(&self, cfg: &ExtractConfig, moments: &[Moments]) -> Vec<Patch> {
+        let mut patches = patches_in_cell_order(
+            &self.points,
+            self.sigma.as_deref(),
+            cfg,
+            &self.cells,
+            moments,
+        );
+        let back = |idx: &mut Vec<u32>| {
+            for k in idx.iter_mut() {
+                *k = self.strip.order[*k as usize];
+            }
+            idx.sort_unstable();
+        };
+        patches.par_iter_mut().for_each(|p| {
+            back(&mut p.points);
+            back(&mut p.tie_points);
+        });
+        patches
+    }
+}
+
+/// [`extract_from_moments`] on points held in cell order (`cells.order` the identity).
+fn patches_in_cell_order(
     points: &[[f64; 3]],
     sigma: Option<&[[f32; 3]]>,
     cfg: &ExtractConfig,
@@ -751,9 +819,24 @@ fn clear_of_edges(
     if foreign.is_empty() {
         return pts;
     }
+    // The cells with a foreign point within reach: only their points need the distances.
+    let mut exposed = vec![false; near.len()];
+    for l in 0..near.len() {
+        if start[l + 1] > start[l] {
+            let (i, j) = (i0 + (l % w) as i64, j0 + (l / w) as i64);
+            for b in (j - reach).max(j0)..=(j + reach).min(j1) {
+                for a in (i - reach).max(i0)..=(i + reach).min(i1) {
+                    exposed[local(a, b)] = true;
+                }
+            }
+        }
+    }
     pts.into_iter()
         .zip(own)
         .filter(|&(k, (i, j))| {
+            if !exposed[local(i, j)] {
+                return true;
+            }
             let p = points[k as usize];
             for b in (j - reach).max(j0)..=(j + reach).min(j1) {
                 for a in (i - reach).max(i0)..=(i + reach).min(i1) {
@@ -794,31 +877,31 @@ fn bent(
     let c = fit.centroid;
     let h = std::f64::consts::FRAC_1_SQRT_2;
     let diag = |s: f64| [0, 1, 2].map(|i| h * (u[i] + s * v[i]));
-    for axis in [u, v, diag(1.0), diag(-1.0)] {
-        let (mut a, mut b): (Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new());
-        for &k in idx {
-            let p = points[k as usize];
-            let t = (0..3).map(|i| (p[i] - c[i]) * axis[i]).sum::<f64>();
-            if t < 0.0 { a.push(k) } else { b.push(k) }
-        }
-        if a.len() < 10 || b.len() < 10 {
-            continue;
-        }
-        let ds = cfg.default_sigma_m as f32;
-        let (Some(fa), Some(fb)) = (
-            fit_points(points, sigma, &a, ds),
-            fit_points(points, sigma, &b, ds),
-        ) else {
-            continue;
-        };
-        let sig =
-            |f: &PlaneFit, n: usize| f.rms.max(0.005) / (f.spread.max(1e-3) * (n as f64).sqrt());
-        let s = sig(&fa, a.len()).hypot(sig(&fb, b.len())).to_degrees();
-        if angle_deg(&fa.normal, &fb.normal) > BENT_MIN_DEG.max(BENT_SIGMAS * s) {
-            return true;
+    let axes = [u, v, diag(1.0), diag(-1.0)];
+    // One pass: the two halves along every axis, summed about the centroid.
+    let ds = cfg.default_sigma_m as f32;
+    let mut halves = [[Moments::default(); 2]; 4];
+    for &k in idx {
+        let p = points[k as usize];
+        let q = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+        let sig = sigma.map_or([ds; 3], |s| s[k as usize]);
+        for (axis, half) in axes.iter().zip(halves.iter_mut()) {
+            let t = q[0] * axis[0] + q[1] * axis[1] + q[2] * axis[2];
+            half[usize::from(t >= 0.0)].add(q, sig);
         }
     }
-    false
+    halves.iter().any(|[a, b]| {
+        if a.n < 10 || b.n < 10 {
+            return false;
+        }
+        let (Some(fa), Some(fb)) = (a.fit(c), b.fit(c)) else {
+            return false;
+        };
+        let sig =
+            |f: &PlaneFit, n: u32| f.rms.max(0.005) / (f.spread.max(1e-3) * f64::from(n).sqrt());
+        let s = sig(&fa, a.n).hypot(sig(&fb, b.n)).to_degrees();
+        angle_deg(&fa.normal, &fb.normal) > BENT_MIN_DEG.max(BENT_SIGMAS * s)
+    })
 }
 
 /// The plane of the listed points, summed about their first point.
