@@ -161,6 +161,30 @@ pub(crate) fn scatter(points: impl IntoIterator<Item = (f64, f64)>) -> Vec<(f64,
     out
 }
 
+/// The readings of a calibration file so far, to catch a value copied onto the wrong line:
+/// repeated shots at one target may give the same reading, the same reading for truths further
+/// apart than the tolerance cannot.
+struct CopiedReadings {
+    seen: std::collections::HashMap<u64, (u64, f64)>,
+    tolerance: f64,
+}
+
+impl CopiedReadings {
+    fn new(tolerance: f64) -> Self {
+        CopiedReadings {
+            seen: Default::default(),
+            tolerance,
+        }
+    }
+
+    /// Records `reading` (with its `truth`, on `line`); the first line with the same reading
+    /// and that line's truth when the two truths differ by more than the tolerance.
+    fn check(&mut self, line: u64, reading: f64, truth: f64) -> Option<(u64, f64)> {
+        let &mut (first, t0) = self.seen.entry(reading.to_bits()).or_insert((line, truth));
+        ((t0 - truth).abs() > self.tolerance).then_some((first, t0))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -197,5 +221,16 @@ mod tests {
             e.is_bad_input() && e.to_string().contains("cannot be separated"),
             "{e}"
         );
+    }
+
+    /// A reading repeated for the same truth is fine; the same reading for a truth beyond the
+    /// tolerance names the line it was first seen on.
+    #[test]
+    fn copied_readings_are_caught_repeats_are_not() {
+        let mut c = CopiedReadings::new(0.5);
+        assert_eq!(c.check(2, 101.25, 100.0), None);
+        assert_eq!(c.check(3, 101.25, 100.2), None);
+        assert_eq!(c.check(4, 99.0, 98.0), None);
+        assert_eq!(c.check(5, 101.25, 150.0), Some((2, 100.0)));
     }
 }

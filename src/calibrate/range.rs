@@ -18,8 +18,9 @@ use std::path::{Path, PathBuf};
 use nalgebra::{DMatrix, DVector};
 use serde_json::{Value, json};
 
+use super::CopiedReadings;
 use super::{Estimate, Fit, least_squares, scatter};
-use crate::io::csv::{Columns, CsvLines, parse_f64, split_fields};
+use crate::io::csv::{CsvLines, parse_f64, split_fields};
 use crate::report::plot::{Series, line_chart};
 use crate::sensor::Sensor;
 use crate::{Error, Result};
@@ -42,18 +43,11 @@ pub struct RangeShot {
 
 /// Reads and checks a targets CSV.
 pub fn read_targets(path: &Path) -> Result<Vec<RangeShot>> {
-    let mut lines = CsvLines::open(path)?;
-    let Some((_, header)) = lines.next_line()? else {
-        return Err(Error::file(
-            path,
-            format!("empty: expected a header {}", COLUMNS.join(",")),
-        ));
-    };
-    let cols = Columns::parse(path, header, &COLUMNS, &[])?;
+    let (mut lines, cols) = CsvLines::with_header(path, &COLUMNS, &[])?;
     let idx = |k: usize| cols.index[k].expect("required column");
     let mut shots: Vec<RangeShot> = Vec::new();
     let mut first_of: HashMap<String, usize> = HashMap::new();
-    let mut seen: HashMap<u64, (u64, f64)> = HashMap::new();
+    let mut copies = CopiedReadings::new(DUPLICATE_M);
     while let Some((n, line)) = lines.next_line()? {
         let f = split_fields(path, n, line, cols.width)?;
         let id = f[idx(0)].to_string();
@@ -79,9 +73,7 @@ pub fn read_targets(path: &Path) -> Result<Vec<RangeShot>> {
         }
         // Repeated shots may give the same reading; the same reading for targets metres apart
         // is a copy error.
-        if let Some(&(first, d)) = seen.get(&measured_range.to_bits())
-            && (d - true_distance).abs() > DUPLICATE_M
-        {
+        if let Some((first, d)) = copies.check(n, measured_range, true_distance) {
             return Err(Error::record(
                 path,
                 n,
@@ -91,8 +83,6 @@ pub fn read_targets(path: &Path) -> Result<Vec<RangeShot>> {
                 ),
             ));
         }
-        seen.entry(measured_range.to_bits())
-            .or_insert((n, true_distance));
         if let Some(&k) = first_of.get(&id) {
             let other = &shots[k];
             if other.true_distance != true_distance {

@@ -15,14 +15,14 @@
 //! encoder noise too, but its effect on the fit is Δs times that noise (10⁻⁴ of it), far below
 //! the σ.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{DMatrix, DVector};
 use serde_json::{Value, json};
 
+use super::CopiedReadings;
 use super::{Estimate, Fit, least_squares, scatter};
-use crate::io::csv::{Columns, CsvLines, parse_f64, split_fields};
+use crate::io::csv::{CsvLines, parse_f64, split_fields};
 use crate::report::plot::{Series, line_chart};
 use crate::sensor::Sensor;
 use crate::{Error, Result};
@@ -46,20 +46,13 @@ pub struct AngleReading {
 
 /// Reads and checks an angles CSV.
 pub fn read_angles(path: &Path) -> Result<Vec<AngleReading>> {
-    let mut lines = CsvLines::open(path)?;
-    let Some((_, header)) = lines.next_line()? else {
-        return Err(Error::file(
-            path,
-            format!("empty: expected a header {}", COLUMNS.join(",")),
-        ));
-    };
-    let cols = Columns::parse(path, header, &COLUMNS, &[])?;
+    let (mut lines, cols) = CsvLines::with_header(path, &COLUMNS, &[])?;
     let (it, im) = (
         cols.index[0].expect("required"),
         cols.index[1].expect("required"),
     );
     let mut out = Vec::new();
-    let mut seen: HashMap<u64, (u64, f64)> = HashMap::new();
+    let mut copies = CopiedReadings::new(DUPLICATE_DEG);
     while let Some((n, line)) = lines.next_line()? {
         let f = split_fields(path, n, line, cols.width)?;
         let t = parse_f64(path, n, COLUMNS[0], f[it])?;
@@ -76,9 +69,7 @@ pub fn read_angles(path: &Path) -> Result<Vec<AngleReading>> {
         }
         // Repeated readings at one angle may be equal; the same reading for true angles far
         // apart is a copy error.
-        if let Some(&(first, t0)) = seen.get(&m.to_bits())
-            && (t0 - t).abs() > DUPLICATE_DEG
-        {
+        if let Some((first, t0)) = copies.check(n, m, t) {
             return Err(Error::record(
                 path,
                 n,
@@ -88,7 +79,6 @@ pub fn read_angles(path: &Path) -> Result<Vec<AngleReading>> {
                 ),
             ));
         }
-        seen.entry(m.to_bits()).or_insert((n, t));
         out.push(AngleReading {
             line: n,
             true_angle_deg: t,

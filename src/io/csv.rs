@@ -29,6 +29,24 @@ impl CsvLines {
         })
     }
 
+    /// Opens the file and matches its first line against the `required` and `optional`
+    /// columns ([`Columns::parse`]); an empty file is an error that names the header wanted.
+    pub fn with_header(
+        path: &Path,
+        required: &[&str],
+        optional: &[&str],
+    ) -> Result<(CsvLines, Columns)> {
+        let mut lines = CsvLines::open(path)?;
+        let Some((_, header)) = lines.next_line()? else {
+            return Err(Error::file(
+                path,
+                format!("empty: expected a header {}", required.join(",")),
+            ));
+        };
+        let cols = Columns::parse(path, header, required, optional)?;
+        Ok((lines, cols))
+    }
+
     pub fn path(&self) -> &Path {
         &self.path
     }

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use spade::{DelaunayTriangulation, HasPosition, Point2, PositionInTriangulation, Triangulation};
 
 use super::Stats;
-use crate::io::csv::{Columns, CsvLines, parse_f64, split_fields};
+use crate::io::csv::{CsvLines, parse_f64, split_fields};
 use crate::io::las::LasPoint;
 use crate::{Error, Result};
 
@@ -35,14 +35,7 @@ pub struct ControlPoint {
 
 /// Reads a control points CSV (`id,x,y,z,sigma_z`, any column order).
 pub fn read_control_points(path: &Path) -> Result<Vec<ControlPoint>> {
-    let mut lines = CsvLines::open(path)?;
-    let Some((_, header)) = lines.next_line()? else {
-        return Err(Error::file(
-            path,
-            format!("empty: expected a header {}", COLUMNS.join(",")),
-        ));
-    };
-    let cols = Columns::parse(path, header, &COLUMNS, &[])?;
+    let (mut lines, cols) = CsvLines::with_header(path, &COLUMNS, &[])?;
     let ix: Vec<usize> = cols.index.iter().map(|i| i.expect("required")).collect();
     let mut out: Vec<ControlPoint> = Vec::new();
     let mut lines_of: HashMap<String, u64> = HashMap::new();
