@@ -28,9 +28,13 @@ pub struct ExtractConfig {
     /// ...or fewer in the cells that passed the planarity test (a patch must be more than its
     /// edge points).
     pub min_core_points: usize,
-    /// ...or narrower than this (m, √ of the smaller in-plane eigenvalue): a normal is only as
-    /// good as σ / (spread · √n), so tiny dense patches tilt by degrees.
+    /// ...or narrower than this (m, √ of the smaller in-plane eigenvalue): points along one
+    /// line (a single scan line across a face) hold no plane...
     pub min_spread_m: f64,
+    /// ...or whose normal is less certain than this (degrees): a normal is only as good as
+    /// σ / (spread · √n), so tiny dense patches tilt by degrees, while a narrow roof face of a
+    /// few hundred points is well determined.
+    pub max_normal_sigma_deg: f64,
     /// Steeper planes (walls) are not extracted: a horizontal grid cannot hold them.
     pub max_slope_deg: f64,
 }
@@ -47,7 +51,8 @@ impl Default for ExtractConfig {
             grow_offset_m: 0.10,
             min_patch_points: 40,
             min_core_points: 24,
-            min_spread_m: 1.2,
+            min_spread_m: 0.5,
+            max_normal_sigma_deg: 0.25,
             max_slope_deg: 60.0,
         }
     }
@@ -669,8 +674,12 @@ fn patches_in_cell_order(
             let fit = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32).unwrap_or(f);
             // The whole patch must be as planar as its cells: a patch grown across a shallow
             // bend (a low hip line) is not...
+            let normal_sigma_deg = (fit.rms.max(fit.sigma_n)
+                / (fit.spread.max(1e-3) * (pts.len() as f64).sqrt()))
+            .to_degrees();
             if fit.rms > cfg.rms_factor * fit.sigma_n + cfg.rms_floor_m
                 || fit.spread < cfg.min_spread_m
+                || normal_sigma_deg > cfg.max_normal_sigma_deg
             {
                 return None;
             }

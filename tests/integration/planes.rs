@@ -502,3 +502,14 @@ fn truth_crs(sim: &Path) -> rigor::crs::Crs {
         serde_json::from_str(&std::fs::read_to_string(sim.join("truth.json")).unwrap()).unwrap();
     truth["crs"].as_str().unwrap().parse().unwrap()
 }
+
+/// The `block` preset on a 1000 m site with 800 m strips: its 80 buildings and 400 trees on half
+/// the area, many narrow hip-roof faces (83 % found while patches narrower than 1.2 m were
+/// dropped whatever their number of points).
+#[test]
+fn smaller_dense_block_planes_are_found_pure_accurate_and_tied() {
+    let mut c = SimConfig::preset("block").unwrap();
+    c.site.size_m = [1000.0, 1000.0];
+    c.flight.length_m = 800.0;
+    check(simulate_georef_and_score(c));
+}
