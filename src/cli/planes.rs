@@ -9,10 +9,11 @@ use crate::crs::Crs;
 use crate::georef::{GeorefJob, run as georef_run};
 use crate::gpu::{DeviceChoice, Gpu, GpuMoments};
 use crate::io::atomic::write_atomic;
+use crate::planes::extract::auto_cell_size;
 use crate::planes::{
-    ExtractConfig, MatchConfig, StripPoints, extract_block_on, match_block,
-    matching::trajectory_direction, origin_of, read_control_planes, read_strip_and_span,
-    write_with_plane_ids,
+    ExtractConfig, MatchConfig, StripInfo, extract_strip_on, match_block,
+    matching::trajectory_direction, origin_of, read_control_planes, read_strip,
+    read_strip_and_span, write_with_plane_ids,
 };
 use crate::project::Project;
 use crate::trajectory::Trajectory;
@@ -107,19 +108,10 @@ pub fn run(a: Args) -> Result<()> {
         files.push(job.output);
     }
     let origin = origin_of(&files[0])?;
-    let (strips, spans): (Vec<StripPoints>, Vec<Option<(f64, f64)>>) = project
-        .strips
-        .iter()
-        .zip(&files)
-        .map(|(s, f)| read_strip_and_span(&s.name, f, origin))
-        .collect::<crate::Result<Vec<_>>>()?
-        .into_iter()
-        .unzip();
     let mut cfg = ExtractConfig::default();
     if let Some(c) = a.cell {
         cfg.cell_m = c;
     }
-    let t = std::time::Instant::now();
     let device = DeviceChoice::resolve(a.device)?;
     let mut gpu = Gpu::for_choice(device)?
         .map(GpuMoments::with_default_chunk)
@@ -127,9 +119,22 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(g) = &gpu {
         println!("cell moments on {}", g.gpu().info.name);
     }
-    let (patches, cfg) = extract_block_on(&strips, &cfg, a.cell.is_none(), gpu.as_mut())?;
-    let points: usize = strips.iter().map(|s| s.xyz.len()).sum();
-    let secs = t.elapsed().as_secs_f64();
+    // Strip after strip: read, extract, keep the patches and what matching needs; the points
+    // go before the next strip is read, so memory follows the largest strip, not the block.
+    let (mut strips, mut spans, mut patches) = (Vec::new(), Vec::new(), Vec::new());
+    let mut secs = 0.0;
+    for (i, (s, f)) in project.strips.iter().zip(&files).enumerate() {
+        let (strip, span) = read_strip_and_span(&s.name, f, origin)?;
+        let t = std::time::Instant::now();
+        if i == 0 && a.cell.is_none() {
+            cfg.cell_m = auto_cell_size(&strip.xyz, &cfg);
+        }
+        patches.push(extract_strip_on(&strip, &cfg, gpu.as_mut())?);
+        secs += t.elapsed().as_secs_f64();
+        strips.push(StripInfo::of(&strip));
+        spans.push(span);
+    }
+    let points: usize = strips.iter().map(|s| s.points).sum();
     println!(
         "extracted {} patches from {} points in {:.2} s ({:.1} M points/s, cell {:.2} m)",
         patches.iter().map(Vec::len).sum::<usize>(),
@@ -167,7 +172,18 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| crate::Error::io(parent, e))?;
     }
-    let doc = block.to_json(&strips, &project.crs.to_string());
+    // The sampled points' coordinates: each strip read once more, only those kept.
+    let mut sampled: Vec<std::collections::HashMap<u32, [f64; 3]>> = Vec::new();
+    for (i, (s, f)) in project.strips.iter().zip(&files).enumerate() {
+        let want = block.sample_indices(i);
+        if want.is_empty() {
+            sampled.push(Default::default());
+            continue;
+        }
+        let strip = read_strip(&s.name, f, origin)?;
+        sampled.push(want.iter().map(|&k| (k, strip.xyz[k as usize])).collect());
+    }
+    let doc = block.to_json(&|s, k| sampled[s][&k], &project.crs.to_string());
     write_atomic(
         &out,
         serde_json::to_string(&doc)
@@ -179,7 +195,7 @@ pub fn run(a: Args) -> Result<()> {
         for (i, f) in files.iter().enumerate() {
             let ext = f.extension().and_then(|e| e.to_str()).unwrap_or("laz");
             let dst = dir.join(format!("{}.{ext}", strips[i].name));
-            let ids = block.plane_ids(i, &patches[i], strips[i].xyz.len());
+            let ids = block.plane_ids(i, &patches[i], strips[i].points);
             write_with_plane_ids(f, &dst, &ids)?;
             println!(
                 "wrote {} ({} of {} points on tie planes)",

@@ -396,6 +396,9 @@ pub struct Patch {
     pub outline: Vec<[f64; 3]>,
     /// Edge of the grid cells (m), to turn cell keys back into ground positions.
     pub cell_m: f64,
+    /// Sums of `points` about `fit.centroid`: patches merged in matching are fitted from these,
+    /// without the strip's points.
+    pub moments: Moments,
 }
 
 fn angle_deg(a: &[f64; 3], b: &[f64; 3]) -> f64 {
@@ -693,8 +696,16 @@ fn patches_in_cell_order(
             let mut keys: Vec<(i64, i64)> = members.iter().map(|&c| grid.key(c)).collect();
             keys.sort_unstable();
             let outline = hull_in_plane(points, &pts, &fit);
+            let moments = point_sums(
+                points,
+                sigma,
+                &pts,
+                fit.centroid,
+                cfg.default_sigma_m as f32,
+            );
             let patch = Patch {
                 fit,
+                moments,
                 points: pts,
                 tie_points: Vec::new(),
                 cells: keys,
@@ -921,6 +932,18 @@ pub fn fit_points(
     default_sigma: f32,
 ) -> Option<PlaneFit> {
     let r = points[*idx.first()? as usize];
+    point_sums(points, sigma, idx, r, default_sigma).fit(r)
+}
+
+/// The moments of the listed points about `reference`.
+pub fn point_sums(
+    points: &[[f64; 3]],
+    sigma: Option<&[[f32; 3]]>,
+    idx: &[u32],
+    reference: [f64; 3],
+    default_sigma: f32,
+) -> Moments {
+    let r = reference;
     let mut m = Moments::default();
     for &k in idx {
         let p = points[k as usize];
@@ -929,7 +952,7 @@ pub fn fit_points(
             sigma.map_or([default_sigma; 3], |s| s[k as usize]),
         );
     }
-    m.fit(r)
+    m
 }
 
 /// In-plane axes u, v orthogonal to n.

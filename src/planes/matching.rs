@@ -8,7 +8,7 @@ use std::path::Path;
 use serde_json::{Value, json};
 
 use super::StripPoints;
-use super::extract::{Patch, PlaneFit, fit_points};
+use super::extract::{Moments, Patch, PlaneFit};
 use crate::{Error, Result, crs};
 
 /// Tolerances of the correspondence.
@@ -39,6 +39,38 @@ impl Default for MatchConfig {
     }
 }
 
+/// What matching keeps of a strip once its points are gone.
+#[derive(Debug, Clone)]
+pub struct StripInfo {
+    pub name: String,
+    /// Points in the strip's LAS.
+    pub points: usize,
+    /// Unit horizontal direction of the point cloud's long axis ([`flight_direction`]).
+    pub flight_dir: [f64; 2],
+}
+
+impl StripInfo {
+    pub fn of(strip: &StripPoints) -> StripInfo {
+        StripInfo {
+            name: strip.name.clone(),
+            points: strip.xyz.len(),
+            flight_dir: flight_direction(&strip.xyz),
+        }
+    }
+}
+
+/// The plane of the union of patches (disjoint point sets), from their sums.
+fn merged_fit<'a>(patches: impl IntoIterator<Item = &'a Patch>) -> Option<PlaneFit> {
+    let mut it = patches.into_iter().peekable();
+    let r = it.peek()?.fit.centroid;
+    let mut m = Moments::default();
+    for p in it {
+        let c = p.fit.centroid;
+        m.merge(&p.moments.about([c[0] - r[0], c[1] - r[1], c[2] - r[2]]));
+    }
+    m.fit(r)
+}
+
 /// One strip's part of a tie plane.
 #[derive(Debug, Clone)]
 pub struct Member {
@@ -55,7 +87,7 @@ pub struct Member {
 /// A plane seen by two or more strips.
 #[derive(Debug, Clone)]
 pub struct TiePlane {
-    /// The fit over the members' samples (local frame).
+    /// The fit over all the members' points (local frame).
     pub fit: PlaneFit,
     pub members: Vec<Member>,
     /// Control planes that coincide with it (index into the control list).
@@ -226,7 +258,7 @@ pub fn subsample(idx: &[u32], cap: usize) -> Vec<u32> {
 /// Links the patches of all strips into tie planes and attaches control planes (given in the
 /// output CRS; `origin` is the block origin subtracted from it).
 pub fn match_block(
-    strips: &[StripPoints],
+    strips: &[StripInfo],
     patches: &[Vec<Patch>],
     origin: [f64; 3],
     controls: Vec<ControlPlane>,
@@ -298,43 +330,37 @@ pub fn match_block(
         }
         per_strip.sort_unstable_by_key(|e| e.0);
         let mut members = Vec::new();
-        let mut pooled: Vec<[f64; 3]> = Vec::new();
         for (s, ks) in per_strip {
-            // The union of the member patches' points of one kind.
-            let union = |of: fn(&Patch) -> &[u32]| {
-                let mut v: Vec<u32> = ks
-                    .iter()
-                    .flat_map(|&k| of(&patches[s][k]).iter().copied())
-                    .collect();
-                v.sort_unstable();
-                v.dedup();
-                v
-            };
-            let idx = union(|p| &p.points);
-            let st = &strips[s];
-            let Some(fit) = fit_points(&st.xyz, st.sigma.as_deref(), &idx, 0.03) else {
+            let member_patches = || ks.iter().map(|&k| &patches[s][k]);
+            let Some(fit) = merged_fit(member_patches()) else {
                 continue;
             };
-            // The adjustment's points: the patches' wide band (see `TIE_SIGMAS`).
-            let tie = union(|p| &p.tie_points);
+            // The adjustment's points: the patches' wide band (see `TIE_SIGMAS`); patches of
+            // one strip share no points.
+            let mut tie: Vec<u32> = member_patches()
+                .flat_map(|p| p.tie_points.iter().copied())
+                .collect();
             if tie.is_empty() {
                 continue;
             }
+            tie.sort_unstable();
             let sample = subsample(&tie, cfg.cap);
-            pooled.extend(sample.iter().map(|&k| st.xyz[k as usize]));
             members.push(Member {
                 strip: s,
+                point_count: member_patches().map(|p| p.points.len()).sum(),
                 patches: ks,
                 fit,
-                point_count: idx.len(),
                 sample,
             });
         }
         if members.len() < 2 {
             continue;
         }
-        let all_idx: Vec<u32> = (0..pooled.len() as u32).collect();
-        let Some(fit) = fit_points(&pooled, None, &all_idx, 0.03) else {
+        let Some(fit) = merged_fit(
+            members
+                .iter()
+                .flat_map(|m| m.patches.iter().map(|&k| &patches[m.strip][k])),
+        ) else {
             continue;
         };
         ties.push(TiePlane {
@@ -356,7 +382,7 @@ pub fn match_block(
     BlockPlanes {
         origin,
         strip_names: strips.iter().map(|s| s.name.clone()).collect(),
-        flight_dir: strips.iter().map(|s| flight_direction(&s.xyz)).collect(),
+        flight_dir: strips.iter().map(|s| s.flight_dir).collect(),
         flight_dir_source: vec!["points"; strips.len()],
         patches_per_strip: patches.iter().map(Vec::len).collect(),
         ties,
@@ -525,9 +551,24 @@ impl BlockPlanes {
         s
     }
 
+    /// Per strip, the sampled point indices of its members (sorted, unique): the points whose
+    /// coordinates [`BlockPlanes::to_json`] writes.
+    pub fn sample_indices(&self, s: usize) -> Vec<u32> {
+        let mut v: Vec<u32> = self
+            .ties
+            .iter()
+            .flat_map(|t| t.members.iter().filter(|m| m.strip == s))
+            .flat_map(|m| m.sample.iter().copied())
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+
     /// planes.json (README "Planes"): planes in the output CRS, members with subsampled point
-    /// indices into each strip's LAS and their CRS coordinates.
-    pub fn to_json(&self, strips: &[StripPoints], crs: &str) -> Value {
+    /// indices into each strip's LAS and their CRS coordinates, `xyz(strip, index)` giving a
+    /// sampled point's local coordinates ([`BlockPlanes::sample_indices`]).
+    pub fn to_json(&self, xyz: &dyn Fn(usize, u32) -> [f64; 3], crs: &str) -> Value {
         let o = self.origin;
         let world = |p: &[f64; 3]| [p[0] + o[0], p[1] + o[1], p[2] + o[2]];
         let plane = |f: &PlaneFit| {
@@ -543,13 +584,12 @@ impl BlockPlanes {
                     .members
                     .iter()
                     .map(|m| {
-                        let st = &strips[m.strip];
                         json!({
                             "strip": self.strip_names[m.strip],
                             "plane": plane(&m.fit),
                             "point_count": m.point_count,
                             "indices": m.sample,
-                            "points": m.sample.iter().map(|&k| world(&st.xyz[k as usize])).collect::<Vec<_>>(),
+                            "points": m.sample.iter().map(|&k| world(&xyz(m.strip, k))).collect::<Vec<_>>(),
                         })
                     })
                     .collect();

@@ -16,7 +16,8 @@ use crate::{Error, Result};
 
 pub use extract::{ExtractConfig, Patch, PlaneFit, extract};
 pub use matching::{
-    BlockPlanes, ControlPlane, Diversity, MatchConfig, TiePlane, match_block, read_control_planes,
+    BlockPlanes, ControlPlane, Diversity, MatchConfig, StripInfo, TiePlane, match_block,
+    read_control_planes,
 };
 
 /// One strip's points in the block's local frame (output CRS minus the block origin).
@@ -154,36 +155,49 @@ pub fn extract_block_on(
     strips: &[StripPoints],
     cfg: &ExtractConfig,
     auto_cell: bool,
-    gpu: Option<&mut crate::gpu::GpuMoments>,
+    mut gpu: Option<&mut crate::gpu::GpuMoments>,
 ) -> Result<(Vec<Vec<Patch>>, ExtractConfig)> {
     let mut cfg = cfg.clone();
     if auto_cell && let Some(s) = strips.first() {
         cfg.cell_m = extract::auto_cell_size(&s.xyz, &cfg);
     }
     for s in strips {
-        let g = extract::Grid::covering(&s.xyz, cfg.cell_m);
-        if g.ni.saturating_mul(g.nj) > MAX_CELLS {
-            return Err(Error::Usage(format!(
-                "strip {}: its points span {:.0} m × {:.0} m, {} cells of {:.2} m (at most {MAX_CELLS}): remove stray points or give a larger --cell",
-                s.name,
-                g.ni as f64 * cfg.cell_m,
-                g.nj as f64 * cfg.cell_m,
-                g.ni.saturating_mul(g.nj),
-                cfg.cell_m
-            )));
-        }
+        check_grid(s, &cfg)?;
     }
-    let patches = match gpu {
-        None => strips
-            .iter()
-            .map(|s| extract(&s.xyz, s.sigma.as_deref(), &cfg))
-            .collect(),
-        Some(g) => strips
-            .iter()
-            .map(|s| extract::extract_on(&s.xyz, s.sigma.as_deref(), &cfg, Some(&mut *g)))
-            .collect::<Result<_>>()?,
-    };
+    let patches = strips
+        .iter()
+        .map(|s| extract_strip_on(s, &cfg, gpu.as_deref_mut()))
+        .collect::<Result<_>>()?;
     Ok((patches, cfg))
+}
+
+/// One strip's patches on the block grid of `cfg` (cell moments on `gpu` when given).
+pub fn extract_strip_on(
+    strip: &StripPoints,
+    cfg: &ExtractConfig,
+    gpu: Option<&mut crate::gpu::GpuMoments>,
+) -> Result<Vec<Patch>> {
+    check_grid(strip, cfg)?;
+    match gpu {
+        None => Ok(extract(&strip.xyz, strip.sigma.as_deref(), cfg)),
+        Some(g) => extract::extract_on(&strip.xyz, strip.sigma.as_deref(), cfg, Some(g)),
+    }
+}
+
+/// A strip whose points span more than [`MAX_CELLS`] cells is refused.
+fn check_grid(s: &StripPoints, cfg: &ExtractConfig) -> Result<()> {
+    let g = extract::Grid::covering(&s.xyz, cfg.cell_m);
+    if g.ni.saturating_mul(g.nj) > MAX_CELLS {
+        return Err(Error::Usage(format!(
+            "strip {}: its points span {:.0} m × {:.0} m, {} cells of {:.2} m (at most {MAX_CELLS}): remove stray points or give a larger --cell",
+            s.name,
+            g.ni as f64 * cfg.cell_m,
+            g.nj as f64 * cfg.cell_m,
+            g.ni.saturating_mul(g.nj),
+            cfg.cell_m
+        )));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@ use std::path::Path;
 use rigor::georef::{GeorefJob, run as georef_run};
 use rigor::io::las::read_points;
 use rigor::planes::{
-    ExtractConfig, MatchConfig, StripPoints, extract_block, match_block, origin_of,
+    ExtractConfig, MatchConfig, StripInfo, StripPoints, extract_block, match_block, origin_of,
     read_control_planes, read_strip,
 };
 use rigor::simulate::{SimConfig, Simulation, write_block};
@@ -95,7 +95,8 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
     let (patches, used) = extract_block(&strips, &cfg0, forced.is_none()).unwrap();
     println!("cell {:.2} m", used.cell_m);
     let controls = read_control_planes(&p.join("control_planes.csv")).unwrap();
-    let block = match_block(&strips, &patches, origin, controls, &MatchConfig::default());
+    let infos: Vec<StripInfo> = strips.iter().map(StripInfo::of).collect();
+    let block = match_block(&infos, &patches, origin, controls, &MatchConfig::default());
     let truth = read_truth(&p.join("planes.json"));
     let mut score = Score {
         eligible: 0,
