@@ -839,28 +839,56 @@ pub fn read_info(path: &Path) -> Result<LasInfo> {
 /// Reads all points back (tests and verification). The second vector holds, per point, the
 /// typed extra dimensions in the order of [`LasInfo::extra_dims`], as f32.
 pub fn read_points(path: &Path) -> Result<(Vec<LasPoint>, Vec<Vec<f32>>)> {
+    let (mut points, mut extras) = (Vec::new(), Vec::new());
+    for_each_point(path, |_, p, e| {
+        points.push(*p);
+        extras.push(e.to_vec());
+        Ok(())
+    })?;
+    Ok((points, extras))
+}
+
+/// Points read per chunk by [`for_each_point`].
+const READ_CHUNK: u64 = 1 << 16;
+
+/// Calls `f(record, point, extras)` for every point in file order (`record` 1-based, extras as
+/// in [`read_points`]), decoding [`READ_CHUNK`] points at a time: memory does not grow with the
+/// file.
+pub fn for_each_point(
+    path: &Path,
+    mut f: impl FnMut(u64, &LasPoint, &[f32]) -> Result<()>,
+) -> Result<()> {
     let mut reader = las::Reader::from_path(path).map_err(|e| las_read_err(path, e))?;
     let fields = parse_extra_bytes(reader.header());
-    let data = reader.read_all().map_err(|e| las_read_err(path, e))?;
-    let mut points = Vec::with_capacity(data.len());
-    let mut extras = Vec::with_capacity(data.len());
-    for (i, p) in data.points().enumerate() {
-        let p = p.map_err(|e| Error::record(path, i as u64 + 1, "point", e.to_string()))?;
-        points.push(LasPoint {
-            x: p.x,
-            y: p.y,
-            z: p.z,
-            gps_time: p.gps_time.unwrap_or(0.0),
-            intensity: p.intensity,
-            return_number: p.return_number,
-            number_of_returns: p.number_of_returns,
-            scan_angle_deg: p.scan_angle,
-            point_source_id: p.point_source_id,
-            classification: u8::from(p.classification),
-        });
-        extras.push(fields.iter().map(|f| f.value(&p.extra_bytes)).collect());
+    let mut extras = Vec::with_capacity(fields.len());
+    let mut record = 0u64;
+    loop {
+        let data = reader
+            .read_points(READ_CHUNK)
+            .map_err(|e| las_read_err(path, e))?;
+        if data.is_empty() {
+            return Ok(());
+        }
+        for p in data.points() {
+            record += 1;
+            let p = p.map_err(|e| Error::record(path, record, "point", e.to_string()))?;
+            let point = LasPoint {
+                x: p.x,
+                y: p.y,
+                z: p.z,
+                gps_time: p.gps_time.unwrap_or(0.0),
+                intensity: p.intensity,
+                return_number: p.return_number,
+                number_of_returns: p.number_of_returns,
+                scan_angle_deg: p.scan_angle,
+                point_source_id: p.point_source_id,
+                classification: u8::from(p.classification),
+            };
+            extras.clear();
+            extras.extend(fields.iter().map(|f| f.value(&p.extra_bytes)));
+            f(record, &point, &extras)?;
+        }
     }
-    Ok((points, extras))
 }
 
 fn c_string(bytes: &[u8]) -> String {

@@ -10,7 +10,7 @@ pub mod synthetic;
 use std::path::Path;
 
 use crate::io::las::{
-    ExtraDim, ExtraType, LasOptions, LasSummary, LasWriter, read_info, read_points,
+    ExtraDim, ExtraType, LasOptions, LasSummary, LasWriter, for_each_point, read_info,
 };
 use crate::{Error, Result};
 
@@ -43,37 +43,36 @@ pub fn read_strip_and_span(
     origin: [f64; 3],
 ) -> Result<(StripPoints, Option<(f64, f64)>)> {
     let info = read_info(path)?;
-    let (pts, extras) = read_points(path)?;
     let col = |n: &str| info.extra_dims.iter().position(|d| d == n);
-    let sigma = match (col("sigma_x"), col("sigma_y"), col("sigma_z")) {
-        (Some(a), Some(b), Some(c)) => {
-            let mut v = Vec::with_capacity(pts.len());
-            for (i, e) in extras.iter().enumerate() {
-                let s = [e[a], e[b], e[c]];
-                if s.iter().any(|x| !x.is_finite() || *x < 0.0) {
-                    return Err(Error::record(
-                        path,
-                        i as u64 + 1,
-                        "sigma_x/y/z",
-                        format!("σ must be finite and ≥ 0, found {s:?}"),
-                    ));
-                }
-                v.push(s);
-            }
-            Some(v)
-        }
+    let sigma_cols = match (col("sigma_x"), col("sigma_y"), col("sigma_z")) {
+        (Some(a), Some(b), Some(c)) => Some([a, b, c]),
         _ => None,
     };
-    let span = pts.iter().fold(None, |s: Option<(f64, f64)>, p| {
+    let n = usize::try_from(info.points).unwrap_or(0);
+    let mut xyz = Vec::with_capacity(n);
+    let mut sigma = sigma_cols.map(|_| Vec::with_capacity(n));
+    let mut span: Option<(f64, f64)> = None;
+    for_each_point(path, |record, p, e| {
+        xyz.push([p.x - origin[0], p.y - origin[1], p.z - origin[2]]);
         let t = p.gps_time;
-        Some(s.map_or((t, t), |(a, b)| (a.min(t), b.max(t))))
-    });
+        span = Some(span.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
+        if let (Some([a, b, c]), Some(v)) = (sigma_cols, sigma.as_mut()) {
+            let s = [e[a], e[b], e[c]];
+            if s.iter().any(|x| !x.is_finite() || *x < 0.0) {
+                return Err(Error::record(
+                    path,
+                    record,
+                    "sigma_x/y/z",
+                    format!("σ must be finite and ≥ 0, found {s:?}"),
+                ));
+            }
+            v.push(s);
+        }
+        Ok(())
+    })?;
     let strip = StripPoints {
         name: name.to_string(),
-        xyz: pts
-            .iter()
-            .map(|p| [p.x - origin[0], p.y - origin[1], p.z - origin[2]])
-            .collect(),
+        xyz,
         sigma,
     };
     Ok((strip, span))
@@ -88,13 +87,12 @@ pub const PLANE_ID_DIM: &str = "plane_id";
 /// float32; a `plane_id` already there is replaced).
 pub fn write_with_plane_ids(src: &Path, dst: &Path, ids: &[i32]) -> Result<LasSummary> {
     let info = read_info(src)?;
-    let (pts, extras) = read_points(src)?;
-    if ids.len() != pts.len() {
+    if ids.len() as u64 != info.points {
         return Err(Error::Internal(format!(
             "{}: {} plane ids for {} points",
             src.display(),
             ids.len(),
-            pts.len()
+            info.points
         )));
     }
     let keep: Vec<usize> = (0..info.extra_dims.len())
@@ -117,12 +115,18 @@ pub fn write_with_plane_ids(src: &Path, dst: &Path, ids: &[i32]) -> Result<LasSu
     };
     let mut w = LasWriter::create_typed(dst, options, &types)?;
     let mut row = Vec::with_capacity(keep.len() + 1);
-    for ((p, e), &id) in pts.iter().zip(&extras).zip(ids) {
+    for_each_point(src, |record, p, e| {
         row.clear();
         row.extend(keep.iter().map(|&i| e[i]));
-        row.push(id as f32);
-        w.write(p, &row)?;
-    }
+        let id = ids.get((record - 1) as usize).ok_or_else(|| {
+            Error::file(
+                src,
+                format!("more points than the {} its header counts", ids.len()),
+            )
+        })?;
+        row.push(*id as f32);
+        w.write(p, &row)
+    })?;
     w.finish()
 }
 
