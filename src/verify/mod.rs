@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use serde_json::{Value, json};
 
 use crate::io::atomic::write_atomic;
-use crate::io::las::{read_info, read_points};
+use crate::io::las::{read_info, read_points_only};
 use crate::project::Project;
 use crate::report::plot::histogram;
 use crate::{Error, Result};
@@ -333,7 +333,7 @@ pub fn verify(
         });
         for (name, file) in &set.files {
             progress(&format!("{}: reading {}", set.label, file.display()));
-            let (points, _) = read_points(file)?;
+            let points = read_points_only(file)?;
             if let (Some(g), Some(p)) = (gathered.as_mut(), planes_file.as_ref()) {
                 g.take(p, &planes_path, name, file, &points)?;
             }
