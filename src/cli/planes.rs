@@ -12,7 +12,7 @@ use crate::io::atomic::write_atomic;
 use crate::planes::extract::auto_cell_size;
 use crate::planes::{
     ExtractConfig, MatchConfig, StripInfo, extract_strip_on, match_block,
-    matching::trajectory_direction, origin_of, read_control_planes, read_strip,
+    matching::trajectory_direction, origin_of, read_control_planes, read_points_at,
     read_strip_and_span, write_with_plane_ids,
 };
 use crate::project::Project;
@@ -172,16 +172,16 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| crate::Error::io(parent, e))?;
     }
-    // The sampled points' coordinates: each strip read once more, only those kept.
+    // The sampled points' coordinates: each strip streamed once more, only those kept.
     let mut sampled: Vec<std::collections::HashMap<u32, [f64; 3]>> = Vec::new();
-    for (i, (s, f)) in project.strips.iter().zip(&files).enumerate() {
+    for (i, f) in files.iter().enumerate() {
         let want = block.sample_indices(i);
-        if want.is_empty() {
-            sampled.push(Default::default());
-            continue;
-        }
-        let strip = read_strip(&s.name, f, origin)?;
-        sampled.push(want.iter().map(|&k| (k, strip.xyz[k as usize])).collect());
+        let xyz = if want.is_empty() {
+            Vec::new()
+        } else {
+            read_points_at(f, origin, &want)?
+        };
+        sampled.push(want.into_iter().zip(xyz).collect());
     }
     let doc = block.to_json(&|s, k| sampled[s][&k], &project.crs.to_string());
     write_atomic(

@@ -839,7 +839,8 @@ pub fn read_info(path: &Path) -> Result<LasInfo> {
 /// Reads all points back (tests and verification). The second vector holds, per point, the
 /// typed extra dimensions in the order of [`LasInfo::extra_dims`], as f32.
 pub fn read_points(path: &Path) -> Result<(Vec<LasPoint>, Vec<Vec<f32>>)> {
-    let (mut points, mut extras) = (Vec::new(), Vec::new());
+    let n = usize::try_from(read_info(path)?.points).unwrap_or(0);
+    let (mut points, mut extras) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for_each_point(path, |_, p, e| {
         points.push(*p);
         extras.push(e.to_vec());

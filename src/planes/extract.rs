@@ -174,6 +174,18 @@ pub struct PlaneFit {
     pub sigma_n: f64,
 }
 
+impl PlaneFit {
+    /// σ of the normal's direction (rad) from `n` points with `noise` (m) along it: noise /
+    /// (spread · √n).
+    pub fn normal_sigma(&self, n: usize, noise: f64) -> f64 {
+        noise / (self.spread.max(1e-3) * (n as f64).sqrt())
+    }
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
 impl Moments {
     /// Adds a point given relative to the reference.
     #[inline]
@@ -455,8 +467,8 @@ pub fn extract_from_moments(
 
 /// A strip's points (and σ) copied into cell order. Every step after the cell moments visits
 /// points cell by cell; in a strip's own order (or a shuffled one) a cell's points lie
-/// scattered through memory, and the cache misses cost more than the copy (measured: 25 % of
-/// the extraction time on the 1 M-point bench strip).
+/// scattered through memory, and the cache misses cost more than the copy (1 M-point bench
+/// strip, best of 8: 0.294 s in the strip's order, 0.225 s in cell order, copy included).
 struct CellOrdered<'a> {
     points: Vec<[f64; 3]>,
     sigma: Option<Vec<[f32; 3]>>,
@@ -674,15 +686,17 @@ fn patches_in_cell_order(
             if pts.len() < cfg.min_patch_points {
                 return None;
             }
-            let fit = fit_points(points, sigma, &pts, cfg.default_sigma_m as f32).unwrap_or(f);
+            // One pass for the final plane and the sums matching merges patches with (moved
+            // to the final centroid).
+            let sums = point_sums(points, sigma, &pts, f.centroid, cfg.default_sigma_m as f32);
+            let fit = sums.fit(f.centroid).unwrap_or(f);
+            let moments = sums.about(sub(f.centroid, fit.centroid));
             // The whole patch must be as planar as its cells: a patch grown across a shallow
             // bend (a low hip line) is not...
-            let normal_sigma_deg = (fit.rms.max(fit.sigma_n)
-                / (fit.spread.max(1e-3) * (pts.len() as f64).sqrt()))
-            .to_degrees();
+            let normal_sigma = fit.normal_sigma(pts.len(), fit.rms.max(fit.sigma_n));
             if fit.rms > cfg.rms_factor * fit.sigma_n + cfg.rms_floor_m
                 || fit.spread < cfg.min_spread_m
-                || normal_sigma_deg > cfg.max_normal_sigma_deg
+                || normal_sigma.to_degrees() > cfg.max_normal_sigma_deg
             {
                 return None;
             }
@@ -696,13 +710,6 @@ fn patches_in_cell_order(
             let mut keys: Vec<(i64, i64)> = members.iter().map(|&c| grid.key(c)).collect();
             keys.sort_unstable();
             let outline = hull_in_plane(points, &pts, &fit);
-            let moments = point_sums(
-                points,
-                sigma,
-                &pts,
-                fit.centroid,
-                cfg.default_sigma_m as f32,
-            );
             let patch = Patch {
                 fit,
                 moments,
@@ -810,18 +817,24 @@ fn clear_of_edges(
     let j1 = (own.iter().map(|c| c.1).max().unwrap() + reach).min(grid.nj as i64 - 1);
     let w = (i1 - i0 + 1) as usize;
     let local = |i: i64, j: i64| (j - j0) as usize * w + (i - i0) as usize;
+    let n_local = w * (j1 - j0 + 1) as usize;
+    // The cells within reach of any of `cells`.
+    let within_reach = |cells: &mut dyn Iterator<Item = (i64, i64)>| {
+        let mut marked = vec![false; n_local];
+        for (i, j) in cells {
+            for b in (j - reach).max(j0)..=(j + reach).min(j1) {
+                for a in (i - reach).max(i0)..=(i + reach).min(i1) {
+                    marked[local(a, b)] = true;
+                }
+            }
+        }
+        marked
+    };
     // The cells within reach of the patch's points, then the off-plane points of each.
-    let mut near = vec![false; w * (j1 - j0 + 1) as usize];
     let mut own_cells = own.clone();
     own_cells.sort_unstable();
     own_cells.dedup();
-    for &(i, j) in &own_cells {
-        for b in (j - reach).max(j0)..=(j + reach).min(j1) {
-            for a in (i - reach).max(i0)..=(i + reach).min(i1) {
-                near[local(a, b)] = true;
-            }
-        }
-    }
+    let near = within_reach(&mut own_cells.into_iter());
     let mut start = vec![0u32; near.len() + 1];
     let mut foreign: Vec<u32> = Vec::new();
     for (l, &is_near) in near.iter().enumerate() {
@@ -840,17 +853,11 @@ fn clear_of_edges(
         return pts;
     }
     // The cells with a foreign point within reach: only their points need the distances.
-    let mut exposed = vec![false; near.len()];
-    for l in 0..near.len() {
-        if start[l + 1] > start[l] {
-            let (i, j) = (i0 + (l % w) as i64, j0 + (l / w) as i64);
-            for b in (j - reach).max(j0)..=(j + reach).min(j1) {
-                for a in (i - reach).max(i0)..=(i + reach).min(i1) {
-                    exposed[local(a, b)] = true;
-                }
-            }
-        }
-    }
+    let exposed = within_reach(
+        &mut (0..n_local)
+            .filter(|&l| start[l + 1] > start[l])
+            .map(|l| (i0 + (l % w) as i64, j0 + (l / w) as i64)),
+    );
     pts.into_iter()
         .zip(own)
         .filter(|&(k, (i, j))| {
@@ -917,8 +924,7 @@ fn bent(
         let (Some(fa), Some(fb)) = (a.fit(c), b.fit(c)) else {
             return false;
         };
-        let sig =
-            |f: &PlaneFit, n: u32| f.rms.max(0.005) / (f.spread.max(1e-3) * f64::from(n).sqrt());
+        let sig = |f: &PlaneFit, n: u32| f.normal_sigma(n as usize, f.rms.max(0.005));
         let s = sig(&fa, a.n).hypot(sig(&fb, b.n)).to_degrees();
         angle_deg(&fa.normal, &fb.normal) > BENT_MIN_DEG.max(BENT_SIGMAS * s)
     })

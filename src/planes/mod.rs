@@ -78,6 +78,28 @@ pub fn read_strip_and_span(
     Ok((strip, span))
 }
 
+/// The local coordinates (minus `origin`) of the points `wanted` (0-based, ascending) of a
+/// LAS/LAZ file, streamed: nothing else is kept.
+pub fn read_points_at(path: &Path, origin: [f64; 3], wanted: &[u32]) -> Result<Vec<[f64; 3]>> {
+    let mut out = Vec::with_capacity(wanted.len());
+    for_each_point(path, |record, p, _| {
+        if wanted.get(out.len()) == Some(&((record - 1) as u32)) {
+            out.push([p.x - origin[0], p.y - origin[1], p.z - origin[2]]);
+        }
+        Ok(())
+    })?;
+    if out.len() < wanted.len() {
+        return Err(Error::file(
+            path,
+            format!(
+                "has no point {} (0-based) any more: it changed while `rigor planes` ran; run it again",
+                wanted[out.len()]
+            ),
+        ));
+    }
+    Ok(out)
+}
+
 /// Name of the extra dimension [`write_with_plane_ids`] adds.
 pub const PLANE_ID_DIM: &str = "plane_id";
 
@@ -165,9 +187,6 @@ pub fn extract_block_on(
     if auto_cell && let Some(s) = strips.first() {
         cfg.cell_m = extract::auto_cell_size(&s.xyz, &cfg);
     }
-    for s in strips {
-        check_grid(s, &cfg)?;
-    }
     let patches = strips
         .iter()
         .map(|s| extract_strip_on(s, &cfg, gpu.as_deref_mut()))
@@ -182,10 +201,7 @@ pub fn extract_strip_on(
     gpu: Option<&mut crate::gpu::GpuMoments>,
 ) -> Result<Vec<Patch>> {
     check_grid(strip, cfg)?;
-    match gpu {
-        None => Ok(extract(&strip.xyz, strip.sigma.as_deref(), cfg)),
-        Some(g) => extract::extract_on(&strip.xyz, strip.sigma.as_deref(), cfg, Some(g)),
-    }
+    extract::extract_on(&strip.xyz, strip.sigma.as_deref(), cfg, gpu)
 }
 
 /// A strip whose points span more than [`MAX_CELLS`] cells is refused.
@@ -221,5 +237,47 @@ mod tests {
         };
         let e = extract_block(&[s], &cfg, false).unwrap_err();
         assert!(e.is_bad_input() && e.to_string().contains("L07"), "{e}");
+    }
+
+    /// Only the wanted points come back, in order, less the origin; an index past the end is
+    /// bad input naming it.
+    #[test]
+    fn read_points_at_picks_the_wanted_points() {
+        use crate::io::las::{LasOptions, LasPoint, LasWriter};
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.las");
+        let options = LasOptions {
+            offset: [500_000.0, 5_000_000.0, 0.0],
+            scale: [0.001; 3],
+            ..Default::default()
+        };
+        let mut w = LasWriter::create(&path, options).unwrap();
+        for i in 0..200_000u32 {
+            let p = LasPoint {
+                x: 500_000.0 + f64::from(i) * 0.01,
+                y: 5_000_000.0 + 1.0,
+                z: 400.0 + f64::from(i % 7),
+                ..Default::default()
+            };
+            w.write(&p, &[]).unwrap();
+        }
+        w.finish().unwrap();
+        let origin = [500_000.0, 5_000_000.0, 400.0];
+        // Either side of the 65 536-point read chunk.
+        let got = read_points_at(&path, origin, &[3, 65_535, 65_536, 199_999]).unwrap();
+        let want = [
+            [0.03, 1.0, 3.0],
+            [655.35, 1.0, 1.0],
+            [655.36, 1.0, 2.0],
+            [1999.99, 1.0, 2.0],
+        ];
+        for (g, w) in got.iter().zip(&want) {
+            for k in 0..3 {
+                assert!((g[k] - w[k]).abs() < 1e-6, "{got:?} vs {want:?}");
+            }
+        }
+        assert_eq!(got.len(), 4);
+        let e = read_points_at(&path, origin, &[5, 200_000]).unwrap_err();
+        assert!(e.is_bad_input() && e.to_string().contains("200000"), "{e}");
     }
 }
