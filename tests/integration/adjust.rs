@@ -112,7 +112,7 @@ fn compare(dir: &Path, doc: &Value) -> Vec<(String, f64, f64, f64)> {
 
 /// Seed 2: on this block seed 1 puts L02.down_m at −3.5σ, the only one of 42 estimates beyond
 /// 3σ over seeds 1–6 (pooled z RMS 1.11, README "Block adjustment"); honest σ allow that now
-/// and then, and the ten-seed test below checks the σ themselves.
+/// and then, and the thirty-seed test below checks the σ themselves.
 #[test]
 fn injected_calibration_and_strip_heights_are_recovered_within_3_sigma() {
     let d = tempfile::tempdir().unwrap();
@@ -184,11 +184,17 @@ fn injected_calibration_and_strip_heights_are_recovered_within_3_sigma() {
     );
 }
 
+/// Issue 7's honesty criterion, end to end (simulation, extraction, adjustment): over thirty
+/// blocks the RMS of z = (estimate − truth) / σ of every parameter lies within a factor 1.5 of 1.
+/// Thirty, not ten: the RMS of n standard normals scatters ±1/√(2n), ±22 % for ten, so a
+/// factor-1.5 test on ten values flags honest σ now and then (seeds 1–10 put ΔE_Z at 1.78,
+/// carried by seed 9's +4.1σ, which 30 other noise seeds on the same block put at RMS 0.91;
+/// README "Block adjustment"), while ±13 % for thirty still fails σ that are 1.5× off.
 #[test]
-fn reported_sigma_match_the_spread_over_ten_seeds() {
+fn reported_sigma_match_the_spread_over_thirty_seeds() {
     let mut z_all = Vec::new();
     let mut per_param: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
-    for seed in 1..=10 {
+    for seed in 1..=30 {
         let d = tempfile::tempdir().unwrap();
         prepare(d.path(), config(seed, 500.0, 30_000.0));
         let doc = run_adjust(d.path(), ESTIMATE, false);
@@ -199,19 +205,19 @@ fn reported_sigma_match_the_spread_over_ten_seeds() {
         }
     }
     let rms = |v: &[f64]| (v.iter().map(|z| z * z).sum::<f64>() / v.len() as f64).sqrt();
+    let honest = 1.0 / 1.5..1.5;
     for (name, z) in &per_param {
         eprintln!("{name:<24} RMS z over {} seeds: {:.2}", z.len(), rms(z));
         assert!(
-            rms(z) < 2.0,
+            honest.contains(&rms(z)),
             "{name}: estimates scatter {:.2} × their σ",
             rms(z)
         );
     }
     let pooled = rms(&z_all);
     eprintln!("pooled RMS z: {pooled:.3} over {} estimates", z_all.len());
-    // Honest σ: the spread of the estimates matches the reported σ within a factor 1.5.
     assert!(
-        (1.0 / 1.5..1.5).contains(&pooled),
+        (0.85..1.15).contains(&pooled),
         "estimates scatter {pooled:.2} × their reported σ"
     );
 }
