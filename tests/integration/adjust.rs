@@ -6,9 +6,9 @@
 //! fixed) and keep the trajectory's random errors off: they are time-correlated (a 1 s
 //! Gauss-Markov process shared by thousands of pulses), which the point-wise stochastic model
 //! of ADJUSTMENT.md §4 does not describe, so with them on the σ could not be honest by
-//! construction. Range and scan-angle noise stay on. The ground is flat between the objects:
-//! on rolling terrain plane extraction grows slightly curved ground patches, which the
-//! adjustment partly rejects but which bias strip heights by a few σ (README "Not done yet").
+//! construction. Range and scan-angle noise stay on. The ground is flat between the objects,
+//! except in the rolling-ground test, which checks that the curved ground does not bias the
+//! estimates.
 
 use std::path::Path;
 use std::process::Command;
@@ -37,8 +37,7 @@ fn config(seed: u64, length_m: f64, pulse_rate_hz: f64) -> SimConfig {
     e.scan_angle_scale = 5e-5;
     e.strip_position_m = [0.0, 0.0, 0.05];
     e.strip_attitude_deg = [0.0; 3];
-    // Flat ground between the objects: rolling terrain makes slightly curved ground patches
-    // that the plane model cannot fit (README "Not done yet").
+    // Flat ground between the objects (see the rolling-ground test for the other case).
     c.scene.rolling_amplitude_m = 0.0;
     c.noise.position_m = [0.0; 3];
     c.noise.attitude_deg = [0.0; 3];
@@ -219,6 +218,43 @@ fn reported_sigma_match_the_spread_over_thirty_seeds() {
     assert!(
         (0.85..1.15).contains(&pooled),
         "estimates scatter {pooled:.2} × their reported σ"
+    );
+}
+
+/// The default scene's rolling ground (3 m amplitude, 350 m wavelength) around the flat disc:
+/// each strip's ground patches are planar on their own, but linked across strips they chain
+/// into one tie plane over the whole curved ground (≈ 0.9 m RMS), which the adjustment must
+/// drop rather than fit. Splitting that chain into planar strip parts was tried (session 5):
+/// the parts are curved by centimetres, σ̂0 rose to 2.4 and the estimates to 6σ pooled.
+#[test]
+fn rolling_ground_leaves_the_sigma_honest() {
+    let mut z_all = Vec::new();
+    let mut dropped = 0;
+    for seed in 1..=10 {
+        let d = tempfile::tempdir().unwrap();
+        let mut cfg = config(seed, 500.0, 30_000.0);
+        cfg.scene.rolling_amplitude_m = 3.0;
+        prepare(d.path(), cfg);
+        let doc = run_adjust(d.path(), ESTIMATE, false);
+        dropped += doc["planes_rejected"].as_u64().unwrap();
+        for (name, est, sigma, truth) in compare(d.path(), &doc) {
+            let z = (est - truth) / sigma;
+            assert!(z.abs() < 4.0, "seed {seed} {name}: {z:+.2}σ from the truth");
+            z_all.push(z);
+        }
+    }
+    let pooled = (z_all.iter().map(|z| z * z).sum::<f64>() / z_all.len() as f64).sqrt();
+    eprintln!(
+        "rolling ground: pooled RMS z {pooled:.3} over {} estimates, {dropped} planes dropped",
+        z_all.len()
+    );
+    assert!(
+        (1.0 / 1.5..1.5).contains(&pooled),
+        "estimates scatter {pooled:.2} × their σ on rolling ground"
+    );
+    assert!(
+        dropped >= 10,
+        "the chained ground plane should be dropped on every block"
     );
 }
 
