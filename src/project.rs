@@ -40,6 +40,8 @@ pub struct Adjust {
     pub control_planes: Option<PathBuf>,
     pub control_points: Option<PathBuf>,
     pub prior_sigma: BTreeMap<String, f64>,
+    /// Correlation time of the trajectory's errors (s), 0 when absent (README "Conventions").
+    pub trajectory_correlation_s: f64,
 }
 
 #[derive(Deserialize)]
@@ -74,6 +76,7 @@ struct RawAdjust {
     control_points: Option<String>,
     #[serde(default)]
     prior_sigma: BTreeMap<String, f64>,
+    trajectory_correlation_s: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -160,7 +163,17 @@ impl Project {
                         format!("[adjust] field 'fixed_strip': no strip named \"{f}\""),
                     ));
                 }
+                let tau = a.trajectory_correlation_s.unwrap_or(0.0);
+                if !(tau.is_finite() && tau >= 0.0) {
+                    return Err(Error::file(
+                        path,
+                        format!(
+                            "[adjust] field 'trajectory_correlation_s': {tau} is not a correlation time: give seconds ≥ 0 (0: trajectory errors independent per point)"
+                        ),
+                    ));
+                }
                 Adjust {
+                    trajectory_correlation_s: tau,
                     estimate: a.estimate,
                     fixed_strip: a.fixed_strip,
                     control_planes: a.control_planes.as_deref().map(rel),

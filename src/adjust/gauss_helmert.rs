@@ -40,6 +40,10 @@ pub struct Settings {
     pub plane_rms: f64,
     /// Fewest active points a plane keeps to stay in the adjustment.
     pub min_plane_points: usize,
+    /// Correlation time of the trajectory's errors (s; first-order Gauss-Markov): above 0 the
+    /// parameters' covariance accounts for the errors the points of a strip share
+    /// ([`super::correlated`]); 0 takes them as independent per point (ADJUSTMENT.md §4).
+    pub trajectory_correlation_s: f64,
 }
 
 impl Default for Settings {
@@ -50,6 +54,7 @@ impl Default for Settings {
             snooping: 3.5,
             plane_rms: 2.5,
             min_plane_points: 5,
+            trajectory_correlation_s: 0.0,
         }
     }
 }
@@ -94,9 +99,10 @@ pub struct Solution {
     pub strips: Vec<[f64; 6]>,
     /// Values of the reduced unknowns, in [`Unknowns::list`] order.
     pub x: Vec<f64>,
-    /// Their covariance σ̂0²·N̄⁻¹, row-major n × n.
+    /// Their covariance, row-major n × n: σ̂0²·N̄⁻¹; with correlated trajectory errors
+    /// max(σ̂0, 1)²·(N̄⁻¹ + N̄⁻¹ M N̄⁻¹) ([`super::correlated`]).
     pub covariance: Vec<f64>,
-    /// N̄⁻¹ (the covariance for σ0 = 1: what a pre-analysis predicts).
+    /// The covariance for σ0 = 1 (what a pre-analysis predicts): N̄⁻¹, or N̄⁻¹ + N̄⁻¹ M N̄⁻¹.
     pub cofactor: Vec<f64>,
     pub planes: Vec<PlaneState>,
     pub plane_active: Vec<bool>,
@@ -331,8 +337,34 @@ pub fn adjust(
         }
     }
     let (step, sigma0, redundancy) = last.expect("at least one iteration");
-    let cofactor: Vec<f64> = (0..n * n).map(|k| step.q[(k / n, k % n)]).collect();
-    let covariance: Vec<f64> = cofactor.iter().map(|q| sigma0 * sigma0 * q).collect();
+    let mut cofactor: Vec<f64> = (0..n * n).map(|k| step.q[(k / n, k % n)]).collect();
+    let mut scale = sigma0 * sigma0;
+    if settings.trajectory_correlation_s > 0.0 {
+        // At the final state, over the points the last solve used.
+        let model = corrected_sensor(sensor, &calibration).model();
+        let active: Vec<bool> = (0..n_pts)
+            .map(|i| !rejected[i] && plane_active[set.points[i].plane as usize])
+            .collect();
+        let pass = Pass {
+            set,
+            model: &model,
+            strips: &strips,
+            planes: &planes,
+            unknowns,
+            v: &v,
+            active: &active,
+        };
+        let m = super::correlated::trajectory_term(
+            &pass,
+            &step.blocks,
+            settings.trajectory_correlation_s,
+        );
+        cofactor = sandwich(&cofactor, &m, n);
+        // Shared errors are partly taken up by the planes, so the residuals understate the
+        // noise and σ̂0 < 1 says nothing about the model: it only scales up.
+        scale = scale.max(1.0);
+    }
+    let covariance: Vec<f64> = cofactor.iter().map(|q| scale * q).collect();
     for (i, r) in results.iter_mut().enumerate() {
         r.rejected = rejected[i] || !plane_active[set.points[i].plane as usize];
     }
@@ -364,4 +396,29 @@ pub fn adjust(
         history,
         seconds_per_iteration: start.elapsed().as_secs_f64() / iterations as f64,
     })
+}
+
+/// Q + Q M Q (all n × n, row-major; Q symmetric).
+fn sandwich(q: &[f64], m: &[f64], n: usize) -> Vec<f64> {
+    let mut qm = vec![0.0; n * n];
+    for r in 0..n {
+        for k in 0..n {
+            let v = q[r * n + k];
+            if v != 0.0 {
+                for c in 0..n {
+                    qm[r * n + c] += v * m[k * n + c];
+                }
+            }
+        }
+    }
+    let mut out = q.to_vec();
+    for r in 0..n {
+        for k in 0..n {
+            let v = qm[r * n + k];
+            for c in 0..n {
+                out[r * n + c] += v * q[k * n + c];
+            }
+        }
+    }
+    out
 }

@@ -8,10 +8,12 @@
 //! - [`accumulate`]: normal-equation sums per (plane, strip).
 //! - [`solve`]: plane elimination (Schur complement) and the faer solve.
 //! - [`gauss_helmert`]: iterations, σ̂0, blunders.
+//! - [`correlated`]: the covariance under time-correlated trajectory errors.
 //! - [`twin`], [`gpu`]: the accumulation as a GPU kernel (`shaders/accumulate.wgsl`) and its
 //!   f32 CPU twin; [`synthetic`]: large synthetic tie sets for benchmarks.
 
 pub mod accumulate;
+pub mod correlated;
 pub mod gauss_helmert;
 pub mod gpu;
 pub mod model;

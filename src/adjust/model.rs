@@ -177,6 +177,7 @@ mod tests {
             plane: 0,
             strip: 0,
             index: 0,
+            time: 0.0,
             position: geodetic_to_ecef(plat, plon, 1400.0).into(),
             lat_lon_trig: [plat.sin(), plat.cos(), plon.sin(), plon.cos()],
             attitude: [0.03, -0.02, 0.7],

@@ -62,16 +62,7 @@ pub fn solve(
 ) -> Result<Step> {
     let n = unknowns.len();
     let m = unknowns.row_len();
-    let nc = unknowns.calibration.len();
-    let ns = unknowns.strip_kinds.len();
-    // Where row entry r of a group in strip s goes in the reduced system.
-    let col = |s: usize, r: usize| -> Option<usize> {
-        if r < 3 + nc {
-            Some(r - 3)
-        } else {
-            unknowns.strip_base[s].map(|b| b + (r - 3 - nc))
-        }
-    };
+    let col = |s: usize, r: usize| unknowns.column(s, r);
     let mut big = Mat::<f64>::zeros(n, n);
     let mut rhs = vec![0.0; n];
     // Per plane: N_jj, N_jo, b_j.
@@ -112,7 +103,6 @@ pub fn solve(
             }
         }
     }
-    let _ = ns;
     // Control planes: pseudo-observations of the plane's rotation (toward the control normal)
     // and offset (toward the control plane through the centre's normal line).
     let mut omega_pseudo = 0.0;

@@ -124,6 +124,8 @@ pub fn synthetic(points: usize, planes: usize, strips: usize, seed: u64) -> (Tie
                 plane: j as u32,
                 strip: s as u32,
                 index: out.len() as u32,
+                // Flown north at 60 m/s.
+                time: pos_enu.y / 60.0,
                 position: pos.into(),
                 lat_lon_trig: [lat.sin(), lat.cos(), lon.sin(), lon.cos()],
                 attitude: att,

@@ -102,6 +102,8 @@ pub struct PlanePoint {
     pub strip: u32,
     /// Its index in the strip's LAS.
     pub index: u32,
+    /// GPS time of its pulse (s): points close in time share the trajectory's errors.
+    pub time: f64,
     /// Trajectory reference point, ECEF (m), as interpolated from the believed trajectory.
     pub position: [f64; 3],
     /// sin φ, cos φ, sin λ, cos λ of the trajectory point (for R_LGF^ECEF).
@@ -455,6 +457,7 @@ fn gather_strip(
                     plane: need.plane,
                     strip: s as u32,
                     index: need.index,
+                    time: pulse.time,
                     position: pose.ecef,
                     lat_lon_trig: [pose.sin[0], pose.cos[0], pose.sin[1], pose.cos[1]],
                     attitude: [pose.roll, pose.pitch, pose.heading],

@@ -202,6 +202,17 @@ impl Unknowns {
         self.list.is_empty()
     }
 
+    /// Where entry `r` (≥ 3: past the plane's three) of a point row of strip `strip` goes in
+    /// the reduced system; `None` for the corrections of the fixed strip.
+    pub fn column(&self, strip: usize, r: usize) -> Option<usize> {
+        let nc = self.calibration.len();
+        if r < 3 + nc {
+            Some(r - 3)
+        } else {
+            self.strip_base[strip].map(|b| b + (r - 3 - nc))
+        }
+    }
+
     /// Unknowns per point row besides its plane's three: calibration, then its strip's.
     pub fn row_len(&self) -> usize {
         3 + self.calibration.len() + self.strip_kinds.len()

@@ -53,6 +53,12 @@ pub struct Args {
     /// The planned block as a sim.toml (with --pre-analysis).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// Correlation time of the trajectory's errors in seconds (first-order Gauss-Markov; the
+    /// σ come from the smrmsg): the parameters' covariance then accounts for the errors the
+    /// points of a strip share. 0: independent per point. Default: the project's [adjust]
+    /// trajectory_correlation_s, else 0.
+    #[arg(long, value_name = "SECONDS")]
+    trajectory_correlation: Option<f64>,
     /// Parameters to estimate, comma-separated (default: the project's [adjust] estimate).
     #[arg(long, value_delimiter = ',', value_name = "NAMES")]
     estimate: Option<Vec<String>>,
@@ -85,6 +91,7 @@ impl Args {
             config: None,
             estimate: None,
             output: None,
+            trajectory_correlation: None,
         }
     }
 }
@@ -102,7 +109,7 @@ pub fn run(a: Args) -> Result<()> {
     Ok(())
 }
 
-fn settings(a: &Args) -> crate::Result<Settings> {
+fn settings(a: &Args, project: &Project) -> crate::Result<Settings> {
     if !(1..=100).contains(&a.max_iterations) {
         return Err(crate::Error::Usage(format!(
             "--max-iterations {}: expected 1 to 100",
@@ -115,9 +122,18 @@ fn settings(a: &Args) -> crate::Result<Settings> {
             a.snooping
         )));
     }
+    let tau = a
+        .trajectory_correlation
+        .unwrap_or(project.adjust.trajectory_correlation_s);
+    if !(tau.is_finite() && tau >= 0.0) {
+        return Err(crate::Error::Usage(format!(
+            "--trajectory-correlation {tau}: expected a correlation time in seconds, ≥ 0 (0: errors independent per point)"
+        )));
+    }
     Ok(Settings {
         max_iterations: a.max_iterations,
         snooping: a.snooping,
+        trajectory_correlation_s: tau,
         ..Settings::default()
     })
 }
@@ -173,7 +189,7 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         &set,
         &sensor,
         &unknowns,
-        &settings(a)?,
+        &settings(a, project)?,
         &mut *accumulator,
         &|it, s0| eprintln!("iteration {it}: σ̂0 = {s0:.3}"),
     )?;

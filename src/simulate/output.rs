@@ -492,8 +492,20 @@ fn write_project(sim: &Simulation, dir: &Path, strips: &[StripSummary]) -> Resul
         // (ADJUSTMENT.md §8); north/east would be reported as inseparable.
         estimate.push("strip_down");
     }
+    // The trajectory errors' correlation time, as the user would state it with the smrmsg.
+    // White noise per epoch is interpolated between epochs: about half an epoch apart.
+    let n = &sim.config.noise;
+    let shared = n.enabled && n.position_m.iter().chain(&n.attitude_deg).any(|&s| s > 0.0);
+    let tau = match (shared, n.correlation_time_s > 0.0) {
+        (false, _) => None,
+        (true, true) => Some(n.correlation_time_s),
+        (true, false) => Some(0.5 / sim.config.flight.trajectory_rate_hz),
+    };
+    let tau_line = tau.map_or(String::new(), |t| {
+        format!("trajectory_correlation_s = {t}\n")
+    });
     t.push_str(&format!(
-        "\n[adjust]\nestimate = [{}]\nfixed_strip = \"{}\"\ncontrol_planes = \"control_planes.csv\"\ncontrol_points = \"control_points.csv\"\n\n[output]\ndir = \"out\"\n",
+        "\n[adjust]\nestimate = [{}]\nfixed_strip = \"{}\"\ncontrol_planes = \"control_planes.csv\"\ncontrol_points = \"control_points.csv\"\n{tau_line}\n[output]\ndir = \"out\"\n",
         estimate
             .iter()
             .map(|e| format!("\"{e}\""))

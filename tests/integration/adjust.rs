@@ -62,9 +62,15 @@ fn prepare(dir: &Path, cfg: SimConfig) {
 
 /// `rigor adjust` with `estimate`; returns adjustment.json.
 fn run_adjust(dir: &Path, estimate: &str, strips: bool) -> Value {
+    run_adjust_with(dir, estimate, strips, &[])
+}
+
+/// [`run_adjust`] with more arguments.
+fn run_adjust_with(dir: &Path, estimate: &str, strips: bool, more: &[&str]) -> Value {
     let mut cmd = Command::new(rigor_bin());
     cmd.args(["adjust", "--estimate", estimate, "--project"])
-        .arg(dir.join("project.toml"));
+        .arg(dir.join("project.toml"))
+        .args(more);
     if !strips {
         cmd.arg("--no-strips");
     }
@@ -256,6 +262,60 @@ fn rolling_ground_leaves_the_sigma_honest() {
         dropped >= 10,
         "the chained ground plane should be dropped on every block"
     );
+}
+
+/// The trajectory's random errors on (the simulator's default: 2–3 cm, 0.002–0.005°, a 1 s
+/// Gauss-Markov process, written to the smrmsg and, as `trajectory_correlation_s`, to the
+/// project): the points of a plane in a strip share them. With the correlation in the
+/// covariance (`super::correlated` in the library) the estimates scatter as their σ say;
+/// taken as independent per point (`--trajectory-correlation 0`), the same estimates scatter
+/// many times their σ (13× when this test was written).
+#[test]
+fn correlated_trajectory_errors_leave_the_sigma_honest() {
+    let (mut with, mut without) = (Vec::new(), Vec::new());
+    for seed in 1..=10 {
+        let d = tempfile::tempdir().unwrap();
+        let mut cfg = config(seed, 500.0, 30_000.0);
+        let default = rigor::simulate::config::Noise::default();
+        cfg.noise.position_m = default.position_m;
+        cfg.noise.attitude_deg = default.attitude_deg;
+        cfg.noise.correlation_time_s = 1.0;
+        prepare(d.path(), cfg);
+        let project = std::fs::read_to_string(d.path().join("project.toml")).unwrap();
+        assert!(
+            project.contains("trajectory_correlation_s = 1"),
+            "{project}"
+        );
+        let doc = run_adjust(d.path(), ESTIMATE, false);
+        for (name, est, sigma, truth) in compare(d.path(), &doc) {
+            let z = (est - truth) / sigma;
+            assert!(z.abs() < 4.0, "seed {seed} {name}: {z:+.2}σ from the truth");
+            with.push(z);
+        }
+        let doc = run_adjust_with(
+            d.path(),
+            ESTIMATE,
+            false,
+            &["--trajectory-correlation", "0"],
+        );
+        without.extend(
+            compare(d.path(), &doc)
+                .into_iter()
+                .map(|(_, est, sigma, truth)| (est - truth) / sigma),
+        );
+    }
+    let rms = |v: &[f64]| (v.iter().map(|z| z * z).sum::<f64>() / v.len() as f64).sqrt();
+    eprintln!(
+        "trajectory errors on: pooled RMS z {:.2} with the correlation, {:.2} without",
+        rms(&with),
+        rms(&without)
+    );
+    assert!(
+        (1.0 / 1.5..1.5).contains(&rms(&with)),
+        "with: {:.2}",
+        rms(&with)
+    );
+    assert!(rms(&without) > 3.0, "without: {:.2}", rms(&without));
 }
 
 /// The adjustment alone, without plane extraction in the loop: one block simulated without

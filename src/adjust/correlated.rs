@@ -1,0 +1,339 @@
+//! Time-correlated trajectory errors in the parameters' covariance.
+//!
+//! The point-wise stochastic model (ADJUSTMENT.md §4) gives every point its trajectory σ as if
+//! each pulse had its own, independent GNSS/IMU error. A real trajectory's errors (and the
+//! simulator's) are a first-order Gauss-Markov process with a correlation time τ of the order
+//! of a second: the hundreds of points of one plane in one strip share one error, and the
+//! point-wise covariance is then optimistic by an order of magnitude (README "Block
+//! adjustment"). The estimator is kept (its weights are the point-wise ones, still unbiased)
+//! and its covariance is computed for the correlated errors, the "sandwich"
+//!
+//!   C = N̄⁻¹ (N̄ + M) N̄⁻¹ = N̄⁻¹ + N̄⁻¹ M N̄⁻¹,
+//!   M = Σ_k Σ_{i ≠ j, same strip} q_i^k q_j^kᵀ e^{−|t_i − t_j| / τ},   q_i^k = ā_i w_i D_ik σ_ik,
+//!
+//! for the six trajectory components k (north, east, down, roll, pitch, heading; independent of
+//! each other), ā_i being point i's row in the reduced unknowns (its plane's three eliminated:
+//! a_o − K_jᵀ a_p with K_j = N_jj⁻¹ N_jo, [`super::solve::PlaneBlock`]), w_i its weight, D_ik
+//! its condition's partial by trajectory component k and σ_ik that component's σ (smrmsg).
+//!
+//! The double sum runs per strip in time order. Points are binned by time (bins of τ/100,
+//! inside which the correlation is taken as 1: at most 1 % off), and the exponential kernel
+//! makes the sum over bin pairs a recursion, F_b = Q_b + e^{−Δt/τ} F_{b−1},
+//! Σ_{b, b'} Q_b Q_b'ᵀ e^{−|t_b − t_b'|/τ} = Σ_b (Q_b F_bᵀ + (F_b − Q_b) Q_bᵀ), so the cost is
+//! O(row length) per point and O(n²) per bin, not O(points²). Within a bin, a point's row is
+//! summed per plane in the row's own m entries and mapped to the reduced unknowns once per
+//! (bin, plane). The i = j terms, already in N̄, are taken out exactly.
+//! Written by hand: no crate does a Gauss-Markov sandwich over a Schur-reduced system.
+
+use std::collections::HashMap;
+
+use rayon::prelude::*;
+
+use super::accumulate::{Pass, pack_row};
+use super::solve::PlaneBlock;
+
+/// Bins per correlation time.
+const BINS_PER_TAU: f64 = 100.0;
+
+/// M (n × n, row-major) for correlation time `tau` (s), over the points that are active and
+/// whose plane has a block.
+pub fn trajectory_term(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Vec<f64> {
+    let u = pass.unknowns;
+    let n = u.len();
+    let set = pass.set;
+    // K_j = N_jj⁻¹ N_jo, 3 × n row-major, per plane.
+    let k: Vec<Option<Vec<f64>>> = blocks
+        .par_iter()
+        .map(|b| {
+            b.as_ref().map(|b| {
+                let mut k = vec![0.0; 3 * n];
+                for a in 0..3 {
+                    for c in 0..n {
+                        k[a * n + c] = (0..3).map(|e| b.inv[(a, e)] * b.n_jo[e * n + c]).sum();
+                    }
+                }
+                k
+            })
+        })
+        .collect();
+    let strips = set.strip_names.len();
+    (0..strips)
+        .into_par_iter()
+        .map(|s| {
+            let mut idx: Vec<usize> = (0..set.points.len())
+                .filter(|&i| {
+                    let p = &set.points[i];
+                    p.strip as usize == s && pass.active[i] && k[p.plane as usize].is_some()
+                })
+                .collect();
+            idx.sort_by(|&a, &b| set.points[a].time.total_cmp(&set.points[b].time));
+            Strip::new(pass, &k, s, tau).sum(&idx)
+        })
+        .reduce(
+            || vec![0.0; n * n],
+            |mut a, b| {
+                for (x, y) in a.iter_mut().zip(b) {
+                    *x += y;
+                }
+                a
+            },
+        )
+}
+
+/// One strip's share of M.
+struct Strip<'a, 'p> {
+    pass: &'a Pass<'p>,
+    k: &'a [Option<Vec<f64>>],
+    strip: usize,
+    tau: f64,
+    n: usize,
+    m: usize,
+}
+
+impl<'a, 'p> Strip<'a, 'p> {
+    fn new(pass: &'a Pass<'p>, k: &'a [Option<Vec<f64>>], strip: usize, tau: f64) -> Self {
+        Strip {
+            pass,
+            k,
+            strip,
+            tau,
+            n: pass.unknowns.len(),
+            m: pass.unknowns.row_len(),
+        }
+    }
+
+    /// ā = T_j a: a point row (or a sum of rows, m entries) of plane j in the reduced unknowns.
+    fn reduce(&self, j: usize, a: &[f64], out: &mut [f64]) {
+        let k = self.k[j].as_ref().expect("only planes with a block");
+        for (r, &ar) in a.iter().enumerate().take(self.m).skip(3) {
+            if let Some(c) = self.pass.unknowns.column(self.strip, r) {
+                out[c] += ar;
+            }
+        }
+        for (e, &ae) in a[..3].iter().enumerate() {
+            if ae != 0.0 {
+                for (o, &ke) in out.iter_mut().zip(&k[e * self.n..(e + 1) * self.n]) {
+                    *o -= ke * ae;
+                }
+            }
+        }
+    }
+
+    /// M's share of the points `idx` (time-sorted).
+    fn sum(&self, idx: &[usize]) -> Vec<f64> {
+        let (n, m) = (self.n, self.m);
+        let set = self.pass.set;
+        let h = self.tau / BINS_PER_TAU;
+        let mut total = vec![0.0; n * n];
+        // Per plane: Σ c_i a_i a_iᵀ (m × m), the i = j terms; c_i = Σ_k (w D_k σ_k)².
+        let mut diagonal: HashMap<usize, Vec<f64>> = HashMap::new();
+        // The open bin: per plane, Σ w D_k σ_k a (6 × m).
+        let mut bin: HashMap<usize, Vec<f64>> = HashMap::new();
+        let mut f = vec![vec![0.0; n]; 6];
+        // The open bin, and the bin flushed before it.
+        let (mut open, mut flushed): (Option<i64>, Option<i64>) = (None, None);
+        let mut a = vec![0.0; m];
+        let flush = |bin: &mut HashMap<usize, Vec<f64>>,
+                     f: &mut [Vec<f64>],
+                     this: i64,
+                     flushed: &mut Option<i64>,
+                     total: &mut [f64]| {
+            let decay = flushed.map_or(0.0, |b| (-((this - b) as f64) * h / self.tau).exp());
+            *flushed = Some(this);
+            for (k, fk) in f.iter_mut().enumerate() {
+                let mut q = vec![0.0; n];
+                for (&j, sums) in bin.iter() {
+                    self.reduce(j, &sums[k * m..(k + 1) * m], &mut q);
+                }
+                for (fv, qv) in fk.iter_mut().zip(&q) {
+                    *fv = qv + decay * *fv;
+                }
+                for r in 0..n {
+                    if q[r] == 0.0 && fk[r] == q[r] {
+                        continue;
+                    }
+                    let row = &mut total[r * n..(r + 1) * n];
+                    for c in 0..n {
+                        row[c] += q[r] * fk[c] + (fk[r] - q[r]) * q[c];
+                    }
+                }
+            }
+            bin.clear();
+        };
+        for &i in idx {
+            let p = &set.points[i];
+            let b = ((p.time - set.points[idx[0]].time) / h).floor() as i64;
+            if let Some(prev) = open
+                && prev != b
+            {
+                flush(&mut bin, &mut f, prev, &mut flushed, &mut total);
+            }
+            open = Some(b);
+            let row = self.pass.row(i);
+            pack_row(&row, self.pass.unknowns, &mut a);
+            let j = p.plane as usize;
+            let sums = bin.entry(j).or_insert_with(|| vec![0.0; 6 * m]);
+            let mut c = 0.0;
+            for k in 0..6 {
+                let s = row.weight * row.d[k] * f64::from(p.sigma[k]);
+                c += s * s;
+                for (x, &ar) in sums[k * m..(k + 1) * m].iter_mut().zip(&a) {
+                    *x += s * ar;
+                }
+            }
+            let d = diagonal.entry(j).or_insert_with(|| vec![0.0; m * m]);
+            for r in 0..m {
+                let car = c * a[r];
+                for t in 0..m {
+                    d[r * m + t] += car * a[t];
+                }
+            }
+        }
+        if let Some(b) = open {
+            flush(&mut bin, &mut f, b, &mut flushed, &mut total);
+        }
+        // Minus T_j D_j T_jᵀ per plane.
+        for (j, d) in &diagonal {
+            // Y = T_j D_j (n × m), column by column.
+            let mut y = vec![0.0; n * m];
+            let mut col = vec![0.0; m];
+            let mut out = vec![0.0; n];
+            for t in 0..m {
+                for r in 0..m {
+                    col[r] = d[r * m + t];
+                }
+                out.iter_mut().for_each(|v| *v = 0.0);
+                self.reduce(*j, &col, &mut out);
+                for c in 0..n {
+                    y[c * m + t] = out[c];
+                }
+            }
+            // Z = Y T_jᵀ: column c' of Z is T_j applied to row c' of Y.
+            for c2 in 0..n {
+                out.iter_mut().for_each(|v| *v = 0.0);
+                self.reduce(*j, &y[c2 * m..(c2 + 1) * m], &mut out);
+                for c in 0..n {
+                    total[c * n + c2] -= out[c];
+                }
+            }
+        }
+        // Symmetric by construction up to rounding.
+        for r in 0..n {
+            for c in r + 1..n {
+                let v = 0.5 * (total[r * n + c] + total[c * n + r]);
+                total[r * n + c] = v;
+                total[c * n + r] = v;
+            }
+        }
+        total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::adjust::model::PlaneState;
+    use crate::adjust::solve::solve;
+    use crate::adjust::synthetic::synthetic;
+    use crate::adjust::unknowns::Unknowns;
+
+    /// The binned recursion against the plain double sum over every pair of points.
+    #[test]
+    fn binned_recursion_matches_the_double_sum() {
+        let (set, sensor) = synthetic(3000, 30, 3, 11);
+        let estimate: Vec<String> = [
+            "scan_angle_offset",
+            "boresight_y",
+            "strip_down",
+            "strip_roll",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let u = Unknowns::new(
+            &estimate,
+            Some("S01"),
+            &Default::default(),
+            &set.strip_names,
+        )
+        .unwrap();
+        let model = sensor.model();
+        let planes: Vec<PlaneState> = set
+            .planes
+            .iter()
+            .map(|p| PlaneState::new(p.normal, p.centre))
+            .collect();
+        let strips = vec![[0.0; 6]; set.strip_names.len()];
+        let v = vec![[0.0f32; 8]; set.points.len()];
+        let active = vec![true; set.points.len()];
+        let pass = Pass {
+            set: &set,
+            model: &model,
+            strips: &strips,
+            planes: &planes,
+            unknowns: &u,
+            v: &v,
+            active: &active,
+        };
+        let sums = pass.accumulate();
+        let on = vec![true; set.planes.len()];
+        let off = vec![false; set.planes.len()];
+        let step = solve(&set, &u, &sums, &planes, &on, &off, &vec![0.0; u.len()]).unwrap();
+        let tau = 1.5;
+        let got = trajectory_term(&pass, &step.blocks, tau);
+        // Brute force: every point's q^k in the reduced unknowns, every pair of one strip.
+        let (n, m) = (u.len(), u.row_len());
+        let mut q: Vec<(usize, f64, [Vec<f64>; 6])> = Vec::new();
+        let mut a = vec![0.0; m];
+        for (i, p) in set.points.iter().enumerate() {
+            let Some(b) = &step.blocks[p.plane as usize] else {
+                continue;
+            };
+            let row = pass.row(i);
+            pack_row(&row, &u, &mut a);
+            // ā = a_o − (N_jj⁻¹ N_jo)ᵀ a_p.
+            let mut abar = vec![0.0; n];
+            for (r, &ar) in a.iter().enumerate().skip(3) {
+                if let Some(c) = u.column(p.strip as usize, r) {
+                    abar[c] += ar;
+                }
+            }
+            let ap = b.inv * nalgebra::Vector3::new(a[0], a[1], a[2]);
+            for (c, x) in abar.iter_mut().enumerate() {
+                *x -= (0..3).map(|e| ap[e] * b.n_jo[e * n + c]).sum::<f64>();
+            }
+            let qk = std::array::from_fn(|k| {
+                let s = row.weight * row.d[k] * f64::from(p.sigma[k]);
+                abar.iter().map(|x| s * x).collect()
+            });
+            q.push((p.strip as usize, p.time, qk));
+        }
+        let mut want = vec![0.0; n * n];
+        for (x, (sx, tx, qx)) in q.iter().enumerate() {
+            for (sy, ty, qy) in &q[x + 1..] {
+                if sx != sy {
+                    continue;
+                }
+                let rho = (-(tx - ty).abs() / tau).exp();
+                for k in 0..6 {
+                    for r in 0..n {
+                        for c in 0..n {
+                            want[r * n + c] += rho * (qx[k][r] * qy[k][c] + qy[k][r] * qx[k][c]);
+                        }
+                    }
+                }
+            }
+        }
+        let scale = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        assert!(scale > 0.0);
+        for (g, w) in got.iter().zip(&want) {
+            assert!(
+                (g - w).abs() <= 0.02 * scale,
+                "{g:e} vs {w:e} (largest {scale:e})"
+            );
+        }
+        // And it matters: the shared errors are not small against N̄'s own diagonal.
+        let nbar_diag: f64 = (0..n).map(|r| step.q[(r, r)]).fold(0.0, f64::max);
+        assert!(nbar_diag > 0.0 && scale > 1e-3 / nbar_diag);
+    }
+}
