@@ -1,7 +1,8 @@
 //! One accumulation pass of the block adjustment (pass A: every point's condition, A row and
 //! weight, summed per (plane, strip)) on ~1 M plane points / ~1000 planes / 6 strips, by the
 //! f64 CPU reference, the f32 CPU twin and the GPU kernel side by side, in points per second;
-//! and one full iteration (accumulate, solve, residual pass) on the CPU.
+//! and one full iteration (accumulate, solve, residual pass) on the CPU, without and with the
+//! covariance for time-correlated trajectory errors.
 //!
 //!   cargo bench --bench adjust -- --warm-up-time 1 --measurement-time 3
 
@@ -85,6 +86,25 @@ fn benches(c: &mut Criterion) {
                 &sensor,
                 &u,
                 &settings,
+                &mut CpuAccumulator,
+                &|_, _| {},
+            )
+            .unwrap()
+        })
+    });
+    // The same iteration with the covariance for time-correlated trajectory errors (one more
+    // pass over the points, at the end of the adjustment only).
+    let correlated = Settings {
+        trajectory_correlation_s: 1.0,
+        ..settings
+    };
+    g.bench_function("cpu_one_iteration_correlated_trajectory", |b| {
+        b.iter(|| {
+            adjust(
+                &set,
+                &sensor,
+                &u,
+                &correlated,
                 &mut CpuAccumulator,
                 &|_, _| {},
             )

@@ -3,10 +3,9 @@
 //! estimate compared with the simulator's truth.json.
 //!
 //! The blocks inject exactly what is estimated (ΔΘ, Δs, ΔE_Y, ΔE_Z, ΔD per strip, strip L01
-//! fixed) and keep the trajectory's random errors off: they are time-correlated (a 1 s
-//! Gauss-Markov process shared by thousands of pulses), which the point-wise stochastic model
-//! of ADJUSTMENT.md §4 does not describe, so with them on the σ could not be honest by
-//! construction. Range and scan-angle noise stay on. The ground is flat between the objects,
+//! fixed) and keep the trajectory's random errors off, except in the correlated-trajectory
+//! test: they are time-correlated (a 1 s Gauss-Markov process shared by thousands of pulses),
+//! which only `trajectory_correlation_s` describes. Range and scan-angle noise stay on. The ground is flat between the objects,
 //! except in the rolling-ground test, which checks that the curved ground does not bias the
 //! estimates.
 
