@@ -164,9 +164,7 @@ pub fn adjust(
     while iterations < settings.max_iterations {
         iterations += 1;
         let model = corrected_sensor(sensor, &calibration).model();
-        let active: Vec<bool> = (0..n_pts)
-            .map(|i| !rejected[i] && plane_active[set.points[i].plane as usize])
-            .collect();
+        let active = active_points(set, &rejected, &plane_active);
         let pass = Pass {
             set,
             model: &model,
@@ -342,9 +340,7 @@ pub fn adjust(
     if settings.trajectory_correlation_s > 0.0 {
         // At the final state, over the points the last solve used.
         let model = corrected_sensor(sensor, &calibration).model();
-        let active: Vec<bool> = (0..n_pts)
-            .map(|i| !rejected[i] && plane_active[set.points[i].plane as usize])
-            .collect();
+        let active = active_points(set, &rejected, &plane_active);
         let pass = Pass {
             set,
             model: &model,
@@ -396,6 +392,13 @@ pub fn adjust(
         history,
         seconds_per_iteration: start.elapsed().as_secs_f64() / iterations as f64,
     })
+}
+
+/// The points that take part: not rejected, on a plane that is not dropped.
+fn active_points(set: &TieSet, rejected: &[bool], plane_active: &[bool]) -> Vec<bool> {
+    (0..set.points.len())
+        .map(|i| !rejected[i] && plane_active[set.points[i].plane as usize])
+        .collect()
 }
 
 /// Q + Q M Q (all n × n, row-major; Q symmetric).
