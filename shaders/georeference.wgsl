@@ -71,9 +71,6 @@ const FLAG_COVARIANCE: u32 = 1u;
 const FLAG_PARAMS_DIAGONAL: u32 = 2u;
 const FLAG_PARAMS_FULL: u32 = 4u;
 
-const PIO2_HI: f32 = 1.5703125;
-const PIO2_LO: f32 = 4.8382679e-4;
-const TWO_OVER_PI: f32 = 0.63661977; // 2/π, f32::consts::FRAC_2_PI
 
 @group(0) @binding(0) var<storage, read> params: Params;
 @group(0) @binding(1) var<storage, read> nodes: array<Node>;
@@ -81,34 +78,6 @@ const TWO_OVER_PI: f32 = 0.63661977; // 2/π, f32::consts::FRAC_2_PI
 @group(0) @binding(3) var<storage, read> pulses: array<GpuPulse>;
 @group(0) @binding(4) var<storage, read_write> points: array<GpuPoint>;
 @group(0) @binding(5) var<storage, read_write> covs: array<GpuCov>;
-
-// (sin x, cos x): Cody–Waite reduction to |r| ≤ π/4, Taylor to r⁹ / r¹⁰, then the quadrant.
-fn sincos(x: f32) -> vec2<f32> {
-    let q = round(x * TWO_OVER_PI);
-    let r = (x - q * PIO2_HI) - q * PIO2_LO;
-    let r2 = r * r;
-    let s = r + r * r2 * (-1.6666667e-1 + r2 * (8.3333333e-3 + r2 * (-1.984127e-4 + r2 * 2.7557319e-6)));
-    let c = 1.0 + r2 * (-0.5 + r2 * (4.1666668e-2 + r2 * (-1.3888889e-3 + r2 * (2.4801587e-5 + r2 * -2.7557319e-7))));
-    let quadrant = i32(q) & 3;
-    if quadrant == 0 {
-        return vec2<f32>(s, c);
-    } else if quadrant == 1 {
-        return vec2<f32>(c, -s);
-    } else if quadrant == 2 {
-        return vec2<f32>(-s, -c);
-    }
-    return vec2<f32>(-c, s);
-}
-
-// (sin δ, cos δ − 1) without cancellation.
-fn sin_cosm1(d: f32) -> vec2<f32> {
-    let h = sincos(0.5 * d);
-    return vec2<f32>(2.0 * h.x * h.y, -2.0 * h.x * h.x);
-}
-
-fn cross3(a: vec3<f32>, b: vec3<f32>) -> vec3<f32> {
-    return vec3<f32>(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
-}
 
 fn mul_s_minus_i(v: vec3<f32>) -> vec3<f32> {
     let m = params.s_minus_i;

@@ -16,7 +16,7 @@ use super::gauss_helmert::Accumulator;
 use super::twin::{
     Dyn, ENTRIES, GpuPlane, GpuSlice, GpuStrip, Packed, Params, PointIn, WORKGROUP_SIZE,
 };
-use crate::gpu::Gpu;
+use crate::gpu::{Gpu, bind_in_order, buffer};
 use crate::{Error, Result};
 
 const POINT: u64 = std::mem::size_of::<PointIn>() as u64;
@@ -62,20 +62,6 @@ impl std::fmt::Debug for GpuAccumulator {
             .field("max_chunk_points", &self.max_chunk_points)
             .finish()
     }
-}
-
-fn buffer(
-    device: &wgpu::Device,
-    label: &str,
-    size: u64,
-    usage: wgpu::BufferUsages,
-) -> wgpu::Buffer {
-    device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size: size.max(16),
-        usage,
-        mapped_at_creation: false,
-    })
 }
 
 impl GpuAccumulator {
@@ -183,20 +169,12 @@ impl GpuAccumulator {
                 n_slices * OUT,
                 wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             );
-            let entries: Vec<wgpu::BindGroupEntry> =
-                [&params, &points, &dyns, &planes, &strips, &slices, &out]
-                    .iter()
-                    .enumerate()
-                    .map(|(i, b)| wgpu::BindGroupEntry {
-                        binding: i as u32,
-                        resource: b.as_entire_binding(),
-                    })
-                    .collect();
-            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("accumulate"),
-                layout: &self.layout,
-                entries: &entries,
-            });
+            let bind_group = bind_in_order(
+                device,
+                "accumulate",
+                &self.layout,
+                &[&params, &points, &dyns, &planes, &strips, &slices, &out],
+            );
             chunks.push(Chunk {
                 points: p0..p1,
                 slices: first..last,

@@ -85,21 +85,16 @@ fn storage(device: &wgpu::Device, label: &str, size: u64, read_write: bool) -> w
     } else {
         wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST
     };
-    device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size: size.max(16),
-        usage,
-        mapped_at_creation: false,
-    })
+    super::buffer(device, label, size, usage)
 }
 
 fn staging(device: &wgpu::Device, label: &str, size: u64) -> wgpu::Buffer {
-    device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size: size.max(16),
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    })
+    super::buffer(
+        device,
+        label,
+        size,
+        wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+    )
 }
 
 impl GpuGeoreferencer {
@@ -172,21 +167,12 @@ impl GpuGeoreferencer {
         points: &wgpu::Buffer,
         covs: &wgpu::Buffer,
     ) -> wgpu::BindGroup {
-        let entries: Vec<wgpu::BindGroupEntry> = [params, nodes, sigmas, pulses, points, covs]
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        self.gpu
-            .device
-            .create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("georeference"),
-                layout: &self.layout,
-                entries: &entries,
-            })
+        super::bind_in_order(
+            &self.gpu.device,
+            "georeference",
+            &self.layout,
+            &[params, nodes, sigmas, pulses, points, covs],
+        )
     }
 
     /// Grows slot `k`'s trajectory tables when a chunk needs more epochs than they hold.

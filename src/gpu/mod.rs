@@ -21,13 +21,19 @@ pub use moments::GpuMoments;
 pub const KERNELS: &[Kernel] = &[
     Kernel {
         name: "georeference",
-        source: include_str!("../../shaders/georeference.wgsl"),
+        source: concat!(
+            include_str!("../../shaders/common/trig.wgsl"),
+            include_str!("../../shaders/georeference.wgsl")
+        ),
         twin_file: "src/georef/twin.rs",
         twin_fn: "georeference",
     },
     Kernel {
         name: "accumulate",
-        source: include_str!("../../shaders/accumulate.wgsl"),
+        source: concat!(
+            include_str!("../../shaders/common/trig.wgsl"),
+            include_str!("../../shaders/accumulate.wgsl")
+        ),
         twin_file: "src/adjust/twin.rs",
         twin_fn: "accumulate",
     },
@@ -43,10 +49,49 @@ pub const KERNELS: &[Kernel] = &[
 #[derive(Debug, Clone, Copy)]
 pub struct Kernel {
     pub name: &'static str,
-    /// The WGSL text, compiled into the binary.
+    /// The WGSL text, compiled into the binary: `shaders/<name>.wgsl`, after the shared
+    /// `shaders/common/*.wgsl` it uses (WGSL has no include).
     pub source: &'static str,
     pub twin_file: &'static str,
     pub twin_fn: &'static str,
+}
+
+/// A device buffer of `size` bytes, at least 16 (wgpu rejects empty bindings, and 16 covers
+/// the alignment of any struct the kernels bind).
+pub fn buffer(
+    device: &wgpu::Device,
+    label: &str,
+    size: u64,
+    usage: wgpu::BufferUsages,
+) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: size.max(16),
+        usage,
+        mapped_at_creation: false,
+    })
+}
+
+/// A bind group with `buffers` at bindings 0, 1, … in order (how every kernel declares them).
+pub fn bind_in_order(
+    device: &wgpu::Device,
+    label: &str,
+    layout: &wgpu::BindGroupLayout,
+    buffers: &[&wgpu::Buffer],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry> = buffers
+        .iter()
+        .enumerate()
+        .map(|(i, b)| wgpu::BindGroupEntry {
+            binding: i as u32,
+            resource: b.as_entire_binding(),
+        })
+        .collect();
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(label),
+        layout,
+        entries: &entries,
+    })
 }
 
 /// The kernel `name`'s WGSL source.
@@ -357,7 +402,11 @@ mod tests {
         for k in KERNELS {
             let disk =
                 std::fs::read_to_string(root.join(format!("shaders/{}.wgsl", k.name))).unwrap();
-            assert_eq!(disk, k.source, "{}: compiled-in source is stale", k.name);
+            assert!(
+                k.source.ends_with(&disk),
+                "{}: compiled-in source is stale",
+                k.name
+            );
             let twin = std::fs::read_to_string(root.join(k.twin_file))
                 .unwrap_or_else(|e| panic!("{}: twin {} missing: {e}", k.name, k.twin_file));
             assert!(

@@ -9,7 +9,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, Ordering};
 
-use super::Gpu;
+use super::{Gpu, bind_in_order, buffer};
 use crate::planes::extract::{CellIndex, Moments};
 use crate::planes::moments_twin::{
     CellSums, Chunk, DEFAULT_CHUNK_POINTS, GpuPoint, Host, Params, WORKGROUP_SIZE,
@@ -100,14 +100,7 @@ impl GpuMoments {
             cc.next_power_of_two().max(64),
         );
         let d = &self.gpu.device;
-        let buf = |label: &str, size: u64, usage: wgpu::BufferUsages| {
-            d.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size: size.max(16),
-                usage,
-                mapped_at_creation: false,
-            })
-        };
+        let buf = |label: &str, size: u64, usage: wgpu::BufferUsages| buffer(d, label, size, usage);
         let input = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
         let params = buf("params", std::mem::size_of::<Params>() as u64, input);
         let offsets = buf("offsets", (cc + 1) * 4, input);
@@ -122,19 +115,12 @@ impl GpuMoments {
             cc * SUMS,
             wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         );
-        let entries: Vec<wgpu::BindGroupEntry> = [&params, &offsets, &pts, &sums]
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        let bind_group = d.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("cell_moments"),
-            layout: &self.layout,
-            entries: &entries,
-        });
+        let bind_group = bind_in_order(
+            d,
+            "cell_moments",
+            &self.layout,
+            &[&params, &offsets, &pts, &sums],
+        );
         self.buffers = Some(Buffers {
             params,
             offsets,

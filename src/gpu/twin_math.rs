@@ -1,5 +1,6 @@
-//! f32 arithmetic the CPU twins share with their WGSL kernels (shaders/georeference.wgsl,
-//! shaders/accumulate.wgsl): the polynomial sine and cosine (the device's `sin` is only
+//! f32 arithmetic the CPU twins share with their WGSL kernels (shaders/common/trig.wgsl,
+//! prepended to shaders/georeference.wgsl and shaders/accumulate.wgsl): the polynomial sine
+//! and cosine (the device's `sin` is only
 //! 2⁻¹¹ accurate), sin δ with cos δ − 1 without cancellation, and 3-vector and row-major 3×3
 //! helpers. Each is the shader function of the same name, written in Rust with the same
 //! operations in the same order, so the twins reproduce the kernels' rounding.
