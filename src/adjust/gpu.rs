@@ -250,13 +250,7 @@ impl Accumulator for GpuAccumulator {
         }
         self.last_pack_s = t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();
-        self.gpu
-            .device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(idx),
-                timeout: None,
-            })
-            .map_err(|e| Error::Internal(format!("GPU poll failed: {e}")))?;
+        self.gpu.wait(idx)?;
         if tally.load(Ordering::SeqCst) != up.chunks.len() as u32 {
             return Err(Error::Internal("GPU readback failed to map".into()));
         }

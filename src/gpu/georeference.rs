@@ -285,13 +285,7 @@ impl GpuGeoreferencer {
         out: &mut [GeorefPoint],
     ) -> Result<u64> {
         let t = std::time::Instant::now();
-        self.gpu
-            .device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(idx),
-                timeout: None,
-            })
-            .map_err(|e| Error::Internal(format!("GPU poll failed: {e}")))?;
+        self.gpu.wait(idx)?;
         let cov = host.with_covariance();
         let maps = if cov { 2 } else { 1 };
         // The wait has run the map callbacks.

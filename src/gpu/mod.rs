@@ -246,6 +246,17 @@ pub fn adapters() -> Vec<wgpu::AdapterInfo> {
 }
 
 impl Gpu {
+    /// Blocks until submission `idx` has finished (and its buffers' map callbacks ran).
+    pub fn wait(&self, idx: wgpu::SubmissionIndex) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(idx),
+                timeout: None,
+            })
+            .map(|_| ())
+            .map_err(|e| Error::Internal(format!("GPU poll failed: {e}")))
+    }
+
     /// Opens the best adapter (hardware before software); `None` when there is none, or only
     /// software ones and `hardware_only`.
     pub fn open(hardware_only: bool) -> Result<Option<Gpu>> {

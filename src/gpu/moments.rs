@@ -162,13 +162,7 @@ impl GpuMoments {
         slice.map_async(wgpu::MapMode::Read, move |r| {
             flag.store(if r.is_ok() { 1 } else { 2 }, Ordering::SeqCst);
         });
-        self.gpu
-            .device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(idx),
-                timeout: None,
-            })
-            .map_err(|e| Error::Internal(format!("GPU poll failed: {e}")))?;
+        self.gpu.wait(idx)?;
         if ok.load(Ordering::SeqCst) != 1 {
             return Err(Error::Internal("GPU readback failed to map".into()));
         }
