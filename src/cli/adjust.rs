@@ -342,6 +342,7 @@ fn pre_analysis(a: &Args) -> Result<()> {
             max_iterations: 1,
             snooping: a.snooping,
             estimate: a.estimate.clone(),
+            trajectory_correlation: a.trajectory_correlation,
             ..Args::for_project(project.path.clone(), a.device)
         };
         let o = adjust_project(&project, &args)?;

@@ -317,6 +317,93 @@ fn correlated_trajectory_errors_leave_the_sigma_honest() {
     assert!(rms(&without) > 3.0, "without: {:.2}", rms(&without));
 }
 
+/// `rigor adjust --pre-analysis` predicts, from the planned block's sim.toml alone, the σ the
+/// adjustment of that block then reports (correlated trajectory errors included, as the
+/// simulated project states them), and with `--trajectory-correlation 0` the point-wise ones.
+#[test]
+fn pre_analysis_predicts_the_sigma_of_the_adjustment() {
+    let d = tempfile::tempdir().unwrap();
+    let mut cfg = config(4, 500.0, 30_000.0);
+    let default = rigor::simulate::config::Noise::default();
+    cfg.noise.position_m = default.position_m;
+    cfg.noise.attitude_deg = default.attitude_deg;
+    let sim_toml = d.path().join("sim.toml");
+    std::fs::write(&sim_toml, toml::to_string(&cfg).unwrap()).unwrap();
+    let predict = |more: &[&str], out: &str| -> Vec<f64> {
+        let o = Command::new(rigor_bin())
+            .args([
+                "adjust",
+                "--pre-analysis",
+                "--estimate",
+                ESTIMATE,
+                "--config",
+            ])
+            .arg(&sim_toml)
+            .arg("-o")
+            .arg(d.path().join(out))
+            .args(more)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = std::fs::read_to_string(d.path().join(out).join("pre_analysis.json")).unwrap();
+        let doc: Value = serde_json::from_str(&text).unwrap();
+        doc["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["predicted_sigma"].as_f64().unwrap())
+            .collect()
+    };
+    let correlated = predict(&[], "pre");
+    let point_wise = predict(&["--trajectory-correlation", "0"], "pre0");
+    let block = d.path().join("block");
+    prepare(&block, cfg);
+    let doc = run_adjust(&block, ESTIMATE, false);
+    let mut reported = doc["parameters"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v["sigma"].as_f64().unwrap()))
+        .collect::<Vec<_>>();
+    for (s, params) in doc["strips"].as_object().unwrap() {
+        for (k, v) in params.as_object().unwrap() {
+            reported.push((format!("{s}.{k}"), v["sigma"].as_f64().unwrap()));
+        }
+    }
+    assert_eq!(reported.len(), correlated.len());
+    // The reduced unknowns' order: calibration as estimated, then per strip.
+    let order = [
+        "scan_angle_offset_deg",
+        "scan_angle_scale",
+        "boresight_y_deg",
+        "boresight_z_deg",
+    ];
+    let sigma_of = |k: usize| -> f64 {
+        let key = if k < order.len() {
+            order[k].to_string()
+        } else {
+            format!("L0{}.down_m", k - order.len() + 2)
+        };
+        reported
+            .iter()
+            .find(|(n, _)| *n == key)
+            .unwrap_or_else(|| panic!("{key}"))
+            .1
+    };
+    for (k, (&c, &p)) in correlated.iter().zip(&point_wise).enumerate() {
+        let r = sigma_of(k);
+        eprintln!("unknown {k}: predicted {c:.3e} (point-wise {p:.3e}), reported {r:.3e}");
+        assert!(
+            (0.75..1.33).contains(&(c / r)),
+            "unknown {k}: predicted {c:e} vs reported {r:e}"
+        );
+        assert!(
+            c > 3.0 * p,
+            "unknown {k}: shared errors should dominate ({c:e} vs {p:e})"
+        );
+    }
+}
+
 /// The adjustment alone, without plane extraction in the loop: one block simulated without
 /// noise, its tie set adjusted again and again with fresh Gaussian range and scan-angle noise
 /// of the stochastic model's σ (drawn here, independently of which points extraction chose).
