@@ -849,17 +849,6 @@ pub fn read_points(path: &Path) -> Result<(Vec<LasPoint>, Vec<Vec<f32>>)> {
     Ok((points, extras))
 }
 
-/// All points, without their extra dimensions (a per-point vector of those costs more than
-/// the point itself).
-pub fn read_points_only(path: &Path) -> Result<Vec<LasPoint>> {
-    let mut points = Vec::with_capacity(usize::try_from(read_info(path)?.points).unwrap_or(0));
-    for_each_point(path, |_, p, _| {
-        points.push(*p);
-        Ok(())
-    })?;
-    Ok(points)
-}
-
 /// Points read per chunk by [`for_each_point`].
 const READ_CHUNK: u64 = 1 << 16;
 

@@ -192,33 +192,64 @@ pub fn nearby_last_returns(
     control: &[ControlPoint],
     radius: f64,
 ) -> Vec<Vec<[f64; 3]>> {
-    let cell = radius.max(0.1);
-    let key = |x: f64, y: f64| ((x / cell).floor() as i64, (y / cell).floor() as i64);
-    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
-    for (k, c) in control.iter().enumerate() {
-        grid.entry(key(c.x, c.y)).or_default().push(k);
-    }
-    let mut out = vec![Vec::new(); control.len()];
-    let r2 = radius * radius;
+    let mut near = NearbyLastReturns::new(control, radius);
     for p in points {
-        if p.return_number < p.number_of_returns {
-            continue;
+        near.add(p);
+    }
+    near.points
+}
+
+/// [`nearby_last_returns`] point by point, for a strip read in chunks: memory is the points
+/// near the control points only.
+pub struct NearbyLastReturns<'c> {
+    control: &'c [ControlPoint],
+    cell: f64,
+    r2: f64,
+    grid: HashMap<(i64, i64), Vec<usize>>,
+    /// Per control point, the returns within the radius.
+    pub points: Vec<Vec<[f64; 3]>>,
+}
+
+impl<'c> NearbyLastReturns<'c> {
+    pub fn new(control: &'c [ControlPoint], radius: f64) -> Self {
+        let cell = radius.max(0.1);
+        let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        for (k, c) in control.iter().enumerate() {
+            grid.entry(((c.x / cell).floor() as i64, (c.y / cell).floor() as i64))
+                .or_default()
+                .push(k);
         }
-        let (i, j) = key(p.x, p.y);
+        NearbyLastReturns {
+            control,
+            cell,
+            r2: radius * radius,
+            grid,
+            points: vec![Vec::new(); control.len()],
+        }
+    }
+
+    /// Keeps `p` for every control point it is near (last and single returns only).
+    pub fn add(&mut self, p: &LasPoint) {
+        if p.return_number < p.number_of_returns {
+            return;
+        }
+        let (i, j) = (
+            (p.x / self.cell).floor() as i64,
+            (p.y / self.cell).floor() as i64,
+        );
         for di in -1..=1 {
             for dj in -1..=1 {
-                if let Some(ks) = grid.get(&(i + di, j + dj)) {
+                if let Some(ks) = self.grid.get(&(i + di, j + dj)) {
                     for &k in ks {
-                        let c = &control[k];
-                        if (p.x - c.x).powi(2) + (p.y - c.y).powi(2) <= r2 {
-                            out[k].push([p.x, p.y, p.z]);
+                        let c = &self.control[k];
+                        if (p.x - c.x).powi(2) + (p.y - c.y).powi(2) <= self.r2 {
+                            self.points[k].push([p.x, p.y, p.z]);
                         }
                     }
                 }
             }
         }
     }
-    out
 }
 
 /// ΔH of every control point in every strip of one set.

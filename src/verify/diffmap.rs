@@ -101,18 +101,42 @@ struct Moments {
 
 /// One strip's smooth-surface heights on the grid (NaN: no smooth surface there).
 pub fn strip_heights(points: &[LasPoint], grid: &Grid, cfg: &DiffConfig) -> Vec<f32> {
-    let z0 = points.first().map_or(0.0, |p| p.z);
-    let mut m: Vec<Moments> = vec![Moments::default(); grid.width * grid.height];
+    let mut sums = HeightSums::new(grid);
     for p in points {
-        if p.return_number < p.number_of_returns {
-            continue;
+        sums.add(p);
+    }
+    sums.heights(cfg)
+}
+
+/// [`strip_heights`] point by point, for a strip read in chunks: memory is the grid's.
+pub struct HeightSums<'g> {
+    grid: &'g Grid,
+    /// Heights are summed relative to the first point's, for the f64 sums' precision.
+    z0: Option<f64>,
+    m: Vec<Moments>,
+}
+
+impl<'g> HeightSums<'g> {
+    pub fn new(grid: &'g Grid) -> Self {
+        HeightSums {
+            grid,
+            z0: None,
+            m: vec![Moments::default(); grid.width * grid.height],
         }
-        let Some(i) = grid.index(p.x, p.y) else {
-            continue;
+    }
+
+    /// Adds a point (last and single returns only).
+    pub fn add(&mut self, p: &LasPoint) {
+        let z0 = *self.z0.get_or_insert(p.z);
+        if p.return_number < p.number_of_returns {
+            return;
+        }
+        let Some(i) = self.grid.index(p.x, p.y) else {
+            return;
         };
-        let c = grid.centre(i);
+        let c = self.grid.centre(i);
         let (dx, dy, z) = (p.x - c[0], p.y - c[1], p.z - z0);
-        let e = &mut m[i];
+        let e = &mut self.m[i];
         e.n += 1;
         let s = &mut e.s;
         s[0] += dx;
@@ -125,28 +149,34 @@ pub fn strip_heights(points: &[LasPoint], grid: &Grid, cfg: &DiffConfig) -> Vec<
         s[7] += dy * z;
         s[8] += z * z;
     }
-    let max_grad = cfg.max_slope_deg.to_radians().tan();
-    m.iter()
-        .map(|e| {
-            if e.n < cfg.min_points.max(4) {
-                return f32::NAN;
-            }
-            let s = &e.s;
-            let n = e.n as f64;
-            let a = Matrix3::new(n, s[0], s[1], s[0], s[3], s[4], s[1], s[4], s[5]);
-            let b = Vector3::new(s[2], s[6], s[7]);
-            let Some(beta) = a.cholesky().map(|c| c.solve(&b)) else {
-                return f32::NAN;
-            };
-            let ss = (s[8] - beta.dot(&b)).max(0.0);
-            let rms = (ss / (n - 3.0)).sqrt();
-            let grad = (beta[1] * beta[1] + beta[2] * beta[2]).sqrt();
-            if rms > cfg.max_rms_m || grad > max_grad {
-                return f32::NAN;
-            }
-            (beta[0] + z0) as f32
-        })
-        .collect()
+
+    /// Each cell's height: a plane fitted to its points, NaN where it is too rough or steep.
+    pub fn heights(&self, cfg: &DiffConfig) -> Vec<f32> {
+        let z0 = self.z0.unwrap_or(0.0);
+        let max_grad = cfg.max_slope_deg.to_radians().tan();
+        self.m
+            .iter()
+            .map(|e| {
+                if e.n < cfg.min_points.max(4) {
+                    return f32::NAN;
+                }
+                let s = &e.s;
+                let n = e.n as f64;
+                let a = Matrix3::new(n, s[0], s[1], s[0], s[3], s[4], s[1], s[4], s[5]);
+                let b = Vector3::new(s[2], s[6], s[7]);
+                let Some(beta) = a.cholesky().map(|c| c.solve(&b)) else {
+                    return f32::NAN;
+                };
+                let ss = (s[8] - beta.dot(&b)).max(0.0);
+                let rms = (ss / (n - 3.0)).sqrt();
+                let grad = (beta[1] * beta[1] + beta[2] * beta[2]).sqrt();
+                if rms > cfg.max_rms_m || grad > max_grad {
+                    return f32::NAN;
+                }
+                (beta[0] + z0) as f32
+            })
+            .collect()
+    }
 }
 
 /// The difference raster of one strip pair.

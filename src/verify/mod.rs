@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use serde_json::{Value, json};
 
 use crate::io::atomic::write_atomic;
-use crate::io::las::{read_info, read_points_only};
+use crate::io::las::{for_each_point, read_info};
 use crate::project::Project;
 use crate::report::plot::histogram;
 use crate::{Error, Result};
@@ -333,12 +333,33 @@ pub fn verify(
         });
         for (name, file) in &set.files {
             progress(&format!("{}: reading {}", set.label, file.display()));
-            let points = read_points_only(file)?;
-            if let (Some(g), Some(p)) = (gathered.as_mut(), planes_file.as_ref()) {
-                g.take(p, &planes_path, name, file, &points)?;
+            // One pass in chunks: only the sampled plane points, the returns near control
+            // points and the grid's sums are kept.
+            let mut wanted = match (&gathered, &planes_file) {
+                (Some(g), Some(p)) => Some(g.wanted(p, name)),
+                _ => None,
+            };
+            let mut near = ctrl
+                .as_ref()
+                .map(|c| control::NearbyLastReturns::new(&c.points, opts.control.radius_m));
+            let mut sums = diffmap::HeightSums::new(&grid);
+            let mut count = 0u64;
+            for_each_point(file, |_, p, _| {
+                if let Some(w) = wanted.as_mut() {
+                    w.add(count, p);
+                }
+                if let Some(n) = near.as_mut() {
+                    n.add(p);
+                }
+                sums.add(p);
+                count += 1;
+                Ok(())
+            })?;
+            if let (Some(w), Some(g), Some(p)) = (wanted, gathered.as_mut(), planes_file.as_ref()) {
+                w.finish(g, p, &planes_path, name, file, count)?;
             }
-            if let Some(c) = ctrl.as_mut() {
-                let near = control::nearby_last_returns(&points, &c.points, opts.control.radius_m);
+            let near = near.map(|n| n.points);
+            if let (Some(c), Some(near)) = (ctrl.as_mut(), near) {
                 let dh: Vec<std::result::Result<f64, control::Miss>> = near
                     .iter()
                     .zip(&c.points)
@@ -348,7 +369,7 @@ pub fn verify(
                     .collect();
                 c.dh.insert(name.clone(), dh);
             }
-            heights.push((name.clone(), diffmap::strip_heights(&points, &grid, &dcfg)));
+            heights.push((name.clone(), sums.heights(&dcfg)));
         }
         let plane_stats = match (&planes_file, &gathered) {
             (Some(p), Some(g)) => {

@@ -81,28 +81,78 @@ impl Gathered {
         las: &Path,
         points: &[LasPoint],
     ) -> Result<()> {
+        let mut wanted = self.wanted(planes, name);
+        for (i, p) in points.iter().enumerate() {
+            wanted.add(i as u64, p);
+        }
+        wanted.finish(self, planes, planes_path, name, las, points.len() as u64)
+    }
+
+    /// What strip `name` must supply, to be fed its points in file order.
+    pub fn wanted(&self, planes: &PlanesFile, name: &str) -> Wanted {
+        let mut need = Vec::new();
         for (t, plane) in planes.tie_planes.iter().enumerate() {
             for (m, member) in plane.members.iter().enumerate() {
-                if member.strip != name {
-                    continue;
+                if member.strip == name {
+                    for (k, &i) in member.indices.iter().enumerate() {
+                        need.push((i, t, m, k));
+                    }
                 }
-                let mut out = Vec::with_capacity(member.indices.len());
-                for &i in &member.indices {
-                    let p = points.get(i as usize).ok_or_else(|| {
-                        Error::file(
-                            planes_path,
-                            format!(
-                                "tie plane {} refers to point {i} of strip {name}, but {} holds {} points: planes.json belongs to other strips; rerun `rigor planes`",
-                                plane.id,
-                                las.display(),
-                                points.len()
-                            ),
-                        )
-                    })?;
-                    out.push([p.x, p.y, p.z]);
-                }
-                self.points[t][m] = out;
             }
+        }
+        need.sort_unstable();
+        Wanted {
+            need,
+            next: 0,
+            got: Vec::new(),
+        }
+    }
+}
+
+/// A strip's member points, collected while its LAS streams past ([`Gathered::wanted`]).
+pub struct Wanted {
+    /// (point index, plane, member, position in the member), by point index.
+    need: Vec<(u64, usize, usize, usize)>,
+    next: usize,
+    got: Vec<[f64; 3]>,
+}
+
+impl Wanted {
+    /// Point `index` (0-based, file order) of the strip.
+    pub fn add(&mut self, index: u64, p: &LasPoint) {
+        while self.next < self.need.len() && self.need[self.next].0 == index {
+            self.got.push([p.x, p.y, p.z]);
+            self.next += 1;
+        }
+    }
+
+    /// Puts the points in their members; an index beyond the strip's `count` points is bad
+    /// input.
+    pub fn finish(
+        self,
+        into: &mut Gathered,
+        planes: &PlanesFile,
+        planes_path: &Path,
+        name: &str,
+        las: &Path,
+        count: u64,
+    ) -> Result<()> {
+        if let Some(&(i, t, ..)) = self.need.get(self.next) {
+            return Err(Error::file(
+                planes_path,
+                format!(
+                    "tie plane {} refers to point {i} of strip {name}, but {} holds {count} points: planes.json belongs to other strips; rerun `rigor planes`",
+                    planes.tie_planes[t].id,
+                    las.display(),
+                ),
+            ));
+        }
+        for (&(_, t, m, k), p) in self.need.iter().zip(self.got) {
+            let member = &mut into.points[t][m];
+            if member.len() <= k {
+                member.resize(k + 1, [f64::NAN; 3]);
+            }
+            member[k] = p;
         }
         Ok(())
     }
