@@ -352,6 +352,65 @@ impl PlaneStats {
 mod tests {
     use super::*;
 
+    /// Streaming in file order fills each member in its own index order (shared and unsorted
+    /// indices included); an index past the strip's end is bad input naming plane and strip.
+    #[test]
+    fn wanted_points_land_in_member_order_and_missing_ones_are_bad_input() {
+        let member = |strip: &str, indices: Vec<u64>| MemberRef {
+            strip: strip.into(),
+            indices,
+        };
+        let planes = PlanesFile {
+            tie_planes: vec![
+                TiePlaneRef {
+                    id: 3,
+                    slope_deg: 0.0,
+                    members: vec![member("A", vec![5, 1, 9]), member("B", vec![0])],
+                },
+                TiePlaneRef {
+                    id: 4,
+                    slope_deg: 0.0,
+                    members: vec![member("A", vec![9, 2])],
+                },
+            ],
+            warnings: vec![],
+        };
+        let points: Vec<LasPoint> = (0..10)
+            .map(|i| LasPoint {
+                x: i as f64,
+                ..Default::default()
+            })
+            .collect();
+        let mut g = Gathered::new(&planes);
+        g.take(
+            &planes,
+            Path::new("planes.json"),
+            "A",
+            Path::new("A.las"),
+            &points,
+        )
+        .unwrap();
+        let xs = |v: &Vec<[f64; 3]>| v.iter().map(|p| p[0]).collect::<Vec<_>>();
+        assert_eq!(xs(&g.points[0][0]), [5.0, 1.0, 9.0]);
+        assert_eq!(xs(&g.points[1][0]), [9.0, 2.0]);
+        assert!(g.points[0][1].is_empty());
+        let e = g
+            .take(
+                &planes,
+                Path::new("planes.json"),
+                "A",
+                Path::new("A.las"),
+                &points[..6],
+            )
+            .unwrap_err();
+        assert!(e.is_bad_input(), "{e}");
+        let text = e.to_string();
+        assert!(
+            text.contains("tie plane 3") && text.contains("point 9") && text.contains("6 points"),
+            "{text}"
+        );
+    }
+
     #[test]
     fn two_strips_offset_vertically_split_the_offset() {
         // Strip A on z = 0, strip B on z = 0.1 (a regular grid each): the joint plane is
