@@ -116,6 +116,10 @@ pub struct Solution {
     pub controls_rejected: usize,
     /// σ̂0 after each iteration.
     pub history: Vec<f64>,
+    /// The trajectory errors' correlation time the covariance assumes (s; 0: point-wise).
+    pub trajectory_correlation_s: f64,
+    /// What the cofactor matrix was scaled by: σ̂0², or max(σ̂0, 1)² with correlated errors.
+    pub covariance_scale: f64,
     /// Seconds per iteration (mean).
     pub seconds_per_iteration: f64,
 }
@@ -391,6 +395,8 @@ pub fn adjust(
         points: results,
         history,
         seconds_per_iteration: start.elapsed().as_secs_f64() / iterations as f64,
+        trajectory_correlation_s: settings.trajectory_correlation_s,
+        covariance_scale: scale,
     })
 }
 

@@ -260,6 +260,8 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
         "iterations": s.iterations,
         "sigma0": s.sigma0,
         "redundancy": s.redundancy,
+        "trajectory_correlation_s": s.trajectory_correlation_s,
+        "covariance_scale": s.covariance_scale,
         "points_used": s.points_used,
         "points_rejected": s.points_rejected,
         "planes_used": s.planes_used,
@@ -372,6 +374,17 @@ pub fn summary(set: &TieSet, u: &Unknowns, s: &Solution) -> String {
         s.controls_rejected,
         s.seconds_per_iteration
     );
+    t.push_str(&if s.trajectory_correlation_s > 0.0 {
+        format!(
+            "σ include trajectory errors shared in time (Gauss-Markov, τ = {} s), scaled by {:.3}\n",
+            s.trajectory_correlation_s, s.covariance_scale
+        )
+    } else {
+        format!(
+            "σ from the point-wise model (trajectory errors independent per point), scaled by σ̂0² = {:.3}\n",
+            s.covariance_scale
+        )
+    });
     t.push_str(&format!(
         "{:<28} {:>14} {:>12} {:>10}\n",
         "parameter", "value", "σ", "σ/prior"
