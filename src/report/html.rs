@@ -380,6 +380,8 @@ fn adjustment(h: &mut String, out_dir: &Path) {
         "converged",
         "iterations",
         "sigma0",
+        "trajectory_correlation_s",
+        "covariance_scale",
         "points_used",
         "points_rejected",
         "planes_used",
