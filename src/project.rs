@@ -234,4 +234,31 @@ mod tests {
             "{e}"
         );
     }
+
+    #[test]
+    fn trajectory_correlation_defaults_to_zero_and_must_be_a_time() {
+        let d = tempfile::tempdir().unwrap();
+        let base = "sensor = \"s.toml\"\ncrs = \"utm\"\n[[strip]]\nname = \"L01\"\ntrajectory = \"t\"\nobservations = \"o\"\n[adjust]\n";
+        let p = write(d.path(), base);
+        assert_eq!(
+            Project::load(&p).unwrap().adjust.trajectory_correlation_s,
+            0.0
+        );
+        let p = write(d.path(), &format!("{base}trajectory_correlation_s = 1.5\n"));
+        assert_eq!(
+            Project::load(&p).unwrap().adjust.trajectory_correlation_s,
+            1.5
+        );
+        for bad in ["-1.0", "nan", "inf"] {
+            let p = write(
+                d.path(),
+                &format!("{base}trajectory_correlation_s = {bad}\n"),
+            );
+            let e = Project::load(&p).unwrap_err();
+            assert!(
+                e.is_bad_input() && e.to_string().contains("trajectory_correlation_s"),
+                "{bad}: {e}"
+            );
+        }
+    }
 }

@@ -359,6 +359,20 @@ fn pre_analysis_predicts_the_sigma_of_the_adjustment() {
     let block = d.path().join("block");
     prepare(&block, cfg);
     let doc = run_adjust(&block, ESTIMATE, false);
+    // A correlation time that is not one is bad input.
+    let o = Command::new(rigor_bin())
+        .args([
+            "adjust",
+            "--no-strips",
+            "--trajectory-correlation=-1",
+            "--project",
+        ])
+        .arg(block.join("project.toml"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--trajectory-correlation -1"), "{err}");
     let mut reported = doc["parameters"]
         .as_object()
         .unwrap()
