@@ -13,7 +13,7 @@
 //!
 //! for the six trajectory components k (north, east, down, roll, pitch, heading; independent of
 //! each other), ā_i being point i's row in the reduced unknowns (its plane's three eliminated:
-//! a_o − K_jᵀ a_p with K_j = N_jj⁻¹ N_jo, [`super::solve::PlaneBlock`]), w_i its weight, D_ik
+//! a_o − K_jᵀ a_p with K_j = N_jj⁻¹ N_jo from [`super::solve::PlaneBlock`]), w_i its weight, D_ik
 //! its condition's partial by trajectory component k and σ_ik that component's σ (smrmsg).
 //!
 //! The double sum runs per strip in time order. Points are binned by time (bins of τ/100,
@@ -41,21 +41,6 @@ pub fn trajectory_term(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64)
     let u = pass.unknowns;
     let n = u.len();
     let set = pass.set;
-    // K_j = N_jj⁻¹ N_jo, 3 × n row-major, per plane.
-    let k: Vec<Option<Vec<f64>>> = blocks
-        .par_iter()
-        .map(|b| {
-            b.as_ref().map(|b| {
-                let mut k = vec![0.0; 3 * n];
-                for a in 0..3 {
-                    for c in 0..n {
-                        k[a * n + c] = (0..3).map(|e| b.inv[(a, e)] * b.n_jo[e * n + c]).sum();
-                    }
-                }
-                k
-            })
-        })
-        .collect();
     let strips = set.strip_names.len();
     (0..strips)
         .into_par_iter()
@@ -63,11 +48,11 @@ pub fn trajectory_term(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64)
             let mut idx: Vec<usize> = (0..set.points.len())
                 .filter(|&i| {
                     let p = &set.points[i];
-                    p.strip as usize == s && pass.active[i] && k[p.plane as usize].is_some()
+                    p.strip as usize == s && pass.active[i] && blocks[p.plane as usize].is_some()
                 })
                 .collect();
             idx.sort_by(|&a, &b| set.points[a].time.total_cmp(&set.points[b].time));
-            Strip::new(pass, &k, s, tau).sum(&idx)
+            Strip::new(pass, blocks, s, tau).sum(&idx)
         })
         .reduce(
             || vec![0.0; n * n],
@@ -83,7 +68,7 @@ pub fn trajectory_term(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64)
 /// One strip's share of M.
 struct Strip<'a, 'p> {
     pass: &'a Pass<'p>,
-    k: &'a [Option<Vec<f64>>],
+    blocks: &'a [Option<PlaneBlock>],
     strip: usize,
     tau: f64,
     n: usize,
@@ -91,10 +76,10 @@ struct Strip<'a, 'p> {
 }
 
 impl<'a, 'p> Strip<'a, 'p> {
-    fn new(pass: &'a Pass<'p>, k: &'a [Option<Vec<f64>>], strip: usize, tau: f64) -> Self {
+    fn new(pass: &'a Pass<'p>, blocks: &'a [Option<PlaneBlock>], strip: usize, tau: f64) -> Self {
         Strip {
             pass,
-            k,
+            blocks,
             strip,
             tau,
             n: pass.unknowns.len(),
@@ -104,7 +89,7 @@ impl<'a, 'p> Strip<'a, 'p> {
 
     /// ā = T_j a: a point row (or a sum of rows, m entries) of plane j in the reduced unknowns.
     fn reduce(&self, j: usize, a: &[f64], out: &mut [f64]) {
-        let k = self.k[j].as_ref().expect("only planes with a block");
+        let k = &self.blocks[j].as_ref().expect("only planes with a block").k;
         for (r, &ar) in a.iter().enumerate().take(self.m).skip(3) {
             if let Some(c) = self.pass.unknowns.column(self.strip, r) {
                 out[c] += ar;
@@ -133,15 +118,16 @@ impl<'a, 'p> Strip<'a, 'p> {
         // The open bin, and the bin flushed before it.
         let (mut open, mut flushed): (Option<i64>, Option<i64>) = (None, None);
         let mut a = vec![0.0; m];
-        let flush = |bin: &mut HashMap<usize, Vec<f64>>,
-                     f: &mut [Vec<f64>],
-                     this: i64,
-                     flushed: &mut Option<i64>,
-                     total: &mut [f64]| {
+        let mut q = vec![0.0; n];
+        let mut flush = |bin: &mut HashMap<usize, Vec<f64>>,
+                         f: &mut [Vec<f64>],
+                         this: i64,
+                         flushed: &mut Option<i64>,
+                         total: &mut [f64]| {
             let decay = flushed.map_or(0.0, |b| (-((this - b) as f64) * h / self.tau).exp());
             *flushed = Some(this);
             for (k, fk) in f.iter_mut().enumerate() {
-                let mut q = vec![0.0; n];
+                q.iter_mut().for_each(|v| *v = 0.0);
                 for (&j, sums) in bin.iter() {
                     self.reduce(j, &sums[k * m..(k + 1) * m], &mut q);
                 }
@@ -149,7 +135,7 @@ impl<'a, 'p> Strip<'a, 'p> {
                     *fv = qv + decay * *fv;
                 }
                 for r in 0..n {
-                    if q[r] == 0.0 && fk[r] == q[r] {
+                    if q[r] == 0.0 && fk[r] == 0.0 {
                         continue;
                     }
                     let row = &mut total[r * n..(r + 1) * n];
@@ -332,8 +318,15 @@ mod tests {
                 "{g:e} vs {w:e} (largest {scale:e})"
             );
         }
-        // And it matters: the shared errors are not small against N̄'s own diagonal.
-        let nbar_diag: f64 = (0..n).map(|r| step.q[(r, r)]).fold(0.0, f64::max);
-        assert!(nbar_diag > 0.0 && scale > 1e-3 / nbar_diag);
+        // And it matters here: for some unknown the shared errors' variance (N̄⁻¹ M N̄⁻¹)_ii
+        // exceeds the point-wise one (N̄⁻¹)_ii, so the comparison above is not of negligibles.
+        let grows = (0..n).any(|i| {
+            let qmq: f64 = (0..n)
+                .flat_map(|r| (0..n).map(move |c| (r, c)))
+                .map(|(r, c)| step.q[(i, r)] * want[r * n + c] * step.q[(c, i)])
+                .sum();
+            qmq > step.q[(i, i)]
+        });
+        assert!(grows, "the shared errors should matter in this block");
     }
 }

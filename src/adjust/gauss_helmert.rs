@@ -18,6 +18,7 @@
 //! Converged: the largest update of a reduced unknown is below `tolerance` times its σ and
 //! the active sets did not change.
 
+use faer::Mat;
 use rayon::prelude::*;
 
 use super::accumulate::{Pass, Sums};
@@ -162,13 +163,16 @@ pub fn adjust(
     let mut results = vec![PointResult::default(); n_pts];
     let mut history = Vec::new();
     let mut converged = false;
-    let mut last: Option<(Step, f64, f64)> = None;
+    // The last solve, its σ̂0 and redundancy, and the points it used.
+    let mut last: Option<(Step, f64, f64, Vec<bool>)> = None;
     let start = std::time::Instant::now();
     let mut iterations = 0;
     while iterations < settings.max_iterations {
         iterations += 1;
         let model = corrected_sensor(sensor, &calibration).model();
-        let active = active_points(set, &rejected, &plane_active);
+        let active: Vec<bool> = (0..n_pts)
+            .map(|i| !rejected[i] && plane_active[set.points[i].plane as usize])
+            .collect();
         let pass = Pass {
             set,
             model: &model,
@@ -330,7 +334,7 @@ pub fn adjust(
             .map(|(i, _)| step.dx[i].abs() / (step.q[(i, i)].max(1e-300).sqrt() * sigma0.max(1e-9)))
             .fold(0.0f64, f64::max);
         progress(iterations, sigma0);
-        last = Some((step, sigma0, redundancy));
+        last = Some((step, sigma0, redundancy, active));
         rejected = new_rejected;
         plane_active = new_active;
         if max_ratio < settings.tolerance && !changed && !first {
@@ -338,13 +342,12 @@ pub fn adjust(
             break;
         }
     }
-    let (step, sigma0, redundancy) = last.expect("at least one iteration");
-    let mut cofactor: Vec<f64> = (0..n * n).map(|k| step.q[(k / n, k % n)]).collect();
+    let (step, sigma0, redundancy, used) = last.expect("at least one iteration");
+    let mut q = step.q.clone();
     let mut scale = sigma0 * sigma0;
     if settings.trajectory_correlation_s > 0.0 {
-        // At the final state, over the points the last solve used.
+        // The rows at the final state, over the points the last solve used.
         let model = corrected_sensor(sensor, &calibration).model();
-        let active = active_points(set, &rejected, &plane_active);
         let pass = Pass {
             set,
             model: &model,
@@ -352,18 +355,20 @@ pub fn adjust(
             planes: &planes,
             unknowns,
             v: &v,
-            active: &active,
+            active: &used,
         };
         let m = super::correlated::trajectory_term(
             &pass,
             &step.blocks,
             settings.trajectory_correlation_s,
         );
-        cofactor = sandwich(&cofactor, &m, n);
+        let m = Mat::<f64>::from_fn(n, n, |r, c| m[r * n + c]);
+        q = &q + &q * &m * &q;
         // Shared errors are partly taken up by the planes, so the residuals understate the
         // noise and σ̂0 < 1 says nothing about the model: it only scales up.
         scale = scale.max(1.0);
     }
+    let cofactor: Vec<f64> = (0..n * n).map(|k| q[(k / n, k % n)]).collect();
     let covariance: Vec<f64> = cofactor.iter().map(|q| scale * q).collect();
     for (i, r) in results.iter_mut().enumerate() {
         r.rejected = rejected[i] || !plane_active[set.points[i].plane as usize];
@@ -398,36 +403,4 @@ pub fn adjust(
         trajectory_correlation_s: settings.trajectory_correlation_s,
         covariance_scale: scale,
     })
-}
-
-/// The points that take part: not rejected, on a plane that is not dropped.
-fn active_points(set: &TieSet, rejected: &[bool], plane_active: &[bool]) -> Vec<bool> {
-    (0..set.points.len())
-        .map(|i| !rejected[i] && plane_active[set.points[i].plane as usize])
-        .collect()
-}
-
-/// Q + Q M Q (all n × n, row-major; Q symmetric).
-fn sandwich(q: &[f64], m: &[f64], n: usize) -> Vec<f64> {
-    let mut qm = vec![0.0; n * n];
-    for r in 0..n {
-        for k in 0..n {
-            let v = q[r * n + k];
-            if v != 0.0 {
-                for c in 0..n {
-                    qm[r * n + c] += v * m[k * n + c];
-                }
-            }
-        }
-    }
-    let mut out = q.to_vec();
-    for r in 0..n {
-        for k in 0..n {
-            let v = qm[r * n + k];
-            for c in 0..n {
-                out[r * n + c] += v * q[k * n + c];
-            }
-        }
-    }
-    out
 }

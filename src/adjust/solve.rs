@@ -29,6 +29,9 @@ pub struct PlaneBlock {
     pub inv: Matrix3<f64>,
     /// N_jo, 3 × n, row-major.
     pub n_jo: Vec<f64>,
+    /// K_j = N_jj⁻¹ N_jo, 3 × n, row-major: how the plane's unknowns follow the reduced ones
+    /// (a point row in the reduced unknowns is a_o − K_jᵀ a_p).
+    pub k: Vec<f64>,
     pub b_j: Vector3<f64>,
 }
 
@@ -162,6 +165,7 @@ pub fn solve(
         blocks[j] = Some(PlaneBlock {
             inv,
             n_jo: std::mem::take(&mut njo[j]),
+            k,
             b_j: bj[j],
         });
     }

@@ -167,21 +167,12 @@ pub fn origin_of(path: &Path) -> Result<[f64; 3]> {
 pub const MAX_CELLS: usize = 100_000_000;
 
 /// Extracts every strip's patches on one block-wide grid, its cell size chosen from the first
-/// strip's density unless `cfg.cell_m` is forced (`auto_cell`).
+/// strip's density unless `cfg.cell_m` is forced (`auto_cell`). With all strips in memory: for
+/// tests and small blocks; `rigor planes` goes strip by strip ([`extract_strip_on`]).
 pub fn extract_block(
     strips: &[StripPoints],
     cfg: &ExtractConfig,
     auto_cell: bool,
-) -> Result<(Vec<Vec<Patch>>, ExtractConfig)> {
-    extract_block_on(strips, cfg, auto_cell, None)
-}
-
-/// [`extract_block`] with the cell moments on `gpu` when given (strip after strip).
-pub fn extract_block_on(
-    strips: &[StripPoints],
-    cfg: &ExtractConfig,
-    auto_cell: bool,
-    mut gpu: Option<&mut crate::gpu::GpuMoments>,
 ) -> Result<(Vec<Vec<Patch>>, ExtractConfig)> {
     let mut cfg = cfg.clone();
     if auto_cell && let Some(s) = strips.first() {
@@ -189,7 +180,7 @@ pub fn extract_block_on(
     }
     let patches = strips
         .iter()
-        .map(|s| extract_strip_on(s, &cfg, gpu.as_deref_mut()))
+        .map(|s| extract_strip_on(s, &cfg, None))
         .collect::<Result<_>>()?;
     Ok((patches, cfg))
 }

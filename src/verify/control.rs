@@ -185,22 +185,8 @@ pub fn tin_height(points: &[[f64; 3]], x: f64, y: f64, cfg: &ControlConfig) -> R
     Ok(wa * a.z + wb * b.z + wc * c.z)
 }
 
-/// The last and single returns of a strip within `radius` of each control point:
-/// `out[k]` = points near control point k.
-pub fn nearby_last_returns(
-    points: &[LasPoint],
-    control: &[ControlPoint],
-    radius: f64,
-) -> Vec<Vec<[f64; 3]>> {
-    let mut near = NearbyLastReturns::new(control, radius);
-    for p in points {
-        near.add(p);
-    }
-    near.points
-}
-
-/// [`nearby_last_returns`] point by point, for a strip read in chunks: memory is the points
-/// near the control points only.
+/// The last and single returns of a strip within the radius of each control point, collected
+/// point by point while the strip streams past: memory is the points near control points only.
 pub struct NearbyLastReturns<'c> {
     control: &'c [ControlPoint],
     cell: f64,

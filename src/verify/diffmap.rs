@@ -99,16 +99,8 @@ struct Moments {
     s: [f64; 9], // Σdx Σdy Σz Σdx² Σdxdy Σdy² Σdx·z Σdy·z Σz²
 }
 
-/// One strip's smooth-surface heights on the grid (NaN: no smooth surface there).
-pub fn strip_heights(points: &[LasPoint], grid: &Grid, cfg: &DiffConfig) -> Vec<f32> {
-    let mut sums = HeightSums::new(grid);
-    for p in points {
-        sums.add(p);
-    }
-    sums.heights(cfg)
-}
-
-/// [`strip_heights`] point by point, for a strip read in chunks: memory is the grid's.
+/// One strip's smooth-surface heights on the grid (NaN: no smooth surface there), summed point
+/// by point while the strip streams past: memory is the grid's.
 pub struct HeightSums<'g> {
     grid: &'g Grid,
     /// Heights are summed relative to the first point's, for the f64 sums' precision.
@@ -360,6 +352,15 @@ pub fn write_geotiff(path: &Path, raster: &Raster, epsg: Option<u32>) -> Result<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A strip's heights from all its points at once.
+    fn strip_heights(points: &[LasPoint], grid: &Grid, cfg: &DiffConfig) -> Vec<f32> {
+        let mut sums = HeightSums::new(grid);
+        for p in points {
+            sums.add(p);
+        }
+        sums.heights(cfg)
+    }
 
     fn pt(x: f64, y: f64, z: f64) -> LasPoint {
         LasPoint {

@@ -344,15 +344,15 @@ pub fn verify(
                 .map(|c| control::NearbyLastReturns::new(&c.points, opts.control.radius_m));
             let mut sums = diffmap::HeightSums::new(&grid);
             let mut count = 0u64;
-            for_each_point(file, |_, p, _| {
+            for_each_point(file, |record, p, _| {
                 if let Some(w) = wanted.as_mut() {
-                    w.add(count, p);
+                    w.add(record - 1, p);
                 }
                 if let Some(n) = near.as_mut() {
                     n.add(p);
                 }
                 sums.add(p);
-                count += 1;
+                count = record;
                 Ok(())
             })?;
             if let (Some(w), Some(g), Some(p)) = (wanted, gathered.as_mut(), planes_file.as_ref()) {

@@ -71,23 +71,6 @@ impl Gathered {
         }
     }
 
-    /// Takes strip `name`'s member points out of its LAS points (`las` names the file for
-    /// errors).
-    pub fn take(
-        &mut self,
-        planes: &PlanesFile,
-        planes_path: &Path,
-        name: &str,
-        las: &Path,
-        points: &[LasPoint],
-    ) -> Result<()> {
-        let mut wanted = self.wanted(planes, name);
-        for (i, p) in points.iter().enumerate() {
-            wanted.add(i as u64, p);
-        }
-        wanted.finish(self, planes, planes_path, name, las, points.len() as u64)
-    }
-
     /// What strip `name` must supply, to be fed its points in file order.
     pub fn wanted(&self, planes: &PlanesFile, name: &str) -> Wanted {
         let mut need = Vec::new();
@@ -147,12 +130,15 @@ impl Wanted {
                 ),
             ));
         }
-        for (&(_, t, m, k), p) in self.need.iter().zip(self.got) {
-            let member = &mut into.points[t][m];
-            if member.len() <= k {
-                member.resize(k + 1, [f64::NAN; 3]);
+        for (t, plane) in planes.tie_planes.iter().enumerate() {
+            for (m, member) in plane.members.iter().enumerate() {
+                if member.strip == name {
+                    into.points[t][m] = vec![[f64::NAN; 3]; member.indices.len()];
+                }
             }
-            member[k] = p;
+        }
+        for (&(_, t, m, k), p) in self.need.iter().zip(self.got) {
+            into.points[t][m][k] = p;
         }
         Ok(())
     }
@@ -351,6 +337,24 @@ impl PlaneStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    impl Gathered {
+        /// Strip `name`'s member points out of all its points, as verification streams them.
+        fn take(
+            &mut self,
+            planes: &PlanesFile,
+            planes_path: &Path,
+            name: &str,
+            las: &Path,
+            points: &[LasPoint],
+        ) -> Result<()> {
+            let mut wanted = self.wanted(planes, name);
+            for (i, p) in points.iter().enumerate() {
+                wanted.add(i as u64, p);
+            }
+            wanted.finish(self, planes, planes_path, name, las, points.len() as u64)
+        }
+    }
 
     /// Streaming in file order fills each member in its own index order (shared and unsorted
     /// indices included); an index past the strip's end is bad input naming plane and strip.

@@ -241,7 +241,12 @@ fn rolling_ground_leaves_the_sigma_honest() {
         cfg.scene.rolling_amplitude_m = 3.0;
         prepare(d.path(), cfg);
         let doc = run_adjust(d.path(), ESTIMATE, false);
-        dropped += doc["planes_rejected"].as_u64().unwrap();
+        let rejected = doc["planes_rejected"].as_u64().unwrap();
+        assert!(
+            rejected >= 1,
+            "seed {seed}: the chained ground plane should be dropped"
+        );
+        dropped += rejected;
         for (name, est, sigma, truth) in compare(d.path(), &doc) {
             let z = (est - truth) / sigma;
             assert!(z.abs() < 4.0, "seed {seed} {name}: {z:+.2}σ from the truth");
@@ -253,13 +258,10 @@ fn rolling_ground_leaves_the_sigma_honest() {
         "rolling ground: pooled RMS z {pooled:.3} over {} estimates, {dropped} planes dropped",
         z_all.len()
     );
+    // The RMS of 70 standard normals is 1 ± 0.085.
     assert!(
-        (1.0 / 1.5..1.5).contains(&pooled),
+        (0.75..1.3).contains(&pooled),
         "estimates scatter {pooled:.2} × their σ on rolling ground"
-    );
-    assert!(
-        dropped >= 10,
-        "the chained ground plane should be dropped on every block"
     );
 }
 
@@ -309,11 +311,8 @@ fn correlated_trajectory_errors_leave_the_sigma_honest() {
         rms(&with),
         rms(&without)
     );
-    assert!(
-        (1.0 / 1.5..1.5).contains(&rms(&with)),
-        "with: {:.2}",
-        rms(&with)
-    );
+    // The RMS of 70 standard normals is 1 ± 0.085.
+    assert!((0.75..1.3).contains(&rms(&with)), "with: {:.2}", rms(&with));
     assert!(rms(&without) > 3.0, "without: {:.2}", rms(&without));
 }
 
