@@ -7,6 +7,7 @@ pub mod adjust;
 pub mod calibrate;
 pub mod cli;
 pub mod crs;
+pub mod delivered;
 pub mod error;
 pub mod frames;
 pub mod georef;

@@ -37,6 +37,8 @@ pub struct Stochastic {
     pub range_ppm: f64,
     /// σ of the recorded (encoder) angle (rad).
     pub scan_angle: f64,
+    /// σ of the along-track angle ψ (rad; MODEL.md §3, 0 for a line scanner).
+    pub along_track: f64,
     /// Trajectory defaults when no accuracy file is given: north, east, down (m).
     pub position: [f64; 3],
     /// Roll, pitch, heading (rad).
@@ -95,6 +97,7 @@ struct StochasticSection {
     range_m: f64,
     range_ppm: f64,
     scan_angle_deg: f64,
+    along_track_angle_deg: f64,
     position_m: [f64; 3],
     attitude_deg: [f64; 3],
     boresight_deg: [f64; 3],
@@ -110,6 +113,7 @@ impl Default for StochasticSection {
             range_m: 0.05,
             range_ppm: 0.0,
             scan_angle_deg: 0.0025,
+            along_track_angle_deg: 0.0,
             position_m: [0.05, 0.05, 0.08],
             attitude_deg: [0.005, 0.005, 0.020],
             boresight_deg: [0.0; 3],
@@ -156,6 +160,7 @@ impl Sensor {
                 range: s.range_m,
                 range_ppm: s.range_ppm,
                 scan_angle: s.scan_angle_deg.to_radians(),
+                along_track: s.along_track_angle_deg.to_radians(),
                 position: s.position_m,
                 attitude: rad3(s.attitude_deg),
                 boresight: rad3(s.boresight_deg),
@@ -192,6 +197,7 @@ impl Sensor {
             ("stochastic.range_m", st.range),
             ("stochastic.range_ppm", st.range_ppm),
             ("stochastic.scan_angle_deg", st.scan_angle),
+            ("stochastic.along_track_angle_deg", st.along_track),
             ("stochastic.range_offset_m", st.range_offset),
             ("stochastic.scan_angle_offset_deg", st.scan_angle_offset),
             ("stochastic.scan_angle_scale", st.scan_angle_scale),
@@ -241,6 +247,7 @@ impl Sensor {
                 range_m: st.range,
                 range_ppm: st.range_ppm,
                 scan_angle_deg: st.scan_angle.to_degrees(),
+                along_track_angle_deg: st.along_track.to_degrees(),
                 position_m: st.position,
                 attitude_deg: deg3(st.attitude),
                 boresight_deg: deg3(st.boresight),
@@ -314,6 +321,51 @@ impl SensorModel {
         let (s, c) = self.beam_angle(scan_angle_obs).sin_cos();
         self.r_sbf_to_ibf * (Vec3::new(0.0, -r * s, r * c) - self.lever_arm)
     }
+
+    /// [`body_vector`](Self::body_vector) with an along-track deflection ψ (rad, MODEL.md §3):
+    /// X_P^SBF = r·(sin ψ, −sin θ cos ψ, cos θ cos ψ). ψ = 0 gives `body_vector` bit for bit.
+    #[inline]
+    pub fn body_vector_along(&self, range_obs: f64, scan_angle_obs: f64, along: f64) -> Vec3 {
+        if along == 0.0 {
+            return self.body_vector(range_obs, scan_angle_obs);
+        }
+        let r = self.range(range_obs);
+        let (s, c) = self.beam_angle(scan_angle_obs).sin_cos();
+        let (sp, cp) = along.sin_cos();
+        self.r_sbf_to_ibf * (Vec3::new(r * sp, -r * s * cp, r * c * cp) - self.lever_arm)
+    }
+
+    /// The inverse of [`beam_angle`](Self::beam_angle) and [`range`](Self::range) (MODEL.md
+    /// §8): the recorded observations (r_obs, Θ_obs, ψ) whose laser point lies at `body` (the
+    /// point relative to the reference point in the IMU body frame, as `body_vector_along`
+    /// returns it). Exact: `body_vector_along` of the result gives `body` back.
+    #[inline]
+    pub fn observations_of(&self, body: Vec3) -> RecoveredBeam {
+        let v = self.r_sbf_to_ibf.transpose() * body + self.lever_arm;
+        let r = v.norm();
+        let along = if r > 0.0 { (v.x / r).clamp(-1.0, 1.0).asin() } else { 0.0 };
+        let theta = (-v.y).atan2(v.z);
+        RecoveredBeam {
+            range_obs: r - self.range_offset,
+            scan_angle_obs: (theta / self.angle_factor - self.scan_angle_offset)
+                / (1.0 + self.scan_angle_scale),
+            along_track: along,
+            beam_angle: theta,
+        }
+    }
+}
+
+/// Observations recovered from a delivered point by [`SensorModel::observations_of`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RecoveredBeam {
+    /// r_obs = |v| − Δr (m).
+    pub range_obs: f64,
+    /// Θ_obs = (θ/k − ΔΘ)/(1 + Δs) (rad).
+    pub scan_angle_obs: f64,
+    /// ψ = asin(v_x / |v|) (rad).
+    pub along_track: f64,
+    /// θ = atan2(−v_y, v_z) (rad), the corrected beam angle.
+    pub beam_angle: f64,
 }
 
 /// Rotates an IMU-body vector into ECEF through R_LGF^ECEF · R_IBF^LGF, given the sines and

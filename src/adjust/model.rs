@@ -128,6 +128,7 @@ pub fn evaluate(
         att.map(f64::cos),
         p.range + vf[7],
         p.scan + vf[6],
+        0.0,
         true,
     );
     let [sl, cl, so, co] = p.lat_lon_trig;

@@ -12,6 +12,7 @@ mod precision;
 mod progress;
 mod report;
 mod simulate;
+mod tpu;
 mod verify;
 
 use std::process::ExitCode;
@@ -35,6 +36,7 @@ enum Command {
     Demo(demo::Args),
     Simulate(simulate::Args),
     Georef(georef::Args),
+    Tpu(tpu::Args),
     Info(info::Args),
     Precision(precision::Args),
     Planes(planes::Args),
@@ -64,6 +66,7 @@ pub fn main() -> ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Simulate(a) => simulate::run(a),
         Command::Georef(a) => georef::run(a),
+        Command::Tpu(a) => tpu::run(a),
         Command::Info(a) => info::run(a),
         Command::Precision(a) => precision::run(a),
         Command::Planes(a) => planes::run(a),

@@ -40,7 +40,7 @@ const BLOCK: usize = 16 * 1024;
 #[inline]
 pub fn georeference_pulse(model: &SensorModel, pose: &Pose, pulse: &Pulse) -> GeorefPoint {
     let scan = pulse.scan_angle_deg.to_radians();
-    let v = model.body_vector(pulse.range, scan);
+    let v = model.body_vector_along(pulse.range, scan, pulse.along_track_deg.to_radians());
     let d = body_to_ecef(v, &pose.sin, &pose.cos);
     GeorefPoint {
         ecef: (Vec3::from(pose.ecef) + d).into(),
@@ -73,6 +73,7 @@ pub fn georeference_pulse_with_covariance(
         [pose.cos[2], pose.cos[3], pose.cos[4]],
         pulse.range,
         scan,
+        pulse.along_track_deg.to_radians(),
         sigma.params != ParameterCovariance::None,
     );
     let s = ObservationSigmas {
@@ -88,6 +89,7 @@ pub fn georeference_pulse_with_covariance(
         ],
         scan_angle: sigma.scan_angle,
         range: sigma.range_m + sigma.range_ppm * 1e-6 * pulse.range,
+        along_track: sigma.along_track,
     };
     let r_l = lgf_to_ecef(pose);
     let c = r_l * covariance_ned(&j, &s, &sigma.params) * r_l.transpose();
@@ -169,6 +171,7 @@ mod tests {
             time: 0.25,
             range: 1100.0,
             scan_angle_deg: 5.0,
+            along_track_deg: 0.0,
             ..Pulse::default()
         };
         let model = sensor.model();

@@ -48,6 +48,18 @@ impl OutputFrame {
         }
     }
 
+    /// The inverse of [`project`](Self::project): a point given in this CRS back in ECEF (m).
+    #[inline]
+    pub fn to_ecef(&self, xyz: [f64; 3]) -> Result<[f64; 3]> {
+        Ok(match self {
+            OutputFrame::Ecef => xyz,
+            OutputFrame::Utm(zone) => {
+                let (lat, lon) = zone.inverse(xyz[0], xyz[1]);
+                crate::frames::geodetic_to_ecef(lat, lon, xyz[2]).into()
+            }
+        })
+    }
+
     /// Coordinates and, from the point's ECEF covariance, σ in the output axes with THU/TVU.
     #[inline]
     pub fn project_with_sigma(&self, g: &GeorefPoint) -> ([f64; 3], PointSigma) {

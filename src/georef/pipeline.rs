@@ -322,9 +322,13 @@ impl Compute<'_> {
             let chunk = chunk?;
             geo.clear();
             geo.resize(chunk.len(), GeorefPoint::default());
+            // The GPU kernel models line scanners (ψ = 0); chunks with an along-track angle
+            // (recovered observations) run on the f64 CPU path.
             let missed = match &mut self.gpu {
-                Some((g, host)) => g.run(host, &chunk, &mut geo)?,
-                None => georeference_par(self.model, self.sigma, &interp, &chunk, &mut geo),
+                Some((g, host)) if chunk.iter().all(|p| p.along_track_deg == 0.0) => {
+                    g.run(host, &chunk, &mut geo)?
+                }
+                _ => georeference_par(self.model, self.sigma, &interp, &chunk, &mut geo),
             };
             if missed > 0 && first_outside.is_none() {
                 let i = geo.iter().position(|g| !g.valid).unwrap_or(0);
@@ -423,7 +427,7 @@ impl Compute<'_> {
             intensity: p.intensity,
             return_number: p.return_number,
             number_of_returns: p.number_of_returns,
-            scan_angle_deg: g.beam_angle.to_degrees() as f32,
+            scan_angle_deg: crate::io::las::las_scan_angle_deg(g.beam_angle),
             point_source_id: self.strip_id,
             classification: 0,
         }

@@ -87,6 +87,57 @@ impl Drop for AtomicFile {
     }
 }
 
+/// A temporary path beside a target for writers that need to own their file (the LAS/LAZ
+/// writer seeks back to its header): removed when dropped, unless [`TempPath::commit`] renamed
+/// it into place.
+pub struct TempPath {
+    target: PathBuf,
+    temp: PathBuf,
+    done: bool,
+}
+
+impl TempPath {
+    pub fn new(target: &Path) -> Result<TempPath> {
+        if target.file_name().is_none() {
+            return Err(Error::file(target, "is not a file name to write to"));
+        }
+        Ok(TempPath {
+            target: target.to_path_buf(),
+            temp: temp_path(target),
+            done: false,
+        })
+    }
+
+    /// Creates the temporary file (never an existing one).
+    pub fn create(&self) -> Result<File> {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .read(true)
+            .create_new(true)
+            .open(&self.temp)
+            .map_err(|e| Error::io(&self.target, e))
+    }
+
+    pub fn target(&self) -> &Path {
+        &self.target
+    }
+
+    /// Renames the (closed and synced) temporary file into place.
+    pub fn commit(mut self) -> Result<()> {
+        std::fs::rename(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))?;
+        self.done = true;
+        Ok(())
+    }
+}
+
+impl Drop for TempPath {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = std::fs::remove_file(&self.temp);
+        }
+    }
+}
+
 /// Writes `path` atomically through `body`; on any error nothing is left behind.
 pub fn write_with(
     path: &Path,

@@ -72,12 +72,23 @@ pub struct LasPoint {
     pub return_number: u8,
     /// return_number..=15; smaller values are written as `return_number`.
     pub number_of_returns: u8,
-    /// Beam angle, degrees; stored in 0.006° units, rounded, clamped to ±180°.
+    /// LAS 1.4 scan angle, degrees, positive toward the right wing (see [`las_scan_angle_deg`]);
+    /// stored in 0.006° units, rounded, clamped to ±180°.
     pub scan_angle_deg: f32,
     /// The strip number.
     pub point_source_id: u16,
     /// ASPRS class; 0 = never classified.
     pub classification: u8,
+}
+
+/// The LAS scan angle field of a beam with MODEL.md's deflection θ (rad): −θ in degrees. LAS 1.4
+/// counts counter-clockwise seen from behind the sensor looking along the flight, i.e. positive
+/// toward the right wing; MODEL.md's θ is positive toward the left wing (FORMATS.md "Point
+/// cloud output"). PDAL's readers.optech gives −14.555° for the first pulse of its sample.csd,
+/// whose θ is +14.555°.
+#[inline]
+pub fn las_scan_angle_deg(beam_angle: f64) -> f32 {
+    (-beam_angle.to_degrees()) as f32
 }
 
 /// A float32 extra dimension, in metres.

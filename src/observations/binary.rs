@@ -186,6 +186,7 @@ impl BinaryReader {
                 time: f64_at(r, 0),
                 range: f64_at(r, 8),
                 scan_angle_deg: f64_at(r, 16),
+                along_track_deg: 0.0,
                 return_number: r[24],
                 number_of_returns: r[25],
                 intensity: u16::from_le_bytes([r[26], r[27]]),

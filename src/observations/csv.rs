@@ -55,6 +55,7 @@ impl CsvReader {
                 time: num(0)?,
                 range: num(1)?,
                 scan_angle_deg: num(2)?,
+                along_track_deg: 0.0,
                 return_number: int(0, 15, 1)? as u8,
                 number_of_returns: int(1, 15, 1)? as u8,
                 intensity: int(2, 65535, 0)? as u16,

@@ -20,6 +20,9 @@ pub struct Pulse {
     pub range: f64,
     /// Recorded scan angle Θ_obs in degrees, as the encoder reports it (before k).
     pub scan_angle_deg: f64,
+    /// Along-track deflection ψ in degrees (MODEL.md §3): 0 for a line scanner's raw records;
+    /// recovered from delivered points by the inverse model (§8).
+    pub along_track_deg: f64,
     /// Return number (1-based) and number of returns of the pulse.
     pub return_number: u8,
     pub number_of_returns: u8,
@@ -145,6 +148,7 @@ mod tests {
                 time: 1000.0 + i as f64 * 2.5e-6 + 1e-9 / 3.0,
                 range: 1500.0 + (i as f64 * 0.37).sin() * 100.0,
                 scan_angle_deg: (i as f64 * 0.013).sin() * 15.0,
+                along_track_deg: 0.0,
                 return_number: 1 + (i % 3) as u8,
                 number_of_returns: 3,
                 intensity: (i * 7 % 65536) as u16,

@@ -152,6 +152,7 @@ impl FlatLine {
                     time: t,
                     range: range - sensor.range_offset,
                     scan_angle_deg: recorded.to_degrees(),
+                    along_track_deg: 0.0,
                     return_number: 1,
                     number_of_returns: 1,
                     intensity: (200.0 * (1.0 - recorded.abs())) as u16,

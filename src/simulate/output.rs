@@ -214,7 +214,7 @@ pub fn write_block(
                         intensity: p.intensity,
                         return_number: p.return_number,
                         number_of_returns: p.number_of_returns,
-                        scan_angle_deg: p.beam_angle.to_degrees() as f32,
+                        scan_angle_deg: crate::io::las::las_scan_angle_deg(p.beam_angle),
                         point_source_id: (i + 1) as u16,
                         classification: p.class,
                     };

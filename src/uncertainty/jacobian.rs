@@ -15,8 +15,8 @@ use crate::frames::{Mat3, Vec3};
 use crate::sensor::SensorModel;
 
 /// Observation order (MODEL.md §6): position north, east, down (m), roll, pitch, heading (rad),
-/// recorded scan angle (rad), range (m).
-pub const OBSERVATIONS: [&str; 8] = [
+/// recorded scan angle (rad), range (m), along-track angle ψ (rad, MODEL.md §3).
+pub const OBSERVATIONS: [&str; 9] = [
     "north",
     "east",
     "down",
@@ -25,6 +25,7 @@ pub const OBSERVATIONS: [&str; 8] = [
     "heading",
     "scan_angle",
     "range",
+    "along_track",
 ];
 
 /// Parameter order: Δr (m), ΔΘ (rad), Δs (1), E_X, E_Y, E_Z (rad), lever arm x, y, z (m).
@@ -45,7 +46,7 @@ pub const PARAMETERS: [&str; 9] = [
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Jacobian {
     pub offset: Vec3,
-    pub obs: [Vec3; 8],
+    pub obs: [Vec3; 9],
     pub params: [Vec3; 9],
 }
 
@@ -68,8 +69,9 @@ pub fn body_to_ned(sin: [f64; 3], cos: [f64; 3]) -> Mat3 {
     )
 }
 
-/// The Jacobian for one pulse with recorded scan angle `scan_obs` (rad) and range `range_obs`,
-/// attitude given by the sines and cosines of (roll, pitch, heading). The parameter partials
+/// The Jacobian for one pulse with recorded scan angle `scan_obs` (rad), range `range_obs` and
+/// along-track angle `along` (rad; 0 for a line scanner's records), attitude given by the sines
+/// and cosines of (roll, pitch, heading). The parameter partials
 /// are computed only when `parameters` is true (zero otherwise): most runs treat the
 /// calibration as exact, and they are a third of the work.
 #[inline]
@@ -79,17 +81,25 @@ pub fn jacobian(
     att_cos: [f64; 3],
     range_obs: f64,
     scan_obs: f64,
+    along: f64,
     parameters: bool,
 ) -> Jacobian {
     let k = model.angle_factor;
     let theta = model.beam_angle(scan_obs);
     let r = model.range(range_obs);
     let (st, ct) = theta.sin_cos();
+    // ψ = 0 leaves (sin ψ, cos ψ) = (0, 1) exactly, so line-scanner results are unchanged.
+    let (sp, cp) = if along == 0.0 {
+        (0.0, 1.0)
+    } else {
+        along.sin_cos()
+    };
     let b = body_to_ned(att_sin, att_cos);
     let bs = b * model.r_sbf_to_ibf;
-    let u = bs * (Vec3::new(0.0, -r * st, r * ct) - model.lever_arm);
-    let d_theta = bs * Vec3::new(0.0, -r * ct, -r * st);
-    let d_range = bs * Vec3::new(0.0, -st, ct);
+    let u = bs * (Vec3::new(r * sp, -r * st * cp, r * ct * cp) - model.lever_arm);
+    let d_theta = bs * Vec3::new(0.0, -r * ct * cp, -r * st * cp);
+    let d_range = bs * Vec3::new(sp, -st * cp, ct * cp);
+    let d_along = bs * Vec3::new(r * cp, r * st * sp, -r * ct * sp);
     let pitch_axis = Vec3::new(-att_sin[2], att_cos[2], 0.0);
     let ez = Vec3::new(0.0, 0.0, 1.0);
     let obs = [
@@ -101,6 +111,7 @@ pub fn jacobian(
         ez.cross(&u),
         d_theta * (k * (1.0 + model.scan_angle_scale)),
         d_range,
+        d_along,
     ];
     if !parameters {
         return Jacobian {
@@ -200,14 +211,18 @@ mod tests {
         [[k, -s, c(0.0)], [s, k, c(0.0)], [c(0.0), c(0.0), c(1.0)]]
     }
 
-    /// X_P in NED relative to the unperturbed reference point; x = 8 observations then
-    /// 9 parameter corrections, each a dual.
-    fn model(s: &Sensor, l: [D; 8], p: [D; 9]) -> V {
+    /// X_P in NED relative to the unperturbed reference point; x = 9 observations then
+    /// 9 parameter corrections, each a dual. The beam is R_X^T(θ)·R_Y^T(ψ)·(0, 0, r) as
+    /// MODEL.md §3 writes it, multiplied out here by the matrices.
+    fn model(s: &Sensor, l: [D; 9], p: [D; 9]) -> V {
         let k = c(s.angle_factor);
         let theta =
             k * ((c(1.0 + s.scan_angle_scale) + p[2]) * l[6] + c(s.scan_angle_offset) + p[1]);
         let r = l[7] + c(s.range_offset) + p[0];
-        let xs = [c(0.0), -(r * sin(theta)), r * cos(theta)];
+        let xs = mv(
+            &mm(&rxt(theta), &ryt(l[8])),
+            &[c(0.0), c(0.0), r],
+        );
         let lever = [0, 1, 2].map(|i| c(s.lever_arm[i]) + p[6 + i]);
         let q = [xs[0] - lever[0], xs[1] - lever[1], xs[2] - lever[2]];
         let rs = mm(
@@ -229,17 +244,20 @@ mod tests {
         )
         .unwrap();
         let m = s.model();
-        for &(roll, pitch, heading, scan_deg, range) in &[
-            (2.1f64, -1.3f64, 37.0f64, -7.25f64, 1180.25),
-            (0.0, 0.0, 0.0, 0.0, 1500.0),
-            (-3.0, 2.0, 200.0, 15.0, 830.0),
-            (10.0, 5.0, 301.0, 20.0, 2400.0),
+        for &(roll, pitch, heading, scan_deg, range, along_deg) in &[
+            (2.1f64, -1.3f64, 37.0f64, -7.25f64, 1180.25, 0.0f64),
+            (0.0, 0.0, 0.0, 0.0, 1500.0, 0.0),
+            (-3.0, 2.0, 200.0, 15.0, 830.0, 0.0),
+            (10.0, 5.0, 301.0, 20.0, 2400.0, 0.0),
+            (2.1, -1.3, 37.0, -7.25, 1180.25, 7.0),
+            (-3.0, 2.0, 200.0, 15.0, 5000.0, -0.004),
         ] {
-            let (roll, pitch, heading, scan) = (
+            let (roll, pitch, heading, scan, along) = (
                 roll.to_radians(),
                 pitch.to_radians(),
                 heading.to_radians(),
                 scan_deg.to_radians(),
+                along_deg.to_radians(),
             );
             let j = jacobian(
                 &m,
@@ -247,22 +265,23 @@ mod tests {
                 [roll.cos(), pitch.cos(), heading.cos()],
                 range,
                 scan,
+                along,
                 true,
             );
-            let base = [0.0, 0.0, 0.0, roll, pitch, heading, scan, range];
+            let base = [0.0, 0.0, 0.0, roll, pitch, heading, scan, range, along];
             let value = model(&s, base.map(c), [c(0.0); 9]);
             for (v, o) in value.iter().zip(j.offset.iter()) {
                 assert!((v.0 - o).abs() < 1e-9);
             }
-            for which in 0..17 {
+            for which in 0..18 {
                 let l = std::array::from_fn(|i| D(base[i], (which == i) as u8 as f64));
-                let p = std::array::from_fn(|i| D(0.0, (which == 8 + i) as u8 as f64));
+                let p = std::array::from_fn(|i| D(0.0, (which == 9 + i) as u8 as f64));
                 let x = model(&s, l, p);
                 let dual = Vec3::new(x[0].1, x[1].1, x[2].1);
-                let analytic = if which < 8 {
+                let analytic = if which < 9 {
                     j.obs[which]
                 } else {
-                    j.params[which - 8]
+                    j.params[which - 9]
                 };
                 let err = (dual - analytic).norm() / dual.norm().max(1e-300);
                 assert!(

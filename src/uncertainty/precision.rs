@@ -118,6 +118,7 @@ pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
             [1.0, 1.0, cos[4]],
             range,
             scan,
+            0.0,
             params != ParameterCovariance::None,
         );
         let sig = ObservationSigmas {
@@ -125,6 +126,7 @@ pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
             attitude: st.attitude,
             scan_angle: st.scan_angle,
             range: st.sigma_range(range),
+            along_track: st.along_track,
         };
         let c_ned = covariance_ned(&j, &sig, &params);
         let point: Vec3 = reference + r_l * j.offset;

@@ -8,13 +8,14 @@ use crate::frames::Mat3;
 use crate::sensor::Sensor;
 
 /// 1σ of one pulse's observations: position north, east, down (m), roll, pitch, heading (rad),
-/// recorded scan angle (rad), range (m).
+/// recorded scan angle (rad), range (m), along-track angle ψ (rad).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ObservationSigmas {
     pub position: [f64; 3],
     pub attitude: [f64; 3],
     pub scan_angle: f64,
     pub range: f64,
+    pub along_track: f64,
 }
 
 /// The calibration parameters' uncertainty, in [`super::PARAMETERS`] order.
@@ -78,6 +79,9 @@ pub fn covariance_ned(j: &Jacobian, s: &ObservationSigmas, p: &ParameterCovarian
     }
     add_outer(&mut c, &j.obs[6], s.scan_angle * s.scan_angle);
     add_outer(&mut c, &j.obs[7], s.range * s.range);
+    if s.along_track != 0.0 {
+        add_outer(&mut c, &j.obs[8], s.along_track * s.along_track);
+    }
     match p {
         ParameterCovariance::None => {}
         ParameterCovariance::Sigmas(sig) => {
@@ -115,6 +119,8 @@ pub struct SigmaModel {
     /// σ_r = range_m + range_ppm·1e-6·r.
     pub range_m: f64,
     pub range_ppm: f64,
+    /// σ of the along-track angle ψ (rad; 0 for a line scanner).
+    pub along_track: f64,
     pub params: ParameterCovariance,
 }
 
@@ -134,6 +140,7 @@ impl SigmaModel {
             scan_angle: s.scan_angle,
             range_m: s.range,
             range_ppm: s.range_ppm,
+            along_track: s.along_track,
             params: ParameterCovariance::from_sigmas([
                 s.range_offset,
                 s.scan_angle_offset,

@@ -111,6 +111,7 @@ fn georeference_matches_closed_form_to_a_tenth_of_a_millimetre() {
             time: t,
             range: range - sensor.range_offset,
             scan_angle_deg: recorded,
+            along_track_deg: 0.0,
             return_number: 1,
             number_of_returns: 1,
             intensity: 100,

@@ -131,6 +131,7 @@ pub fn single_pulse(
         time: 0.5,
         range,
         scan_angle_deg,
+        along_track_deg: 0.0,
         ..Pulse::default()
     };
     rigor::georef::cpu::georeference_pulse_with_covariance(
