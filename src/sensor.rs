@@ -343,7 +343,11 @@ impl SensorModel {
     pub fn observations_of(&self, body: Vec3) -> RecoveredBeam {
         let v = self.r_sbf_to_ibf.transpose() * body + self.lever_arm;
         let r = v.norm();
-        let along = if r > 0.0 { (v.x / r).clamp(-1.0, 1.0).asin() } else { 0.0 };
+        let along = if r > 0.0 {
+            (v.x / r).clamp(-1.0, 1.0).asin()
+        } else {
+            0.0
+        };
         let theta = (-v.y).atan2(v.z);
         RecoveredBeam {
             range_obs: r - self.range_offset,

@@ -188,13 +188,7 @@ impl AlongTrackStats {
                 .iter()
                 .enumerate()
                 .filter(|(_, b)| b.0 > 0)
-                .map(|(i, b)| {
-                    (
-                        -90.0 + (i as f64 + 0.5) * BAND_DEG,
-                        b.0,
-                        b.1 / b.0 as f64,
-                    )
-                })
+                .map(|(i, b)| (-90.0 + (i as f64 + 0.5) * BAND_DEG, b.0, b.1 / b.0 as f64))
                 .collect(),
             scan_lines: self.lines,
             line_mean_std_deg: line_var.sqrt(),

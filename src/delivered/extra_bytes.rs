@@ -157,8 +157,16 @@ mod tests {
         assert_eq!(out[8], 10);
         assert_eq!(f32::from_le_bytes(out[9..13].try_into().unwrap()), 1.5);
         assert_eq!(f32::from_le_bytes(out[13..17].try_into().unwrap()), -2.0);
-        let names: Vec<String> = l.vlr.data.chunks_exact(DESCRIPTOR_LEN).map(name_of).collect();
-        assert_eq!(names, ["height_above_ground", "flags", "sigma_x", "sigma_z"]);
+        let names: Vec<String> = l
+            .vlr
+            .data
+            .chunks_exact(DESCRIPTOR_LEN)
+            .map(name_of)
+            .collect();
+        assert_eq!(
+            names,
+            ["height_above_ground", "flags", "sigma_x", "sigma_z"]
+        );
     }
 
     #[test]

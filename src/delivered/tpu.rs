@@ -118,7 +118,10 @@ pub fn run(job: &TpuJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<TpuRepo
         .map_err(|e| las_err(path, e))?
         .header()
         .clone();
-    let format_in = header.point_format().to_u8().map_err(|e| las_err(path, e))?;
+    let format_in = header
+        .point_format()
+        .to_u8()
+        .map_err(|e| las_err(path, e))?;
     if !header.point_format().has_gps_time {
         return Err(Error::file(
             path,
@@ -276,7 +279,11 @@ fn epsg_of_wkt(wkt: &str) -> Option<u32> {
     let at = upper
         .rfind("AUTHORITY[\"EPSG\",")
         .map(|i| i + "AUTHORITY[\"EPSG\",".len())
-        .or_else(|| upper.rfind("ID[\"EPSG\",").map(|i| i + "ID[\"EPSG\",".len()))?;
+        .or_else(|| {
+            upper
+                .rfind("ID[\"EPSG\",")
+                .map(|i| i + "ID[\"EPSG\",".len())
+        })?;
     let digits: String = upper[at..]
         .trim_start_matches('"')
         .chars()

@@ -219,10 +219,7 @@ mod tests {
         let theta =
             k * ((c(1.0 + s.scan_angle_scale) + p[2]) * l[6] + c(s.scan_angle_offset) + p[1]);
         let r = l[7] + c(s.range_offset) + p[0];
-        let xs = mv(
-            &mm(&rxt(theta), &ryt(l[8])),
-            &[c(0.0), c(0.0), r],
-        );
+        let xs = mv(&mm(&rxt(theta), &ryt(l[8])), &[c(0.0), c(0.0), r]);
         let lever = [0, 1, 2].map(|i| c(s.lever_arm[i]) + p[6 + i]);
         let q = [xs[0] - lever[0], xs[1] - lever[1], xs[2] - lever[2]];
         let rs = mm(
