@@ -104,10 +104,10 @@ enum Outcome {
     BadAlong(f64, f64),
 }
 
-/// A chunk of input points on its way through the stages.
+/// A chunk of input records on its way through the stages.
 struct Chunk {
     first_record: u64,
-    points: Vec<las::Point>,
+    data: las::PointData,
 }
 
 /// Runs the job; `progress` gets (points done, points in all).
@@ -160,6 +160,7 @@ pub fn run(job: &TpuJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<TpuRepo
     )
     .map_err(|m| Error::file(path, m))?;
     let out_header = output_header(&header, &layout, &frame, &job.output)?;
+    let out_header_copy = out_header.clone();
     let format_out = out_header
         .point_format()
         .to_u8()
@@ -171,9 +172,10 @@ pub fn run(job: &TpuJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<TpuRepo
 
     let total = header.number_of_points();
     let (chunk_tx, chunk_rx) = sync_channel::<Result<Chunk>>(2);
-    let (out_tx, out_rx) = sync_channel::<Vec<las::Point>>(2);
+    let (out_tx, out_rx) = sync_channel::<las::PointData>(2);
     let interp = trajectory.interpolator();
     let stage = Compute {
+        out_records: las::PointDataBuilder::new().for_header(&out_header_copy),
         model: &model,
         sigma: &sigma,
         frame: &frame,
@@ -379,6 +381,8 @@ struct Tally {
 }
 
 struct Compute<'a> {
+    /// Builds the output slabs in the output's format and transforms.
+    out_records: las::PointDataBuilder,
     model: &'a SensorModel,
     sigma: &'a SigmaModel,
     frame: &'a OutputFrame,
@@ -393,7 +397,7 @@ impl Compute<'_> {
         &self,
         interp: &Interpolator<'_>,
         rx: Receiver<Result<Chunk>>,
-        tx: SyncSender<Vec<las::Point>>,
+        tx: SyncSender<las::PointData>,
         progress: &(dyn Fn(u64) + Sync),
     ) -> Result<Tally> {
         let mut tally = Tally {
@@ -406,14 +410,23 @@ impl Compute<'_> {
             along: AlongTrackStats::default(),
         };
         let mut outcomes = Vec::new();
-        let mut extra = Vec::new();
+        let mut values = Vec::new();
         for chunk in rx {
-            let mut chunk = chunk?;
+            let chunk = chunk?;
+            let data = &chunk.data;
+            let xyzt: Vec<[f64; 4]> = match data.gps_time() {
+                Some(times) => data
+                    .x()
+                    .zip(data.y())
+                    .zip(data.z())
+                    .zip(times)
+                    .map(|(((x, y), z), t)| [x, y, z, t])
+                    .collect(),
+                None => return Err(Error::Internal("GPS time vanished".into())),
+            };
             outcomes.clear();
-            outcomes.resize(chunk.points.len(), Outcome::Outside);
-            chunk
-                .points
-                .par_chunks(BLOCK)
+            outcomes.resize(xyzt.len(), Outcome::Outside);
+            xyzt.par_chunks(BLOCK)
                 .zip(outcomes.par_chunks_mut(BLOCK))
                 .for_each(|(points, out)| {
                     let mut cursor = interp.clone();
@@ -421,64 +434,14 @@ impl Compute<'_> {
                         *o = self.point(&mut cursor, p);
                     }
                 });
-            for (k, (p, o)) in chunk.points.iter_mut().zip(&outcomes).enumerate() {
+            values.clear();
+            for (k, (p, o)) in xyzt.iter().zip(&outcomes).enumerate() {
                 let record = chunk.first_record + k as u64;
-                let t = p.gps_time.unwrap_or(f64::NAN);
-                tally.time_span = (tally.time_span.0.min(t), tally.time_span.1.max(t));
-                let values = match *o {
-                    Outcome::Done {
-                        sigma,
-                        along,
-                        theta,
-                        range,
-                        round_trip,
-                    } => {
-                        tally.along.add(along, theta);
-                        tally.max_round_trip = tally.max_round_trip.max(round_trip);
-                        tally.range = (tally.range.0.min(range), tally.range.1.max(range));
-                        sigma
-                    }
-                    Outcome::Outside => {
-                        tally.outside += 1;
-                        tally.first_outside.get_or_insert(record);
-                        [f32::NAN; 5]
-                    }
-                    Outcome::BadRange(r) => {
-                        return Err(Error::record(
-                            self.path,
-                            record,
-                            "x, y, z",
-                            format!(
-                                "the point lies {:.3} m from the scanner at its GPS time {t:.6} s, against the beam (recovered range r_obs = {r:.3} m ≤ 0): the trajectory, the time base or the sensor's lever arm does not belong to these points",
-                                (r + self.model.range_offset).abs()
-                            ),
-                        ));
-                    }
-                    Outcome::BadAlong(psi, limit) => {
-                        return Err(Error::record(
-                            self.path,
-                            record,
-                            "x, y, z",
-                            format!(
-                                "the point lies {:.4}° along track off the scan plane (ψ; the limit is {:.4}°): the sensor calibration (usually the boresight) or the trajectory is not the one these points were made with; if the scanner deflects the beam along track by design, give its σ as [stochastic] along_track_angle_deg or raise the limit with --max-along-track",
-                                psi.to_degrees(),
-                                limit.to_degrees()
-                            ),
-                        ));
-                    }
-                };
-                if tally.max_round_trip > ROUND_TRIP_LIMIT {
-                    return Err(Error::Internal(format!(
-                        "record {record} of {}: the forward model misses the input point by {:.3e} m after the inverse",
-                        self.path.display(),
-                        tally.max_round_trip
-                    )));
-                }
-                self.layout.rewrite(&p.extra_bytes, &values, &mut extra);
-                p.extra_bytes.clone_from(&extra);
+                tally.time_span = (tally.time_span.0.min(p[3]), tally.time_span.1.max(p[3]));
+                values.push(self.tally(&mut tally, record, p[3], o)?);
             }
-            tally.points += chunk.points.len() as u64;
-            if tx.send(chunk.points).is_err() {
+            tally.points += xyzt.len() as u64;
+            if tx.send(self.output_records(data, &values)?).is_err() {
                 break; // the writer failed; its error is reported by the caller
             }
             progress(tally.points);
@@ -486,17 +449,97 @@ impl Compute<'_> {
         Ok(tally)
     }
 
+    /// Counts one point's outcome; the five σ values to write, or the bad input it shows.
+    fn tally(&self, tally: &mut Tally, record: u64, t: f64, o: &Outcome) -> Result<[f32; 5]> {
+        match *o {
+            Outcome::Done {
+                sigma,
+                along,
+                theta,
+                range,
+                round_trip,
+            } => {
+                tally.along.add(along, theta);
+                tally.range = (tally.range.0.min(range), tally.range.1.max(range));
+                if round_trip > ROUND_TRIP_LIMIT {
+                    return Err(Error::Internal(format!(
+                        "record {record} of {}: the forward model misses the input point by {round_trip:.3e} m after the inverse",
+                        self.path.display(),
+                    )));
+                }
+                tally.max_round_trip = tally.max_round_trip.max(round_trip);
+                Ok(sigma)
+            }
+            Outcome::Outside => {
+                tally.outside += 1;
+                tally.first_outside.get_or_insert(record);
+                Ok([f32::NAN; 5])
+            }
+            Outcome::BadRange(r) => Err(Error::record(
+                self.path,
+                record,
+                "x, y, z",
+                format!(
+                    "the point lies {:.3} m from the scanner at its GPS time {t:.6} s, against the beam (recovered range r_obs = {r:.3} m ≤ 0): the trajectory, the time base or the sensor's lever arm does not belong to these points",
+                    (r + self.model.range_offset).abs()
+                ),
+            )),
+            Outcome::BadAlong(psi, limit) => Err(Error::record(
+                self.path,
+                record,
+                "x, y, z",
+                format!(
+                    "the point lies {:.4}° along track off the scan plane (ψ; the limit is {:.4}°): the sensor calibration (usually the boresight) or the trajectory is not the one these points were made with; if the scanner deflects the beam along track by design, give its σ as [stochastic] along_track_angle_deg or raise the limit with --max-along-track",
+                    psi.to_degrees(),
+                    limit.to_degrees()
+                ),
+            )),
+        }
+    }
+
+    /// The output records: each input record with its extra bytes rewritten. Records of an
+    /// extended format (6–10) are copied byte for byte; older formats go through `las::Point`,
+    /// which turns them into the extended format (the scan angle rank into 0.006° units).
+    fn output_records(&self, data: &las::PointData, values: &[[f32; 5]]) -> Result<las::PointData> {
+        let internal = |e: las::Error| Error::Internal(format!("encoding points: {e}"));
+        let extra_in = usize::from(data.format().extra_bytes);
+        let mut extra = Vec::with_capacity(self.layout.len);
+        if data.format().is_extended {
+            let len = data.record_len();
+            let base = len - extra_in;
+            let mut bytes = Vec::with_capacity(values.len() * (base + self.layout.len));
+            for (rec, v) in data.raw_bytes().chunks_exact(len).zip(values) {
+                bytes.extend_from_slice(&rec[..base]);
+                self.layout.rewrite(&rec[base..], v, &mut extra);
+                bytes.extend_from_slice(&extra);
+            }
+            return self
+                .out_records
+                .clone()
+                .build_from_bytes(bytes)
+                .map_err(internal);
+        }
+        let mut points = Vec::with_capacity(values.len());
+        for (p, v) in data.points().zip(values) {
+            let mut p = p.map_err(internal)?;
+            self.layout.rewrite(&p.extra_bytes, v, &mut extra);
+            p.extra_bytes.clone_from(&extra);
+            points.push(p);
+        }
+        self.out_records
+            .clone()
+            .build_from_points(points)
+            .map_err(internal)
+    }
+
     /// Recovery, checks and propagation for one point.
     #[inline]
-    fn point(&self, interp: &mut Interpolator<'_>, p: &las::Point) -> Outcome {
-        let Some(t_strip) = p.gps_time else {
-            return Outcome::Outside;
-        };
+    fn point(&self, interp: &mut Interpolator<'_>, &[x, y, z, t_strip]: &[f64; 4]) -> Outcome {
         let t = self.times.to_trajectory(t_strip);
         let Some(pose) = interp.pose(t) else {
             return Outcome::Outside;
         };
-        let Ok(ecef) = self.frame.to_ecef([p.x, p.y, p.z]) else {
+        let Ok(ecef) = self.frame.to_ecef([x, y, z]) else {
             return Outcome::Outside;
         };
         let beam = recover(self.model, &pose, ecef);
@@ -507,12 +550,7 @@ impl Compute<'_> {
         if beam.along_track.abs() > limit {
             return Outcome::BadAlong(beam.along_track, limit);
         }
-        let pulse = pulse_of(
-            &beam,
-            t,
-            (p.return_number, p.number_of_returns),
-            p.intensity,
-        );
+        let pulse = pulse_of(&beam, t, (1, 1), 0);
         let ts = interp.sigma(t).unwrap_or(self.sigma.default_trajectory);
         let g = georeference_pulse_with_covariance(self.model, self.sigma, &pose, &ts, &pulse);
         let round_trip = (nalgebra::Vector3::from(g.ecef) - nalgebra::Vector3::from(ecef)).norm();
@@ -555,26 +593,11 @@ fn read_chunks(path: &Path, tx: SyncSender<Result<Chunk>>) {
         if data.is_empty() {
             return;
         }
-        let mut points = Vec::with_capacity(data.len());
-        for (k, p) in data.points().enumerate() {
-            match p {
-                Ok(p) => points.push(p),
-                Err(e) => {
-                    let _ = tx.send(Err(Error::record(
-                        path,
-                        record + k as u64,
-                        "point",
-                        e.to_string(),
-                    )));
-                    return;
-                }
-            }
-        }
-        let n = points.len() as u64;
+        let n = data.len() as u64;
         if tx
             .send(Ok(Chunk {
                 first_record: record,
-                points,
+                data,
             }))
             .is_err()
         {
@@ -587,12 +610,12 @@ fn read_chunks(path: &Path, tx: SyncSender<Result<Chunk>>) {
 fn write_chunks(
     mut writer: las::Writer<BufWriter<File>>,
     path: &Path,
-    rx: Receiver<Vec<las::Point>>,
+    rx: Receiver<las::PointData>,
 ) -> Result<File> {
-    for points in rx {
-        for p in points {
-            writer.write_point(p).map_err(|e| las_write_err(path, e))?;
-        }
+    for data in rx {
+        writer
+            .write_points(&data)
+            .map_err(|e| las_write_err(path, e))?;
     }
     writer.close().map_err(|e| las_write_err(path, e))?;
     writer

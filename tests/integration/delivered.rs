@@ -156,6 +156,20 @@ fn tpu_gives_the_forward_sigma_in_week_seconds_and_adjusted_standard_time() {
     );
     let worst = sigma_difference(&p.join("fwd.las"), &p.join("tpu.las"));
     assert!(worst < 0.002, "σ differ by {:.4} %", 100.0 * worst);
+    // Every record's own 30 bytes (format 6) are the input's, byte for byte.
+    let raw = |f: &str| {
+        let data = las::Reader::from_path(p.join(f))
+            .unwrap()
+            .read_all()
+            .unwrap();
+        let len = data.record_len();
+        (data.raw_bytes().to_vec(), len)
+    };
+    let ((a, la), (b, lb)) = (raw("fwd.las"), raw("tpu.las"));
+    assert_eq!((la, lb), (50, 50));
+    for (x, y) in a.chunks_exact(la).zip(b.chunks_exact(lb)) {
+        assert_eq!(x[..30], y[..30]);
+    }
     let r = report(p, "week.json");
     assert!(r["max_round_trip_m"].as_f64().unwrap() < 1e-6, "{r}");
     // A line scanner processed with the calibration given: ψ is the quantisation's.
