@@ -42,6 +42,8 @@ struct PointIn {
     ct: f32,
     scan: f32,
     sigma: array<f32, 8>,
+    s_psi: f32,
+    c_psi: f32,
 }
 
 struct Dyn {
@@ -114,8 +116,11 @@ fn point_row(pin: PointIn, din: Dyn, pl: GpuPlane, sc: GpuStrip, base: u32) {
     let r1 = p.r + d_r;
     let l0 = params.lever0;
     let dl = params.d_lever;
-    let xb = vec3<f32>(-l0[0], -(p.r * p.st) - l0[1], p.r * p.ct - l0[2]);
-    let dx = vec3<f32>(-dl[0], -(d_r * st1 + p.r * dst) - dl[1], (d_r * ct1 + p.r * dct) - dl[2]);
+    // X_P^SBF = r·(sin ψ, −sin θ cos ψ, cos θ cos ψ), ψ fixed per point.
+    let sq = p.s_psi;
+    let cq = p.c_psi;
+    let xb = vec3<f32>(p.r * sq - l0[0], -(p.r * p.st) * cq - l0[1], (p.r * p.ct) * cq - l0[2]);
+    let dx = vec3<f32>(d_r * sq - dl[0], -(d_r * st1 + p.r * dst) * cq - dl[1], (d_r * ct1 + p.r * dct) * cq - dl[2]);
     var y = mul9(params.s0, xb);
     var dy = mul9(params.s1, dx) + mul9(params.ds, xb);
     // Roll.
@@ -163,8 +168,8 @@ fn point_row(pin: PointIn, din: Dyn, pl: GpuPlane, sc: GpuStrip, base: u32) {
         }
     }
     let u = v3(p.u0) + dy;
-    let d_th = mul9(bs, vec3<f32>(0.0, -(r1 * ct1), -(r1 * st1)));
-    let d_rg = mul9(bs, vec3<f32>(0.0, -st1, ct1));
+    let d_th = mul9(bs, vec3<f32>(0.0, -(r1 * ct1) * cq, -(r1 * st1) * cq));
+    let d_rg = mul9(bs, vec3<f32>(sq, -st1 * cq, ct1 * cq));
     let b_col0 = vec3<f32>(b[0], b[3], b[6]);
     let b_col2 = vec3<f32>(b[2], b[5], b[8]);
     let bs_col0 = vec3<f32>(bs[0], bs[3], bs[6]);

@@ -128,7 +128,7 @@ pub fn evaluate(
         att.map(f64::cos),
         p.range + vf[7],
         p.scan + vf[6],
-        0.0,
+        p.along,
         true,
     );
     let [sl, cl, so, co] = p.lat_lon_trig;
@@ -184,6 +184,7 @@ mod tests {
             attitude: [0.03, -0.02, 0.7],
             range: 1010.0,
             scan: 8f64.to_radians(),
+            along: 0.0,
             sigma: [0.02, 0.02, 0.03, 3e-5, 3e-5, 8e-5, 2e-5, 0.02],
         };
         let x = frame.from_ecef(&super::super::tieset::nominal_point(&sensor.model(), &p));
@@ -259,6 +260,22 @@ mod tests {
                 row.plane[k]
             );
         }
+    }
+
+    /// ψ (a delivered point's recovered along-track angle) is carried: the condition's point
+    /// is the forward model's with ψ, and ψ = 0 is the line scanner's exactly.
+    #[test]
+    fn the_along_track_angle_moves_the_point_as_the_forward_model_does() {
+        let (sensor, frame, mut p, plane) = setup();
+        let model = sensor.model();
+        let r0 = evaluate(&model, &frame, &[0.0; 6], &plane, &p, &[0.0; 8]);
+        p.along = 2e-6;
+        let r1 = evaluate(&model, &frame, &[0.0; 6], &plane, &p, &[0.0; 8]);
+        let x = frame.from_ecef(&super::super::tieset::nominal_point(&model, &p));
+        assert!((r1.distance - plane.distance(&x)).abs() < 1e-9);
+        // About r·ψ = 2 mm along the body x axis, seen along the plane's normal.
+        let moved = (r1.distance - r0.distance).abs();
+        assert!(moved > 1e-5 && moved < 2.1e-3, "{moved}");
     }
 
     #[test]

@@ -131,6 +131,7 @@ pub fn synthetic(points: usize, planes: usize, strips: usize, seed: u64) -> (Tie
                 attitude: att,
                 range,
                 scan,
+                along: 0.0,
                 sigma,
             });
         }

@@ -113,6 +113,9 @@ pub struct PlanePoint {
     pub range: f64,
     /// Recorded scan angle (rad).
     pub scan: f64,
+    /// Along-track angle ψ (rad, MODEL.md §3): 0 for a line scanner's raw records, recovered
+    /// (quantisation-small) for delivered points.
+    pub along: f64,
     /// 1σ of the eight observations (MODEL.md §6 order: N, E, D, roll, pitch, heading,
     /// scan angle, range).
     pub sigma: [f32; 8],
@@ -384,7 +387,8 @@ pub fn nominal_point(model: &crate::sensor::SensorModel, p: &PlanePoint) -> Vec3
     let [sl, cl, so, co] = p.lat_lon_trig;
     let r_l = crate::frames::lgf_to_ecef_from_trig(sl, cl, so, co);
     let (sa, ca) = (p.attitude.map(f64::sin), p.attitude.map(f64::cos));
-    let u = crate::uncertainty::jacobian::body_to_ned(sa, ca) * model.body_vector(p.range, p.scan);
+    let u = crate::uncertainty::jacobian::body_to_ned(sa, ca)
+        * model.body_vector_along(p.range, p.scan, p.along);
     Vec3::from(p.position) + r_l * u
 }
 
@@ -463,6 +467,7 @@ fn gather_strip(
                     attitude: [pose.roll, pose.pitch, pose.heading],
                     range: pulse.range,
                     scan: pulse.scan_angle_deg.to_radians(),
+                    along: pulse.along_track_deg.to_radians(),
                     sigma: [
                         ts[0] as f32,
                         ts[1] as f32,

@@ -111,6 +111,10 @@ pub struct PointIn {
     pub scan: f32,
     /// 1σ of the eight observations.
     pub sigma: [f32; 8],
+    /// sin and cos of the along-track angle ψ (MODEL.md §3; 0 and 1 for a line scanner's
+    /// records, recovered for delivered points): a constant of the point.
+    pub s_psi: f32,
+    pub c_psi: f32,
 }
 
 /// One point's per-pass data. Keep in sync with `struct Dyn` in shaders/accumulate.wgsl.
@@ -180,14 +184,20 @@ pub fn point_row(
     let st1 = p.st + dst;
     let ct1 = p.ct + dct;
     let r1 = p.r + d_r;
-    // x = X_P^SBF − X_ref^SBF at the base, and its change.
+    // x = X_P^SBF − X_ref^SBF at the base, and its change; X_P^SBF = r·(sin ψ, −sin θ cos ψ,
+    // cos θ cos ψ), with ψ fixed.
     let l0 = params.lever0;
     let dl = params.d_lever;
-    let xb = [-l0[0], -(p.r * p.st) - l0[1], p.r * p.ct - l0[2]];
+    let (sq, cq) = (p.s_psi, p.c_psi);
+    let xb = [
+        p.r * sq - l0[0],
+        -(p.r * p.st) * cq - l0[1],
+        (p.r * p.ct) * cq - l0[2],
+    ];
     let dx = [
-        -dl[0],
-        -(d_r * st1 + p.r * dst) - dl[1],
-        (d_r * ct1 + p.r * dct) - dl[2],
+        d_r * sq - dl[0],
+        -(d_r * st1 + p.r * dst) * cq - dl[1],
+        (d_r * ct1 + p.r * dct) * cq - dl[2],
     ];
     // y = S x, dy = S′ dx + (S′ − S) x.
     let mut y = mul(&params.s0, xb);
@@ -263,8 +273,8 @@ pub fn point_row(
     }
     // The Jacobian of src/uncertainty/jacobian.rs at the current values.
     let u = add(p.u0, dy);
-    let d_th = mul(&bs, [0.0, -(r1 * ct1), -(r1 * st1)]);
-    let d_rg = mul(&bs, [0.0, -st1, ct1]);
+    let d_th = mul(&bs, [0.0, -(r1 * ct1) * cq, -(r1 * st1) * cq]);
+    let d_rg = mul(&bs, [sq, -st1 * cq, ct1 * cq]);
     let b_col0 = [b[0], b[3], b[6]];
     let b_col2 = [b[2], b[5], b[8]];
     let bs_col0 = [bs[0], bs[3], bs[6]];
@@ -414,7 +424,7 @@ impl Packed {
             .map(|p| {
                 let pl = &pass.planes[p.plane as usize];
                 let (sa, ca) = (p.attitude.map(f64::sin), p.attitude.map(f64::cos));
-                let u0 = body_to_ned(sa, ca) * base.body_vector(p.range, p.scan);
+                let u0 = body_to_ned(sa, ca) * base.body_vector_along(p.range, p.scan, p.along);
                 let [sl, cl, so, co] = p.lat_lon_trig;
                 let m3 = frame.to_enu * lgf_to_ecef_from_trig(sl, cl, so, co);
                 let x0 = frame.to_enu * (Vec3::from(p.position) - frame.origin_ecef) + m3 * u0
@@ -432,6 +442,8 @@ impl Packed {
                     ct: ct as f32,
                     scan: p.scan as f32,
                     sigma: p.sigma,
+                    s_psi: p.along.sin() as f32,
+                    c_psi: p.along.cos() as f32,
                 }
             })
             .collect();
@@ -736,7 +748,13 @@ mod tests {
     /// updates, residuals and inactive points, with the longest row (3 + 9 + 6).
     #[test]
     fn twin_sums_match_the_f64_reference_to_1e_5() {
-        let (set, sensor) = synthetic(20_000 + 37, 40, 3, 7);
+        let (mut set, sensor) = synthetic(20_000 + 37, 40, 3, 7);
+        // Every other point with an along-track angle ψ (recovered from a delivered point: a
+        // few µrad; here up to 0.05° so that its terms show).
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for p in set.points.iter_mut().step_by(2) {
+            p.along = rng.random_range(-9e-4..9e-4);
+        }
         let names: Vec<String> = PARAMETERS
             .iter()
             .chain(STRIP.iter())
@@ -790,6 +808,35 @@ mod tests {
             assert_eq!(d.count_mismatches, 0);
             assert!(d.max() < 1e-5, "state {state}: {d:?}");
         }
+    }
+
+    /// The twin's structs are the shader's, byte for byte in size (a field added on one side
+    /// only would shift every point after the first on the GPU).
+    #[test]
+    fn structs_have_the_shaders_sizes() {
+        let kernel = crate::gpu::KERNELS
+            .iter()
+            .find(|k| k.name == "accumulate")
+            .unwrap();
+        let module = naga::front::wgsl::parse_str(kernel.source).unwrap();
+        let size = |name: &str| {
+            module
+                .types
+                .iter()
+                .find_map(|(_, t)| match (&t.name, &t.inner) {
+                    (Some(n), naga::TypeInner::Struct { span, .. }) if n == name => {
+                        Some(*span as usize)
+                    }
+                    _ => None,
+                })
+                .unwrap_or_else(|| panic!("no struct {name} in accumulate.wgsl"))
+        };
+        assert_eq!(size("Params"), std::mem::size_of::<Params>());
+        assert_eq!(size("PointIn"), std::mem::size_of::<PointIn>());
+        assert_eq!(size("Dyn"), std::mem::size_of::<Dyn>());
+        assert_eq!(size("GpuPlane"), std::mem::size_of::<GpuPlane>());
+        assert_eq!(size("GpuStrip"), std::mem::size_of::<GpuStrip>());
+        assert_eq!(size("GpuSlice"), std::mem::size_of::<GpuSlice>());
     }
 
     /// A broken twin is caught: a misclosure off by 0.1 mm fails the comparison.
