@@ -19,12 +19,12 @@ use serde::Serialize;
 
 use super::along_track::{AlongTrackStats, AlongTrackSummary};
 use super::extra_bytes::ExtraLayout;
-use super::recover::{pulse_of, recover};
-use super::timebase::{TimeBase, TimeMatch};
+use super::recover::pulse_of;
+use super::source::{CrsOf, Recovered, Recovery, las_err};
 use crate::crs::Crs;
-use crate::georef::cpu::{GeorefPoint, georeference_pulse_with_covariance};
+use crate::georef::cpu::{GeorefPoint, georeference_pulse, georeference_pulse_with_covariance};
 use crate::georef::output::OutputFrame;
-use crate::georef::pipeline::SIGMA_DIMS;
+use crate::georef::pipeline::{ADJUSTMENT_DIMS, SIGMA_DIMS, StripAdjustment};
 use crate::io::atomic::TempPath;
 use crate::sensor::{Sensor, SensorModel};
 use crate::trajectory::{Interpolator, Trajectory};
@@ -35,9 +35,6 @@ use crate::{Error, Result};
 const CHUNK: u64 = 1 << 17;
 /// Points per rayon block (each with its own trajectory cursor).
 const BLOCK: usize = 8 * 1024;
-/// The along-track limit's floor for a line scanner (rad): 0.05°, 0.9 m at 1 km. Smaller
-/// systematic ψ are reported, not refused.
-const ALONG_TRACK_FLOOR: f64 = 0.05 * std::f64::consts::PI / 180.0;
 /// Agreement of the forward model with the input point beyond which the run is an internal
 /// failure (m): the inverse is exact to rounding (~1e-9 m).
 const ROUND_TRIP_LIMIT: f64 = 1e-4;
@@ -61,6 +58,32 @@ pub struct TpuJob {
     pub max_along_track: Option<f64>,
     /// `.las` or `.laz`.
     pub output: PathBuf,
+}
+
+/// A delivered strip of a block (FORMATS.md "Project file", `points = `), for
+/// [`run_rewrite`]: `rigor planes` writes it with σ, `rigor adjust` writes it adjusted.
+#[derive(Debug, Clone, Copy)]
+pub struct BlockStrip<'a> {
+    pub name: &'a str,
+    /// The project file and its `crs`: the strip's CRS must be that one (`job.crs` is then
+    /// not used).
+    pub project_file: &'a Path,
+    pub project_crs: Crs,
+}
+
+/// How [`run_rewrite`] differs from `rigor tpu`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Rewrite<'a> {
+    /// A strip of a block: its CRS checked against the project's, and a point outside the
+    /// trajectory refused (bad input) rather than written with NaN σ, so that every record
+    /// has observations (source.rs, "Index alignment").
+    pub block: Option<BlockStrip<'a>>,
+    /// Write the adjusted strip (MODEL.md §8: the points re-computed from their recovered
+    /// observations with the adjusted sensor and the strip's corrections): the sensor file of
+    /// the adjustment and the strip's corrections, post-adjustment covariance and per-point
+    /// tags. Each record keeps every field but x, y, z (re-quantised with the file's scale and
+    /// offset) and gets σ, `plane_id` and `residual` as extra bytes. Needs `block`.
+    pub adjusted: Option<(&'a Path, &'a StripAdjustment)>,
 }
 
 /// What a run did.
@@ -92,16 +115,14 @@ pub struct TpuReport {
 enum Outcome {
     Done {
         sigma: [f32; 5],
+        /// The adjusted point in the strip's CRS (adjusted rewrites only).
+        xyz: Option<[f64; 3]>,
         along: f64,
         theta: f64,
         range: f64,
         round_trip: f64,
     },
-    Outside,
-    /// The recovered range r_obs (m), not > 0.
-    BadRange(f64),
-    /// ψ (rad) and the limit it passed.
-    BadAlong(f64, f64),
+    Refused(Recovered),
 }
 
 /// A chunk of input records on its way through the stages.
@@ -112,54 +133,84 @@ struct Chunk {
 
 /// Runs the job; `progress` gets (points done, points in all).
 pub fn run(job: &TpuJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<TpuReport> {
+    run_rewrite(job, &Rewrite::default(), progress)
+}
+
+/// [`run`], for a strip of a block and optionally adjusted (see [`Rewrite`]).
+pub fn run_rewrite(
+    job: &TpuJob,
+    rewrite: &Rewrite<'_>,
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<TpuReport> {
     let start = Instant::now();
     let path = &job.points;
-    let header = las::Reader::from_path(path)
-        .map_err(|e| las_err(path, e))?
-        .header()
-        .clone();
-    let format_in = header
-        .point_format()
-        .to_u8()
-        .map_err(|e| las_err(path, e))?;
-    if !header.point_format().has_gps_time {
-        return Err(Error::file(
-            path,
-            format!(
-                "point format {format_in} has no GPS time: the pose of a delivered point is found by its time; give the strip in a point format with GPS time (1, 3, 4, 5 or 6–10)"
-            ),
+    if rewrite.adjusted.is_some() && rewrite.block.is_none() {
+        return Err(Error::Internal(
+            "an adjusted rewrite is one of a block's strips".into(),
         ));
     }
-    let crs = input_crs(path, &header, job.crs.clone())?;
-    let frame = OutputFrame::new(crs)?;
     let sensor = Sensor::load(&job.sensor)?;
-    let model = sensor.model();
-    let sigma = SigmaModel::from_sensor(&sensor);
     let trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), None)?;
-    let span = trajectory.span();
-    let strip_base = TimeBase::of_las(header.gps_time_type() == las::GpsTimeType::Standard);
-    let times = TimeMatch::new(
-        strip_base,
-        TimeBase::of_trajectory(span.0, span.1),
-        span,
-        job.gps_week,
-    );
-    let quantum = {
-        let t = header.transforms();
-        t.x.scale.abs().max(t.y.scale.abs()).max(t.z.scale.abs())
+    let crs = match &rewrite.block {
+        None => CrsOf::Given(job.crs),
+        Some(b) => CrsOf::Block {
+            strip: b.name,
+            project: b.project_crs,
+            project_file: b.project_file,
+        },
     };
-    let limits = AlongTrackLimit::new(job.max_along_track, &sensor, &frame, quantum);
+    let recovery = Recovery::open(
+        path,
+        &sensor,
+        &trajectory,
+        job.gps_week,
+        crs,
+        job.max_along_track,
+    )?;
+    let header = &recovery.header;
+    let span = recovery.trajectory_span;
+    let times = recovery.times;
+    let strip_base = recovery.strip_base;
 
+    // The adjusted strip: the adjusted sensor, its σ with the adjustment's covariance, and the
+    // trajectory with the strip's corrections.
+    let adjusted = match rewrite.adjusted {
+        None => None,
+        Some((sensor_file, a)) => {
+            let s = Sensor::load(sensor_file)?;
+            let mut sigma = SigmaModel::from_sensor(&s);
+            if let Some(c) = &a.parameter_covariance {
+                sigma.params = c.clone();
+            }
+            let mut t = trajectory.clone();
+            t.apply_offsets(&a.trajectory_correction);
+            Some((s.model(), sigma, t, a.tags.as_slice()))
+        }
+    };
+    let sigma = match &adjusted {
+        Some((_, s, _, _)) => s.clone(),
+        None => SigmaModel::from_sensor(&sensor),
+    };
+    let added: Vec<(&str, &str)> = SIGMA_DIMS
+        .iter()
+        .chain(adjusted.is_some().then_some(&ADJUSTMENT_DIMS[..]).into_iter().flatten())
+        .copied()
+        .collect();
     let layout = ExtraLayout::new(
         header
             .all_vlrs()
             .find(|v| v.user_id == "LASF_Spec" && v.record_id == 4)
             .map(|v| v.data.as_slice()),
         usize::from(header.point_format().extra_bytes),
-        &SIGMA_DIMS,
+        &added,
     )
     .map_err(|m| Error::file(path, m))?;
-    let out_header = output_header(&header, &layout, &frame, &job.output)?;
+    let software = match (&rewrite.block, &adjusted) {
+        (None, _) => "tpu",
+        (Some(_), None) => "planes",
+        (Some(_), Some(_)) => "adjust",
+    };
+    let out_header = output_header(header, &layout, &recovery.frame, &job.output, software)?;
     let out_header_copy = out_header.clone();
     let format_out = out_header
         .point_format()
@@ -176,13 +227,20 @@ pub fn run(job: &TpuJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<TpuRepo
     let interp = trajectory.interpolator();
     let stage = Compute {
         out_records: las::PointDataBuilder::new().for_header(&out_header_copy),
-        model: &model,
+        transforms: *out_header_copy.transforms(),
+        recovery: &recovery,
         sigma: &sigma,
-        frame: &frame,
-        times: &times,
-        limits: &limits,
+        frame: &recovery.frame,
         layout: &layout,
         path,
+        output: &job.output,
+        trajectory: &job.trajectory,
+        refuse_outside: rewrite.block.is_some(),
+        adjusted: adjusted.as_ref().map(|(m, _, t, tags)| Adjusted {
+            model: m,
+            interp: t.interpolator(),
+            tags,
+        }),
     };
     let output = job.output.clone();
     let (computed, written) = std::thread::scope(|s| {
@@ -230,8 +288,8 @@ pub fn run(job: &TpuJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<TpuRepo
         strip_time_base: strip_base.to_string(),
         trajectory_time_base: times.trajectory.to_string(),
         week_inferred: times.week_inferred(),
-        crs: frame.crs().name(),
-        point_format_in: format_in,
+        crs: recovery.frame.crs().name(),
+        point_format_in: recovery.format,
         point_format_out: format_out,
         replaced_fields: layout.replaced.clone(),
         max_round_trip_m: tally.max_round_trip,
@@ -245,62 +303,14 @@ pub fn run(job: &TpuJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<TpuRepo
     })
 }
 
-/// The CRS of the points: the file's own (its WKT), else `--crs`; both must agree.
-fn input_crs(path: &Path, header: &las::Header, given: Option<Crs>) -> Result<Crs> {
-    let own = header
-        .get_wkt_crs_bytes()
-        .map(|b| {
-            let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
-            String::from_utf8_lossy(&b[..end]).into_owned()
-        })
-        .and_then(|wkt| epsg_of_wkt(&wkt))
-        .map(|code| format!("EPSG:{code}").parse::<Crs>());
-    match (own, given) {
-        (Some(Ok(c)), None) => Ok(c),
-        (Some(Ok(c)), Some(g)) if c == g => Ok(c),
-        (Some(Ok(c)), Some(g)) => Err(Error::file(
-            path,
-            format!(
-                "its CRS is {} but --crs says {}: drop --crs, or give the strip that belongs to it",
-                c.name(),
-                g.name()
-            ),
-        )),
-        (Some(Err(e)), None) => Err(Error::file(path, format!("its CRS is not supported: {e}"))),
-        (Some(Err(_)) | None, Some(g)) => Ok(g),
-        (None, None) => Err(Error::file(
-            path,
-            "carries no CRS (no WKT VLR): give the CRS of its coordinates with --crs",
-        )),
-    }
-}
-
-/// The EPSG code of a WKT's outermost object (its last AUTHORITY / ID node).
-fn epsg_of_wkt(wkt: &str) -> Option<u32> {
-    let upper = wkt.to_ascii_uppercase();
-    let at = upper
-        .rfind("AUTHORITY[\"EPSG\",")
-        .map(|i| i + "AUTHORITY[\"EPSG\",".len())
-        .or_else(|| {
-            upper
-                .rfind("ID[\"EPSG\",")
-                .map(|i| i + "ID[\"EPSG\",".len())
-        })?;
-    let digits: String = upper[at..]
-        .trim_start_matches('"')
-        .chars()
-        .take_while(|c| c.is_ascii_digit())
-        .collect();
-    digits.parse().ok()
-}
-
 /// The output header: the input's, as LAS 1.4 with an extended point format (6–10) when the
 /// input's is older, the extra bytes of `layout`, and a WKT VLR when the input had none.
-fn output_header(
+pub fn output_header(
     input: &las::Header,
     layout: &ExtraLayout,
     frame: &OutputFrame,
     output: &Path,
+    software: &str,
 ) -> Result<las::Header> {
     let mut b = las::Builder::from(input.clone());
     b.version = las::Version::new(1, 4);
@@ -337,36 +347,8 @@ fn output_header(
         });
     }
     b.has_wkt_crs = true;
-    b.generating_software = format!("rigor {} tpu", env!("CARGO_PKG_VERSION"));
+    b.generating_software = format!("rigor {} {software}", env!("CARGO_PKG_VERSION"));
     b.into_header().map_err(|e| las_write_err(output, e))
-}
-
-/// Largest |ψ| a point may show: the user's, or max(5 σ_ψ, 0.05°); plus the share of the
-/// coordinates' quantisation (√3/2 quanta, plus 1 mm for the producer's interpolation) at the
-/// point's range.
-#[derive(Debug, Clone, Copy)]
-struct AlongTrackLimit {
-    base: f64,
-    slack_m: f64,
-}
-
-impl AlongTrackLimit {
-    fn new(given: Option<f64>, sensor: &Sensor, frame: &OutputFrame, quantum: f64) -> Self {
-        // Geographic quanta are degrees; ECEF and grids metres.
-        let quantum_m = match frame {
-            OutputFrame::Ecef | OutputFrame::Utm(_) => quantum,
-        };
-        AlongTrackLimit {
-            base: given
-                .unwrap_or_else(|| (5.0 * sensor.stochastic.along_track).max(ALONG_TRACK_FLOOR)),
-            slack_m: 0.5 * 3f64.sqrt() * quantum_m + 1e-3,
-        }
-    }
-
-    #[inline]
-    fn at(&self, range: f64) -> f64 {
-        self.base + self.slack_m / range.max(1.0)
-    }
 }
 
 /// What the compute stage counts.
@@ -380,16 +362,29 @@ struct Tally {
     along: AlongTrackStats,
 }
 
+/// The adjusted forward model of an adjusted rewrite.
+struct Adjusted<'a> {
+    model: &'a SensorModel,
+    /// Over the trajectory with the strip's corrections applied.
+    interp: Interpolator<'a>,
+    /// (0-based record index, tie plane id, residual), sorted by index.
+    tags: &'a [(u64, i32, f32)],
+}
+
 struct Compute<'a> {
     /// Builds the output slabs in the output's format and transforms.
     out_records: las::PointDataBuilder,
-    model: &'a SensorModel,
+    transforms: las::Vector<las::Transform>,
+    recovery: &'a Recovery,
+    /// σ of the observations and parameters the written σ are propagated with.
     sigma: &'a SigmaModel,
     frame: &'a OutputFrame,
-    times: &'a TimeMatch,
-    limits: &'a AlongTrackLimit,
     layout: &'a ExtraLayout,
     path: &'a Path,
+    output: &'a Path,
+    trajectory: &'a Path,
+    refuse_outside: bool,
+    adjusted: Option<Adjusted<'a>>,
 }
 
 impl Compute<'_> {
@@ -409,8 +404,11 @@ impl Compute<'_> {
             time_span: (f64::INFINITY, f64::NEG_INFINITY),
             along: AlongTrackStats::default(),
         };
+        let dims = self.layout_values();
         let mut outcomes = Vec::new();
         let mut values = Vec::new();
+        let mut xyz = Vec::new();
+        let mut tag_cursor = 0usize;
         for chunk in rx {
             let chunk = chunk?;
             let data = &chunk.data;
@@ -425,23 +423,42 @@ impl Compute<'_> {
                 None => return Err(Error::Internal("GPS time vanished".into())),
             };
             outcomes.clear();
-            outcomes.resize(xyzt.len(), Outcome::Outside);
+            outcomes.resize(xyzt.len(), Outcome::Refused(Recovered::Outside));
             xyzt.par_chunks(BLOCK)
                 .zip(outcomes.par_chunks_mut(BLOCK))
                 .for_each(|(points, out)| {
                     let mut cursor = interp.clone();
+                    let mut adjusted = self.adjusted.as_ref().map(|a| a.interp.clone());
                     for (p, o) in points.iter().zip(out.iter_mut()) {
-                        *o = self.point(&mut cursor, p);
+                        *o = self.point(&mut cursor, adjusted.as_mut(), p);
                     }
                 });
             values.clear();
+            xyz.clear();
             for (k, (p, o)) in xyzt.iter().zip(&outcomes).enumerate() {
                 let record = chunk.first_record + k as u64;
                 tally.time_span = (tally.time_span.0.min(p[3]), tally.time_span.1.max(p[3]));
-                values.push(self.tally(&mut tally, record, p[3], o)?);
+                let (sigma, moved) = self.tally(&mut tally, record, p[3], o)?;
+                values.extend_from_slice(&sigma);
+                if let Some(a) = &self.adjusted {
+                    let index = record - 1;
+                    while tag_cursor < a.tags.len() && a.tags[tag_cursor].0 < index {
+                        tag_cursor += 1;
+                    }
+                    match a.tags.get(tag_cursor) {
+                        Some(&(i, plane, residual)) if i == index => {
+                            values.extend_from_slice(&[plane as f32, residual]);
+                        }
+                        _ => values.extend_from_slice(&[-1.0, 0.0]),
+                    }
+                    xyz.push(self.quantise(record, moved.unwrap_or([p[0], p[1], p[2]]))?);
+                }
             }
             tally.points += xyzt.len() as u64;
-            if tx.send(self.output_records(data, &values)?).is_err() {
+            if tx
+                .send(self.output_records(data, &values, dims, &xyz)?)
+                .is_err()
+            {
                 break; // the writer failed; its error is reported by the caller
             }
             progress(tally.points);
@@ -449,11 +466,24 @@ impl Compute<'_> {
         Ok(tally)
     }
 
-    /// Counts one point's outcome; the five σ values to write, or the bad input it shows.
-    fn tally(&self, tally: &mut Tally, record: u64, t: f64, o: &Outcome) -> Result<[f32; 5]> {
+    /// Values written per point after the kept extra bytes.
+    fn layout_values(&self) -> usize {
+        SIGMA_DIMS.len() + if self.adjusted.is_some() { 2 } else { 0 }
+    }
+
+    /// Counts one point's outcome; the five σ values to write and the adjusted point, or the
+    /// bad input it shows.
+    fn tally(
+        &self,
+        tally: &mut Tally,
+        record: u64,
+        t: f64,
+        o: &Outcome,
+    ) -> Result<([f32; 5], Option<[f64; 3]>)> {
         match *o {
             Outcome::Done {
                 sigma,
+                xyz,
                 along,
                 theta,
                 range,
@@ -468,48 +498,68 @@ impl Compute<'_> {
                     )));
                 }
                 tally.max_round_trip = tally.max_round_trip.max(round_trip);
-                Ok(sigma)
+                Ok((sigma, xyz))
             }
-            Outcome::Outside => {
+            Outcome::Refused(Recovered::Outside) if !self.refuse_outside => {
                 tally.outside += 1;
                 tally.first_outside.get_or_insert(record);
-                Ok([f32::NAN; 5])
+                Ok(([f32::NAN; 5], None))
             }
-            Outcome::BadRange(r) => Err(Error::record(
-                self.path,
-                record,
-                "x, y, z",
+            Outcome::Refused(r) => Err(self
+                .recovery
+                .refusal(record, t, &r, self.trajectory)
+                .unwrap_or_else(|| Error::Internal("a refusal without reason".into()))),
+        }
+    }
+
+    /// The integer coordinates of an adjusted point in the file's scale and offset.
+    fn quantise(&self, record: u64, p: [f64; 3]) -> Result<[i32; 3]> {
+        let t = &self.transforms;
+        let q = [t.x.inverse(p[0]), t.y.inverse(p[1]), t.z.inverse(p[2])];
+        match q {
+            [Ok(x), Ok(y), Ok(z)] => Ok([x, y, z]),
+            _ => Err(Error::file(
+                self.output,
                 format!(
-                    "the point lies {:.3} m from the scanner at its GPS time {t:.6} s, against the beam (recovered range r_obs = {r:.3} m ≤ 0): the trajectory, the time base or the sensor's lever arm does not belong to these points",
-                    (r + self.model.range_offset).abs()
-                ),
-            )),
-            Outcome::BadAlong(psi, limit) => Err(Error::record(
-                self.path,
-                record,
-                "x, y, z",
-                format!(
-                    "the point lies {:.4}° along track off the scan plane (ψ; the limit is {:.4}°): the sensor calibration (usually the boresight) or the trajectory is not the one these points were made with; if the scanner deflects the beam along track by design, give its σ as [stochastic] along_track_angle_deg or raise the limit with --max-along-track",
-                    psi.to_degrees(),
-                    limit.to_degrees()
+                    "record {record} of {}: the adjusted point ({:.3}, {:.3}, {:.3}) does not fit the delivered file's coordinates (scale {}, offset {} in 32-bit integers): the adjustment moved it by kilometres; check the adjustment",
+                    self.path.display(),
+                    p[0],
+                    p[1],
+                    p[2],
+                    t.x.scale,
+                    t.x.offset
                 ),
             )),
         }
     }
 
-    /// The output records: each input record with its extra bytes rewritten. Records of an
-    /// extended format (6–10) are copied byte for byte; older formats go through `las::Point`,
-    /// which turns them into the extended format (the scan angle rank into 0.006° units).
-    fn output_records(&self, data: &las::PointData, values: &[[f32; 5]]) -> Result<las::PointData> {
+    /// The output records: each input record with its extra bytes rewritten (and, adjusted,
+    /// its x, y, z replaced by `xyz`). Records of an extended format (6–10) are copied byte for
+    /// byte; older formats go through `las::Point`, which turns them into the extended format
+    /// (the scan angle rank into 0.006° units).
+    fn output_records(
+        &self,
+        data: &las::PointData,
+        values: &[f32],
+        dims: usize,
+        xyz: &[[i32; 3]],
+    ) -> Result<las::PointData> {
         let internal = |e: las::Error| Error::Internal(format!("encoding points: {e}"));
         let extra_in = usize::from(data.format().extra_bytes);
         let mut extra = Vec::with_capacity(self.layout.len);
+        let values = values.chunks_exact(dims);
         if data.format().is_extended {
             let len = data.record_len();
             let base = len - extra_in;
-            let mut bytes = Vec::with_capacity(values.len() * (base + self.layout.len));
-            for (rec, v) in data.raw_bytes().chunks_exact(len).zip(values) {
+            let mut bytes = Vec::with_capacity(data.len() * (base + self.layout.len));
+            for (k, (rec, v)) in data.raw_bytes().chunks_exact(len).zip(values).enumerate() {
+                let at = bytes.len();
                 bytes.extend_from_slice(&rec[..base]);
+                if let Some(q) = xyz.get(k) {
+                    for (i, c) in q.iter().enumerate() {
+                        bytes[at + 4 * i..at + 4 * i + 4].copy_from_slice(&c.to_le_bytes());
+                    }
+                }
                 self.layout.rewrite(&rec[base..], v, &mut extra);
                 bytes.extend_from_slice(&extra);
             }
@@ -519,9 +569,15 @@ impl Compute<'_> {
                 .build_from_bytes(bytes)
                 .map_err(internal);
         }
-        let mut points = Vec::with_capacity(values.len());
-        for (p, v) in data.points().zip(values) {
+        let t = &self.transforms;
+        let mut points = Vec::with_capacity(data.len());
+        for (k, (p, v)) in data.points().zip(values).enumerate() {
             let mut p = p.map_err(internal)?;
+            if let Some(q) = xyz.get(k) {
+                p.x = t.x.direct(q[0]);
+                p.y = t.y.direct(q[1]);
+                p.z = t.z.direct(q[2]);
+            }
             self.layout.rewrite(&p.extra_bytes, v, &mut extra);
             p.extra_bytes.clone_from(&extra);
             points.push(p);
@@ -532,38 +588,61 @@ impl Compute<'_> {
             .map_err(internal)
     }
 
-    /// Recovery, checks and propagation for one point.
+    /// Recovery, checks and propagation for one point; with an adjustment, the point again
+    /// from its recovered observations under the adjusted sensor and corrected trajectory.
     #[inline]
-    fn point(&self, interp: &mut Interpolator<'_>, &[x, y, z, t_strip]: &[f64; 4]) -> Outcome {
-        let t = self.times.to_trajectory(t_strip);
-        let Some(pose) = interp.pose(t) else {
-            return Outcome::Outside;
+    fn point(
+        &self,
+        interp: &mut Interpolator<'_>,
+        adjusted: Option<&mut Interpolator<'_>>,
+        p: &[f64; 4],
+    ) -> Outcome {
+        let r = self.recovery.point(interp, *p);
+        let Recovered::Done {
+            time,
+            pose,
+            ecef,
+            beam,
+        } = r
+        else {
+            return Outcome::Refused(r);
         };
-        let Ok(ecef) = self.frame.to_ecef([x, y, z]) else {
-            return Outcome::Outside;
-        };
-        let beam = recover(self.model, &pose, ecef);
-        if !(beam.range_obs > 0.0) {
-            return Outcome::BadRange(beam.range_obs);
-        }
-        let limit = self.limits.at(beam.range_obs);
-        if beam.along_track.abs() > limit {
-            return Outcome::BadAlong(beam.along_track, limit);
-        }
-        let pulse = pulse_of(&beam, t, (1, 1), 0);
-        let ts = interp.sigma(t).unwrap_or(self.sigma.default_trajectory);
-        let g = georeference_pulse_with_covariance(self.model, self.sigma, &pose, &ts, &pulse);
-        let round_trip = (nalgebra::Vector3::from(g.ecef) - nalgebra::Vector3::from(ecef)).norm();
-        let at_input = GeorefPoint { ecef, ..g };
-        let (_, s) = self.frame.project_with_sigma(&at_input);
-        Outcome::Done {
-            sigma: [
+        let model = &self.recovery.model;
+        let pulse = pulse_of(&beam, time, (1, 1), 0);
+        let sigma = |s: &crate::uncertainty::PointSigma| {
+            [
                 s.sigma[0] as f32,
                 s.sigma[1] as f32,
                 s.sigma[2] as f32,
                 s.total_thu as f32,
                 s.total_tvu as f32,
-            ],
+            ]
+        };
+        let distance = |a: [f64; 3]| (nalgebra::Vector3::from(a) - nalgebra::Vector3::from(ecef)).norm();
+        let (sigma, xyz, round_trip) = match (&self.adjusted, adjusted) {
+            (Some(a), Some(cursor)) => {
+                let round_trip = distance(georeference_pulse(model, &pose, &pulse).ecef);
+                // The corrected trajectory has the same epochs: a pose wherever the original has.
+                let Some(pose1) = cursor.pose(time) else {
+                    return Outcome::Refused(Recovered::Outside);
+                };
+                let ts = cursor.sigma(time).unwrap_or(self.sigma.default_trajectory);
+                let g = georeference_pulse_with_covariance(a.model, self.sigma, &pose1, &ts, &pulse);
+                let (xyz, s) = self.frame.project_with_sigma(&g);
+                (sigma(&s), Some(xyz), round_trip)
+            }
+            _ => {
+                let ts = interp.sigma(time).unwrap_or(self.sigma.default_trajectory);
+                let g = georeference_pulse_with_covariance(model, self.sigma, &pose, &ts, &pulse);
+                let round_trip = distance(g.ecef);
+                let at_input = GeorefPoint { ecef, ..g };
+                let (_, s) = self.frame.project_with_sigma(&at_input);
+                (sigma(&s), None, round_trip)
+            }
+        };
+        Outcome::Done {
+            sigma,
+            xyz,
             along: beam.along_track,
             theta: beam.beam_angle,
             range: beam.range_obs,
@@ -625,33 +704,9 @@ fn write_chunks(
         .map_err(|e| Error::io(path, e.into_error()))
 }
 
-fn las_err(path: &Path, e: las::Error) -> Error {
-    match e {
-        las::Error::Io(io) => Error::io(path, io),
-        other => Error::file(path, format!("not a readable LAS/LAZ file: {other}")),
-    }
-}
-
 fn las_write_err(path: &Path, e: las::Error) -> Error {
     match e {
         las::Error::Io(io) => Error::io(path, io),
         other => Error::Internal(format!("writing {}: {other}", path.display())),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn epsg_code_of_the_outermost_wkt_object() {
-        let utm = Crs::Utm(crate::frames::utm::UtmZone::new(32, true).unwrap());
-        assert_eq!(epsg_of_wkt(&utm.wkt().unwrap()), Some(32632));
-        assert_eq!(epsg_of_wkt(&Crs::Ecef.wkt().unwrap()), Some(4978));
-        assert_eq!(
-            epsg_of_wkt("PROJCRS[\"x\",BASEGEOGCRS[\"y\",ID[\"EPSG\",4326]],ID[\"EPSG\",2154]]"),
-            Some(2154)
-        );
-        assert_eq!(epsg_of_wkt("LOCAL_CS[\"nothing\"]"), None);
     }
 }
