@@ -29,7 +29,48 @@ pub struct Strip {
     pub name: String,
     pub trajectory: PathBuf,
     pub accuracy: Option<PathBuf>,
-    pub observations: PathBuf,
+    /// Where its observations come from.
+    pub source: StripSource,
+}
+
+/// A strip's observations: raw records, or a delivered LAS/LAZ strip whose observations are
+/// recovered by the inverse model (MODEL.md §8, [`crate::delivered::source`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum StripSource {
+    /// `observations = "L01.obs"`: CSV or binary raw records.
+    Observations(PathBuf),
+    /// `points = "L01.laz"`, with `gps_week` when the strip's and the trajectory's time bases
+    /// need it (one side in week seconds and the week not inferable by overlap).
+    Delivered {
+        points: PathBuf,
+        gps_week: Option<u32>,
+    },
+}
+
+impl Strip {
+    /// The raw observation file, when the strip has one.
+    pub fn observations(&self) -> Option<&Path> {
+        match &self.source {
+            StripSource::Observations(p) => Some(p),
+            StripSource::Delivered { .. } => None,
+        }
+    }
+
+    /// The delivered LAS/LAZ, when the strip is one.
+    pub fn delivered(&self) -> Option<&Path> {
+        match &self.source {
+            StripSource::Delivered { points, .. } => Some(points),
+            StripSource::Observations(_) => None,
+        }
+    }
+
+    /// The file the strip's observations are read from (raw records or delivered points).
+    pub fn input(&self) -> &Path {
+        match &self.source {
+            StripSource::Observations(p) => p,
+            StripSource::Delivered { points, .. } => points,
+        }
+    }
 }
 
 /// The `[adjust]` table.
@@ -63,7 +104,9 @@ struct RawStrip {
     name: String,
     trajectory: String,
     accuracy: Option<String>,
-    observations: String,
+    observations: Option<String>,
+    points: Option<String>,
+    gps_week: Option<u32>,
 }
 
 #[derive(Deserialize)]
@@ -134,11 +177,47 @@ impl Project {
                     ),
                 ));
             }
+            let source = match (&s.observations, &s.points) {
+                (Some(o), None) => {
+                    if s.gps_week.is_some() {
+                        return Err(Error::file(
+                            path,
+                            format!(
+                                "strip {} field 'gps_week': only a delivered strip (points = \"….laz\") has a GPS week to match; raw observations share the trajectory's time base",
+                                s.name
+                            ),
+                        ));
+                    }
+                    StripSource::Observations(rel(o))
+                }
+                (None, Some(p)) => StripSource::Delivered {
+                    points: rel(p),
+                    gps_week: s.gps_week,
+                },
+                (Some(_), Some(_)) => {
+                    return Err(Error::file(
+                        path,
+                        format!(
+                            "strip {} fields 'observations' and 'points': give one of them, raw observations or a delivered LAS/LAZ, not both",
+                            s.name
+                        ),
+                    ));
+                }
+                (None, None) => {
+                    return Err(Error::file(
+                        path,
+                        format!(
+                            "strip {} field 'observations': missing; give the raw observations (observations = \"….obs\") or a delivered LAS/LAZ (points = \"….laz\")",
+                            s.name
+                        ),
+                    ));
+                }
+            };
             strips.push(Strip {
                 name: s.name.clone(),
                 trajectory: rel(&s.trajectory),
                 accuracy: s.accuracy.as_deref().map(rel),
-                observations: rel(&s.observations),
+                source,
             });
         }
         let adjust = match raw.adjust {
@@ -233,6 +312,47 @@ mod tests {
             e.is_bad_input() && e.to_string().contains("boresight_q"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_strip_is_raw_observations_or_delivered_points_never_both() {
+        let d = tempfile::tempdir().unwrap();
+        let head = "sensor = \"s.toml\"\ncrs = \"utm\"\n";
+        let p = write(
+            d.path(),
+            &format!(
+                "{head}[[strip]]\nname = \"L01\"\ntrajectory = \"t1\"\nobservations = \"L01.obs\"\n[[strip]]\nname = \"L02\"\ntrajectory = \"t2\"\npoints = \"del/L02.laz\"\ngps_week = 2291\n[[strip]]\nname = \"L03\"\ntrajectory = \"t3\"\npoints = \"L03.las\"\n"
+            ),
+        );
+        let pr = Project::load(&p).unwrap();
+        assert_eq!(
+            pr.strips[0].source,
+            StripSource::Observations(d.path().join("L01.obs"))
+        );
+        assert_eq!(
+            pr.strips[1].source,
+            StripSource::Delivered {
+                points: d.path().join("del/L02.laz"),
+                gps_week: Some(2291)
+            }
+        );
+        assert_eq!(pr.strips[2].delivered(), Some(d.path().join("L03.las").as_path()));
+        assert_eq!(pr.strips[2].observations(), None);
+        assert_eq!(pr.strips[0].input(), d.path().join("L01.obs"));
+        let strip = "[[strip]]\nname = \"L07\"\ntrajectory = \"t\"\n";
+        for (fields, want) in [
+            ("observations = \"o\"\npoints = \"p.laz\"\n", "'points'"),
+            ("", "'observations'"),
+            ("observations = \"o\"\ngps_week = 2291\n", "'gps_week'"),
+        ] {
+            let p = write(d.path(), &format!("{head}{strip}{fields}"));
+            let e = Project::load(&p).unwrap_err();
+            let m = e.to_string();
+            assert!(
+                e.is_bad_input() && m.contains("L07") && m.contains(want),
+                "{fields}: {m}"
+            );
+        }
     }
 
     #[test]

@@ -15,13 +15,14 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::crs::Crs;
+use crate::delivered::source::{CrsOf, DeliveredReader, Recovery, StripReader};
 use crate::frames::{Mat3, Vec3, ecef_to_enu_rotation, geodetic_to_ecef};
 use crate::georef::cpu::georeference_pulse;
 use crate::georef::output::OutputFrame;
 use crate::georef::pipeline::resolve_crs;
 use crate::observations::{ObservationReader, Pulse, summarize};
 use crate::planes::extract::Moments;
-use crate::project::Project;
+use crate::project::{Project, StripSource};
 use crate::sensor::Sensor;
 use crate::trajectory::{TimeWindow, Trajectory};
 use crate::uncertainty::SigmaModel;
@@ -404,10 +405,37 @@ fn gather_strip(
 ) -> Result<Crs> {
     let strip = &project.strips[s];
     needs.sort_by_key(|n| n.index);
-    let summary = summarize(&strip.observations)?;
-    let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
-    let trajectory = Trajectory::load(&strip.trajectory, strip.accuracy.as_deref(), window)?;
-    let crs = resolve_crs(project.crs, &trajectory, summary.span);
+    // A delivered strip: its observations recovered from its points (MODEL.md §8) with the
+    // whole trajectory (its span matches the time bases); its CRS is its own.
+    let (trajectory, recovery) = match &strip.source {
+        StripSource::Observations(observations) => {
+            let summary = summarize(observations)?;
+            let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
+            let t = Trajectory::load(&strip.trajectory, strip.accuracy.as_deref(), window)?;
+            let crs = resolve_crs(project.crs, &t, summary.span);
+            (t, Err(crs))
+        }
+        StripSource::Delivered { points, gps_week } => {
+            let t = Trajectory::load(&strip.trajectory, strip.accuracy.as_deref(), None)?;
+            let r = Recovery::open(
+                points,
+                sensor,
+                &t,
+                *gps_week,
+                CrsOf::Block {
+                    strip: &strip.name,
+                    project: project.crs,
+                    project_file: &project.path,
+                },
+                None,
+            )?;
+            (t, Ok(r))
+        }
+    };
+    let crs = match &recovery {
+        Ok(r) => r.crs,
+        Err(c) => *c,
+    };
     if let Some(c) = crs_so_far
         && c != crs
     {
@@ -423,7 +451,14 @@ fn gather_strip(
     let model = sensor.model();
     let sm = SigmaModel::from_sensor(sensor);
     let mut interp = trajectory.interpolator();
-    let mut reader = ObservationReader::open(&strip.observations)?;
+    let mut reader = match &recovery {
+        Ok(r) => StripReader::Delivered(Box::new(DeliveredReader::open(
+            r,
+            trajectory.interpolator(),
+            &strip.trajectory,
+        )?)),
+        Err(_) => StripReader::Raw(ObservationReader::open(strip.input())?),
+    };
     let mut chunk: Vec<Pulse> = Vec::new();
     let (mut valid, mut record, mut next) = (0u64, 0u64, 0usize);
     while next < needs.len() {
@@ -449,7 +484,7 @@ fn gather_strip(
                             need.index,
                             need.plane,
                             need.crs,
-                            strip.observations.display(),
+                            strip.input().display(),
                             project.sensor.display(),
                             xyz
                         ),

@@ -12,11 +12,12 @@ use crate::adjust::report::{adjusted_sensor, strip_covariance, summary, to_json}
 use crate::adjust::{
     Accumulator, CpuAccumulator, GpuAccumulator, Settings, TieSet, Unknowns, adjust,
 };
+use crate::delivered::tpu::{BlockStrip, Rewrite, TpuJob, run_rewrite};
 use crate::georef::pipeline::StripAdjustment;
 use crate::georef::{GeorefJob, run as georef_run};
 use crate::gpu::DeviceChoice;
 use crate::io::atomic::write_atomic;
-use crate::project::Project;
+use crate::project::{Project, StripSource};
 use crate::report::plot::histogram;
 use crate::sensor::Sensor;
 use crate::uncertainty::ParameterCovariance;
@@ -255,7 +256,8 @@ fn residual_histogram(path: &Path, s: &Solution) -> crate::Result<()> {
 }
 
 /// Re-georeferences every strip with the adjusted sensor and the strip's corrections, with
-/// post-adjustment σ, `plane_id` and `residual`, into <output dir>/adjusted/.
+/// post-adjustment σ, `plane_id` and `residual`, into <output dir>/adjusted/. A delivered
+/// strip's records are kept, x, y, z re-computed from their recovered observations.
 fn write_adjusted_strips(
     project: &Project,
     set: &TieSet,
@@ -293,24 +295,58 @@ fn write_adjusted_strips(
             .collect();
         tags.sort_by_key(|t| t.0);
         tags.dedup_by_key(|t| t.0);
+        let adjustment = Arc::new(StripAdjustment {
+            trajectory_correction: s.strips[k],
+            parameter_covariance: Some(ParameterCovariance::WithStrip(Box::new(
+                strip_covariance(sensor, u, s, k),
+            ))),
+            tags,
+        });
+        let output = dir.join(format!("{}.{ext}", strip.name));
+        let observations = match &strip.source {
+            StripSource::Observations(o) => o.clone(),
+            StripSource::Delivered { points, gps_week } => {
+                let job = TpuJob {
+                    points: points.clone(),
+                    trajectory: strip.trajectory.clone(),
+                    accuracy: strip.accuracy.clone(),
+                    // Recovered with the calibration the points were made with.
+                    sensor: project.sensor.clone(),
+                    gps_week: *gps_week,
+                    crs: None,
+                    max_along_track: None,
+                    output,
+                };
+                let rewrite = Rewrite {
+                    block: Some(BlockStrip {
+                        name: &strip.name,
+                        project_file: &project.path,
+                        project_crs: project.crs,
+                    }),
+                    adjusted: Some((sensor_file, &adjustment)),
+                };
+                let bar = super::progress::bar(&format!("adjusted {}", strip.name), "points");
+                run_rewrite(&job, &rewrite, &|done, total| {
+                    bar.set_length(total);
+                    bar.set_position(done);
+                })?;
+                bar.finish_and_clear();
+                println!("wrote {} (delivered records, adjusted)", job.output.display());
+                continue;
+            }
+        };
         let job = GeorefJob {
             trajectory: strip.trajectory.clone(),
             accuracy: strip.accuracy.clone(),
-            observations: strip.observations.clone(),
+            observations,
             sensor: sensor_file.to_path_buf(),
             crs: set.frame.crs,
-            output: dir.join(format!("{}.{ext}", strip.name)),
+            output,
             strip_id: (k + 1) as u16,
             uncertainty: true,
             precision_map: None,
             device: DeviceChoice::resolve(device)?,
-            adjustment: Some(Arc::new(StripAdjustment {
-                trajectory_correction: s.strips[k],
-                parameter_covariance: Some(ParameterCovariance::WithStrip(Box::new(
-                    strip_covariance(sensor, u, s, k),
-                ))),
-                tags,
-            })),
+            adjustment: Some(adjustment),
         };
         let bar = super::progress::bar(&format!("adjusted {}", strip.name), "pulses");
         georef_run(&job, &|done, total| {

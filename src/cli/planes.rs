@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 
 use crate::crs::Crs;
+use crate::delivered::source::{block_crs_of, time_match};
+use crate::delivered::tpu::{BlockStrip, Rewrite, TpuJob, run_rewrite};
 use crate::georef::{GeorefJob, run as georef_run};
 use crate::gpu::{DeviceChoice, Gpu, GpuMoments};
 use crate::io::atomic::write_atomic;
@@ -15,13 +17,13 @@ use crate::planes::{
     matching::trajectory_direction, origin_of, read_control_planes, read_points_at,
     read_strip_and_span, write_with_plane_ids,
 };
-use crate::project::Project;
+use crate::project::{Project, StripSource};
 use crate::trajectory::Trajectory;
 
 /// Find planes in every strip of a block and link them into tie planes for the adjustment.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Example:\n  rigor simulate --preset demo -o sim && rigor planes --project sim/project.toml\n\nStrips without <output dir>/<name>.laz (or .las) are georeferenced first (with uncertainty)."
+    after_help = "Example:\n  rigor simulate --preset demo -o sim && rigor planes --project sim/project.toml\n\nStrips without <output dir>/<name>.laz (or .las) are georeferenced first (with uncertainty); a delivered strip (points = \"L01.laz\") is written there as its points with σ, every record and field kept (what `rigor tpu` writes)."
 )]
 pub struct Args {
     /// The project file (FORMATS.md \"Project file\").
@@ -53,6 +55,55 @@ fn existing(dir: &Path, name: &str) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
+/// A delivered strip's points with σ into `<dir>/<name>.laz`: every record, field and VLR
+/// kept, σ added (`rigor tpu`, with the block's checks: its CRS the project's, every point
+/// inside its trajectory).
+fn delivered_with_sigma(
+    project: &Project,
+    s: &crate::project::Strip,
+    dir: &Path,
+) -> crate::Result<PathBuf> {
+    let StripSource::Delivered { points, gps_week } = &s.source else {
+        return Err(crate::Error::Internal(format!("strip {} is not delivered", s.name)));
+    };
+    let job = TpuJob {
+        points: points.clone(),
+        trajectory: s.trajectory.clone(),
+        accuracy: s.accuracy.clone(),
+        sensor: project.sensor.clone(),
+        gps_week: *gps_week,
+        crs: None,
+        max_along_track: None,
+        output: dir.join(format!("{}.laz", s.name)),
+    };
+    let rewrite = Rewrite {
+        block: Some(BlockStrip {
+            name: &s.name,
+            project_file: &project.path,
+            project_crs: project.crs,
+        }),
+        adjusted: None,
+    };
+    let bar = super::progress::bar(&format!("σ {}", s.name), "points");
+    let report = run_rewrite(&job, &rewrite, &|done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })?;
+    bar.finish_and_clear();
+    let psi = &report.along_track;
+    println!(
+        "delivered {} → {}: {} points with σ; along-track angle ψ {:+.6}° ± {:.6}° ({:+.6}° … {:+.6}°)",
+        points.display(),
+        job.output.display(),
+        report.points,
+        psi.mean_deg,
+        psi.std_deg,
+        psi.min_deg,
+        psi.max_deg
+    );
+    Ok(job.output)
+}
+
 pub fn run(a: Args) -> Result<()> {
     let start = std::time::Instant::now();
     let project = Project::load(&a.project)?;
@@ -71,6 +122,10 @@ pub fn run(a: Args) -> Result<()> {
     let dir = a.las.clone().unwrap_or_else(|| project.output_dir.clone());
     let mut files = Vec::new();
     for (i, s) in project.strips.iter().enumerate() {
+        if let Some(points) = s.delivered() {
+            // Before anything is written: a delivered strip stays in its own CRS.
+            block_crs_of(points, &s.name, project.crs, &project.path)?;
+        }
         if let Some(p) = existing(&dir, &s.name) {
             files.push(p);
             continue;
@@ -85,10 +140,14 @@ pub fn run(a: Args) -> Result<()> {
             .into());
         }
         std::fs::create_dir_all(&dir).map_err(|e| crate::Error::io(&dir, e))?;
+        let StripSource::Observations(observations) = &s.source else {
+            files.push(delivered_with_sigma(&project, s, &dir)?);
+            continue;
+        };
         let job = GeorefJob {
             trajectory: s.trajectory.clone(),
             accuracy: s.accuracy.clone(),
-            observations: s.observations.clone(),
+            observations: observations.clone(),
             sensor: project.sensor.clone(),
             crs: project.crs,
             output: dir.join(format!("{}.laz", s.name)),
@@ -153,7 +212,15 @@ pub fn run(a: Args) -> Result<()> {
     for (i, s) in project.strips.iter().enumerate() {
         let dir = if s.trajectory.is_file() {
             let t = Trajectory::load(&s.trajectory, None, None)?;
-            trajectory_direction(&t, project.crs, spans[i])
+            // A delivered strip's GPS times in the trajectory's time base.
+            let span = match (&s.source, spans[i]) {
+                (StripSource::Delivered { points, gps_week }, Some((a, b))) => {
+                    let m = time_match(points, &t, *gps_week)?;
+                    Some((m.to_trajectory(a), m.to_trajectory(b)))
+                }
+                (_, span) => span,
+            };
+            trajectory_direction(&t, project.crs, span)
         } else {
             None
         };

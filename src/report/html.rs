@@ -219,7 +219,10 @@ fn inputs(h: &mut String, project: &Project, out_dir: &Path) {
                 s.accuracy
                     .as_ref()
                     .map_or("–".into(), |p| p.display().to_string()),
-                s.observations.display().to_string(),
+                match s.delivered() {
+                    Some(p) => format!("{} (delivered points)", p.display()),
+                    None => s.input().display().to_string(),
+                },
                 count(strip_file(out_dir, &s.name)),
                 count(strip_file(&out_dir.join("adjusted"), &s.name)),
             ]
