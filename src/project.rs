@@ -336,7 +336,10 @@ mod tests {
                 gps_week: Some(2291)
             }
         );
-        assert_eq!(pr.strips[2].delivered(), Some(d.path().join("L03.las").as_path()));
+        assert_eq!(
+            pr.strips[2].delivered(),
+            Some(d.path().join("L03.las").as_path())
+        );
         assert_eq!(pr.strips[2].observations(), None);
         assert_eq!(pr.strips[0].input(), d.path().join("L01.obs"));
         let strip = "[[strip]]\nname = \"L07\"\ntrajectory = \"t\"\n";

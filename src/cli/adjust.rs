@@ -297,9 +297,9 @@ fn write_adjusted_strips(
         tags.dedup_by_key(|t| t.0);
         let adjustment = Arc::new(StripAdjustment {
             trajectory_correction: s.strips[k],
-            parameter_covariance: Some(ParameterCovariance::WithStrip(Box::new(
-                strip_covariance(sensor, u, s, k),
-            ))),
+            parameter_covariance: Some(ParameterCovariance::WithStrip(Box::new(strip_covariance(
+                sensor, u, s, k,
+            )))),
             tags,
         });
         let output = dir.join(format!("{}.{ext}", strip.name));
@@ -331,7 +331,10 @@ fn write_adjusted_strips(
                     bar.set_position(done);
                 })?;
                 bar.finish_and_clear();
-                println!("wrote {} (delivered records, adjusted)", job.output.display());
+                println!(
+                    "wrote {} (delivered records, adjusted)",
+                    job.output.display()
+                );
                 continue;
             }
         };

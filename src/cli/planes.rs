@@ -64,7 +64,10 @@ fn delivered_with_sigma(
     dir: &Path,
 ) -> crate::Result<PathBuf> {
     let StripSource::Delivered { points, gps_week } = &s.source else {
-        return Err(crate::Error::Internal(format!("strip {} is not delivered", s.name)));
+        return Err(crate::Error::Internal(format!(
+            "strip {} is not delivered",
+            s.name
+        )));
     };
     let job = TpuJob {
         points: points.clone(),

@@ -261,7 +261,12 @@ impl Recovery {
     }
 
     /// Recovers every point of `xyzt` on all cores into `out` (one per point, same order).
-    pub fn points_par(&self, interp: &Interpolator<'_>, xyzt: &[[f64; 4]], out: &mut Vec<Recovered>) {
+    pub fn points_par(
+        &self,
+        interp: &Interpolator<'_>,
+        xyzt: &[[f64; 4]],
+        out: &mut Vec<Recovered>,
+    ) {
         out.clear();
         out.resize(xyzt.len(), Recovered::Outside);
         xyzt.par_chunks(BLOCK)
@@ -297,7 +302,8 @@ impl<'a> DeliveredReader<'a> {
         interp: Interpolator<'a>,
         trajectory: &Path,
     ) -> Result<DeliveredReader<'a>> {
-        let reader = las::Reader::from_path(&recovery.path).map_err(|e| las_err(&recovery.path, e))?;
+        let reader =
+            las::Reader::from_path(&recovery.path).map_err(|e| las_err(&recovery.path, e))?;
         Ok(DeliveredReader {
             recovery,
             interp,
@@ -392,7 +398,11 @@ pub fn block_crs_of(points: &Path, strip: &str, project: Crs, project_file: &Pat
 }
 
 /// How `points`' GPS times map onto `trajectory`'s (FORMATS.md "Delivered points").
-pub fn time_match(points: &Path, trajectory: &Trajectory, gps_week: Option<u32>) -> Result<TimeMatch> {
+pub fn time_match(
+    points: &Path,
+    trajectory: &Trajectory,
+    gps_week: Option<u32>,
+) -> Result<TimeMatch> {
     let reader = las::Reader::from_path(points).map_err(|e| las_err(points, e))?;
     let span = trajectory.span();
     Ok(TimeMatch::new(

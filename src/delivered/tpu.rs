@@ -193,7 +193,13 @@ pub fn run_rewrite(
     };
     let added: Vec<(&str, &str)> = SIGMA_DIMS
         .iter()
-        .chain(adjusted.is_some().then_some(&ADJUSTMENT_DIMS[..]).into_iter().flatten())
+        .chain(
+            adjusted
+                .is_some()
+                .then_some(&ADJUSTMENT_DIMS[..])
+                .into_iter()
+                .flatten(),
+        )
         .copied()
         .collect();
     let layout = ExtraLayout::new(
@@ -618,7 +624,8 @@ impl Compute<'_> {
                 s.total_tvu as f32,
             ]
         };
-        let distance = |a: [f64; 3]| (nalgebra::Vector3::from(a) - nalgebra::Vector3::from(ecef)).norm();
+        let distance =
+            |a: [f64; 3]| (nalgebra::Vector3::from(a) - nalgebra::Vector3::from(ecef)).norm();
         let (sigma, xyz, round_trip) = match (&self.adjusted, adjusted) {
             (Some(a), Some(cursor)) => {
                 let round_trip = distance(georeference_pulse(model, &pose, &pulse).ecef);
@@ -627,7 +634,8 @@ impl Compute<'_> {
                     return Outcome::Refused(Recovered::Outside);
                 };
                 let ts = cursor.sigma(time).unwrap_or(self.sigma.default_trajectory);
-                let g = georeference_pulse_with_covariance(a.model, self.sigma, &pose1, &ts, &pulse);
+                let g =
+                    georeference_pulse_with_covariance(a.model, self.sigma, &pose1, &ts, &pulse);
                 let (xyz, s) = self.frame.project_with_sigma(&g);
                 (sigma(&s), Some(xyz), round_trip)
             }
