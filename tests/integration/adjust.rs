@@ -23,7 +23,7 @@ use super::common::rigor_bin;
 const ESTIMATE: &str = "scan_angle_offset,scan_angle_scale,boresight_y,boresight_z,strip_down";
 
 /// The demo block, smaller, with only the estimated errors injected.
-fn config(seed: u64, length_m: f64, pulse_rate_hz: f64) -> SimConfig {
+pub(super) fn config(seed: u64, length_m: f64, pulse_rate_hz: f64) -> SimConfig {
     let mut c = SimConfig::preset("demo").unwrap();
     c.seed = seed;
     c.flight.length_m = length_m;
@@ -85,7 +85,7 @@ fn run_adjust_with(dir: &Path, estimate: &str, strips: bool, more: &[&str]) -> V
 }
 
 /// (label, estimate, σ, truth) for every estimated unknown.
-fn compare(dir: &Path, doc: &Value) -> Vec<(String, f64, f64, f64)> {
+pub(super) fn compare(dir: &Path, doc: &Value) -> Vec<(String, f64, f64, f64)> {
     let truth: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
     let mut out = Vec::new();

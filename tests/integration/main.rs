@@ -7,6 +7,7 @@ mod cli;
 mod closed_form;
 mod common;
 mod delivered;
+mod delivered_block;
 mod examples;
 mod gpu_cpu;
 mod moments_gpu;
