@@ -75,8 +75,12 @@ fn block() -> &'static Block {
 /// few iterations' worth of corrections, residuals and inactive points (the same accumulator,
 /// so the second pass reuses the uploaded points).
 fn compare(acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDifference> {
+    compare_on(&block().set, acc, what)
+}
+
+/// [`compare`] on `set` (the demo block's points, or changed copies of them).
+fn compare_on(set: &TieSet, acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDifference> {
     let b = block();
-    let set = &b.set;
     let n = set.points.len();
     let mut planes: Vec<PlaneState> = set
         .planes
@@ -168,6 +172,28 @@ fn gpu_sums_match_the_f64_reference_and_the_twin_on_the_demo_block() {
     let d = sums_difference(&b.set.groups, b.unknowns.calibration.len(), &twin, &gpu);
     eprintln!("GPU vs twin: {d:?}");
     assert!(d.max() < MAX_SUMS_REL && d.count_mismatches == 0, "{d:?}");
+}
+
+/// Points recovered from delivered strips carry an along-track angle ψ (MODEL.md §8): the
+/// twin and the GPU kernel take it into the sums as the f64 reference does. ψ of a few µrad
+/// (1 mm quantisation at 1 km) on every point, and up to 0.05° on every fifth, so that its
+/// terms show.
+#[test]
+fn sums_with_along_track_angles_match_the_f64_reference() {
+    let mut set = block().set.clone();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    for (i, p) in set.points.iter_mut().enumerate() {
+        p.along = if i % 5 == 0 {
+            rng.random_range(-9e-4..9e-4)
+        } else {
+            rng.random_range(-2e-6..2e-6)
+        };
+    }
+    compare_on(&set, &mut TwinAccumulator::new(), "f32 twin, ψ");
+    let Some(gpu) = gpu_for_tests("sums_with_along_track_angles_match_the_f64_reference") else {
+        return;
+    };
+    compare_on(&set, &mut GpuAccumulator::new(gpu).unwrap(), "GPU, ψ");
 }
 
 fn run(acc: &mut dyn Accumulator) -> Solution {
