@@ -191,7 +191,7 @@ impl Recovery {
             return Recovered::Outside;
         };
         let beam = recover(&self.model, &pose, ecef);
-        if !(beam.range_obs > 0.0) {
+        if beam.range_obs.is_nan() || beam.range_obs <= 0.0 {
             return Recovered::BadRange(beam.range_obs);
         }
         let limit = self.limits.at(beam.range_obs);

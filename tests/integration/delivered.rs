@@ -324,7 +324,7 @@ fn las_1_2_input_keeps_its_fields_and_vlrs_in_a_newer_point_format() {
         .map(Result::unwrap)
         .collect();
     let mut reader = las::Reader::from_path(p.join("new.laz")).unwrap();
-    assert!(reader.header().vlrs().iter().any(|v| *v == custom));
+    assert!(reader.header().vlrs().contains(&custom));
     let b: Vec<las::Point> = reader
         .read_all()
         .unwrap()
