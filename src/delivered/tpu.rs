@@ -4,6 +4,11 @@
 //! CRS, as σ extra bytes and cBLUE's `total_thu`/`total_tvu`. Everything else of the input is
 //! kept: coordinates (the same integers), every field, every VLR and EVLR.
 //!
+//! [`run_rewrite`] does the same for a delivered strip of a block (`rigor planes`), with the
+//! block's checks (its CRS the project's, no point outside the trajectory), and writes a
+//! block's adjusted delivered strip (`rigor adjust`): x, y, z re-computed from the recovered
+//! observations with the adjusted sensor and the strip's corrections, every other byte kept.
+//!
 //! Three stages on their own threads, as in georeferencing: a reader decodes chunks of points,
 //! the compute stage recovers and propagates on all cores, a writer encodes. Memory is bounded
 //! by the chunks in flight; the output appears under its name only when complete.
