@@ -65,6 +65,19 @@ pub fn run(a: Args) -> Result<()> {
         ))
         .into());
     }
+    let mut outputs = vec![("-o", a.output.as_path())];
+    if let Some(r) = &a.report {
+        outputs.push(("--report", r.as_path()));
+    }
+    let mut inputs = vec![
+        ("--points", a.points.as_path()),
+        ("--trajectory", a.trajectory.as_path()),
+        ("--sensor", a.sensor.as_path()),
+    ];
+    if let Some(acc) = &a.accuracy {
+        inputs.push(("--accuracy", acc.as_path()));
+    }
+    crate::io::paths::check_distinct(&inputs, &outputs)?;
     let crs = a.crs.as_deref().map(str::parse::<Crs>).transpose()?;
     if matches!(crs, Some(Crs::UtmAuto)) {
         return Err(crate::Error::Usage(

@@ -4,3 +4,4 @@
 pub mod atomic;
 pub mod csv;
 pub mod las;
+pub mod paths;

@@ -446,6 +446,13 @@ fn no_gps_time_or_no_overlap_is_bad_input() {
         "both spans named: {err}"
     );
     assert!(!p.join("late_tpu.las").exists());
+    // The output may not be an input, by any spelling.
+    let before = std::fs::read(p.join("fwd.las")).unwrap();
+    std::fs::create_dir(p.join("sub")).unwrap();
+    let out = tpu(p, "fwd.las", "sensor.toml", "sub/../fwd.las", &[]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--points"));
+    assert_eq!(std::fs::read(p.join("fwd.las")).unwrap(), before);
     // Point format 0 has no GPS time.
     rewrite(
         &p.join("fwd.las"),

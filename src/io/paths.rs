@@ -1,0 +1,69 @@
+//! Inputs are never overwritten: before any work, every output path is compared with every
+//! input path and with the other outputs, as canonical paths (symbolic links and `..` resolved;
+//! an output that does not exist yet is its canonical folder plus its name).
+
+use std::path::{Path, PathBuf};
+
+use crate::{Error, Result};
+
+/// The canonical form of `path`, for a file that may not exist yet.
+fn canonical(path: &Path) -> PathBuf {
+    if let Ok(p) = path.canonicalize() {
+        return p;
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    match (parent.canonicalize(), path.file_name()) {
+        (Ok(dir), Some(name)) => dir.join(name),
+        _ => path.to_path_buf(),
+    }
+}
+
+/// Refuses (exit 2) an output that is one of the inputs or another output. `inputs` and
+/// `outputs` pair each path with the option that names it, for the message.
+pub fn check_distinct(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> Result<()> {
+    let ins: Vec<(&str, PathBuf)> = inputs.iter().map(|(n, p)| (*n, canonical(p))).collect();
+    let mut seen: Vec<(&str, PathBuf)> = Vec::new();
+    for (name, path) in outputs {
+        let c = canonical(path);
+        if let Some((input, _)) = ins.iter().find(|(_, p)| *p == c) {
+            return Err(Error::Usage(format!(
+                "{name} {} is the input {input}: rigor never overwrites an input; write the output elsewhere",
+                path.display()
+            )));
+        }
+        if let Some((other, _)) = seen.iter().find(|(_, p)| *p == c) {
+            return Err(Error::Usage(format!(
+                "{name} {} is also {other}: give each output its own file",
+                path.display()
+            )));
+        }
+        seen.push((name, c));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_file_by_another_spelling_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("a.laz");
+        std::fs::write(&input, b"x").unwrap();
+        std::fs::create_dir(dir.path().join("sub")).unwrap();
+        let other = dir.path().join("sub/../a.laz");
+        let err = check_distinct(&[("--points", &input)], &[("-o", &other)]).unwrap_err();
+        assert!(err.to_string().contains("--points"), "{err}");
+        let fresh = dir.path().join("b.laz");
+        let same = dir.path().join("sub/../b.laz");
+        assert!(check_distinct(&[("--points", &input)], &[("-o", &fresh)]).is_ok());
+        let err =
+            check_distinct(&[("--points", &input)], &[("-o", &fresh), ("--report", &same)])
+                .unwrap_err();
+        assert!(err.to_string().contains("-o"), "{err}");
+    }
+}
