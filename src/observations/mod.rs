@@ -2,9 +2,11 @@
 //! bounded chunks so a strip of any size streams through.
 //!
 //! Two forms hold the same records and round-trip exactly: CSV for people and other tools, and
-//! the project's binary form for speed (layout in [`binary`] and the README).
+//! the project's binary form for speed (layout in [`binary`] and the README). Optech CSD files
+//! ([`csd`]) are read too: they carry their own trajectory and boresight.
 
 pub mod binary;
+pub mod csd;
 pub mod csv;
 
 use std::path::Path;
@@ -61,17 +63,22 @@ pub(crate) fn validate(path: &Path, record: u64, p: &Pulse) -> Result<()> {
     Ok(())
 }
 
-/// A streaming reader of either form, chosen by the file's first bytes.
+/// A streaming reader of any form, chosen by the file's first bytes.
 pub enum ObservationReader {
     Csv(csv::CsvReader),
     Binary(binary::BinaryReader),
+    /// An Optech CSD: one observation per return.
+    Csd(csd::CsdReader),
 }
 
 impl ObservationReader {
-    /// Opens `path`: the binary form when it starts with the binary magic, CSV otherwise.
+    /// Opens `path`: the binary form when it starts with the binary magic, CSD when it starts
+    /// with the CSD signature or is named `*.csd`, CSV otherwise.
     pub fn open(path: &Path) -> Result<ObservationReader> {
         if binary::has_magic(path)? {
             Ok(ObservationReader::Binary(binary::BinaryReader::open(path)?))
+        } else if csd::is_csd(path)? {
+            Ok(ObservationReader::Csd(csd::CsdReader::open(path)?))
         } else {
             Ok(ObservationReader::Csv(csv::CsvReader::open(path)?))
         }
@@ -82,25 +89,28 @@ impl ObservationReader {
         match self {
             ObservationReader::Csv(r) => r.read_chunk(out, max),
             ObservationReader::Binary(r) => r.read_chunk(out, max),
+            ObservationReader::Csd(r) => r.read_chunk(out, max),
         }
     }
 
-    /// The record count when the file says it without being read (binary form).
+    /// The record count when the file says it without being read (binary form; a CSD's header
+    /// counts pulses, not returns).
     pub fn count_hint(&self) -> Option<u64> {
         match self {
-            ObservationReader::Csv(_) => None,
+            ObservationReader::Csv(_) | ObservationReader::Csd(_) => None,
             ObservationReader::Binary(r) => Some(r.header().count),
         }
     }
 }
 
 /// What a whole observation file holds: count and time span. Free for the binary form (its
-/// header), a streaming pass for CSV.
+/// header), a streaming pass for CSV and CSD (which counts returns).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ObservationSummary {
     pub count: u64,
     /// (first, last) time; None for an empty file.
     pub span: Option<(f64, f64)>,
+    /// The project's binary form (false for CSV and CSD).
     pub binary: bool,
 }
 
