@@ -55,10 +55,10 @@ fn benches(c: &mut Criterion) {
         (Crs::UtmAuto, "laz", true),
     ] {
         let job = GeorefJob {
-            trajectory: sbet_path.clone(),
+            trajectory: Some(sbet_path.clone()),
             accuracy: None,
             observations: obs_path.clone(),
-            sensor: sensor_path.clone(),
+            sensor: Some(sensor_path.clone()),
             crs,
             output: dir.path().join(format!("out.{ext}")),
             strip_id: 1,

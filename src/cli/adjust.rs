@@ -294,10 +294,10 @@ fn write_adjusted_strips(
         tags.sort_by_key(|t| t.0);
         tags.dedup_by_key(|t| t.0);
         let job = GeorefJob {
-            trajectory: strip.trajectory.clone(),
+            trajectory: Some(strip.trajectory.clone()),
             accuracy: strip.accuracy.clone(),
             observations: strip.observations.clone(),
-            sensor: sensor_file.to_path_buf(),
+            sensor: Some(sensor_file.to_path_buf()),
             crs: set.frame.crs,
             output: dir.join(format!("{}.{ext}", strip.name)),
             strip_id: (k + 1) as u16,

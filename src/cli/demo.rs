@@ -51,10 +51,10 @@ pub fn run(a: Args) -> Result<()> {
     std::fs::create_dir_all(&out).map_err(|e| crate::Error::io(&out, e))?;
     for (i, s) in sim.strips.iter().enumerate() {
         let job = GeorefJob {
-            trajectory: s.trajectory.clone(),
+            trajectory: Some(s.trajectory.clone()),
             accuracy: Some(s.accuracy.clone()),
             observations: s.observations.clone(),
-            sensor: a.output.join("sensor.toml"),
+            sensor: Some(a.output.join("sensor.toml")),
             crs,
             output: out.join(format!("{}.laz", s.name)),
             strip_id: (i + 1) as u16,

@@ -10,21 +10,22 @@ use anyhow::Result;
 /// Georeference one strip: trajectory + raw observations + sensor → LAS/LAZ 1.4.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Example:\n  rigor georef --trajectory L01.out --accuracy L01.smrmsg \\\n    --observations L01.obs --sensor sensor.toml --crs utm -o L01.laz\n  rigor georef ... --device gpu -o L01.laz"
+    after_help = "Example:\n  rigor georef --trajectory L01.out --accuracy L01.smrmsg \\\n    --observations L01.obs --sensor sensor.toml --crs utm -o L01.laz\n  rigor georef ... --device gpu -o L01.laz\n  rigor georef --observations L01.csd --crs utm -o L01.laz   (Optech CSD: its own trajectory and boresight)"
 )]
 pub struct Args {
-    /// Trajectory: SBET (*.out, binary) or CSV (*.csv).
+    /// Trajectory: SBET (*.out, binary) or CSV (*.csv). Required, except with an Optech CSD.
     #[arg(long, value_name = "FILE")]
-    trajectory: PathBuf,
+    trajectory: Option<PathBuf>,
     /// Trajectory accuracy (smrmsg); per-epoch σ for the uncertainty.
     #[arg(long, value_name = "FILE")]
     accuracy: Option<PathBuf>,
-    /// Raw laser observations: rigor binary or CSV.
+    /// Raw laser observations: rigor binary, CSV, or Optech CSD (*.csd).
     #[arg(long, value_name = "FILE")]
     observations: PathBuf,
-    /// Sensor file (TOML).
+    /// Sensor file (TOML). Required, except with an Optech CSD, where it is optional and may
+    /// hold only [stochastic] (the calibration is the CSD header's).
     #[arg(long, value_name = "FILE")]
-    sensor: PathBuf,
+    sensor: Option<PathBuf>,
     /// Output CRS: ecef, utm (zone from the data), utm:32N, EPSG:32632, EPSG:4978.
     #[arg(long, default_value = "utm")]
     crs: String,

@@ -86,10 +86,10 @@ pub fn run(a: Args) -> Result<()> {
         }
         std::fs::create_dir_all(&dir).map_err(|e| crate::Error::io(&dir, e))?;
         let job = GeorefJob {
-            trajectory: s.trajectory.clone(),
+            trajectory: Some(s.trajectory.clone()),
             accuracy: s.accuracy.clone(),
             observations: s.observations.clone(),
-            sensor: project.sensor.clone(),
+            sensor: Some(project.sensor.clone()),
             crs: project.crs,
             output: dir.join(format!("{}.laz", s.name)),
             strip_id: (i + 1) as u16,

@@ -20,7 +20,7 @@ use crate::crs::Crs;
 use crate::frames::Vec3;
 use crate::gpu::{DeviceChoice, Gpu, GpuGeoreferencer};
 use crate::io::las::{ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter};
-use crate::observations::{ObservationReader, Pulse, summarize};
+use crate::observations::{ObservationReader, ObservationSummary, Pulse, csd, summarize};
 use crate::sensor::{Sensor, SensorModel};
 use crate::trajectory::{TimeWindow, Trajectory};
 use crate::uncertainty::ParameterCovariance;
@@ -33,11 +33,14 @@ pub const CHUNK: usize = 1 << 18;
 /// What to georeference and where to write it.
 #[derive(Debug, Clone)]
 pub struct GeorefJob {
-    pub trajectory: PathBuf,
-    /// smrmsg accuracy file, when given.
+    /// Required, except for an Optech CSD (its own trajectory), where it must be `None`.
+    pub trajectory: Option<PathBuf>,
+    /// smrmsg accuracy file, when given (not with a CSD).
     pub accuracy: Option<PathBuf>,
     pub observations: PathBuf,
-    pub sensor: PathBuf,
+    /// Required, except for an Optech CSD, whose header holds the calibration: then it may
+    /// give the `[stochastic]` σ, and nothing else.
+    pub sensor: Option<PathBuf>,
     pub crs: Crs,
     /// `.las` or `.laz`.
     pub output: PathBuf,
@@ -109,24 +112,11 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     let start = Instant::now();
     // First, so that `--device gpu` without an adapter fails before any work.
     let gpu = Gpu::for_choice(job.device)?;
-    let sensor = Sensor::load(&job.sensor)?;
-    let summary = summarize(&job.observations)?;
-    let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
-    let (t0, t1) = Trajectory::span_of(&job.trajectory)?;
-    if let Some((a, b)) = summary.span
-        && (b < t0 || a > t1)
-    {
-        return Err(Error::record(
-            &job.observations,
-            1,
-            "time",
-            format!(
-                "every pulse ({a:.3} s to {b:.3} s) lies outside the trajectory {} ({t0:.3} s to {t1:.3} s): check that both use the same time base (GPS seconds of week vs. adjusted standard time) and that the files belong to the same flight line",
-                job.trajectory.display()
-            ),
-        ));
-    }
-    let mut trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), window)?;
+    let (sensor, summary, mut trajectory) = if csd::is_csd(&job.observations)? {
+        csd_sources(job)?
+    } else {
+        file_sources(job)?
+    };
     if let Some(a) = &job.adjustment {
         trajectory.apply_offsets(&a.trajectory_correction);
     }
@@ -244,6 +234,69 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
         las,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// The sensor, the observations' summary and the trajectory from the job's files.
+fn file_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajectory)> {
+    let required = |path: &Option<PathBuf>, flag: &str| {
+        path.clone().ok_or_else(|| {
+            Error::Usage(format!(
+                "{flag} is required for rigor binary or CSV observations ({}); only an Optech CSD carries its own trajectory and calibration",
+                job.observations.display()
+            ))
+        })
+    };
+    let (trajectory_path, sensor_path) = (
+        required(&job.trajectory, "--trajectory")?,
+        required(&job.sensor, "--sensor")?,
+    );
+    let sensor = Sensor::load(&sensor_path)?;
+    let summary = summarize(&job.observations)?;
+    let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
+    let (t0, t1) = Trajectory::span_of(&trajectory_path)?;
+    if let Some((a, b)) = summary.span
+        && (b < t0 || a > t1)
+    {
+        return Err(Error::record(
+            &job.observations,
+            1,
+            "time",
+            format!(
+                "every pulse ({a:.3} s to {b:.3} s) lies outside the trajectory {} ({t0:.3} s to {t1:.3} s): check that both use the same time base (GPS seconds of week vs. adjusted standard time) and that the files belong to the same flight line",
+                trajectory_path.display()
+            ),
+        ));
+    }
+    let trajectory = Trajectory::load(&trajectory_path, job.accuracy.as_deref(), window)?;
+    Ok((sensor, summary, trajectory))
+}
+
+/// The same from an Optech CSD: the trajectory and the calibration are the file's, the σ the
+/// sensor file's `[stochastic]` (or the defaults).
+fn csd_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajectory)> {
+    for (given, flag, what) in [
+        (
+            &job.trajectory,
+            "--trajectory",
+            "its own trajectory (the pose of every pulse)",
+        ),
+        (
+            &job.accuracy,
+            "--accuracy",
+            "no accuracy; its σ come from the sensor file's [stochastic]",
+        ),
+    ] {
+        if given.is_some() {
+            return Err(Error::Usage(format!(
+                "{} is an Optech CSD, which carries {what}: drop {flag} (a project strip cannot hold a CSD yet)",
+                job.observations.display()
+            )));
+        }
+    }
+    let header = csd::CsdReader::open(&job.observations)?.header().clone();
+    let sensor = csd::sensor(&header, job.sensor.as_deref())?;
+    let summary = summarize(&job.observations)?;
+    Ok((sensor, summary, csd::trajectory(&job.observations)?))
 }
 
 fn read_chunks(path: &std::path::Path, tx: SyncSender<Result<Vec<Pulse>>>) {

@@ -60,10 +60,10 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
         std::fs::create_dir_all(&out).unwrap();
         for (i, s) in summary.strips.iter().enumerate() {
             let job = GeorefJob {
-                trajectory: s.trajectory.clone(),
+                trajectory: Some(s.trajectory.clone()),
                 accuracy: Some(s.accuracy.clone()),
                 observations: s.observations.clone(),
-                sensor: p.join("sensor.toml"),
+                sensor: Some(p.join("sensor.toml")),
                 crs: summary.crs,
                 output: out.join(format!("{}.las", s.name)),
                 strip_id: (i + 1) as u16,
