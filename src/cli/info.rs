@@ -4,14 +4,14 @@
 use std::path::{Path, PathBuf};
 
 use crate::io::las::read_info;
-use crate::observations::{binary, summarize};
+use crate::observations::{binary, csd, summarize};
 use crate::trajectory::{Trajectory, smrmsg};
 use anyhow::Result;
 
 /// Describe a trajectory, accuracy, observation or LAS/LAZ file.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  rigor info L01.out\n  rigor info L01.obs\n  rigor info L01.laz\n  rigor info --device"
+    after_help = "Examples:\n  rigor info L01.out\n  rigor info L01.obs\n  rigor info L01.csd\n  rigor info L01.laz\n  rigor info --device"
 )]
 pub struct Args {
     /// The file to describe.
@@ -27,6 +27,7 @@ pub struct Args {
 enum Kind {
     Las,
     Observations,
+    Csd,
     Trajectory,
     Accuracy,
 }
@@ -41,6 +42,9 @@ fn kind(path: &Path) -> crate::Result<Kind> {
     }
     if binary::has_magic(path)? {
         return Ok(Kind::Observations);
+    }
+    if csd::is_csd(path)? {
+        return Ok(Kind::Csd);
     }
     if name.contains("smrmsg") {
         return Ok(Kind::Accuracy);
@@ -127,6 +131,7 @@ pub fn run(a: Args) -> Result<()> {
                 );
             }
         }
+        Kind::Csd => csd_info(path)?,
         Kind::Accuracy => {
             let acc = smrmsg::read(path, None)?;
             let n = acc.time.len();
@@ -162,6 +167,47 @@ pub fn run(a: Args) -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// An Optech CSD's header, and its returns counted by reading it through.
+fn csd_info(path: &Path) -> Result<()> {
+    let h = csd::CsdReader::open(path)?.header().clone();
+    let s = summarize(path)?;
+    println!(
+        "  Optech CSD {}, vendor \"{}\", software \"{}\", {}-byte header",
+        h.format_version, h.vendor, h.software, h.header_size
+    );
+    println!(
+        "  {} pulses, {} returns; {} strip(s), pointers {:?}",
+        h.records,
+        s.count,
+        h.strip_pointers.len(),
+        h.strip_pointers
+    );
+    println!(
+        "  GPS week {}, time {:.6} s to {:.6} s ({:.6} s)",
+        h.gps_week,
+        h.time_min,
+        h.time_max,
+        h.time_max - h.time_min
+    );
+    if let Some((a, b)) = s.span
+        && (a, b) != (h.time_min, h.time_max)
+    {
+        println!("  (the records span {a:.6} s to {b:.6} s)");
+    }
+    let deg = |v: [f64; 3]| v.map(f64::to_degrees);
+    println!(
+        "  boresight (misalignment + IMU offset) {:.6?}° = {:.6?}° + {:.6?}°",
+        deg(h.boresight()),
+        deg(h.misalignment),
+        deg(h.imu_offset)
+    );
+    println!(
+        "  temperature {} °C, pressure {} mbar",
+        h.temperature, h.pressure
+    );
     Ok(())
 }
 
