@@ -400,6 +400,14 @@ fn gather_strip(
 ) -> Result<Crs> {
     let strip = &project.strips[s];
     needs.sort_by_key(|n| n.index);
+    if crate::observations::csd::is_csd(&strip.observations)? {
+        // Its pulses would be read with the strip's trajectory and the project's sensor, not
+        // the CSD's own poses and boresight.
+        return Err(Error::file(
+            &strip.observations,
+            "an Optech CSD cannot be a project strip yet (georeference it with `rigor georef`)",
+        ));
+    }
     let summary = summarize(&strip.observations)?;
     let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
     let trajectory = Trajectory::load(&strip.trajectory, strip.accuracy.as_deref(), window)?;
