@@ -49,17 +49,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let crs: Crs = a.crs.parse()?;
-    let ext = a
-        .output
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase());
-    if !matches!(ext.as_deref(), Some("las" | "laz")) {
-        return Err(crate::Error::Usage(format!(
-            "output {}: the file name must end in .las or .laz",
-            a.output.display()
-        ))
-        .into());
-    }
+    super::check_point_cloud_name(&a.output)?;
     let job = GeorefJob {
         trajectory: a.trajectory,
         accuracy: a.accuracy,

@@ -84,6 +84,21 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// A point cloud output must be named `.las` or `.laz` (the extension picks the compression).
+fn check_point_cloud_name(path: &std::path::Path) -> crate::Result<()> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    if matches!(ext.as_deref(), Some("las" | "laz")) {
+        Ok(())
+    } else {
+        Err(crate::Error::Usage(format!(
+            "output {}: the file name must end in .las or .laz",
+            path.display()
+        )))
+    }
+}
+
 /// 2 when a rigor input error caused the failure, 1 otherwise.
 fn exit_code(e: &anyhow::Error) -> u8 {
     match e.chain().find_map(|c| c.downcast_ref::<crate::Error>()) {

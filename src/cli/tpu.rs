@@ -46,17 +46,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let ext = a
-        .output
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase());
-    if !matches!(ext.as_deref(), Some("las" | "laz")) {
-        return Err(crate::Error::Usage(format!(
-            "output {}: the file name must end in .las or .laz",
-            a.output.display()
-        ))
-        .into());
-    }
+    super::check_point_cloud_name(&a.output)?;
     if let Some(d) = a.max_along_track
         && !(d.is_finite() && d > 0.0 && d < 90.0)
     {
