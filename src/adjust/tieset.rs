@@ -409,6 +409,14 @@ fn gather_strip(
     // whole trajectory (its span matches the time bases); its CRS is its own.
     let (trajectory, recovery) = match &strip.source {
         StripSource::Observations(observations) => {
+            if crate::observations::csd::is_csd(observations)? {
+                // Its pulses would be read with the strip's trajectory and the project's
+                // sensor, not the CSD's own poses and boresight.
+                return Err(Error::file(
+                    observations,
+                    "an Optech CSD cannot be a project strip yet (georeference it with `rigor georef`)",
+                ));
+            }
             let summary = summarize(observations)?;
             let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
             let t = Trajectory::load(&strip.trajectory, strip.accuracy.as_deref(), window)?;

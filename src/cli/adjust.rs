@@ -339,10 +339,10 @@ fn write_adjusted_strips(
             }
         };
         let job = GeorefJob {
-            trajectory: strip.trajectory.clone(),
+            trajectory: Some(strip.trajectory.clone()),
             accuracy: strip.accuracy.clone(),
             observations,
-            sensor: sensor_file.to_path_buf(),
+            sensor: Some(sensor_file.to_path_buf()),
             crs: set.frame.crs,
             output,
             strip_id: (k + 1) as u16,

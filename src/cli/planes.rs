@@ -148,10 +148,10 @@ pub fn run(a: Args) -> Result<()> {
             continue;
         };
         let job = GeorefJob {
-            trajectory: s.trajectory.clone(),
+            trajectory: Some(s.trajectory.clone()),
             accuracy: s.accuracy.clone(),
             observations: observations.clone(),
-            sensor: project.sensor.clone(),
+            sensor: Some(project.sensor.clone()),
             crs: project.crs,
             output: dir.join(format!("{}.laz", s.name)),
             strip_id: (i + 1) as u16,

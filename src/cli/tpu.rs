@@ -46,17 +46,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let ext = a
-        .output
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase());
-    if !matches!(ext.as_deref(), Some("las" | "laz")) {
-        return Err(crate::Error::Usage(format!(
-            "output {}: the file name must end in .las or .laz",
-            a.output.display()
-        ))
-        .into());
-    }
+    super::check_point_cloud_name(&a.output)?;
     if let Some(d) = a.max_along_track
         && !(d.is_finite() && d > 0.0 && d < 90.0)
     {
@@ -65,6 +55,19 @@ pub fn run(a: Args) -> Result<()> {
         ))
         .into());
     }
+    let mut outputs = vec![("-o", a.output.as_path())];
+    if let Some(r) = &a.report {
+        outputs.push(("--report", r.as_path()));
+    }
+    let mut inputs = vec![
+        ("--points", a.points.as_path()),
+        ("--trajectory", a.trajectory.as_path()),
+        ("--sensor", a.sensor.as_path()),
+    ];
+    if let Some(acc) = &a.accuracy {
+        inputs.push(("--accuracy", acc.as_path()));
+    }
+    crate::io::paths::check_distinct(&inputs, &outputs)?;
     let crs = a.crs.as_deref().map(str::parse::<Crs>).transpose()?;
     if matches!(crs, Some(Crs::UtmAuto)) {
         return Err(crate::Error::Usage(
