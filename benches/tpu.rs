@@ -34,10 +34,10 @@ fn benches(c: &mut Criterion) {
     g.sample_size(10);
     for ext in ["las", "laz"] {
         let forward = GeorefJob {
-            trajectory: sbet_path.clone(),
+            trajectory: Some(sbet_path.clone()),
             accuracy: None,
             observations: obs_path.clone(),
-            sensor: sensor_path.clone(),
+            sensor: Some(sensor_path.clone()),
             crs: Crs::UtmAuto,
             output: dir.path().join(format!("delivered.{ext}")),
             strip_id: 1,
