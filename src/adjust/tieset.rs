@@ -460,11 +460,11 @@ fn gather_strip(
     let sm = SigmaModel::from_sensor(sensor);
     let mut interp = trajectory.interpolator();
     let mut reader = match &recovery {
-        Ok(r) => StripReader::Delivered(Box::new(DeliveredReader::open(
+        Ok(r) => StripReader::Delivered(DeliveredReader::open(
             r,
             trajectory.interpolator(),
             &strip.trajectory,
-        )?)),
+        )?),
         Err(_) => StripReader::Raw(ObservationReader::open(strip.input())?),
     };
     let mut chunk: Vec<Pulse> = Vec::new();

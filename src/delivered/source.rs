@@ -377,7 +377,7 @@ impl<'a> DeliveredReader<'a> {
 /// consumers of observations stream.
 pub enum StripReader<'a> {
     Raw(ObservationReader),
-    Delivered(Box<DeliveredReader<'a>>),
+    Delivered(DeliveredReader<'a>),
 }
 
 impl StripReader<'_> {
