@@ -61,9 +61,11 @@ mod tests {
         let fresh = dir.path().join("b.laz");
         let same = dir.path().join("sub/../b.laz");
         assert!(check_distinct(&[("--points", &input)], &[("-o", &fresh)]).is_ok());
-        let err =
-            check_distinct(&[("--points", &input)], &[("-o", &fresh), ("--report", &same)])
-                .unwrap_err();
+        let err = check_distinct(
+            &[("--points", &input)],
+            &[("-o", &fresh), ("--report", &same)],
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("-o"), "{err}");
     }
 }
