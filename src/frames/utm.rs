@@ -36,7 +36,7 @@
 
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
-use super::geodetic::hypot;
+use super::geodetic::{hypot, radii_of_curvature};
 use super::{Mat3, WGS84_A, WGS84_E2, WGS84_F};
 
 /// UTM central scale factor.
@@ -110,6 +110,22 @@ impl GridPoint {
         let (s, c) = self.convergence.sin_cos();
         let k = self.scale;
         Mat3::new(k * c, -k * s, 0.0, k * s, k * c, 0.0, 0.0, 0.0, 1.0)
+    }
+
+    /// [`GridPoint::enu_to_grid`] for a point at ellipsoidal height `h` (m) above latitude
+    /// `lat` (rad): a local east or north step there spans a smaller angle than on the
+    /// ellipsoid, so east scales by N/(N+h) and north by M/(M+h) (N, M the prime-vertical and
+    /// meridian radii of curvature) before the projection's k·R(γ). At h = 2.6 km that is
+    /// 4e-4; this is the Jacobian the point's covariance needs.
+    pub fn enu_to_grid_at_height(&self, lat: f64, h: f64) -> Mat3 {
+        let (n, m) = radii_of_curvature(lat);
+        let (fe, fn_) = (n / (n + h), m / (m + h));
+        let mut j = self.enu_to_grid();
+        for r in 0..2 {
+            j[(r, 0)] *= fe;
+            j[(r, 1)] *= fn_;
+        }
+        j
     }
 }
 
