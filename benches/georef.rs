@@ -1,9 +1,13 @@
 //! Georeferencing throughput in points per second: the CPU kernel (one thread and all cores)
-//! and end to end (binary observations in, LAS out, ECEF and UTM).
+//! and end to end (binary observations in, LAS out, ECEF and UTM); and the projection of
+//! points with σ into output CRSs, rigor's own (UTM, geographic) against PROJ's.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use rayon::prelude::*;
 use rigor::crs::Crs;
+use rigor::frames::utm::UtmZone;
 use rigor::georef::cpu::SigmaModel;
+use rigor::georef::output::OutputFrame;
 use rigor::georef::{GeorefJob, GeorefPoint, georeference, georeference_par, run};
 use rigor::observations::binary::BinaryWriter;
 use rigor::sensor::Sensor;
@@ -43,6 +47,40 @@ fn benches(c: &mut Criterion) {
     }
     g.finish();
 
+    // Projection with σ: the georeferenced points of the line (45° N 9° E) into each CRS.
+    georeference_par(
+        &model,
+        Some(&sigma),
+        &trajectory.interpolator(),
+        &pulses,
+        &mut out,
+    );
+    let points = &out[..out.len().min(200_000)];
+    let mut g = c.benchmark_group("project_with_sigma");
+    g.throughput(Throughput::Elements(points.len() as u64));
+    g.sample_size(10);
+    for (name, crs) in [
+        ("utm_own", Crs::Utm(UtmZone::new(32, true).unwrap())),
+        ("geographic_own", Crs::Geographic),
+        ("etrs89_utm32_proj", "EPSG:25832".parse().unwrap()),
+        ("lambert93_proj", "EPSG:2154".parse().unwrap()),
+        ("ed50_utm32_helmert_proj", "EPSG:23032".parse().unwrap()),
+        ("utm32_egm96_geoid_proj", "EPSG:32632+5773".parse().unwrap()),
+    ] {
+        let frame = OutputFrame::new(crs).unwrap();
+        let sum = |p: &GeorefPoint| {
+            let (x, s) = frame.project_with_sigma(p);
+            x[0] + s.sigma[0]
+        };
+        g.bench_function(BenchmarkId::new("1_thread", name), |b| {
+            b.iter(|| points.iter().map(sum).sum::<f64>())
+        });
+        g.bench_function(BenchmarkId::new("all_cores", name), |b| {
+            b.iter(|| points.par_iter().map(sum).sum::<f64>())
+        });
+    }
+    g.finish();
+
     let sensor_path = dir.path().join("sensor.toml");
     std::fs::write(&sensor_path, SENSOR).unwrap();
     let mut g = c.benchmark_group("georef_end_to_end");
@@ -59,13 +97,14 @@ fn benches(c: &mut Criterion) {
             accuracy: None,
             observations: obs_path.clone(),
             sensor: sensor_path.clone(),
-            crs,
+            crs: crs.clone(),
             output: dir.path().join(format!("out.{ext}")),
             strip_id: 1,
             uncertainty,
             precision_map: None,
             device: rigor::gpu::DeviceChoice::Cpu,
             adjustment: None,
+            scale: None,
         };
         g.bench_function(
             BenchmarkId::new(

@@ -29,7 +29,7 @@ use crate::{Error, Result};
 
 /// The project-local Cartesian frame: east-north-up at the block centre (ADJUSTMENT.md §3:
 /// "never raw ECEF, for conditioning").
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct LocalFrame {
     pub origin_ecef: Vec3,
     /// R_ECEF^ENU at the origin.
@@ -43,7 +43,7 @@ pub struct LocalFrame {
 impl LocalFrame {
     /// The frame whose origin is the point `origin` of the (map) CRS.
     pub fn new(crs: Crs, origin: [f64; 3]) -> Result<LocalFrame> {
-        let (lat, lon) = crs_to_geodetic(crs, origin)?;
+        let (lat, lon) = crs_to_geodetic(&crs, origin)?;
         Ok(LocalFrame {
             origin_ecef: geodetic_to_ecef(lat, lon, origin[2]),
             to_enu: ecef_to_enu_rotation(lat, lon),
@@ -59,7 +59,7 @@ impl LocalFrame {
 
     /// A point of the output CRS in the local frame.
     pub fn from_crs(&self, p: [f64; 3]) -> Result<Vec3> {
-        let (lat, lon) = crs_to_geodetic(self.crs, p)?;
+        let (lat, lon) = crs_to_geodetic(&self.crs, p)?;
         Ok(self.from_ecef(&geodetic_to_ecef(lat, lon, p[2])))
     }
 
@@ -86,7 +86,7 @@ impl LocalFrame {
     }
 }
 
-fn crs_to_geodetic(crs: Crs, p: [f64; 3]) -> Result<(f64, f64)> {
+fn crs_to_geodetic(crs: &Crs, p: [f64; 3]) -> Result<(f64, f64)> {
     match crs {
         Crs::Utm(z) => Ok(z.inverse(p[0], p[1])),
         other => Err(Error::Usage(format!(
@@ -269,7 +269,7 @@ impl TieSet {
                 &sensor,
                 &mut needs[s],
                 planes_json,
-                crs,
+                crs.as_ref(),
                 &mut points,
             )?;
             crs.get_or_insert(c);
@@ -395,7 +395,7 @@ fn gather_strip(
     sensor: &Sensor,
     needs: &mut [Need],
     planes_json: &Path,
-    crs_so_far: Option<Crs>,
+    crs_so_far: Option<&Crs>,
     out: &mut Vec<PlanePoint>,
 ) -> Result<Crs> {
     let strip = &project.strips[s];
@@ -403,9 +403,9 @@ fn gather_strip(
     let summary = summarize(&strip.observations)?;
     let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
     let trajectory = Trajectory::load(&strip.trajectory, strip.accuracy.as_deref(), window)?;
-    let crs = resolve_crs(project.crs, &trajectory, summary.span);
+    let crs = resolve_crs(project.crs.clone(), &trajectory, summary.span);
     if let Some(c) = crs_so_far
-        && c != crs
+        && *c != crs
     {
         return Err(Error::file(
             &project.path,
@@ -415,7 +415,7 @@ fn gather_strip(
             ),
         ));
     }
-    let frame = OutputFrame::new(crs)?;
+    let frame = OutputFrame::new(crs.clone())?;
     let model = sensor.model();
     let sm = SigmaModel::from_sensor(sensor);
     let mut interp = trajectory.interpolator();

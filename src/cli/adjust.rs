@@ -298,7 +298,7 @@ fn write_adjusted_strips(
             accuracy: strip.accuracy.clone(),
             observations: strip.observations.clone(),
             sensor: sensor_file.to_path_buf(),
-            crs: set.frame.crs,
+            crs: set.frame.crs.clone(),
             output: dir.join(format!("{}.{ext}", strip.name)),
             strip_id: (k + 1) as u16,
             uncertainty: true,
@@ -311,6 +311,7 @@ fn write_adjusted_strips(
                 ))),
                 tags,
             })),
+            scale: None,
         };
         let bar = super::progress::bar(&format!("adjusted {}", strip.name), "pulses");
         georef_run(&job, &|done, total| {

@@ -55,13 +55,14 @@ pub fn run(a: Args) -> Result<()> {
             accuracy: Some(s.accuracy.clone()),
             observations: s.observations.clone(),
             sensor: a.output.join("sensor.toml"),
-            crs,
+            crs: crs.clone(),
             output: out.join(format!("{}.laz", s.name)),
             strip_id: (i + 1) as u16,
             uncertainty: true,
             precision_map: Some(out.join(format!("{}_precision.png", s.name))),
             device,
             adjustment: None,
+            scale: None,
         };
         let bar = super::progress::bar(&format!("georef {}", s.name), "pulses");
         let report = georef_run(&job, &|done, total| {

@@ -25,9 +25,17 @@ pub struct Args {
     /// Sensor file (TOML).
     #[arg(long, value_name = "FILE")]
     sensor: PathBuf,
-    /// Output CRS: ecef, utm (zone from the data), utm:32N, EPSG:32632, EPSG:4978.
+    /// Output CRS: ecef (EPSG:4978), geographic (EPSG:4979: longitude, latitude, ellipsoidal
+    /// height), utm (zone from the data), utm:32N, EPSG:32632; or through PROJ any other EPSG
+    /// code (EPSG:2154, EPSG:28992, EPSG:2263 in US feet), a compound EPSG:<h>+<v> with a geoid
+    /// height (EPSG:32632+5773), WKT or a PROJ string.
     #[arg(long, default_value = "utm")]
     crs: String,
+    /// LAS coordinate scale in the CRS's units: one value for x, y and z, or x,y,z. Default
+    /// 0.001 (1 mm); for geographic output 1e-9° in longitude and latitude (≈ 0.1 mm) and
+    /// 0.0001 m in height, which one value replaces for longitude and latitude only.
+    #[arg(long, value_name = "S[,S,S]")]
+    scale: Option<String>,
     /// Strip number, written as each point's point source ID.
     #[arg(long, default_value_t = 1)]
     strip_id: u16,
@@ -48,6 +56,11 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let crs: Crs = a.crs.parse()?;
+    let scale = a
+        .scale
+        .as_deref()
+        .map(|s| parse_scale(s, crs.is_geographic()))
+        .transpose()?;
     let ext = a
         .output
         .extension()
@@ -64,14 +77,30 @@ pub fn run(a: Args) -> Result<()> {
         accuracy: a.accuracy,
         observations: a.observations,
         sensor: a.sensor,
-        crs,
+        crs: crs.clone(),
         output: a.output,
         strip_id: a.strip_id,
         uncertainty: !a.no_uncertainty,
         precision_map: a.precision_map,
         device: DeviceChoice::resolve(a.device)?,
         adjustment: None,
+        scale,
     };
+    if let Ok(frame) = crate::georef::output::OutputFrame::new(crs.clone().resolve(0.0, 0.0))
+        && let Some((op, accuracy, missing)) = frame.operation()
+    {
+        println!(
+            "PROJ: {op}{}",
+            accuracy.map_or(String::new(), |a| format!(" (accuracy {a} m)"))
+        );
+        if !missing.is_empty() {
+            eprintln!(
+                "warning: PROJ ranks better transformations that need the grid(s) {}, not \
+                 installed; installing them would change the coordinates",
+                missing.join(", ")
+            );
+        }
+    }
     let bar = super::progress::bar("georef", "pulses");
     let report = georef_run(&job, &|done, total| {
         bar.set_length(total);
@@ -99,4 +128,28 @@ pub fn run(a: Args) -> Result<()> {
         report.pulses as f64 / report.seconds.max(1e-9) / 1e6
     );
     Ok(())
+}
+
+/// `--scale`: one positive number (all axes; longitude and latitude only for geographic
+/// output, whose height keeps 0.1 mm) or three separated by commas.
+fn parse_scale(s: &str, geographic: bool) -> crate::Result<[f64; 3]> {
+    let bad = || {
+        crate::Error::Usage(format!(
+            "--scale {s}: expected one positive number or three separated by commas (x,y,z in \
+             the CRS's units, e.g. 0.001 or 1e-9,1e-9,1e-4)"
+        ))
+    };
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().map_err(|_| bad()))
+        .collect::<crate::Result<_>>()?;
+    if v.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+        return Err(bad());
+    }
+    match v[..] {
+        [x] if geographic => Ok([x, x, 1e-4]),
+        [x] => Ok([x; 3]),
+        [x, y, z] => Ok([x, y, z]),
+        _ => Err(bad()),
+    }
 }

@@ -105,8 +105,20 @@ pub fn run(a: Args) -> Result<()> {
             println!("  scale  {:?}\n  offset {:?}", i.scale, i.offset);
             println!("  min    {:.3?}\n  max    {:.3?}", i.min, i.max);
             println!("  extra dimensions: {}", i.extra_dims.join(", "));
-            let crs = i.crs_wkt.as_deref().map(wkt_name).unwrap_or("none");
-            println!("  CRS: {crs}");
+            match (&i.crs, &i.crs_error) {
+                (Some(c), _) => {
+                    let spelling = c.to_string();
+                    let code = match c.epsg() {
+                        Some(e) => format!(" (EPSG:{e})"),
+                        // A compound "EPSG:h+v" has no code of its own.
+                        None if spelling.starts_with("EPSG:") => format!(" ({spelling})"),
+                        None => String::new(),
+                    };
+                    println!("  CRS: {}{code}", c.name());
+                }
+                (None, Some(e)) => println!("  CRS: unreadable: {e}"),
+                (None, None) => println!("  CRS: none"),
+            }
             println!(
                 "  system: {}, software: {}",
                 i.system_identifier, i.generating_software
@@ -163,9 +175,4 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// The CRS name from a WKT's first quoted string.
-fn wkt_name(wkt: &str) -> &str {
-    wkt.split('"').nth(1).unwrap_or(wkt)
 }

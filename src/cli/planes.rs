@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
-use crate::crs::Crs;
 use crate::georef::{GeorefJob, run as georef_run};
 use crate::gpu::{DeviceChoice, Gpu, GpuMoments};
 use crate::io::atomic::write_atomic;
@@ -56,12 +55,11 @@ fn existing(dir: &Path, name: &str) -> Option<PathBuf> {
 pub fn run(a: Args) -> Result<()> {
     let start = std::time::Instant::now();
     let project = Project::load(&a.project)?;
-    if matches!(project.crs, Crs::Ecef) {
-        return Err(crate::Error::file(
-            &project.path,
-            "field 'crs': plane extraction grids the ground and needs a map CRS (utm), not ecef",
-        )
-        .into());
+    if let Err(e) = project
+        .crs
+        .require_metric_projected("plane extraction (it grids the ground)")
+    {
+        return Err(crate::Error::file(&project.path, format!("field 'crs': {e}")).into());
     }
     if let Some(c) = a.cell
         && !(0.2..=50.0).contains(&c)
@@ -90,13 +88,14 @@ pub fn run(a: Args) -> Result<()> {
             accuracy: s.accuracy.clone(),
             observations: s.observations.clone(),
             sensor: project.sensor.clone(),
-            crs: project.crs,
+            crs: project.crs.clone(),
             output: dir.join(format!("{}.laz", s.name)),
             strip_id: (i + 1) as u16,
             uncertainty: true,
             precision_map: None,
             device: DeviceChoice::resolve(a.device)?,
             adjustment: None,
+            scale: None,
         };
         let bar = super::progress::bar(&format!("georef {}", s.name), "pulses");
         georef_run(&job, &|done, total| {
@@ -153,7 +152,7 @@ pub fn run(a: Args) -> Result<()> {
     for (i, s) in project.strips.iter().enumerate() {
         let dir = if s.trajectory.is_file() {
             let t = Trajectory::load(&s.trajectory, None, None)?;
-            trajectory_direction(&t, project.crs, spans[i])
+            trajectory_direction(&t, project.crs.clone(), spans[i])
         } else {
             None
         };

@@ -1,41 +1,297 @@
-//! Puts ECEF points into the output CRS (MODEL.md §5): ECEF as is, or UTM on WGS84 with
-//! ellipsoidal heights; and their covariances into that CRS's axes (§6): ECEF axes for ECEF,
-//! grid axes (east-north-up at the point, then the meridian convergence and point scale factor)
-//! for UTM. THU/TVU use local east-north-up, or the grid axes for a projected CRS.
+//! Puts ECEF points into the output CRS (MODEL.md §5) and their covariances into that CRS's
+//! axes (§6), and turns points of a CRS back into ECEF (delivered strips, §8).
+//!
+//! - ECEF: as is; σ along the ECEF axes.
+//! - WGS 84 / UTM (rigor's own Karney–Krüger series): σ in grid axes — east-north-up at the
+//!   point, then the height factor (east × N/(N+h), north × M/(M+h)), the meridian convergence
+//!   and the point scale factor.
+//! - WGS 84 geographic 3D (EPSG:4979): longitude, latitude (°), ellipsoidal height (m); σ in
+//!   metres along local east, north, up.
+//! - Any other CRS through PROJ ([`crate::crs::proj`]): coordinates by PROJ's operation from WGS
+//!   84; for a projected CRS, σ in its axes with the projection's partial derivatives at the
+//!   point (`proj_factors`: ∂x/∂λ, ∂x/∂φ, ∂y/∂λ, ∂y/∂φ, so non-conformal projections are right
+//!   too) over the radii of curvature at the point's height, in the CRS's unit (US survey feet
+//!   for most State Plane codes); a geoid (vertical datum) moves heights without changing σ
+//!   (only the vertical unit scales σ_z). Geographic PROJ CRSs keep σ in metres east, north,
+//!   up; geocentric ones along their axes.
+//!
+//! THU/TVU use the same axes as σ (local east-north-up, or the grid axes for a projected CRS).
+
+use std::path::Path;
+use std::sync::Arc;
 
 use super::cpu::GeorefPoint;
-use crate::crs::Crs;
-use crate::frames::{Vec3, ecef_to_enu_rotation, ecef_to_geodetic, utm::UtmZone};
+use crate::crs::proj::Transform;
+use crate::crs::{Crs, Horizontal, ProjCrs};
+use crate::frames::{
+    Mat3, Vec3, ecef_to_enu_rotation, ecef_to_geodetic, geodetic_to_ecef, utm::UtmZone,
+};
 use crate::uncertainty::{PointSigma, point_sigma};
 use crate::{Error, Result};
 
+/// A PROJ CRS with its operation from WGS 84.
+pub struct ProjFrame {
+    crs: Arc<ProjCrs>,
+    transform: Transform,
+}
+
+impl std::fmt::Debug for ProjFrame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ProjFrame")
+            .field("crs", &self.crs.definition)
+            .field("transform", &self.transform)
+            .finish()
+    }
+}
+
+impl PartialEq for ProjFrame {
+    fn eq(&self, other: &Self) -> bool {
+        self.crs == other.crs
+    }
+}
+
+impl ProjFrame {
+    fn new(crs: Arc<ProjCrs>) -> Result<ProjFrame> {
+        let label = format!("CRS \"{}\" ({})", crs.definition, crs.name);
+        let usage = |e: String| Error::Usage(format!("{label}: {e}"));
+        let transform = Transform::new(&crs.definition).map_err(usage)?;
+        let frame = ProjFrame { crs, transform };
+        frame.check_derivatives().map_err(usage)?;
+        Ok(frame)
+    }
+
+    /// PROJ's derivatives against PROJ's own coordinates at the centre of the CRS's area of
+    /// use, once: the Jacobian [`ProjFrame::forward`] builds from `proj_factors` (on the CRS's
+    /// own ellipsoid) against central differences of the operation itself over 10 m steps
+    /// east and north on WGS 84. That catches a derivative in other units or axes than the
+    /// coordinates (a south-oriented grid, say), which would put σ in the wrong axes. They
+    /// differ by the datum shift's scale and rotation only (a few 1e-6).
+    fn check_derivatives(&self) -> std::result::Result<(), String> {
+        let (Some(_), Some((lon, lat))) = (&self.transform.projection, self.transform.area_centre)
+        else {
+            return Ok(());
+        };
+        let (lat, lon) = (lat.to_radians(), lon.to_radians());
+        let (n, m) = crate::frames::radii_of_curvature(lat);
+        let step = 10.0;
+        let at = |east: f64, north: f64| -> std::result::Result<[f64; 3], String> {
+            let lon = lon + east / (n * lat.cos());
+            let lat = lat + north / m;
+            Ok(self.forward(lat, lon, 0.0, false)?.0)
+        };
+        let (e, w, no, so) = (
+            at(step, 0.0)?,
+            at(-step, 0.0)?,
+            at(0.0, step)?,
+            at(0.0, -step)?,
+        );
+        let numeric = [
+            (e[0] - w[0]) / (2.0 * step),
+            (no[0] - so[0]) / (2.0 * step),
+            (e[1] - w[1]) / (2.0 * step),
+            (no[1] - so[1]) / (2.0 * step),
+        ];
+        let Some(j) = self.forward(lat, lon, 0.0, true)?.1 else {
+            return Err("PROJ gives no derivatives".into());
+        };
+        let analytic = [j[(0, 0)], j[(0, 1)], j[(1, 0)], j[(1, 1)]];
+        let norm = analytic.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let diff = analytic
+            .iter()
+            .zip(numeric)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        // NaN fails too.
+        if diff.is_nan() || diff > 1e-4 * norm {
+            return Err(format!(
+                "PROJ's derivatives of the projection ({analytic:?} {unit}/m) do not match its \
+                 coordinates ({numeric:?} {unit}/m) at longitude {:.6}°, latitude {:.6}°: rigor \
+                 cannot put σ into this CRS's axes",
+                lon.to_degrees(),
+                lat.to_degrees(),
+                unit = self.crs.unit.name
+            ));
+        }
+        Ok(())
+    }
+
+    /// WGS 84 latitude, longitude (rad) and ellipsoidal height of a point of the CRS: PROJ's
+    /// inverse, then Newton steps on PROJ's forward until that reproduces the point to 1e-7 of
+    /// the CRS's unit (1e-11° for geographic CRSs, about a micrometre). The forward is what wrote the point (rigor's, or PDAL's through PROJ);
+    /// PROJ's inverse alone can miss it by a millimetre: a 2D CRS with a datum shift takes the
+    /// given height (WGS 84's, passed through) as its own ellipsoid's, and some inverses are
+    /// series (LAEA's authalic latitude).
+    fn inverse(&self, xyz: [f64; 3]) -> std::result::Result<(f64, f64, f64), String> {
+        let [lon, lat, h] = self.transform.inverse(xyz)?;
+        let (mut lat, mut lon, mut h) = (lat.to_radians(), lon.to_radians(), h);
+        if self.crs.horizontal == Horizontal::Geocentric {
+            return Ok((lat, lon, h));
+        }
+        let geographic = self.crs.horizontal == Horizontal::Geographic;
+        let tolerance = if geographic {
+            Vec3::new(1e-11, 1e-11, 1e-7)
+        } else {
+            Vec3::new(1e-7, 1e-7, 1e-7)
+        };
+        for _ in 0..5 {
+            let (f, j) = self.forward(lat, lon, h, true)?;
+            let r = Vec3::new(xyz[0] - f[0], xyz[1] - f[1], xyz[2] - f[2]);
+            if r.abs().iter().zip(tolerance.iter()).all(|(a, t)| a <= t) {
+                break;
+            }
+            let (n, m) = crate::frames::radii_of_curvature(lat);
+            if geographic {
+                let vertical = self.crs.vertical.as_ref().map_or(1.0, |v| v.metres);
+                lon += r.x.to_radians();
+                lat += r.y.to_radians();
+                h += r.z * vertical;
+                continue;
+            }
+            let d = j
+                .and_then(|j| j.try_inverse())
+                .ok_or("the projection's Jacobian is singular there")?
+                * r;
+            lon += d.x / ((n + h) * lat.cos());
+            lat += d.y / (m + h);
+            h += d.z;
+        }
+        Ok((lat, lon, h))
+    }
+
+    /// The CRS's coordinates of a WGS 84 point, and with `jacobian` the map from local east,
+    /// north, up (m) at the point to the CRS's axes.
+    fn forward(
+        &self,
+        lat: f64,
+        lon: f64,
+        h: f64,
+        jacobian: bool,
+    ) -> std::result::Result<([f64; 3], Option<Mat3>), String> {
+        let p = &self.crs;
+        let want = jacobian && self.transform.projection.is_some();
+        let (xyz, d) = self.transform.forward(
+            [lon.to_degrees(), lat.to_degrees(), h],
+            want.then_some((lon, lat)),
+        )?;
+        if !jacobian {
+            return Ok((xyz, None));
+        }
+        let vertical = p.vertical.as_ref().map_or(1.0, |v| 1.0 / v.metres);
+        let j = match (p.horizontal, d, &self.transform.projection) {
+            (Horizontal::Projected, Some([xl, xp, yl, yp]), Some(s)) => {
+                // East and north steps at height h on the CRS's own ellipsoid.
+                let sl = lat.sin();
+                let w2 = 1.0 - s.e2 * sl * sl;
+                let n = s.a / w2.sqrt();
+                let m = s.a * (1.0 - s.e2) / (w2 * w2.sqrt());
+                let (de, dn) = (1.0 / ((n + h) * lat.cos()), 1.0 / (m + h));
+                let u = 1.0 / p.unit.metres;
+                Mat3::new(
+                    xl * de * u,
+                    xp * dn * u,
+                    0.0,
+                    yl * de * u,
+                    yp * dn * u,
+                    0.0,
+                    0.0,
+                    0.0,
+                    vertical,
+                )
+            }
+            _ => Mat3::from_diagonal(&Vec3::new(1.0, 1.0, vertical)),
+        };
+        Ok((xyz, Some(j)))
+    }
+}
+
 /// A resolved output CRS, ready to project points.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum OutputFrame {
     Ecef,
     Utm(UtmZone),
+    /// WGS 84 geographic 3D (EPSG:4979).
+    Geographic,
+    /// Any other CRS, through PROJ.
+    Proj(Arc<ProjFrame>),
 }
 
 impl OutputFrame {
-    /// `crs` must be resolved (no automatic zone left).
+    /// `crs` must be resolved (no automatic zone left). A PROJ CRS gets its operation from WGS
+    /// 84 here: a missing grid or a ballpark-only transformation is a usage error (exit 2).
     pub fn new(crs: Crs) -> Result<OutputFrame> {
         match crs {
             Crs::Ecef => Ok(OutputFrame::Ecef),
             Crs::Utm(z) => Ok(OutputFrame::Utm(z)),
+            Crs::Geographic => Ok(OutputFrame::Geographic),
+            Crs::Proj(p) => Ok(OutputFrame::Proj(Arc::new(ProjFrame::new(p)?))),
             Crs::UtmAuto => Err(Error::Internal(
                 "the UTM zone must be resolved before projecting".into(),
             )),
         }
     }
 
-    pub fn crs(&self) -> Crs {
-        match *self {
-            OutputFrame::Ecef => Crs::Ecef,
-            OutputFrame::Utm(z) => Crs::Utm(z),
+    /// The frame of a delivered LAS/LAZ file's CRS (its WKT record or GeoTIFF keys,
+    /// [`crate::io::las::read_crs`]); an error when the file carries none.
+    pub fn from_las(path: &Path) -> Result<OutputFrame> {
+        match crate::io::las::read_crs(path)? {
+            Some(crs) => OutputFrame::new(crs).map_err(|e| match e {
+                Error::Usage(m) => Error::file(path, m),
+                other => other,
+            }),
+            None => Err(Error::file(
+                path,
+                "the file carries no CRS (no WKT record, no GeoTIFF keys): rigor cannot place \
+                 its points",
+            )),
         }
     }
 
-    /// The point's coordinates in the output CRS (m).
+    pub fn crs(&self) -> Crs {
+        match self {
+            OutputFrame::Ecef => Crs::Ecef,
+            OutputFrame::Utm(z) => Crs::Utm(*z),
+            OutputFrame::Geographic => Crs::Geographic,
+            OutputFrame::Proj(p) => Crs::Proj(p.crs.clone()),
+        }
+    }
+
+    /// Whether x and y are map coordinates (projected), longitude and latitude (geographic) or
+    /// geocentric.
+    pub fn horizontal(&self) -> Horizontal {
+        match self {
+            OutputFrame::Ecef => Horizontal::Geocentric,
+            OutputFrame::Utm(_) => Horizontal::Projected,
+            OutputFrame::Geographic => Horizontal::Geographic,
+            OutputFrame::Proj(p) => p.crs.horizontal,
+        }
+    }
+
+    /// PROJ's operation from WGS 84, its accuracy (m) where EPSG gives one, and the grids of
+    /// better operations that are not installed; `None` for rigor's own CRSs.
+    pub fn operation(&self) -> Option<(&str, Option<f64>, &[String])> {
+        match self {
+            OutputFrame::Proj(p) => Some((
+                p.transform.operation.as_str(),
+                p.transform.accuracy_m,
+                p.transform.missing_grids.as_slice(),
+            )),
+            _ => None,
+        }
+    }
+
+    /// The default LAS scale per axis, in the CRS's units: 1 mm (or 0.001 of the CRS's unit),
+    /// and for geographic output 1e-9° (≈ 0.1 mm) in longitude and latitude, 0.1 mm in height.
+    pub fn default_scale(&self) -> [f64; 3] {
+        match self.horizontal() {
+            Horizontal::Geographic => [1e-9, 1e-9, 1e-4],
+            _ => [1e-3; 3],
+        }
+    }
+
+    /// The point's coordinates in the output CRS (m; degrees for geographic output; the
+    /// CRS's units for a PROJ CRS). NaN where PROJ cannot transform the point (the LAS writer
+    /// then reports it).
     #[inline]
     pub fn project(&self, ecef: [f64; 3]) -> [f64; 3] {
         match self {
@@ -45,25 +301,153 @@ impl OutputFrame {
                 let g = zone.forward(lat, lon);
                 [g.easting, g.northing, h]
             }
+            OutputFrame::Geographic => {
+                let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(ecef));
+                [lon.to_degrees(), lat.to_degrees(), h]
+            }
+            OutputFrame::Proj(p) => {
+                let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(ecef));
+                p.forward(lat, lon, h, false)
+                    .map_or([f64::NAN; 3], |(xyz, _)| xyz)
+            }
         }
     }
 
     /// Coordinates and, from the point's ECEF covariance, σ in the output axes with THU/TVU.
     #[inline]
     pub fn project_with_sigma(&self, g: &GeorefPoint) -> ([f64; 3], PointSigma) {
-        let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(g.ecef));
+        self.project_covariance(g.ecef, &g.covariance())
+    }
+
+    /// [`OutputFrame::project_with_sigma`] for a point and an ECEF covariance (m²) given
+    /// apart. NaN where PROJ cannot transform the point.
+    pub fn project_covariance(&self, ecef: [f64; 3], cov: &Mat3) -> ([f64; 3], PointSigma) {
+        let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(ecef));
         let enu = ecef_to_enu_rotation(lat, lon);
-        let cov = g.covariance();
         match self {
-            OutputFrame::Ecef => (g.ecef, point_sigma(&cov, None, Some(&enu))),
+            OutputFrame::Ecef => (ecef, point_sigma(cov, None, Some(&enu))),
             OutputFrame::Utm(zone) => {
                 let gp = zone.forward(lat, lon);
-                let to_grid = gp.enu_to_grid() * enu;
+                let to_grid = gp.enu_to_grid_at_height(lat, h) * enu;
                 (
                     [gp.easting, gp.northing, h],
-                    point_sigma(&cov, Some(&to_grid), None),
+                    point_sigma(cov, Some(&to_grid), None),
                 )
             }
+            OutputFrame::Geographic => (
+                [lon.to_degrees(), lat.to_degrees(), h],
+                point_sigma(cov, Some(&enu), None),
+            ),
+            OutputFrame::Proj(p) => match p.forward(lat, lon, h, true) {
+                Ok((xyz, Some(j))) => {
+                    let level = (p.crs.horizontal == Horizontal::Geocentric).then_some(&enu);
+                    let axes = if p.crs.horizontal == Horizontal::Geocentric {
+                        j
+                    } else {
+                        j * enu
+                    };
+                    (xyz, point_sigma(cov, Some(&axes), level))
+                }
+                _ => (
+                    [f64::NAN; 3],
+                    PointSigma {
+                        sigma: [f64::NAN; 3],
+                        total_thu: f64::NAN,
+                        total_tvu: f64::NAN,
+                    },
+                ),
+            },
+        }
+    }
+
+    /// The inverse of [`OutputFrame::project`]: a point of the CRS (as a LAS file stores it)
+    /// back to ECEF (m). Heights are those the CRS carries (ellipsoidal; a compound CRS's
+    /// vertical datum is undone by PROJ with its geoid).
+    pub fn to_ecef(&self, xyz: [f64; 3]) -> Result<[f64; 3]> {
+        if !xyz.iter().all(|v| v.is_finite()) {
+            return Err(Error::Usage(format!("point {xyz:?} is not finite")));
+        }
+        let from_geodetic =
+            |lat: f64, lon: f64, h: f64| -> [f64; 3] { geodetic_to_ecef(lat, lon, h).into() };
+        match self {
+            OutputFrame::Ecef => Ok(xyz),
+            OutputFrame::Utm(zone) => {
+                let (lat, lon) = zone.inverse(xyz[0], xyz[1]);
+                Ok(from_geodetic(lat, lon, xyz[2]))
+            }
+            OutputFrame::Geographic => {
+                if xyz[1].abs() > 90.0 {
+                    return Err(Error::Usage(format!(
+                        "latitude {}° is beyond ±90° (EPSG:4979 points are longitude, latitude, \
+                         height)",
+                        xyz[1]
+                    )));
+                }
+                Ok(from_geodetic(
+                    xyz[1].to_radians(),
+                    xyz[0].to_radians(),
+                    xyz[2],
+                ))
+            }
+            OutputFrame::Proj(p) => {
+                let (lat, lon, h) = p
+                    .inverse(xyz)
+                    .map_err(|e| Error::Usage(format!("CRS \"{}\": {e}", p.crs.definition)))?;
+                Ok(from_geodetic(lat, lon, h))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn proj(s: &str) -> OutputFrame {
+        OutputFrame::new(s.parse().unwrap()).unwrap()
+    }
+
+    #[test]
+    fn round_trips_through_every_kind() {
+        let x: [f64; 3] =
+            geodetic_to_ecef(48.85f64.to_radians(), 2.35f64.to_radians(), 321.0).into();
+        for f in [
+            OutputFrame::Ecef,
+            OutputFrame::Geographic,
+            OutputFrame::Utm(UtmZone::new(31, true).unwrap()),
+            proj("EPSG:2154"),
+            proj("EPSG:32631+5773"),
+            proj("EPSG:4326"),
+        ] {
+            let back = f.to_ecef(f.project(x)).unwrap();
+            let err = (Vec3::from(back) - Vec3::from(x)).norm();
+            assert!(err < 1e-6, "{f:?}: {err} m");
+        }
+    }
+
+    #[test]
+    fn the_height_factor_shrinks_grid_sigma_at_altitude() {
+        // A point 3 km up: an isotropic 1 m ENU covariance maps to k·N/(N+h) in easting.
+        let (lat, lon, h) = (47f64.to_radians(), 9.5f64.to_radians(), 3000.0);
+        let x: [f64; 3] = geodetic_to_ecef(lat, lon, h).into();
+        let zone = UtmZone::new(32, true).unwrap();
+        let (_, s) = OutputFrame::Utm(zone).project_covariance(x, &Mat3::identity());
+        let g = zone.forward(lat, lon);
+        let (n, m) = crate::frames::radii_of_curvature(lat);
+        let (c, sn) = (g.convergence.cos(), g.convergence.sin());
+        let e = g.scale * ((c * n / (n + h)).powi(2) + (sn * m / (m + h)).powi(2)).sqrt();
+        assert!((s.sigma[0] - e).abs() < 1e-12, "{} vs {e}", s.sigma[0]);
+        // Without the factor σ_E would be k: off by h/N ≈ 4.7e-4.
+        assert!((s.sigma[0] - g.scale).abs() > 4e-4 * g.scale);
+    }
+
+    #[test]
+    fn a_missing_grid_is_a_usage_error_naming_it() {
+        match OutputFrame::new("EPSG:5698".parse().unwrap()) {
+            Err(Error::Usage(m)) => {
+                assert!(m.contains("EPSG:5698") && m.contains("fr_ign_RAF18"), "{m}")
+            }
+            other => panic!("{other:?}"),
         }
     }
 }

@@ -16,7 +16,7 @@ use super::cpu::{GeorefPoint, SigmaModel, georeference_par};
 use super::output::OutputFrame;
 use super::precision_map::{MapPlane, PrecisionMap};
 use super::twin::Host;
-use crate::crs::Crs;
+use crate::crs::{Crs, Horizontal};
 use crate::frames::Vec3;
 use crate::gpu::{DeviceChoice, Gpu, GpuGeoreferencer};
 use crate::io::las::{ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter};
@@ -51,6 +51,10 @@ pub struct GeorefJob {
     pub device: DeviceChoice,
     /// The block adjustment's corrections for this strip, when writing adjusted strips.
     pub adjustment: Option<std::sync::Arc<StripAdjustment>>,
+    /// LAS coordinate scale per axis (x, y, z) in the output CRS's units; `None`: 1 mm (0.001
+    /// of the CRS's unit), and for geographic output 1e-9° in longitude and latitude, 0.1 mm in
+    /// height ([`OutputFrame::default_scale`]).
+    pub scale: Option<[f64; 3]>,
 }
 
 /// What the block adjustment changes in one strip's georeferencing (the sensor file it
@@ -130,18 +134,19 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     if let Some(a) = &job.adjustment {
         trajectory.apply_offsets(&a.trajectory_correction);
     }
-    let frame = OutputFrame::new(resolve_crs(job.crs, &trajectory, summary.span))?;
+    let frame = OutputFrame::new(resolve_crs(job.crs.clone(), &trajectory, summary.span))?;
     if job.precision_map.is_some() && !job.uncertainty {
         return Err(Error::Usage(
             "a precision map needs the uncertainty: drop --no-uncertainty or --precision-map"
                 .into(),
         ));
     }
-    let mut options = las_options(&frame, &trajectory, summary.span)?;
+    let mut options = las_options(&frame, &trajectory, summary.span, job.scale)?;
     let map = job.precision_map.as_ref().map(|_| {
-        let plane = match frame {
-            OutputFrame::Ecef => MapPlane::tangent_at(options.offset.into()),
-            OutputFrame::Utm(_) => MapPlane::Grid,
+        // Geographic and geocentric points go onto the tangent plane at the strip's middle.
+        let plane = match frame.horizontal() {
+            Horizontal::Projected => MapPlane::Grid,
+            _ => MapPlane::tangent_at(strip_middle(&trajectory, summary.span).into()),
         };
         Mutex::new(PrecisionMap::new(
             plane,
@@ -170,10 +175,15 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
                 .into_iter()
                 .flatten(),
         );
+    let units = sigma_units(&frame);
     options.extra_dims = dims
-        .map(|(n, d)| ExtraDim {
+        .enumerate()
+        .map(|(i, (n, d))| ExtraDim {
             name: n.to_string(),
-            description: d.to_string(),
+            description: match units.get(i) {
+                Some(u) if job.uncertainty => u.clone(),
+                _ => d.to_string(),
+            },
         })
         .collect();
     // The GPU kernel carries calibration covariances only.
@@ -336,12 +346,19 @@ impl Compute<'_> {
             self.add_tags(&mut batch);
             if let Some(map) = self.map {
                 let mut map = map.lock().expect("precision map lock");
+                let grid = self.frame.horizontal() == Horizontal::Projected;
                 for (p, e) in batch
                     .points
                     .iter()
                     .zip(batch.extras.chunks_exact(batch.dims))
                 {
-                    map.add([p.x, p.y, p.z], e[3] as f64, e[4] as f64);
+                    let xyz = [p.x, p.y, p.z];
+                    let xyz = if grid {
+                        xyz
+                    } else {
+                        self.frame.to_ecef(xyz).unwrap_or(xyz)
+                    };
+                    map.add(xyz, e[3] as f64, e[4] as f64);
                 }
             }
             if tx.send(batch).is_err() {
@@ -466,30 +483,112 @@ fn strip_length(trajectory: &Trajectory, span: Option<(f64, f64)>) -> f64 {
     length.max(100.0)
 }
 
-/// LAS scale 1 mm; offsets rounded to 1 km near the trajectory's middle so that every point
-/// of the strip fits the i32 range (±2 147 km about the offset).
+/// The trajectory's position (ECEF) in the middle of the observations' time span.
+fn strip_middle(trajectory: &Trajectory, span: Option<(f64, f64)>) -> [f64; 3] {
+    let (a, b) = span.unwrap_or_else(|| trajectory.span());
+    let mid = 0.5 * (a + b);
+    trajectory
+        .interpolator()
+        .pose(mid.clamp(trajectory.span().0, trajectory.span().1))
+        .map_or([0.0; 3], |p| p.ecef)
+}
+
+/// The σ extra bytes' descriptions in the frame's units (metres east, north, up for
+/// geographic output; the CRS's unit for a PROJ CRS in feet).
+fn sigma_units(frame: &OutputFrame) -> Vec<String> {
+    let crs = frame.crs();
+    let (h, v) = match &crs {
+        Crs::Proj(p) => (
+            unit_label(p.unit.metres, &p.unit.name),
+            p.vertical
+                .as_ref()
+                .map_or("m".to_string(), |u| unit_label(u.metres, &u.name)),
+        ),
+        _ => ("m".to_string(), "m".to_string()),
+    };
+    if frame.horizontal() == Horizontal::Geographic {
+        return vec![
+            "1 sigma east (m)".into(),
+            "1 sigma north (m)".into(),
+            format!("1 sigma up ({v})"),
+            "95% horizontal uncertainty (m)".into(),
+            format!("95% vertical uncertainty ({v})"),
+        ];
+    }
+    SIGMA_DIMS
+        .iter()
+        .enumerate()
+        .map(|(i, (_, d))| {
+            let u = if i == 2 || i == 4 { &v } else { &h };
+            if u == "m" {
+                return d.to_string();
+            }
+            let d = d
+                .replace(" along the", ",")
+                .replace("(m)", &format!("({u})"));
+            if d.len() > 32 {
+                d.replace("uncertainty", "uncert.")
+            } else {
+                d
+            }
+        })
+        .collect()
+}
+
+/// A short label for a unit of length.
+fn unit_label(metres: f64, name: &str) -> String {
+    if metres == 1.0 {
+        "m".into()
+    } else if (metres - 1200.0 / 3937.0).abs() < 1e-12 {
+        "US ft".into()
+    } else if metres == 0.3048 {
+        "ft".into()
+    } else {
+        name.to_string()
+    }
+}
+
+/// LAS scale 1 mm (or `scale`, [`OutputFrame::default_scale`] for geographic output); offsets
+/// rounded to 1 km (1000 units; 0.01° for geographic output) near the trajectory's middle so
+/// that every point of the strip fits the i32 range (±2 147 km about the offset at 1 mm,
+/// ±2.1° at 1e-9°).
 fn las_options(
     frame: &OutputFrame,
     trajectory: &Trajectory,
     span: Option<(f64, f64)>,
+    scale: Option<[f64; 3]>,
 ) -> Result<LasOptions> {
-    let (a, b) = span.unwrap_or_else(|| trajectory.span());
-    let mut interp = trajectory.interpolator();
-    let mid = 0.5 * (a + b);
-    let centre = interp
-        .pose(mid.clamp(trajectory.span().0, trajectory.span().1))
-        .map(|p| frame.project(p.ecef))
-        .unwrap_or([0.0; 3]);
-    let offset = centre.map(|c| (c / 1000.0).round() * 1000.0);
+    let centre = frame.project(strip_middle(trajectory, span));
+    let round = match frame.horizontal() {
+        Horizontal::Geographic => 0.01,
+        _ => 1000.0,
+    };
+    let offset = centre.map(|c| {
+        if c.is_finite() {
+            (c / round).round() * round
+        } else {
+            0.0
+        }
+    });
+    let scale = scale.unwrap_or_else(|| frame.default_scale());
+    if let Some(s) = scale.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
+        return Err(Error::Usage(format!(
+            "LAS scale {s}: expected a positive number (the CRS's units per stored integer)"
+        )));
+    }
     let crs = frame.crs();
     Ok(LasOptions {
         crs_wkt: crs.wkt()?,
         offset: [
             offset[0],
             offset[1],
-            if crs == Crs::Ecef { offset[2] } else { 0.0 },
+            if frame.horizontal() == Horizontal::Geocentric {
+                offset[2]
+            } else {
+                0.0
+            },
         ],
-        scale: [0.001; 3],
+        scale,
         extra_dims: Vec::new(),
         system_identifier: "rigor georef".into(),
         generating_software: format!("rigor {}", env!("CARGO_PKG_VERSION")),

@@ -30,6 +30,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use las::point::Format;
 use las::{Builder, PointData, PointDataBuilder, Transform, Vector, Version, Vlr};
 
+use crate::crs::Crs;
+use crate::crs::geotiff::GeoKeys;
 use crate::{Error, Result};
 
 /// Bytes of a format-6 record before the extra bytes.
@@ -147,6 +149,12 @@ pub struct LasInfo {
     pub min: [f64; 3],
     pub max: [f64; 3],
     pub crs_wkt: Option<String>,
+    /// The CRS the file declares ([`read_crs`]); `None` when it declares none or
+    /// [`LasInfo::crs_error`] says why it could not be read.
+    pub crs: Option<Crs>,
+    /// Why the declared CRS could not be read (a bad WKT, unsupported GeoTIFF keys, a CRS PROJ
+    /// does not know).
+    pub crs_error: Option<String>,
     /// Names of the typed extra dimensions, in record order.
     pub extra_dims: Vec<String>,
     pub system_identifier: String,
@@ -817,6 +825,10 @@ pub fn read_info(path: &Path) -> Result<LasInfo> {
     let t = header.transforms();
     let b = header.bounds();
     let format = header.point_format();
+    let (crs, crs_error) = match crs_of(&header) {
+        Ok(c) => (c, None),
+        Err(e) => (None, Some(e)),
+    };
     Ok(LasInfo {
         version: (raw.version.major, raw.version.minor),
         point_format: format.to_u8().map_err(|e| las_read_err(path, e))?,
@@ -826,6 +838,8 @@ pub fn read_info(path: &Path) -> Result<LasInfo> {
         min: [b.min.x, b.min.y, b.min.z],
         max: [b.max.x, b.max.y, b.max.z],
         crs_wkt: header.get_wkt_crs_bytes().map(c_string),
+        crs,
+        crs_error,
         extra_dims: parse_extra_bytes(&header)
             .into_iter()
             .map(|f| f.name)
@@ -833,6 +847,49 @@ pub fn read_info(path: &Path) -> Result<LasInfo> {
         system_identifier: header.system_identifier().to_string(),
         generating_software: header.generating_software().to_string(),
         compressed: format.is_compressed,
+    })
+}
+
+/// The CRS a LAS/LAZ file declares (FORMATS.md "Delivered points"): its WKT record
+/// (LASF_Projection 2112) when it has one, else its GeoTIFF keys (LASF_Projection 34735
+/// GeoKeyDirectoryTag with 34736 doubles and 34737 ASCII, [`crate::crs::geotiff`]), as LAS 1.0–1.3
+/// files and legacy point formats carry it. `Ok(None)`: the file declares no CRS; an error
+/// (bad input) when it declares one rigor cannot read.
+pub fn read_crs(path: &Path) -> Result<Option<Crs>> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let header =
+        las::Header::new(std::io::BufReader::new(file)).map_err(|e| las_read_err(path, e))?;
+    crs_of(&header).map_err(|e| Error::file(path, e))
+}
+
+fn crs_of(header: &las::Header) -> std::result::Result<Option<Crs>, String> {
+    let record = |id: u16| {
+        header
+            .all_vlrs()
+            .find(|v| v.user_id.eq_ignore_ascii_case("LASF_Projection") && v.record_id == id)
+            .map(|v| v.data.as_slice())
+    };
+    if let Some(w) = record(2112) {
+        let wkt = c_string(w);
+        if !wkt.trim().is_empty() {
+            return wkt
+                .parse::<Crs>()
+                .map(Some)
+                .map_err(|e| format!("its WKT record (LASF_Projection 2112): {e}"));
+        }
+    }
+    let Some(directory) = record(34735) else {
+        return Ok(None);
+    };
+    let keys = GeoKeys::parse(directory, record(34736), record(34737))
+        .map_err(|e| format!("its GeoTIFF keys (LASF_Projection 34735): {e}"))?;
+    keys.crs().map_err(|e| {
+        format!(
+            "its GeoTIFF keys (LASF_Projection 34735{}): {e}",
+            keys.citation()
+                .map(|c| format!(", citation \"{c}\""))
+                .unwrap_or_default()
+        )
     })
 }
 

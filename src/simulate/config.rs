@@ -538,14 +538,17 @@ impl SimConfig {
         nonneg("noise.scan_angle_deg", n.scan_angle_deg)?;
         nonneg("noise.correlation_time_s", n.correlation_time_s)?;
         nonneg("output.control_sigma_m", self.output.control_sigma_m)?;
-        self.output
+        let crs: crate::crs::Crs = self
+            .output
             .crs
-            .parse::<crate::crs::Crs>()
+            .parse()
             .map_err(|e| format!("`output.crs`: {e}"))?;
-        if matches!(self.output.crs.parse(), Ok(crate::crs::Crs::Ecef)) {
-            return Err(
-                "`output.crs` must be a UTM CRS (control and planes are written in it)".into(),
-            );
+        if !crs.is_metric_projected() {
+            return Err(format!(
+                "`output.crs` must be a projected CRS in metres (utm, EPSG:2154, ...; control \
+                 and planes are written in it), not {}",
+                crs.name()
+            ));
         }
         Ok(())
     }

@@ -144,7 +144,7 @@ pub fn write_block(
     let start = std::time::Instant::now();
     let truth_dir = dir.join("truth");
     std::fs::create_dir_all(&truth_dir).map_err(|e| Error::io(&truth_dir, e))?;
-    let frame = OutputFrame::new(sim.crs)?;
+    let frame = OutputFrame::new(sim.crs.clone())?;
     let wkt = sim.crs.wkt()?;
     let centre = frame.project(sim.frame.origin.into());
     let mut strips = Vec::new();
@@ -297,7 +297,7 @@ pub fn write_block(
     write_project(sim, dir, &strips)?;
     Ok(SimSummary {
         dir: dir.to_path_buf(),
-        crs: sim.crs,
+        crs: sim.crs.clone(),
         strips,
         planes: sim.scene.planes.len(),
         seconds: start.elapsed().as_secs_f64(),

@@ -260,6 +260,12 @@ pub fn verify(
     opts: &VerifyOptions,
     progress: &dyn Fn(&str),
 ) -> Result<Verification> {
+    if let Err(e) = project
+        .crs
+        .require_metric_projected("verification (it grids the ground)")
+    {
+        return Err(Error::file(&project.path, format!("field 'crs': {e}")));
+    }
     let out = &project.output_dir;
     let mut warnings = Vec::new();
     let sets = strip_sets(project, &mut warnings)?;

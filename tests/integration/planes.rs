@@ -64,13 +64,14 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
                 accuracy: Some(s.accuracy.clone()),
                 observations: s.observations.clone(),
                 sensor: p.join("sensor.toml"),
-                crs: summary.crs,
+                crs: summary.crs.clone(),
                 output: out.join(format!("{}.las", s.name)),
                 strip_id: (i + 1) as u16,
                 uncertainty: true,
                 precision_map: None,
                 device: rigor::gpu::DeviceChoice::Cpu,
                 adjustment: None,
+                scale: None,
             };
             georef_run(&job, &|_, _| {}).unwrap();
             files.push((s.name.clone(), job.output));
