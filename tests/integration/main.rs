@@ -6,6 +6,7 @@ mod calibrate;
 mod cli;
 mod closed_form;
 mod common;
+mod crs;
 mod examples;
 mod gpu_cpu;
 mod moments_gpu;
