@@ -91,6 +91,8 @@ fn benches(c: &mut Criterion) {
         (Crs::UtmAuto, "las", false),
         (Crs::UtmAuto, "las", true),
         (Crs::UtmAuto, "laz", true),
+        (Crs::Geographic, "las", true),
+        ("EPSG:2154".parse().unwrap(), "las", true),
     ] {
         let job = GeorefJob {
             trajectory: sbet_path.clone(),
