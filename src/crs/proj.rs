@@ -574,7 +574,6 @@ struct Handles {
     op: Obj,
     factors: Option<Obj>,
     /// The objects' context, declared last so that it is dropped after them.
-    #[allow(dead_code)]
     ctx: Context,
 }
 
@@ -789,7 +788,7 @@ impl Transform {
         derivatives: Option<(f64, f64)>,
     ) -> Result<([f64; 3], Option<[f64; 4]>), String> {
         self.with(|h| {
-            let xyz = trans(&h.op, ps::PJ_DIRECTION_PJ_FWD, lon_lat_h)?;
+            let xyz = trans(h, ps::PJ_DIRECTION_PJ_FWD, lon_lat_h)?;
             let d = match (derivatives, &h.factors, &self.projection) {
                 (Some((lon, lat)), Some(f), Some(p)) => {
                     let lp = ps::PJ_COORD {
@@ -799,6 +798,7 @@ impl Transform {
                     unsafe { ps::proj_errno_reset(f.0) };
                     let r = unsafe { ps::proj_factors(f.0, lp) };
                     if unsafe { ps::proj_errno(f.0) } != 0 {
+                        h.ctx.log.take();
                         return Err(format!(
                             "PROJ has no derivatives at longitude {:.6}°, latitude {:.6}°",
                             lon.to_degrees(),
@@ -816,11 +816,14 @@ impl Transform {
 
     /// The CRS's coordinates back to WGS 84 (longitude °, latitude °, ellipsoidal height m).
     pub fn inverse(&self, xyz: [f64; 3]) -> Result<[f64; 3], String> {
-        self.with(|h| trans(&h.op, ps::PJ_DIRECTION_PJ_INV, xyz))?
+        self.with(|h| trans(h, ps::PJ_DIRECTION_PJ_INV, xyz))?
     }
 }
 
-fn trans(op: &Obj, direction: ps::PJ_DIRECTION, v: [f64; 3]) -> Result<[f64; 3], String> {
+/// One point through a thread's operation. A failure drains the context's log (so that it does
+/// not grow with failing points) into the message.
+fn trans(h: &Handles, direction: ps::PJ_DIRECTION, v: [f64; 3]) -> Result<[f64; 3], String> {
+    let op = &h.op;
     // t = HUGE_VAL: no epoch (time-dependent operations use their reference epoch).
     let c = ps::PJ_COORD {
         v: [v[0], v[1], v[2], f64::INFINITY],
@@ -832,8 +835,12 @@ fn trans(op: &Obj, direction: ps::PJ_DIRECTION, v: [f64; 3]) -> Result<[f64; 3],
     };
     let errno = unsafe { ps::proj_errno(op.0) };
     if errno != 0 || !out[..3].iter().all(|x| x.is_finite()) {
-        let why = cstr(unsafe { ps::proj_errno_string(errno) })
-            .unwrap_or_else(|| "outside the operation's domain".into());
+        let log = h.ctx.log.take();
+        let why = match log.last() {
+            Some(m) => m.clone(),
+            None => cstr(unsafe { ps::proj_errno_string(errno) })
+                .unwrap_or_else(|| "outside the operation's domain".into()),
+        };
         return Err(format!(
             "PROJ cannot transform ({}, {}, {}): {why}",
             v[0], v[1], v[2]

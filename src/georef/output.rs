@@ -442,6 +442,25 @@ mod tests {
     }
 
     #[test]
+    fn points_proj_cannot_transform_are_nan_or_errors() {
+        // LAEA's inverse exists only within twice the Earth's radius of its centre.
+        let f = proj("EPSG:3035");
+        match f.to_ecef([4.3e7, 3.2e7, 0.0]) {
+            Err(Error::Usage(m)) => assert!(m.contains("EPSG:3035") && m.contains("PROJ"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+        // Its forward fails only at the antipode of its centre (52° N 10° E).
+        let x: [f64; 3] =
+            geodetic_to_ecef((-52f64).to_radians(), (-170f64).to_radians(), 0.0).into();
+        let p = f.project(x);
+        let (q, s) = f.project_covariance(x, &Mat3::identity());
+        assert!(
+            p.iter().chain(&q).chain(&s.sigma).all(|v| v.is_nan()),
+            "{p:?} {q:?} {s:?}"
+        );
+    }
+
+    #[test]
     fn a_missing_grid_is_a_usage_error_naming_it() {
         match OutputFrame::new("EPSG:5698".parse().unwrap()) {
             Err(Error::Usage(m)) => {

@@ -495,6 +495,15 @@ impl LasWriter {
 
     fn range_error(&self, k: usize, value: f64) -> Error {
         let axis = ["x", "y", "z"][k];
+        if value.is_nan() {
+            return Error::record(
+                &self.path,
+                self.stats.points + 1,
+                axis,
+                "the coordinate is not a number: the output CRS has no coordinates for this \
+                 point (PROJ could not transform it, e.g. outside the projection's domain)",
+            );
+        }
         let (s, o) = (self.scale[k], self.offset[k]);
         let lo = o + s * f64::from(i32::MIN);
         let hi = o + s * f64::from(i32::MAX);

@@ -472,8 +472,9 @@ fn write_planes_and_control(sim: &Simulation, frame: &OutputFrame, dir: &Path) -
 fn write_project(sim: &Simulation, dir: &Path, strips: &[StripSummary]) -> Result<()> {
     let mut t = format!(
         "# Written by `rigor simulate`: the block as the user sees it (FORMATS.md \"Project file\").\n\
-         sensor = \"sensor.toml\"\ncrs = \"{}\"\n",
-        sim.crs
+         sensor = \"sensor.toml\"\ncrs = {}\n",
+        // A TOML basic string (JSON's escapes are TOML's): a WKT CRS holds quotes.
+        serde_json::Value::String(sim.crs.to_string())
     );
     for s in strips {
         t.push_str(&format!(
