@@ -95,8 +95,9 @@ pub fn run(a: Args) -> Result<()> {
         );
         if !missing.is_empty() {
             eprintln!(
-                "warning: PROJ ranks better transformations that need the grid(s) {}, not \
-                 installed; installing them would change the coordinates",
+                "warning: more accurate transformations need the grid(s) {}, which are not \
+                 installed; with them PROJ would likely choose another one (and other \
+                 coordinates)",
                 missing.join(", ")
             );
         }

@@ -615,8 +615,8 @@ pub struct Transform {
     pub operation: String,
     /// Its accuracy (m), when EPSG gives one.
     pub accuracy_m: Option<f64>,
-    /// Grids of better-ranked operations that are not installed (the chosen one needs none
-    /// of them).
+    /// Grids that more accurate operations (by EPSG's accuracy) need and that are not
+    /// installed: with them, PROJ would likely choose another operation.
     pub missing_grids: Vec<String>,
     /// Present for a projected (or compound projected) CRS.
     pub projection: Option<ProjectionSetup>,
@@ -743,8 +743,18 @@ impl Transform {
                 0.5 * (south + north),
             )
         });
-        let used: Vec<String> = grids(&ctx, best).into_iter().map(|g| g.0).collect();
-        missing.retain(|g| !used.contains(g));
+        let mut better_missing: Vec<String> = Vec::new();
+        for op in &ops[1..] {
+            // SAFETY: live operation of this context.
+            let a = unsafe { ps::proj_coordoperation_get_accuracy(ctx.raw, op.0) };
+            if a >= 0.0 && (accuracy < 0.0 || a < accuracy) {
+                for (g, available) in grids(&ctx, op) {
+                    if !available && !better_missing.contains(&g) {
+                        better_missing.push(g);
+                    }
+                }
+            }
+        }
         drop(ops);
         drop(horizontal);
         drop(dst);
@@ -752,7 +762,7 @@ impl Transform {
         Ok(Transform {
             operation: name,
             accuracy_m: (accuracy >= 0.0).then_some(accuracy),
-            missing_grids: missing,
+            missing_grids: better_missing,
             projection,
             area_centre,
             master: Mutex::new(Handles { op, factors, ctx }),
@@ -895,6 +905,25 @@ mod tests {
         // NGF-IGN69 heights need IGN's RAF grid, which proj-data does not ship.
         let e = Transform::new("EPSG:5698").unwrap_err();
         assert!(e.contains("grid") && e.contains("fr_ign"), "{e}");
+        // New York's 2 m HARN grids are missing: the 4 m null transformation, with a note.
+        let t = Transform::new("EPSG:2263").unwrap();
+        assert!(
+            t.operation.contains("NAD83 to WGS 84 (1)"),
+            "{}",
+            t.operation
+        );
+        assert_eq!(t.accuracy_m, Some(4.0));
+        assert!(
+            t.missing_grids.iter().any(|g| g == "us_noaa_nyhpgn.tif"),
+            "{:?}",
+            t.missing_grids
+        );
+        assert!(
+            Transform::new("EPSG:2154")
+                .unwrap()
+                .missing_grids
+                .is_empty()
+        );
         // EGM96 ships with proj-data: the geoid applies.
         let t = Transform::new("EPSG:32632+5773").unwrap();
         assert!(t.operation.contains("EGM96"), "{}", t.operation);

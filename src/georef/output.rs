@@ -267,8 +267,8 @@ impl OutputFrame {
         }
     }
 
-    /// PROJ's operation from WGS 84, its accuracy (m) where EPSG gives one, and the grids of
-    /// better operations that are not installed; `None` for rigor's own CRSs.
+    /// PROJ's operation from WGS 84, its accuracy (m) where EPSG gives one, and the missing
+    /// grids of more accurate operations; `None` for rigor's own CRSs.
     pub fn operation(&self) -> Option<(&str, Option<f64>, &[String])> {
         match self {
             OutputFrame::Proj(p) => Some((
