@@ -321,7 +321,7 @@ fn write_adjusted_strips(
                     block: Some(BlockStrip {
                         name: &strip.name,
                         project_file: &project.path,
-                        project_crs: project.crs,
+                        project_crs: &project.crs,
                     }),
                     adjusted: Some((sensor_file, &adjustment)),
                 };
@@ -343,13 +343,14 @@ fn write_adjusted_strips(
             accuracy: strip.accuracy.clone(),
             observations,
             sensor: Some(sensor_file.to_path_buf()),
-            crs: set.frame.crs,
+            crs: set.frame.crs.clone(),
             output,
             strip_id: (k + 1) as u16,
             uncertainty: true,
             precision_map: None,
             device: DeviceChoice::resolve(device)?,
             adjustment: Some(adjustment),
+            scale: None,
         };
         let bar = super::progress::bar(&format!("adjusted {}", strip.name), "pulses");
         georef_run(&job, &|done, total| {

@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
-use crate::crs::Crs;
 use crate::delivered::source::{block_crs_of, time_match};
 use crate::delivered::tpu::{BlockStrip, Rewrite, TpuJob, run_rewrite};
 use crate::georef::{GeorefJob, run as georef_run};
@@ -83,7 +82,7 @@ fn delivered_with_sigma(
         block: Some(BlockStrip {
             name: &s.name,
             project_file: &project.path,
-            project_crs: project.crs,
+            project_crs: &project.crs,
         }),
         adjusted: None,
     };
@@ -110,12 +109,11 @@ fn delivered_with_sigma(
 pub fn run(a: Args) -> Result<()> {
     let start = std::time::Instant::now();
     let project = Project::load(&a.project)?;
-    if matches!(project.crs, Crs::Ecef) {
-        return Err(crate::Error::file(
-            &project.path,
-            "field 'crs': plane extraction grids the ground and needs a map CRS (utm), not ecef",
-        )
-        .into());
+    if let Err(e) = project
+        .crs
+        .require_metric_projected("plane extraction (it grids the ground)")
+    {
+        return Err(crate::Error::file(&project.path, format!("field 'crs': {e}")).into());
     }
     if let Some(c) = a.cell
         && !(0.2..=50.0).contains(&c)
@@ -127,7 +125,7 @@ pub fn run(a: Args) -> Result<()> {
     for (i, s) in project.strips.iter().enumerate() {
         if let Some(points) = s.delivered() {
             // Before anything is written: a delivered strip stays in its own CRS.
-            block_crs_of(points, &s.name, project.crs, &project.path)?;
+            block_crs_of(points, &s.name, &project.crs, &project.path)?;
         }
         if let Some(p) = existing(&dir, &s.name) {
             files.push(p);
@@ -152,13 +150,14 @@ pub fn run(a: Args) -> Result<()> {
             accuracy: s.accuracy.clone(),
             observations: observations.clone(),
             sensor: Some(project.sensor.clone()),
-            crs: project.crs,
+            crs: project.crs.clone(),
             output: dir.join(format!("{}.laz", s.name)),
             strip_id: (i + 1) as u16,
             uncertainty: true,
             precision_map: None,
             device: DeviceChoice::resolve(a.device)?,
             adjustment: None,
+            scale: None,
         };
         let bar = super::progress::bar(&format!("georef {}", s.name), "pulses");
         georef_run(&job, &|done, total| {
@@ -223,7 +222,7 @@ pub fn run(a: Args) -> Result<()> {
                 }
                 (_, span) => span,
             };
-            trajectory_direction(&t, project.crs, span)
+            trajectory_direction(&t, project.crs.clone(), span)
         } else {
             None
         };

@@ -45,10 +45,13 @@ struct AlongTrackLimit {
 }
 
 impl AlongTrackLimit {
-    fn new(given: Option<f64>, sensor: &Sensor, frame: &OutputFrame, quantum: f64) -> Self {
-        // Geographic quanta are degrees; ECEF and grids metres.
+    fn new(given: Option<f64>, sensor: &Sensor, frame: &OutputFrame, quantum: [f64; 3]) -> Self {
+        // Geographic quanta are degrees of longitude and latitude (≤ 111.32 km each), heights
+        // metres; ECEF, grids and other CRSs are taken in their units (metres or feet: the
+        // millimetre of slack dominates either way).
         let quantum_m = match frame {
-            OutputFrame::Ecef | OutputFrame::Utm(_) => quantum,
+            OutputFrame::Geographic => (quantum[0].max(quantum[1]) * 111_320.0).max(quantum[2]),
+            _ => quantum[0].max(quantum[1]).max(quantum[2]),
         };
         AlongTrackLimit {
             base: given
@@ -86,12 +89,12 @@ pub enum Recovered {
 #[derive(Debug, Clone, Copy)]
 pub enum CrsOf<'a> {
     /// `rigor tpu`: the file's WKT, else this one (`--crs`); both must agree.
-    Given(Option<Crs>),
+    Given(Option<&'a Crs>),
     /// A strip of a block: the file's WKT, which must be the project's `crs` (any UTM zone for
     /// `crs = "utm"`), else the project's when it names one.
     Block {
         strip: &'a str,
-        project: Crs,
+        project: &'a Crs,
         project_file: &'a Path,
     },
 }
@@ -144,14 +147,14 @@ impl Recovery {
             ));
         }
         let crs = match crs {
-            CrsOf::Given(given) => input_crs(points, &header, given)?,
+            CrsOf::Given(given) => input_crs(points, &header, given.cloned())?,
             CrsOf::Block {
                 strip,
                 project,
                 project_file,
             } => block_crs(points, &header, strip, project, project_file)?,
         };
-        let frame = OutputFrame::new(crs)?;
+        let frame = OutputFrame::new(crs.clone())?;
         let span = trajectory.span();
         let strip_base = TimeBase::of_las(header.gps_time_type() == las::GpsTimeType::Standard);
         let times = TimeMatch::new(
@@ -160,10 +163,8 @@ impl Recovery {
             span,
             gps_week,
         );
-        let quantum = {
-            let t = header.transforms();
-            t.x.scale.abs().max(t.y.scale.abs()).max(t.z.scale.abs())
-        };
+        let t = header.transforms();
+        let quantum = [t.x.scale.abs(), t.y.scale.abs(), t.z.scale.abs()];
         let limits = AlongTrackLimit::new(max_along_track, sensor, &frame, quantum);
         Ok(Recovery {
             path: points.to_path_buf(),
@@ -392,7 +393,7 @@ impl StripReader<'_> {
 
 /// The CRS of a block's delivered strip `points` from its header alone (see [`CrsOf::Block`]):
 /// bad input when it is not the project's.
-pub fn block_crs_of(points: &Path, strip: &str, project: Crs, project_file: &Path) -> Result<Crs> {
+pub fn block_crs_of(points: &Path, strip: &str, project: &Crs, project_file: &Path) -> Result<Crs> {
     let reader = las::Reader::from_path(points).map_err(|e| las_err(points, e))?;
     block_crs(points, reader.header(), strip, project, project_file)
 }
@@ -413,16 +414,9 @@ pub fn time_match(
     ))
 }
 
-/// The CRS the file's WKT names, if it has one.
-fn file_crs(header: &las::Header) -> Option<Result<Crs>> {
-    header
-        .get_wkt_crs_bytes()
-        .map(|b| {
-            let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
-            String::from_utf8_lossy(&b[..end]).into_owned()
-        })
-        .and_then(|wkt| epsg_of_wkt(&wkt))
-        .map(|code| format!("EPSG:{code}").parse::<Crs>())
+/// The CRS the file declares (its WKT record or GeoTIFF keys, [`crate::io::las::crs_of`]).
+fn file_crs(header: &las::Header) -> Option<std::result::Result<Crs, String>> {
+    crate::io::las::crs_of(header).transpose()
 }
 
 /// The CRS of a block's delivered strip: the file's, which must be the project's `crs` (any
@@ -432,14 +426,14 @@ fn block_crs(
     path: &Path,
     header: &las::Header,
     strip: &str,
-    project: Crs,
+    project: &Crs,
     project_file: &Path,
 ) -> Result<Crs> {
     match file_crs(header) {
         Some(Ok(own)) => {
             let fits = match project {
                 Crs::UtmAuto => matches!(own, Crs::Utm(_)),
-                p => p == own,
+                p => *p == own,
             };
             if fits {
                 Ok(own)
@@ -467,7 +461,7 @@ fn block_crs(
                     path.display()
                 ),
             )),
-            p => Ok(p),
+            p => Ok(p.clone()),
         },
     }
 }
@@ -490,50 +484,14 @@ fn input_crs(path: &Path, header: &las::Header, given: Option<Crs>) -> Result<Cr
         (Some(Err(_)) | None, Some(g)) => Ok(g),
         (None, None) => Err(Error::file(
             path,
-            "carries no CRS (no WKT VLR): give the CRS of its coordinates with --crs",
+            "carries no CRS (no WKT record, no GeoTIFF keys): give the CRS of its coordinates with --crs",
         )),
     }
-}
-
-/// The EPSG code of a WKT's outermost object (its last AUTHORITY / ID node).
-fn epsg_of_wkt(wkt: &str) -> Option<u32> {
-    let upper = wkt.to_ascii_uppercase();
-    let at = upper
-        .rfind("AUTHORITY[\"EPSG\",")
-        .map(|i| i + "AUTHORITY[\"EPSG\",".len())
-        .or_else(|| {
-            upper
-                .rfind("ID[\"EPSG\",")
-                .map(|i| i + "ID[\"EPSG\",".len())
-        })?;
-    let digits: String = upper[at..]
-        .trim_start_matches('"')
-        .chars()
-        .take_while(|c| c.is_ascii_digit())
-        .collect();
-    digits.parse().ok()
 }
 
 pub(super) fn las_err(path: &Path, e: las::Error) -> Error {
     match e {
         las::Error::Io(io) => Error::io(path, io),
         other => Error::file(path, format!("not a readable LAS/LAZ file: {other}")),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn epsg_code_of_the_outermost_wkt_object() {
-        let utm = Crs::Utm(crate::frames::utm::UtmZone::new(32, true).unwrap());
-        assert_eq!(epsg_of_wkt(&utm.wkt().unwrap()), Some(32632));
-        assert_eq!(epsg_of_wkt(&Crs::Ecef.wkt().unwrap()), Some(4978));
-        assert_eq!(
-            epsg_of_wkt("PROJCRS[\"x\",BASEGEOGCRS[\"y\",ID[\"EPSG\",4326]],ID[\"EPSG\",2154]]"),
-            Some(2154)
-        );
-        assert_eq!(epsg_of_wkt("LOCAL_CS[\"nothing\"]"), None);
     }
 }

@@ -73,7 +73,7 @@ pub struct BlockStrip<'a> {
     /// The project file and its `crs`: the strip's CRS must be that one (`job.crs` is then
     /// not used).
     pub project_file: &'a Path,
-    pub project_crs: Crs,
+    pub project_crs: &'a Crs,
 }
 
 /// How [`run_rewrite`] differs from `rigor tpu`.
@@ -157,7 +157,7 @@ pub fn run_rewrite(
     let sensor = Sensor::load(&job.sensor)?;
     let trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), None)?;
     let crs = match &rewrite.block {
-        None => CrsOf::Given(job.crs),
+        None => CrsOf::Given(job.crs.as_ref()),
         Some(b) => CrsOf::Block {
             strip: b.name,
             project: b.project_crs,

@@ -6,6 +6,7 @@ mod calibrate;
 mod cli;
 mod closed_form;
 mod common;
+mod crs;
 mod csd;
 mod delivered;
 mod delivered_block;
