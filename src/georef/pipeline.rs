@@ -143,9 +143,10 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     }
     let mut options = las_options(&frame, &trajectory, summary.span, job.scale)?;
     let map = job.precision_map.as_ref().map(|_| {
-        // Geographic and geocentric points go onto the tangent plane at the strip's middle.
+        // Geographic and geocentric points go onto a tangent plane (ECEF's at the offset).
         let plane = match frame.horizontal() {
             Horizontal::Projected => MapPlane::Grid,
+            _ if frame == OutputFrame::Ecef => MapPlane::tangent_at(options.offset.into()),
             _ => MapPlane::tangent_at(strip_middle(&trajectory, summary.span).into()),
         };
         Mutex::new(PrecisionMap::new(
