@@ -45,6 +45,7 @@ fn benches(c: &mut Criterion) {
             precision_map: None,
             device: rigor::gpu::DeviceChoice::Cpu,
             adjustment: None,
+            scale: None,
         };
         g.bench_function(BenchmarkId::new("forward_binary_to", ext), |b| {
             b.iter(|| run(&forward, &|_, _| {}).unwrap())
