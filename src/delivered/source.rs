@@ -23,7 +23,7 @@ use rayon::prelude::*;
 use super::recover::{pulse_of, recover};
 use super::timebase::{TimeBase, TimeMatch};
 use crate::crs::Crs;
-use crate::georef::output::OutputFrame;
+use crate::georef::output::{Located, OutputFrame};
 use crate::observations::{ObservationReader, Pulse};
 use crate::sensor::{RecoveredBeam, Sensor, SensorModel};
 use crate::trajectory::{Interpolator, Pose, Trajectory};
@@ -73,8 +73,8 @@ pub enum Recovered {
         /// The point's time in the trajectory's base (s).
         time: f64,
         pose: Pose,
-        /// The point, ECEF (m).
-        ecef: [f64; 3],
+        /// The point, ECEF (m), and what its σ in the strip's CRS need.
+        at: Located,
         beam: RecoveredBeam,
     },
     /// Its time lies outside the trajectory (or its coordinates do not convert).
@@ -188,10 +188,10 @@ impl Recovery {
         let Some(pose) = interp.pose(time) else {
             return Recovered::Outside;
         };
-        let Ok(ecef) = self.frame.to_ecef([x, y, z]) else {
+        let Ok(at) = self.frame.locate([x, y, z]) else {
             return Recovered::Outside;
         };
-        let beam = recover(&self.model, &pose, ecef);
+        let beam = recover(&self.model, &pose, at.ecef);
         if beam.range_obs.is_nan() || beam.range_obs <= 0.0 {
             return Recovered::BadRange(beam.range_obs);
         }
@@ -202,7 +202,7 @@ impl Recovery {
         Recovered::Done {
             time,
             pose,
-            ecef,
+            at,
             beam,
         }
     }

@@ -27,7 +27,7 @@ use super::extra_bytes::ExtraLayout;
 use super::recover::pulse_of;
 use super::source::{CrsOf, Recovered, Recovery, las_err};
 use crate::crs::Crs;
-use crate::georef::cpu::{GeorefPoint, georeference_pulse, georeference_pulse_with_covariance};
+use crate::georef::cpu::{georeference_pulse, georeference_pulse_with_covariance};
 use crate::georef::output::OutputFrame;
 use crate::georef::pipeline::{ADJUSTMENT_DIMS, SIGMA_DIMS, StripAdjustment};
 use crate::io::atomic::TempPath;
@@ -612,7 +612,7 @@ impl Compute<'_> {
         let Recovered::Done {
             time,
             pose,
-            ecef,
+            at,
             beam,
         } = r
         else {
@@ -630,7 +630,7 @@ impl Compute<'_> {
             ]
         };
         let distance =
-            |a: [f64; 3]| (nalgebra::Vector3::from(a) - nalgebra::Vector3::from(ecef)).norm();
+            |a: [f64; 3]| (nalgebra::Vector3::from(a) - nalgebra::Vector3::from(at.ecef)).norm();
         let (sigma, xyz, round_trip) = match (&self.adjusted, adjusted) {
             (Some(a), Some(cursor)) => {
                 let round_trip = distance(georeference_pulse(model, &pose, &pulse).ecef);
@@ -648,8 +648,7 @@ impl Compute<'_> {
                 let ts = interp.sigma(time).unwrap_or(self.sigma.default_trajectory);
                 let g = georeference_pulse_with_covariance(model, self.sigma, &pose, &ts, &pulse);
                 let round_trip = distance(g.ecef);
-                let at_input = GeorefPoint { ecef, ..g };
-                let (_, s) = self.frame.project_with_sigma(&at_input);
+                let s = self.frame.sigma_at(&at, &g.covariance());
                 (sigma(&s), None, round_trip)
             }
         };

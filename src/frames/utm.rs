@@ -207,6 +207,24 @@ impl UtmZone {
         (lat, wrap_pi(lam + self.central_meridian()))
     }
 
+    /// [`inverse`](Self::inverse) with the point's grid factors: the [`GridPoint`] that
+    /// [`forward`](Self::forward) of the result would give, without running it.
+    pub fn inverse_with_factors(&self, easting: f64, northing: f64) -> (f64, f64, GridPoint) {
+        let x = (easting - FALSE_EASTING) / (K0 * A_RECT);
+        let y = (northing - self.false_northing()) / (K0 * A_RECT);
+        let (lat, lam, gamma, k) = tm_inverse_with_factors(x, y);
+        (
+            lat,
+            wrap_pi(lam + self.central_meridian()),
+            GridPoint {
+                easting,
+                northing,
+                convergence: gamma,
+                scale: K0 * k,
+            },
+        )
+    }
+
     fn false_northing(&self) -> f64 {
         if self.north {
             0.0
@@ -264,6 +282,15 @@ fn tm_forward(lat: f64, lam: f64) -> (f64, f64, f64, f64) {
 
 /// Inverse of [`tm_forward`]'s coordinates: (x = η, y = ξ) → (lat, λ − λ0).
 fn tm_inverse(x: f64, y: f64) -> (f64, f64) {
+    let (lat, lam, _, _) = tm_inverse_with_factors(x, y);
+    (lat, lam)
+}
+
+/// [`tm_inverse`] with the convergence γ and the scale k (k0 = 1) at the point, as
+/// [`tm_forward`] gives them there: after GeographicLib's `TransverseMercator::Reverse`, where
+/// dζ'/dζ from Krüger's series rotates and scales the Gauss–Krüger grid back into the
+/// Gauss–Schreiber one, whose own convergence and scale follow from (ξ', η').
+fn tm_inverse_with_factors(x: f64, y: f64) -> (f64, f64, f64, f64) {
     let e = WGS84_E2.sqrt();
     let xisign = if y.is_sign_negative() { -1.0 } else { 1.0 };
     let etasign = if x.is_sign_negative() { -1.0 } else { 1.0 };
@@ -273,22 +300,30 @@ fn tm_inverse(x: f64, y: f64) -> (f64, f64) {
     if backside {
         xi = PI - xi;
     }
-    let (sum, _) = krueger(&MINUS_BETA, xi, eta);
+    let (sum, dzeta) = krueger(&MINUS_BETA, xi, eta);
     let xip = xi + sum.re;
     let etap = eta + sum.im;
+    let mut gamma = dzeta.im.atan2(dzeta.re);
+    let mut k = (A_RECT / WGS84_A) / hypot(dzeta.re, dzeta.im);
     // Gauss–Schreiber (ξ', η') → conformal latitude and longitude (Krüger p. 17, eq. 25).
     let s = etap.sinh();
     let c = xip.cos().max(0.0);
     let r = hypot(s, c);
     let (lat, mut lam) = if r != 0.0 {
-        (tauf(xip.sin() / r, e).atan(), s.atan2(c))
+        let sxip = xip.sin();
+        let tau = tauf(sxip / r, e);
+        gamma += (sxip * etap.tanh()).atan2(c);
+        k *= ((1.0 - WGS84_E2) + WGS84_E2 / (1.0 + tau * tau)).sqrt() * hypot(1.0, tau) * r;
+        (tau.atan(), s.atan2(c))
     } else {
+        k *= pole_scale(e);
         (FRAC_PI_2, 0.0)
     };
     if backside {
         lam = PI - lam;
+        gamma = PI - gamma;
     }
-    (lat * xisign, lam * etasign)
+    (lat * xisign, lam * etasign, gamma * xisign * etasign, k)
 }
 
 /// A complex number, just enough for Clenshaw summation on ζ = ξ + iη.
@@ -640,5 +675,30 @@ mod tests {
         for code in [32600, 32661, 32700, 32761, 4326] {
             assert!(UtmZone::from_epsg(code).is_err());
         }
+    }
+
+    /// The inverse's convergence and scale are the forward's at the point it returns, over
+    /// the zone (±4° about the central meridian), ±80° latitude, both hemispheres.
+    #[test]
+    fn inverse_factors_equal_the_forward_ones() {
+        let mut worst = (0.0f64, 0.0f64);
+        for zone in [
+            UtmZone::new(32, true).unwrap(),
+            UtmZone::new(56, false).unwrap(),
+        ] {
+            for i in 0..=40 {
+                for j in 0..=16 {
+                    let lat = (-80.0 + 4.0 * i as f64).to_radians();
+                    let lon = zone.central_meridian() + (-4.0 + 0.5 * j as f64).to_radians();
+                    let g = zone.forward(lat, lon);
+                    let (la, lo, f) = zone.inverse_with_factors(g.easting, g.northing);
+                    assert!((la - lat).abs() < 1e-12 && (wrap_pi(lo - lon)).abs() < 1e-12);
+                    worst.0 = worst.0.max((f.convergence - g.convergence).abs());
+                    worst.1 = worst.1.max((f.scale / g.scale - 1.0).abs());
+                    assert_eq!((f.easting, f.northing), (g.easting, g.northing));
+                }
+            }
+        }
+        assert!(worst.0 < 1e-12 && worst.1 < 1e-12, "{worst:?}");
     }
 }

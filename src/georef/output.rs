@@ -205,6 +205,15 @@ impl ProjFrame {
     }
 }
 
+/// A point of a CRS placed in ECEF by [`OutputFrame::locate`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Located {
+    /// The point, ECEF (m).
+    pub ecef: [f64; 3],
+    /// ECEF → this CRS's axes at the point, when the inverse gave it.
+    to_axes: Option<Mat3>,
+}
+
 /// A resolved output CRS, ready to project points.
 #[derive(Debug, Clone, PartialEq)]
 pub enum OutputFrame {
@@ -310,6 +319,36 @@ impl OutputFrame {
                 p.forward(lat, lon, h, false)
                     .map_or([f64::NAN; 3], |(xyz, _)| xyz)
             }
+        }
+    }
+
+    /// A point stored in this CRS (as a delivered LAS holds it) placed in ECEF, with the
+    /// rotation its covariance needs into this CRS's axes where the inverse finds it on the way
+    /// (UTM: the inverse series gives the convergence and scale, so no forward projection).
+    /// [`OutputFrame::sigma_at`] then equals [`OutputFrame::project_covariance`] at the point.
+    pub fn locate(&self, xyz: [f64; 3]) -> Result<Located> {
+        if let OutputFrame::Utm(zone) = self
+            && xyz.iter().all(|v| v.is_finite())
+        {
+            let (lat, lon, grid) = zone.inverse_with_factors(xyz[0], xyz[1]);
+            let h = xyz[2];
+            return Ok(Located {
+                ecef: geodetic_to_ecef(lat, lon, h).into(),
+                to_axes: Some(grid.enu_to_grid_at_height(lat, h) * ecef_to_enu_rotation(lat, lon)),
+            });
+        }
+        Ok(Located {
+            ecef: self.to_ecef(xyz)?,
+            to_axes: None,
+        })
+    }
+
+    /// σ and THU/TVU in this CRS's axes of an ECEF covariance (m²) at a located point.
+    #[inline]
+    pub fn sigma_at(&self, at: &Located, cov: &Mat3) -> PointSigma {
+        match &at.to_axes {
+            Some(q) => point_sigma(cov, Some(q), None),
+            None => self.project_covariance(at.ecef, cov).1,
         }
     }
 
