@@ -68,6 +68,10 @@ impl AlongTrackLimit {
 
 /// One point's recovery.
 #[derive(Debug, Clone, Copy)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "one value per point, on the stack or in a reused buffer: boxing would allocate per point"
+)]
 pub enum Recovered {
     Done {
         /// The point's time in the trajectory's base (s).

@@ -117,6 +117,10 @@ pub struct TpuReport {
 
 /// One point's result from the compute stage.
 #[derive(Debug, Clone, Copy)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "one value per point, on the stack or in a reused buffer: boxing would allocate per point"
+)]
 enum Outcome {
     Done {
         sigma: [f32; 5],
