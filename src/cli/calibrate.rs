@@ -89,6 +89,19 @@ fn finish(
     plot: &dyn Fn(&Path) -> crate::Result<()>,
     apply: &dyn Fn(&mut Sensor) -> crate::Result<()>,
 ) -> Result<()> {
+    // Before anything is written: the lab file is never overwritten, the plot is not the
+    // sensor file; `--write` may be the `--sensor` file (an update in place, atomic).
+    let plot_path = c.plot.clone().unwrap_or_else(|| default_plot(input));
+    crate::io::paths::check_extension("--plot", &plot_path, "a PNG picture", &["png"])?;
+    let mut outputs = vec![("--plot", plot_path.as_path())];
+    if let Some(out) = &c.write {
+        crate::io::paths::check_extension("--write", out, "a sensor file (TOML)", &["toml"])?;
+        outputs.push(("--write", out.as_path()));
+    }
+    crate::io::paths::check_distinct(&[("the lab file", input)], &outputs)?;
+    if let Some(sensor) = &c.sensor {
+        crate::io::paths::check_distinct(&[("--sensor", sensor)], &[("--plot", &plot_path)])?;
+    }
     let sensor = match &c.sensor {
         Some(p) => Some((p, Sensor::load(p)?)),
         None => None,
@@ -98,7 +111,6 @@ fn finish(
         apply(&mut s)?;
         s.save(out)?;
     }
-    let plot_path = c.plot.clone().unwrap_or_else(|| default_plot(input));
     plot(&plot_path)?;
     if c.json {
         println!(

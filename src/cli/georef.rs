@@ -63,6 +63,22 @@ pub fn run(a: Args) -> Result<()> {
         .map(|s| parse_scale(s, crs.is_geographic()))
         .transpose()?;
     super::check_point_cloud_name(&a.output)?;
+    let mut inputs = vec![("--observations", a.observations.as_path())];
+    for (option, path) in [
+        ("--trajectory", &a.trajectory),
+        ("--accuracy", &a.accuracy),
+        ("--sensor", &a.sensor),
+    ] {
+        if let Some(p) = path {
+            inputs.push((option, p.as_path()));
+        }
+    }
+    let mut outputs = vec![("-o", a.output.as_path())];
+    if let Some(map) = &a.precision_map {
+        crate::io::paths::check_extension("--precision-map", map, "a PNG picture", &["png"])?;
+        outputs.push(("--precision-map", map.as_path()));
+    }
+    crate::io::paths::check_distinct(&inputs, &outputs)?;
     let job = GeorefJob {
         trajectory: a.trajectory,
         accuracy: a.accuracy,

@@ -93,7 +93,7 @@ fn check_point_cloud_name(path: &std::path::Path) -> crate::Result<()> {
         Ok(())
     } else {
         Err(crate::Error::Usage(format!(
-            "output {}: the file name must end in .las or .laz",
+            "-o {}: the point cloud's file name must end in .las or .laz",
             path.display()
         )))
     }

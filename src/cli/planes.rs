@@ -121,6 +121,27 @@ pub fn run(a: Args) -> Result<()> {
         return Err(crate::Error::Usage(format!("--cell {c}: expected 0.2 to 50 m")).into());
     }
     let dir = a.las.clone().unwrap_or_else(|| project.output_dir.clone());
+    let out = a
+        .output
+        .clone()
+        .unwrap_or_else(|| project.output_dir.join("planes.json"));
+    // Before any work: the tie planes go to a JSON file that is none of the inputs, nor a
+    // strip's point cloud.
+    crate::io::paths::check_extension("-o", &out, "the tie planes as JSON", &["json"])?;
+    let mut inputs = crate::io::paths::project_inputs(&project);
+    for s in &project.strips {
+        for ext in ["laz", "las"] {
+            inputs.push((
+                format!("strip {}'s point cloud", s.name),
+                dir.join(format!("{}.{ext}", s.name)),
+            ));
+        }
+    }
+    let inputs: Vec<(&str, &Path)> = inputs
+        .iter()
+        .map(|(n, p)| (n.as_str(), p.as_path()))
+        .collect();
+    crate::io::paths::check_distinct(&inputs, &[("-o", &out)])?;
     let mut files = Vec::new();
     for (i, s) in project.strips.iter().enumerate() {
         if let Some(points) = s.delivered() {
@@ -235,9 +256,6 @@ pub fn run(a: Args) -> Result<()> {
             ),
         }
     }
-    let out = a
-        .output
-        .unwrap_or_else(|| project.output_dir.join("planes.json"));
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| crate::Error::io(parent, e))?;
     }

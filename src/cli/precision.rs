@@ -43,6 +43,10 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    if let Some(plot) = &a.plot {
+        crate::io::paths::check_extension("--plot", plot, "a PNG picture", &["png"])?;
+        crate::io::paths::check_distinct(&[("--sensor", &a.sensor)], &[("--plot", plot)])?;
+    }
     let sensor = Sensor::load(&a.sensor)?;
     if !(-90.0..=90.0).contains(&a.lat) {
         return Err(

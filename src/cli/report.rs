@@ -27,6 +27,13 @@ pub fn run(a: Args) -> Result<()> {
     let out = a
         .output
         .unwrap_or_else(|| project.output_dir.join("report.html"));
+    crate::io::paths::check_extension("-o", &out, "an HTML page", &["html", "htm"])?;
+    let inputs = crate::io::paths::project_inputs(&project);
+    let inputs: Vec<(&str, &std::path::Path)> = inputs
+        .iter()
+        .map(|(n, p)| (n.as_str(), p.as_path()))
+        .collect();
+    crate::io::paths::check_distinct(&inputs, &[("-o", &out)])?;
     let html = render_report(&project, &project.output_dir)?;
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| crate::Error::io(parent, e))?;

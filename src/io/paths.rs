@@ -45,6 +45,53 @@ pub fn check_distinct(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> Re
     Ok(())
 }
 
+/// Refuses (exit 2) an output whose name says another kind of file than the one written, such
+/// as a PNG named `.laz`: `extensions` are the accepted ones, lower case, without the dot.
+pub fn check_extension(option: &str, path: &Path, kind: &str, extensions: &[&str]) -> Result<()> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    if ext.as_deref().is_some_and(|e| extensions.contains(&e)) {
+        return Ok(());
+    }
+    Err(Error::Usage(format!(
+        "{option} {}: rigor writes {kind} there, so the name must end in .{}",
+        path.display(),
+        extensions.join(" or .")
+    )))
+}
+
+/// Every file a project reads: the project file, its sensor file, control files and each
+/// strip's trajectory, accuracy and observations or delivered points.
+pub fn project_inputs(project: &crate::project::Project) -> Vec<(String, PathBuf)> {
+    use crate::project::StripSource;
+    let mut v = vec![
+        ("--project".to_string(), project.path.clone()),
+        ("the project's sensor".to_string(), project.sensor.clone()),
+    ];
+    for c in [
+        &project.adjust.control_planes,
+        &project.adjust.control_points,
+    ]
+    .into_iter()
+    .flatten()
+    {
+        v.push(("a control file of the project".to_string(), c.clone()));
+    }
+    for s in &project.strips {
+        let name = |what: &str| format!("strip {}'s {what}", s.name);
+        v.push((name("trajectory"), s.trajectory.clone()));
+        if let Some(a) = &s.accuracy {
+            v.push((name("accuracy"), a.clone()));
+        }
+        match &s.source {
+            StripSource::Observations(o) => v.push((name("observations"), o.clone())),
+            StripSource::Delivered { points, .. } => v.push((name("points"), points.clone())),
+        }
+    }
+    v
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

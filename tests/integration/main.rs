@@ -14,6 +14,7 @@ mod examples;
 mod gpu_cpu;
 mod moments_gpu;
 mod monte_carlo;
+mod overwrite;
 mod planes;
 mod simulate;
 mod verify;

@@ -1,0 +1,147 @@
+//! Inputs are sacred (issue 16's "inputs destroyed" cases): an output that is an input, by
+//! any spelling, or of another kind than its name says (a PNG named `.laz`) is refused before
+//! any work with exit code 2 naming the option, and every input is left as it was.
+
+use std::path::Path;
+use std::process::Command;
+
+use rigor::simulate::{SimConfig, Simulation, write_block};
+
+use super::common::rigor_bin;
+
+/// Every file under `dir` with its bytes, sorted by path.
+fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let path = e.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                out.push((
+                    path.strip_prefix(dir).unwrap().display().to_string(),
+                    std::fs::read(&path).unwrap(),
+                ));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn outputs_that_would_destroy_inputs_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let mut c = SimConfig::preset("strip").unwrap();
+    c.site.size_m = [300.0, 300.0];
+    c.flight.length_m = 100.0;
+    c.scanner.pulse_rate_hz = 5_000.0;
+    c.scene.buildings = 4;
+    c.scene.trees = 10;
+    write_block(&Simulation::new(c).unwrap(), p, &|_, _, _| {}).unwrap();
+    std::fs::create_dir(p.join("sub")).unwrap();
+    let before = snapshot(p);
+    let georef = [
+        "georef",
+        "--trajectory",
+        "L01.out",
+        "--observations",
+        "L01.obs",
+        "--sensor",
+        "sensor.toml",
+    ];
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        // A precision map (PNG) named like the point cloud.
+        (
+            [&georef[..], &["-o", "x.laz", "--precision-map", "x.laz"]].concat(),
+            "--precision-map",
+        ),
+        // The point cloud over the observations, spelled another way.
+        ([&georef[..], &["-o", "sub/../L01.obs"]].concat(), "-o"),
+        (
+            vec!["report", "--project", "project.toml", "-o", "project.toml"],
+            "-o",
+        ),
+        (
+            vec![
+                "report",
+                "--project",
+                "project.toml",
+                "-o",
+                "sub/../project.toml",
+            ],
+            "-o",
+        ),
+        (
+            vec![
+                "precision",
+                "--sensor",
+                "sensor.toml",
+                "--plot",
+                "sensor.toml",
+            ],
+            "--plot",
+        ),
+        (
+            vec![
+                "calibrate",
+                "range",
+                "--targets",
+                "lab/range_targets.csv",
+                "--sensor",
+                "sensor.toml",
+                "--write",
+                "lab/range_targets.csv",
+            ],
+            "--write",
+        ),
+        (
+            vec!["planes", "--project", "project.toml", "-o", "out/L01.laz"],
+            "-o",
+        ),
+        (
+            vec![
+                "planes",
+                "--project",
+                "project.toml",
+                "-o",
+                "sub/../project.toml",
+            ],
+            "-o",
+        ),
+    ];
+    for (args, option) in cases {
+        let o = Command::new(rigor_bin())
+            .current_dir(p)
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(option),
+            "{args:?}: the message names {option}: {err}"
+        );
+        assert_eq!(snapshot(p), before, "{args:?} changed or left files");
+    }
+    // The sensor file updated in place stays allowed (the README's calibration flow).
+    let o = Command::new(rigor_bin())
+        .current_dir(p)
+        .args([
+            "calibrate",
+            "range",
+            "--targets",
+            "lab/range_targets.csv",
+            "--sensor",
+            "sensor.toml",
+            "--write",
+            "sensor.toml",
+            "--plot",
+            "r.png",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
