@@ -325,12 +325,11 @@ fn write_adjusted_strips(
                     }),
                     adjusted: Some((sensor_file, &adjustment)),
                 };
-                let bar = super::progress::bar(&format!("adjusted {}", strip.name), "points");
-                run_rewrite(&job, &rewrite, &|done, total| {
-                    bar.set_length(total);
-                    bar.set_position(done);
-                })?;
-                bar.finish_and_clear();
+                super::progress::with_bar(
+                    &format!("adjusted {}", strip.name),
+                    "points",
+                    |progress| run_rewrite(&job, &rewrite, progress),
+                )?;
                 println!(
                     "wrote {} (delivered records, adjusted)",
                     job.output.display()
@@ -352,12 +351,9 @@ fn write_adjusted_strips(
             adjustment: Some(adjustment),
             scale: None,
         };
-        let bar = super::progress::bar(&format!("adjusted {}", strip.name), "pulses");
-        georef_run(&job, &|done, total| {
-            bar.set_length(total);
-            bar.set_position(done);
+        super::progress::with_bar(&format!("adjusted {}", strip.name), "pulses", |progress| {
+            georef_run(&job, progress)
         })?;
-        bar.finish_and_clear();
         println!("wrote {}", job.output.display());
     }
     Ok(())

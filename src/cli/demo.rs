@@ -64,12 +64,10 @@ pub fn run(a: Args) -> Result<()> {
             adjustment: None,
             scale: None,
         };
-        let bar = super::progress::bar(&format!("georef {}", s.name), "pulses");
-        let report = georef_run(&job, &|done, total| {
-            bar.set_length(total);
-            bar.set_position(done);
-        })?;
-        bar.finish_and_clear();
+        let report =
+            super::progress::with_bar(&format!("georef {}", s.name), "pulses", |progress| {
+                georef_run(&job, progress)
+            })?;
         println!(
             "georeferenced {}: {} points ({:.1} s)",
             job.output.display(),

@@ -109,12 +109,8 @@ pub fn run(a: Args) -> Result<()> {
             );
         }
     }
-    let bar = super::progress::bar("georef", "pulses");
-    let report = georef_run(&job, &|done, total| {
-        bar.set_length(total);
-        bar.set_position(done);
-    })?;
-    bar.finish_and_clear();
+    let report =
+        super::progress::with_bar("georef", "pulses", |progress| georef_run(&job, progress))?;
     if report.outside_trajectory > 0 {
         eprintln!(
             "warning: {} of {} pulses lie outside the trajectory's time span and were skipped (first: record {} of {})",

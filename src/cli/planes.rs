@@ -86,12 +86,9 @@ fn delivered_with_sigma(
         }),
         adjusted: None,
     };
-    let bar = super::progress::bar(&format!("σ {}", s.name), "points");
-    let report = run_rewrite(&job, &rewrite, &|done, total| {
-        bar.set_length(total);
-        bar.set_position(done);
+    let report = super::progress::with_bar(&format!("σ {}", s.name), "points", |progress| {
+        run_rewrite(&job, &rewrite, progress)
     })?;
-    bar.finish_and_clear();
     let psi = &report.along_track;
     println!(
         "delivered {} → {}: {} points with σ; along-track angle ψ {:+.6}° ± {:.6}° ({:+.6}° … {:+.6}°)",
@@ -180,12 +177,9 @@ pub fn run(a: Args) -> Result<()> {
             adjustment: None,
             scale: None,
         };
-        let bar = super::progress::bar(&format!("georef {}", s.name), "pulses");
-        georef_run(&job, &|done, total| {
-            bar.set_length(total);
-            bar.set_position(done);
+        super::progress::with_bar(&format!("georef {}", s.name), "pulses", |progress| {
+            georef_run(&job, progress)
         })?;
-        bar.finish_and_clear();
         println!("georeferenced {}", job.output.display());
         files.push(job.output);
     }

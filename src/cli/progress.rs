@@ -16,3 +16,18 @@ pub fn bar(message: &str, unit: &str) -> ProgressBar {
     pb.set_message(message.to_string());
     pb
 }
+
+/// Runs `work` with a [`bar`] it can report (done, total) to, and clears the bar after.
+pub fn with_bar<T>(
+    message: &str,
+    unit: &str,
+    work: impl FnOnce(&(dyn Fn(u64, u64) + Sync)) -> T,
+) -> T {
+    let pb = bar(message, unit);
+    let out = work(&|done, total| {
+        pb.set_length(total);
+        pb.set_position(done);
+    });
+    pb.finish_and_clear();
+    out
+}

@@ -85,12 +85,7 @@ pub fn run(a: Args) -> Result<()> {
         max_along_track: a.max_along_track.map(f64::to_radians),
         output: a.output,
     };
-    let bar = super::progress::bar("tpu", "points");
-    let report = tpu::run(&job, &|done, total| {
-        bar.set_length(total);
-        bar.set_position(done);
-    })?;
-    bar.finish_and_clear();
+    let report = super::progress::with_bar("tpu", "points", |progress| tpu::run(&job, progress))?;
     if report.outside_trajectory > 0 {
         eprintln!(
             "warning: {} of {} points lie outside the trajectory's time span: written with NaN σ (first: record {} of {})",

@@ -312,6 +312,20 @@ impl GeoKeys {
                 length(fn_).unwrap_or(0.0)
             ))
         };
+        // Two standard parallels and the false origin (its own keys when given, else the
+        // natural origin's): Lambert conic conformal 2SP and Albers.
+        let two_parallels = |proj: &str| -> std::result::Result<String, String> {
+            Ok(format!(
+                "+proj={proj} +lat_1={} +lat_2={} {}",
+                need(angle(3078), "first standard parallel")?,
+                need(angle(3079), "second standard parallel")?,
+                if self.double(3085).is_some() || self.double(3084).is_some() {
+                    origin(3085, 3084, 3086, 3087)?
+                } else {
+                    origin(3081, 3080, 3082, 3083)?
+                }
+            ))
+        };
         let projection = match transform {
             // CT_TransverseMercator
             1 => format!(
@@ -320,16 +334,7 @@ impl GeoKeys {
                 self.double(3092).unwrap_or(1.0)
             ),
             // CT_LambertConfConic_2SP: false origin
-            8 => format!(
-                "+proj=lcc +lat_1={} +lat_2={} {}",
-                need(angle(3078), "first standard parallel")?,
-                need(angle(3079), "second standard parallel")?,
-                if self.double(3085).is_some() || self.double(3084).is_some() {
-                    origin(3085, 3084, 3086, 3087)?
-                } else {
-                    origin(3081, 3080, 3082, 3083)?
-                }
-            ),
+            8 => two_parallels("lcc")?,
             // CT_LambertConfConic_1SP (GeoTIFF's CT_LambertConfConic_Helmert)
             9 => {
                 let lat0 = need(angle(3081), "origin latitude")?;
@@ -340,16 +345,7 @@ impl GeoKeys {
                 )
             }
             // CT_AlbersEqualArea
-            11 => format!(
-                "+proj=aea +lat_1={} +lat_2={} {}",
-                need(angle(3078), "first standard parallel")?,
-                need(angle(3079), "second standard parallel")?,
-                if self.double(3085).is_some() || self.double(3084).is_some() {
-                    origin(3085, 3084, 3086, 3087)?
-                } else {
-                    origin(3081, 3080, 3082, 3083)?
-                }
-            ),
+            11 => two_parallels("aea")?,
             t => {
                 return Err(format!(
                     "ProjCoordTransGeoKey (3075) = {t}: rigor maps transverse Mercator (1), \

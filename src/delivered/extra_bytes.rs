@@ -4,6 +4,8 @@
 
 use las::Vlr;
 
+use crate::io::las::extra_field_size;
+
 /// Extra Bytes descriptor length.
 const DESCRIPTOR_LEN: usize = 192;
 
@@ -18,23 +20,6 @@ pub struct ExtraLayout {
     pub vlr: Vlr,
     /// Names of the input fields that were replaced.
     pub replaced: Vec<String>,
-}
-
-fn field_size(data_type: u8, options: u8) -> Option<usize> {
-    match data_type {
-        0 => Some(usize::from(options)),
-        1 | 2 => Some(1),
-        3 | 4 => Some(2),
-        5 | 6 | 9 => Some(4),
-        7 | 8 | 10 => Some(8),
-        // LAS 1.4 R13's deprecated arrays (11–30): 2 or 3 of the base type.
-        11..=30 => {
-            let base = (data_type - 11) % 10 + 1;
-            let count = if data_type <= 20 { 2 } else { 3 };
-            field_size(base, 0).map(|s| s * count)
-        }
-        _ => None,
-    }
 }
 
 fn name_of(d: &[u8]) -> String {
@@ -57,7 +42,7 @@ impl ExtraLayout {
         let mut replaced = Vec::new();
         let mut offset = 0usize;
         for d in input.unwrap_or(&[]).chunks_exact(DESCRIPTOR_LEN) {
-            let size = field_size(d[2], d[3]).ok_or_else(|| {
+            let size = extra_field_size(d[2], d[3]).ok_or_else(|| {
                 format!(
                     "extra bytes field \"{}\" has data type {}, which LAS 1.4 does not define",
                     name_of(d),

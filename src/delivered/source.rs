@@ -24,6 +24,7 @@ use super::recover::{pulse_of, recover};
 use super::timebase::{TimeBase, TimeMatch};
 use crate::crs::Crs;
 use crate::georef::output::{Located, OutputFrame};
+use crate::io::las::las_read_err;
 use crate::observations::{ObservationReader, Pulse};
 use crate::sensor::{RecoveredBeam, Sensor, SensorModel};
 use crate::trajectory::{Interpolator, Pose, Trajectory};
@@ -135,13 +136,13 @@ impl Recovery {
         max_along_track: Option<f64>,
     ) -> Result<Recovery> {
         let header = las::Reader::from_path(points)
-            .map_err(|e| las_err(points, e))?
+            .map_err(|e| las_read_err(points, e))?
             .header()
             .clone();
         let format = header
             .point_format()
             .to_u8()
-            .map_err(|e| las_err(points, e))?;
+            .map_err(|e| las_read_err(points, e))?;
         if !header.point_format().has_gps_time {
             return Err(Error::file(
                 points,
@@ -308,7 +309,7 @@ impl<'a> DeliveredReader<'a> {
         trajectory: &Path,
     ) -> Result<DeliveredReader<'a>> {
         let reader =
-            las::Reader::from_path(&recovery.path).map_err(|e| las_err(&recovery.path, e))?;
+            las::Reader::from_path(&recovery.path).map_err(|e| las_read_err(&recovery.path, e))?;
         Ok(DeliveredReader {
             recovery,
             interp,
@@ -326,7 +327,7 @@ impl<'a> DeliveredReader<'a> {
         let data = self
             .reader
             .read_points(max as u64)
-            .map_err(|e| las_err(path, e))?;
+            .map_err(|e| las_read_err(path, e))?;
         if data.is_empty() {
             return Ok(0);
         }
@@ -398,7 +399,7 @@ impl StripReader<'_> {
 /// The CRS of a block's delivered strip `points` from its header alone (see [`CrsOf::Block`]):
 /// bad input when it is not the project's.
 pub fn block_crs_of(points: &Path, strip: &str, project: &Crs, project_file: &Path) -> Result<Crs> {
-    let reader = las::Reader::from_path(points).map_err(|e| las_err(points, e))?;
+    let reader = las::Reader::from_path(points).map_err(|e| las_read_err(points, e))?;
     block_crs(points, reader.header(), strip, project, project_file)
 }
 
@@ -408,7 +409,7 @@ pub fn time_match(
     trajectory: &Trajectory,
     gps_week: Option<u32>,
 ) -> Result<TimeMatch> {
-    let reader = las::Reader::from_path(points).map_err(|e| las_err(points, e))?;
+    let reader = las::Reader::from_path(points).map_err(|e| las_read_err(points, e))?;
     let span = trajectory.span();
     Ok(TimeMatch::new(
         TimeBase::of_las(reader.header().gps_time_type() == las::GpsTimeType::Standard),
@@ -490,12 +491,5 @@ fn input_crs(path: &Path, header: &las::Header, given: Option<Crs>) -> Result<Cr
             path,
             "carries no CRS (no WKT record, no GeoTIFF keys): give the CRS of its coordinates with --crs",
         )),
-    }
-}
-
-pub(super) fn las_err(path: &Path, e: las::Error) -> Error {
-    match e {
-        las::Error::Io(io) => Error::io(path, io),
-        other => Error::file(path, format!("not a readable LAS/LAZ file: {other}")),
     }
 }

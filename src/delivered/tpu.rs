@@ -25,12 +25,13 @@ use serde::Serialize;
 use super::along_track::{AlongTrackStats, AlongTrackSummary};
 use super::extra_bytes::ExtraLayout;
 use super::recover::pulse_of;
-use super::source::{CrsOf, Recovered, Recovery, las_err};
+use super::source::{CrsOf, Recovered, Recovery};
 use crate::crs::Crs;
 use crate::georef::cpu::{georeference_pulse, georeference_pulse_with_covariance};
 use crate::georef::output::OutputFrame;
 use crate::georef::pipeline::{ADJUSTMENT_DIMS, SIGMA_DIMS, StripAdjustment};
 use crate::io::atomic::TempPath;
+use crate::io::las::{las_read_err, las_write_err};
 use crate::sensor::{Sensor, SensorModel};
 use crate::trajectory::{Interpolator, Trajectory};
 use crate::uncertainty::SigmaModel;
@@ -672,7 +673,7 @@ fn read_chunks(path: &Path, tx: SyncSender<Result<Chunk>>) {
     let mut reader = match las::Reader::from_path(path) {
         Ok(r) => r,
         Err(e) => {
-            let _ = tx.send(Err(las_err(path, e)));
+            let _ = tx.send(Err(las_read_err(path, e)));
             return;
         }
     };
@@ -681,7 +682,7 @@ fn read_chunks(path: &Path, tx: SyncSender<Result<Chunk>>) {
         let data = match reader.read_points(CHUNK) {
             Ok(d) => d,
             Err(e) => {
-                let _ = tx.send(Err(las_err(path, e)));
+                let _ = tx.send(Err(las_read_err(path, e)));
                 return;
             }
         };
@@ -718,11 +719,4 @@ fn write_chunks(
         .map_err(|e| las_write_err(path, e))?
         .into_inner()
         .map_err(|e| Error::io(path, e.into_error()))
-}
-
-fn las_write_err(path: &Path, e: las::Error) -> Error {
-    match e {
-        las::Error::Io(io) => Error::io(path, io),
-        other => Error::Internal(format!("writing {}: {other}", path.display())),
-    }
 }

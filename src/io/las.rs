@@ -772,6 +772,25 @@ struct ExtraField {
     add: Option<f64>,
 }
 
+/// Bytes per point of an Extra Bytes field (LAS 1.4 R15 Table 24): `options` for an untyped
+/// field, the type's size, LAS 1.4 R13's deprecated arrays (11–30) two or three of their base
+/// type; `None` for codes LAS does not define.
+pub(crate) fn extra_field_size(data_type: u8, options: u8) -> Option<usize> {
+    match data_type {
+        0 => Some(usize::from(options)),
+        1 | 2 => Some(1),
+        3 | 4 => Some(2),
+        5 | 6 | 9 => Some(4),
+        7 | 8 | 10 => Some(8),
+        11..=30 => {
+            let base = (data_type - 11) % 10 + 1;
+            let count = if data_type <= 20 { 2 } else { 3 };
+            extra_field_size(base, 0).map(|s| s * count)
+        }
+        _ => None,
+    }
+}
+
 /// Reads the Extra Bytes descriptors; untyped (data type 0) fields are skipped but their bytes
 /// counted, so the offsets of the typed fields stay right.
 fn parse_extra_bytes(header: &las::Header) -> Vec<ExtraField> {
@@ -787,16 +806,11 @@ fn parse_extra_bytes(header: &las::Header) -> Vec<ExtraField> {
     let mut offset = 0;
     for d in vlr.data.chunks_exact(DESCRIPTOR_LEN) {
         let (data_type, options) = (d[2], d[3]);
-        let size = match data_type {
-            0 => usize::from(options),
-            1 | 2 => 1,
-            3 | 4 => 2,
-            5 | 6 | 9 => 4,
-            7 | 8 | 10 => 8,
-            // Deprecated array types and unknown codes: the layout is unknowable, stop here.
-            _ => break,
+        // Deprecated array types are counted; unknown codes leave the layout unknowable.
+        let Some(size) = extra_field_size(data_type, options) else {
+            break;
         };
-        if data_type != 0 {
+        if (1..=10).contains(&data_type) {
             fields.push(ExtraField {
                 name: c_string(&d[4..36]),
                 data_type,
@@ -1007,14 +1021,17 @@ fn internal(what: &str, e: las::Error) -> Error {
     Error::Internal(format!("{what}: {e}"))
 }
 
-fn las_write_err(path: &Path, e: las::Error) -> Error {
+/// A `las` error while writing `path`: its I/O errors are the user's (disk, permissions),
+/// anything else is rigor's.
+pub(crate) fn las_write_err(path: &Path, e: las::Error) -> Error {
     match e {
         las::Error::Io(io) => Error::io(path, io),
         other => Error::Internal(format!("writing {}: {other}", path.display())),
     }
 }
 
-fn las_read_err(path: &Path, e: las::Error) -> Error {
+/// A `las` error while reading `path`: bad input.
+pub(crate) fn las_read_err(path: &Path, e: las::Error) -> Error {
     match e {
         las::Error::Io(io) => Error::io(path, io),
         other => Error::file(path, format!("not a readable LAS/LAZ file: {other}")),

@@ -142,3 +142,35 @@ pub fn single_pulse(
         &pulse,
     )
 }
+
+/// Rewrites a LAS file through the `las` crate: `edit` may change the header builder and each
+/// point.
+pub fn rewrite(
+    from: &Path,
+    to: &Path,
+    edit_header: impl FnOnce(&mut las::Builder),
+    mut edit_point: impl FnMut(&mut las::Point),
+) {
+    let mut reader = las::Reader::from_path(from).unwrap();
+    let mut b = las::Builder::from(reader.header().clone());
+    edit_header(&mut b);
+    let header = b.into_header().unwrap();
+    let mut writer = las::Writer::from_path(to, header).unwrap();
+    for p in reader.read_all().unwrap().points() {
+        let mut p = p.unwrap();
+        edit_point(&mut p);
+        writer.write_point(p).unwrap();
+    }
+    writer.close().unwrap();
+}
+
+/// Every point of a LAS/LAZ file, decoded by the `las` crate.
+pub fn las_points(path: &Path) -> Vec<las::Point> {
+    las::Reader::from_path(path)
+        .unwrap()
+        .read_all()
+        .unwrap()
+        .points()
+        .map(Result::unwrap)
+        .collect()
+}

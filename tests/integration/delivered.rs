@@ -10,7 +10,7 @@ use rigor::delivered::timebase::{ADJUSTED_OFFSET_S, WEEK_S};
 use rigor::io::las::{read_info, read_points};
 use rigor::simulate::{SimConfig, Simulation, write_block};
 
-use super::common::rigor_bin;
+use super::common::{las_points, rewrite, rigor_bin};
 
 /// The GPS week the simulated strips are put in when a test needs absolute times.
 const WEEK: f64 = 2291.0;
@@ -85,27 +85,6 @@ fn tpu(dir: &Path, points: &str, sensor: &str, out: &str, extra: &[&str]) -> std
     rigor(dir, &args)
 }
 
-/// Rewrites a LAS file through the `las` crate: `edit` may change the header builder and each
-/// point.
-fn rewrite(
-    from: &Path,
-    to: &Path,
-    edit_header: impl FnOnce(&mut las::Builder),
-    mut edit_point: impl FnMut(&mut las::Point),
-) {
-    let mut reader = las::Reader::from_path(from).unwrap();
-    let mut b = las::Builder::from(reader.header().clone());
-    edit_header(&mut b);
-    let header = b.into_header().unwrap();
-    let mut writer = las::Writer::from_path(to, header).unwrap();
-    for p in reader.read_all().unwrap().points() {
-        let mut p = p.unwrap();
-        edit_point(&mut p);
-        writer.write_point(p).unwrap();
-    }
-    writer.close().unwrap();
-}
-
 /// σ of rigor's output against the forward σ: the largest relative difference of the five
 /// dimensions, after checking coordinates, times and returns are the input's.
 fn sigma_difference(forward: &Path, tpu: &Path) -> f64 {
@@ -155,7 +134,7 @@ fn tpu_gives_the_forward_sigma_in_week_seconds_and_adjusted_standard_time() {
         String::from_utf8_lossy(&out.stderr)
     );
     let worst = sigma_difference(&p.join("fwd.las"), &p.join("tpu.las"));
-    assert!(worst < 0.002, "σ differ by {:.4} %", 100.0 * worst);
+    assert!(worst < 1e-5, "σ differ by {worst:.2e} relative");
     // Every record's own 30 bytes (format 6) are the input's, byte for byte.
     let raw = |f: &str| {
         let data = las::Reader::from_path(p.join(f))
@@ -175,7 +154,8 @@ fn tpu_gives_the_forward_sigma_in_week_seconds_and_adjusted_standard_time() {
     // A line scanner processed with the calibration given: ψ is the quantisation's.
     let psi = &r["along_track"];
     assert!(psi["mean_deg"].as_f64().unwrap().abs() < 1e-5, "{psi}");
-    assert!(psi["max_deg"].as_f64().unwrap().abs() < 2e-4, "{psi}");
+    // √3/2 mm of quantisation at ≥ 585 m range: 8.5e-5°.
+    assert!(psi["max_deg"].as_f64().unwrap().abs() < 1e-4, "{psi}");
     assert!(psi["scan_lines"].as_u64().unwrap() > 100, "{psi}");
     assert_eq!(r["outside_trajectory"], 0);
 
@@ -199,7 +179,7 @@ fn tpu_gives_the_forward_sigma_in_week_seconds_and_adjusted_standard_time() {
         String::from_utf8_lossy(&out.stderr)
     );
     let worst = sigma_difference(&p.join("fwd.las"), &p.join("adj.las"));
-    assert!(worst < 0.002, "σ differ by {:.4} %", 100.0 * worst);
+    assert!(worst < 1e-5, "σ differ by {worst:.2e} relative");
     let r = report(p, "adj.json");
     assert_eq!(r["strip_time_base"], "adjusted standard GPS time");
     assert_eq!(r["trajectory_time_base"], "GPS week seconds");
@@ -259,7 +239,7 @@ fn a_strip_across_the_sunday_rollover_maps_onto_its_trajectory() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(sigma_difference(&p.join("fwd.las"), &p.join("w.las")) < 0.002);
+    assert!(sigma_difference(&p.join("fwd.las"), &p.join("w.las")) < 1e-5);
     // LAS in adjusted standard time, continuous across the rollover.
     rewrite(
         &p.join("fwd.las"),
@@ -273,7 +253,7 @@ fn a_strip_across_the_sunday_rollover_maps_onto_its_trajectory() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(sigma_difference(&p.join("fwd.las"), &p.join("a.laz")) < 0.002);
+    assert!(sigma_difference(&p.join("fwd.las"), &p.join("a.laz")) < 1e-5);
 }
 
 #[test]
@@ -316,21 +296,10 @@ fn las_1_2_input_keeps_its_fields_and_vlrs_in_a_newer_point_format() {
     let info = read_info(&p.join("new.laz")).unwrap();
     assert_eq!(info.version, (1, 4));
     assert_eq!(info.point_format, 6);
-    let a: Vec<las::Point> = las::Reader::from_path(p.join("old.las"))
-        .unwrap()
-        .read_all()
-        .unwrap()
-        .points()
-        .map(Result::unwrap)
-        .collect();
-    let mut reader = las::Reader::from_path(p.join("new.laz")).unwrap();
+    let a = las_points(&p.join("old.las"));
+    let reader = las::Reader::from_path(p.join("new.laz")).unwrap();
     assert!(reader.header().vlrs().contains(&custom));
-    let b: Vec<las::Point> = reader
-        .read_all()
-        .unwrap()
-        .points()
-        .map(Result::unwrap)
-        .collect();
+    let b = las_points(&p.join("new.laz"));
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(&b) {
         assert_eq!((x.x, x.y, x.z, x.gps_time), (y.x, y.y, y.z, y.gps_time));
@@ -356,7 +325,7 @@ fn las_1_2_input_keeps_its_fields_and_vlrs_in_a_newer_point_format() {
         );
         assert_eq!(y.extra_bytes.len(), 20);
     }
-    assert!(sigma_difference(&p.join("fwd.las"), &p.join("new.laz")) < 0.002);
+    assert!(sigma_difference(&p.join("fwd.las"), &p.join("new.laz")) < 1e-5);
 }
 
 /// A sensor file with one key changed.

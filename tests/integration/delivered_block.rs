@@ -18,7 +18,7 @@ use rigor::simulate::{Simulation, write_block};
 use serde_json::Value;
 
 use super::adjust::{compare, config};
-use super::common::rigor_bin;
+use super::common::{las_points, rewrite, rigor_bin};
 
 const ESTIMATE: &str = "scan_angle_offset,scan_angle_scale,boresight_y,boresight_z,strip_down";
 
@@ -108,23 +108,25 @@ fn against_raw(raw: &[(String, f64, f64, f64)], other: &[(String, f64, f64, f64)
 
 /// `from` again as `to` (LAS) with classification, user data and a VLR of its own.
 fn with_fields_of_its_own(from: &Path, to: &Path) {
-    let mut reader = las::Reader::from_path(from).unwrap();
-    let mut b = las::Builder::from(reader.header().clone());
-    b.point_format.is_compressed = false;
-    b.vlrs.push(las::Vlr {
-        user_id: "delivery".into(),
-        record_id: 4711,
-        description: "the contractor's own record".into(),
-        data: b"kept as it is".to_vec(),
-    });
-    let mut writer = las::Writer::from_path(to, b.into_header().unwrap()).unwrap();
-    for (i, p) in reader.read_all().unwrap().points().enumerate() {
-        let mut p = p.unwrap();
-        p.classification = las::point::Classification::new([1, 2, 6][i % 3]).unwrap();
-        p.user_data = (i % 251) as u8;
-        writer.write_point(p).unwrap();
-    }
-    writer.close().unwrap();
+    let mut i = 0usize;
+    rewrite(
+        from,
+        to,
+        |b| {
+            b.point_format.is_compressed = false;
+            b.vlrs.push(las::Vlr {
+                user_id: "delivery".into(),
+                record_id: 4711,
+                description: "the contractor's own record".into(),
+                data: b"kept as it is".to_vec(),
+            });
+        },
+        |p| {
+            p.classification = las::point::Classification::new([1, 2, 6][i % 3]).unwrap();
+            p.user_data = (i % 251) as u8;
+            i += 1;
+        },
+    );
 }
 
 #[test]
@@ -220,8 +222,7 @@ fn a_block_of_delivered_strips_adjusts_as_its_raw_block_does() {
             "residual"
         ]
     );
-    let mut input = las::Reader::from_path(p.join("del/L02.las")).unwrap();
-    let mut output = las::Reader::from_path(&adjusted).unwrap();
+    let output = las::Reader::from_path(&adjusted).unwrap();
     assert!(
         output
             .header()
@@ -229,18 +230,8 @@ fn a_block_of_delivered_strips_adjusts_as_its_raw_block_does() {
             .any(|v| v.user_id == "delivery" && v.record_id == 4711 && v.data == b"kept as it is"),
         "the delivery's own VLR"
     );
-    let a: Vec<las::Point> = input
-        .read_all()
-        .unwrap()
-        .points()
-        .map(Result::unwrap)
-        .collect();
-    let b: Vec<las::Point> = output
-        .read_all()
-        .unwrap()
-        .points()
-        .map(Result::unwrap)
-        .collect();
+    let a = las_points(&p.join("del/L02.las"));
+    let b = las_points(&adjusted);
     assert_eq!(a.len(), b.len());
     for (k, (x, y)) in a.iter().zip(&b).enumerate() {
         assert!(
