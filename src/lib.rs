@@ -13,6 +13,7 @@ pub mod frames;
 pub mod georef;
 pub mod gpu;
 pub mod io;
+pub mod limits;
 pub mod observations;
 pub mod planes;
 pub mod project;

@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::frames::{Mat3, Vec3, r_sbf_to_ibf};
+use crate::limits::Limits;
 use crate::{Error, Result};
 
 /// The instrument: scanner calibration, mounting and the stochastic model's defaults.
@@ -27,6 +28,8 @@ pub struct Sensor {
     pub lever_arm: [f64; 3],
     /// 1σ values of the observations and parameters.
     pub stochastic: Stochastic,
+    /// What counts as plausible input for this installation (the file's `[limits]`).
+    pub limits: Limits,
 }
 
 /// 1σ values of the stochastic model (MODEL.md §6), SI units (m, rad).
@@ -68,6 +71,8 @@ struct SensorFile {
     mounting: MountingSection,
     #[serde(default)]
     stochastic: StochasticSection,
+    #[serde(default, skip_serializing_if = "Limits::is_default")]
+    limits: Limits,
 }
 
 #[derive(Debug, Deserialize, Serialize)]
@@ -169,6 +174,7 @@ impl Sensor {
                 scan_angle_offset: s.scan_angle_offset_deg.to_radians(),
                 scan_angle_scale: s.scan_angle_scale,
             },
+            limits: file.limits,
         };
         sensor.validate()?;
         Ok(sensor)
@@ -226,6 +232,14 @@ impl Sensor {
                 return Err(format!("`{key}` must hold three finite numbers"));
             }
         }
+        self.limits.validate()?;
+        let arm = Vec3::from(self.lever_arm).norm();
+        if arm > self.limits.max_lever_arm_m {
+            return Err(format!(
+                "`mounting.lever_arm_m` = {:?} is {arm:.3} m long, beyond the {} m that any installation has (the reference point sits within a few metres of the scanner): the lever arm is in metres, not millimetres; a larger one is set with `[limits] max_lever_arm_m`",
+                self.lever_arm, self.limits.max_lever_arm_m
+            ));
+        }
         Ok(())
     }
 
@@ -256,12 +270,20 @@ impl Sensor {
                 scan_angle_offset_deg: st.scan_angle_offset.to_degrees(),
                 scan_angle_scale: st.scan_angle_scale,
             },
+            limits: self.limits,
         };
         toml::to_string(&file).expect("a sensor always serialises")
     }
 
     /// Writes the sensor file atomically (temporary file, then rename).
+    /// Refuses to write a sensor that would not load back (a non-finite value, a σ < 0).
     pub fn save(&self, path: &Path) -> Result<()> {
+        self.validate().map_err(|message| {
+            Error::file(
+                path,
+                format!("not written: the sensor would be invalid: {message}"),
+            )
+        })?;
         crate::io::atomic::write_atomic(path, self.to_toml().as_bytes())
     }
 

@@ -120,6 +120,12 @@ pub fn run(a: Args) -> Result<()> {
             job.observations.display()
         );
     }
+    if report.in_trajectory_gaps > 0 {
+        eprintln!(
+            "warning: {} of {} pulses fall in gaps of the trajectory and were dropped, not interpolated ([limits] skip_trajectory_gaps)",
+            report.in_trajectory_gaps, report.pulses
+        );
+    }
     if let Some(map) = &job.precision_map {
         println!("precision map: {}", map.display());
     }

@@ -95,6 +95,12 @@ pub fn run(a: Args) -> Result<()> {
             job.points.display()
         );
     }
+    if report.in_trajectory_gaps > 0 {
+        eprintln!(
+            "warning: {} of {} points fall in gaps of the trajectory: written with NaN σ, not interpolated ([limits] skip_trajectory_gaps)",
+            report.in_trajectory_gaps, report.points
+        );
+    }
     let psi = &report.along_track;
     println!(
         "{}: {} points, {} ({}), σ from {} ({} → {}){}",

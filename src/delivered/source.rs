@@ -27,6 +27,7 @@ use crate::georef::output::{Located, OutputFrame};
 use crate::io::las::las_read_err;
 use crate::observations::{ObservationReader, Pulse};
 use crate::sensor::{RecoveredBeam, Sensor, SensorModel};
+use crate::trajectory::plausible::{Gaps, gaps_of};
 use crate::trajectory::{Interpolator, Pose, Trajectory};
 use crate::{Error, Result};
 
@@ -84,6 +85,8 @@ pub enum Recovered {
     },
     /// Its time lies outside the trajectory (or its coordinates do not convert).
     Outside,
+    /// Its time lies in a gap of the trajectory (start, end; s): never interpolated.
+    InGap(f64, f64),
     /// The recovered range r_obs (m), not > 0.
     BadRange(f64),
     /// ψ (rad) and the limit it passed.
@@ -122,6 +125,10 @@ pub struct Recovery {
     /// The trajectory's first and last epoch (its own time base).
     pub trajectory_span: (f64, f64),
     limits: AlongTrackLimit,
+    /// The trajectory's gaps (`[limits]` of the sensor file), and whether points in them are
+    /// let through as without a pose (`skip_trajectory_gaps`) instead of refused.
+    gaps: Gaps,
+    pub skip_gaps: bool,
 }
 
 impl Recovery {
@@ -182,6 +189,8 @@ impl Recovery {
             times,
             trajectory_span: span,
             limits,
+            gaps: gaps_of(trajectory, &sensor.limits),
+            skip_gaps: sensor.limits.skip_trajectory_gaps,
         })
     }
 
@@ -190,6 +199,9 @@ impl Recovery {
     #[inline]
     pub fn point(&self, interp: &mut Interpolator<'_>, [x, y, z, t_strip]: [f64; 4]) -> Recovered {
         let time = self.times.to_trajectory(t_strip);
+        if let Some((a, b)) = self.gaps.containing(time) {
+            return Recovered::InGap(a, b);
+        }
         let Some(pose) = interp.pose(time) else {
             return Recovered::Outside;
         };
@@ -242,6 +254,19 @@ impl Recovery {
                     } else {
                         "; check the GPS week given"
                     }
+                ),
+            )),
+            Recovered::InGap(a, b) => Some(Error::record(
+                path,
+                record,
+                "gps_time",
+                format!(
+                    "the point's time {t:.6} s ({}) is {:.6} s in the trajectory's time base, inside a {:.3} s gap of the trajectory {} (no epoch from {a} s to {b} s; at most {:.3} s is interpolated across): its pose would be guessed. Fill the gap, or set `[limits] skip_trajectory_gaps = true` in the sensor file to write such points without σ (counted and reported), or `max_trajectory_gap_s` to interpolate across",
+                    self.strip_base,
+                    self.times.to_trajectory(t),
+                    b - a,
+                    trajectory.display(),
+                    self.gaps.max_gap_s
                 ),
             )),
             Recovered::BadRange(r) => Some(Error::record(

@@ -33,6 +33,7 @@ use crate::georef::pipeline::{ADJUSTMENT_DIMS, SIGMA_DIMS, StripAdjustment};
 use crate::io::atomic::TempPath;
 use crate::io::las::{las_read_err, las_write_err};
 use crate::sensor::{Sensor, SensorModel};
+use crate::trajectory::plausible;
 use crate::trajectory::{Interpolator, Trajectory};
 use crate::uncertainty::SigmaModel;
 use crate::{Error, Result};
@@ -99,6 +100,8 @@ pub struct TpuReport {
     /// Points whose time lies outside the trajectory: written with NaN σ.
     pub outside_trajectory: u64,
     pub first_outside_record: Option<u64>,
+    /// Points in trajectory gaps (`[limits] skip_trajectory_gaps`): written with NaN σ.
+    pub in_trajectory_gaps: u64,
     pub strip_time_base: String,
     pub trajectory_time_base: String,
     pub week_inferred: bool,
@@ -161,6 +164,12 @@ pub fn run_rewrite(
     }
     let sensor = Sensor::load(&job.sensor)?;
     let trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), None)?;
+    plausible::check(
+        &job.trajectory,
+        &trajectory,
+        &sensor.limits,
+        crate::trajectory::is_csv(&job.trajectory),
+    )?;
     let crs = match &rewrite.block {
         None => CrsOf::Given(job.crs.as_ref()),
         Some(b) => CrsOf::Block {
@@ -301,6 +310,7 @@ pub fn run_rewrite(
         points: tally.points,
         outside_trajectory: tally.outside,
         first_outside_record: tally.first_outside,
+        in_trajectory_gaps: tally.in_gaps,
         strip_time_base: strip_base.to_string(),
         trajectory_time_base: times.trajectory.to_string(),
         week_inferred: times.week_inferred(),
@@ -372,6 +382,8 @@ struct Tally {
     points: u64,
     outside: u64,
     first_outside: Option<u64>,
+    /// Points in trajectory gaps, written without σ (`skip_trajectory_gaps`).
+    in_gaps: u64,
     max_round_trip: f64,
     range: (f64, f64),
     time_span: (f64, f64),
@@ -415,6 +427,7 @@ impl Compute<'_> {
             points: 0,
             outside: 0,
             first_outside: None,
+            in_gaps: 0,
             max_round_trip: 0.0,
             range: (f64::INFINITY, f64::NEG_INFINITY),
             time_span: (f64::INFINITY, f64::NEG_INFINITY),
@@ -519,6 +532,12 @@ impl Compute<'_> {
             Outcome::Refused(Recovered::Outside) if !self.refuse_outside => {
                 tally.outside += 1;
                 tally.first_outside.get_or_insert(record);
+                Ok(([f32::NAN; 5], None))
+            }
+            Outcome::Refused(Recovered::InGap(..))
+                if !self.refuse_outside && self.recovery.skip_gaps =>
+            {
+                tally.in_gaps += 1;
                 Ok(([f32::NAN; 5], None))
             }
             Outcome::Refused(r) => Err(self

@@ -20,8 +20,12 @@ use crate::crs::{Crs, Horizontal};
 use crate::frames::Vec3;
 use crate::gpu::{DeviceChoice, Gpu, GpuGeoreferencer};
 use crate::io::las::{ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter};
-use crate::observations::{ObservationReader, ObservationSummary, Pulse, csd, summarize};
+use crate::limits::Limits;
+use crate::observations::{
+    ObservationReader, ObservationSummary, Pulse, PulseCheck, SensorBounds, csd, summarize,
+};
 use crate::sensor::{Sensor, SensorModel};
+use crate::trajectory::plausible::{self, Gaps};
 use crate::trajectory::{TimeWindow, Trajectory};
 use crate::uncertainty::ParameterCovariance;
 use crate::{Error, Result};
@@ -98,6 +102,10 @@ pub struct GeorefReport {
     pub outside_trajectory: u64,
     /// 1-based record number of the first such pulse.
     pub first_outside_record: Option<u64>,
+    /// Pulses inside a trajectory gap, dropped (with `[limits] skip_trajectory_gaps`).
+    pub in_trajectory_gaps: u64,
+    /// Gaps in the loaded trajectory (longer than the limit), with or without pulses.
+    pub trajectory_gaps: usize,
     pub crs: Crs,
     pub las: LasSummary,
     pub seconds: f64,
@@ -116,7 +124,7 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     let start = Instant::now();
     // First, so that `--device gpu` without an adapter fails before any work.
     let gpu = Gpu::for_choice(job.device)?;
-    let (sensor, summary, mut trajectory) = if csd::is_csd(&job.observations)? {
+    let (sensor, summary, mut trajectory, gaps) = if csd::is_csd(&job.observations)? {
         csd_sources(job)?
     } else {
         file_sources(job)?
@@ -198,9 +206,10 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     let (batch_tx, batch_rx) = sync_channel::<Batch>(2);
     let writer = LasWriter::create(&job.output, options)?;
     let observations = job.observations.clone();
+    let check = PulseCheck::with_sensor(&sensor);
 
     let (computed, writer) = std::thread::scope(|s| {
-        s.spawn(move || read_chunks(&observations, pulse_tx));
+        s.spawn(move || read_chunks(&observations, check, pulse_tx));
         let writing = s.spawn(move || write_batches(writer, batch_rx));
         let report = |done| progress(done, summary.count);
         let mut stage = Compute {
@@ -214,16 +223,34 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             tags,
             written: 0,
             tag_cursor: 0,
+            gaps: &gaps,
+            skip_gaps: sensor.limits.skip_trajectory_gaps,
+            gap_path: job.trajectory.as_deref().unwrap_or(&job.observations),
+            observations: &job.observations,
+            in_gaps: 0,
+            max_beam_deg: 0.0,
+            bounds: SensorBounds::of(&sensor),
         };
-        let computed = stage.run(pulse_rx, batch_tx, &report);
+        let computed = stage
+            .run(pulse_rx, batch_tx, &report)
+            .map(|c| (c, stage.in_gaps, stage.max_beam_deg));
         let writer = writing
             .join()
             .map_err(|_| Error::Internal("the LAS writer thread panicked".into()))
             .and_then(|r| r);
         (computed, writer)
     });
-    let (pulses, outside, first_outside) = computed?;
+    let ((pulses, outside, first_outside), in_gaps, max_beam_deg) = computed?;
     let writer = writer?;
+    check_strip(
+        job,
+        &sensor,
+        pulses,
+        outside,
+        in_gaps,
+        max_beam_deg,
+        &trajectory,
+    )?;
     let points_written = writer.points_written();
     let las = writer.finish()?;
     if let (Some(path), Some(map)) = (&job.precision_map, map) {
@@ -239,16 +266,67 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     Ok(GeorefReport {
         pulses,
         points_written,
-        outside_trajectory: outside,
+        outside_trajectory: outside - in_gaps,
         first_outside_record: first_outside,
+        in_trajectory_gaps: in_gaps,
+        trajectory_gaps: gaps.spans.len(),
         crs: frame.crs(),
         las,
         seconds: start.elapsed().as_secs_f64(),
     })
 }
 
+/// What can only be judged once every record is read: an empty file, a strip entirely
+/// outside its trajectory (the binary header's times are not trusted), a swath so narrow
+/// that the scan angles must be radians.
+fn check_strip(
+    job: &GeorefJob,
+    sensor: &Sensor,
+    pulses: u64,
+    outside: u64,
+    in_gaps: u64,
+    max_beam_deg: f64,
+    trajectory: &Trajectory,
+) -> Result<()> {
+    let obs = &job.observations;
+    if pulses == 0 {
+        return Err(Error::file(
+            obs,
+            "holds no observations (a header without records?): there is nothing to georeference",
+        ));
+    }
+    if outside == pulses && in_gaps < pulses {
+        let (t0, t1) = trajectory.span();
+        return Err(Error::record(
+            obs,
+            1,
+            "time",
+            format!(
+                "every one of its {pulses} records lies outside the trajectory's {t0:.3} s to {t1:.3} s: check that both use the same time base (GPS seconds of week vs. adjusted standard time) and that the files belong to the same flight line"
+            ),
+        ));
+    }
+    if in_gaps == pulses {
+        return Err(Error::file(
+            obs,
+            format!("all {pulses} records fall in trajectory gaps: no point can be computed"),
+        ));
+    }
+    let min = sensor.limits.min_swath_half_angle_deg;
+    if pulses >= Limits::SWATH_MIN_RETURNS && max_beam_deg < min {
+        return Err(Error::file(
+            obs,
+            format!(
+                "field 'scan_angle': the widest beam angle of all {pulses} records is {max_beam_deg:.4}° (k = {}), a swath narrower than ±{min}°: recorded scan angles are degrees, and these look like radians. A profiling sensor sets `[limits] min_swath_half_angle_deg = 0` in the sensor file",
+                sensor.angle_factor
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The sensor, the observations' summary and the trajectory from the job's files.
-fn file_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajectory)> {
+fn file_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajectory, Gaps)> {
     let required = |path: &Option<PathBuf>, flag: &str| {
         path.clone().ok_or_else(|| {
             Error::Usage(format!(
@@ -279,12 +357,14 @@ fn file_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajecto
         ));
     }
     let trajectory = Trajectory::load(&trajectory_path, job.accuracy.as_deref(), window)?;
-    Ok((sensor, summary, trajectory))
+    let csv = crate::trajectory::is_csv(&trajectory_path);
+    let gaps = plausible::check(&trajectory_path, &trajectory, &sensor.limits, csv)?;
+    Ok((sensor, summary, trajectory, gaps))
 }
 
 /// The same from an Optech CSD: the trajectory and the calibration are the file's, the σ the
 /// sensor file's `[stochastic]` (or the defaults).
-fn csd_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajectory)> {
+fn csd_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajectory, Gaps)> {
     for (given, flag, what) in [
         (
             &job.trajectory,
@@ -307,10 +387,12 @@ fn csd_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajector
     let header = csd::CsdReader::open(&job.observations)?.header().clone();
     let sensor = csd::sensor(&header, job.sensor.as_deref())?;
     let summary = summarize(&job.observations)?;
-    Ok((sensor, summary, csd::trajectory(&job.observations)?))
+    let trajectory = csd::trajectory(&job.observations)?;
+    let gaps = plausible::check(&job.observations, &trajectory, &sensor.limits, false)?;
+    Ok((sensor, summary, trajectory, gaps))
 }
 
-fn read_chunks(path: &std::path::Path, tx: SyncSender<Result<Vec<Pulse>>>) {
+fn read_chunks(path: &std::path::Path, check: PulseCheck, tx: SyncSender<Result<Vec<Pulse>>>) {
     let mut reader = match ObservationReader::open(path) {
         Ok(r) => r,
         Err(e) => {
@@ -318,6 +400,7 @@ fn read_chunks(path: &std::path::Path, tx: SyncSender<Result<Vec<Pulse>>>) {
             return;
         }
     };
+    reader.set_check(check);
     loop {
         let mut chunk = Vec::with_capacity(CHUNK);
         match reader.read_chunk(&mut chunk, CHUNK) {
@@ -369,6 +452,16 @@ struct Compute<'a> {
     /// Points passed to the writer so far, and the next tag.
     written: u64,
     tag_cursor: usize,
+    /// The trajectory's gaps: a pulse inside one is refused, or dropped with `skip_gaps`.
+    gaps: &'a Gaps,
+    skip_gaps: bool,
+    /// The trajectory file (for messages) and the observation file.
+    gap_path: &'a std::path::Path,
+    observations: &'a std::path::Path,
+    /// Pulses dropped inside gaps; the largest |beam angle| seen (°).
+    in_gaps: u64,
+    max_beam_deg: f64,
+    bounds: SensorBounds,
 }
 
 impl Compute<'_> {
@@ -383,7 +476,8 @@ impl Compute<'_> {
         let (mut pulses, mut outside, mut first_outside) = (0u64, 0u64, None);
         let mut geo = Vec::new();
         for chunk in rx {
-            let chunk = chunk?;
+            let mut chunk = chunk?;
+            self.screen(&mut chunk, pulses)?;
             geo.clear();
             geo.resize(chunk.len(), GeorefPoint::default());
             // The GPU kernel models line scanners (ψ = 0); chunks with an along-track angle
@@ -425,6 +519,42 @@ impl Compute<'_> {
             progress(pulses);
         }
         Ok((pulses, outside, first_outside))
+    }
+
+    /// Notes the swath's width, and refuses (or, with `skip_gaps`, drops: a NaN time is
+    /// outside every trajectory) the pulses inside trajectory gaps. `before`: pulses of the
+    /// earlier chunks.
+    fn screen(&mut self, chunk: &mut [Pulse], before: u64) -> Result<()> {
+        for p in chunk.iter() {
+            self.max_beam_deg = self
+                .max_beam_deg
+                .max(self.bounds.beam_angle_deg(p.scan_angle_deg).abs());
+        }
+        if self.gaps.spans.is_empty() {
+            return Ok(());
+        }
+        for (i, p) in chunk.iter_mut().enumerate() {
+            let Some((a, b)) = self.gaps.containing(p.time) else {
+                continue;
+            };
+            if !self.skip_gaps {
+                return Err(Error::record(
+                    self.observations,
+                    before + i as u64 + 1,
+                    "time",
+                    format!(
+                        "{} s falls in a {:.3} s gap of the trajectory {} (no epoch from {a} s to {b} s; at most {:.3} s is interpolated across): its pose would be guessed, so no point is computed. Fill the gap (reprocess the trajectory), cut the strip there, or set `[limits] skip_trajectory_gaps = true` in the sensor file to drop these pulses (counted and reported), or `max_trajectory_gap_s` to interpolate across",
+                        p.time,
+                        b - a,
+                        self.gap_path.display(),
+                        self.gaps.max_gap_s
+                    ),
+                ));
+            }
+            p.time = f64::NAN;
+            self.in_gaps += 1;
+        }
+        Ok(())
     }
 
     /// LAS points (and σ extras) of the valid pulses, in order.

@@ -22,7 +22,7 @@ use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
-use super::{Pulse, validate};
+use super::{Pulse, PulseCheck};
 use crate::io::atomic::AtomicFile;
 use crate::{Error, Result};
 
@@ -148,6 +148,7 @@ pub struct BinaryReader {
     header: BinaryHeader,
     next_record: u64,
     bytes: Vec<u8>,
+    pub(super) check: PulseCheck,
 }
 
 impl BinaryReader {
@@ -166,6 +167,7 @@ impl BinaryReader {
             header,
             next_record: 0,
             bytes: Vec::new(),
+            check: PulseCheck::default(),
         })
     }
 
@@ -191,7 +193,8 @@ impl BinaryReader {
                 number_of_returns: r[25],
                 intensity: u16::from_le_bytes([r[26], r[27]]),
             };
-            validate(&self.path, self.next_record + i as u64 + 1, &p)?;
+            self.check
+                .pulse(&self.path, self.next_record + i as u64 + 1, &p)?;
             out.push(p);
         }
         self.next_record += n as u64;

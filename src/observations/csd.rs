@@ -56,7 +56,7 @@ use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
 
-use super::{Pulse, validate};
+use super::{Pulse, PulseCheck};
 use crate::sensor::Sensor;
 use crate::trajectory::Trajectory;
 use crate::{Error, Result};
@@ -325,6 +325,7 @@ pub struct CsdReader {
     prev_time: Option<f64>,
     /// Returns of the last record that did not fit the caller's chunk.
     pending: VecDeque<Pulse>,
+    pub(super) check: PulseCheck,
 }
 
 impl CsdReader {
@@ -361,6 +362,7 @@ impl CsdReader {
             next_record: 0,
             prev_time: None,
             pending: VecDeque::new(),
+            check: PulseCheck::default(),
         })
     }
 
@@ -405,7 +407,7 @@ impl CsdReader {
                     break;
                 };
                 for p in record.pulses() {
-                    validate(&self.path, self.next_record, &p)?;
+                    self.check.pulse(&self.path, self.next_record, &p)?;
                     self.pending.push_back(p);
                 }
             }

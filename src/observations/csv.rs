@@ -4,7 +4,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use super::{Pulse, validate};
+use super::{Pulse, PulseCheck};
 use crate::io::atomic::AtomicFile;
 use crate::io::csv::{Columns, CsvLines, parse_f64, parse_uint, split_fields};
 use crate::{Error, Result};
@@ -16,6 +16,7 @@ const OPTIONAL: [&str; 3] = ["return_number", "number_of_returns", "intensity"];
 pub struct CsvReader {
     lines: CsvLines,
     columns: Columns,
+    pub(super) check: PulseCheck,
 }
 
 impl CsvReader {
@@ -32,7 +33,11 @@ impl CsvReader {
             })?
             .to_string();
         let columns = Columns::parse(path, &header, &REQUIRED, &OPTIONAL)?;
-        Ok(CsvReader { lines, columns })
+        Ok(CsvReader {
+            lines,
+            columns,
+            check: PulseCheck::default(),
+        })
     }
 
     /// Appends up to `max` records to `out`; returns how many.
@@ -60,7 +65,7 @@ impl CsvReader {
                 number_of_returns: int(1, 15, 1)? as u8,
                 intensity: int(2, 65535, 0)? as u16,
             };
-            validate(&path, ln, &p)?;
+            self.check.pulse(&path, ln, &p)?;
             out.push(p);
             n += 1;
         }

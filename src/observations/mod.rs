@@ -6,12 +6,15 @@
 //! ([`csd`]) are read too: they carry their own trajectory and boresight.
 
 pub mod binary;
+mod check;
 pub mod csd;
 pub mod csv;
 
+pub use check::{PulseCheck, SensorBounds};
+
 use std::path::Path;
 
-use crate::{Error, Result};
+use crate::Result;
 
 /// One laser return as the scanner recorded it.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -29,41 +32,6 @@ pub struct Pulse {
     pub return_number: u8,
     pub number_of_returns: u8,
     pub intensity: u16,
-}
-
-/// Checks the fields every form must satisfy; `record` is 1-based.
-pub(crate) fn validate(path: &Path, record: u64, p: &Pulse) -> Result<()> {
-    if !p.time.is_finite() {
-        return Err(Error::record(
-            path,
-            record,
-            "time",
-            "is not a finite number",
-        ));
-    }
-    if !(p.range.is_finite() && p.range >= 0.0) {
-        return Err(Error::record(
-            path,
-            record,
-            "range",
-            format!(
-                "{} is not a range: expected a finite number ≥ 0 (m)",
-                p.range
-            ),
-        ));
-    }
-    if !(p.scan_angle_deg.is_finite() && p.scan_angle_deg.abs() <= 360.0) {
-        return Err(Error::record(
-            path,
-            record,
-            "scan_angle",
-            format!(
-                "{} is not a scan angle: expected degrees within ±360",
-                p.scan_angle_deg
-            ),
-        ));
-    }
-    Ok(())
 }
 
 /// A streaming reader of any form, chosen by the file's first bytes.
@@ -84,6 +52,16 @@ impl ObservationReader {
             Ok(ObservationReader::Csd(csd::CsdReader::open(path)?))
         } else {
             Ok(ObservationReader::Csv(csv::CsvReader::open(path)?))
+        }
+    }
+
+    /// Checks every record against the sensor's limits as well as the fields every form must
+    /// satisfy (see [`PulseCheck`]).
+    pub fn set_check(&mut self, check: PulseCheck) {
+        match self {
+            ObservationReader::Csv(r) => r.check = check,
+            ObservationReader::Binary(r) => r.check = check,
+            ObservationReader::Csd(r) => r.check = check,
         }
     }
 

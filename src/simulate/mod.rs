@@ -118,6 +118,7 @@ impl Simulation {
                 scan_angle_offset: 0.0,
                 scan_angle_scale: 0.0,
             },
+            limits: Default::default(),
         };
         let truth = Sensor {
             range_offset: e.range_offset_m,

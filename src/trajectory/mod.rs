@@ -7,6 +7,7 @@
 
 pub mod csv;
 pub mod interpolate;
+pub mod plausible;
 pub mod sbet;
 pub mod smrmsg;
 mod stream;
@@ -37,6 +38,13 @@ pub struct Trajectory {
     /// True heading, clockwise from north.
     pub heading: Vec<f64>,
     pub accuracy: Option<Accuracy>,
+}
+
+/// True for a CSV trajectory (angles in degrees), by its extension; anything else is read as
+/// an SBET (angles in radians).
+pub fn is_csv(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
 }
 
 /// Per-epoch 1σ: position north, east, down (m), attitude roll, pitch, heading (rad). It has
@@ -88,10 +96,7 @@ impl Trajectory {
         accuracy: Option<&Path>,
         window: Option<TimeWindow>,
     ) -> Result<Trajectory> {
-        let is_csv = path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-        let mut trajectory = if is_csv {
+        let mut trajectory = if is_csv(path) {
             csv::read(path, window)?
         } else {
             sbet::read(path, window)?
@@ -120,10 +125,7 @@ impl Trajectory {
     /// The first and last epoch times of a trajectory file without loading it (an SBET is
     /// read at its two ends; a CSV trajectory, small by nature, is read through).
     pub fn span_of(path: &Path) -> Result<(f64, f64)> {
-        if path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
-        {
+        if is_csv(path) {
             Ok(csv::read(path, None)?.span())
         } else {
             sbet::span(path)
