@@ -17,8 +17,9 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
-    /// One record (line or binary record, 1-based) of an input file holds a bad field.
-    #[error("{}, record {record}, field '{field}': {message}", path.display())]
+    /// One record (line or binary record, 1-based) of an input file holds a bad field. Text
+    /// files (CSV) count lines, binary files records.
+    #[error("{}, {} {record}, field '{field}': {message}", path.display(), record_unit(path))]
     Record {
         path: PathBuf,
         record: u64,
@@ -34,6 +35,14 @@ pub enum Error {
     /// A bug or an environment failure, not the user's input.
     #[error("internal error: {0}")]
     Internal(String),
+}
+
+/// "line" for a text (CSV) file, whose readers count lines, "record" for a binary one.
+fn record_unit(path: &Path) -> &'static str {
+    match path.extension().map(|e| e.to_ascii_lowercase()) {
+        Some(e) if e == "csv" || e == "txt" => "line",
+        _ => "record",
+    }
 }
 
 /// The crate-wide result.

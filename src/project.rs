@@ -129,6 +129,13 @@ struct RawOutput {
 }
 
 /// The parameter names the adjustment knows (FORMATS.md).
+/// `, did you mean "…"?` when a valid parameter name is near `name`, else nothing.
+pub fn did_you_mean(name: &str) -> String {
+    crate::limits::nearest(name, PARAMETERS)
+        .map(|n| format!(" (did you mean \"{n}\"?)"))
+        .unwrap_or_default()
+}
+
 pub const PARAMETERS: [&str; 15] = [
     "scan_angle_offset",
     "scan_angle_scale",
@@ -228,7 +235,8 @@ impl Project {
                         return Err(Error::file(
                             path,
                             format!(
-                                "[adjust]: unknown parameter \"{name}\": expected one of {}",
+                                "[adjust]: unknown parameter \"{name}\"{}: expected one of {}",
+                                did_you_mean(name),
                                 PARAMETERS.join(", ")
                             ),
                         ));

@@ -133,6 +133,16 @@ impl Unknowns {
         prior_sigma: &BTreeMap<String, f64>,
         strips: &[String],
     ) -> Result<Unknowns> {
+        // A typo must not silently drop an unknown (`boresigth_y` adjusting one fewer).
+        for name in estimate.iter().chain(prior_sigma.keys()) {
+            if !crate::project::PARAMETERS.contains(&name.as_str()) {
+                return Err(Error::Usage(format!(
+                    "unknown parameter \"{name}\"{}: the parameters are {}",
+                    crate::project::did_you_mean(name),
+                    crate::project::PARAMETERS.join(", ")
+                )));
+            }
+        }
         for (k, v) in prior_sigma {
             if !(v.is_finite() && *v > 0.0) {
                 return Err(Error::Usage(format!(

@@ -15,6 +15,30 @@ use serde::Serialize;
 
 use crate::{Error, Result};
 
+/// What a lab reading may differ from the truth before it is a unit error rather than a
+/// calibration: lab offsets are millimetres to centimetres and hundredths of a degree, so a
+/// reading metres or degrees off is millimetres read as metres, radians read as degrees, or a
+/// corrupt line. `rigor calibrate` sets these with `--max-range-error` and `--max-angle-error`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LabLimits {
+    /// Largest |measured − true| range (m).
+    pub max_range_error_m: f64,
+    /// Largest lab distance (m).
+    pub max_distance_m: f64,
+    /// Largest |k · recorded − true| angle (°).
+    pub max_angle_error_deg: f64,
+}
+
+impl Default for LabLimits {
+    fn default() -> Self {
+        LabLimits {
+            max_range_error_m: 2.0,
+            max_distance_m: 10_000.0,
+            max_angle_error_deg: 2.0,
+        }
+    }
+}
+
 /// One estimated parameter.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Estimate {

@@ -19,6 +19,7 @@ use nalgebra::{DMatrix, DVector};
 use serde_json::{Value, json};
 
 use super::CopiedReadings;
+use super::LabLimits;
 use super::{Estimate, Fit, least_squares, scatter};
 use crate::io::csv::{CsvLines, parse_f64, split_fields};
 use crate::report::plot::{Series, line_chart};
@@ -41,8 +42,14 @@ pub struct RangeShot {
     pub measured_range: f64,
 }
 
-/// Reads and checks a targets CSV.
+/// Reads and checks a targets CSV with the default [`LabLimits`].
 pub fn read_targets(path: &Path) -> Result<Vec<RangeShot>> {
+    read_targets_within(path, &LabLimits::default())
+}
+
+/// Reads and checks a targets CSV: every distance within `limits.max_distance_m`, every
+/// reading within `limits.max_range_error_m` of its target's distance.
+pub fn read_targets_within(path: &Path, limits: &LabLimits) -> Result<Vec<RangeShot>> {
     let (mut lines, cols) = CsvLines::with_header(path, &COLUMNS, &[])?;
     let idx = |k: usize| cols.index[k].expect("required column");
     let mut shots: Vec<RangeShot> = Vec::new();
@@ -70,6 +77,31 @@ pub fn read_targets(path: &Path) -> Result<Vec<RangeShot>> {
                     format!("{v} m: a distance must be positive"),
                 ));
             }
+        }
+        for (field, v) in [(COLUMNS[1], true_distance), (COLUMNS[2], measured_range)] {
+            if v > limits.max_distance_m {
+                return Err(Error::record(
+                    path,
+                    n,
+                    field,
+                    format!(
+                        "{v} m is beyond any lab or baseline distance ({} m): metres are expected; millimetres, or a corrupt line?",
+                        limits.max_distance_m
+                    ),
+                ));
+            }
+        }
+        let error = measured_range - true_distance;
+        if error.abs() > limits.max_range_error_m {
+            return Err(Error::record(
+                path,
+                n,
+                COLUMNS[2],
+                format!(
+                    "{measured_range} m misses the true distance {true_distance} m by {error:.3} m, beyond the {} m a range offset can be (--max-range-error): both columns must be metres; millimetres in one of them, or a corrupt line?",
+                    limits.max_range_error_m
+                ),
+            ));
         }
         // Repeated shots may give the same reading; the same reading for targets metres apart
         // is a copy error.
@@ -286,24 +318,18 @@ mod tests {
         let h = "target_id,true_distance_m,measured_range_m\n";
         let (_d, p) = write(&format!("{h}T1,10,9.97\nT1,11,10.97\n"));
         let e = read_targets(&p).unwrap_err().to_string();
-        assert!(
-            e.contains("record 3") && e.contains("true_distance_m"),
-            "{e}"
-        );
+        assert!(e.contains("line 3") && e.contains("true_distance_m"), "{e}");
         let (_d, p) = write(&format!("{h}T1,10,9.97\nT2,20,9.97\n"));
         let e = read_targets(&p).unwrap_err().to_string();
         assert!(
-            e.contains("record 3") && e.contains("measured_range_m") && e.contains("line 2"),
+            e.contains("line 3") && e.contains("measured_range_m") && e.contains("line 2"),
             "{e}"
         );
         let (_d, p) = write(&format!("{h}T1,10,9.97\nT1,10,9.97\n"));
         assert_eq!(read_targets(&p).unwrap().len(), 2);
         let (_d, p) = write(&format!("{h}T1,NaN,9.97\n"));
         let e = read_targets(&p).unwrap_err().to_string();
-        assert!(
-            e.contains("record 2") && e.contains("true_distance_m"),
-            "{e}"
-        );
+        assert!(e.contains("line 2") && e.contains("true_distance_m"), "{e}");
         let (_d, p) = write("target,distance\n");
         let e = read_targets(&p).unwrap_err().to_string();
         assert!(e.contains("missing column"), "{e}");

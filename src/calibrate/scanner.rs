@@ -21,6 +21,7 @@ use nalgebra::{DMatrix, DVector};
 use serde_json::{Value, json};
 
 use super::CopiedReadings;
+use super::LabLimits;
 use super::{Estimate, Fit, least_squares, scatter};
 use crate::io::csv::{CsvLines, parse_f64, split_fields};
 use crate::report::plot::{Series, line_chart};
@@ -101,12 +102,41 @@ pub struct ScannerCalibration {
     pub warnings: Vec<String>,
 }
 
-/// Estimates ΔΘ and Δs from `readings` of `path` with angle factor `k`.
+/// Estimates ΔΘ and Δs from `readings` of `path` with angle factor `k` and the default
+/// [`LabLimits`].
 pub fn calibrate(path: &Path, readings: &[AngleReading], k: f64) -> Result<ScannerCalibration> {
+    calibrate_within(path, readings, k, &LabLimits::default())
+}
+
+/// [`calibrate`], refusing a reading whose beam angle k·Θ misses its true angle by more than
+/// `limits.max_angle_error_deg` (radians for degrees, or the wrong k).
+pub fn calibrate_within(
+    path: &Path,
+    readings: &[AngleReading],
+    k: f64,
+    limits: &LabLimits,
+) -> Result<ScannerCalibration> {
     if !(k.is_finite() && k > 0.0) {
         return Err(Error::Usage(format!(
             "angle factor {k}: expected a positive number (2 for a mirror encoder, 1 when the record holds the beam angle)"
         )));
+    }
+    for r in readings {
+        let miss = k * r.measured_angle_deg - r.true_angle_deg;
+        if miss.abs() > limits.max_angle_error_deg {
+            return Err(Error::record(
+                path,
+                r.line,
+                COLUMNS[1],
+                format!(
+                    "{}° recorded is a beam angle of {:.4}° (k = {k}), {miss:.3}° from the true {}°, beyond the {}° a scan-angle offset can be (--max-angle-error): both columns must be degrees; radians in one of them, or the wrong angle factor?",
+                    r.measured_angle_deg,
+                    k * r.measured_angle_deg,
+                    r.true_angle_deg,
+                    limits.max_angle_error_deg
+                ),
+            ));
+        }
     }
     let mut distinct: Vec<f64> = readings.iter().map(|r| r.true_angle_deg).collect();
     distinct.sort_by(f64::total_cmp);

@@ -98,6 +98,17 @@ impl Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    // Before any work: a typo must not silently adjust one unknown fewer.
+    for name in a.estimate.iter().flatten() {
+        if !crate::project::PARAMETERS.contains(&name.as_str()) {
+            return Err(crate::Error::Usage(format!(
+                "--estimate: unknown parameter \"{name}\"{}: the parameters are {}",
+                crate::project::did_you_mean(name),
+                crate::project::PARAMETERS.join(", ")
+            ))
+            .into());
+        }
+    }
     if a.pre_analysis {
         return pre_analysis(&a);
     }

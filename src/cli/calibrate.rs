@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
-use crate::calibrate::{range, scanner};
+use crate::calibrate::{LabLimits, range, scanner};
 use crate::sensor::Sensor;
 
 /// Lab calibration: range offset from baseline targets, scan-angle offset and scale from known angles.
@@ -36,6 +36,10 @@ struct RangeArgs {
     /// Also estimate a range scale (a diagnosis: the sensor model has none, so --write is refused).
     #[arg(long)]
     scale: bool,
+    /// Largest |measured − true| range (m) a reading may have before it is refused as a unit
+    /// error (millimetres for metres) rather than a calibration.
+    #[arg(long, value_name = "M", default_value_t = LabLimits::default().max_range_error_m)]
+    max_range_error: f64,
     #[command(flatten)]
     common: Common,
 }
@@ -52,6 +56,10 @@ struct ScannerArgs {
     /// The angle factor k, when no --sensor gives it.
     #[arg(long, value_name = "K", conflicts_with = "sensor")]
     angle_factor: Option<f64>,
+    /// Largest |k · recorded − true| angle (°) a reading may have before it is refused as a
+    /// unit error (radians for degrees) rather than a calibration.
+    #[arg(long, value_name = "DEG", default_value_t = LabLimits::default().max_angle_error_deg)]
+    max_angle_error: f64,
     #[command(flatten)]
     common: Common,
 }
@@ -131,10 +139,30 @@ fn finish(
     Ok(())
 }
 
+/// The lab limits from the flags, each a positive number.
+fn lab_limits(max_range_error_m: f64, max_angle_error_deg: f64) -> crate::Result<LabLimits> {
+    for (flag, v) in [
+        ("--max-range-error", max_range_error_m),
+        ("--max-angle-error", max_angle_error_deg),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(crate::Error::Usage(format!(
+                "{flag} {v}: expected a positive number"
+            )));
+        }
+    }
+    Ok(LabLimits {
+        max_range_error_m,
+        max_angle_error_deg,
+        ..LabLimits::default()
+    })
+}
+
 pub fn run(a: Args) -> Result<()> {
     match a.what {
         What::Range(r) => {
-            let shots = range::read_targets(&r.targets)?;
+            let limits = lab_limits(r.max_range_error, LabLimits::default().max_angle_error_deg)?;
+            let shots = range::read_targets_within(&r.targets, &limits)?;
             let cal = range::calibrate(&r.targets, &shots, r.scale)?;
             let table = format!(
                 "range calibration from {} ({} shots at {} targets)\n{}",
@@ -165,7 +193,8 @@ pub fn run(a: Args) -> Result<()> {
                 }
             };
             let readings = scanner::read_angles(&s.angles)?;
-            let cal = scanner::calibrate(&s.angles, &readings, k)?;
+            let limits = lab_limits(LabLimits::default().max_range_error_m, s.max_angle_error)?;
+            let cal = scanner::calibrate_within(&s.angles, &readings, k, &limits)?;
             let table = format!(
                 "scan-angle calibration from {} ({} readings, k = {k})\n{}",
                 s.angles.display(),

@@ -47,6 +47,50 @@ pub struct Args {
     pub(super) cell: Option<f64>,
 }
 
+/// An input of strip `s` (or the project's sensor) modified after `file` was written: then
+/// `file` was made from other inputs.
+fn stale_against(project: &Project, s: &crate::project::Strip, file: &Path) -> Option<PathBuf> {
+    let written = std::fs::metadata(file).and_then(|m| m.modified()).ok()?;
+    let mut inputs = vec![project.sensor.clone(), s.trajectory.clone()];
+    inputs.extend(s.accuracy.clone());
+    inputs.push(match &s.source {
+        StripSource::Observations(o) => o.clone(),
+        StripSource::Delivered { points, .. } => points.clone(),
+    });
+    inputs.into_iter().find(|i| {
+        std::fs::metadata(i)
+            .and_then(|m| m.modified())
+            .is_ok_and(|m| m > written)
+    })
+}
+
+/// A strip's point cloud must hold that strip's pulses: its GPS times within the span of the
+/// strip's observations (another strip's file has other times).
+fn check_span(
+    s: &crate::project::Strip,
+    file: &Path,
+    span: Option<(f64, f64)>,
+) -> crate::Result<()> {
+    let (StripSource::Observations(obs), Some((a, b))) = (&s.source, span) else {
+        return Ok(());
+    };
+    let Some((x, y)) = crate::observations::summarize(obs)?.span else {
+        return Ok(());
+    };
+    // Half a microsecond: GPS time in LAS is a double of the same seconds.
+    if a < x - 5e-7 || b > y + 5e-7 {
+        return Err(crate::Error::file(
+            file,
+            format!(
+                "holds points from {a:.6} s to {b:.6} s, but strip {}'s observations {} span {x:.6} s to {y:.6} s: it is another strip's point cloud, or made from other observations; delete it so that `rigor planes` georeferences the strip again",
+                s.name,
+                obs.display()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn existing(dir: &Path, name: &str) -> Option<PathBuf> {
     ["laz", "las"]
         .iter()
@@ -140,14 +184,51 @@ pub fn run(a: Args) -> Result<()> {
         .collect();
     crate::io::paths::check_distinct(&inputs, &[("-o", &out)])?;
     let mut files = Vec::new();
+    let mut first_crs: Option<(String, crate::crs::Crs)> = None;
     for (i, s) in project.strips.iter().enumerate() {
         if let Some(points) = s.delivered() {
             // Before anything is written: a delivered strip stays in its own CRS.
             block_crs_of(points, &s.name, &project.crs, &project.path)?;
         }
         if let Some(p) = existing(&dir, &s.name) {
-            files.push(p);
-            continue;
+            match stale_against(&project, s, &p) {
+                Some(newer) if a.las.is_none() => {
+                    println!(
+                        "{} is older than {}: georeferencing strip {} again",
+                        p.display(),
+                        newer.display(),
+                        s.name
+                    );
+                }
+                stale => {
+                    if let Some(newer) = stale {
+                        eprintln!(
+                            "warning: {} is older than {}, and --las uses it as it is",
+                            p.display(),
+                            newer.display()
+                        );
+                    }
+                    // Its CRS must be the project's (any one UTM zone for crs = "utm").
+                    let crs = block_crs_of(&p, &s.name, &project.crs, &project.path)?;
+                    if let Some((first, c)) = &first_crs
+                        && *c != crs
+                    {
+                        return Err(crate::Error::file(
+                            &p,
+                            format!(
+                                "strip {}'s point cloud is in {} but strip {first}'s is in {}: a block's strips share one CRS; delete the files that are not the project's so that `rigor planes` georeferences them again",
+                                s.name,
+                                crs.name(),
+                                c.name()
+                            ),
+                        )
+                        .into());
+                    }
+                    first_crs.get_or_insert((s.name.clone(), crs));
+                    files.push(p);
+                    continue;
+                }
+            }
         }
         if a.las.is_some() {
             return Err(crate::Error::Usage(format!(
@@ -201,6 +282,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut secs = 0.0;
     for (i, (s, f)) in project.strips.iter().zip(&files).enumerate() {
         let (strip, span) = read_strip_and_span(&s.name, f, origin)?;
+        check_span(s, f, span)?;
         let t = std::time::Instant::now();
         if i == 0 && a.cell.is_none() {
             cfg.cell_m = auto_cell_size(&strip.xyz, &cfg);

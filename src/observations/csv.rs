@@ -131,7 +131,7 @@ mod tests {
         std::fs::write(&p, "time,range,scan_angle\n1,2,3\n2,abc,3\n").unwrap();
         let err = read_all(&p).unwrap_err().to_string();
         assert!(
-            err.contains("record 3") && err.contains("'range'") && err.contains("'abc'"),
+            err.contains("line 3") && err.contains("'range'") && err.contains("'abc'"),
             "{err}"
         );
         std::fs::write(&p, "time,scan_angle\n1,2\n").unwrap();

@@ -714,7 +714,7 @@ mod tests {
         let e = read_control_planes(&p).unwrap_err();
         assert!(e.is_bad_input());
         let m = e.to_string();
-        assert!(m.contains("record 3") && m.contains("'d'"), "{m}");
+        assert!(m.contains("line 3") && m.contains("'d'"), "{m}");
         std::fs::write(&p, "id,nx,ny,nz,d,sigma_d\nP1,0,0,1,420.5,0.02\n").unwrap();
         assert_eq!(read_control_planes(&p).unwrap()[0].d, 420.5);
     }

@@ -370,9 +370,9 @@ mod tests {
         let p = d.path().join("cp.csv");
         let h = "id,x,y,z,sigma_z\n";
         for (body, want) in [
-            ("C1,1,2,3,0.01\nC1,4,5,6,0.01\n", "record 3, field 'id'"),
-            ("C1,1,2,nan,0.01\n", "record 2, field 'z'"),
-            ("C1,1,2,3,0\n", "record 2, field 'sigma_z'"),
+            ("C1,1,2,3,0.01\nC1,4,5,6,0.01\n", "line 3, field 'id'"),
+            ("C1,1,2,nan,0.01\n", "line 2, field 'z'"),
+            ("C1,1,2,3,0\n", "line 2, field 'sigma_z'"),
             ("", "no control points"),
         ] {
             std::fs::write(&p, format!("{h}{body}")).unwrap();

@@ -202,7 +202,7 @@ fn calibrate_cli_writes_a_sensor_and_refuses_bad_files() {
         ),
         (
             vec!["calibrate", "range", "--targets", "nan.csv"],
-            vec!["nan.csv", "record 3", "measured_range_m"],
+            vec!["nan.csv", "line 3", "measured_range_m"],
         ),
         (
             vec![
@@ -213,7 +213,7 @@ fn calibrate_cli_writes_a_sensor_and_refuses_bad_files() {
                 "--angle-factor",
                 "2",
             ],
-            vec!["dup.csv", "record 4", "measured_angle_deg", "line 2"],
+            vec!["dup.csv", "line 4", "measured_angle_deg", "line 2"],
         ),
         (
             vec!["calibrate", "scanner", "--angles", "angles.csv"],

@@ -174,7 +174,7 @@ fn csv_non_number_is_bad_input_naming_line_and_field() {
     std::fs::write(&s.csv, lines.join("\n")).unwrap();
     let out = s.dir.path().join("x.laz");
     let o = georef(&s.sbet, &s.csv, &s.sensor, &out, "utm");
-    assert_bad_input(&o, &out, &["l.csv", "record 4001", "'range'", "'oops'"]);
+    assert_bad_input(&o, &out, &["l.csv", "line 4001", "'range'", "'oops'"]);
 }
 
 #[test]
