@@ -194,7 +194,7 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         &mut *accumulator,
         &|it, s0| eprintln!("iteration {it}: σ̂0 = {s0:.3}"),
     )?;
-    std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
+    crate::io::journal::create_dir_all(out)?;
     let adjusted = adjusted_sensor(&sensor, &unknowns, &solution);
     let sensor_out = out.join("sensor.adjusted.toml");
     adjusted.save(&sensor_out)?;
@@ -268,7 +268,7 @@ fn write_adjusted_strips(
     device: Option<DeviceChoice>,
 ) -> Result<()> {
     let dir = project.output_dir.join("adjusted");
-    std::fs::create_dir_all(&dir).map_err(|e| crate::Error::io(&dir, e))?;
+    crate::io::journal::create_dir_all(&dir)?;
     for (k, strip) in project.strips.iter().enumerate() {
         let ext = if project
             .output_dir

@@ -48,7 +48,7 @@ pub fn run(a: Args) -> Result<()> {
         None => DeviceChoice::Auto,
     };
     let out = a.output.join("out");
-    std::fs::create_dir_all(&out).map_err(|e| crate::Error::io(&out, e))?;
+    crate::io::journal::create_dir_all(&out)?;
     for (i, s) in sim.strips.iter().enumerate() {
         let job = GeorefJob {
             trajectory: Some(s.trajectory.clone()),

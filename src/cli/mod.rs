@@ -11,6 +11,7 @@ mod plots;
 mod precision;
 mod progress;
 mod report;
+mod signals;
 mod simulate;
 mod tpu;
 mod verify;
@@ -55,6 +56,7 @@ pub fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    signals::install();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
@@ -62,6 +64,9 @@ pub fn main() -> ExitCode {
             return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
         }
     };
+    // Every file the command writes is journaled: a failure or an interrupt puts the previous
+    // files back and removes the new ones (io::journal).
+    crate::io::journal::begin();
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Simulate(a) => simulate::run(a),
@@ -76,8 +81,12 @@ pub fn main() -> ExitCode {
         Command::Report(a) => report::run(a),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => {
+            crate::io::journal::commit();
+            ExitCode::SUCCESS
+        }
         Err(e) => {
+            crate::io::journal::rollback();
             eprintln!("error: {e:#}");
             ExitCode::from(exit_code(&e))
         }

@@ -158,7 +158,7 @@ pub fn run(a: Args) -> Result<()> {
             ))
             .into());
         }
-        std::fs::create_dir_all(&dir).map_err(|e| crate::Error::io(&dir, e))?;
+        crate::io::journal::create_dir_all(&dir)?;
         let StripSource::Observations(observations) = &s.source else {
             files.push(delivered_with_sigma(&project, s, &dir)?);
             continue;
@@ -251,7 +251,7 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| crate::Error::io(parent, e))?;
+        crate::io::journal::create_dir_all(parent)?;
     }
     // The sampled points' coordinates: each strip streamed once more, only those kept.
     let mut sampled: Vec<std::collections::HashMap<u32, [f64; 3]>> = Vec::new();
@@ -272,7 +272,7 @@ pub fn run(a: Args) -> Result<()> {
             .as_bytes(),
     )?;
     if let Some(dir) = &a.write_las {
-        std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
+        crate::io::journal::create_dir_all(dir)?;
         for (i, f) in files.iter().enumerate() {
             let ext = f.extension().and_then(|e| e.to_str()).unwrap_or("laz");
             let dst = dir.join(format!("{}.{ext}", strips[i].name));

@@ -36,7 +36,7 @@ pub fn run(a: Args) -> Result<()> {
     crate::io::paths::check_distinct(&inputs, &[("-o", &out)])?;
     let html = render_report(&project, &project.output_dir)?;
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| crate::Error::io(parent, e))?;
+        crate::io::journal::create_dir_all(parent)?;
     }
     crate::io::atomic::write_atomic(&out, html.as_bytes())?;
     println!("wrote {}", out.display());

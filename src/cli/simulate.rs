@@ -39,7 +39,7 @@ pub fn config(preset: Option<&str>, file: Option<&Path>) -> crate::Result<SimCon
 /// Simulates into `dir` with a progress bar per strip (on a terminal only).
 pub fn simulate(config: SimConfig, dir: &Path) -> crate::Result<SimSummary> {
     let sim = Simulation::new(config)?;
-    std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
+    crate::io::journal::create_dir_all(dir)?;
     let bar = super::progress::bar("simulate", "pulses");
     let summary = write_block(&sim, dir, &|name, done, total| {
         bar.set_message(format!("simulate {name}"));

@@ -233,7 +233,7 @@ pub fn run_rewrite(
         .to_u8()
         .map_err(|e| Error::Internal(e.to_string()))?;
 
-    let temp = TempPath::new(&job.output)?;
+    let mut temp = TempPath::new(&job.output)?;
     let file = BufWriter::with_capacity(1 << 20, temp.create()?);
     let writer = las::Writer::new(file, out_header).map_err(|e| las_write_err(&job.output, e))?;
 

@@ -4,8 +4,8 @@
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 
+use super::temps;
 use crate::{Error, Result};
 
 /// A file being written; it appears under its final name only on [`AtomicFile::commit`].
@@ -15,32 +15,10 @@ pub struct AtomicFile {
     writer: Option<BufWriter<File>>,
 }
 
-/// A fresh temporary name beside `target`: hidden, unique per process and call, `.tmp`.
-pub fn temp_path(target: &Path) -> PathBuf {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let name = target
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    target.with_file_name(format!(
-        ".{name}.{}-{}.tmp",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ))
-}
-
 impl AtomicFile {
     /// Creates the temporary file beside `target`.
     pub fn create(target: &Path) -> Result<AtomicFile> {
-        if target.file_name().is_none() {
-            return Err(Error::file(target, "is not a file name to write to"));
-        }
-        let temp = temp_path(target);
-        let file = std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&temp)
-            .map_err(|e| Error::io(target, e))?;
+        let (temp, file) = temps::create(target, false)?;
         Ok(AtomicFile {
             target: target.to_path_buf(),
             temp,
@@ -58,15 +36,18 @@ impl AtomicFile {
         self.writer.as_mut().expect("writer present until commit")
     }
 
-    /// Flushes, syncs and renames into place.
+    /// Flushes, syncs and renames into place; on failure the temporary file is removed.
     pub fn commit(mut self) -> Result<()> {
         let writer = self.writer.take().expect("writer present until commit");
-        let file = writer
+        let synced = writer
             .into_inner()
-            .map_err(|e| Error::io(&self.target, e.into_error()))?;
-        file.sync_all().map_err(|e| Error::io(&self.target, e))?;
-        drop(file);
-        std::fs::rename(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))
+            .map_err(|e| e.into_error())
+            .and_then(|file| file.sync_all());
+        if let Err(e) = synced {
+            temps::discard(&self.temp);
+            return Err(Error::io(&self.target, e));
+        }
+        temps::commit(&self.temp, &self.target)
     }
 }
 
@@ -82,7 +63,7 @@ impl Write for AtomicFile {
 impl Drop for AtomicFile {
     fn drop(&mut self) {
         if self.writer.take().is_some() {
-            let _ = std::fs::remove_file(&self.temp);
+            temps::discard(&self.temp);
         }
     }
 }
@@ -92,8 +73,7 @@ impl Drop for AtomicFile {
 /// it into place.
 pub struct TempPath {
     target: PathBuf,
-    temp: PathBuf,
-    done: bool,
+    temp: Option<PathBuf>,
 }
 
 impl TempPath {
@@ -103,19 +83,21 @@ impl TempPath {
         }
         Ok(TempPath {
             target: target.to_path_buf(),
-            temp: temp_path(target),
-            done: false,
+            temp: None,
         })
     }
 
-    /// Creates the temporary file (never an existing one).
-    pub fn create(&self) -> Result<File> {
-        std::fs::OpenOptions::new()
-            .write(true)
-            .read(true)
-            .create_new(true)
-            .open(&self.temp)
-            .map_err(|e| Error::io(&self.target, e))
+    /// Creates the temporary file (never an existing one), readable too.
+    pub fn create(&mut self) -> Result<File> {
+        if self.temp.is_some() {
+            return Err(Error::Internal(format!(
+                "temporary file of {} created twice",
+                self.target.display()
+            )));
+        }
+        let (temp, file) = temps::create(&self.target, true)?;
+        self.temp = Some(temp);
+        Ok(file)
     }
 
     pub fn target(&self) -> &Path {
@@ -124,16 +106,20 @@ impl TempPath {
 
     /// Renames the (closed and synced) temporary file into place.
     pub fn commit(mut self) -> Result<()> {
-        std::fs::rename(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))?;
-        self.done = true;
-        Ok(())
+        match self.temp.take() {
+            Some(t) => temps::commit(&t, &self.target),
+            None => Err(Error::Internal(format!(
+                "{}: committed before it was written",
+                self.target.display()
+            ))),
+        }
     }
 }
 
 impl Drop for TempPath {
     fn drop(&mut self) {
-        if !self.done {
-            let _ = std::fs::remove_file(&self.temp);
+        if let Some(t) = self.temp.take() {
+            temps::discard(&t);
         }
     }
 }
@@ -186,5 +172,16 @@ mod tests {
         assert!(err.to_string().contains("disk full"));
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn failed_rename_onto_a_folder_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let folder = dir.path().join("planes");
+        std::fs::create_dir(&folder).unwrap();
+        std::fs::write(folder.join("inside"), b"x").unwrap();
+        assert!(write_atomic(&folder, &[7; 100_000]).is_err());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        assert!(folder.join("inside").is_file());
     }
 }

@@ -266,7 +266,6 @@ impl LasWriter {
         if path.file_name().is_none() {
             return Err(Error::file(path, "not a file name"));
         }
-        let tmp = super::atomic::temp_path(path);
 
         let mut format = Format::new(6).map_err(|e| internal("point format 6", e))?;
         format.extra_bytes = (4 * options.extra_dims.len()) as u16;
@@ -276,13 +275,7 @@ impl LasWriter {
         debug_assert_eq!(record_len, FORMAT6_LEN + 4 * options.extra_dims.len());
 
         // Readable too: the LAZ path reads the crate's final header back to amend it.
-        let file = File::options()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&tmp)
-            .map_err(|e| Error::io(&tmp, e))?;
+        let (tmp, file) = super::temps::create(path, true)?;
         let file = BufWriter::with_capacity(1 << 20, file);
         let backend = if compressed {
             let discard = Arc::new(AtomicBool::new(false));
@@ -304,7 +297,7 @@ impl LasWriter {
             start_las(file, header)
         };
         let backend = backend.map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
+            super::temps::discard(&tmp);
             las_write_err(&tmp, e)
         })?;
         Ok(LasWriter {
@@ -458,8 +451,8 @@ impl LasWriter {
         // As `io::atomic` does: the data is on disk before the name appears.
         file.sync_all().map_err(|e| Error::io(&tmp, e))?;
         drop(file);
-        std::fs::rename(&tmp, &self.path).map_err(|e| Error::io(&self.path, e))?;
         self.committed = true;
+        super::temps::commit(&tmp, &self.path)?;
         Ok(summary)
     }
 
@@ -547,7 +540,7 @@ impl Drop for LasWriter {
             }
         }
         if !self.committed {
-            let _ = std::fs::remove_file(&self.tmp);
+            super::temps::discard(&self.tmp);
         }
     }
 }

@@ -3,5 +3,8 @@
 
 pub mod atomic;
 pub mod csv;
+pub mod journal;
 pub mod las;
 pub mod paths;
+pub mod stale;
+pub mod temps;

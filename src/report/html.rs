@@ -24,7 +24,7 @@ use crate::{Error, Result};
 /// `project.output_dir`) and returns its path.
 pub fn write_report(project: &Project, out_dir: &Path) -> Result<PathBuf> {
     let html = render_report(project, out_dir)?;
-    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    crate::io::journal::create_dir_all(out_dir)?;
     let path = out_dir.join("report.html");
     write_atomic(&path, html.as_bytes())?;
     Ok(path)

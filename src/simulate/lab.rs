@@ -105,7 +105,7 @@ pub fn scanner_angles_csv(truth: &Sensor, cfg: &LabConfig) -> String {
 /// Writes `dir/lab/range_targets.csv` and `dir/lab/scanner_angles.csv`.
 pub fn write_lab(truth: &Sensor, cfg: &LabConfig, dir: &Path) -> Result<()> {
     let lab = dir.join("lab");
-    std::fs::create_dir_all(&lab).map_err(|e| crate::Error::io(&lab, e))?;
+    crate::io::journal::create_dir_all(&lab)?;
     write_atomic(
         &lab.join("range_targets.csv"),
         range_targets_csv(truth, cfg).as_bytes(),

@@ -143,7 +143,7 @@ pub fn write_block(
 ) -> Result<SimSummary> {
     let start = std::time::Instant::now();
     let truth_dir = dir.join("truth");
-    std::fs::create_dir_all(&truth_dir).map_err(|e| Error::io(&truth_dir, e))?;
+    crate::io::journal::create_dir_all(&truth_dir)?;
     let frame = OutputFrame::new(sim.crs.clone())?;
     let wkt = sim.crs.wkt()?;
     let centre = frame.project(sim.frame.origin.into());
