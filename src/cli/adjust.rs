@@ -144,6 +144,7 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
     let start = std::time::Instant::now();
     let out = &project.output_dir;
     let planes = a.planes.clone().unwrap_or_else(|| out.join("planes.json"));
+    check_outputs(project, &planes, !a.no_strips)?;
     if !planes.is_file() {
         println!("{} missing: extracting planes first", planes.display());
         super::planes::run(super::planes::Args {
@@ -239,6 +240,36 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         solution,
         json: doc,
     })
+}
+
+/// Before any work: the tie planes are a JSON file (made when missing), and no output is an
+/// input: the project's files, the tie planes, the strips' point clouds.
+fn check_outputs(project: &Project, planes: &Path, strips: bool) -> crate::Result<()> {
+    if planes.is_dir() {
+        return Err(crate::Error::Usage(format!(
+            "--planes {}: is a folder; give the tie planes' JSON file (what `rigor planes` writes)",
+            planes.display()
+        )));
+    }
+    let out = &project.output_dir;
+    let mut inputs = vec![("--planes".to_string(), planes.to_path_buf())];
+    inputs.extend(crate::io::paths::strip_clouds(project, out, "point cloud"));
+    let mut outputs: Vec<(String, PathBuf)> = [
+        "sensor.adjusted.toml",
+        "residuals_before_after.png",
+        "adjustment.json",
+    ]
+    .iter()
+    .map(|f| (format!("the adjustment's {f}"), out.join(f)))
+    .collect();
+    if strips {
+        outputs.extend(crate::io::paths::strip_clouds(
+            project,
+            &out.join("adjusted"),
+            "adjusted point cloud",
+        ));
+    }
+    crate::io::paths::check_project(project, &inputs, &outputs)
 }
 
 /// Histograms of the tie-plane distances before and after.
@@ -362,11 +393,22 @@ fn write_adjusted_strips(
 /// Simulates the planned block, extracts its planes and predicts the parameters' σ from one
 /// linearisation (a-priori σ0 = 1): what the block will determine, before flying.
 fn pre_analysis(a: &Args) -> Result<()> {
+    let path = a.output.as_ref().map_or_else(
+        || PathBuf::from("pre_analysis.json"),
+        |d| d.join("pre_analysis.json"),
+    );
+    if let Some(d) = &a.output {
+        super::simulate::check_block_output(a.config.as_deref(), d)?;
+    }
+    if let Some(c) = &a.config {
+        crate::io::paths::check_distinct(&[("--config", c)], &[("the prediction", &path)])?;
+    }
     let cfg = super::simulate::config(None, a.config.as_deref())?;
     let (dir, temporary) = match &a.output {
         Some(d) => (d.clone(), false),
+        // Hidden and named after this process, so that a later run sweeps it after a SIGKILL.
         None => (
-            std::env::temp_dir().join(format!("rigor-pre-analysis-{}", std::process::id())),
+            crate::io::temps::create_folder(&std::env::temp_dir(), "rigor-pre-analysis")?,
             true,
         ),
     };
@@ -385,13 +427,9 @@ fn pre_analysis(a: &Args) -> Result<()> {
         Ok(prediction(&o))
     })();
     if temporary {
-        let _ = std::fs::remove_dir_all(&dir);
+        crate::io::temps::remove_folder(&dir);
     }
     let doc = result?;
-    let path = a.output.as_ref().map_or_else(
-        || PathBuf::from("pre_analysis.json"),
-        |d| d.join("pre_analysis.json"),
-    );
     write_atomic(
         &path,
         serde_json::to_string_pretty(&doc)

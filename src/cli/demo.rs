@@ -31,6 +31,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let start = std::time::Instant::now();
+    super::simulate::check_block_output(a.config.as_deref(), &a.output)?;
     let cfg = super::simulate::config(Some(&a.preset), a.config.as_deref())?;
     let sim = super::simulate::simulate(cfg, &a.output)?;
     println!(

@@ -36,6 +36,43 @@ pub fn config(preset: Option<&str>, file: Option<&Path>) -> crate::Result<SimCon
     }
 }
 
+/// The files a simulation writes whatever its strips: `--config` may be none of them.
+const BLOCK_FILES: [&str; 10] = [
+    "sim.toml",
+    "project.toml",
+    "sensor.toml",
+    "truth.json",
+    "planes.json",
+    "control_planes.csv",
+    "control_points.csv",
+    "truth/sensor.toml",
+    "lab/range_targets.csv",
+    "lab/scanner_angles.csv",
+];
+
+/// Before any work: `dir` is a folder (or missing), and `--config` is not a file the block
+/// will overwrite (`rigor simulate --config sim/sim.toml -o sim`).
+pub fn check_block_output(config: Option<&Path>, dir: &Path) -> crate::Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(crate::Error::Usage(format!(
+            "-o {}: is a file; rigor writes a folder of files there",
+            dir.display()
+        )));
+    }
+    let Some(config) = config else {
+        return Ok(());
+    };
+    let outputs: Vec<(String, PathBuf)> = BLOCK_FILES
+        .iter()
+        .map(|f| (format!("-o's {f}"), dir.join(f)))
+        .collect();
+    let outputs: Vec<(&str, &Path)> = outputs
+        .iter()
+        .map(|(n, p)| (n.as_str(), p.as_path()))
+        .collect();
+    crate::io::paths::check_distinct(&[("--config", config)], &outputs)
+}
+
 /// Simulates into `dir` with a progress bar per strip (on a terminal only).
 pub fn simulate(config: SimConfig, dir: &Path) -> crate::Result<SimSummary> {
     let sim = Simulation::new(config)?;
@@ -51,6 +88,7 @@ pub fn simulate(config: SimConfig, dir: &Path) -> crate::Result<SimSummary> {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    check_block_output(a.config.as_deref(), &a.output)?;
     let cfg = config(a.preset.as_deref(), a.config.as_deref())?;
     let s = simulate(cfg, &a.output)?;
     let returns: u64 = s.strips.iter().map(|x| x.returns).sum();

@@ -55,6 +55,9 @@ impl Journal {
             match f.backup {
                 Some(b) => {
                     let _ = std::fs::rename(&b, &f.target);
+                    // Not replaced yet, the target is the backup's own file, and a rename
+                    // between two links of one file does nothing: the backup must go.
+                    let _ = std::fs::remove_file(&b);
                 }
                 None => {
                     let _ = std::fs::remove_file(&f.target);
@@ -141,7 +144,12 @@ mod tests {
         let old = dir.path().join("a.txt");
         std::fs::write(&old, b"previous").unwrap();
         let sub = dir.path().join("new/deeper");
+        let untouched = dir.path().join("u.txt");
+        std::fs::write(&untouched, b"kept").unwrap();
         begin_under(dir.path());
+        // Noted (its backup made) but never replaced: the run stops first.
+        let pending = crate::io::atomic::AtomicFile::create(&untouched).unwrap();
+        drop(pending);
         write_atomic(&old, b"first").unwrap();
         write_atomic(&old, b"second").unwrap();
         create_dir_all(&sub).unwrap();
@@ -153,13 +161,16 @@ mod tests {
             .unwrap()
             .map(|e| e.unwrap().file_name())
             .collect();
-        assert_eq!(names, vec![std::ffi::OsString::from("a.txt")]);
+        let mut names = names;
+        names.sort();
+        assert_eq!(names, ["a.txt", "u.txt"].map(std::ffi::OsString::from));
+        assert_eq!(std::fs::read(&untouched).unwrap(), b"kept");
 
         begin_under(dir.path());
         write_atomic(&old, b"third").unwrap();
         write_atomic(&dir.path().join("c.txt"), b"new").unwrap();
         commit();
         assert_eq!(std::fs::read(&old).unwrap(), b"third");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 3);
     }
 }

@@ -92,6 +92,42 @@ pub fn project_inputs(project: &crate::project::Project) -> Vec<(String, PathBuf
     v
 }
 
+/// [`check_distinct`] for a verb on a project: the project's inputs and `more` against
+/// `outputs`, each with the words that name it.
+pub fn check_project(
+    project: &crate::project::Project,
+    more: &[(String, PathBuf)],
+    outputs: &[(String, PathBuf)],
+) -> Result<()> {
+    let own = project_inputs(project);
+    fn borrow(v: &[(String, PathBuf)]) -> Vec<(&str, &Path)> {
+        v.iter().map(|(n, p)| (n.as_str(), p.as_path())).collect()
+    }
+    let mut ins = borrow(&own);
+    ins.extend(borrow(more));
+    check_distinct(&ins, &borrow(outputs))
+}
+
+/// Each strip's point cloud in `dir`, `<name>.laz` and `<name>.las`, named `what`.
+pub fn strip_clouds(
+    project: &crate::project::Project,
+    dir: &Path,
+    what: &str,
+) -> Vec<(String, PathBuf)> {
+    project
+        .strips
+        .iter()
+        .flat_map(|s| {
+            ["laz", "las"].map(|e| {
+                (
+                    format!("strip {}'s {what}", s.name),
+                    dir.join(format!("{}.{e}", s.name)),
+                )
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
