@@ -42,6 +42,18 @@ fn outputs_that_would_destroy_inputs_are_refused() {
     c.scene.trees = 10;
     write_block(&Simulation::new(c).unwrap(), p, &|_, _, _| {}).unwrap();
     std::fs::create_dir(p.join("sub")).unwrap();
+    // A project whose sensor is where adjust writes the adjusted one.
+    let project = std::fs::read_to_string(p.join("project.toml")).unwrap();
+    std::fs::write(
+        p.join("iterate.toml"),
+        project.replace(
+            "sensor = \"sensor.toml\"",
+            "sensor = \"out/sensor.adjusted.toml\"",
+        ),
+    )
+    .unwrap();
+    std::fs::create_dir(p.join("out")).unwrap();
+    std::fs::copy(p.join("sensor.toml"), p.join("out/sensor.adjusted.toml")).unwrap();
     let before = snapshot(p);
     let georef = [
         "georef",
@@ -111,6 +123,47 @@ fn outputs_that_would_destroy_inputs_are_refused() {
             ],
             "-o",
         ),
+        // The block's own sim.toml as the configuration of a block written over it.
+        (
+            vec!["simulate", "--config", "sim.toml", "-o", "."],
+            "--config",
+        ),
+        (vec!["demo", "--config", "sub/../sim.toml", "-o", "."], "--config"),
+        (
+            vec![
+                "adjust",
+                "--pre-analysis",
+                "--config",
+                "sim.toml",
+                "-o",
+                ".",
+            ],
+            "--config",
+        ),
+        // A folder of files over a file.
+        (
+            vec!["simulate", "--preset", "strip", "-o", "project.toml"],
+            "-o",
+        ),
+        // A folder as the tie planes (it used to leave a temporary file beside it).
+        (
+            vec!["adjust", "--project", "project.toml", "--planes", "sub"],
+            "--planes",
+        ),
+        (
+            vec!["adjust", "--project", "iterate.toml"],
+            "sensor.adjusted.toml",
+        ),
+        (
+            vec![
+                "verify",
+                "--project",
+                "project.toml",
+                "--control-points",
+                "out/verification.json",
+            ],
+            "--control-points",
+        ),
     ];
     for (args, option) in cases {
         let o = Command::new(rigor_bin())
@@ -144,4 +197,53 @@ fn outputs_that_would_destroy_inputs_are_refused() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// A run that fails after writing part of its outputs removes them: georef's LAZ when the
+/// precision map cannot be written, planes' strips when the control planes are bad.
+#[test]
+fn a_failed_run_leaves_none_of_its_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let mut c = SimConfig::preset("strip").unwrap();
+    c.site.size_m = [300.0, 300.0];
+    c.flight.length_m = 100.0;
+    c.scanner.pulse_rate_hz = 5_000.0;
+    c.scene.buildings = 4;
+    c.scene.trees = 10;
+    write_block(&Simulation::new(c).unwrap(), p, &|_, _, _| {}).unwrap();
+    std::fs::create_dir(p.join("maps.png")).unwrap();
+    std::fs::write(p.join("bad_planes.csv"), "id,nx\nP1,zero\n").unwrap();
+    let project = std::fs::read_to_string(p.join("project.toml")).unwrap();
+    std::fs::write(
+        p.join("bad.toml"),
+        project.replace("control_planes.csv", "bad_planes.csv"),
+    )
+    .unwrap();
+    let before = snapshot(p);
+    let georef = [
+        "georef",
+        "--trajectory",
+        "L01.out",
+        "--observations",
+        "L01.obs",
+        "--sensor",
+        "sensor.toml",
+        "-o",
+        "L01.laz",
+        // A folder: the PNG cannot be renamed over it, after the LAZ is written.
+        "--precision-map",
+        "maps.png",
+    ];
+    for args in [&georef[..], &["planes", "--project", "bad.toml"]] {
+        let o = Command::new(rigor_bin())
+            .current_dir(p)
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?}: {err}");
+        assert_eq!(snapshot(p), before, "{args:?} left files: {err}");
+        assert!(!p.join("out").exists(), "{args:?} left its folder");
+    }
 }
