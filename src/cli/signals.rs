@@ -1,9 +1,9 @@
-//! SIGINT and SIGTERM end a run without leaving anything behind: a thread waits for them
+//! SIGINT, SIGTERM and SIGHUP end a run without leaving anything behind: a thread waits for them
 //! (they are blocked in every other thread) and, holding the temporaries' lock so that no
 //! rename happens meanwhile, removes every temporary file, rolls the run's outputs back and
-//! exits with 128 + the signal (130, 143), saying "interrupted".
+//! exits with 128 + the signal (130, 143, 129), saying "interrupted".
 
-/// Blocks SIGINT and SIGTERM and starts the waiting thread; call before any other thread
+/// Blocks SIGINT, SIGTERM and SIGHUP and starts the waiting thread; call before any other thread
 /// starts, so that every thread inherits the mask.
 #[cfg(unix)]
 pub fn install() {
@@ -13,6 +13,7 @@ pub fn install() {
         libc::sigemptyset(&mut set);
         libc::sigaddset(&mut set, libc::SIGINT);
         libc::sigaddset(&mut set, libc::SIGTERM);
+        libc::sigaddset(&mut set, libc::SIGHUP);
         if libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut()) != 0 {
             return;
         }
