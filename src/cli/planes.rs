@@ -138,7 +138,19 @@ pub fn run(a: Args) -> Result<()> {
         .iter()
         .map(|(n, p)| (n.as_str(), p.as_path()))
         .collect();
-    crate::io::paths::check_distinct(&inputs, &[("-o", &out)])?;
+    let mut outputs = vec![("-o".to_string(), out.clone())];
+    if let Some(w) = &a.write_las {
+        outputs.extend(crate::io::paths::strip_clouds(
+            &project,
+            w,
+            "point cloud with plane_id (--write-las)",
+        ));
+    }
+    let outputs: Vec<(&str, &Path)> = outputs
+        .iter()
+        .map(|(n, p)| (n.as_str(), p.as_path()))
+        .collect();
+    crate::io::paths::check_distinct(&inputs, &outputs)?;
     let mut files = Vec::new();
     for (i, s) in project.strips.iter().enumerate() {
         if let Some(points) = s.delivered() {

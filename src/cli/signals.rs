@@ -28,7 +28,9 @@ pub fn install() {
                 if unsafe { libc::sigwait(&set, &mut sig) } == 0 {
                     let _held = crate::io::temps::interrupted();
                     eprintln!("interrupted");
-                    std::process::exit(128 + sig);
+                    // SAFETY: ends the process at once: no atexit handler (PROJ's, say) runs
+                    // while other threads still work.
+                    unsafe { libc::_exit(128 + sig) };
                 }
             }
         });

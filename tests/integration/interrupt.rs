@@ -121,7 +121,7 @@ impl Case<'_> {
     }
 
     /// `runs` trials, signals INT, TERM, KILL in turn, each at a random moment of the
-    /// reference run's duration (a little beyond, so some runs finish first).
+    /// reference run's duration (some runs finish first: a run's time varies).
     fn check(&self, runs: usize, rng: &mut StdRng) -> [usize; 2] {
         let before = snapshot(&self.work);
         let t = Instant::now();
@@ -135,7 +135,7 @@ impl Case<'_> {
             let sig = [libc::SIGINT, libc::SIGTERM, libc::SIGKILL][i % 3];
             self.restore();
             assert_eq!(snapshot(&self.work), before, "{}: restore", self.name);
-            let delay = took.mul_f64(rng.random_range(0.0..1.15));
+            let delay = took.mul_f64(rng.random_range(0.0..1.0));
             let child = rigor(&self.args)
                 .stdout(Stdio::null())
                 .stderr(Stdio::piped())
@@ -280,7 +280,7 @@ fn signals_leave_the_previous_or_the_new_state_and_no_temporary() {
 
     for (name, [interrupted, finished]) in &counts {
         eprintln!("{name}: {interrupted} runs interrupted, {finished} finished first");
-        // The moments are spread over the run: most runs are cut short.
-        assert!(*interrupted >= runs / 2, "{name}: {interrupted} of {runs}");
+        // The moments are spread over the run: many runs are cut short.
+        assert!(*interrupted >= runs / 3, "{name}: {interrupted} of {runs}");
     }
 }

@@ -123,12 +123,20 @@ fn outputs_that_would_destroy_inputs_are_refused() {
             ],
             "-o",
         ),
+        // The strips tagged with plane_id over the strips themselves.
+        (
+            vec!["planes", "--project", "project.toml", "--write-las", "out"],
+            "--write-las",
+        ),
         // The block's own sim.toml as the configuration of a block written over it.
         (
             vec!["simulate", "--config", "sim.toml", "-o", "."],
             "--config",
         ),
-        (vec!["demo", "--config", "sub/../sim.toml", "-o", "."], "--config"),
+        (
+            vec!["demo", "--config", "sub/../sim.toml", "-o", "."],
+            "--config",
+        ),
         (
             vec![
                 "adjust",
