@@ -31,6 +31,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let start = std::time::Instant::now();
+    super::simulate::check_block_output(a.config.as_deref(), &a.output)?;
     let cfg = super::simulate::config(Some(&a.preset), a.config.as_deref())?;
     let sim = super::simulate::simulate(cfg, &a.output)?;
     println!(
@@ -48,7 +49,7 @@ pub fn run(a: Args) -> Result<()> {
         None => DeviceChoice::Auto,
     };
     let out = a.output.join("out");
-    std::fs::create_dir_all(&out).map_err(|e| crate::Error::io(&out, e))?;
+    crate::io::journal::create_dir_all(&out)?;
     for (i, s) in sim.strips.iter().enumerate() {
         let job = GeorefJob {
             trajectory: Some(s.trajectory.clone()),

@@ -182,7 +182,19 @@ pub fn run(a: Args) -> Result<()> {
         .iter()
         .map(|(n, p)| (n.as_str(), p.as_path()))
         .collect();
-    crate::io::paths::check_distinct(&inputs, &[("-o", &out)])?;
+    let mut outputs = vec![("-o".to_string(), out.clone())];
+    if let Some(w) = &a.write_las {
+        outputs.extend(crate::io::paths::strip_clouds(
+            &project,
+            w,
+            "point cloud with plane_id (--write-las)",
+        ));
+    }
+    let outputs: Vec<(&str, &Path)> = outputs
+        .iter()
+        .map(|(n, p)| (n.as_str(), p.as_path()))
+        .collect();
+    crate::io::paths::check_distinct(&inputs, &outputs)?;
     let mut files = Vec::new();
     let mut first_crs: Option<(String, crate::crs::Crs)> = None;
     for (i, s) in project.strips.iter().enumerate() {
@@ -239,7 +251,7 @@ pub fn run(a: Args) -> Result<()> {
             ))
             .into());
         }
-        std::fs::create_dir_all(&dir).map_err(|e| crate::Error::io(&dir, e))?;
+        crate::io::journal::create_dir_all(&dir)?;
         let StripSource::Observations(observations) = &s.source else {
             files.push(delivered_with_sigma(&project, s, &dir)?);
             continue;
@@ -333,7 +345,7 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| crate::Error::io(parent, e))?;
+        crate::io::journal::create_dir_all(parent)?;
     }
     // The sampled points' coordinates: each strip streamed once more, only those kept.
     let mut sampled: Vec<std::collections::HashMap<u32, [f64; 3]>> = Vec::new();
@@ -354,7 +366,7 @@ pub fn run(a: Args) -> Result<()> {
             .as_bytes(),
     )?;
     if let Some(dir) = &a.write_las {
-        std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
+        crate::io::journal::create_dir_all(dir)?;
         for (i, f) in files.iter().enumerate() {
             let ext = f.extension().and_then(|e| e.to_str()).unwrap_or("laz");
             let dst = dir.join(format!("{}.{ext}", strips[i].name));
