@@ -12,6 +12,7 @@ mod delivered;
 mod delivered_block;
 mod examples;
 mod gpu_cpu;
+mod hostile;
 mod interrupt;
 mod moments_gpu;
 mod monte_carlo;
