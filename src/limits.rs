@@ -58,7 +58,7 @@ impl Default for Limits {
             max_pitch_deg: 45.0,
             max_angular_rate_deg_s: 100.0,
             max_speed_m_s: 350.0,
-            max_crab_angle_deg: 45.0,
+            max_crab_angle_deg: 25.0,
             min_height_m: -1_000.0,
             max_height_m: 20_000.0,
             max_trajectory_gap_s: None,

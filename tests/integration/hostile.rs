@@ -178,8 +178,14 @@ fn mistaken_georef_inputs_are_refused_naming_file_and_field() {
     std::fs::write(p.join("late.obs"), bytes).unwrap();
     // A lever arm in millimetres.
     let sensor = std::fs::read_to_string(p.join("sensor.toml")).unwrap();
-    let mm = sensor.replace("lever_arm_m = [0.12, -0.05, -0.25]", "lever_arm_m = [120.0, -50.0, -250.0]");
-    assert_ne!(mm, sensor, "the simulated sensor's lever arm changed: update the test");
+    let mm = sensor.replace(
+        "lever_arm_m = [0.12, -0.05, -0.25]",
+        "lever_arm_m = [120.0, -50.0, -250.0]",
+    );
+    assert_ne!(
+        mm, sensor,
+        "the simulated sensor's lever arm changed: update the test"
+    );
     std::fs::write(p.join("mm.toml"), mm).unwrap();
 
     let georef = |traj: &str, obs: &str, sensor: &str| -> Vec<String> {
@@ -205,18 +211,90 @@ fn mistaken_georef_inputs_are_refused_naming_file_and_field() {
         expect: expect.to_vec(),
     };
     let cases = vec![
-        g("SBET hole", "gap.out", "L01.obs", "sensor.toml", &["L01.obs", "gap.out", "gap", "'time'", "record"]),
-        g("SBET in degrees", "degrees.out", "L01.obs", "sensor.toml", &["degrees.out", "'roll'", "radians"]),
-        g("height 1e12", "high.out", "L01.obs", "sensor.toml", &["high.out", "'height'"]),
-        g("CSV trajectory in radians", "radians.csv", "L01.obs", "sensor.toml", &["radians.csv", "'heading'", "course"]),
-        g("reversed pulses", "L01.out", "reversed.csv", "sensor.toml", &["reversed.csv", "line 3", "'time'", "time order"]),
-        g("duplicated pulse", "L01.out", "dup.csv", "sensor.toml", &["dup.csv", "line 103", "duplicated"]),
-        g("range 0", "L01.out", "zero.csv", "sensor.toml", &["zero.csv", "line 502", "'range'"]),
-        g("scan angles in radians", "L01.out", "radians_obs.csv", "sensor.toml", &["radians_obs.csv", "'scan_angle'", "radians"]),
-        g("range 1e12", "L01.out", "far.csv", "sensor.toml", &["far.csv", "line 702", "'range'", "max_range_m"]),
-        g("header-only CSV", "L01.out", "header.csv", "sensor.toml", &["header.csv", "no observations"]),
-        g("binary header lies", "L01.out", "late.obs", "sensor.toml", &["late.obs", "outside the trajectory"]),
-        g("lever arm in mm", "L01.out", "L01.obs", "mm.toml", &["mm.toml", "lever_arm_m", "millimetres"]),
+        g(
+            "SBET hole",
+            "gap.out",
+            "L01.obs",
+            "sensor.toml",
+            &["L01.obs", "gap.out", "gap", "'time'", "record"],
+        ),
+        g(
+            "SBET in degrees",
+            "degrees.out",
+            "L01.obs",
+            "sensor.toml",
+            &["degrees.out", "field '", "rad in the file", "radians"],
+        ),
+        g(
+            "height 1e12",
+            "high.out",
+            "L01.obs",
+            "sensor.toml",
+            &["high.out", "'height'"],
+        ),
+        g(
+            "CSV trajectory in radians",
+            "radians.csv",
+            "L01.obs",
+            "sensor.toml",
+            &["radians.csv", "'heading'", "course"],
+        ),
+        g(
+            "reversed pulses",
+            "L01.out",
+            "reversed.csv",
+            "sensor.toml",
+            &["reversed.csv", "line 3", "'time'", "time order"],
+        ),
+        g(
+            "duplicated pulse",
+            "L01.out",
+            "dup.csv",
+            "sensor.toml",
+            &["dup.csv", "line 103", "duplicated"],
+        ),
+        g(
+            "range 0",
+            "L01.out",
+            "zero.csv",
+            "sensor.toml",
+            &["zero.csv", "line 502", "'range'"],
+        ),
+        g(
+            "scan angles in radians",
+            "L01.out",
+            "radians_obs.csv",
+            "sensor.toml",
+            &["radians_obs.csv", "'scan_angle'", "radians"],
+        ),
+        g(
+            "range 1e12",
+            "L01.out",
+            "far.csv",
+            "sensor.toml",
+            &["far.csv", "line 702", "'range'", "max_range_m"],
+        ),
+        g(
+            "header-only CSV",
+            "L01.out",
+            "header.csv",
+            "sensor.toml",
+            &["header.csv", "no observations"],
+        ),
+        g(
+            "binary header lies",
+            "L01.out",
+            "late.obs",
+            "sensor.toml",
+            &["late.obs", "outside the trajectory"],
+        ),
+        g(
+            "lever arm in mm",
+            "L01.out",
+            "L01.obs",
+            "mm.toml",
+            &["mm.toml", "lever_arm_m", "millimetres"],
+        ),
     ];
     run_cases(p, &cases);
 
@@ -281,7 +359,7 @@ fn mistaken_lab_files_and_parameter_names_are_refused() {
     let project = std::fs::read_to_string(p.join("project.toml")).unwrap();
     std::fs::write(
         p.join("typo.toml"),
-        format!("{project}\n[adjust]\nestimate = [\"scan_angle_offset\", \"boresigth_y\"]\n"),
+        project.replace("\"boresight_y\"", "\"boresigth_y\""),
     )
     .unwrap();
     let calibrate = |what: &str, flag: &str, file: &str| -> Vec<String> {
@@ -318,7 +396,13 @@ fn mistaken_lab_files_and_parameter_names_are_refused() {
         },
         case(
             "--estimate typo",
-            &["adjust", "--project", "project.toml", "--estimate", "scan_angle_offset,boresigth_y"],
+            &[
+                "adjust",
+                "--project",
+                "project.toml",
+                "--estimate",
+                "scan_angle_offset,boresigth_y",
+            ],
             &["--estimate", "boresigth_y", "did you mean \"boresight_y\""],
         ),
         case(
@@ -365,7 +449,10 @@ fn strips_of_another_crs_or_another_strip_in_the_project_folder_are_refused() {
         &[case(
             "ECEF strip",
             &["planes", "--project", "project.toml"],
-            &[&*Box::leak(format!("{a}.laz").into_boxed_str()), "geocentric"],
+            &[
+                &*Box::leak(format!("{a}.laz").into_boxed_str()),
+                "geocentric",
+            ],
         )],
     );
     // Strip 1's points under strip 0's name.
@@ -377,7 +464,10 @@ fn strips_of_another_crs_or_another_strip_in_the_project_folder_are_refused() {
         &[case(
             "another strip's points",
             &["planes", "--project", "project.toml"],
-            &[&*Box::leak(format!("{a}.laz").into_boxed_str()), "another strip's point cloud"],
+            &[
+                &*Box::leak(format!("{a}.laz").into_boxed_str()),
+                "another strip's point cloud",
+            ],
         )],
     );
 }

@@ -472,7 +472,7 @@ fn verify_bad_input_is_exit_2_with_a_clear_message() {
     .unwrap();
     let (code, err) = verify(&["--control-points", "cp.csv"]);
     assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("cp.csv, record 2, field 'z'"), "{err}");
+    assert!(err.contains("cp.csv, line 2, field 'z'"), "{err}");
     // planes.json of another block: an index beyond the strip.
     std::fs::write(
         p.join("out/planes.json"),
