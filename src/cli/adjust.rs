@@ -207,6 +207,10 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         "sensor_adjusted".into(),
         json!(sensor_out.display().to_string()),
     );
+    extra.insert(
+        "pictures".into(),
+        json!([crate::report::pictures::entry(&hist, "before_after")?]),
+    );
     let doc = to_json(&set, &unknowns, &solution, extra);
     let json_path = out.join("adjustment.json");
     write_atomic(

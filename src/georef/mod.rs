@@ -8,6 +8,7 @@ pub mod cpu;
 pub mod output;
 pub mod pipeline;
 pub mod precision_map;
+pub mod representable;
 pub mod twin;
 
 pub use cpu::{GeorefPoint, georeference, georeference_par};

@@ -15,6 +15,7 @@ use rayon::prelude::*;
 use super::cpu::{GeorefPoint, SigmaModel, georeference_par};
 use super::output::OutputFrame;
 use super::precision_map::{MapPlane, PrecisionMap};
+use super::representable::{self, Files, Grid};
 use super::twin::Host;
 use crate::crs::{Crs, Horizontal};
 use crate::frames::Vec3;
@@ -196,6 +197,10 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
 
     let (pulse_tx, pulse_rx) = sync_channel::<Result<Vec<Pulse>>>(2);
     let (batch_tx, batch_rx) = sync_channel::<Batch>(2);
+    let grid = Grid {
+        offset: options.offset,
+        scale: options.scale,
+    };
     let writer = LasWriter::create(&job.output, options)?;
     let observations = job.observations.clone();
 
@@ -214,6 +219,12 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             tags,
             written: 0,
             tag_cursor: 0,
+            grid,
+            files: Files {
+                observations: &job.observations,
+                trajectory: job.trajectory.as_deref().unwrap_or(&job.observations),
+                output: &job.output,
+            },
         };
         let computed = stage.run(pulse_rx, batch_tx, &report);
         let writer = writing
@@ -235,6 +246,8 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
         map.into_inner()
             .map_err(|_| Error::Internal("precision map lock poisoned".into()))?
             .draw(path, &title)?;
+        // Listed with the point cloud it shows, so the report knows it is this strip's.
+        crate::report::pictures::register(path, &job.output)?;
     }
     Ok(GeorefReport {
         pulses,
@@ -369,6 +382,10 @@ struct Compute<'a> {
     /// Points passed to the writer so far, and the next tag.
     written: u64,
     tag_cursor: usize,
+    /// The output's coordinate grid: a point outside it is blamed on its input here, where
+    /// its observation record is known.
+    grid: Grid,
+    files: Files<'a>,
 }
 
 impl Compute<'_> {
@@ -398,9 +415,11 @@ impl Compute<'_> {
                 let i = geo.iter().position(|g| !g.valid).unwrap_or(0);
                 first_outside = Some(pulses + i as u64 + 1);
             }
+            let before = pulses;
             pulses += chunk.len() as u64;
             outside += missed;
             let mut batch = self.batch(&chunk, &geo);
+            self.check_representable(&chunk, &geo, &batch, before)?;
             self.add_tags(&mut batch);
             if let Some(map) = self.map {
                 let mut map = map.lock().expect("precision map lock");
@@ -425,6 +444,41 @@ impl Compute<'_> {
             progress(pulses);
         }
         Ok((pulses, outside, first_outside))
+    }
+
+    /// An error naming the input of the first point of `batch` that the output cannot hold
+    /// (`before`: pulses of the earlier chunks).
+    fn check_representable(
+        &self,
+        chunk: &[Pulse],
+        geo: &[GeorefPoint],
+        batch: &Batch,
+        before: u64,
+    ) -> Result<()> {
+        let Some((k, axis)) = batch
+            .points
+            .par_iter()
+            .enumerate()
+            .filter_map(|(k, p)| self.grid.misfit(p).map(|a| (k, a)))
+            .find_first(|_| true)
+        else {
+            return Ok(());
+        };
+        // The k-th valid pulse of the chunk gave the k-th point.
+        let i = (0..chunk.len())
+            .filter(|&i| geo[i].valid)
+            .nth(k)
+            .unwrap_or(0);
+        let pose = self.trajectory.interpolator().pose(chunk[i].time);
+        Err(representable::error(
+            &self.files,
+            &self.grid,
+            before + i as u64 + 1,
+            &chunk[i],
+            pose.as_ref(),
+            &batch.points[k],
+            axis,
+        ))
     }
 
     /// LAS points (and σ extras) of the valid pulses, in order.

@@ -294,7 +294,8 @@ impl Gpu {
     }
 
     /// Opens what `choice` asks for: `None` for the CPU; for `auto` without a hardware GPU also
-    /// `None`, with one line on stderr; for `gpu` without any adapter a usage error (exit 2).
+    /// `None`, with one line on stderr the first time in the process; for `gpu` without any
+    /// adapter a usage error (exit 2).
     pub fn for_choice(choice: DeviceChoice) -> Result<Option<Gpu>> {
         match choice {
             DeviceChoice::Cpu => Ok(None),
@@ -307,10 +308,17 @@ impl Gpu {
                 )
             }),
             DeviceChoice::Auto => {
+                // Looked for once per process: the demo asks at every step, and neither the
+                // answer nor the notice changes between them.
+                static NO_HARDWARE: std::sync::atomic::AtomicBool =
+                    std::sync::atomic::AtomicBool::new(false);
+                if NO_HARDWARE.load(std::sync::atomic::Ordering::Relaxed) {
+                    return Ok(None);
+                }
                 let gpu = Gpu::open(true)?;
-                if gpu.is_none() {
+                if gpu.is_none() && !NO_HARDWARE.swap(true, std::sync::atomic::Ordering::Relaxed) {
                     eprintln!(
-                        "rigor: no hardware GPU adapter found; georeferencing on the CPU (--device gpu uses a software adapter such as lavapipe if one exists)"
+                        "rigor: no hardware GPU adapter found; computing on the CPU (--device gpu uses a software adapter such as lavapipe if one exists)"
                     );
                 }
                 Ok(gpu)

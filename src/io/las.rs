@@ -524,8 +524,9 @@ impl LasWriter {
             axis,
             format!(
                 "coordinate {value} m does not fit a LAS coordinate with scale {s} and offset {o} \
-                 (representable: {lo:.3} to {hi:.3} m): the strip extent exceeds what the scale \
-                 allows; choose the offset from the data or a coarser scale"
+                 (representable: {lo:.3} to {hi:.3} m): either an input value that produced \
+                 this point is implausible, or the data span more than the scale allows (then \
+                 choose the offset from the data or a coarser scale)"
             ),
         )
     }
@@ -573,6 +574,12 @@ fn start_las(mut file: BufWriter<File>, mut header: las::Header) -> las::Result<
 /// Avoids the libm `round` call (baseline x86-64 has no rounding instruction), which took a
 /// tenth of the writing time.
 #[inline]
+/// Whether `value` fits a LAS coordinate of `scale` and `offset` (as [`LasWriter::write`]
+/// stores it).
+pub fn representable(value: f64, scale: f64, offset: f64) -> bool {
+    round_to_i32((value - offset) * (1.0 / scale)).is_some()
+}
+
 fn round_to_i32(v: f64) -> Option<i32> {
     if !(v > -2_147_483_648.5 && v < 2_147_483_647.5) {
         return None;

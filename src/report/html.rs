@@ -1,11 +1,13 @@
 //! The block report: one self-contained HTML page (inline CSS, every PNG embedded as base64,
 //! no script, no external resource) gathering the project's inputs, the sensor values with σ,
 //! the planes summary, the adjustment's parameters, correlations and determinability, the
-//! verification tables and every picture of the output folder.
+//! verification tables and the pictures this project's runs made.
 //!
 //! It reads what the other verbs wrote (`planes.json`, `adjustment.json`, `verification.json`,
-//! `*.png`) and tolerates any of them missing with a "not run" note, so it can be written at
-//! any point of the chain.
+//! `pictures.json`) and tolerates any of them missing with a "not run" note, so it can be
+//! written at any point of the chain. Pictures are shown only where a run's JSON lists them
+//! and their bytes still match the list ([`super::pictures`]): a PNG left from an earlier run
+//! is never shown as this one's.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -16,6 +18,7 @@ use serde_json::Value;
 use crate::io::atomic::write_atomic;
 use crate::io::las::read_info;
 use crate::project::Project;
+use crate::report::pictures::{self, Found};
 use crate::sensor::Sensor;
 use crate::verify::strip_file;
 use crate::{Error, Result};
@@ -48,9 +51,9 @@ pub fn esc(s: &str) -> String {
 
 const CSS: &str = "body{font-family:'DejaVu Sans',Arial,Helvetica,sans-serif;margin:24px auto;max-width:1240px;padding:0 16px;color:#1a1a1a;line-height:1.4}\
 h1{font-size:26px;border-bottom:3px solid #2166ac;padding-bottom:6px}h2{font-size:21px;margin-top:36px;border-bottom:1px solid #bbb}\
-h3{font-size:17px;margin-top:22px}table{border-collapse:collapse;margin:8px 0 16px 0;font-size:14px}\
+h3{font-size:17px;margin-top:22px}table{border-collapse:collapse;margin:8px 0 16px 0;font-size:14px}.wide{max-width:100%;overflow-x:auto}\
 th,td{border:1px solid #c8c8c8;padding:3px 8px;text-align:right;vertical-align:top}th{background:#eef2f7}\
-td.l,th.l{text-align:left}.note{color:#555;font-style:italic}.warn{color:#9a3b00}\
+td.l,th.l{text-align:left}td.l{overflow-wrap:anywhere}.note{color:#555;font-style:italic}.warn{color:#9a3b00}\
 figure{margin:18px 0;border:1px solid #ddd;padding:8px;background:#fafafa}figure img{max-width:100%;height:auto;display:block}\
 figcaption{font-size:14px;color:#333;margin-top:4px}code{background:#f2f2f2;padding:0 3px}nav a{margin-right:14px}";
 
@@ -99,7 +102,7 @@ fn text(v: &Value) -> String {
 }
 
 fn table(h: &mut String, head: &[&str], rows: &[Vec<String>], left_cols: usize) {
-    h.push_str("<table><tr>");
+    h.push_str("<div class=wide><table><tr>");
     for (i, c) in head.iter().enumerate() {
         let _ = write!(
             h,
@@ -121,7 +124,7 @@ fn table(h: &mut String, head: &[&str], rows: &[Vec<String>], left_cols: usize) 
         }
         h.push_str("</tr>");
     }
-    h.push_str("</table>\n");
+    h.push_str("</table></div>\n");
 }
 
 fn note(h: &mut String, s: &str) {
@@ -160,7 +163,7 @@ pub fn render_report(project: &Project, out_dir: &Path) -> Result<String> {
     planes(&mut h, out_dir);
     adjustment(&mut h, out_dir);
     verification(&mut h, out_dir);
-    pictures(&mut h, out_dir)?;
+    pictures(&mut h, project, out_dir)?;
     h.push_str("<p class=note>Written by rigor ");
     h.push_str(env!("CARGO_PKG_VERSION"));
     h.push_str(". Self-contained: the pictures are embedded.</p></body></html>\n");
@@ -478,6 +481,13 @@ fn verification(h: &mut String, out_dir: &Path) {
     let Some(sets) = v["sets"].as_object() else {
         return note(h, "verification.json holds no sets");
     };
+    if sets.contains_key("after") && !out_dir.join("adjustment.json").is_file() {
+        let _ = writeln!(
+            h,
+            "<p class=warn>The \"after\" set compares strips of {}, but this folder holds no adjustment.json: they come from an earlier adjustment or another tool.</p>",
+            esc(&out_dir.join("adjusted").display().to_string())
+        );
+    }
     // Before, then after, then anything else.
     let mut labels: Vec<&String> = sets.keys().collect();
     labels.sort_by_key(|l| match l.as_str() {
@@ -620,57 +630,147 @@ fn caption(name: &str) -> String {
     }
 }
 
-fn pictures(h: &mut String, out_dir: &Path) -> Result<()> {
+/// The picture groups, in the report's order: before → after.
+const GROUPS: [(&str, &str); 4] = [
+    (
+        "precision",
+        "Predicted precision of the georeferenced strips",
+    ),
+    ("before", "Before the adjustment"),
+    ("after", "After the adjustment"),
+    ("before_after", "Before and after the adjustment"),
+];
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
+}
+
+/// The pictures this project's runs listed (verification.json, adjustment.json, the
+/// precision maps' pictures.json) whose bytes still match, grouped before → after; a listed
+/// picture that is missing or has changed is named instead, and PNGs no run listed are left
+/// out with a note.
+fn pictures(h: &mut String, project: &Project, out_dir: &Path) -> Result<()> {
     h.push_str("<h2 id=pictures>Pictures</h2>\n");
-    let mut files: Vec<PathBuf> = Vec::new();
+    let mut shown: Vec<(usize, String, Vec<u8>)> = Vec::new();
+    let mut problems: Vec<String> = Vec::new();
+    let mut listed = std::collections::HashSet::new();
+    let group = |e: &Value| {
+        let g = e["group"].as_str().unwrap_or("");
+        GROUPS.iter().position(|(k, _)| *k == g).unwrap_or(3)
+    };
+    for json in ["verification.json", "adjustment.json"] {
+        let Some(Ok(v)) = read_json(&out_dir.join(json)) else {
+            continue;
+        };
+        for e in v["pictures"].as_array().into_iter().flatten() {
+            let (name, found) = pictures::find(out_dir, e);
+            listed.insert(name.clone());
+            match found {
+                Found::Current(b) => shown.push((group(e), name, b)),
+                Found::Missing => problems.push(format!("{name}: listed in {json}, but missing")),
+                Found::Changed => problems.push(format!(
+                    "{name}: not the picture {json} lists (drawn again or replaced since): not shown"
+                )),
+            }
+        }
+    }
+    let manifest = out_dir.join(pictures::MANIFEST);
+    match pictures::read_manifest(&manifest) {
+        Ok(Some(m)) => {
+            for e in m["pictures"].as_array().into_iter().flatten() {
+                let (name, found) = pictures::find(out_dir, e);
+                listed.insert(name.clone());
+                let from = out_dir.join(e["from"].as_str().unwrap_or_default());
+                let ours = project
+                    .strips
+                    .iter()
+                    .filter_map(|s| strip_file(out_dir, &s.name))
+                    .any(|p| same_file(&p, &from));
+                match found {
+                    _ if !ours => problems.push(format!(
+                        "{name}: drawn from {}, none of this project's georeferenced strips: not shown",
+                        from.display()
+                    )),
+                    Found::Current(_) if !pictures::source_unchanged(e, &from) => {
+                        problems.push(format!(
+                            "{name}: {} was written again after this map was drawn from it: not shown (draw it again: rigor georef --precision-map)",
+                            from.display()
+                        ))
+                    }
+                    Found::Current(b) => shown.push((group(e), name, b)),
+                    Found::Missing => problems.push(format!(
+                        "{name}: listed in {}, but missing",
+                        manifest.display()
+                    )),
+                    Found::Changed => problems.push(format!(
+                        "{name}: not the picture {} lists (drawn again or replaced since): not shown",
+                        manifest.display()
+                    )),
+                }
+            }
+        }
+        Ok(None) => {}
+        Err(e) => problems.push(e.to_string()),
+    }
+    shown.sort_by(|a, b| (a.0, &a.1).cmp(&(b.0, &b.1)));
+    if shown.is_empty() {
+        note(h, "no pictures listed by this project's runs");
+    }
+    let mut current = None;
+    for (g, name, bytes) in &shown {
+        if current != Some(*g) {
+            let _ = writeln!(h, "<h3>{}</h3>", esc(GROUPS[*g].1));
+            current = Some(*g);
+        }
+        let _ = writeln!(
+            h,
+            "<figure><img alt=\"{}\" src=\"data:image/png;base64,{}\"><figcaption>{} <code>{}</code></figcaption></figure>",
+            esc(name),
+            base64::engine::general_purpose::STANDARD.encode(bytes),
+            esc(&caption(name)),
+            esc(name)
+        );
+    }
+    if !problems.is_empty() {
+        h.push_str("<h3>Listed but not shown</h3>\n");
+        warnings(h, &problems);
+    }
+    let mut unlisted: Vec<String> = Vec::new();
     for dir in [out_dir.to_path_buf(), out_dir.join("adjusted")] {
         let Ok(rd) = std::fs::read_dir(&dir) else {
             continue;
         };
         for e in rd.flatten() {
-            let p = e.path();
-            let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
-            if p.is_file()
-                && name
-                    .as_deref()
-                    .is_some_and(|n| n.ends_with(".png") && !n.starts_with('.'))
+            let name = e.file_name().to_string_lossy().into_owned();
+            let top = dir == out_dir;
+            if name.ends_with(".png") && !name.starts_with('.') && !(top && listed.contains(&name))
             {
-                files.push(p);
+                unlisted.push(if top {
+                    name
+                } else {
+                    format!("adjusted/{name}")
+                });
             }
         }
     }
-    // Precision maps, then difference maps (before, after), then the rest, each by name.
-    let rank = |p: &Path| {
-        let n = p.file_name().unwrap_or_default().to_string_lossy();
-        let group = if n.ends_with("_precision.png") {
-            0
-        } else if n.starts_with("diff_") {
-            1
-        } else if n.starts_with("verify_") {
-            2
-        } else {
-            3
-        };
-        (group, n.into_owned())
-    };
-    files.sort_by_key(|p| rank(p));
-    if files.is_empty() {
-        note(h, "no pictures in the output folder");
-    }
-    for p in files {
-        let bytes = std::fs::read(&p).map_err(|e| Error::io(&p, e))?;
-        let name = p
-            .file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned();
-        let _ = writeln!(
+    if !unlisted.is_empty() {
+        unlisted.sort();
+        let more = unlisted.len().saturating_sub(20);
+        unlisted.truncate(20);
+        note(
             h,
-            "<figure><img alt=\"{}\" src=\"data:image/png;base64,{}\"><figcaption>{} <code>{}</code></figcaption></figure>",
-            esc(&name),
-            base64::engine::general_purpose::STANDARD.encode(&bytes),
-            esc(&caption(&name)),
-            esc(&name)
+            &format!(
+                "Left out, listed by no run of this project (earlier runs, other tools): {}{}",
+                unlisted.join(", "),
+                if more > 0 {
+                    format!(" and {more} more")
+                } else {
+                    String::new()
+                }
+            ),
         );
     }
     Ok(())

@@ -317,6 +317,34 @@ impl Default for SimConfig {
     }
 }
 
+/// Upper bounds of the keys that size a simulation (README "Simulation"): each keeps a run
+/// within hours and tens of gigabytes, far above every preset and any real block's values.
+pub mod limits {
+    /// Pulses of one strip, `scanner.pulse_rate_hz` × `flight.length_m` / `flight.speed_m_s`:
+    /// a ten-minute line at 1.7 MHz, the most a real strip has; about 40 GB of files.
+    pub const PULSES_PER_STRIP: f64 = 1e9;
+    /// Pulses of the whole block.
+    pub const PULSES_PER_BLOCK: f64 = 1e10;
+    /// One strip's duration, `flight.length_m` / `flight.speed_m_s` (s): its trajectory is
+    /// held in memory, 3.6 M epochs (≈ 0.5 GB) at the 1000 Hz trajectory rate.
+    pub const STRIP_DURATION_S: f64 = 3600.0;
+    /// `flight.strips` + `flight.cross_strips` + `flight.second_height_strips` (named L01…L99).
+    pub const STRIPS: usize = 99;
+    /// `scanner.pulse_rate_hz`: above any airborne scanner (2–4 MHz today).
+    pub const PULSE_RATE_HZ: f64 = 1e7;
+    /// `scene.buildings` (≈ 30 triangles and 6 planes each, all in memory and planes.json).
+    pub const BUILDINGS: usize = 100_000;
+    /// `scene.trees` (one crown each in the ray-tracing hierarchy).
+    pub const TREES: usize = 1_000_000;
+    /// `scene.ramps` and `scene.embankments`, each.
+    pub const RAMPS: usize = 10_000;
+    /// `output.control_points`.
+    pub const CONTROL_POINTS: usize = 100_000;
+    /// `scene.crown_density_per_m`: a beam takes one step per hit inside a crown, so this
+    /// bounds the work per pulse (real canopies: 0.05 to 1 per metre).
+    pub const CROWN_DENSITY_PER_M: f64 = 10.0;
+}
+
 /// The preset names, for `--help` and error messages.
 pub const PRESETS: [&str; 4] = ["strip", "demo", "block", "block6"];
 
@@ -397,6 +425,15 @@ impl SimConfig {
                 Err(format!("`{key}` must be a finite number ≥ 0, found {v}"))
             }
         }
+        fn at_most(key: &str, v: f64, max: f64, unit: &str) -> std::result::Result<(), String> {
+            if v <= max {
+                Ok(())
+            } else {
+                Err(format!(
+                    "`{key}` = {v} is above its bound: at most {max}{unit} (README \"Simulation\", limits)"
+                ))
+            }
+        }
         fn finite(key: &str, v: &[f64]) -> std::result::Result<(), String> {
             if v.iter().all(|x| x.is_finite()) {
                 Ok(())
@@ -438,6 +475,25 @@ impl SimConfig {
         }
         nonneg("scene.flat_radius_m", sc.flat_radius_m)?;
         nonneg("scene.crown_density_per_m", sc.crown_density_per_m)?;
+        at_most(
+            "scene.crown_density_per_m",
+            sc.crown_density_per_m,
+            limits::CROWN_DENSITY_PER_M,
+            " hits per metre",
+        )?;
+        for (key, v, max) in [
+            ("scene.buildings", sc.buildings, limits::BUILDINGS),
+            ("scene.trees", sc.trees, limits::TREES),
+            ("scene.ramps", sc.ramps, limits::RAMPS),
+            ("scene.embankments", sc.embankments, limits::RAMPS),
+            (
+                "output.control_points",
+                self.output.control_points,
+                limits::CONTROL_POINTS,
+            ),
+        ] {
+            at_most(key, v as f64, max as f64, "")?;
+        }
         let [a, b] = sc.roof_slope_deg;
         if !(a.is_finite() && b.is_finite() && 0.0 < a && a <= b && b < 60.0) {
             return Err(format!(
@@ -464,6 +520,25 @@ impl SimConfig {
             ));
         }
         pos("flight.speed_m_s", f.speed_m_s)?;
+        let strips = f
+            .strips
+            .saturating_add(f.cross_strips)
+            .saturating_add(f.second_height_strips);
+        if strips > limits::STRIPS {
+            return Err(format!(
+                "`flight.strips` + `flight.cross_strips` + `flight.second_height_strips` = {strips}: at most {} strips",
+                limits::STRIPS
+            ));
+        }
+        let duration = f.length_m / f.speed_m_s;
+        if duration > limits::STRIP_DURATION_S {
+            return Err(format!(
+                "`flight.length_m` / `flight.speed_m_s` = {} m / {} m/s = {duration:.0} s per strip: at most {} s (the trajectory is held in memory)",
+                f.length_m,
+                f.speed_m_s,
+                limits::STRIP_DURATION_S
+            ));
+        }
         if !(50.0..=1000.0).contains(&f.trajectory_rate_hz) {
             return Err(format!(
                 "`flight.trajectory_rate_hz` must lie in [50, 1000] (MODEL.md §4), found {}",
@@ -486,6 +561,27 @@ impl SimConfig {
         }
         pos("flight.attitude_period_s", f.attitude_period_s)?;
         pos("scanner.pulse_rate_hz", k.pulse_rate_hz)?;
+        at_most(
+            "scanner.pulse_rate_hz",
+            k.pulse_rate_hz,
+            limits::PULSE_RATE_HZ,
+            " Hz",
+        )?;
+        let per_strip = k.pulse_rate_hz * duration;
+        if per_strip > limits::PULSES_PER_STRIP {
+            return Err(format!(
+                "`scanner.pulse_rate_hz` × strip duration (`flight.length_m` / `flight.speed_m_s` = {duration:.1} s) = {} × {duration:.1} = {per_strip:.3e} pulses per strip: at most {:.0e} (lower the pulse rate or shorten the strips)",
+                k.pulse_rate_hz,
+                limits::PULSES_PER_STRIP
+            ));
+        }
+        if per_strip * strips as f64 > limits::PULSES_PER_BLOCK {
+            return Err(format!(
+                "{strips} strips × {per_strip:.3e} pulses (`scanner.pulse_rate_hz` × `flight.length_m` / `flight.speed_m_s`) = {:.3e} pulses in the block: at most {:.0e}",
+                per_strip * strips as f64,
+                limits::PULSES_PER_BLOCK
+            ));
+        }
         pos("scanner.scan_rate_hz", k.scan_rate_hz)?;
         if !(k.fov_deg > 0.0 && k.fov_deg <= 90.0) {
             return Err(format!(

@@ -149,31 +149,60 @@ pub struct SceneModel {
     pub crown_density: f64,
 }
 
-/// Footprints placed so far, as circles (centre, radius), to keep objects apart.
+/// Footprints placed so far, as circles (centre, radius), to keep objects apart. Each circle,
+/// grown by half the gap, is filed under every grid cell its bounding box touches, so a
+/// candidate is checked against its neighbourhood only: placing n objects costs O(n), not
+/// O(n²) (10⁶ trees place in seconds).
 struct Placer {
-    taken: Vec<(f64, f64, f64)>,
+    taken: std::collections::HashMap<(i64, i64), Vec<(f64, f64, f64)>>,
     half: [f64; 2],
 }
 
+/// Edge of the placer's grid (m): about a tree's diameter.
+const PLACER_CELL: f64 = 16.0;
+
+/// Least distance between two footprints (m).
+const PLACER_GAP: f64 = 2.0;
+
 impl Placer {
+    fn new(half: [f64; 2]) -> Placer {
+        Placer {
+            taken: std::collections::HashMap::new(),
+            half,
+        }
+    }
+
+    /// The grid cells under the bounding box of the circle (x, y, r).
+    fn cells(x: f64, y: f64, r: f64) -> impl Iterator<Item = (i64, i64)> {
+        let c = |v: f64| (v / PLACER_CELL).floor() as i64;
+        let (i0, i1, j0, j1) = (c(x - r), c(x + r), c(y - r), c(y + r));
+        (i0..=i1).flat_map(move |i| (j0..=j1).map(move |j| (i, j)))
+    }
+
     /// A free spot for a circle of radius `r`, away from the flat disc (kept clear as a clean
     /// ground plane), or `None` after a few tries.
     fn place(&mut self, rng: &mut SmallRng, r: f64, keep_clear: f64) -> Option<(f64, f64)> {
         if r >= self.half[0] || r >= self.half[1] {
             return None;
         }
+        let grown = r + PLACER_GAP / 2.0;
         for _ in 0..40 {
             let x = rng.random_range(-self.half[0] + r..self.half[0] - r);
             let y = rng.random_range(-self.half[1] + r..self.half[1] - r);
             if x.hypot(y) < keep_clear + r {
                 continue;
             }
-            if self
-                .taken
-                .iter()
-                .all(|&(a, b, q)| (x - a).hypot(y - b) > q + r + 2.0)
-            {
-                self.taken.push((x, y, r));
+            // Two grown circles that overlap share a point, hence a cell.
+            let free = Self::cells(x, y, grown).all(|cell| {
+                self.taken.get(&cell).is_none_or(|list| {
+                    list.iter()
+                        .all(|&(a, b, q)| (x - a).hypot(y - b) > q + r + PLACER_GAP)
+                })
+            });
+            if free {
+                for cell in Self::cells(x, y, grown) {
+                    self.taken.entry(cell).or_default().push((x, y, r));
+                }
                 return Some((x, y));
             }
         }
@@ -274,10 +303,7 @@ impl SceneModel {
                 slope_deg: 0.0,
             });
         }
-        let mut placer = Placer {
-            taken: Vec::new(),
-            half,
-        };
+        let mut placer = Placer::new(half);
         let clear = cfg.flat_radius_m + 10.0;
         for i in 0..cfg.buildings {
             let length: f64 = rng.random_range(12.0..36.0);

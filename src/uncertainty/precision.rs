@@ -70,7 +70,12 @@ pub struct Precision {
     pub samples: Vec<SwathSample>,
 }
 
+/// Most beam angles across the swath: one per 0.0015° at ±75°, far finer than any chart or
+/// table needs, and about 11 MB of samples (the 10.9 GB seen at 10⁸ are ~110 bytes each).
+pub const MAX_SAMPLES: usize = 100_001;
+
 /// Runs the pre-analysis for `plan` with `sensor`'s calibration and σ values.
+
 pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
     if !(plan.agl.is_finite() && plan.agl > 0.0) {
         return Err(Error::Usage(format!(
@@ -84,9 +89,9 @@ pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
             plan.half_fov.to_degrees()
         )));
     }
-    if plan.samples < 201 {
+    if !(201..=MAX_SAMPLES).contains(&plan.samples) {
         return Err(Error::Usage(format!(
-            "--samples must be at least 201, got {}",
+            "--samples {}: expected 201 to {MAX_SAMPLES} beam angles",
             plan.samples
         )));
     }

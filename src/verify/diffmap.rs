@@ -99,6 +99,9 @@ struct Moments {
     s: [f64; 9], // Σdx Σdy Σz Σdx² Σdxdy Σdy² Σdx·z Σdy·z Σz²
 }
 
+/// Bytes per grid cell of one strip's [`HeightSums`] (one strip at a time is summed).
+pub const SUMS_BYTES_PER_CELL: usize = std::mem::size_of::<Moments>();
+
 /// One strip's smooth-surface heights on the grid (NaN: no smooth surface there), summed point
 /// by point while the strip streams past: memory is the grid's.
 pub struct HeightSums<'g> {

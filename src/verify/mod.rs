@@ -24,6 +24,7 @@ use serde_json::{Value, json};
 use crate::io::atomic::write_atomic;
 use crate::io::las::{for_each_point, read_info};
 use crate::project::Project;
+use crate::report::pictures;
 use crate::report::plot::histogram;
 use crate::{Error, Result};
 
@@ -249,6 +250,9 @@ pub struct Verification {
     pub warnings: Vec<String>,
     /// Files written (JSON first, then the pictures).
     pub written: Vec<PathBuf>,
+    /// The pictures drawn, as verification.json lists them for the report
+    /// ([`crate::report::pictures::entry`]).
+    pub pictures: Vec<Value>,
 }
 
 /// Verifies the block of `project`: reads `<output dir>/planes.json` (if present), the control
@@ -294,6 +298,8 @@ pub fn verify(
     // One grid for every strip of every set, from the headers.
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     let (mut count, mut area) = (0u64, 0.0);
+    // The strip whose header spans the most, named when the grid is too large.
+    let mut widest: Option<(f64, PathBuf)> = None;
     for set in &sets {
         for (_, f) in &set.files {
             let i = read_info(f)?;
@@ -301,9 +307,13 @@ pub fn verify(
                 lo[k] = lo[k].min(i.min[k]);
                 hi[k] = hi[k].max(i.max[k]);
             }
+            let a = (i.max[0] - i.min[0]) * (i.max[1] - i.min[1]);
+            if widest.as_ref().is_none_or(|(w, _)| a > *w || a.is_nan()) {
+                widest = Some((a, f.clone()));
+            }
             if set.label == "before" {
                 count += i.points;
-                area += (i.max[0] - i.min[0]) * (i.max[1] - i.min[1]);
+                area += a;
             }
         }
     }
@@ -316,16 +326,9 @@ pub fn verify(
         cell_m: cell,
         ..Default::default()
     };
+    let per_set = sets.iter().map(|s| s.files.len()).max().unwrap_or(0);
+    check_grid_memory(lo, hi, cell, per_set, widest.map(|w| w.1))?;
     let grid = diffmap::Grid::covering(lo, hi, cell);
-    if (grid.width as u64) * (grid.height as u64) > crate::planes::MAX_CELLS as u64 {
-        return Err(Error::Usage(format!(
-            "the strips span {:.0} × {:.0} m: {} × {} cells of {cell} m is too many; give a larger --cell",
-            hi[0] - lo[0],
-            hi[1] - lo[1],
-            grid.width,
-            grid.height
-        )));
-    }
     let mut results = Vec::new();
     let mut not_planar: Option<BTreeMap<u64, f64>> = None;
     for set in &sets {
@@ -420,17 +423,61 @@ pub fn verify(
         epsg: project.crs.epsg(),
         warnings,
         written: Vec::new(),
+        pictures: Vec::new(),
     };
-    let json_path = out.join("verification.json");
-    let text = serde_json::to_string_pretty(&v.to_json(project))
-        .map_err(|e| Error::Internal(e.to_string()))?;
-    write_atomic(&json_path, text.as_bytes())?;
-    v.written.push(json_path);
+    // The pictures first, so that verification.json lists exactly those of this run.
     if opts.plots {
         progress("drawing the pictures");
         v.plot(out)?;
     }
+    let json_path = out.join("verification.json");
+    let text = serde_json::to_string_pretty(&v.to_json(project))
+        .map_err(|e| Error::Internal(e.to_string()))?;
+    write_atomic(&json_path, text.as_bytes())?;
+    v.written.insert(0, json_path);
     Ok(v)
+}
+
+/// Most memory the difference grids may take: one strip's sums and every strip's heights of
+/// a set (README "Limits"); a block beyond it needs a coarser `--cell`.
+pub const MAX_GRID_BYTES: f64 = 4.0 * (1u64 << 30) as f64;
+
+/// Refuses a grid over `lo`..`hi` of `cell` m whose sums and `strips` height rasters would
+/// take more than [`MAX_GRID_BYTES`], naming the strip that spans the most and a cell that fits.
+fn check_grid_memory(
+    lo: [f64; 2],
+    hi: [f64; 2],
+    cell: f64,
+    strips: usize,
+    widest: Option<PathBuf>,
+) -> Result<()> {
+    let (w, h) = ((hi[0] - lo[0]) / cell + 1.0, (hi[1] - lo[1]) / cell + 1.0);
+    let per_cell = (diffmap::SUMS_BYTES_PER_CELL + 4 * strips) as f64;
+    let bytes = w * h * per_cell;
+    if bytes.is_finite() && bytes <= MAX_GRID_BYTES && w * h <= crate::planes::MAX_CELLS as f64 {
+        return Ok(());
+    }
+    let fits = (cell * (bytes / MAX_GRID_BYTES).sqrt() * 2.0).ceil() / 2.0;
+    let hint = if fits.is_finite() && fits <= 50.0 {
+        format!("give --cell {fits} or larger")
+    } else {
+        "a stray point or a wrong header? (--cell goes up to 50 m)".into()
+    };
+    let msg = format!(
+        "the strips span {:.0} m × {:.0} m: {:.3e} cells of {cell} m for {strips} strips need {:.1} GB, more than {:.0} GB; {hint}",
+        hi[0] - lo[0],
+        hi[1] - lo[1],
+        w * h,
+        bytes / 1e9,
+        MAX_GRID_BYTES / 1e9
+    );
+    Err(Error::Usage(match widest {
+        Some(f) => format!(
+            "{msg} (the widest strip, by its header's bounds: {})",
+            f.display()
+        ),
+        None => msg,
+    }))
 }
 
 impl Verification {
@@ -440,6 +487,13 @@ impl Verification {
     }
 
     fn plot(&mut self, out: &Path) -> Result<()> {
+        // A histogram of one set shows that set; of both, before and after.
+        fn group<'a>(series: &[(&'a str, Vec<f64>)]) -> &'a str {
+            match series {
+                [(label, _)] => label,
+                _ => "before_after",
+            }
+        }
         // One colour range per pair, from its "before" raster, so before and after compare.
         let mut range: BTreeMap<(String, String), f64> = BTreeMap::new();
         for set in &self.sets {
@@ -452,6 +506,7 @@ impl Verification {
             for d in &set.diffs {
                 let path = out.join(format!("diff_{}_{}_{}.png", d.a, d.b, set.label));
                 d.plot(&path, set.label, range[&(d.a.clone(), d.b.clone())])?;
+                self.pictures.push(pictures::entry(&path, set.label)?);
                 self.written.push(path);
                 let tif = out.join(format!("diff_{}_{}_{}.tif", d.a, d.b, set.label));
                 d.write_geotiff(&tif, self.epsg)?;
@@ -483,6 +538,7 @@ impl Verification {
                 &series,
                 0,
             )?;
+            self.pictures.push(pictures::entry(&path, group(&ds))?);
             self.written.push(path);
         }
         let dh: Vec<(&str, Vec<f64>)> = self
@@ -505,6 +561,7 @@ impl Verification {
                 &series,
                 0,
             )?;
+            self.pictures.push(pictures::entry(&path, group(&dh))?);
             self.written.push(path);
         }
         Ok(())
@@ -553,6 +610,7 @@ impl Verification {
             "summary": summary,
             "sets": sets,
             "warnings": self.warnings,
+            "pictures": self.pictures,
         })
     }
 
