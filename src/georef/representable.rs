@@ -68,7 +68,7 @@ pub fn error(
             ),
         );
     }
-    if !(pulse.range.abs() <= MAX_PLAUSIBLE_RANGE_M) {
+    if pulse.range.is_nan() || pulse.range.abs() > MAX_PLAUSIBLE_RANGE_M {
         return Error::record(
             files.observations,
             record,

@@ -1267,7 +1267,10 @@ mod tests {
         let msg = err.to_string();
         assert!(err.is_bad_input());
         assert!(msg.contains("record 2") && msg.contains("'y'"), "{msg}");
-        assert!(msg.contains("exceeds what the scale allows"), "{msg}");
+        assert!(
+            msg.contains("the data span more than the scale allows"),
+            "{msg}"
+        );
         let nan = LasPoint { z: f64::NAN, ..p };
         assert!(writer.write(&nan, &e).is_err());
         assert!(writer.write(&p, &e[..4]).is_err(), "wrong extras count");

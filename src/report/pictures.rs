@@ -93,7 +93,7 @@ pub fn register(picture: &Path, source: &Path) -> Result<()> {
     let (bytes, modified) =
         stamp(source).ok_or_else(|| Error::file(source, "written, but cannot be read back"))?;
     let canon = |p: &Path| std::fs::canonicalize(p).ok();
-    let from = match (canon(&dir), source.parent().and_then(|p| canon(p))) {
+    let from = match (canon(&dir), source.parent().and_then(&canon)) {
         (Some(a), Some(b)) if a == b => {
             PathBuf::from(source.file_name().unwrap_or_default().to_os_string())
         }
@@ -105,11 +105,14 @@ pub fn register(picture: &Path, source: &Path) -> Result<()> {
     e["from_modified_ns"] = json!(modified.to_string());
     let _lock = DirLock::new(&dir);
     let path = dir.join(MANIFEST);
-    let mut list: Vec<Value> = read_manifest(&path)
-        .ok()
-        .flatten()
-        .and_then(|v| v["pictures"].as_array().cloned())
-        .unwrap_or_default();
+    let mut list: Vec<Value> = match read_manifest(&path) {
+        Ok(None) => Vec::new(),
+        Ok(Some(v)) if v["pictures"].is_array() => {
+            v["pictures"].as_array().cloned().unwrap_or_default()
+        }
+        // Someone else's file of that name is never replaced: the map is then only unlisted.
+        _ => return Ok(()),
+    };
     list.retain(|p| p["file"] != e["file"]);
     list.push(e);
     let doc = json!({
@@ -208,5 +211,16 @@ mod tests {
         assert!(source_unchanged(&list[0], &laz));
         std::fs::write(&laz, b"other points").unwrap();
         assert!(!source_unchanged(&list[0], &laz));
+        // A file of that name that is not a picture list stays as it was.
+        let other = tempfile::tempdir().unwrap();
+        let (png, laz) = (other.path().join("m.png"), other.path().join("m.laz"));
+        std::fs::write(&laz, b"points").unwrap();
+        std::fs::write(&png, b"map").unwrap();
+        std::fs::write(other.path().join(MANIFEST), b"{\"mine\": 1}").unwrap();
+        register(&png, &laz).unwrap();
+        assert_eq!(
+            std::fs::read(other.path().join(MANIFEST)).unwrap(),
+            b"{\"mine\": 1}"
+        );
     }
 }

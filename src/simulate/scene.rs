@@ -154,9 +154,13 @@ pub struct SceneModel {
 /// candidate is checked against its neighbourhood only: placing n objects costs O(n), not
 /// O(n²) (10⁶ trees place in seconds).
 struct Placer {
-    taken: std::collections::HashMap<(i64, i64), Vec<(f64, f64, f64)>>,
+    /// Circles (x, y, r) by grid cell (i, j).
+    taken: std::collections::HashMap<(i64, i64), Vec<Circle>>,
     half: [f64; 2],
 }
+
+/// A footprint: centre x, y and radius (m).
+type Circle = (f64, f64, f64);
 
 /// Edge of the placer's grid (m): about a tree's diameter.
 const PLACER_CELL: f64 = 16.0;

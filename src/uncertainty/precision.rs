@@ -75,7 +75,6 @@ pub struct Precision {
 pub const MAX_SAMPLES: usize = 100_001;
 
 /// Runs the pre-analysis for `plan` with `sensor`'s calibration and σ values.
-
 pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
     if !(plan.agl.is_finite() && plan.agl > 0.0) {
         return Err(Error::Usage(format!(
