@@ -49,7 +49,7 @@ pub fn esc(s: &str) -> String {
     o
 }
 
-const CSS: &str = "body{font-family:'DejaVu Sans',Arial,Helvetica,sans-serif;margin:24px auto;max-width:1240px;padding:0 16px;color:#1a1a1a;line-height:1.4}\
+const CSS: &str = "body{overflow-wrap:break-word;font-family:'DejaVu Sans',Arial,Helvetica,sans-serif;margin:24px auto;max-width:1240px;padding:0 16px;color:#1a1a1a;line-height:1.4}\
 h1{font-size:26px;border-bottom:3px solid #2166ac;padding-bottom:6px}h2{font-size:21px;margin-top:36px;border-bottom:1px solid #bbb}\
 h3{font-size:17px;margin-top:22px}table{border-collapse:collapse;margin:8px 0 16px 0;font-size:14px}.wide{max-width:100%;overflow-x:auto}\
 th,td{border:1px solid #c8c8c8;padding:3px 8px;text-align:right;vertical-align:top}th{background:#eef2f7}\

@@ -42,6 +42,39 @@ fn report(dir: &Path) -> String {
     std::fs::read_to_string(dir.join("out/report.html")).unwrap()
 }
 
+/// The page's layout width in headless Chromium at a 1200 px window (`None` without
+/// Chromium): the report's HTML with a probe script that writes it into the title.
+fn page_width(html: &str, dir: &Path) -> Option<u32> {
+    let bin = ["chromium", "chromium-browser"].into_iter().find(|b| {
+        Command::new(b)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    })?;
+    let probe = html.replace(
+        "</body>",
+        "<script>document.title='W='+document.documentElement.scrollWidth</script></body>",
+    );
+    let page = dir.join("probe.html");
+    std::fs::write(&page, probe).unwrap();
+    let o = Command::new("timeout")
+        .arg("120")
+        .arg(bin)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--window-size=1200,3000",
+            "--dump-dom",
+        ])
+        .arg(format!("file://{}", page.display()))
+        .output()
+        .unwrap();
+    let dom = String::from_utf8_lossy(&o.stdout);
+    let w = dom.split("<title>W=").nth(1)?.split('<').next()?;
+    Some(w.parse().unwrap())
+}
+
 fn embedded(html: &str, bytes: &[u8]) -> bool {
     use base64::Engine as _;
     html.contains(&base64::engine::general_purpose::STANDARD.encode(bytes))
@@ -50,10 +83,16 @@ fn embedded(html: &str, bytes: &[u8]) -> bool {
 #[test]
 fn a_stale_after_picture_without_an_adjustment_is_not_embedded() {
     let d = tempfile::tempdir().unwrap();
-    let p = d.path();
+    // A deep folder with long names: the Strips table and the title must still fit 1200 px.
+    let p = &d
+        .path()
+        .join("survey_block_2026_north_of_the_lake_all_strips_as_delivered_by_the_contractor")
+        .join("second_attempt_after_the_boresight_calibration_flight_of_march");
+    std::fs::create_dir_all(p).unwrap();
+    let long = "trajectories_processed_with_precise_ephemerides_and_the_local_base_station";
     std::fs::write(
         p.join("project.toml"),
-        "sensor = \"sensor.toml\"\ncrs = \"utm:32N\"\n[[strip]]\nname = \"L01\"\ntrajectory = \"L01.out\"\nobservations = \"L01.obs\"\n[[strip]]\nname = \"L02\"\ntrajectory = \"L02.out\"\nobservations = \"L02.obs\"\n",
+        format!("sensor = \"sensor.toml\"\ncrs = \"utm:32N\"\n[[strip]]\nname = \"L01\"\ntrajectory = \"{long}/L01.out\"\naccuracy = \"{long}/L01.smrmsg\"\nobservations = \"{long}/L01.obs\"\n[[strip]]\nname = \"L02\"\ntrajectory = \"L02.out\"\nobservations = \"L02.obs\"\n"),
     )
     .unwrap();
     let out = p.join("out");
@@ -99,8 +138,20 @@ fn a_stale_after_picture_without_an_adjustment_is_not_embedded() {
         html.contains("diff_L01_L02_after.png") && html.contains("listed by no run"),
         "the left-out pictures are named"
     );
-    // Tables scroll inside the page instead of widening it.
+    // Tables scroll inside the page instead of widening it; long paths wrap.
     assert!(html.contains("<div class=wide><table>") && html.contains("overflow-x:auto"));
+    let abs = p.canonicalize().unwrap();
+    let o = Command::new(rigor_bin())
+        .args(["report", "--project"])
+        .arg(abs.join("project.toml"))
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let html = std::fs::read_to_string(p.join("out/report.html")).unwrap();
+    match page_width(&html, p) {
+        Some(w) => assert!(w <= 1200, "the page is {w} px wide"),
+        None => eprintln!("\n*** SKIPPED report width check: no chromium ***\n"),
+    }
 }
 
 #[test]
