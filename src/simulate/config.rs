@@ -326,15 +326,18 @@ pub mod limits {
     /// Pulses of the whole block.
     pub const PULSES_PER_BLOCK: f64 = 1e10;
     /// One strip's duration, `flight.length_m` / `flight.speed_m_s` (s): its trajectory is
-    /// held in memory, 3.6 M epochs (≈ 0.5 GB) at the 1000 Hz trajectory rate.
+    /// held in memory, 3.6 M epochs at the 1000 Hz trajectory rate (measured: 2.5 GB peak,
+    /// a 0.5 GB SBET).
     pub const STRIP_DURATION_S: f64 = 3600.0;
     /// `flight.strips` + `flight.cross_strips` + `flight.second_height_strips` (named L01…L99).
     pub const STRIPS: usize = 99;
     /// `scanner.pulse_rate_hz`: above any airborne scanner (2–4 MHz today).
     pub const PULSE_RATE_HZ: f64 = 1e7;
-    /// `scene.buildings` (≈ 30 triangles and 6 planes each, all in memory and planes.json).
-    pub const BUILDINGS: usize = 100_000;
-    /// `scene.trees` (one crown each in the ray-tracing hierarchy).
+    /// `scene.buildings`: ≈ 6 planes each, held as JSON and written to planes.json, ≈ 60 kB
+    /// of memory and 9 kB of file per building (10⁵ took 5.9 GB and wrote 0.9 GB).
+    pub const BUILDINGS: usize = 20_000;
+    /// `scene.trees` (one crown each in the ray-tracing hierarchy): 10⁶ trees with 10⁴ ramps
+    /// and 10⁴ embankments took 1.0 GB and 20 s.
     pub const TREES: usize = 1_000_000;
     /// `scene.ramps` and `scene.embankments`, each.
     pub const RAMPS: usize = 10_000;

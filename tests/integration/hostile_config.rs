@@ -61,7 +61,7 @@ fn sim_toml_size_keys_are_bounded_and_named() {
         ),
         (
             "[scene]\nbuildings = 100000000\n",
-            &["scene.buildings", "100000000", "100000"],
+            &["scene.buildings", "100000000", "at most 20000"],
         ),
         (
             "[output]\ncontrol_points = 10000000\n",
