@@ -633,6 +633,65 @@ impl SceneModel {
 mod tests {
     use super::*;
 
+    /// The all-pairs placement the grid replaced, draw for draw.
+    fn place_all_pairs(
+        rng: &mut SmallRng,
+        taken: &[Circle],
+        half: [f64; 2],
+        r: f64,
+        keep_clear: f64,
+    ) -> Option<(f64, f64)> {
+        if r >= half[0] || r >= half[1] {
+            return None;
+        }
+        for _ in 0..40 {
+            let x = rng.random_range(-half[0] + r..half[0] - r);
+            let y = rng.random_range(-half[1] + r..half[1] - r);
+            if x.hypot(y) < keep_clear + r {
+                continue;
+            }
+            if taken
+                .iter()
+                .all(|&(a, b, q)| (x - a).hypot(y - b) > q + r + 2.0)
+            {
+                return Some((x, y));
+            }
+        }
+        None
+    }
+
+    #[test]
+    fn the_placer_grid_decides_as_the_all_pairs_check() {
+        let half = [400.0, 300.0];
+        let mut rng = SmallRng::seed_from_u64(7);
+        let mut placer = Placer::new(half);
+        let mut taken: Vec<Circle> = Vec::new();
+        let (mut placed, mut refused) = (0, 0);
+        for k in 0..4000 {
+            let r = if k % 10 == 0 {
+                rng.random_range(8.0..75.0)
+            } else {
+                rng.random_range(2.0..5.0)
+            };
+            let mut twin = rng.clone();
+            let got = placer.place(&mut rng, r, 30.0);
+            assert_eq!(
+                got,
+                place_all_pairs(&mut twin, &taken, half, r, 30.0),
+                "{k}"
+            );
+            match got {
+                Some((x, y)) => {
+                    taken.push((x, y, r));
+                    placed += 1;
+                }
+                None => refused += 1,
+            }
+        }
+        // Both outcomes were exercised: the site filled up.
+        assert!(placed > 500 && refused > 500, "{placed} {refused}");
+    }
+
     #[test]
     fn ground_intersection_lies_on_the_ground() {
         let cfg = SceneConfig::default();
