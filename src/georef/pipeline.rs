@@ -15,6 +15,7 @@ use rayon::prelude::*;
 use super::cpu::{GeorefPoint, SigmaModel, georeference_par};
 use super::output::OutputFrame;
 use super::precision_map::{MapPlane, PrecisionMap};
+use super::representable::{self, Files, Grid};
 use super::twin::Host;
 use crate::crs::{Crs, Horizontal};
 use crate::frames::Vec3;
@@ -204,6 +205,10 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
 
     let (pulse_tx, pulse_rx) = sync_channel::<Result<Vec<Pulse>>>(2);
     let (batch_tx, batch_rx) = sync_channel::<Batch>(2);
+    let grid = Grid {
+        offset: options.offset,
+        scale: options.scale,
+    };
     let writer = LasWriter::create(&job.output, options)?;
     let observations = job.observations.clone();
     let check = PulseCheck::with_sensor(&sensor);
@@ -225,11 +230,15 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             tag_cursor: 0,
             gaps: &gaps,
             skip_gaps: sensor.limits.skip_trajectory_gaps,
-            gap_path: job.trajectory.as_deref().unwrap_or(&job.observations),
-            observations: &job.observations,
             in_gaps: 0,
             max_beam_deg: 0.0,
             bounds: SensorBounds::of(&sensor),
+            grid,
+            files: Files {
+                observations: &job.observations,
+                trajectory: job.trajectory.as_deref().unwrap_or(&job.observations),
+                output: &job.output,
+            },
         };
         let computed = stage
             .run(pulse_rx, batch_tx, &report)
@@ -262,6 +271,8 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
         map.into_inner()
             .map_err(|_| Error::Internal("precision map lock poisoned".into()))?
             .draw(path, &title)?;
+        // Listed with the point cloud it shows, so the report knows it is this strip's.
+        crate::report::pictures::register(path, &job.output)?;
     }
     Ok(GeorefReport {
         pulses,
@@ -455,13 +466,14 @@ struct Compute<'a> {
     /// The trajectory's gaps: a pulse inside one is refused, or dropped with `skip_gaps`.
     gaps: &'a Gaps,
     skip_gaps: bool,
-    /// The trajectory file (for messages) and the observation file.
-    gap_path: &'a std::path::Path,
-    observations: &'a std::path::Path,
     /// Pulses dropped inside gaps; the largest |beam angle| seen (°).
     in_gaps: u64,
     max_beam_deg: f64,
     bounds: SensorBounds,
+    /// The output's coordinate grid: a point outside it is blamed on its input here, where
+    /// its observation record is known.
+    grid: Grid,
+    files: Files<'a>,
 }
 
 impl Compute<'_> {
@@ -492,9 +504,11 @@ impl Compute<'_> {
                 let i = geo.iter().position(|g| !g.valid).unwrap_or(0);
                 first_outside = Some(pulses + i as u64 + 1);
             }
+            let before = pulses;
             pulses += chunk.len() as u64;
             outside += missed;
             let mut batch = self.batch(&chunk, &geo);
+            self.check_representable(&chunk, &geo, &batch, before)?;
             self.add_tags(&mut batch);
             if let Some(map) = self.map {
                 let mut map = map.lock().expect("precision map lock");
@@ -539,14 +553,14 @@ impl Compute<'_> {
             };
             if !self.skip_gaps {
                 return Err(Error::record(
-                    self.observations,
+                    self.files.observations,
                     before + i as u64 + 1,
                     "time",
                     format!(
                         "{} s falls in a {:.3} s gap of the trajectory {} (no epoch from {a} s to {b} s; at most {:.3} s is interpolated across): its pose would be guessed, so no point is computed. Fill the gap (reprocess the trajectory), cut the strip there, or set `[limits] skip_trajectory_gaps = true` in the sensor file to drop these pulses (counted and reported), or `max_trajectory_gap_s` to interpolate across",
                         p.time,
                         b - a,
-                        self.gap_path.display(),
+                        self.files.trajectory.display(),
                         self.gaps.max_gap_s
                     ),
                 ));
@@ -555,6 +569,41 @@ impl Compute<'_> {
             self.in_gaps += 1;
         }
         Ok(())
+    }
+
+    /// An error naming the input of the first point of `batch` that the output cannot hold
+    /// (`before`: pulses of the earlier chunks).
+    fn check_representable(
+        &self,
+        chunk: &[Pulse],
+        geo: &[GeorefPoint],
+        batch: &Batch,
+        before: u64,
+    ) -> Result<()> {
+        let Some((k, axis)) = batch
+            .points
+            .par_iter()
+            .enumerate()
+            .filter_map(|(k, p)| self.grid.misfit(p).map(|a| (k, a)))
+            .find_first(|_| true)
+        else {
+            return Ok(());
+        };
+        // The k-th valid pulse of the chunk gave the k-th point.
+        let i = (0..chunk.len())
+            .filter(|&i| geo[i].valid)
+            .nth(k)
+            .unwrap_or(0);
+        let pose = self.trajectory.interpolator().pose(chunk[i].time);
+        Err(representable::error(
+            &self.files,
+            &self.grid,
+            before + i as u64 + 1,
+            &chunk[i],
+            pose.as_ref(),
+            &batch.points[k],
+            axis,
+        ))
     }
 
     /// LAS points (and σ extras) of the valid pulses, in order.
