@@ -91,18 +91,6 @@ pub fn read_targets_within(path: &Path, limits: &LabLimits) -> Result<Vec<RangeS
                 ));
             }
         }
-        let error = measured_range - true_distance;
-        if error.abs() > limits.max_range_error_m {
-            return Err(Error::record(
-                path,
-                n,
-                COLUMNS[2],
-                format!(
-                    "{measured_range} m misses the true distance {true_distance} m by {error:.3} m, beyond the {} m a range offset can be (--max-range-error): both columns must be metres; millimetres in one of them, or a corrupt line?",
-                    limits.max_range_error_m
-                ),
-            ));
-        }
         // Repeated shots may give the same reading; the same reading for targets metres apart
         // is a copy error.
         if let Some((first, d)) = copies.check(n, measured_range, true_distance) {
@@ -130,6 +118,18 @@ pub fn read_targets_within(path: &Path, limits: &LabLimits) -> Result<Vec<RangeS
             }
         } else {
             first_of.insert(id.clone(), shots.len());
+        }
+        let error = measured_range - true_distance;
+        if error.abs() > limits.max_range_error_m {
+            return Err(Error::record(
+                path,
+                n,
+                COLUMNS[2],
+                format!(
+                    "{measured_range} m misses the true distance {true_distance} m by {error:.3} m, beyond the {} m a range offset can be (--max-range-error): both columns must be metres; millimetres in one of them, or a corrupt line?",
+                    limits.max_range_error_m
+                ),
+            ));
         }
         shots.push(RangeShot {
             line: n,

@@ -65,7 +65,7 @@ mod tests {
 
     fn sensor(k: f64, bore: [f64; 3], lever: [f64; 3], dr: f64, dt: f64, ds: f64) -> Sensor {
         Sensor::from_toml(&format!(
-            "[scanner]\nangle_factor = {k}\nrange_offset_m = {dr}\nscan_angle_offset_deg = {dt}\nscan_angle_scale = {ds}\n[mounting]\nboresight_deg = {bore:?}\nlever_arm_m = {lever:?}\n"
+            "[scanner]\nangle_factor = {k}\nrange_offset_m = {dr}\nscan_angle_offset_deg = {dt}\nscan_angle_scale = {ds}\n[mounting]\nboresight_deg = {bore:?}\nlever_arm_m = {lever:?}\n[limits]\nmax_lever_arm_m = 10.0\n"
         ))
         .unwrap()
     }

@@ -145,7 +145,7 @@ mod tests {
 
     #[test]
     fn order_range_and_sensor_limits_are_checked_with_the_record_named() {
-        let path = Path::new("L01.csv");
+        let path = Path::new("L01.obs");
         let mut c = PulseCheck::default();
         c.pulse(path, 2, &pulse(10.0, 500.0, 5.0)).unwrap();
         // A second return of the same pulse: same time, another range.

@@ -15,13 +15,13 @@ use std::path::{Path, PathBuf};
 use base64::Engine as _;
 use serde_json::Value;
 
+use crate::Result;
 use crate::io::atomic::write_atomic;
 use crate::io::las::read_info;
 use crate::project::Project;
 use crate::report::pictures::{self, Found};
 use crate::sensor::Sensor;
 use crate::verify::strip_file;
-use crate::{Error, Result};
 
 /// Writes `<out_dir>/report.html` from the results in `out_dir` (normally
 /// `project.output_dir`) and returns its path.
