@@ -455,6 +455,21 @@ fn strips_of_another_crs_or_another_strip_in_the_project_folder_are_refused() {
             ],
         )],
     );
+    // A project set to utm:33N over strips georeferenced in zone 32N.
+    std::fs::remove_file(out.join(format!("{a}.laz"))).unwrap();
+    georef(0, "utm:32N", &out.join(format!("{a}.laz")));
+    let text = std::fs::read_to_string(p.join("project.toml")).unwrap();
+    let zone33 = text.replace("crs = \"utm:32N\"", "crs = \"utm:33N\"");
+    assert_ne!(zone33, text, "the simulated project's crs changed: update the test");
+    std::fs::write(p.join("zone33.toml"), zone33).unwrap();
+    run_cases(
+        p,
+        &[case(
+            "zone 33N project over 32N strips",
+            &["planes", "--project", "zone33.toml"],
+            &["zone33.toml", "UTM zone 32N", "UTM zone 33N"],
+        )],
+    );
     // Strip 1's points under strip 0's name.
     std::fs::remove_file(out.join(format!("{a}.laz"))).unwrap();
     georef(1, "utm", &out.join(format!("{a}.laz")));

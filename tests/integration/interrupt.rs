@@ -18,12 +18,13 @@ use super::common::rigor_bin;
 /// Every file under `dir` (relative path → digest); empty for a missing folder.
 type State = BTreeMap<String, u64>;
 
-/// A JSON document's content without its run times (`seconds_per_iteration`, …), which differ
+/// A JSON document's content without its run times (`seconds_per_iteration`, a source file's
+/// `from_modified_ns`, …), which differ
 /// between two runs of the same command.
 fn without_times(v: &mut serde_json::Value) {
     match v {
         serde_json::Value::Object(m) => {
-            m.retain(|k, _| !k.contains("seconds"));
+            m.retain(|k, _| !k.contains("seconds") && !k.contains("modified"));
             m.values_mut().for_each(without_times);
         }
         serde_json::Value::Array(a) => a.iter_mut().for_each(without_times),
