@@ -150,7 +150,7 @@ pub const PARAMETERS: [&str; 15] = [
 impl Project {
     /// Reads and checks a project file.
     pub fn load(path: &Path) -> Result<Project> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
         let raw: RawProject =
             toml::from_str(&text).map_err(|e| Error::file(path, e.to_string()))?;
         let base = path.parent().unwrap_or(Path::new("")).to_path_buf();

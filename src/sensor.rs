@@ -136,7 +136,7 @@ fn deg3(r: [f64; 3]) -> [f64; 3] {
 impl Sensor {
     /// Reads and validates a sensor TOML file.
     pub fn load(path: &Path) -> Result<Sensor> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
         Sensor::from_toml(&text).map_err(|message| Error::file(path, message))
     }
 

@@ -216,7 +216,7 @@ impl TieSet {
     /// Reads planes.json and gathers every sampled point's observations from the project's
     /// files.
     pub fn load(project: &Project, planes_json: &Path, progress: &dyn Fn(&str)) -> Result<TieSet> {
-        let text = std::fs::read_to_string(planes_json).map_err(|e| Error::io(planes_json, e))?;
+        let text = crate::io::input::read_text(planes_json, crate::io::input::JSON_CAP)?;
         let doc: PlanesDoc = serde_json::from_str(&text).map_err(|e| {
             Error::file(
                 planes_json,

@@ -132,7 +132,7 @@ pub fn run(a: Args) -> Result<()> {
 /// The estimates beside the simulator's truth (only a simulation knows it).
 fn against_truth(dir: &std::path::Path, adj: &serde_json::Value) -> crate::Result<String> {
     let path = dir.join("truth.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| crate::Error::io(&path, e))?;
+    let text = crate::io::input::read_text(&path, crate::io::input::JSON_CAP)?;
     let truth: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| crate::Error::file(&path, e.to_string()))?;
     let mut t = format!(

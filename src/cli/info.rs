@@ -50,12 +50,11 @@ fn kind(path: &Path) -> crate::Result<Kind> {
         return Ok(Kind::Accuracy);
     }
     if name.ends_with(".csv") {
-        let head = std::fs::read_to_string(path)
-            .map_err(|e| crate::Error::io(path, e))?
-            .lines()
-            .find(|l| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
-            .unwrap_or_default()
-            .to_ascii_lowercase();
+        let mut lines = crate::io::csv::CsvLines::open(path)?;
+        let head = lines
+            .next_line()?
+            .map(|(_, l)| l.to_ascii_lowercase())
+            .unwrap_or_default();
         if head.contains("range") {
             return Ok(Kind::Observations);
         }

@@ -78,7 +78,7 @@ pub fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", message(&e));
             ExitCode::from(exit_code(&e))
         }
     }
@@ -99,11 +99,43 @@ fn check_point_cloud_name(path: &std::path::Path) -> crate::Result<()> {
     }
 }
 
+/// The error and its causes, each text once: a rigor error already quotes its OS error (and
+/// `{:#}` would repeat it), so a cause whose text is already said is left out.
+fn message(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !out.contains(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+    }
+    out
+}
+
 /// 2 when a rigor input error caused the failure, 1 otherwise.
 fn exit_code(e: &anyhow::Error) -> u8 {
     match e.chain().find_map(|c| c.downcast_ref::<crate::Error>()) {
         Some(re) if !re.is_bad_input() => 1,
         Some(_) => 2,
         None => 1,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn each_os_text_is_printed_once() {
+        let os = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file (os error 2)");
+        let e = anyhow::Error::from(crate::Error::io("/x/s.out", os));
+        assert_eq!(format!("{e:#}").matches("os error 2").count(), 2);
+        assert_eq!(super::message(&e), "/x/s.out: No such file (os error 2)");
+        let e = e.context("reading the trajectory");
+        assert_eq!(
+            super::message(&e),
+            "reading the trajectory: /x/s.out: No such file (os error 2)"
+        );
     }
 }

@@ -135,10 +135,7 @@ impl Recovery {
         crs: CrsOf<'_>,
         max_along_track: Option<f64>,
     ) -> Result<Recovery> {
-        let header = las::Reader::from_path(points)
-            .map_err(|e| las_read_err(points, e))?
-            .header()
-            .clone();
+        let header = crate::io::las::open_reader(points)?.header().clone();
         let format = header
             .point_format()
             .to_u8()
@@ -308,8 +305,7 @@ impl<'a> DeliveredReader<'a> {
         interp: Interpolator<'a>,
         trajectory: &Path,
     ) -> Result<DeliveredReader<'a>> {
-        let reader =
-            las::Reader::from_path(&recovery.path).map_err(|e| las_read_err(&recovery.path, e))?;
+        let reader = crate::io::las::open_reader(&recovery.path)?;
         Ok(DeliveredReader {
             recovery,
             interp,
@@ -399,7 +395,7 @@ impl StripReader<'_> {
 /// The CRS of a block's delivered strip `points` from its header alone (see [`CrsOf::Block`]):
 /// bad input when it is not the project's.
 pub fn block_crs_of(points: &Path, strip: &str, project: &Crs, project_file: &Path) -> Result<Crs> {
-    let reader = las::Reader::from_path(points).map_err(|e| las_read_err(points, e))?;
+    let reader = crate::io::las::open_reader(points)?;
     block_crs(points, reader.header(), strip, project, project_file)
 }
 
@@ -409,7 +405,7 @@ pub fn time_match(
     trajectory: &Trajectory,
     gps_week: Option<u32>,
 ) -> Result<TimeMatch> {
-    let reader = las::Reader::from_path(points).map_err(|e| las_read_err(points, e))?;
+    let reader = crate::io::las::open_reader(points)?;
     let span = trajectory.span();
     Ok(TimeMatch::new(
         TimeBase::of_las(reader.header().gps_time_type() == las::GpsTimeType::Standard),

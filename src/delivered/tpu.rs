@@ -670,10 +670,10 @@ impl Compute<'_> {
 
 fn read_chunks(path: &Path, tx: SyncSender<Result<Chunk>>) {
     // The reader is not `Send`: it is opened on this thread.
-    let mut reader = match las::Reader::from_path(path) {
+    let mut reader = match crate::io::las::open_reader(path) {
         Ok(r) => r,
         Err(e) => {
-            let _ = tx.send(Err(las_read_err(path, e)));
+            let _ = tx.send(Err(e));
             return;
         }
     };

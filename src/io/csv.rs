@@ -5,26 +5,31 @@
 //! is needed; the `csv` crate would add quoting rules none of these files use.
 
 use std::fs::File;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 
 use crate::{Error, Result};
 
-/// Reads a CSV file line by line; blank lines and lines starting with `#` are skipped.
+/// A longer line is not a line of these formats (likely a binary file): refused, not buffered.
+pub const MAX_LINE: u64 = 1 << 16;
+
+/// Reads a CSV file line by line; blank lines and lines starting with `#` are skipped. Lines
+/// are at most [`MAX_LINE`] bytes of UTF-8; a byte-order mark before the header is dropped.
 pub struct CsvLines {
     path: PathBuf,
     reader: BufReader<File>,
-    line: String,
+    bytes: Vec<u8>,
     line_number: u64,
 }
 
 impl CsvLines {
+    /// Opens a regular file (a pipe or a directory is refused, [`super::input::open_regular`]).
     pub fn open(path: &Path) -> Result<CsvLines> {
-        let file = File::open(path).map_err(|e| Error::io(path, e))?;
+        let (file, _) = super::input::open_regular(path, "a CSV file")?;
         Ok(CsvLines {
             path: path.to_path_buf(),
             reader: BufReader::with_capacity(1 << 20, file),
-            line: String::new(),
+            bytes: Vec::new(),
             line_number: 0,
         })
     }
@@ -54,21 +59,36 @@ impl CsvLines {
     /// The next non-empty, non-comment line, trimmed, with its 1-based number; None at the end.
     pub fn next_line(&mut self) -> Result<Option<(u64, &str)>> {
         loop {
-            self.line.clear();
-            let n = self
-                .reader
-                .read_line(&mut self.line)
+            self.bytes.clear();
+            let n = (&mut self.reader)
+                .take(MAX_LINE + 1)
+                .read_until(b'\n', &mut self.bytes)
                 .map_err(|e| Error::io(&self.path, e))?;
             if n == 0 {
                 return Ok(None);
             }
             self.line_number += 1;
-            let t = self.line.trim();
+            if n as u64 > MAX_LINE {
+                return Err(Error::record(
+                    &self.path,
+                    self.line_number,
+                    "line",
+                    format!("is longer than {MAX_LINE} bytes: this is not a CSV file"),
+                ));
+            }
+            let line = super::input::utf8(&self.path, &self.bytes, self.line_number)?;
+            let line = if self.line_number == 1 {
+                line.strip_prefix('\u{feff}').unwrap_or(line)
+            } else {
+                line
+            };
+            let t = line.trim();
             if !t.is_empty() && !t.starts_with('#') {
-                // Re-borrow the trimmed slice from self.line.
-                let start = self.line.len() - self.line.trim_start().len();
-                let end = start + t.len();
-                return Ok(Some((self.line_number, &self.line[start..end])));
+                // Borrow again, from self.bytes, past the checks.
+                let start = t.as_ptr() as usize - self.bytes.as_ptr() as usize;
+                let t = std::str::from_utf8(&self.bytes[start..start + t.len()])
+                    .expect("checked above");
+                return Ok(Some((self.line_number, t)));
             }
         }
     }

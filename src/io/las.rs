@@ -804,12 +804,17 @@ fn parse_extra_bytes(header: &las::Header) -> Vec<ExtraField> {
         |d: &[u8], at: usize| f64::from_le_bytes(d[at..at + 8].try_into().expect("8 bytes"));
     let mut fields = Vec::new();
     let mut offset = 0;
+    // Descriptors beyond the record's extra bytes describe nothing that is there.
+    let room = usize::from(header.point_format().extra_bytes);
     for d in vlr.data.chunks_exact(DESCRIPTOR_LEN) {
         let (data_type, options) = (d[2], d[3]);
         // Deprecated array types are counted; unknown codes leave the layout unknowable.
         let Some(size) = extra_field_size(data_type, options) else {
             break;
         };
+        if offset + size > room {
+            break;
+        }
         if (1..=10).contains(&data_type) {
             fields.push(ExtraField {
                 name: c_string(&d[4..36]),
@@ -849,6 +854,7 @@ impl ExtraField {
 
 /// What a LAS/LAZ header says, without reading the points.
 pub fn read_info(path: &Path) -> Result<LasInfo> {
+    super::las_bounds::check(path)?;
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let mut read = std::io::BufReader::new(file);
     // The raw header has the version as stored (the crate's `Header` may upgrade it).
@@ -890,6 +896,7 @@ pub fn read_info(path: &Path) -> Result<LasInfo> {
 /// files and legacy point formats carry it. `Ok(None)`: the file declares no CRS; an error
 /// (bad input) when it declares one rigor cannot read.
 pub fn read_crs(path: &Path) -> Result<Option<Crs>> {
+    super::las_bounds::check(path)?;
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let header =
         las::Header::new(std::io::BufReader::new(file)).map_err(|e| las_read_err(path, e))?;
@@ -928,10 +935,20 @@ pub fn crs_of(header: &las::Header) -> std::result::Result<Option<Crs>, String> 
     })
 }
 
+/// Opens a LAS/LAZ reader once its layout is checked against the file's size
+/// ([`super::las_bounds`]).
+pub fn open_reader(path: &Path) -> Result<las::Reader> {
+    super::las_bounds::check(path)?;
+    las::Reader::from_path(path).map_err(|e| las_read_err(path, e))
+}
+
 /// Reads all points back (tests and verification). The second vector holds, per point, the
 /// typed extra dimensions in the order of [`LasInfo::extra_dims`], as f32.
 pub fn read_points(path: &Path) -> Result<(Vec<LasPoint>, Vec<Vec<f32>>)> {
-    let n = usize::try_from(read_info(path)?.points).unwrap_or(0);
+    // A LAZ's count is not bounded by its size: reserve a bounded part, grow past it.
+    let n = usize::try_from(read_info(path)?.points)
+        .unwrap_or(0)
+        .min(1 << 20);
     let (mut points, mut extras) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for_each_point(path, |_, p, e| {
         points.push(*p);
@@ -951,7 +968,7 @@ pub fn for_each_point(
     path: &Path,
     mut f: impl FnMut(u64, &LasPoint, &[f32]) -> Result<()>,
 ) -> Result<()> {
-    let mut reader = las::Reader::from_path(path).map_err(|e| las_read_err(path, e))?;
+    let mut reader = open_reader(path)?;
     let fields = parse_extra_bytes(reader.header());
     let mut extras = Vec::with_capacity(fields.len());
     let mut record = 0u64;

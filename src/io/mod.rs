@@ -3,5 +3,7 @@
 
 pub mod atomic;
 pub mod csv;
+pub mod input;
 pub mod las;
+pub mod las_bounds;
 pub mod paths;

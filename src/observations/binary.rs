@@ -152,8 +152,7 @@ pub struct BinaryReader {
 
 impl BinaryReader {
     pub fn open(path: &Path) -> Result<BinaryReader> {
-        let file = File::open(path).map_err(|e| Error::io(path, e))?;
-        let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+        let (file, len) = crate::io::input::open_regular(path, "the observations")?;
         let mut reader = BufReader::with_capacity(1 << 20, file);
         let mut head = vec![0u8; HEADER_SIZE.min(len as usize)];
         reader

@@ -331,15 +331,7 @@ impl CsdReader {
     /// Opens and checks the header. The file must be a regular file: its size is checked
     /// against the header before anything is read or allocated from the record count.
     pub fn open(path: &Path) -> Result<CsdReader> {
-        let file = File::open(path).map_err(|e| Error::io(path, e))?;
-        let meta = file.metadata().map_err(|e| Error::io(path, e))?;
-        if !meta.is_file() {
-            return Err(Error::file(
-                path,
-                "not a regular file: a CSD is checked against its size before it is read; copy it to a file first",
-            ));
-        }
-        let len = meta.len();
+        let (file, len) = crate::io::input::open_regular(path, "an Optech CSD")?;
         let mut reader = BufReader::with_capacity(1 << 20, file);
         let mut head = Vec::with_capacity(MIN_HEADER_SIZE);
         (&mut reader)
@@ -484,7 +476,7 @@ pub fn sensor(header: &CsdHeader, sensor_file: Option<&Path>) -> Result<Sensor> 
     let mut table = match sensor_file {
         None => toml::Table::new(),
         Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+            let text = crate::io::input::read_text(p, crate::io::input::TEXT_CAP)?;
             let table: toml::Table = text.parse().map_err(|e| {
                 Error::file(p, format!("{e}(keys: see FORMATS.md \"Sensor file\")"))
             })?;

@@ -78,6 +78,8 @@ impl ObservationReader {
     /// Opens `path`: the binary form when it starts with the binary magic, CSD when it starts
     /// with the CSD signature or is named `*.csd`, CSV otherwise.
     pub fn open(path: &Path) -> Result<ObservationReader> {
+        // Each form is read from the start after a look at the first bytes: a file, not a pipe.
+        crate::io::input::open_regular(path, "the observations")?;
         if binary::has_magic(path)? {
             Ok(ObservationReader::Binary(binary::BinaryReader::open(path)?))
         } else if csd::is_csd(path)? {

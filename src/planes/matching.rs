@@ -624,7 +624,7 @@ impl BlockPlanes {
 
 /// Reads a control planes CSV (FORMATS.md "Control": `id,nx,ny,nz,d,sigma_d`).
 pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
     let mut lines = text.lines().enumerate();
     let want = ["id", "nx", "ny", "nz", "d", "sigma_d"];
     match lines.next() {

@@ -59,7 +59,7 @@ fn read_json(path: &Path) -> Option<std::result::Result<Value, String>> {
         return None;
     }
     Some(
-        std::fs::read_to_string(path)
+        crate::io::input::read_text(path, crate::io::input::JSON_CAP)
             .map_err(|e| e.to_string())
             .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string())),
     )

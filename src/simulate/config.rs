@@ -364,7 +364,7 @@ impl SimConfig {
 
     /// Reads and validates a sim.toml.
     pub fn load(path: &Path) -> Result<SimConfig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
         SimConfig::from_toml(&text).map_err(|m| Error::file(path, m))
     }
 

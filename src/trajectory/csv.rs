@@ -38,7 +38,7 @@ const MAX_LINE: u64 = 1 << 16;
 /// Reads a CSV trajectory, keeping only `window` (plus one epoch either side) when given. Sigma
 /// columns become the trajectory's [`Accuracy`](super::Accuracy) on its own time base.
 pub fn read(path: &Path, window: Option<TimeWindow>) -> Result<Trajectory> {
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let (file, _) = crate::io::input::open_regular(path, "the CSV trajectory")?;
     let mut lines = Lines {
         reader: BufReader::with_capacity(1 << 16, file),
         path,

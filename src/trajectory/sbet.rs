@@ -145,8 +145,7 @@ pub fn read(path: &Path, window: Option<TimeWindow>) -> Result<Trajectory> {
 /// The first and last record times, from two reads whatever the file's size.
 pub fn span(path: &Path) -> Result<(f64, f64)> {
     use std::io::{Read, Seek, SeekFrom};
-    let mut f = std::fs::File::open(path).map_err(|e| crate::Error::io(path, e))?;
-    let len = f.metadata().map_err(|e| crate::Error::io(path, e))?.len();
+    let (mut f, len) = crate::io::input::open_regular(path, "the SBET file")?;
     let size = RECORD_SIZE as u64;
     if len < size || len % size != 0 {
         // The checked reader words the error.

@@ -24,8 +24,7 @@ impl<const N: usize> Records<N> {
     /// so a strip of a long file costs a few seeks rather than a pass over the whole file.
     pub(super) fn open(path: &Path, kind: &str, window: Option<TimeWindow>) -> Result<Self> {
         let size = 8 * N as u64;
-        let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
-        let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+        let (mut file, len) = crate::io::input::open_regular(path, &format!("the {kind} file"))?;
         if len % size != 0 {
             return Err(Error::file(
                 path,

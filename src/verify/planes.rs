@@ -44,7 +44,7 @@ pub struct MemberRef {
 
 /// Reads planes.json.
 pub fn read_planes(path: &Path) -> Result<PlanesFile> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::input::read_text(path, crate::io::input::JSON_CAP)?;
     serde_json::from_str(&text).map_err(|e| {
         Error::file(
             path,
