@@ -130,6 +130,13 @@ fn check_chunks(
     let bad = |m: String| Err(Error::file(path, m));
     let vlr = laz::LazVlr::read_from(vlr)
         .map_err(|e| Error::file(path, format!("its LASzip VLR is unreadable: {e}")))?;
+    if vlr.items_size() != record_len {
+        return bad(format!(
+            "its LASzip VLR describes {}-byte points but the header says {record_len} bytes: \
+             the file is damaged",
+            vlr.items_size()
+        ));
+    }
     if points == 0 {
         return Ok(());
     }
@@ -205,11 +212,63 @@ fn check_chunks(
              for them: it is truncated or damaged"
         ));
     }
+    let layers: u64 = vlr
+        .items()
+        .iter()
+        .map(|item| match item.item_type() {
+            laz::LazItemType::Point14 => 9,
+            laz::LazItemType::RGB14 | laz::LazItemType::WavePacket14 => 1,
+            laz::LazItemType::RGBNIR14 => 2,
+            laz::LazItemType::Byte14(n) => u64::from(n),
+            _ => 0,
+        })
+        .sum();
+    if layers > 0 {
+        check_layers(path, read, entries.as_ref(), offset + 8, record_len, layers)?;
+    }
     if held < points {
         return bad(format!(
             "the header says {points} points but its LAZ chunks hold at most {held}: the file \
              is truncated or damaged"
         ));
+    }
+    Ok(())
+}
+
+/// A layered chunk (point formats 6–10) starts with its first point whole, its point count and
+/// one u32 size per layer; the decompressor sizes a buffer from each size before reading it, so
+/// each must fit its chunk.
+fn check_layers(
+    path: &Path,
+    read: &mut BufReader<File>,
+    chunks: &[laz::laszip::ChunkTableEntry],
+    mut at: u64,
+    record_len: u64,
+    layers: u64,
+) -> Result<()> {
+    let head = record_len + 4;
+    for (i, c) in chunks.iter().enumerate() {
+        if c.byte_count >= head + 4 * layers {
+            let b =
+                bytes_at(read, at + head, 4 * layers as usize).map_err(|e| Error::io(path, e))?;
+            let sizes = b
+                .chunks_exact(4)
+                .map(|s| u64::from(u32::from_le_bytes(s.try_into().expect("4"))));
+            let total = sizes.fold(0u64, |sum, s| sum + s);
+            if total > c.byte_count {
+                return Err(Error::file(
+                    path,
+                    format!(
+                        "LAZ chunk {} of {} says its layers hold {total} bytes, more than its \
+                         {} bytes: the file is damaged",
+                        i + 1,
+                        chunks.len(),
+                        c.byte_count
+                    ),
+                ));
+            }
+        }
+        at += c.byte_count;
     }
     Ok(())
 }
