@@ -188,3 +188,52 @@ pub fn parse_uint(path: &Path, line_number: u64, field: &str, s: &str, max: u64)
         )),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lines_of(bytes: &[u8]) -> Result<Vec<(u64, String)>> {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("f.csv");
+        std::fs::write(&p, bytes).unwrap();
+        let mut lines = CsvLines::open(&p)?;
+        let mut out = Vec::new();
+        while let Some((n, l)) = lines.next_line()? {
+            out.push((n, l.to_string()));
+        }
+        Ok(out)
+    }
+
+    #[test]
+    fn a_bom_is_dropped_from_the_first_line_only() {
+        let got = lines_of("\u{feff}a,b\r\n# c\n\n1,2\n\u{feff}3\n".as_bytes()).unwrap();
+        assert_eq!(
+            got,
+            [
+                (1, "a,b".into()),
+                (4, "1,2".into()),
+                (5, "\u{feff}3".into())
+            ]
+        );
+    }
+
+    #[test]
+    fn bad_text_is_named_by_line_once() {
+        match lines_of(b"a,b\n1,2\n3,\xff\n").unwrap_err() {
+            Error::Record {
+                record, message, ..
+            } => {
+                assert_eq!(record, 3);
+                assert_eq!(message.matches("UTF-8").count(), 1, "{message}");
+            }
+            e => panic!("{e}"),
+        }
+        let long = vec![b'1'; MAX_LINE as usize + 10];
+        let msg = lines_of(&long).unwrap_err().to_string();
+        assert!(
+            msg.contains("record 1") && msg.contains("longer than"),
+            "{msg}"
+        );
+    }
+}

@@ -18,8 +18,8 @@ pub const JSON_CAP: u64 = 512 << 20;
 /// Opens `path` as a regular file and returns it with its size. A directory, a pipe or a
 /// device is refused: `what` names the input expected, e.g. "an SBET trajectory".
 pub fn open_regular(path: &Path, what: &str) -> Result<(File, u64)> {
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let meta = file.metadata().map_err(|e| Error::io(path, e))?;
+    // Looked at before opening: opening a FIFO waits for a writer, perhaps forever.
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
     if meta.is_dir() {
         return Err(Error::file(
             path,
@@ -33,6 +33,15 @@ pub fn open_regular(path: &Path, what: &str) -> Result<(File, u64)> {
                 "is not a regular file (a pipe or a device): {what} is checked against its size \
                  before it is read; copy it to a file first"
             ),
+        ));
+    }
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    // The size of what was opened (the name may have been replaced in between).
+    let meta = file.metadata().map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(Error::file(
+            path,
+            format!("is not a regular file: give {what}"),
         ));
     }
     Ok((file, meta.len()))

@@ -84,7 +84,7 @@ fn f64_at(b: &[u8], at: usize) -> f64 {
 
 /// True when the file starts with [`MAGIC`].
 pub fn has_magic(path: &Path) -> Result<bool> {
-    let mut f = File::open(path).map_err(|e| Error::io(path, e))?;
+    let (mut f, _) = crate::io::input::open_regular(path, "the observations")?;
     let mut m = [0u8; 8];
     let mut got = 0;
     while got < 8 {

@@ -16,5 +16,6 @@ mod moments_gpu;
 mod monte_carlo;
 mod overwrite;
 mod planes;
+mod readers;
 mod simulate;
 mod verify;
