@@ -137,9 +137,7 @@ fn check_chunks(
             vlr.items_size()
         ));
     }
-    if points == 0 {
-        return Ok(());
-    }
+    // The decompressor reads the chunk table even for no points.
     let io = |e| Error::io(path, e);
     if offset + 8 > len {
         return bad("the file ends before its LAZ chunk table offset".into());
@@ -279,4 +277,23 @@ fn bytes_at(read: &mut BufReader<File>, at: u64, n: usize) -> std::io::Result<Ve
     let mut b = vec![0; n];
     read.read_exact(&mut b)?;
     Ok(b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Inputs the fuzzer found (tests/fuzz), each once a panic or an allocation of gigabytes.
+    #[test]
+    fn found_layouts_are_refused_before_the_crate_reads_them() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/fuzz/las");
+        for (name, says) in [
+            ("found_items_size_mismatch.laz", "38-byte points"),
+            ("found_layer_size_2gib.laz", "layers hold"),
+            ("found_chunk_count_2e9.laz", "chunks"),
+        ] {
+            let msg = check(&dir.join(name)).unwrap_err().to_string();
+            assert!(msg.contains(says), "{name}: {msg}");
+        }
+    }
 }
