@@ -252,7 +252,7 @@ fn check_layers(
             let sizes = b
                 .chunks_exact(4)
                 .map(|s| u64::from(u32::from_le_bytes(s.try_into().expect("4"))));
-            let total = sizes.fold(0u64, |sum, s| sum + s);
+            let total: u64 = sizes.sum();
             if total > c.byte_count {
                 return Err(Error::file(
                     path,
