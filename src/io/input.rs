@@ -21,10 +21,7 @@ pub fn open_regular(path: &Path, what: &str) -> Result<(File, u64)> {
     // Looked at before opening: opening a FIFO waits for a writer, perhaps forever.
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
     if meta.is_dir() {
-        return Err(Error::file(
-            path,
-            format!("is a directory: give {what}, a file"),
-        ));
+        return Err(Error::file(path, format!("is a directory, not {what}")));
     }
     if !meta.is_file() {
         return Err(Error::file(
@@ -53,7 +50,7 @@ pub fn read_text(path: &Path, cap: u64) -> Result<String> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let meta = file.metadata().map_err(|e| Error::io(path, e))?;
     if meta.is_dir() {
-        return Err(Error::file(path, "is a directory: give a text file"));
+        return Err(Error::file(path, "is a directory, not a text file"));
     }
     let mut bytes = Vec::new();
     file.take(cap + 1)

@@ -84,7 +84,7 @@ fn f64_at(b: &[u8], at: usize) -> f64 {
 
 /// True when the file starts with [`MAGIC`].
 pub fn has_magic(path: &Path) -> Result<bool> {
-    let (mut f, _) = crate::io::input::open_regular(path, "the observations")?;
+    let (mut f, _) = crate::io::input::open_regular(path, "an observation file")?;
     let mut m = [0u8; 8];
     let mut got = 0;
     while got < 8 {
@@ -152,7 +152,7 @@ pub struct BinaryReader {
 
 impl BinaryReader {
     pub fn open(path: &Path) -> Result<BinaryReader> {
-        let (file, len) = crate::io::input::open_regular(path, "the observations")?;
+        let (file, len) = crate::io::input::open_regular(path, "an observation file")?;
         let mut reader = BufReader::with_capacity(1 << 20, file);
         let mut head = vec![0u8; HEADER_SIZE.min(len as usize)];
         reader

@@ -149,7 +149,7 @@ pub fn is_csd(path: &Path) -> Result<bool> {
 
 /// True when the file starts with the CSD signature.
 pub fn has_signature(path: &Path) -> Result<bool> {
-    let (f, _) = crate::io::input::open_regular(path, "the observations")?;
+    let (f, _) = crate::io::input::open_regular(path, "an observation file")?;
     let mut head = Vec::with_capacity(SIGNATURE.len());
     f.take(SIGNATURE.len() as u64)
         .read_to_end(&mut head)

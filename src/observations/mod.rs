@@ -79,7 +79,7 @@ impl ObservationReader {
     /// with the CSD signature or is named `*.csd`, CSV otherwise.
     pub fn open(path: &Path) -> Result<ObservationReader> {
         // Each form is read from the start after a look at the first bytes: a file, not a pipe.
-        crate::io::input::open_regular(path, "the observations")?;
+        crate::io::input::open_regular(path, "an observation file")?;
         if binary::has_magic(path)? {
             Ok(ObservationReader::Binary(binary::BinaryReader::open(path)?))
         } else if csd::is_csd(path)? {
