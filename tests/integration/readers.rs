@@ -169,3 +169,25 @@ fn a_las_header_that_claims_more_than_the_file_holds_is_refused_before_reading()
     let err = rigor::io::las::read_info(&p).unwrap_err().to_string();
     assert!(err.contains("EVLR"), "{err}");
 }
+
+#[test]
+fn extra_bytes_descriptors_beyond_the_record_describe_nothing() {
+    // The seed's records carry two float32 extra dimensions (8 bytes); say 4 in the header's
+    // record length, so that the second descriptor points past every record.
+    let dir = tempfile::tempdir().unwrap();
+    let mut b = std::fs::read(fixture("las/ten_points_utm32n.las")).unwrap();
+    let record_len = u16::from_le_bytes([b[105], b[106]]);
+    b[105..107].copy_from_slice(&(record_len - 4).to_le_bytes());
+    let p = dir.path().join("short.las");
+    std::fs::write(&p, &b).unwrap();
+    let info = rigor::io::las::read_info(&p).unwrap();
+    assert_eq!(info.extra_dims, ["sigma_h"]);
+    let mut n = 0;
+    rigor::io::las::for_each_point(&p, |_, _, extras| {
+        assert_eq!(extras.len(), 1);
+        n += 1;
+        Ok(())
+    })
+    .unwrap();
+    assert!(n > 0);
+}
