@@ -3,8 +3,10 @@
 
 pub mod atomic;
 pub mod csv;
+pub mod input;
 pub mod journal;
 pub mod las;
+pub mod las_bounds;
 pub mod paths;
 pub mod stale;
 pub mod temps;

@@ -19,6 +19,7 @@ mod moments_gpu;
 mod monte_carlo;
 mod overwrite;
 mod planes;
+mod readers;
 mod report;
 mod simulate;
 mod verify;
