@@ -37,10 +37,10 @@ pub enum Error {
     Internal(String),
 }
 
-/// "line" for a text (CSV) file, whose readers count lines, "record" for a binary one.
+/// "line" for a text file (CSV, TOML), whose readers count lines, "record" for a binary one.
 fn record_unit(path: &Path) -> &'static str {
     match path.extension().map(|e| e.to_ascii_lowercase()) {
-        Some(e) if e == "csv" || e == "txt" => "line",
+        Some(e) if e == "csv" || e == "txt" || e == "toml" => "line",
         _ => "record",
     }
 }

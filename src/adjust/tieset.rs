@@ -478,7 +478,7 @@ fn gather_strip(
             trajectory.interpolator(),
             &strip.trajectory,
         )?),
-        Err(_) => StripReader::Raw(ObservationReader::open(strip.input())?),
+        Err(_) => StripReader::Raw(Box::new(ObservationReader::open(strip.input())?)),
     };
     let mut chunk: Vec<Pulse> = Vec::new();
     let (mut valid, mut record, mut next) = (0u64, 0u64, 0usize);

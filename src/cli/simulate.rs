@@ -10,7 +10,7 @@ use crate::simulate::{SimConfig, SimSummary, Simulation, write_block};
 /// Simulate a survey block with known truth: scene, flight, scanner, injected errors.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  rigor simulate --preset block6 -o sim/\n  rigor simulate --config sim.toml -o sim/\n\nPresets: strip (one strip), demo (3 strips + a cross strip), block (4 + cross, dense), block6 (4 + cross + one at a second height).\nThe configuration used is written as sim.toml in the output folder; edit it and pass it back with --config."
+    after_help = "Examples:\n  rigor simulate --preset block6 -o sim/\n  rigor simulate --config sim.toml -o sim/\n\nPresets: strip (one strip), demo (3 strips + a cross strip), block (4 + cross, dense), block6 (4 + cross + one at a second height).\nThe configuration used is written as sim.toml in the output folder; copy it, edit the copy and pass it back with --config (to another folder, or from outside the folder: the block rewrites its own sim.toml)."
 )]
 pub struct Args {
     /// A named preset: strip, demo, block, block6.

@@ -403,7 +403,7 @@ impl<'a> DeliveredReader<'a> {
 /// A strip's observations, raw or recovered from delivered points: the one reader the
 /// consumers of observations stream.
 pub enum StripReader<'a> {
-    Raw(ObservationReader),
+    Raw(Box<ObservationReader>),
     Delivered(DeliveredReader<'a>),
 }
 

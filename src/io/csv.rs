@@ -232,7 +232,7 @@ mod tests {
         let long = vec![b'1'; MAX_LINE as usize + 10];
         let msg = lines_of(&long).unwrap_err().to_string();
         assert!(
-            msg.contains("record 1") && msg.contains("longer than"),
+            msg.contains("line 1") && msg.contains("longer than"),
             "{msg}"
         );
     }

@@ -119,7 +119,7 @@ fn mistaken_georef_inputs_are_refused_naming_file_and_field() {
             roll: e.roll.to_degrees(),
             pitch: e.pitch.to_degrees(),
             platform_heading: e.platform_heading.to_degrees(),
-            ..e.clone()
+            ..*e
         })
         .collect();
     sbet::write(&p.join("degrees.out"), degrees).unwrap();
@@ -460,7 +460,10 @@ fn strips_of_another_crs_or_another_strip_in_the_project_folder_are_refused() {
     georef(0, "utm:32N", &out.join(format!("{a}.laz")));
     let text = std::fs::read_to_string(p.join("project.toml")).unwrap();
     let zone33 = text.replace("crs = \"utm:32N\"", "crs = \"utm:33N\"");
-    assert_ne!(zone33, text, "the simulated project's crs changed: update the test");
+    assert_ne!(
+        zone33, text,
+        "the simulated project's crs changed: update the test"
+    );
     std::fs::write(p.join("zone33.toml"), zone33).unwrap();
     run_cases(
         p,

@@ -101,7 +101,7 @@ fn text_that_is_not_utf8_is_named_once_with_its_line() {
         b"time,range,scan_angle\n1000.0,1000,0\n1000.5,10\xe900,1\n".as_slice(),
     )
     .unwrap();
-    let err = refused(dir.path(), "--observations", &obs, "record 3");
+    let err = refused(dir.path(), "--observations", &obs, "line 3");
     assert_eq!(err.matches("UTF-8").count(), 1, "{err}");
 
     let sensor = dir.path().join("sensor.toml");
@@ -109,7 +109,7 @@ fn text_that_is_not_utf8_is_named_once_with_its_line() {
     text.extend_from_slice(b"# caf\xe9\n");
     std::fs::write(&sensor, &text).unwrap();
     let lines = text.iter().filter(|&&b| b == b'\n').count();
-    let err = refused(dir.path(), "--sensor", &sensor, &format!("record {lines}"));
+    let err = refused(dir.path(), "--sensor", &sensor, &format!("line {lines}"));
     assert_eq!(err.matches("UTF-8").count(), 1, "{err}");
 }
 
