@@ -3,6 +3,7 @@
 
 mod adjust;
 mod calibrate;
+mod convert;
 mod demo;
 mod georef;
 mod info;
@@ -44,6 +45,7 @@ enum Command {
     Adjust(adjust::Args),
     Verify(verify::Args),
     Calibrate(calibrate::Args),
+    Convert(convert::Args),
     Report(report::Args),
 }
 
@@ -78,6 +80,7 @@ pub fn main() -> ExitCode {
         Command::Adjust(a) => adjust::run(a),
         Command::Verify(a) => verify::run(a),
         Command::Calibrate(a) => calibrate::run(a),
+        Command::Convert(a) => convert::run(a),
         Command::Report(a) => report::run(a),
     };
     match result {

@@ -7,6 +7,7 @@
 
 pub mod binary;
 mod check;
+pub mod convert;
 pub mod csd;
 pub mod csv;
 

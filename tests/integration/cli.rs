@@ -339,3 +339,70 @@ fn georef_precision_map_is_a_png() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::read(&map).unwrap().starts_with(b"\x89PNG"));
 }
+
+/// `rigor convert` writes the CSV's records exactly in the binary form, refuses an empty CSV
+/// and a wrong output name, and leaves nothing behind when it refuses.
+#[test]
+fn convert_writes_the_same_records_in_binary_and_refuses_bad_input() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path();
+    let pulses: Vec<Pulse> = (0..70_001)
+        .map(|i| Pulse {
+            time: 5000.0 + i as f64 * 1e-5 + 1e-9 / 3.0,
+            range: 800.0 + (i as f64 * 0.37).sin() * 50.0,
+            scan_angle_deg: (i as f64 * 0.011).sin() * 20.0,
+            along_track_deg: 0.0,
+            return_number: 1,
+            number_of_returns: 1,
+            intensity: (i % 4000) as u16,
+        })
+        .collect();
+    rigor::observations::csv::write(&p.join("a.csv"), &pulses).unwrap();
+    let run = |args: &[&str]| {
+        Command::new(rigor_bin())
+            .current_dir(p)
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let o = run(&["convert", "--observations", "a.csv", "-o", "a.obs"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut back = Vec::new();
+    let mut r = rigor::observations::ObservationReader::open(&p.join("a.obs")).unwrap();
+    assert_eq!(r.count_hint(), Some(70_001));
+    while r.read_chunk(&mut back, 1 << 14).unwrap() > 0 {}
+    assert_eq!(back, pulses);
+    let before: Vec<_> = std::fs::read_dir(p)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    rigor::observations::csv::write(&p.join("empty.csv"), &[]).unwrap();
+    for (args, words) in [
+        (
+            vec!["convert", "--observations", "empty.csv", "-o", "e.obs"],
+            vec!["empty.csv", "no observations"],
+        ),
+        (
+            vec!["convert", "--observations", "a.csv", "-o", "a.laz"],
+            vec!["-o", ".obs"],
+        ),
+        (
+            vec!["convert", "--observations", "a.csv", "-o", "./a.csv"],
+            vec!["-o"],
+        ),
+    ] {
+        let o = run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(words.iter().all(|w| err.contains(w)), "{args:?}: {err}");
+    }
+    let mut after: Vec<_> = std::fs::read_dir(p)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    after.retain(|f| !f.ends_with("empty.csv"));
+    let mut before = before;
+    before.sort();
+    after.sort();
+    assert_eq!(after, before);
+}
