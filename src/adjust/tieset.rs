@@ -24,8 +24,8 @@ use crate::observations::{ObservationReader, Pulse, summarize};
 use crate::planes::extract::Moments;
 use crate::project::{Project, StripSource};
 use crate::sensor::Sensor;
+use crate::trajectory::TimeWindow;
 use crate::trajectory::plausible;
-use crate::trajectory::{TimeWindow, Trajectory};
 use crate::uncertainty::SigmaModel;
 use crate::{Error, Result};
 
@@ -420,23 +420,21 @@ fn gather_strip(
             }
             let summary = summarize(observations)?;
             let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
-            let t = Trajectory::load(&strip.trajectory, strip.accuracy.as_deref(), window)?;
-            plausible::check(
+            let (t, _) = plausible::load_checked(
                 &strip.trajectory,
-                &t,
+                strip.accuracy.as_deref(),
+                window,
                 &sensor.limits,
-                crate::trajectory::is_csv(&strip.trajectory),
             )?;
             let crs = resolve_crs(project.crs.clone(), &t, summary.span);
             (t, Err(crs))
         }
         StripSource::Delivered { points, gps_week } => {
-            let t = Trajectory::load(&strip.trajectory, strip.accuracy.as_deref(), None)?;
-            plausible::check(
+            let (t, _) = plausible::load_checked(
                 &strip.trajectory,
-                &t,
+                strip.accuracy.as_deref(),
+                None,
                 &sensor.limits,
-                crate::trajectory::is_csv(&strip.trajectory),
             )?;
             let r = Recovery::open(
                 points,

@@ -169,19 +169,6 @@ pub fn run(a: Args) -> Result<()> {
     // Before any work: the tie planes go to a JSON file that is none of the inputs, nor a
     // strip's point cloud.
     crate::io::paths::check_extension("-o", &out, "the tie planes as JSON", &["json"])?;
-    let mut inputs = crate::io::paths::project_inputs(&project);
-    for s in &project.strips {
-        for ext in ["laz", "las"] {
-            inputs.push((
-                format!("strip {}'s point cloud", s.name),
-                dir.join(format!("{}.{ext}", s.name)),
-            ));
-        }
-    }
-    let inputs: Vec<(&str, &Path)> = inputs
-        .iter()
-        .map(|(n, p)| (n.as_str(), p.as_path()))
-        .collect();
     let mut outputs = vec![("-o".to_string(), out.clone())];
     if let Some(w) = &a.write_las {
         outputs.extend(crate::io::paths::strip_clouds(
@@ -190,11 +177,11 @@ pub fn run(a: Args) -> Result<()> {
             "point cloud with plane_id (--write-las)",
         ));
     }
-    let outputs: Vec<(&str, &Path)> = outputs
-        .iter()
-        .map(|(n, p)| (n.as_str(), p.as_path()))
-        .collect();
-    crate::io::paths::check_distinct(&inputs, &outputs)?;
+    crate::io::paths::check_project(
+        &project,
+        &crate::io::paths::strip_clouds(&project, &dir, "point cloud"),
+        &outputs,
+    )?;
     let mut files = Vec::new();
     let mut first_crs: Option<(String, crate::crs::Crs)> = None;
     for (i, s) in project.strips.iter().enumerate() {

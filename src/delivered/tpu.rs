@@ -33,8 +33,8 @@ use crate::georef::pipeline::{ADJUSTMENT_DIMS, SIGMA_DIMS, StripAdjustment};
 use crate::io::atomic::TempPath;
 use crate::io::las::{las_read_err, las_write_err};
 use crate::sensor::{Sensor, SensorModel};
+use crate::trajectory::Interpolator;
 use crate::trajectory::plausible;
-use crate::trajectory::{Interpolator, Trajectory};
 use crate::uncertainty::SigmaModel;
 use crate::{Error, Result};
 
@@ -163,12 +163,11 @@ pub fn run_rewrite(
         ));
     }
     let sensor = Sensor::load(&job.sensor)?;
-    let trajectory = Trajectory::load(&job.trajectory, job.accuracy.as_deref(), None)?;
-    plausible::check(
+    let (trajectory, _) = plausible::load_checked(
         &job.trajectory,
-        &trajectory,
+        job.accuracy.as_deref(),
+        None,
         &sensor.limits,
-        crate::trajectory::is_csv(&job.trajectory),
     )?;
     let crs = match &rewrite.block {
         None => CrsOf::Given(job.crs.as_ref()),

@@ -229,7 +229,7 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             written: 0,
             tag_cursor: 0,
             gaps: &gaps,
-            skip_gaps: sensor.limits.skip_trajectory_gaps,
+            limits: sensor.limits,
             in_gaps: 0,
             max_beam_deg: 0.0,
             bounds: SensorBounds::of(&sensor),
@@ -306,21 +306,18 @@ fn check_strip(
             "holds no observations (a header without records?): there is nothing to georeference",
         ));
     }
-    if outside == pulses && in_gaps < pulses {
-        let (t0, t1) = trajectory.span();
-        return Err(Error::record(
-            obs,
-            1,
-            "time",
-            format!(
-                "every one of its {pulses} records lies outside the trajectory's {t0:.3} s to {t1:.3} s: check that both use the same time base (GPS seconds of week vs. adjusted standard time) and that the files belong to the same flight line"
-            ),
-        ));
-    }
     if in_gaps == pulses {
         return Err(Error::file(
             obs,
             format!("all {pulses} records fall in trajectory gaps: no point can be computed"),
+        ));
+    }
+    if outside == pulses {
+        return Err(all_outside(
+            obs,
+            &format!("every one of its {pulses} records"),
+            job.trajectory.as_deref().unwrap_or(obs),
+            trajectory.span(),
         ));
     }
     let min = sensor.limits.min_swath_half_angle_deg;
@@ -334,6 +331,24 @@ fn check_strip(
         ));
     }
     Ok(())
+}
+
+/// The observations `obs` (`which` of them) lie outside the trajectory's span (s).
+fn all_outside(
+    obs: &std::path::Path,
+    which: &str,
+    trajectory: &std::path::Path,
+    (t0, t1): (f64, f64),
+) -> Error {
+    Error::record(
+        obs,
+        1,
+        "time",
+        format!(
+            "{which} lies outside the trajectory {} ({t0:.3} s to {t1:.3} s): check that both use the same time base (GPS seconds of week vs. adjusted standard time) and that the files belong to the same flight line",
+            trajectory.display()
+        ),
+    )
 }
 
 /// The sensor, the observations' summary and the trajectory from the job's files.
@@ -357,19 +372,19 @@ fn file_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajecto
     if let Some((a, b)) = summary.span
         && (b < t0 || a > t1)
     {
-        return Err(Error::record(
+        return Err(all_outside(
             &job.observations,
-            1,
-            "time",
-            format!(
-                "every pulse ({a:.3} s to {b:.3} s) lies outside the trajectory {} ({t0:.3} s to {t1:.3} s): check that both use the same time base (GPS seconds of week vs. adjusted standard time) and that the files belong to the same flight line",
-                trajectory_path.display()
-            ),
+            &format!("every pulse ({a:.3} s to {b:.3} s)"),
+            &trajectory_path,
+            (t0, t1),
         ));
     }
-    let trajectory = Trajectory::load(&trajectory_path, job.accuracy.as_deref(), window)?;
-    let csv = crate::trajectory::is_csv(&trajectory_path);
-    let gaps = plausible::check(&trajectory_path, &trajectory, &sensor.limits, csv)?;
+    let (trajectory, gaps) = plausible::load_checked(
+        &trajectory_path,
+        job.accuracy.as_deref(),
+        window,
+        &sensor.limits,
+    )?;
     Ok((sensor, summary, trajectory, gaps))
 }
 
@@ -463,9 +478,11 @@ struct Compute<'a> {
     /// Points passed to the writer so far, and the next tag.
     written: u64,
     tag_cursor: usize,
-    /// The trajectory's gaps: a pulse inside one is refused, or dropped with `skip_gaps`.
+    /// The trajectory's gaps: a pulse inside one is refused, or dropped with
+    /// `limits.skip_trajectory_gaps`.
     gaps: &'a Gaps,
-    skip_gaps: bool,
+    /// The sensor's plausibility limits.
+    limits: Limits,
     /// Pulses dropped inside gaps; the largest |beam angle| seen (°).
     in_gaps: u64,
     max_beam_deg: f64,
@@ -535,7 +552,7 @@ impl Compute<'_> {
         Ok((pulses, outside, first_outside))
     }
 
-    /// Notes the swath's width, and refuses (or, with `skip_gaps`, drops: a NaN time is
+    /// Notes the swath's width, and refuses (or, with `skip_trajectory_gaps`, drops: a NaN time is
     /// outside every trajectory) the pulses inside trajectory gaps. `before`: pulses of the
     /// earlier chunks.
     fn screen(&mut self, chunk: &mut [Pulse], before: u64) -> Result<()> {
@@ -551,7 +568,7 @@ impl Compute<'_> {
             let Some((a, b)) = self.gaps.containing(p.time) else {
                 continue;
             };
-            if !self.skip_gaps {
+            if !self.limits.skip_trajectory_gaps {
                 return Err(Error::record(
                     self.files.observations,
                     before + i as u64 + 1,
@@ -594,13 +611,11 @@ impl Compute<'_> {
             .filter(|&i| geo[i].valid)
             .nth(k)
             .unwrap_or(0);
-        let pose = self.trajectory.interpolator().pose(chunk[i].time);
         Err(representable::error(
             &self.files,
             &self.grid,
             before + i as u64 + 1,
             &chunk[i],
-            pose.as_ref(),
             &batch.points[k],
             axis,
         ))

@@ -1,21 +1,13 @@
-//! A point that no LAS coordinate can hold, blamed on what caused it. Out of range with any
-//! sensible scale means an input value is implausible (a trajectory height of 10¹² m, a range
-//! of 10¹² m): the message names that input, its record and time. Only when the inputs are
-//! plausible is the output's scale too fine for the strip's extent.
+//! A point that no LAS coordinate can hold, blamed on what caused it. An implausible input (a
+//! trajectory height or a range of 10¹² m) never gets here: the sensor's `[limits]` refuse it
+//! where it is read, naming its record. So a point here has no coordinate in the output CRS
+//! (PROJ's domain), or the output's scale is too fine for the strip's extent.
 
 use std::path::Path;
 
 use crate::Error;
 use crate::io::las::{LasPoint, representable};
 use crate::observations::Pulse;
-use crate::trajectory::interpolate::Pose;
-
-/// Longest range any airborne laser measures (m); the longest-range ones reach about 10 km.
-pub const MAX_PLAUSIBLE_RANGE_M: f64 = 100_000.0;
-
-/// Ellipsoidal heights an aircraft can fly at (m): below the Dead Sea's shore to far above
-/// any aircraft's ceiling (about 20 km).
-pub const PLAUSIBLE_HEIGHT_M: [f64; 2] = [-1_000.0, 100_000.0];
 
 /// The output's LAS coordinate grid.
 #[derive(Debug, Clone, Copy)]
@@ -43,42 +35,17 @@ pub struct Files<'a> {
 }
 
 /// The error for the point of observation `record` (1-based) that `grid` cannot hold on
-/// `axis`; `pose` is the trajectory at the pulse's time.
+/// `axis`. Its inputs passed the sensor's `[limits]` (the trajectory's heights when it was
+/// loaded, the range when the record was read), so the output is at fault.
 pub fn error(
     files: &Files,
     grid: &Grid,
     record: u64,
     pulse: &Pulse,
-    pose: Option<&Pose>,
     point: &LasPoint,
     axis: usize,
 ) -> Error {
     let t = pulse.time;
-    if let Some(pose) = pose
-        && !(pose.height >= PLAUSIBLE_HEIGHT_M[0] && pose.height <= PLAUSIBLE_HEIGHT_M[1])
-    {
-        return Error::file(
-            files.trajectory,
-            format!(
-                "at time {t} s (observation record {record} of {}): ellipsoidal height {} m is implausible for an aircraft (expected {} to {} m); its point cannot be written",
-                files.observations.display(),
-                pose.height,
-                PLAUSIBLE_HEIGHT_M[0],
-                PLAUSIBLE_HEIGHT_M[1]
-            ),
-        );
-    }
-    if pulse.range.is_nan() || pulse.range.abs() > MAX_PLAUSIBLE_RANGE_M {
-        return Error::record(
-            files.observations,
-            record,
-            "range",
-            format!(
-                "{} m at time {t} s is implausible: no airborne laser measures beyond {MAX_PLAUSIBLE_RANGE_M} m; its point cannot be written",
-                pulse.range
-            ),
-        );
-    }
     let (axis_name, v) = (["x", "y", "z"][axis], [point.x, point.y, point.z][axis]);
     let (s, o) = (grid.scale[axis], grid.offset[axis]);
     if !v.is_finite() {

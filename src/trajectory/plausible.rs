@@ -11,7 +11,7 @@
 use std::f64::consts::{PI, TAU};
 use std::path::Path;
 
-use super::Trajectory;
+use super::{TimeWindow, Trajectory};
 use crate::frames::Vec3;
 use crate::frames::geodetic_to_ecef;
 use crate::limits::Limits;
@@ -45,6 +45,19 @@ impl Gaps {
 fn wrap(a: f64) -> f64 {
     let w = (a + PI).rem_euclid(TAU) - PI;
     if w == -PI { PI } else { w }
+}
+
+/// [`Trajectory::load`] and [`check`]: the one way a trajectory file is read for
+/// georeferencing, so that no path skips the checks. Returns the trajectory and its gaps.
+pub fn load_checked(
+    path: &Path,
+    accuracy: Option<&Path>,
+    window: Option<TimeWindow>,
+    limits: &Limits,
+) -> Result<(Trajectory, Gaps)> {
+    let t = Trajectory::load(path, accuracy, window)?;
+    let gaps = check(path, &t, limits, super::is_csv(path))?;
+    Ok((t, gaps))
 }
 
 /// Checks `t` (read from `path`) against `limits`; returns its gaps. `degrees_in_file` says

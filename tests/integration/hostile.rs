@@ -3,32 +3,14 @@
 //! exit with code 2, name the input file and the field (and the record or epoch), and leave
 //! no file behind.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use rigor::observations::Pulse;
 use rigor::simulate::{SimConfig, Simulation, write_block};
 use rigor::trajectory::sbet;
 
-use super::common::{rigor_bin, write_binary};
-
-/// The names of every file under `dir` (hidden ones too), sorted.
-fn files(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let path = e.unwrap().path();
-            if path.is_dir() {
-                stack.push(path);
-            } else {
-                out.push(path.strip_prefix(dir).unwrap().to_path_buf());
-            }
-        }
-    }
-    out.sort();
-    out
-}
+use super::common::{rigor_bin, snapshot, write_binary};
 
 /// A short simulated strip (about 17 000 returns) with its lab files.
 fn block(dir: &Path, preset: &str) {
@@ -56,33 +38,41 @@ struct Case {
     name: &'static str,
     args: Vec<String>,
     /// Every one of these must appear in the message (the input file, the field, ...).
-    expect: Vec<&'static str>,
+    expect: Vec<String>,
 }
 
-fn case(name: &'static str, args: &[&str], expect: &[&'static str]) -> Case {
+fn strings(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
+}
+
+fn case(name: &'static str, args: &[&str], expect: &[&str]) -> Case {
     Case {
         name,
-        args: args.iter().map(|s| s.to_string()).collect(),
-        expect: expect.to_vec(),
+        args: strings(args),
+        expect: strings(expect),
     }
 }
 
-/// Runs every case in `dir`: exit code 2, each expected text in stderr, and the folder's file
-/// set unchanged (nothing written, nothing left behind).
+/// Runs every case in `dir`: exit code 2, each expected text in stderr, and the folder's files
+/// and their bytes unchanged (nothing written, nothing left behind, no input touched).
 fn run_cases(dir: &Path, cases: &[Case]) {
     let mut failures = Vec::new();
     for c in cases {
-        let before = files(dir);
+        let before = snapshot(dir);
         let o = Command::new(rigor_bin())
             .current_dir(dir)
             .args(&c.args)
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
-        let after = files(dir);
+        let after = snapshot(dir);
         let missing: Vec<_> = c.expect.iter().filter(|e| !err.contains(*e)).collect();
         if o.status.code() != Some(2) || !missing.is_empty() || after != before {
-            let new: Vec<_> = after.iter().filter(|f| !before.contains(f)).collect();
+            let new: Vec<_> = after
+                .iter()
+                .filter(|f| !before.contains(f))
+                .map(|(name, _)| name)
+                .collect();
             failures.push(format!(
                 "{}: exit {:?}, missing {missing:?}, new files {new:?}\n  {}",
                 c.name,
@@ -109,7 +99,7 @@ fn mistaken_georef_inputs_are_refused_naming_file_and_field() {
     let holed: Vec<_> = epochs
         .iter()
         .filter(|e| !(e.time > mid && e.time < mid + 0.5))
-        .cloned()
+        .copied()
         .collect();
     sbet::write(&p.join("gap.out"), holed).unwrap();
     // Attitudes in degrees where the SBET holds radians.
@@ -205,10 +195,10 @@ fn mistaken_georef_inputs_are_refused_naming_file_and_field() {
         .map(String::from)
         .to_vec()
     };
-    let g = |name, traj, obs, sensor, expect: &[&'static str]| Case {
+    let g = |name, traj, obs, sensor, expect: &[&str]| Case {
         name,
         args: georef(traj, obs, sensor),
-        expect: expect.to_vec(),
+        expect: strings(expect),
     };
     let cases = vec![
         g(
@@ -315,8 +305,19 @@ fn mistaken_georef_inputs_are_refused_naming_file_and_field() {
         .split("warning: ")
         .find_map(|w| w.split(" of ").next()?.trim().parse().ok())
         .unwrap_or_else(|| panic!("no count of dropped pulses in: {err}"));
-    // 0.5 s of a 10 kHz scanner, every return of those pulses.
-    assert!((4_000..=6_500).contains(&dropped), "{dropped}: {err}");
+    // Every return strictly between the two epochs around the hole, counted here from the
+    // epochs written.
+    let before_hole = epochs.iter().rev().find(|e| e.time <= mid).unwrap().time;
+    let after_hole = epochs.iter().find(|e| e.time >= mid + 0.5).unwrap().time;
+    let inside = pulses
+        .iter()
+        .filter(|q| q.time > before_hole && q.time < after_hole)
+        .count() as u64;
+    assert!(
+        inside > 4_000,
+        "{inside}: the hole holds too few pulses to test"
+    );
+    assert_eq!(dropped, inside, "{err}");
 }
 
 #[test]
@@ -382,17 +383,17 @@ fn mistaken_lab_files_and_parameter_names_are_refused() {
         Case {
             name: "lab ranges in mm",
             args: calibrate("range", "--targets", "mm.csv"),
-            expect: vec!["mm.csv", "line 2", "'measured_range_m'", "millimetres"],
+            expect: strings(&["mm.csv", "line 2", "'measured_range_m'", "millimetres"]),
         },
         Case {
             name: "lab range 1e300",
             args: calibrate("range", "--targets", "huge.csv"),
-            expect: vec!["huge.csv", "line 4", "'measured_range_m'"],
+            expect: strings(&["huge.csv", "line 4", "'measured_range_m'"]),
         },
         Case {
             name: "lab angles in radians",
             args: calibrate("scanner", "--angles", "rad.csv"),
-            expect: vec!["rad.csv", "'measured_angle_deg'", "radians"],
+            expect: strings(&["rad.csv", "'measured_angle_deg'", "radians"]),
         },
         case(
             "--estimate typo",
@@ -449,10 +450,7 @@ fn strips_of_another_crs_or_another_strip_in_the_project_folder_are_refused() {
         &[case(
             "ECEF strip",
             &["planes", "--project", "project.toml"],
-            &[
-                &*Box::leak(format!("{a}.laz").into_boxed_str()),
-                "geocentric",
-            ],
+            &[&format!("{a}.laz"), "geocentric"],
         )],
     );
     // A project set to utm:33N over strips georeferenced in zone 32N.
@@ -482,10 +480,7 @@ fn strips_of_another_crs_or_another_strip_in_the_project_folder_are_refused() {
         &[case(
             "another strip's points",
             &["planes", "--project", "project.toml"],
-            &[
-                &*Box::leak(format!("{a}.laz").into_boxed_str()),
-                "another strip's point cloud",
-            ],
+            &[&format!("{a}.laz"), "another strip's point cloud"],
         )],
     );
 }

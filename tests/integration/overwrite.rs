@@ -2,33 +2,11 @@
 //! any spelling, or of another kind than its name says (a PNG named `.laz`) is refused before
 //! any work with exit code 2 naming the option, and every input is left as it was.
 
-use std::path::Path;
 use std::process::Command;
 
 use rigor::simulate::{SimConfig, Simulation, write_block};
 
-use super::common::rigor_bin;
-
-/// Every file under `dir` with its bytes, sorted by path.
-fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let path = e.unwrap().path();
-            if path.is_dir() {
-                stack.push(path);
-            } else {
-                out.push((
-                    path.strip_prefix(dir).unwrap().display().to_string(),
-                    std::fs::read(&path).unwrap(),
-                ));
-            }
-        }
-    }
-    out.sort();
-    out
-}
+use super::common::{rigor_bin, snapshot};
 
 #[test]
 fn outputs_that_would_destroy_inputs_are_refused() {
