@@ -1,18 +1,33 @@
-//! `rigor georef`: one strip from raw observations to LAS/LAZ.
+//! `rigor georef`: one strip from raw observations to LAS/LAZ, or every strip of a project.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::crs::Crs;
-use crate::georef::{GeorefJob, run as georef_run};
+use crate::georef::block::{self, BlockJob};
+use crate::georef::{GeorefJob, GeorefReport, run as georef_run};
 use crate::gpu::DeviceChoice;
+use crate::project::Project;
 use anyhow::Result;
 
 /// Georeference one strip: trajectory + raw observations + sensor → LAS/LAZ 1.4.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Example:\n  rigor georef --trajectory L01.out --accuracy L01.smrmsg \\\n    --observations L01.obs --sensor sensor.toml --crs utm -o L01.laz\n  rigor georef ... --device gpu -o L01.laz\n  rigor georef --observations L01.csd --crs utm -o L01.laz   (Optech CSD: its own trajectory and boresight)"
+    after_help = "Example:\n  rigor georef --trajectory L01.out --accuracy L01.smrmsg \\\n    --observations L01.obs --sensor sensor.toml --crs utm -o L01.laz\n  rigor georef ... --device gpu -o L01.laz\n  rigor georef --observations L01.csd --crs utm -o L01.laz   (Optech CSD: its own trajectory and boresight)\n  rigor georef --project block/project.toml   (every strip, into the project's output folder)"
 )]
 pub struct Args {
+    /// Georeference every strip of this project file (its sensor, CRS and strips) into its
+    /// output folder, or into -o DIR, as <strip>.laz with σ; instead of the one-strip options.
+    #[arg(long, value_name = "FILE", conflicts_with_all = [
+        "trajectory", "accuracy", "observations", "sensor", "crs", "scale", "strip_id",
+        "no_uncertainty", "precision_map",
+    ])]
+    project: Option<PathBuf>,
+    /// With --project: write .las instead of .laz (delivered strips keep .laz).
+    #[arg(long, requires = "project")]
+    las: bool,
+    /// With --project: strips in flight at once (default 2, or half the cores when more).
+    #[arg(long, value_name = "N", requires = "project")]
+    jobs: Option<usize>,
     /// Trajectory: SBET (*.out, binary) or CSV (*.csv). Required, except with an Optech CSD.
     #[arg(long, value_name = "FILE")]
     trajectory: Option<PathBuf>,
@@ -20,8 +35,8 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     accuracy: Option<PathBuf>,
     /// Raw laser observations: rigor binary, CSV, or Optech CSD (*.csd).
-    #[arg(long, value_name = "FILE")]
-    observations: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "project")]
+    observations: Option<PathBuf>,
     /// Sensor file (TOML). Required, except with an Optech CSD, where it is optional and may
     /// hold only [stochastic] (the calibration is the CSD header's).
     #[arg(long, value_name = "FILE")]
@@ -30,16 +45,16 @@ pub struct Args {
     /// height), utm (zone from the data), utm:32N, EPSG:32632; or through PROJ any other EPSG
     /// code (EPSG:2154, EPSG:28992, EPSG:2263 in US feet), a compound EPSG:<h>+<v> with a geoid
     /// height (EPSG:32632+5773), WKT or a PROJ string.
-    #[arg(long, default_value = "utm")]
-    crs: String,
+    #[arg(long)]
+    crs: Option<String>,
     /// LAS coordinate scale in the CRS's units: one value for x, y and z, or x,y,z. Default
     /// 0.001 (1 mm); for geographic output 1e-9° in longitude and latitude (≈ 0.1 mm) and
     /// 0.0001 m in height, which one value replaces for longitude and latitude only.
     #[arg(long, value_name = "S[,S,S]")]
     scale: Option<String>,
     /// Strip number, written as each point's point source ID.
-    #[arg(long, default_value_t = 1)]
-    strip_id: u16,
+    #[arg(long)]
+    strip_id: Option<u16>,
     /// Skip the covariance propagation (no sigma_x … total_tvu extra bytes).
     #[arg(long)]
     no_uncertainty: bool,
@@ -50,20 +65,27 @@ pub struct Args {
     /// auto (a hardware GPU if present, else the CPU). Default: env RIGOR_DEVICE, else cpu.
     #[arg(long, value_name = "auto|cpu|gpu")]
     device: Option<DeviceChoice>,
-    /// Output point cloud: .las, or .laz for compressed.
-    #[arg(short, long, value_name = "FILE")]
-    output: PathBuf,
+    /// Output point cloud: .las, or .laz for compressed; with --project, the folder for the
+    /// strips (default: the project's output folder).
+    #[arg(short, long, value_name = "FILE", required_unless_present = "project")]
+    output: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let crs: Crs = a.crs.parse()?;
+    if let Some(project) = &a.project {
+        return run_block(project, a.output.as_deref(), a.las, a.jobs, a.device);
+    }
+    let (Some(observations), Some(output)) = (a.observations, a.output) else {
+        unreachable!("clap requires --observations and -o without --project");
+    };
+    let crs: Crs = a.crs.as_deref().unwrap_or("utm").parse()?;
     let scale = a
         .scale
         .as_deref()
         .map(|s| parse_scale(s, crs.is_geographic()))
         .transpose()?;
-    super::check_point_cloud_name(&a.output)?;
-    let mut inputs = vec![("--observations", a.observations.as_path())];
+    super::check_point_cloud_name(&output)?;
+    let mut inputs = vec![("--observations", observations.as_path())];
     for (option, path) in [
         ("--trajectory", &a.trajectory),
         ("--accuracy", &a.accuracy),
@@ -73,7 +95,7 @@ pub fn run(a: Args) -> Result<()> {
             inputs.push((option, p.as_path()));
         }
     }
-    let mut outputs = vec![("-o", a.output.as_path())];
+    let mut outputs = vec![("-o", output.as_path())];
     if let Some(map) = &a.precision_map {
         crate::io::paths::check_extension("--precision-map", map, "a PNG picture", &["png"])?;
         outputs.push(("--precision-map", map.as_path()));
@@ -82,11 +104,11 @@ pub fn run(a: Args) -> Result<()> {
     let job = GeorefJob {
         trajectory: a.trajectory,
         accuracy: a.accuracy,
-        observations: a.observations,
+        observations,
         sensor: a.sensor,
         crs: crs.clone(),
-        output: a.output,
-        strip_id: a.strip_id,
+        output,
+        strip_id: a.strip_id.unwrap_or(1),
         uncertainty: !a.no_uncertainty,
         precision_map: a.precision_map,
         device: DeviceChoice::resolve(a.device)?,
@@ -111,6 +133,12 @@ pub fn run(a: Args) -> Result<()> {
     }
     let report =
         super::progress::with_bar("georef", "pulses", |progress| georef_run(&job, progress))?;
+    print_report(&job, &report);
+    Ok(())
+}
+
+/// The warnings and the summary line of one strip's run.
+fn print_report(job: &GeorefJob, report: &GeorefReport) {
     if report.outside_trajectory > 0 {
         eprintln!(
             "warning: {} of {} pulses lie outside the trajectory's time span and were skipped (first: record {} of {})",
@@ -122,8 +150,10 @@ pub fn run(a: Args) -> Result<()> {
     }
     if report.in_trajectory_gaps > 0 {
         eprintln!(
-            "warning: {} of {} pulses fall in gaps of the trajectory and were dropped, not interpolated ([limits] skip_trajectory_gaps)",
-            report.in_trajectory_gaps, report.pulses
+            "warning: {} of {} pulses of {} fall in gaps of the trajectory and were dropped, not interpolated ([limits] skip_trajectory_gaps)",
+            report.in_trajectory_gaps,
+            report.pulses,
+            job.observations.display()
         );
     }
     if let Some(map) = &job.precision_map {
@@ -136,6 +166,87 @@ pub fn run(a: Args) -> Result<()> {
         report.crs.name(),
         report.seconds,
         report.pulses as f64 / report.seconds.max(1e-9) / 1e6
+    );
+}
+
+/// `rigor georef --project P [-o DIR]`: every strip of the block, several at a time.
+fn run_block(
+    path: &Path,
+    dir: Option<&Path>,
+    las: bool,
+    jobs: Option<usize>,
+    device: Option<DeviceChoice>,
+) -> Result<()> {
+    let start = std::time::Instant::now();
+    let project = Project::load(path)?;
+    let dir = dir.map_or_else(|| project.output_dir.clone(), Path::to_path_buf);
+    if dir.is_file() || dir.extension().is_some_and(|e| e == "las" || e == "laz") {
+        return Err(crate::Error::Usage(format!(
+            "-o {}: with --project, -o is the folder for the strips' point clouds",
+            dir.display()
+        ))
+        .into());
+    }
+    if jobs == Some(0) {
+        return Err(crate::Error::Usage("--jobs 0: expected at least 1".into()).into());
+    }
+    let extension = if las { "las" } else { "laz" };
+    let outputs: Vec<(String, PathBuf)> = project
+        .strips
+        .iter()
+        .map(|s| {
+            let ext = if s.delivered().is_some() {
+                "laz"
+            } else {
+                extension
+            };
+            (
+                format!("strip {}'s point cloud", s.name),
+                dir.join(format!("{}.{ext}", s.name)),
+            )
+        })
+        .collect();
+    crate::io::paths::check_project(&project, &[], &outputs)?;
+    crate::io::journal::create_dir_all(&dir)?;
+    let raw: Vec<usize> = (0..project.strips.len())
+        .filter(|&i| project.strips[i].delivered().is_none())
+        .collect();
+    let cores = rayon::current_num_threads();
+    let job = BlockJob {
+        output_dir: dir.clone(),
+        extension: extension.into(),
+        device: DeviceChoice::resolve(device)?,
+        concurrent: jobs.unwrap_or(if cores >= 4 { cores / 2 } else { 2 }),
+    };
+    let pb = super::progress::bar("georef", "pulses");
+    let reports = block::run(&project, &raw, &job, &|p| {
+        pb.set_message(format!(
+            "block {}/{} strips ({})",
+            p.strips_done,
+            p.strips,
+            p.running.join(", ")
+        ));
+        pb.set_length(p.pulses_total);
+        pb.set_position(p.pulses_done);
+    });
+    pb.finish_and_clear();
+    let reports = reports?;
+    for (job, report) in &reports {
+        print_report(job, report);
+    }
+    for s in project.strips.iter().filter(|s| s.delivered().is_some()) {
+        super::planes::delivered_with_sigma(&project, s, &dir)?;
+    }
+    let pulses: u64 = reports.iter().map(|(_, r)| r.pulses).sum();
+    let points: u64 = reports.iter().map(|(_, r)| r.points_written).sum();
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "block {}: {} strips, {points} points in {} ({secs:.1} s, {:.2} M pulses/s, {} at a time)",
+        project.path.display(),
+        project.strips.len(),
+        dir.display(),
+        pulses as f64 / secs.max(1e-9) / 1e6,
+        job.concurrent.min(raw.len().max(1))
     );
     Ok(())
 }

@@ -7,7 +7,7 @@ use anyhow::Result;
 
 use crate::delivered::source::{block_crs_of, time_match};
 use crate::delivered::tpu::{BlockStrip, Rewrite, TpuJob, run_rewrite};
-use crate::georef::{GeorefJob, run as georef_run};
+use crate::georef::run as georef_run;
 use crate::gpu::{DeviceChoice, Gpu, GpuMoments};
 use crate::io::atomic::write_atomic;
 use crate::planes::extract::auto_cell_size;
@@ -101,7 +101,7 @@ fn existing(dir: &Path, name: &str) -> Option<PathBuf> {
 /// A delivered strip's points with σ into `<dir>/<name>.laz`: every record, field and VLR
 /// kept, σ added (`rigor tpu`, with the block's checks: its CRS the project's, every point
 /// inside its trajectory).
-fn delivered_with_sigma(
+pub(super) fn delivered_with_sigma(
     project: &Project,
     s: &crate::project::Strip,
     dir: &Path,
@@ -239,24 +239,17 @@ pub fn run(a: Args) -> Result<()> {
             .into());
         }
         crate::io::journal::create_dir_all(&dir)?;
-        let StripSource::Observations(observations) = &s.source else {
+        let StripSource::Observations(_) = &s.source else {
             files.push(delivered_with_sigma(&project, s, &dir)?);
             continue;
         };
-        let job = GeorefJob {
-            trajectory: Some(s.trajectory.clone()),
-            accuracy: s.accuracy.clone(),
-            observations: observations.clone(),
-            sensor: Some(project.sensor.clone()),
-            crs: project.crs.clone(),
-            output: dir.join(format!("{}.laz", s.name)),
-            strip_id: (i + 1) as u16,
-            uncertainty: true,
-            precision_map: None,
-            device: DeviceChoice::resolve(a.device)?,
-            adjustment: None,
-            scale: None,
-        };
+        let job = crate::georef::block::strip_job(
+            &project,
+            i,
+            &dir,
+            "laz",
+            DeviceChoice::resolve(a.device)?,
+        )?;
         super::progress::with_bar(&format!("georef {}", s.name), "pulses", |progress| {
             georef_run(&job, progress)
         })?;

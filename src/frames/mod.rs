@@ -2,6 +2,7 @@
 //! WGS84 geodetic ↔ ECEF, local east-north-up, and the UTM projection.
 
 mod geodetic;
+pub mod local_utm;
 mod rotation;
 pub mod utm;
 

@@ -2,8 +2,10 @@
 //!
 //! [`cpu`] is the f64 reference kernel, [`output`] puts ECEF points into the user's CRS, and
 //! [`twin`] is the f32 CPU twin of the GPU kernel, and
-//! [`pipeline`] streams an observation file through both into a LAS/LAZ file in bounded memory.
+//! [`pipeline`] streams an observation file through both into a LAS/LAZ file in bounded memory,
+//! and [`block`] runs it for every strip of a project.
 
+pub mod block;
 pub mod cpu;
 pub mod output;
 pub mod pipeline;

@@ -23,6 +23,7 @@ use std::sync::Arc;
 use super::cpu::GeorefPoint;
 use crate::crs::proj::Transform;
 use crate::crs::{Crs, Horizontal, ProjCrs};
+use crate::frames::local_utm::{LocalBox, LocalUtm};
 use crate::frames::{
     Mat3, Vec3, ecef_to_enu_rotation, ecef_to_geodetic, geodetic_to_ecef, utm::UtmZone,
 };
@@ -214,6 +215,44 @@ pub struct Located {
     to_axes: Option<Mat3>,
 }
 
+/// [`OutputFrame::project`] and [`OutputFrame::project_covariance`] for the points of one
+/// block, through its local fit where there is one (each point outside the fitted box, and
+/// every point of other CRSs, takes the frame's own path).
+#[derive(Debug)]
+pub struct BlockProjection<'a> {
+    frame: &'a OutputFrame,
+    fit: Option<LocalUtm>,
+}
+
+impl BlockProjection<'_> {
+    /// Whether the block has a local fit (UTM only).
+    pub fn is_fitted(&self) -> bool {
+        self.fit.is_some()
+    }
+
+    #[inline]
+    pub fn project(&self, ecef: [f64; 3]) -> [f64; 3] {
+        match self.fit.as_ref().and_then(|f| f.project(&ecef)) {
+            Some(xyz) => xyz,
+            None => self.frame.project(ecef),
+        }
+    }
+
+    #[inline]
+    pub fn project_covariance(&self, ecef: [f64; 3], cov: &Mat3) -> ([f64; 3], PointSigma) {
+        match self
+            .fit
+            .as_ref()
+            .and_then(|f| f.project_with_jacobian(&ecef))
+        {
+            // The series' path rotates with the same Jacobian (`enu_to_grid_at_height · enu`)
+            // and takes THU/TVU in the grid axes too.
+            Some((xyz, to_grid)) => (xyz, point_sigma(cov, Some(&to_grid), None)),
+            None => self.frame.project_covariance(ecef, cov),
+        }
+    }
+}
+
 /// A resolved output CRS, ready to project points.
 #[derive(Debug, Clone, PartialEq)]
 pub enum OutputFrame {
@@ -320,6 +359,18 @@ impl OutputFrame {
                     .map_or([f64::NAN; 3], |(xyz, _)| xyz)
             }
         }
+    }
+
+    /// The projection of one block of nearby points (`points`: their ECEF positions, invalid
+    /// ones left out): for UTM a local polynomial fitted to the block and checked against the
+    /// series ([`crate::frames::local_utm`], within 5 µm), 15–30× cheaper per point; the
+    /// frame itself otherwise, or where no fit is accepted.
+    pub fn for_block(&self, points: impl IntoIterator<Item = [f64; 3]>) -> BlockProjection<'_> {
+        let fit = match self {
+            OutputFrame::Utm(zone) => LocalBox::of(points).and_then(|b| LocalUtm::fit(zone, &b)),
+            _ => None,
+        };
+        BlockProjection { frame: self, fit }
     }
 
     /// A point stored in this CRS (as a delivered LAS holds it) placed in ECEF, with the
@@ -441,6 +492,7 @@ impl OutputFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::crs::proj::Transform;
 
     fn proj(s: &str) -> OutputFrame {
         OutputFrame::new(s.parse().unwrap()).unwrap()
@@ -462,6 +514,52 @@ mod tests {
             let err = (Vec3::from(back) - Vec3::from(x)).norm();
             assert!(err < 1e-6, "{f:?}: {err} m");
         }
+    }
+
+    /// The block path that georef takes for UTM against PROJ itself, over a whole zone and
+    /// ±80° latitude: PROJ's inverse of EPSG:4978 gives each ECEF point's geodetic position,
+    /// PROJ's UTM its grid coordinates; rigor's fitted polynomial must be within 0.05 mm.
+    #[test]
+    fn utm_blocks_match_proj_over_the_whole_zone() {
+        let geocentric = Transform::new("EPSG:4978").unwrap();
+        let mut worst = 0.0f64;
+        for (zone, code) in [(32u8, true), (19, false)] {
+            let utm = UtmZone::new(zone, code).unwrap();
+            let proj = Transform::new(&format!("EPSG:{}", utm.epsg())).unwrap();
+            let lon0 = f64::from(utm.central_meridian_deg());
+            for lat in (-80..=80).step_by(10).map(f64::from) {
+                for dlon in [-3.5, -2.0, -0.5, 0.0, 1.0, 2.5, 3.5] {
+                    // A 2 km × 2 km block from 0 to 3 km up, 64 points.
+                    let (n, m) = crate::frames::radii_of_curvature(lat.to_radians());
+                    let block: Vec<[f64; 3]> = (0..64)
+                        .map(|i| {
+                            let (u, v, w) = ((i % 4) as f64, ((i / 4) % 4) as f64, (i / 16) as f64);
+                            let lat = lat.to_radians() + (v - 1.5) * 666.0 / m;
+                            let lon =
+                                (lon0 + dlon).to_radians() + (u - 1.5) * 666.0 / (n * lat.cos());
+                            geodetic_to_ecef(lat, lon, 1000.0 * w).into()
+                        })
+                        .collect();
+                    let frame = OutputFrame::Utm(utm);
+                    let projection = frame.for_block(block.iter().copied());
+                    assert!(projection.is_fitted(), "{lat}° {dlon}°");
+                    for x in &block {
+                        let geo = geocentric.inverse(*x).unwrap();
+                        let (want, _) = proj.forward(geo, None).unwrap();
+                        let got = projection.project(*x);
+                        let (with_sigma, _) = projection.project_covariance(*x, &Mat3::identity());
+                        for k in 0..3 {
+                            let d = (got[k] - want[k])
+                                .abs()
+                                .max((with_sigma[k] - want[k]).abs());
+                            worst = worst.max(d);
+                            assert!(d < 5e-5, "{lat}° {dlon}° axis {k}: {d} m");
+                        }
+                    }
+                }
+            }
+        }
+        println!("worst difference from PROJ: {:.2} µm", worst * 1e6);
     }
 
     #[test]

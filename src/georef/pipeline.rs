@@ -33,7 +33,12 @@ use crate::{Error, Result};
 
 /// Pulses per chunk: about 10 MB of pulses, so a handful of chunks in flight stay far below
 /// the memory budget while each is large enough to keep both the cores and the writer busy.
-pub const CHUNK: usize = 1 << 18;
+pub const CHUNK: usize = 1 << 16;
+
+/// Pulses per projection block ([`OutputFrame::for_block`]): a UTM fit costs about 60 exact
+/// projections, under 5 % of a block this long (41 ms of a 400 kHz scanner, a few metres of
+/// strip), and four blocks per chunk keep both cores busy.
+const BLOCK: usize = 1 << 14;
 
 /// What to georeference and where to write it.
 #[derive(Debug, Clone)]
@@ -621,42 +626,51 @@ impl Compute<'_> {
         ))
     }
 
-    /// LAS points (and σ extras) of the valid pulses, in order.
+    /// LAS points (and σ extras) of the valid pulses, in order: blocks of [`BLOCK`] pulses on
+    /// the rayon pool, each with its own projection ([`OutputFrame::for_block`]).
     fn batch(&self, chunk: &[Pulse], geo: &[GeorefPoint]) -> Batch {
-        let valid = || {
-            chunk
-                .par_iter()
-                .zip(geo.par_iter())
-                .filter(|(_, g)| g.valid)
+        let dims = if self.sigma.is_some() {
+            SIGMA_DIMS.len()
+        } else {
+            0
         };
-        if self.sigma.is_none() {
-            let points = valid()
-                .map(|(p, g)| self.las_point(p, g, self.frame.project(g.ecef)))
-                .collect();
-            return Batch {
-                points,
-                extras: Vec::new(),
-                dims: 0,
-            };
-        }
-        let (points, extras): (Vec<LasPoint>, Vec<[f32; 5]>) = valid()
-            .map(|(p, g)| {
-                let (xyz, s) = self.frame.project_with_sigma(g);
-                let e = [
-                    s.sigma[0] as f32,
-                    s.sigma[1] as f32,
-                    s.sigma[2] as f32,
-                    s.total_thu as f32,
-                    s.total_tvu as f32,
-                ];
-                (self.las_point(p, g, xyz), e)
+        let blocks: Vec<(Vec<LasPoint>, Vec<f32>)> = chunk
+            .par_chunks(BLOCK)
+            .zip(geo.par_chunks(BLOCK))
+            .map(|(pulses, geo)| {
+                let valid = || pulses.iter().zip(geo).filter(|(_, g)| g.valid);
+                let projection = self.frame.for_block(valid().map(|(_, g)| g.ecef));
+                let mut points = Vec::with_capacity(pulses.len());
+                let mut extras = Vec::with_capacity(pulses.len() * dims);
+                for (p, g) in valid() {
+                    if dims == 0 {
+                        points.push(self.las_point(p, g, projection.project(g.ecef)));
+                        continue;
+                    }
+                    let (xyz, s) = projection.project_covariance(g.ecef, &g.covariance());
+                    points.push(self.las_point(p, g, xyz));
+                    extras.extend_from_slice(&[
+                        s.sigma[0] as f32,
+                        s.sigma[1] as f32,
+                        s.sigma[2] as f32,
+                        s.total_thu as f32,
+                        s.total_tvu as f32,
+                    ]);
+                }
+                (points, extras)
             })
-            .unzip();
-        Batch {
-            points,
-            extras: extras.into_flattened(),
-            dims: SIGMA_DIMS.len(),
+            .collect();
+        let n = blocks.iter().map(|b| b.0.len()).sum();
+        let mut batch = Batch {
+            points: Vec::with_capacity(n),
+            extras: Vec::with_capacity(n * dims),
+            dims,
+        };
+        for (points, extras) in blocks {
+            batch.points.extend_from_slice(&points);
+            batch.extras.extend_from_slice(&extras);
         }
+        batch
     }
 
     /// Appends `plane_id` and `residual` to every point of the batch.

@@ -30,14 +30,20 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use las::point::Format;
 use las::{Builder, PointData, PointDataBuilder, Transform, Vector, Version, Vlr};
 
+use super::writeback::Writeback;
 use crate::crs::Crs;
 use crate::crs::geotiff::GeoKeys;
 use crate::{Error, Result};
 
 /// Bytes of a format-6 record before the extra bytes.
 const FORMAT6_LEN: usize = 30;
-/// Points encoded before a slab goes to the file or the LAZ compressor (a LAZ chunk is 50 000).
+/// Points encoded before a slab goes to the file.
 const SLAB_POINTS: usize = 65_536;
+/// Points per LAZ chunk (the laz crate's default, LASzip's too).
+const LAZ_CHUNK_POINTS: usize = 50_000;
+/// LAZ chunks per slab: laz-rs compresses the whole chunks of a slab in parallel on the rayon
+/// pool, so a slab of one chunk (as 65 536 points were) compresses on one core.
+const LAZ_CHUNKS_PER_SLAB: usize = 4;
 /// LAS 1.4 scan angle unit, degrees.
 const SCAN_ANGLE_UNIT_DEG: f64 = 0.006;
 /// LAS 1.4 valid scan angle range in units (±180°).
@@ -179,9 +185,10 @@ pub struct LasWriter {
     tmp: PathBuf,
     /// `None` once finished.
     backend: Option<Backend>,
-    /// Encoded records of the current slab (`SLAB_POINTS` records long).
+    /// Encoded records of the current slab (`slab_points` records long).
     slab: Vec<u8>,
     in_slab: usize,
+    slab_points: usize,
     record_len: usize,
     extra_count: usize,
     /// Positions of the extra dims stored as i32.
@@ -205,7 +212,7 @@ enum Backend {
     /// `Header::add_point_data`, which decodes every coordinate again and hashes every return
     /// number (about 40 % of the time of writing through `las::Writer`).
     Las {
-        file: BufWriter<File>,
+        file: BufWriter<Writeback>,
         header: Box<las::Header>,
     },
     /// LAZ: the crate's writer compresses each slab.
@@ -276,7 +283,7 @@ impl LasWriter {
 
         // Readable too: the LAZ path reads the crate's final header back to amend it.
         let (tmp, file) = super::temps::create(path, true)?;
-        let file = BufWriter::with_capacity(1 << 20, file);
+        let file = BufWriter::with_capacity(1 << 20, Writeback::new(file));
         let backend = if compressed {
             let discard = Arc::new(AtomicBool::new(false));
             let sink = Sink {
@@ -296,6 +303,11 @@ impl LasWriter {
         } else {
             start_las(file, header)
         };
+        let slab_points = if compressed {
+            LAZ_CHUNK_POINTS * LAZ_CHUNKS_PER_SLAB
+        } else {
+            SLAB_POINTS
+        };
         let backend = backend.map_err(|e| {
             super::temps::discard(&tmp);
             las_write_err(&tmp, e)
@@ -304,8 +316,9 @@ impl LasWriter {
             path: path.to_path_buf(),
             tmp,
             backend: Some(backend),
-            slab: vec![0; SLAB_POINTS * record_len],
+            slab: vec![0; slab_points * record_len],
             in_slab: 0,
+            slab_points,
             record_len,
             extra_count: options.extra_dims.len(),
             int_dims: (0..types.len())
@@ -380,7 +393,7 @@ impl LasWriter {
             stats.max[k] = stats.max[k].max(r);
         }
         self.in_slab += 1;
-        if self.in_slab == SLAB_POINTS {
+        if self.in_slab == self.slab_points {
             self.flush_slab()?;
         }
         Ok(())
@@ -409,7 +422,8 @@ impl LasWriter {
                 let raw = header.into_raw().map_err(|e| las_write_err(&tmp, e))?;
                 let file = file
                     .into_inner()
-                    .map_err(|e| Error::io(&tmp, e.into_error()))?;
+                    .map_err(|e| Error::io(&tmp, e.into_error()))?
+                    .into_inner();
                 (file, raw)
             }
             Some(Backend::Laz {
@@ -425,7 +439,8 @@ impl LasWriter {
                 let mut file = sink
                     .inner
                     .into_inner()
-                    .map_err(|e| Error::io(&tmp, e.into_error()))?;
+                    .map_err(|e| Error::io(&tmp, e.into_error()))?
+                    .into_inner();
                 file.seek(SeekFrom::Start(0))
                     .map_err(|e| Error::io(&tmp, e))?;
                 let raw = las::raw::Header::read_from(std::io::BufReader::new(&mut file))
@@ -547,7 +562,7 @@ impl Drop for LasWriter {
 }
 
 /// Writes the header and VLRs through the crate, for the uncompressed backend.
-fn start_las(mut file: BufWriter<File>, mut header: las::Header) -> las::Result<Backend> {
+fn start_las(mut file: BufWriter<Writeback>, mut header: las::Header) -> las::Result<Backend> {
     header.clear();
     header.write_to(&mut file)?;
     let at = file.stream_position()?;
@@ -609,7 +624,7 @@ fn put_f32s(dst: &mut [u8], values: &[f32]) {
 /// The file behind the LAZ `las::Writer`. It tracks its own position so that, once told to
 /// discard, it can keep answering writes and seeks consistently without touching the file.
 struct Sink {
-    inner: BufWriter<File>,
+    inner: BufWriter<Writeback>,
     pos: u64,
     discard: Arc<AtomicBool>,
 }

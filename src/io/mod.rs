@@ -10,3 +10,4 @@ pub mod las_bounds;
 pub mod paths;
 pub mod stale;
 pub mod temps;
+pub mod writeback;

@@ -98,6 +98,15 @@ pub struct ObservationSummary {
     pub binary: bool,
 }
 
+/// The record count of a rigor binary observation file from its header; `None` for any other
+/// file (or one that cannot be read: the run itself reports why).
+pub fn summarize_binary(path: &Path) -> Option<u64> {
+    if !binary::has_magic(path).ok()? {
+        return None;
+    }
+    Some(binary::BinaryReader::open(path).ok()?.header().count)
+}
+
 /// Summarises an observation file (see [`ObservationSummary`]).
 pub fn summarize(path: &Path) -> Result<ObservationSummary> {
     let mut reader = ObservationReader::open(path)?;

@@ -406,3 +406,131 @@ fn convert_writes_the_same_records_in_binary_and_refuses_bad_input() {
     after.sort();
     assert_eq!(after, before);
 }
+
+/// `rigor georef --project`: every strip of a simulated block, two at a time, gives the same
+/// points and σ as one `rigor georef` per strip; `--las` writes LAS; a bad -o, a strip option
+/// beside --project and a broken strip are refused with exit 2 and leave the folder as it was.
+#[test]
+fn georef_project_equals_one_georef_per_strip_and_refuses_bad_blocks() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let cfg = p.join("sim.toml");
+    std::fs::write(
+        &cfg,
+        "[site]\nsize_m = [500.0, 500.0]\n[scene]\nbuildings = 10\ntrees = 20\n[flight]\nstrips = 2\ncross_strips = 1\nlength_m = 300.0\n[scanner]\npulse_rate_hz = 20000.0\n",
+    )
+    .unwrap();
+    let sim = p.join("sim");
+    let run = |args: &[&str]| {
+        Command::new(rigor_bin())
+            .args(args)
+            .current_dir(&sim)
+            .output()
+            .unwrap()
+    };
+    let o = Command::new(rigor_bin())
+        .args(["simulate", "--config"])
+        .arg(&cfg)
+        .arg("-o")
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let project = rigor::project::Project::load(&sim.join("project.toml")).unwrap();
+    let names: Vec<String> = project.strips.iter().map(|s| s.name.clone()).collect();
+    assert!(names.len() >= 3, "{names:?}");
+
+    let o = run(&[
+        "georef",
+        "--project",
+        "project.toml",
+        "--jobs",
+        "2",
+        "-o",
+        "block",
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("2 at a time"), "{stdout}");
+    for (i, s) in project.strips.iter().enumerate() {
+        let single = sim.join(format!("single_{}.laz", s.name));
+        let id = (i + 1).to_string();
+        let o = Command::new(rigor_bin())
+            .arg("georef")
+            .arg("--trajectory")
+            .arg(&s.trajectory)
+            .arg("--accuracy")
+            .arg(s.accuracy.as_ref().unwrap())
+            .arg("--observations")
+            .arg(s.observations().unwrap())
+            .arg("--sensor")
+            .arg(&project.sensor)
+            .args(["--crs", &project.crs.to_string(), "--strip-id", &id, "-o"])
+            .arg(&single)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let block = sim.join("block").join(format!("{}.laz", s.name));
+        let (a, ea) = rigor::io::las::read_points(&block).unwrap();
+        let (b, eb) = rigor::io::las::read_points(&single).unwrap();
+        assert!(a.len() > 1000, "{}: {} points", s.name, a.len());
+        assert_eq!(a, b, "{}", s.name);
+        assert_eq!(ea, eb, "{}", s.name);
+        assert!(a.iter().all(|q| q.point_source_id == i as u16 + 1));
+        assert_eq!(ea[0].len(), 5, "σ extra bytes");
+    }
+    let o = run(&["georef", "--project", "project.toml", "--las", "-o", "las"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for n in &names {
+        assert!(sim.join("las").join(format!("{n}.las")).is_file(), "{n}");
+    }
+
+    // Refused, with the folder unchanged.
+    let before = super::common::snapshot(&sim);
+    for (args, words) in [
+        (
+            vec!["georef", "--project", "project.toml", "-o", "x.laz"],
+            vec!["-o x.laz", "folder"],
+        ),
+        (
+            vec![
+                "georef",
+                "--project",
+                "project.toml",
+                "--observations",
+                "L01.obs",
+            ],
+            vec!["--observations", "--project"],
+        ),
+        (
+            vec!["georef", "--project", "project.toml", "--jobs", "0"],
+            vec!["--jobs 0"],
+        ),
+    ] {
+        let o = run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        for w in words {
+            assert!(err.contains(w), "{args:?}: {w:?} in {err}");
+        }
+        assert!(
+            super::common::snapshot(&sim) == before,
+            "{args:?} changed the folder"
+        );
+    }
+    // The last strip's trajectory cut short: every pulse of it lies outside, and no strip of
+    // the block is written (the first two, done before, are removed again).
+    let last = project.strips.last().unwrap();
+    let sbet = std::fs::read(&last.trajectory).unwrap();
+    std::fs::write(&last.trajectory, &sbet[..136 * 50]).unwrap();
+    let before = super::common::snapshot(&sim);
+    let o = run(&["georef", "--project", "project.toml", "-o", "broken"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(last.trajectory.file_name().unwrap().to_str().unwrap()),
+        "{err}"
+    );
+    assert!(!sim.join("broken").exists(), "{err}");
+    assert!(super::common::snapshot(&sim) == before);
+}
