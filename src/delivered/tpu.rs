@@ -38,8 +38,8 @@ use crate::trajectory::plausible;
 use crate::uncertainty::SigmaModel;
 use crate::{Error, Result};
 
-/// Points per chunk.
-const CHUNK: u64 = 1 << 17;
+/// Points per chunk: the reads' size, whole LAZ chunks decompressed in parallel.
+const CHUNK: u64 = crate::io::las::READ_POINTS;
 /// Points per rayon block (each with its own trajectory cursor).
 const BLOCK: usize = 8 * 1024;
 /// Agreement of the forward model with the input point beyond which the run is an internal

@@ -20,7 +20,9 @@ use super::twin::Host;
 use crate::crs::{Crs, Horizontal};
 use crate::frames::Vec3;
 use crate::gpu::{DeviceChoice, Gpu, GpuGeoreferencer};
-use crate::io::las::{ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter};
+use crate::io::las::{
+    ExtraDim, LasOptions, LasPoint, LasSummary, LasWriter, RecordEncoder, Records,
+};
 use crate::limits::Limits;
 use crate::observations::{
     ObservationReader, ObservationSummary, Pulse, PulseCheck, SensorBounds, csd, summarize,
@@ -209,12 +211,13 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     };
 
     let (pulse_tx, pulse_rx) = sync_channel::<Result<Vec<Pulse>>>(2);
-    let (batch_tx, batch_rx) = sync_channel::<Batch>(2);
+    let (batch_tx, batch_rx) = sync_channel::<Vec<Records>>(2);
     let grid = Grid {
         offset: options.offset,
         scale: options.scale,
     };
     let writer = LasWriter::create(&job.output, options)?;
+    let encoder = writer.encoder();
     let observations = job.observations.clone();
     let check = PulseCheck::with_sensor(&sensor);
 
@@ -239,6 +242,7 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
             max_beam_deg: 0.0,
             bounds: SensorBounds::of(&sensor),
             grid,
+            encoder,
             files: Files {
                 observations: &job.observations,
                 trajectory: job.trajectory.as_deref().unwrap_or(&job.observations),
@@ -449,20 +453,12 @@ fn read_chunks(path: &std::path::Path, check: PulseCheck, tx: SyncSender<Result<
     }
 }
 
-fn write_batches(mut writer: LasWriter, rx: Receiver<Batch>) -> Result<LasWriter> {
+/// Appends the records the compute stage encoded: the writer's thread only copies bytes (and
+/// compresses them, for LAZ).
+fn write_batches(mut writer: LasWriter, rx: Receiver<Vec<Records>>) -> Result<LasWriter> {
     for batch in rx {
-        if batch.dims == 0 {
-            for p in &batch.points {
-                writer.write(p, &[])?;
-            }
-        } else {
-            for (p, e) in batch
-                .points
-                .iter()
-                .zip(batch.extras.chunks_exact(batch.dims))
-            {
-                writer.write(p, e)?;
-            }
+        for records in &batch {
+            writer.write_records(records)?;
         }
     }
     Ok(writer)
@@ -495,6 +491,8 @@ struct Compute<'a> {
     /// The output's coordinate grid: a point outside it is blamed on its input here, where
     /// its observation record is known.
     grid: Grid,
+    /// Encodes the output's records on the rayon pool.
+    encoder: RecordEncoder,
     files: Files<'a>,
 }
 
@@ -503,7 +501,7 @@ impl Compute<'_> {
     fn run(
         &mut self,
         rx: Receiver<Result<Vec<Pulse>>>,
-        tx: SyncSender<Batch>,
+        tx: SyncSender<Vec<Records>>,
         progress: &(dyn Fn(u64) + Sync),
     ) -> Result<(u64, u64, Option<u64>)> {
         let interp = self.trajectory.interpolator();
@@ -549,7 +547,7 @@ impl Compute<'_> {
                     map.add(xyz, e[3] as f64, e[4] as f64);
                 }
             }
-            if tx.send(batch).is_err() {
+            if tx.send(self.encode(&batch)?).is_err() {
                 break; // the writer failed; its error is reported by the caller
             }
             progress(pulses);
@@ -671,6 +669,31 @@ impl Compute<'_> {
             batch.extras.extend_from_slice(&extras);
         }
         batch
+    }
+
+    /// The batch's LAS records, encoded in blocks of [`BLOCK`] points on the rayon pool. Every
+    /// point fits the grid: [`Compute::check_representable`] has seen them all.
+    fn encode(&self, batch: &Batch) -> Result<Vec<Records>> {
+        let dims = batch.dims.max(1);
+        batch
+            .points
+            .par_chunks(BLOCK)
+            .enumerate()
+            .map(|(b, points)| {
+                let mut records = self.encoder.records(points.len());
+                for (k, p) in points.iter().enumerate() {
+                    let i = b * BLOCK + k;
+                    let extras = batch.extras.get(i * dims..(i + 1) * dims);
+                    let extras = if batch.dims == 0 { &[][..] } else { extras.unwrap_or(&[]) };
+                    self.encoder.push(&mut records, p, extras).map_err(|axis| {
+                        Error::Internal(format!(
+                            "point {i} of a chunk does not fit the LAS grid (axis {axis}) after the grid check"
+                        ))
+                    })?;
+                }
+                Ok(records)
+            })
+            .collect()
     }
 
     /// Appends `plane_id` and `residual` to every point of the batch.

@@ -24,11 +24,9 @@
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use las::point::Format;
-use las::{Builder, PointData, PointDataBuilder, Transform, Vector, Version, Vlr};
+use las::{Builder, Transform, Vector, Version, Vlr};
 
 use super::writeback::Writeback;
 use crate::crs::Crs;
@@ -189,15 +187,7 @@ pub struct LasWriter {
     slab: Vec<u8>,
     in_slab: usize,
     slab_points: usize,
-    record_len: usize,
-    extra_count: usize,
-    /// Positions of the extra dims stored as i32.
-    int_dims: Vec<usize>,
-    scale: [f64; 3],
-    /// 1 / scale: a multiplication instead of a division per coordinate. It can differ from the
-    /// division only at exact rounding ties, so points stay within scale/2 of their input.
-    inv_scale: [f64; 3],
-    offset: [f64; 3],
+    encoder: RecordEncoder,
     stats: Stats,
     /// A slab could not be written: the file is incomplete and `finish` must not rename it.
     failed: bool,
@@ -215,13 +205,13 @@ enum Backend {
         file: BufWriter<Writeback>,
         header: Box<las::Header>,
     },
-    /// LAZ: the crate's writer compresses each slab.
+    /// LAZ: the crate writes the header and VLRs (the LASzip one included), laz-rs's parallel
+    /// compressor takes the slabs, and the final header comes from the crate's raw header as
+    /// for LAS. Driving laz-rs directly skips `las::Writer`'s copy of every slab into its point
+    /// data and its `add_point_data` decoding (about 5 % of a LAZ run).
     Laz {
-        writer: las::Writer<Sink>,
-        /// Tells the sink to swallow everything, so that dropping an unfinished `las::Writer`
-        /// (which closes itself and panics on failure) cannot fail.
-        discard: Arc<AtomicBool>,
-        slab: PointData,
+        compressor: Box<laz::ParLasZipCompressor<BufWriter<Writeback>>>,
+        header: Box<las::Header>,
     },
 }
 
@@ -232,6 +222,151 @@ struct Stats {
     by_return: [u64; 15],
     min: [i32; 3],
     max: [i32; 3],
+}
+
+impl Stats {
+    const EMPTY: Stats = Stats {
+        points: 0,
+        by_return: [0; 15],
+        min: [i32::MAX; 3],
+        max: [i32::MIN; 3],
+    };
+
+    #[inline]
+    fn add(&mut self, raw: [i32; 3], return_number: u8) {
+        self.points += 1;
+        self.by_return[usize::from(return_number - 1)] += 1;
+        for (k, &r) in raw.iter().enumerate() {
+            self.min[k] = self.min[k].min(r);
+            self.max[k] = self.max[k].max(r);
+        }
+    }
+
+    fn merge(&mut self, o: &Stats) {
+        self.points += o.points;
+        for (a, b) in self.by_return.iter_mut().zip(o.by_return) {
+            *a += b;
+        }
+        for k in 0..3 {
+            self.min[k] = self.min[k].min(o.min[k]);
+            self.max[k] = self.max[k].max(o.max[k]);
+        }
+    }
+}
+
+/// Turns points into a [`LasWriter`]'s records on any thread ([`LasWriter::encoder`]), so that
+/// the encoding runs beside the computation and the writer only appends bytes
+/// ([`LasWriter::write_records`]).
+#[derive(Debug, Clone)]
+pub struct RecordEncoder {
+    record_len: usize,
+    extra_count: usize,
+    /// Positions of the extra dims stored as i32.
+    int_dims: Vec<usize>,
+    scale: [f64; 3],
+    /// 1 / scale: a multiplication instead of a division per coordinate. It can differ from the
+    /// division only at exact rounding ties, so points stay within scale/2 of their input.
+    inv_scale: [f64; 3],
+    offset: [f64; 3],
+}
+
+/// Encoded records with their header statistics, from [`RecordEncoder::push`].
+#[derive(Debug, Clone)]
+pub struct Records {
+    bytes: Vec<u8>,
+    stats: Stats,
+}
+
+impl Records {
+    /// Records encoded so far.
+    pub fn len(&self) -> usize {
+        self.stats.points as usize
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.stats.points == 0
+    }
+}
+
+impl RecordEncoder {
+    /// An empty set of records with room for `n`.
+    pub fn records(&self, n: usize) -> Records {
+        Records {
+            bytes: Vec::with_capacity(n * self.record_len),
+            stats: Stats::EMPTY,
+        }
+    }
+
+    /// Appends one point's record. A coordinate outside the i32 range of the scale and offset
+    /// is refused with its axis (0, 1, 2), and `extras` of another length than the extra dims
+    /// with 3; nothing is appended then.
+    #[inline]
+    pub fn push(
+        &self,
+        to: &mut Records,
+        point: &LasPoint,
+        extras: &[f32],
+    ) -> std::result::Result<(), usize> {
+        if extras.len() != self.extra_count {
+            return Err(3);
+        }
+        let start = to.bytes.len();
+        to.bytes.resize(start + self.record_len, 0);
+        match self.encode(&mut to.bytes[start..], point, extras) {
+            Ok((raw, r)) => {
+                to.stats.add(raw, r);
+                Ok(())
+            }
+            Err(k) => {
+                to.bytes.truncate(start);
+                Err(k)
+            }
+        }
+    }
+
+    /// Encodes one record into `record` (`record_len` bytes); returns the stored coordinates
+    /// and the return number, or the axis that does not fit.
+    #[inline]
+    fn encode(
+        &self,
+        record: &mut [u8],
+        point: &LasPoint,
+        extras: &[f32],
+    ) -> std::result::Result<([i32; 3], u8), usize> {
+        let xyz = [point.x, point.y, point.z];
+        let mut raw = [0i32; 3];
+        for (k, r) in raw.iter_mut().enumerate() {
+            *r = round_to_i32((xyz[k] - self.offset[k]) * self.inv_scale[k]).ok_or(k)?;
+        }
+        let return_number = point.return_number.clamp(1, 15);
+        let number_of_returns = point.number_of_returns.clamp(return_number, 15);
+        let scan_angle = round_to_i32(
+            (f64::from(point.scan_angle_deg) * (1.0 / SCAN_ANGLE_UNIT_DEG))
+                .clamp(-SCAN_ANGLE_MAX_UNITS, SCAN_ANGLE_MAX_UNITS),
+        )
+        .unwrap_or(0) as i16; // NaN → 0
+
+        let (fixed, extra) = record.split_at_mut(FORMAT6_LEN);
+        fixed[0..4].copy_from_slice(&raw[0].to_le_bytes());
+        fixed[4..8].copy_from_slice(&raw[1].to_le_bytes());
+        fixed[8..12].copy_from_slice(&raw[2].to_le_bytes());
+        fixed[12..14].copy_from_slice(&point.intensity.to_le_bytes());
+        fixed[14] = return_number | (number_of_returns << 4);
+        // Classification flags, scanner channel, scan direction, edge of flight line: all 0.
+        fixed[15] = 0;
+        fixed[16] = point.classification;
+        fixed[17] = 0; // user data
+        fixed[18..20].copy_from_slice(&scan_angle.to_le_bytes());
+        fixed[20..22].copy_from_slice(&point.point_source_id.to_le_bytes());
+        fixed[22..30].copy_from_slice(&point.gps_time.to_le_bytes());
+        debug_assert_eq!(extras.len(), self.extra_count);
+        put_f32s(extra, extras);
+        for &i in &self.int_dims {
+            let v = extras.get(i).map_or(0, |&v| v as i32);
+            extra[4 * i..4 * i + 4].copy_from_slice(&v.to_le_bytes());
+        }
+        Ok((raw, return_number))
+    }
 }
 
 impl std::fmt::Debug for LasWriter {
@@ -281,25 +416,10 @@ impl LasWriter {
         let record_len = usize::from(format.len());
         debug_assert_eq!(record_len, FORMAT6_LEN + 4 * options.extra_dims.len());
 
-        // Readable too: the LAZ path reads the crate's final header back to amend it.
-        let (tmp, file) = super::temps::create(path, true)?;
+        let (tmp, file) = super::temps::create(path, false)?;
         let file = BufWriter::with_capacity(1 << 20, Writeback::new(file));
         let backend = if compressed {
-            let discard = Arc::new(AtomicBool::new(false));
-            let sink = Sink {
-                inner: file,
-                pos: 0,
-                discard: discard.clone(),
-            };
-            let slab = PointDataBuilder::new()
-                .with_format(format)
-                .with_transforms(*header.transforms())
-                .build();
-            las::Writer::new(sink, header).map(|writer| Backend::Laz {
-                writer,
-                discard,
-                slab,
-            })
+            start_laz(file, header)
         } else {
             start_las(file, header)
         };
@@ -319,20 +439,17 @@ impl LasWriter {
             slab: vec![0; slab_points * record_len],
             in_slab: 0,
             slab_points,
-            record_len,
-            extra_count: options.extra_dims.len(),
-            int_dims: (0..types.len())
-                .filter(|&i| types[i] == ExtraType::I32)
-                .collect(),
-            scale: options.scale,
-            inv_scale: options.scale.map(|s| 1.0 / s),
-            offset: options.offset,
-            stats: Stats {
-                points: 0,
-                by_return: [0; 15],
-                min: [i32::MAX; 3],
-                max: [i32::MIN; 3],
+            encoder: RecordEncoder {
+                record_len,
+                extra_count: options.extra_dims.len(),
+                int_dims: (0..types.len())
+                    .filter(|&i| types[i] == ExtraType::I32)
+                    .collect(),
+                scale: options.scale,
+                inv_scale: options.scale.map(|s| 1.0 / s),
+                offset: options.offset,
             },
+            stats: Stats::EMPTY,
             failed: false,
             committed: false,
         })
@@ -343,60 +460,55 @@ impl LasWriter {
     /// coordinate; the point is then not written.
     #[inline]
     pub fn write(&mut self, point: &LasPoint, extras: &[f32]) -> Result<()> {
-        if extras.len() != self.extra_count {
-            return Err(Error::Internal(format!(
-                "LAS writer for {}: {} extra values given, {} extra dimensions declared",
-                self.path.display(),
-                extras.len(),
-                self.extra_count
-            )));
-        }
-        let xyz = [point.x, point.y, point.z];
-        let mut raw = [0i32; 3];
-        for (k, r) in raw.iter_mut().enumerate() {
-            *r = round_to_i32((xyz[k] - self.offset[k]) * self.inv_scale[k])
-                .ok_or_else(|| self.range_error(k, xyz[k]))?;
-        }
-        let return_number = point.return_number.clamp(1, 15);
-        let number_of_returns = point.number_of_returns.clamp(return_number, 15);
-        let scan_angle = round_to_i32(
-            (f64::from(point.scan_angle_deg) * (1.0 / SCAN_ANGLE_UNIT_DEG))
-                .clamp(-SCAN_ANGLE_MAX_UNITS, SCAN_ANGLE_MAX_UNITS),
-        )
-        .unwrap_or(0) as i16; // NaN → 0
-
-        let start = self.in_slab * self.record_len;
-        let record = &mut self.slab[start..start + self.record_len];
-        let (fixed, extra) = record.split_at_mut(FORMAT6_LEN);
-        fixed[0..4].copy_from_slice(&raw[0].to_le_bytes());
-        fixed[4..8].copy_from_slice(&raw[1].to_le_bytes());
-        fixed[8..12].copy_from_slice(&raw[2].to_le_bytes());
-        fixed[12..14].copy_from_slice(&point.intensity.to_le_bytes());
-        fixed[14] = return_number | (number_of_returns << 4);
-        // Classification flags, scanner channel, scan direction, edge of flight line: all 0.
-        fixed[15] = 0;
-        fixed[16] = point.classification;
-        fixed[17] = 0; // user data
-        fixed[18..20].copy_from_slice(&scan_angle.to_le_bytes());
-        fixed[20..22].copy_from_slice(&point.point_source_id.to_le_bytes());
-        fixed[22..30].copy_from_slice(&point.gps_time.to_le_bytes());
-        put_f32s(extra, extras);
-        for &i in &self.int_dims {
-            extra[4 * i..4 * i + 4].copy_from_slice(&(extras[i] as i32).to_le_bytes());
-        }
-
-        let stats = &mut self.stats;
-        stats.points += 1;
-        stats.by_return[usize::from(return_number - 1)] += 1;
-        for (k, &r) in raw.iter().enumerate() {
-            stats.min[k] = stats.min[k].min(r);
-            stats.max[k] = stats.max[k].max(r);
-        }
+        self.check_extras(extras.len())?;
+        let len = self.encoder.record_len;
+        let start = self.in_slab * len;
+        let record = &mut self.slab[start..start + len];
+        let (raw, return_number) = self
+            .encoder
+            .encode(record, point, extras)
+            .map_err(|k| self.range_error(k, [point.x, point.y, point.z][k]))?;
+        self.stats.add(raw, return_number);
         self.in_slab += 1;
         if self.in_slab == self.slab_points {
             self.flush_slab()?;
         }
         Ok(())
+    }
+
+    /// An encoder of this file's records, for [`LasWriter::write_records`].
+    pub fn encoder(&self) -> RecordEncoder {
+        self.encoder.clone()
+    }
+
+    /// Appends records encoded by this writer's [`encoder`](Self::encoder), in order.
+    pub fn write_records(&mut self, records: &Records) -> Result<()> {
+        let len = self.encoder.record_len;
+        let mut bytes = records.bytes.as_slice();
+        while !bytes.is_empty() {
+            let room = (self.slab_points - self.in_slab) * len;
+            let take = room.min(bytes.len());
+            let start = self.in_slab * len;
+            self.slab[start..start + take].copy_from_slice(&bytes[..take]);
+            self.in_slab += take / len;
+            bytes = &bytes[take..];
+            if self.in_slab == self.slab_points {
+                self.flush_slab()?;
+            }
+        }
+        self.stats.merge(&records.stats);
+        Ok(())
+    }
+
+    fn check_extras(&self, given: usize) -> Result<()> {
+        if given == self.encoder.extra_count {
+            return Ok(());
+        }
+        Err(Error::Internal(format!(
+            "LAS writer for {}: {given} extra values given, {} extra dimensions declared",
+            self.path.display(),
+            self.encoder.extra_count
+        )))
     }
 
     /// Points accepted so far.
@@ -427,24 +539,18 @@ impl LasWriter {
                 (file, raw)
             }
             Some(Backend::Laz {
-                mut writer,
-                discard,
-                ..
+                mut compressor,
+                header,
             }) => {
-                if let Err(e) = writer.close() {
-                    discard.store(true, Ordering::Relaxed);
-                    return Err(las_write_err(&tmp, e));
-                }
-                let sink = writer.into_inner().map_err(|e| las_write_err(&tmp, e))?;
-                let mut file = sink
-                    .inner
+                compressor
+                    .done()
+                    .map_err(|e| las_write_err(&tmp, e.into()))?;
+                let raw = header.into_raw().map_err(|e| las_write_err(&tmp, e))?;
+                let file = compressor
+                    .into_inner()
                     .into_inner()
                     .map_err(|e| Error::io(&tmp, e.into_error()))?
                     .into_inner();
-                file.seek(SeekFrom::Start(0))
-                    .map_err(|e| Error::io(&tmp, e))?;
-                let raw = las::raw::Header::read_from(std::io::BufReader::new(&mut file))
-                    .map_err(|e| las_write_err(&tmp, e))?;
                 (file, raw)
             }
         };
@@ -481,7 +587,8 @@ impl LasWriter {
             };
         }
         // The crate's own decoding formula, so that readers get exactly these values back.
-        let world = |k: usize, n: i32| self.scale[k] * f64::from(n) + self.offset[k];
+        let e = &self.encoder;
+        let world = |k: usize, n: i32| e.scale[k] * f64::from(n) + e.offset[k];
         LasSummary {
             points: s.points,
             min: [0, 1, 2].map(|k| world(k, s.min[k])),
@@ -493,20 +600,16 @@ impl LasWriter {
         if self.in_slab == 0 {
             return Ok(());
         }
-        let bytes = &self.slab[..self.in_slab * self.record_len];
+        let bytes = &self.slab[..self.in_slab * self.encoder.record_len];
         self.in_slab = 0;
         let result = match self.backend.as_mut() {
             None => Err(Error::Internal("LAS writer already finished".into())),
             Some(Backend::Las { file, .. }) => {
                 file.write_all(bytes).map_err(|e| Error::io(&self.tmp, e))
             }
-            Some(Backend::Laz { writer, slab, .. }) => {
-                let n = bytes.len() / self.record_len;
-                slab.resize_for(n).copy_from_slice(bytes);
-                writer
-                    .write_points(slab)
-                    .map_err(|e| las_write_err(&self.tmp, e))
-            }
+            Some(Backend::Laz { compressor, .. }) => compressor
+                .compress_many(bytes)
+                .map_err(|e| Error::io(&self.tmp, e)),
         };
         self.failed |= result.is_err();
         result
@@ -523,7 +626,7 @@ impl LasWriter {
                  point (PROJ could not transform it, e.g. outside the projection's domain)",
             );
         }
-        let (s, o) = (self.scale[k], self.offset[k]);
+        let (s, o) = (self.encoder.scale[k], self.encoder.offset[k]);
         let lo = o + s * f64::from(i32::MIN);
         let hi = o + s * f64::from(i32::MAX);
         Error::record(
@@ -543,22 +646,23 @@ impl LasWriter {
 impl Drop for LasWriter {
     /// Not finished: the temporary file is removed and the target is left untouched.
     fn drop(&mut self) {
-        if let Some(Backend::Laz {
-            mut writer,
-            discard,
-            ..
-        }) = self.backend.take()
-        {
-            discard.store(true, Ordering::Relaxed);
-            if writer.close().is_err() {
-                // Cannot happen with a discarding sink; never let `las::Writer`'s own drop panic.
-                std::mem::forget(writer);
-            }
-        }
         if !self.committed {
             super::temps::discard(&self.tmp);
         }
     }
+}
+
+/// Writes the header and VLRs (with the LASzip VLR) through the crate, then starts laz-rs's
+/// parallel compressor after them.
+fn start_laz(mut file: BufWriter<Writeback>, mut header: las::Header) -> las::Result<Backend> {
+    header.clear();
+    header.add_laz_vlr()?;
+    header.write_to(&mut file)?;
+    let compressor = laz::ParLasZipCompressor::new(file, header.laz_vlr()?)?;
+    Ok(Backend::Laz {
+        compressor: Box::new(compressor),
+        header: Box::new(header),
+    })
 }
 
 /// Writes the header and VLRs through the crate, for the uncompressed backend.
@@ -618,59 +722,6 @@ fn put_f32s(dst: &mut [u8], values: &[f32]) {
                 d.copy_from_slice(&v.to_le_bytes());
             }
         }
-    }
-}
-
-/// The file behind the LAZ `las::Writer`. It tracks its own position so that, once told to
-/// discard, it can keep answering writes and seeks consistently without touching the file.
-struct Sink {
-    inner: BufWriter<Writeback>,
-    pos: u64,
-    discard: Arc<AtomicBool>,
-}
-
-impl Write for Sink {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = if self.discard.load(Ordering::Relaxed) {
-            buf.len()
-        } else {
-            self.inner.write(buf)?
-        };
-        self.pos += n as u64;
-        Ok(n)
-    }
-
-    fn write_all(&mut self, buf: &[u8]) -> std::io::Result<()> {
-        if !self.discard.load(Ordering::Relaxed) {
-            self.inner.write_all(buf)?;
-        }
-        self.pos += buf.len() as u64;
-        Ok(())
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        if self.discard.load(Ordering::Relaxed) {
-            return Ok(());
-        }
-        self.inner.flush()
-    }
-}
-
-impl Seek for Sink {
-    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
-        if !self.discard.load(Ordering::Relaxed) {
-            self.pos = self.inner.seek(to)?;
-            return Ok(self.pos);
-        }
-        self.pos = match to {
-            SeekFrom::Start(n) => n,
-            SeekFrom::Current(d) | SeekFrom::End(d) => self.pos.saturating_add_signed(d),
-        };
-        Ok(self.pos)
-    }
-
-    fn stream_position(&mut self) -> std::io::Result<u64> {
-        Ok(self.pos)
     }
 }
 
@@ -973,11 +1024,13 @@ pub fn read_points(path: &Path) -> Result<(Vec<LasPoint>, Vec<Vec<f32>>)> {
     Ok((points, extras))
 }
 
-/// Points read per chunk by [`for_each_point`].
-const READ_CHUNK: u64 = 1 << 16;
+/// Points per read from a LAS/LAZ file: four LAZ chunks, which the `las` crate's reader
+/// (laz-rs, `laz-parallel`) decompresses in parallel on the rayon pool; 65 536 points were
+/// barely more than one chunk, so LAZ reading ran on one core.
+pub const READ_POINTS: u64 = 4 * LAZ_CHUNK_POINTS as u64;
 
 /// Calls `f(record, point, extras)` for every point in file order (`record` 1-based, extras as
-/// in [`read_points`]), decoding [`READ_CHUNK`] points at a time: memory does not grow with the
+/// in [`read_points`]), decoding [`READ_POINTS`] points at a time: memory does not grow with the
 /// file.
 pub fn for_each_point(
     path: &Path,
@@ -989,7 +1042,7 @@ pub fn for_each_point(
     let mut record = 0u64;
     loop {
         let data = reader
-            .read_points(READ_CHUNK)
+            .read_points(READ_POINTS)
             .map_err(|e| las_read_err(path, e))?;
         if data.is_empty() {
             return Ok(());
@@ -1114,6 +1167,52 @@ mod tests {
     }
 
     const OFFSET: [f64; 3] = [3_900_000.0, 300_000.0, 5_000_000.0];
+
+    /// Records encoded apart (in blocks, as georef's compute stage does) and appended with
+    /// `write_records` give the same file as point-by-point `write`, LAS and LAZ, over more
+    /// than one slab; a point off the grid or a wrong extras count is refused by `push`.
+    #[test]
+    fn encoded_records_write_the_same_file_as_points() {
+        let dir = tempfile::tempdir().unwrap();
+        let n = 4 * LAZ_CHUNK_POINTS + 12_345;
+        for ext in ["las", "laz"] {
+            let (a, b) = (
+                dir.path().join(format!("a.{ext}")),
+                dir.path().join(format!("b.{ext}")),
+            );
+            let mut w = LasWriter::create(&a, options(OFFSET)).unwrap();
+            for i in 0..n {
+                let (p, e) = sample(i);
+                w.write(&p, &e).unwrap();
+            }
+            w.finish().unwrap();
+            let mut w = LasWriter::create(&b, options(OFFSET)).unwrap();
+            let enc = w.encoder();
+            for block in (0..n).collect::<Vec<_>>().chunks(16_384) {
+                let mut r = enc.records(block.len());
+                for &i in block {
+                    let (p, e) = sample(i);
+                    enc.push(&mut r, &p, &e).unwrap();
+                }
+                assert_eq!(r.len(), block.len());
+                w.write_records(&r).unwrap();
+            }
+            assert_eq!(w.points_written(), n as u64);
+            w.finish().unwrap();
+            assert!(
+                std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+                "{ext}"
+            );
+        }
+        let w = LasWriter::create(&dir.path().join("c.las"), options(OFFSET)).unwrap();
+        let enc = w.encoder();
+        let mut r = enc.records(2);
+        let (mut p, e) = sample(1);
+        p.y = 1e12;
+        assert_eq!(enc.push(&mut r, &p, &e), Err(1));
+        assert_eq!(enc.push(&mut r, &sample(2).0, &e[..4]), Err(3));
+        assert!(r.is_empty());
+    }
 
     fn round_trip(name: &str) {
         let dir = tempfile::tempdir().unwrap();

@@ -1,10 +1,12 @@
 //! A file that starts writing its dirty pages to disk as it grows, so that the `fsync` before
-//! the atomic rename ([`super::atomic`]) finds little left to do.
+//! the atomic rename ([`super::atomic`]) finds little data left to write.
 //!
-//! A strip's LAS is tens of MB to GB; written through the page cache and synced once at the end,
-//! the final `sync_all` alone took 40–70 ms per 50 MB on the development VM, a fifth of a whole
-//! 1 M-point run, with the cores idle. Linux's `sync_file_range(SYNC_FILE_RANGE_WRITE)` queues
-//! the writeback without waiting for it, every [`KICK_BYTES`]; elsewhere this is a plain file.
+//! A strip's LAS is tens of MB to GB. Written through the page cache and synced once at the end,
+//! the whole file would wait for the disk at the last moment, with the cores idle; Linux's
+//! `sync_file_range(SYNC_FILE_RANGE_WRITE)` queues the writeback as the file grows (every
+//! [`KICK_BYTES`]) without waiting for it. What stays is the device's cache flush: on the
+//! development VM (ext4 on virtio, 700 MB/s) the final `fsync` of a 50 MB file takes 45–55 ms
+//! even when every page was written beforehand. Elsewhere than Linux this is a plain file.
 
 use std::fs::File;
 use std::io::{Seek, SeekFrom, Write};
