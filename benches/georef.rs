@@ -1,6 +1,7 @@
 //! Georeferencing throughput in points per second: the CPU kernel (one thread and all cores)
 //! and end to end (binary observations in, LAS out, ECEF and UTM); and the projection of
-//! points with σ into output CRSs, rigor's own (UTM, geographic) against PROJ's.
+//! points with σ into output CRSs, rigor's own (UTM by the series per point and by the
+//! per-block local fit, geographic) against PROJ's.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rayon::prelude::*;
@@ -79,6 +80,36 @@ fn benches(c: &mut Criterion) {
             b.iter(|| points.par_iter().map(sum).sum::<f64>())
         });
     }
+    // UTM through the per-block local fit (`OutputFrame::for_block`, georef's path since issue
+    // 18) beside the series per point above (`utm_own`), blocks of 16 384 points as georef
+    // takes them, the fits included; and coordinates alone, both ways.
+    let frame = OutputFrame::new(Crs::Utm(UtmZone::new(32, true).unwrap())).unwrap();
+    let local = |block: &[GeorefPoint]| {
+        let p = frame.for_block(block.iter().map(|g| g.ecef));
+        block
+            .iter()
+            .map(|g| {
+                let (x, s) = p.project_covariance(g.ecef, &g.covariance());
+                x[0] + s.sigma[0]
+            })
+            .sum::<f64>()
+    };
+    let local_xyz = |block: &[GeorefPoint]| {
+        let p = frame.for_block(block.iter().map(|g| g.ecef));
+        block.iter().map(|g| p.project(g.ecef)[0]).sum::<f64>()
+    };
+    g.bench_function(BenchmarkId::new("1_thread", "utm_local_blocks"), |b| {
+        b.iter(|| points.chunks(16_384).map(local).sum::<f64>())
+    });
+    g.bench_function(BenchmarkId::new("all_cores", "utm_local_blocks"), |b| {
+        b.iter(|| points.par_chunks(16_384).map(local).sum::<f64>())
+    });
+    g.bench_function(BenchmarkId::new("1_thread", "utm_own_coordinates"), |b| {
+        b.iter(|| points.iter().map(|g| frame.project(g.ecef)[0]).sum::<f64>())
+    });
+    g.bench_function(BenchmarkId::new("1_thread", "utm_local_coordinates"), |b| {
+        b.iter(|| points.chunks(16_384).map(local_xyz).sum::<f64>())
+    });
     g.finish();
 
     let sensor_path = dir.path().join("sensor.toml");
