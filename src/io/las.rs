@@ -485,6 +485,17 @@ impl LasWriter {
     pub fn write_records(&mut self, records: &Records) -> Result<()> {
         let len = self.encoder.record_len;
         let mut bytes = records.bytes.as_slice();
+        // Uncompressed, an empty slab has nothing to keep in order with: the bytes go straight
+        // to the file (the slab exists for LAZ's whole chunks).
+        if self.in_slab == 0
+            && let Some(Backend::Las { file, .. }) = self.backend.as_mut()
+        {
+            let written = file.write_all(bytes).map_err(|e| Error::io(&self.tmp, e));
+            self.failed |= written.is_err();
+            written?;
+            self.stats.merge(&records.stats);
+            return Ok(());
+        }
         while !bytes.is_empty() {
             let room = (self.slab_points - self.in_slab) * len;
             let take = room.min(bytes.len());

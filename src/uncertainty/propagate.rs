@@ -183,11 +183,22 @@ pub fn congruence(q: &Mat3, c: &Mat3) -> Mat3 {
 /// axes are those).
 #[inline]
 pub fn point_sigma(cov: &Mat3, to_axes: Option<&Mat3>, to_level: Option<&Mat3>) -> PointSigma {
-    let c = to_axes.map_or(*cov, |q| congruence(q, cov));
-    let level = to_level.map_or(c, |q| congruence(q, cov));
+    let c = to_axes.map_or([cov.m11, cov.m22, cov.m33], |q| congruence_diagonal(q, cov));
+    let level = to_level.map_or(c, |q| congruence_diagonal(q, cov));
     PointSigma {
-        sigma: [c.m11.sqrt(), c.m22.sqrt(), c.m33.sqrt()],
-        total_thu: THU_FACTOR * (level.m11 + level.m22).sqrt(),
-        total_tvu: TVU_FACTOR * level.m33.sqrt(),
+        sigma: c.map(f64::sqrt),
+        total_thu: THU_FACTOR * (level[0] + level[1]).sqrt(),
+        total_tvu: TVU_FACTOR * level[2].sqrt(),
     }
+}
+
+/// The diagonal of [`congruence`], all σ and THU/TVU need: row i of Q times C times its
+/// transpose, 36 multiplications instead of the full product's 54 (on every projected point).
+#[inline]
+pub fn congruence_diagonal(q: &Mat3, c: &Mat3) -> [f64; 3] {
+    [0, 1, 2].map(|i| {
+        let r = [q[(i, 0)], q[(i, 1)], q[(i, 2)]];
+        let cr = [0, 1, 2].map(|j| c[(j, 0)] * r[0] + c[(j, 1)] * r[1] + c[(j, 2)] * r[2]);
+        r[0] * cr[0] + r[1] * cr[1] + r[2] * cr[2]
+    })
 }
