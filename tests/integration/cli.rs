@@ -413,14 +413,10 @@ fn convert_writes_the_same_records_in_binary_and_refuses_bad_input() {
 #[test]
 fn georef_project_equals_one_georef_per_strip_and_refuses_bad_blocks() {
     let dir = tempfile::tempdir().unwrap();
-    let p = dir.path();
-    let cfg = p.join("sim.toml");
-    std::fs::write(
-        &cfg,
+    let sim = super::common::simulate_block(
+        dir.path(),
         "[site]\nsize_m = [500.0, 500.0]\n[scene]\nbuildings = 10\ntrees = 20\n[flight]\nstrips = 2\ncross_strips = 1\nlength_m = 300.0\n[scanner]\npulse_rate_hz = 20000.0\n",
-    )
-    .unwrap();
-    let sim = p.join("sim");
+    );
     let run = |args: &[&str]| {
         Command::new(rigor_bin())
             .args(args)
@@ -428,14 +424,6 @@ fn georef_project_equals_one_georef_per_strip_and_refuses_bad_blocks() {
             .output()
             .unwrap()
     };
-    let o = Command::new(rigor_bin())
-        .args(["simulate", "--config"])
-        .arg(&cfg)
-        .arg("-o")
-        .arg(&sim)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let project = rigor::project::Project::load(&sim.join("project.toml")).unwrap();
     let names: Vec<String> = project.strips.iter().map(|s| s.name.clone()).collect();
     assert!(names.len() >= 3, "{names:?}");

@@ -195,3 +195,20 @@ pub fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
     out.sort();
     out
 }
+
+/// Runs `rigor simulate` with the sim.toml text `config` (written beside the block) into
+/// `dir/sim`; returns that folder.
+pub fn simulate_block(dir: &Path, config: &str) -> PathBuf {
+    let cfg = dir.join("sim.toml");
+    std::fs::write(&cfg, config).unwrap();
+    let sim = dir.join("sim");
+    let o = std::process::Command::new(rigor_bin())
+        .args(["simulate", "--config"])
+        .arg(&cfg)
+        .arg("-o")
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    sim
+}

@@ -353,21 +353,10 @@ fn cli_georeferences_missing_strips_writes_tie_planes_and_rejects_bad_projects()
     use std::process::Command;
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path();
-    let cfg = p.join("sim.toml");
-    std::fs::write(
-        &cfg,
+    let sim = super::common::simulate_block(
+        p,
         "[site]\nsize_m = [500.0, 500.0]\n[scene]\nbuildings = 20\ntrees = 40\n[flight]\nstrips = 2\nlength_m = 300.0\n[scanner]\npulse_rate_hz = 20000.0\n",
-    )
-    .unwrap();
-    let sim = p.join("sim");
-    let o = Command::new(super::common::rigor_bin())
-        .args(["simulate", "--config"])
-        .arg(&cfg)
-        .arg("-o")
-        .arg(&sim)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    );
     let tagged = p.join("tagged");
     let o = Command::new(super::common::rigor_bin())
         .args(["planes", "--project"])
