@@ -436,9 +436,13 @@ fn read_chunks(path: &std::path::Path, check: PulseCheck, tx: SyncSender<Result<
         }
     };
     reader.set_check(check);
+    let mut first = true;
     loop {
-        let mut chunk = Vec::with_capacity(CHUNK);
-        match reader.read_chunk(&mut chunk, CHUNK) {
+        // A short first chunk starts the compute stage, and after it the writer, sooner.
+        let size = if first { CHUNK / 8 } else { CHUNK };
+        first = false;
+        let mut chunk = Vec::with_capacity(size);
+        match reader.read_chunk(&mut chunk, size) {
             Ok(0) => return,
             Ok(_) => {
                 if tx.send(Ok(chunk)).is_err() {
