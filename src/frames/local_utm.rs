@@ -143,6 +143,31 @@ const CHEB: [[f64; 4]; 4] = [
     [0.0, -3.0, 0.0, 4.0],
 ];
 
+/// The map a [`LocalUtm`] fits and falls back to: ECEF (m) → three coordinates, alone and with
+/// their Jacobian ∂/∂(X, Y, Z). UTM's series is one ([`UtmZone`]); a PROJ projection is another
+/// (`georef::output`), evaluated only at a block's nodes and check points.
+pub trait ExactMap {
+    fn value(&self, ecef: &[f64; 3]) -> [f64; 3];
+    fn with_jacobian(&self, ecef: &[f64; 3]) -> ([f64; 3], Mat3);
+
+    /// Largest accepted relative (Frobenius) difference between the fit's gradient and
+    /// [`ExactMap::with_jacobian`] at a check point: [`JACOBIAN_TOLERANCE`] where that
+    /// Jacobian is the map's own derivative.
+    fn jacobian_tolerance(&self) -> f64 {
+        JACOBIAN_TOLERANCE
+    }
+}
+
+impl ExactMap for UtmZone {
+    fn value(&self, ecef: &[f64; 3]) -> [f64; 3] {
+        exact(self, ecef)
+    }
+
+    fn with_jacobian(&self, ecef: &[f64; 3]) -> ([f64; 3], Mat3) {
+        exact_with_jacobian(self, ecef)
+    }
+}
+
 /// Exact ECEF (m) → (easting, northing, ellipsoidal height) in `zone`.
 pub fn exact(zone: &UtmZone, ecef: &[f64; 3]) -> [f64; 3] {
     let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(*ecef));
@@ -240,7 +265,7 @@ impl LocalUtm {
     /// Fits the block's polynomial in `zone`, or `None` when the box is larger than
     /// [`MAX_HALF_EXTENT`] or the fit misses the exact path at a check point. Costs 61 exact
     /// evaluations (~30 µs in all).
-    pub fn fit(zone: &UtmZone, block: &LocalBox) -> Option<LocalUtm> {
+    pub fn fit(zone: &impl ExactMap, block: &LocalBox) -> Option<LocalUtm> {
         let half = (block.hi - block.lo) / 2.0;
         if !half.iter().all(|h| *h <= MAX_HALF_EXTENT) {
             return None;
@@ -250,7 +275,7 @@ impl LocalUtm {
         // Unit cube → ECEF.
         let from_unit = block.axes.transpose() * Mat3::from_diagonal(&half);
         let at = |s: [f64; 3]| -> [f64; 3] { (centre + from_unit * Vec3::from(s)).into() };
-        let reference = exact(zone, &centre.into());
+        let reference = zone.value(&centre.into());
 
         // Chebyshev coefficients c_pqr (p + q + r ≤ 3) by the discrete cosine transform.
         // t[axis][k][p] = T_p at node k of that axis.
@@ -265,7 +290,7 @@ impl LocalUtm {
             for t1 in &t[1][..NODES[1]] {
                 for t2 in &t[2][..NODES[2]] {
                     // T₁(x) = x: the node itself.
-                    let f = exact(zone, &at([t0[1], t1[1], t2[1]]));
+                    let f = zone.value(&at([t0[1], t1[1], t2[1]]));
                     let f = [0, 1, 2].map(|o| f[o] - reference[o]);
                     for p in 0..4 {
                         for q in 0..4 - p {
@@ -327,7 +352,7 @@ impl LocalUtm {
 
     /// Checks the fit at points that are not nodes: the 8 corners (two with the Jacobian) and
     /// 4 interior points.
-    fn agrees_with_exact(&self, zone: &UtmZone, at: &impl Fn([f64; 3]) -> [f64; 3]) -> bool {
+    fn agrees_with_exact(&self, zone: &impl ExactMap, at: &impl Fn([f64; 3]) -> [f64; 3]) -> bool {
         const INTERIOR: [[f64; 3]; 4] = [
             [0.55, -0.21, 0.43],
             [-0.77, 0.38, -0.66],
@@ -345,10 +370,10 @@ impl LocalUtm {
                 return false;
             };
             let ok = if n == 0 || n == 7 {
-                let (want, want_j) = exact_with_jacobian(zone, &x);
-                close(v, want) && (j - want_j).norm() <= JACOBIAN_TOLERANCE * want_j.norm()
+                let (want, want_j) = zone.with_jacobian(&x);
+                close(v, want) && (j - want_j).norm() <= zone.jacobian_tolerance() * want_j.norm()
             } else {
-                close(v, exact(zone, &x))
+                close(v, zone.value(&x))
             };
             if !ok {
                 return false;

@@ -23,7 +23,7 @@ use std::sync::Arc;
 use super::cpu::GeorefPoint;
 use crate::crs::proj::Transform;
 use crate::crs::{Crs, Horizontal, ProjCrs};
-use crate::frames::local_utm::{LocalBox, LocalUtm};
+use crate::frames::local_utm::{ExactMap, LocalBox, LocalUtm};
 use crate::frames::{
     Mat3, Vec3, ecef_to_enu_rotation, ecef_to_geodetic, geodetic_to_ecef, utm::UtmZone,
 };
@@ -215,6 +215,35 @@ pub struct Located {
     to_axes: Option<Mat3>,
 }
 
+/// A projected PROJ CRS as the exact map of a local fit: the same coordinates and Jacobian as
+/// [`OutputFrame::project_covariance`] (NaN where PROJ fails, which no fit accepts).
+struct ProjMap<'a>(&'a ProjFrame);
+
+impl ExactMap for ProjMap<'_> {
+    fn value(&self, ecef: &[f64; 3]) -> [f64; 3] {
+        let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(*ecef));
+        self.0
+            .forward(lat, lon, h, false)
+            .map_or([f64::NAN; 3], |(xyz, _)| xyz)
+    }
+
+    fn with_jacobian(&self, ecef: &[f64; 3]) -> ([f64; 3], Mat3) {
+        let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(*ecef));
+        match self.0.forward(lat, lon, h, true) {
+            Ok((xyz, Some(j))) => (xyz, j * ecef_to_enu_rotation(lat, lon)),
+            _ => ([f64::NAN; 3], Mat3::from_element(f64::NAN)),
+        }
+    }
+
+    /// PROJ's derivatives are the projection's alone, on the CRS's ellipsoid: a datum shift's
+    /// scale and rotation (a few 1e-6, see [`ProjFrame::check_derivatives`]) are in the
+    /// coordinates, and so in the fit's gradient, but not in them. The fit's σ then differ
+    /// from the per-point path's by that much, 50 nm on a σ of 5 cm.
+    fn jacobian_tolerance(&self) -> f64 {
+        2e-5
+    }
+}
+
 /// [`OutputFrame::project`] and [`OutputFrame::project_covariance`] for the points of one
 /// block, through its local fit where there is one (each point outside the fitted box, and
 /// every point of other CRSs, takes the frame's own path).
@@ -225,7 +254,7 @@ pub struct BlockProjection<'a> {
 }
 
 impl BlockProjection<'_> {
-    /// Whether the block has a local fit (UTM only).
+    /// Whether the block has a local fit (UTM and projected PROJ CRSs).
     pub fn is_fitted(&self) -> bool {
         self.fit.is_some()
     }
@@ -362,12 +391,17 @@ impl OutputFrame {
     }
 
     /// The projection of one block of nearby points (`points`: their ECEF positions, invalid
-    /// ones left out): for UTM a local polynomial fitted to the block and checked against the
-    /// series ([`crate::frames::local_utm`], within 5 µm), 15–30× cheaper per point; the
-    /// frame itself otherwise, or where no fit is accepted.
+    /// ones left out): for UTM and projected PROJ CRSs a local polynomial fitted to the block
+    /// and checked against the exact path (the series, or PROJ itself at the nodes;
+    /// [`crate::frames::local_utm`], within 5 µm of the CRS's unit), 6–15× cheaper per point;
+    /// the frame itself otherwise (geographic, geocentric), or where no fit is accepted (a grid
+    /// shift or geoid whose interpolation kinks inside the block, say).
     pub fn for_block(&self, points: impl IntoIterator<Item = [f64; 3]>) -> BlockProjection<'_> {
         let fit = match self {
             OutputFrame::Utm(zone) => LocalBox::of(points).and_then(|b| LocalUtm::fit(zone, &b)),
+            OutputFrame::Proj(p) if p.crs.horizontal == Horizontal::Projected => {
+                LocalBox::of(points).and_then(|b| LocalUtm::fit(&ProjMap(p), &b))
+            }
             _ => None,
         };
         BlockProjection { frame: self, fit }
@@ -560,6 +594,54 @@ mod tests {
             }
         }
         println!("worst difference from PROJ: {:.2} µm", worst * 1e6);
+    }
+
+    /// Projected PROJ CRSs take the same local fit with PROJ as its exact map: Lambert-93,
+    /// RD New, State Plane New York in US feet and UTM + the EGM96 geoid, each on a 2 km ×
+    /// 2 km × 1 km block inside its area. Coordinates within 0.05 mm (or 0.05 mm in feet) and
+    /// σ within 2e-5 relative of PROJ per point (its derivatives leave out the datum shift's
+    /// scale, which the fit's gradient carries).
+    #[test]
+    fn proj_blocks_match_proj_per_point() {
+        for (crs, lat, lon) in [
+            ("EPSG:2154", 46.5f64, 2.5f64),
+            ("EPSG:28992", 52.1, 5.3),
+            ("EPSG:2263", 40.75, -73.9),
+            ("EPSG:32632+5773", 47.4, 8.5),
+        ] {
+            let frame = proj(crs);
+            let (n, m) = crate::frames::radii_of_curvature(f64::to_radians(lat));
+            let block: Vec<[f64; 3]> = (0..64)
+                .map(|i| {
+                    let (u, v, w) = ((i % 4) as f64, ((i / 4) % 4) as f64, (i / 16) as f64);
+                    let la = lat.to_radians() + (v - 1.5) * 666.0 / m;
+                    let lo = lon.to_radians() + (u - 1.5) * 666.0 / (n * la.cos());
+                    geodetic_to_ecef(la, lo, 300.0 * w).into()
+                })
+                .collect();
+            let projection = frame.for_block(block.iter().copied());
+            let cov = Mat3::new(4e-4, 1e-5, -2e-5, 1e-5, 9e-4, 3e-5, -2e-5, 3e-5, 2.5e-3);
+            let mut fitted = 0;
+            for x in &block {
+                let (want, ws) = frame.project_covariance(*x, &cov);
+                let (got, gs) = projection.project_covariance(*x, &cov);
+                for k in 0..3 {
+                    assert!(
+                        (got[k] - want[k]).abs() < 5e-5,
+                        "{crs} axis {k}: {got:?} {want:?}"
+                    );
+                    let r = (gs.sigma[k] - ws.sigma[k]).abs() / ws.sigma[k];
+                    assert!(r < 2e-5, "{crs} σ {k}: {r}");
+                }
+                assert!((gs.total_thu - ws.total_thu).abs() < 2e-5 * ws.total_thu);
+                fitted += usize::from(projection.is_fitted());
+            }
+            println!("{crs}: fitted {}", fitted > 0);
+            // Lambert-93, RD New and State Plane are smooth maps: their blocks must fit.
+            if !crs.contains('+') {
+                assert!(projection.is_fitted(), "{crs}");
+            }
+        }
     }
 
     #[test]
