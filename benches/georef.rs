@@ -104,6 +104,27 @@ fn benches(c: &mut Criterion) {
     g.bench_function(BenchmarkId::new("all_cores", "utm_local_blocks"), |b| {
         b.iter(|| points.par_chunks(16_384).map(local).sum::<f64>())
     });
+    // Projected PROJ CRSs take the same fit, PROJ evaluated at its nodes only.
+    for (name, crs) in [
+        ("lambert93_proj_local_blocks", "EPSG:2154"),
+        ("ed50_utm32_helmert_proj_local_blocks", "EPSG:23032"),
+        ("utm32_egm96_geoid_proj_local_blocks", "EPSG:32632+5773"),
+    ] {
+        let frame = OutputFrame::new(crs.parse().unwrap()).unwrap();
+        let local = |block: &[GeorefPoint]| {
+            let p = frame.for_block(block.iter().map(|g| g.ecef));
+            block
+                .iter()
+                .map(|g| {
+                    let (x, s) = p.project_covariance(g.ecef, &g.covariance());
+                    x[0] + s.sigma[0]
+                })
+                .sum::<f64>()
+        };
+        g.bench_function(BenchmarkId::new("1_thread", name), |b| {
+            b.iter(|| points.chunks(16_384).map(local).sum::<f64>())
+        });
+    }
     g.bench_function(BenchmarkId::new("1_thread", "utm_own_coordinates"), |b| {
         b.iter(|| points.iter().map(|g| frame.project(g.ecef)[0]).sum::<f64>())
     });
