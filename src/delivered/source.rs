@@ -23,7 +23,7 @@ use rayon::prelude::*;
 use super::recover::{pulse_of, recover};
 use super::timebase::{TimeBase, TimeMatch};
 use crate::crs::Crs;
-use crate::georef::output::{Located, OutputFrame};
+use crate::georef::output::{BlockLocation, Located, OutputFrame};
 use crate::io::las::las_read_err;
 use crate::observations::{ObservationReader, Pulse};
 use crate::sensor::{RecoveredBeam, Sensor, SensorModel};
@@ -192,9 +192,15 @@ impl Recovery {
     }
 
     /// Recovers the observations of the point (x, y, z in the strip's CRS) recorded at strip
-    /// time `t_strip`, with the checks every use of them shares.
+    /// time `t_strip`, with the checks every use of them shares; `block` places it in ECEF
+    /// (from [`OutputFrame::for_block_inverse`] of `self.frame` over the point's block).
     #[inline]
-    pub fn point(&self, interp: &mut Interpolator<'_>, [x, y, z, t_strip]: [f64; 4]) -> Recovered {
+    pub fn point(
+        &self,
+        interp: &mut Interpolator<'_>,
+        block: &BlockLocation<'_>,
+        [x, y, z, t_strip]: [f64; 4],
+    ) -> Recovered {
         let time = self.times.to_trajectory(t_strip);
         if let Some((a, b)) = self.gaps.containing(time) {
             return Recovered::InGap(a, b);
@@ -202,7 +208,7 @@ impl Recovery {
         let Some(pose) = interp.pose(time) else {
             return Recovered::Outside;
         };
-        let Ok(at) = self.frame.locate([x, y, z]) else {
+        let Ok(at) = block.locate([x, y, z]) else {
             return Recovered::Outside;
         };
         let beam = recover(&self.model, &pose, at.ecef);
@@ -288,6 +294,12 @@ impl Recovery {
         }
     }
 
+    /// The inverse projection of a block of points (x, y, z, t).
+    pub fn block_of(&self, points: &[[f64; 4]]) -> BlockLocation<'_> {
+        self.frame
+            .for_block_inverse(points.iter().map(|p| [p[0], p[1], p[2]]))
+    }
+
     /// Recovers every point of `xyzt` on all cores into `out` (one per point, same order).
     pub fn points_par(
         &self,
@@ -301,8 +313,9 @@ impl Recovery {
             .zip(out.par_chunks_mut(BLOCK))
             .for_each(|(points, out)| {
                 let mut cursor = interp.clone();
+                let block = self.block_of(points);
                 for (p, o) in points.iter().zip(out.iter_mut()) {
-                    *o = self.point(&mut cursor, *p);
+                    *o = self.point(&mut cursor, &block, *p);
                 }
             });
     }

@@ -28,7 +28,7 @@ use super::recover::pulse_of;
 use super::source::{CrsOf, Recovered, Recovery};
 use crate::crs::Crs;
 use crate::georef::cpu::{georeference_pulse, georeference_pulse_with_covariance};
-use crate::georef::output::OutputFrame;
+use crate::georef::output::{BlockLocation, OutputFrame};
 use crate::georef::pipeline::{ADJUSTMENT_DIMS, SIGMA_DIMS, StripAdjustment};
 use crate::io::atomic::TempPath;
 use crate::io::las::{las_read_err, las_write_err};
@@ -457,8 +457,9 @@ impl Compute<'_> {
                 .for_each(|(points, out)| {
                     let mut cursor = interp.clone();
                     let mut adjusted = self.adjusted.as_ref().map(|a| a.interp.clone());
+                    let block = self.recovery.block_of(points);
                     for (p, o) in points.iter().zip(out.iter_mut()) {
-                        *o = self.point(&mut cursor, adjusted.as_mut(), p);
+                        *o = self.point(&mut cursor, &block, adjusted.as_mut(), p);
                     }
                 });
             values.clear();
@@ -628,10 +629,11 @@ impl Compute<'_> {
     fn point(
         &self,
         interp: &mut Interpolator<'_>,
+        block: &BlockLocation<'_>,
         adjusted: Option<&mut Interpolator<'_>>,
         p: &[f64; 4],
     ) -> Outcome {
-        let r = self.recovery.point(interp, *p);
+        let r = self.recovery.point(interp, block, *p);
         let Recovered::Done {
             time,
             pose,

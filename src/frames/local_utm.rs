@@ -223,6 +223,27 @@ impl LocalBox {
         })
     }
 
+    /// The box of the finite points among `points` in their own axes (no rotation): for a map
+    /// whose input is already a local grid, such as a projected CRS's coordinates going back to
+    /// ECEF.
+    pub fn axis_aligned(points: impl IntoIterator<Item = [f64; 3]>) -> Option<LocalBox> {
+        let finite = |p: &[f64; 3]| p.iter().all(|v| v.is_finite());
+        let mut it = points.into_iter().filter(finite);
+        let origin = Vec3::from(it.next()?);
+        let (mut lo, mut hi) = (Vec3::zeros(), Vec3::zeros());
+        for p in it {
+            let d = Vec3::from(p) - origin;
+            lo = lo.inf(&d);
+            hi = hi.sup(&d);
+        }
+        Some(LocalBox {
+            origin,
+            axes: Mat3::identity(),
+            lo,
+            hi,
+        })
+    }
+
     /// The box widened by `metres` on every side: a fit to it goes on [covering](LocalUtm::covers)
     /// the next blocks of a strip for a while, and saves their fits.
     pub fn grown(self, metres: f64) -> LocalBox {

@@ -244,6 +244,67 @@ impl ExactMap for ProjMap<'_> {
     }
 }
 
+/// A projected CRS's inverse (CRS coordinates → ECEF, and its Jacobian) as the exact map of a
+/// local fit; NaN where the frame cannot place a point.
+struct InverseMap<'a>(&'a OutputFrame);
+
+impl ExactMap for InverseMap<'_> {
+    fn value(&self, xyz: &[f64; 3]) -> [f64; 3] {
+        self.0.locate(*xyz).map_or([f64::NAN; 3], |at| at.ecef)
+    }
+
+    fn with_jacobian(&self, xyz: &[f64; 3]) -> ([f64; 3], Mat3) {
+        let nan = ([f64::NAN; 3], Mat3::from_element(f64::NAN));
+        let Ok(at) = self.0.locate(*xyz) else {
+            return nan;
+        };
+        match at.to_axes.or_else(|| self.0.axes_at(at.ecef)) {
+            Some(q) => q.try_inverse().map_or(nan, |inv| (at.ecef, inv)),
+            None => nan,
+        }
+    }
+
+    /// UTM's Jacobian is the series' own; PROJ's leaves out a datum shift's scale (see
+    /// [`ProjMap`]).
+    fn jacobian_tolerance(&self) -> f64 {
+        match self.0 {
+            OutputFrame::Utm(_) => crate::frames::local_utm::JACOBIAN_TOLERANCE,
+            _ => 2e-5,
+        }
+    }
+}
+
+/// [`OutputFrame::locate`] for the points of one block, through its inverse fit where there is
+/// one (points outside the fitted box, and other CRSs, take the frame's own path).
+#[derive(Debug)]
+pub struct BlockLocation<'a> {
+    frame: &'a OutputFrame,
+    fit: Option<LocalUtm>,
+}
+
+impl BlockLocation<'_> {
+    /// Whether the block has a local fit.
+    pub fn is_fitted(&self) -> bool {
+        self.fit.is_some()
+    }
+
+    #[inline]
+    pub fn locate(&self, xyz: [f64; 3]) -> Result<Located> {
+        if let Some((ecef, d)) = self
+            .fit
+            .as_ref()
+            .and_then(|f| f.project_with_jacobian(&xyz))
+            && let Some(to_axes) = d.try_inverse()
+        {
+            return Ok(Located {
+                ecef,
+                to_axes: Some(to_axes),
+            });
+        }
+        self.frame.locate(xyz)
+    }
+}
+
 /// [`OutputFrame::project`] and [`OutputFrame::project_covariance`] for the points of one
 /// block, through its local fit where there is one (each point outside the fitted box, and
 /// every point of other CRSs, takes the frame's own path).
@@ -405,6 +466,42 @@ impl OutputFrame {
             _ => None,
         };
         BlockProjection { frame: self, fit }
+    }
+
+    /// [`OutputFrame::locate`] for one block of nearby points of this CRS (a delivered strip's
+    /// chunk, in record order): for UTM and projected PROJ CRSs a local fit of the inverse,
+    /// CRS coordinates → ECEF, checked against [`OutputFrame::locate`] like the forward fit; its
+    /// gradient inverted gives the covariance's rotation.
+    pub fn for_block_inverse(
+        &self,
+        points: impl IntoIterator<Item = [f64; 3]>,
+    ) -> BlockLocation<'_> {
+        let fit = match self.horizontal() {
+            Horizontal::Projected => {
+                LocalBox::axis_aligned(points).and_then(|b| LocalUtm::fit(&InverseMap(self), &b))
+            }
+            _ => None,
+        };
+        BlockLocation { frame: self, fit }
+    }
+
+    /// The map from ECEF to this CRS's axes at an ECEF point, for a projected CRS: the
+    /// Jacobian [`OutputFrame::project_covariance`] rotates covariances with.
+    fn axes_at(&self, ecef: [f64; 3]) -> Option<Mat3> {
+        let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(ecef));
+        match self {
+            OutputFrame::Utm(zone) => {
+                let g = zone.forward(lat, lon);
+                Some(g.enu_to_grid_at_height(lat, h) * ecef_to_enu_rotation(lat, lon))
+            }
+            OutputFrame::Proj(p) if p.crs.horizontal == Horizontal::Projected => {
+                match p.forward(lat, lon, h, true) {
+                    Ok((_, Some(j))) => Some(j * ecef_to_enu_rotation(lat, lon)),
+                    _ => None,
+                }
+            }
+            _ => None,
+        }
     }
 
     /// A point stored in this CRS (as a delivered LAS holds it) placed in ECEF, with the
@@ -641,6 +738,54 @@ mod tests {
             if !crs.contains('+') {
                 assert!(projection.is_fitted(), "{crs}");
             }
+        }
+    }
+
+    /// The inverse fit (CRS coordinates → ECEF, as `tpu` places delivered points) against
+    /// the frame's own `locate`: UTM at ±60° and across a zone's edge, Lambert-93 and State
+    /// Plane New York in US feet; ECEF within 0.05 mm, σ within 2e-5 relative.
+    #[test]
+    fn inverse_blocks_match_locate() {
+        let cov = Mat3::new(4e-4, 1e-5, -2e-5, 1e-5, 9e-4, 3e-5, -2e-5, 3e-5, 2.5e-3);
+        for (frame, lat, lon) in [
+            (
+                OutputFrame::Utm(UtmZone::new(32, true).unwrap()),
+                60.0f64,
+                11.9f64,
+            ),
+            (
+                OutputFrame::Utm(UtmZone::new(19, false).unwrap()),
+                -60.0,
+                -69.0,
+            ),
+            (proj("EPSG:2154"), 46.5, 2.5),
+            (proj("EPSG:2263"), 40.75, -73.9),
+        ] {
+            let (n, m) = crate::frames::radii_of_curvature(lat.to_radians());
+            let block: Vec<[f64; 3]> = (0..64)
+                .map(|i| {
+                    let (u, v, w) = ((i % 4) as f64, ((i / 4) % 4) as f64, (i / 16) as f64);
+                    let la = lat.to_radians() + (v - 1.5) * 666.0 / m;
+                    let lo = lon.to_radians() + (u - 1.5) * 666.0 / (n * la.cos());
+                    frame.project(geodetic_to_ecef(la, lo, 300.0 * w).into())
+                })
+                .collect();
+            let located = frame.for_block_inverse(block.iter().copied());
+            assert!(located.is_fitted(), "{frame:?}");
+            for xyz in &block {
+                let want = frame.locate(*xyz).unwrap();
+                let got = located.locate(*xyz).unwrap();
+                let d = (Vec3::from(got.ecef) - Vec3::from(want.ecef)).norm();
+                assert!(d < 5e-5, "{frame:?}: {d} m");
+                let (a, b) = (frame.sigma_at(&got, &cov), frame.sigma_at(&want, &cov));
+                for k in 0..3 {
+                    let r = (a.sigma[k] - b.sigma[k]).abs() / b.sigma[k];
+                    assert!(r < 2e-5, "{frame:?} σ {k}: {r}");
+                }
+            }
+            // A point far outside the block takes the frame's path, exactly.
+            let far = [block[0][0] + 2e4, block[0][1], block[0][2]];
+            assert_eq!(located.locate(far).unwrap(), frame.locate(far).unwrap());
         }
     }
 
