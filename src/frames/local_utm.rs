@@ -56,6 +56,16 @@
 //! It does not depend on latitude. Below ~1 km it is the exact path's own rounding (a northing of
 //! 10⁷ m has an ulp of 2 nm); above, the cubic's truncation, growing as L⁴.
 //!
+//! # Other maps
+//!
+//! The fit needs only the exact map at its nodes and check points ([`ExactMap`]), so the same
+//! code serves any smooth map of a small block: `georef::output` fits projected PROJ CRSs
+//! (PROJ called 61 + 12 times per block instead of once per point) and, over a block of a
+//! delivered strip's grid coordinates ([`LocalBox::axis_aligned`]), the inverse from a
+//! projected CRS back to ECEF. Where the exact map is not smooth inside the box (a bilinear
+//! grid shift or geoid across a cell line) the check refuses the fit and the caller stays on
+//! the exact map per point.
+//!
 //! # Use
 //!
 //! ```
