@@ -4,7 +4,7 @@
 //! A strip's LAS is tens of MB to GB. Written through the page cache and synced once at the end,
 //! the whole file would wait for the disk at the last moment, with the cores idle; Linux's
 //! `sync_file_range(SYNC_FILE_RANGE_WRITE)` queues the writeback as the file grows (every
-//! [`KICK_BYTES`]) without waiting for it. What stays is the device's cache flush: on the
+//! 8 MB) without waiting for it. What stays is the device's cache flush: on the
 //! development VM (ext4 on virtio, 700 MB/s) the final `fsync` of a 50 MB file takes 45–55 ms
 //! even when every page was written beforehand. Elsewhere than Linux this is a plain file.
 
