@@ -10,6 +10,7 @@ use rigor::frames::utm::UtmZone;
 use rigor::georef::cpu::SigmaModel;
 use rigor::georef::output::OutputFrame;
 use rigor::georef::{GeorefJob, GeorefPoint, georeference, georeference_par, run};
+use rigor::io::las::{ExtraDim, LasOptions, LasPoint, LasWriter};
 use rigor::observations::binary::BinaryWriter;
 use rigor::sensor::Sensor;
 use rigor::simulate::flat::FlatLine;
@@ -131,6 +132,70 @@ fn benches(c: &mut Criterion) {
     g.bench_function(BenchmarkId::new("1_thread", "utm_local_coordinates"), |b| {
         b.iter(|| points.chunks(16_384).map(local_xyz).sum::<f64>())
     });
+    g.finish();
+
+    // The LAS/LAZ writer: point by point on one thread (the writer thread's old work) against
+    // records encoded in blocks on all cores and appended (`RecordEncoder`, georef's path
+    // since issue 18); UTM coordinates with five σ extras, 200 000 points.
+    let frame = OutputFrame::new(Crs::Utm(UtmZone::new(32, true).unwrap())).unwrap();
+    let las_points: Vec<(LasPoint, [f32; 5])> = points
+        .iter()
+        .map(|g| {
+            let (x, s) = frame.project_with_sigma(g);
+            let p = LasPoint {
+                x: x[0],
+                y: x[1],
+                z: x[2],
+                gps_time: 1.0,
+                return_number: 1,
+                number_of_returns: 1,
+                ..LasPoint::default()
+            };
+            let e = [s.sigma[0], s.sigma[1], s.sigma[2], s.total_thu, s.total_tvu];
+            (p, e.map(|v| v as f32))
+        })
+        .collect();
+    let options = |c: [f64; 3]| LasOptions {
+        offset: c.map(|v| (v / 1000.0).round() * 1000.0),
+        extra_dims: (0..5).map(|i| ExtraDim::new(format!("e{i}"), "")).collect(),
+        ..LasOptions::default()
+    };
+    let centre = [las_points[0].0.x, las_points[0].0.y, 0.0];
+    let mut g = c.benchmark_group("las_writer");
+    g.throughput(Throughput::Elements(las_points.len() as u64));
+    g.sample_size(10);
+    for ext in ["las", "laz"] {
+        let out = dir.path().join(format!("w.{ext}"));
+        g.bench_function(BenchmarkId::new("point_by_point", ext), |b| {
+            b.iter(|| {
+                let mut w = LasWriter::create(&out, options(centre)).unwrap();
+                for (p, e) in &las_points {
+                    w.write(p, e).unwrap();
+                }
+                w.finish().unwrap()
+            })
+        });
+        g.bench_function(BenchmarkId::new("encoded_blocks_all_cores", ext), |b| {
+            b.iter(|| {
+                let mut w = LasWriter::create(&out, options(centre)).unwrap();
+                let enc = w.encoder();
+                let blocks: Vec<_> = las_points
+                    .par_chunks(16_384)
+                    .map(|block| {
+                        let mut r = enc.records(block.len());
+                        for (p, e) in block {
+                            enc.push(&mut r, p, e).unwrap();
+                        }
+                        r
+                    })
+                    .collect();
+                for r in &blocks {
+                    w.write_records(r).unwrap();
+                }
+                w.finish().unwrap()
+            })
+        });
+    }
     g.finish();
 
     let sensor_path = dir.path().join("sensor.toml");
