@@ -734,8 +734,10 @@ mod tests {
                 fitted += usize::from(projection.is_fitted());
             }
             println!("{crs}: fitted {}", fitted > 0);
-            // Lambert-93, RD New and State Plane are smooth maps: their blocks must fit.
-            if !crs.contains('+') {
+            // Lambert-93 (RGF93 = WGS 84 to a metre, a null shift) is a smooth map: its block
+            // must fit. The others take Helmert shifts here, but a grid installed elsewhere
+            // (NTv2, a geoid) may kink inside the block, and then the per-point path serves.
+            if crs == "EPSG:2154" {
                 assert!(projection.is_fitted(), "{crs}");
             }
         }
