@@ -134,6 +134,11 @@ impl Solution {
 }
 
 /// Runs the adjustment from the sensor file's values and zero strip corrections.
+///
+/// Each iteration is the sequence of named steps below: accumulate (pass A, `accumulator`),
+/// [`solve`] (reduce the plane blocks and solve), [`residuals`] (pass B), [`sigma0`],
+/// [`State::apply`] (move the state by the update) and [`screen`] (data snooping, planes and
+/// controls for the next iteration); then [`final_covariance`].
 pub fn adjust(
     set: &TieSet,
     sensor: &Sensor,
@@ -148,18 +153,22 @@ pub fn adjust(
     if n_pts == 0 {
         return Err(Error::Usage("no plane points to adjust".into()));
     }
-    let mut planes: Vec<PlaneState> = set
-        .planes
-        .iter()
-        .map(|p| PlaneState::new(p.normal, p.centre))
-        .collect();
-    let mut x = vec![0.0; n];
-    let mut calibration = [0.0; 9];
-    let mut strips = vec![[0.0; 6]; set.strip_names.len()];
-    let mut v = vec![[0.0f32; 8]; n_pts];
-    let mut rejected = vec![false; n_pts];
-    let mut plane_active = vec![true; np];
-    let mut control_active: Vec<bool> = set.planes.iter().map(|p| p.control.is_some()).collect();
+    let mut state = State {
+        planes: set
+            .planes
+            .iter()
+            .map(|p| PlaneState::new(p.normal, p.centre))
+            .collect(),
+        x: vec![0.0; n],
+        calibration: [0.0; 9],
+        strips: vec![[0.0; 6]; set.strip_names.len()],
+        v: vec![[0.0f32; 8]; n_pts],
+    };
+    let mut screened = Screened {
+        rejected: vec![false; n_pts],
+        plane_active: vec![true; np],
+        control_active: set.planes.iter().map(|p| p.control.is_some()).collect(),
+    };
     let mut results = vec![PointResult::default(); n_pts];
     let mut history = Vec::new();
     let mut converged = false;
@@ -169,164 +178,37 @@ pub fn adjust(
     let mut iterations = 0;
     while iterations < settings.max_iterations {
         iterations += 1;
-        let model = corrected_sensor(sensor, &calibration).model();
+        let model = corrected_sensor(sensor, &state.calibration).model();
         let active: Vec<bool> = (0..n_pts)
-            .map(|i| !rejected[i] && plane_active[set.points[i].plane as usize])
+            .map(|i| !screened.rejected[i] && screened.plane_active[set.points[i].plane as usize])
             .collect();
-        let pass = Pass {
-            set,
-            model: &model,
-            strips: &strips,
-            planes: &planes,
-            unknowns,
-            v: &v,
-            active: &active,
-        };
+        let pass = state.pass(set, &model, unknowns, &active);
         let sums = accumulator.accumulate(&pass)?;
         let step = solve(
             set,
             unknowns,
             &sums,
-            &planes,
-            &plane_active,
-            &control_active,
-            &x,
+            &state.planes,
+            &screened.plane_active,
+            &screened.control_active,
+            &state.x,
         )?;
-        // Pass B: residuals at the same state with the update.
-        let m = unknowns.row_len();
-        let nc = unknowns.calibration.len();
         let first = iterations == 1;
-        let outcome: Vec<(f64, f64, f64, [f32; 8], f64)> = (0..n_pts)
-            .into_par_iter()
-            .map(|i| {
-                let p = &set.points[i];
-                let r = pass.row(i);
-                let j = p.plane as usize;
-                let mut a = vec![0.0; m];
-                super::accumulate::pack_row(&r, unknowns, &mut a);
-                let dp = step.planes[j];
-                let mut ax = a[0] * dp[0] + a[1] * dp[1] + a[2] * dp[2];
-                for k in 0..nc {
-                    ax += a[3 + k] * step.dx[k];
-                }
-                if let Some(b) = unknowns.strip_base[p.strip as usize] {
-                    for k in 0..unknowns.strip_kinds.len() {
-                        ax += a[3 + nc + k] * step.dx[b + k];
-                    }
-                }
-                let e = ax + r.misclosure;
-                let redundancy = match &step.blocks[j] {
-                    Some(b) => {
-                        let ap = nalgebra::Vector3::new(a[0], a[1], a[2]);
-                        (1.0 - r.weight * (ap.transpose() * b.inv * ap)[0]).clamp(0.05, 1.0)
-                    }
-                    None => 1.0,
-                };
-                let norm = e * r.weight.sqrt() / redundancy.sqrt();
-                let lambda = r.weight * e;
-                let mut vn = [0.0f32; 8];
-                if active[i] {
-                    for (k, v) in vn.iter_mut().enumerate() {
-                        let s = f64::from(p.sigma[k]);
-                        *v = (-s * s * r.d[k] * lambda) as f32;
-                    }
-                }
-                (r.misclosure, e, norm, vn, r.weight * e * e)
-            })
-            .collect();
-        // σ̂0 from this iteration's residuals.
-        let mut omega = step.omega_pseudo;
-        let mut used = 0usize;
-        for (i, o) in outcome.iter().enumerate() {
-            if active[i] {
-                omega += o.4; // vᵀ C_ll⁻¹ v = w e² for a scalar condition
-                used += 1;
-            }
-        }
-        let planes_used = (0..np)
-            .filter(|&j| plane_active[j] && step.blocks[j].is_some())
-            .count();
-        let redundancy = (used + step.pseudo_count) as f64 - (3 * planes_used + n) as f64;
-        let sigma0 = if redundancy > 0.0 {
-            (omega / redundancy).sqrt()
-        } else {
-            1.0
-        };
+        let outcome = residuals(&pass, &step, &active);
+        let (sigma0, redundancy) = sigma0(&step, &outcome, &active, &screened.plane_active, n);
         history.push(sigma0);
-        // Apply the update.
-        for (i, u) in unknowns.list.iter().enumerate() {
-            x[i] += step.dx[i];
-            match u.strip {
-                None => calibration[u.index] += step.dx[i],
-                Some(s) => strips[s][u.index] += step.dx[i],
-            }
-        }
-        for ((plane, block), d) in planes.iter_mut().zip(&step.blocks).zip(&step.planes) {
-            if block.is_some() {
-                plane.update(*d);
-            }
-        }
+        state.apply(unknowns, &step, &outcome);
         for (i, o) in outcome.iter().enumerate() {
-            v[i] = o.3;
             if first {
-                results[i].before = o.0 as f32;
+                results[i].before = o.misclosure as f32;
             }
-            results[i].after = o.1 as f32;
-            results[i].normalised = o.2.abs() as f32;
+            results[i].after = o.residual as f32;
+            results[i].normalised = o.normalised.abs() as f32;
         }
-        // Blunders for the next iteration.
-        let mut norms: Vec<f64> = outcome
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| active[*i])
-            .map(|(_, o)| o.2.abs())
-            .collect();
-        let robust = if norms.is_empty() {
-            1.0
-        } else {
-            let mid = norms.len() / 2;
-            norms.select_nth_unstable_by(mid, f64::total_cmp);
-            1.4826 * norms[mid]
-        };
-        let scale = robust.max(1.0);
-        let new_rejected: Vec<bool> = outcome
-            .iter()
-            .map(|o| o.2.abs() > settings.snooping * scale)
-            .collect();
-        // Planes: robust spread of all their points' normalised residuals (blunders do not
-        // move a median; a curved or mixed patch does), and enough points left.
-        let mut new_active = vec![false; np];
-        let mut start = 0;
-        while start < n_pts {
-            let j = set.points[start].plane as usize;
-            let mut end = start;
-            while end < n_pts && set.points[end].plane as usize == j {
-                end += 1;
-            }
-            let mut a: Vec<f64> = outcome[start..end].iter().map(|o| o.2.abs()).collect();
-            let kept = (start..end).filter(|&i| !new_rejected[i]).count();
-            let mid = a.len() / 2;
-            a.select_nth_unstable_by(mid, f64::total_cmp);
-            let spread = 1.4826 * a[mid];
-            new_active[j] =
-                kept >= settings.min_plane_points && spread <= settings.plane_rms * scale;
-            start = end;
-        }
-        // Control planes: a control whose plane disagrees with the adjusted tie plane by more
-        // than `snooping` of its σ (a wrong match, a moved roof) is left out the same way.
-        let new_control: Vec<bool> = (0..np)
-            .map(|j| {
-                set.planes[j].control.as_ref().is_some_and(|c| {
-                    let p = &planes[j];
-                    let off = (c.normal.dot(&(c.point - p.centre)) - p.offset) / c.sigma_d;
-                    let tilt = p.normal.cross(&c.normal).norm() / c.sigma_normal;
-                    off.abs().max(tilt) <= settings.snooping * scale
-                })
-            })
-            .collect();
-        let changed =
-            new_rejected != rejected || new_active != plane_active || new_control != control_active;
-        control_active = new_control;
+        let next = screen(set, settings, &outcome, &active, &state.planes);
+        let changed = next.rejected != screened.rejected
+            || next.plane_active != screened.plane_active
+            || next.control_active != screened.control_active;
         let max_ratio = unknowns
             .list
             .iter()
@@ -335,41 +217,23 @@ pub fn adjust(
             .fold(0.0f64, f64::max);
         progress(iterations, sigma0);
         last = Some((step, sigma0, redundancy, active));
-        rejected = new_rejected;
-        plane_active = new_active;
+        screened = next;
         if max_ratio < settings.tolerance && !changed && !first {
             converged = true;
             break;
         }
     }
     let (step, sigma0, redundancy, used) = last.expect("at least one iteration");
-    let mut q = step.q.clone();
-    let mut scale = sigma0 * sigma0;
-    if settings.trajectory_correlation_s > 0.0 {
-        // The rows at the final state, over the points the last solve used.
-        let model = corrected_sensor(sensor, &calibration).model();
-        let pass = Pass {
-            set,
-            model: &model,
-            strips: &strips,
-            planes: &planes,
-            unknowns,
-            v: &v,
-            active: &used,
-        };
-        let m = super::correlated::trajectory_term(
-            &pass,
-            &step.blocks,
-            settings.trajectory_correlation_s,
-        );
-        let m = Mat::<f64>::from_fn(n, n, |r, c| m[r * n + c]);
-        q = &q + &q * &m * &q;
-        // Shared errors are partly taken up by the planes, so the residuals understate the
-        // noise and σ̂0 < 1 says nothing about the model: it only scales up.
-        scale = scale.max(1.0);
-    }
+    let (q, scale) = final_covariance(
+        set, sensor, unknowns, settings, &state, &step, &used, sigma0,
+    );
     let cofactor: Vec<f64> = (0..n * n).map(|k| q[(k / n, k % n)]).collect();
     let covariance: Vec<f64> = cofactor.iter().map(|q| scale * q).collect();
+    let Screened {
+        rejected,
+        plane_active,
+        control_active,
+    } = screened;
     for (i, r) in results.iter_mut().enumerate() {
         r.rejected = rejected[i] || !plane_active[set.points[i].plane as usize];
     }
@@ -379,6 +243,13 @@ pub fn adjust(
         .count();
     let controls_rejected = set.control_count() - controls_used;
     let planes_rejected = plane_active.iter().filter(|&&a| !a).count();
+    let State {
+        planes,
+        x,
+        calibration,
+        strips,
+        ..
+    } = state;
     Ok(Solution {
         converged,
         iterations,
@@ -403,4 +274,265 @@ pub fn adjust(
         trajectory_correlation_s: settings.trajectory_correlation_s,
         covariance_scale: scale,
     })
+}
+
+/// Where the adjustment stands: the unknowns, the planes, and each point's observation
+/// residuals (the next linearisation point is l + v).
+#[derive(Debug, Clone)]
+pub struct State {
+    pub planes: Vec<PlaneState>,
+    /// The reduced unknowns, in [`Unknowns::list`] order.
+    pub x: Vec<f64>,
+    pub calibration: [f64; 9],
+    pub strips: Vec<[f64; 6]>,
+    pub v: Vec<[f32; 8]>,
+}
+
+impl State {
+    /// The pass over the tie set at this state, with the sensor `model` this state's
+    /// calibration gives and the points `active`.
+    pub fn pass<'a>(
+        &'a self,
+        set: &'a TieSet,
+        model: &'a crate::sensor::SensorModel,
+        unknowns: &'a Unknowns,
+        active: &'a [bool],
+    ) -> Pass<'a> {
+        Pass {
+            set,
+            model,
+            strips: &self.strips,
+            planes: &self.planes,
+            unknowns,
+            v: &self.v,
+            active,
+        }
+    }
+
+    /// Moves the state by the solve's update and takes pass B's observation residuals.
+    pub fn apply(&mut self, unknowns: &Unknowns, step: &Step, outcome: &[Outcome]) {
+        for (i, u) in unknowns.list.iter().enumerate() {
+            self.x[i] += step.dx[i];
+            match u.strip {
+                None => self.calibration[u.index] += step.dx[i],
+                Some(s) => self.strips[s][u.index] += step.dx[i],
+            }
+        }
+        for ((plane, block), d) in self.planes.iter_mut().zip(&step.blocks).zip(&step.planes) {
+            if block.is_some() {
+                plane.update(*d);
+            }
+        }
+        for (v, o) in self.v.iter_mut().zip(outcome) {
+            *v = o.v;
+        }
+    }
+}
+
+/// One point after a solve (pass B).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// Its misclosure w at the state of the pass (m).
+    pub misclosure: f64,
+    /// Its condition residual e = a·x̂ + w (m).
+    pub residual: f64,
+    /// e·√w / √r, r its redundancy number (data snooping).
+    pub normalised: f64,
+    /// Its new observation residuals v = −C_ll Dᵀ w e (zero for an inactive point).
+    pub v: [f32; 8],
+    /// w e², its share of vᵀ C_ll⁻¹ v.
+    pub weighted_square: f64,
+}
+
+/// Pass B: every point evaluated again at the pass's state with the solve's update.
+pub fn residuals(pass: &Pass<'_>, step: &Step, active: &[bool]) -> Vec<Outcome> {
+    let (set, unknowns) = (pass.set, pass.unknowns);
+    let m = unknowns.row_len();
+    let nc = unknowns.calibration.len();
+    (0..set.points.len())
+        .into_par_iter()
+        .map(|i| {
+            let p = &set.points[i];
+            let r = pass.row(i);
+            let j = p.plane as usize;
+            let mut a = vec![0.0; m];
+            super::accumulate::pack_row(&r, unknowns, &mut a);
+            let dp = step.planes[j];
+            let mut ax = a[0] * dp[0] + a[1] * dp[1] + a[2] * dp[2];
+            for k in 0..nc {
+                ax += a[3 + k] * step.dx[k];
+            }
+            if let Some(b) = unknowns.strip_base[p.strip as usize] {
+                for k in 0..unknowns.strip_kinds.len() {
+                    ax += a[3 + nc + k] * step.dx[b + k];
+                }
+            }
+            let e = ax + r.misclosure;
+            let redundancy = match &step.blocks[j] {
+                Some(b) => {
+                    let ap = nalgebra::Vector3::new(a[0], a[1], a[2]);
+                    (1.0 - r.weight * (ap.transpose() * b.inv * ap)[0]).clamp(0.05, 1.0)
+                }
+                None => 1.0,
+            };
+            let norm = e * r.weight.sqrt() / redundancy.sqrt();
+            let lambda = r.weight * e;
+            let mut vn = [0.0f32; 8];
+            if active[i] {
+                for (k, v) in vn.iter_mut().enumerate() {
+                    let s = f64::from(p.sigma[k]);
+                    *v = (-s * s * r.d[k] * lambda) as f32;
+                }
+            }
+            Outcome {
+                misclosure: r.misclosure,
+                residual: e,
+                normalised: norm,
+                v: vn,
+                weighted_square: r.weight * e * e,
+            }
+        })
+        .collect()
+}
+
+/// σ̂0 and the redundancy from pass B over the points the solve used (`n` reduced unknowns).
+pub fn sigma0(
+    step: &Step,
+    outcome: &[Outcome],
+    active: &[bool],
+    plane_active: &[bool],
+    n: usize,
+) -> (f64, f64) {
+    let mut omega = step.omega_pseudo;
+    let mut used = 0usize;
+    for (i, o) in outcome.iter().enumerate() {
+        if active[i] {
+            omega += o.weighted_square; // vᵀ C_ll⁻¹ v = w e² for a scalar condition
+            used += 1;
+        }
+    }
+    let planes_used = (0..plane_active.len())
+        .filter(|&j| plane_active[j] && step.blocks[j].is_some())
+        .count();
+    let redundancy = (used + step.pseudo_count) as f64 - (3 * planes_used + n) as f64;
+    let sigma0 = if redundancy > 0.0 {
+        (omega / redundancy).sqrt()
+    } else {
+        1.0
+    };
+    (sigma0, redundancy)
+}
+
+/// What the next iteration uses: points not rejected as blunders, planes and control planes
+/// kept.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Screened {
+    pub rejected: Vec<bool>,
+    pub plane_active: Vec<bool>,
+    pub control_active: Vec<bool>,
+}
+
+/// Data snooping (ADJUSTMENT.md §5) on pass B's residuals, for the next iteration: points
+/// beyond `snooping`·σ, planes whose robust spread exceeds `plane_rms`·σ or that keep fewer
+/// than `min_plane_points`, control planes that disagree with their adjusted tie plane (σ:
+/// max(1, the robust σ̂0 of the `active` points)); `planes` are the adjusted ones.
+pub fn screen(
+    set: &TieSet,
+    settings: &Settings,
+    outcome: &[Outcome],
+    active: &[bool],
+    planes: &[PlaneState],
+) -> Screened {
+    let n_pts = set.points.len();
+    let np = set.planes.len();
+    let mut norms: Vec<f64> = outcome
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| active[*i])
+        .map(|(_, o)| o.normalised.abs())
+        .collect();
+    let robust = if norms.is_empty() {
+        1.0
+    } else {
+        let mid = norms.len() / 2;
+        norms.select_nth_unstable_by(mid, f64::total_cmp);
+        1.4826 * norms[mid]
+    };
+    let scale = robust.max(1.0);
+    let rejected: Vec<bool> = outcome
+        .iter()
+        .map(|o| o.normalised.abs() > settings.snooping * scale)
+        .collect();
+    // Planes: robust spread of all their points' normalised residuals (blunders do not
+    // move a median; a curved or mixed patch does), and enough points left.
+    let mut plane_active = vec![false; np];
+    let mut start = 0;
+    while start < n_pts {
+        let j = set.points[start].plane as usize;
+        let mut end = start;
+        while end < n_pts && set.points[end].plane as usize == j {
+            end += 1;
+        }
+        let mut a: Vec<f64> = outcome[start..end]
+            .iter()
+            .map(|o| o.normalised.abs())
+            .collect();
+        let kept = (start..end).filter(|&i| !rejected[i]).count();
+        let mid = a.len() / 2;
+        a.select_nth_unstable_by(mid, f64::total_cmp);
+        let spread = 1.4826 * a[mid];
+        plane_active[j] = kept >= settings.min_plane_points && spread <= settings.plane_rms * scale;
+        start = end;
+    }
+    // Control planes: a control whose plane disagrees with the adjusted tie plane by more
+    // than `snooping` of its σ (a wrong match, a moved roof) is left out the same way.
+    let control_active: Vec<bool> = (0..np)
+        .map(|j| {
+            set.planes[j].control.as_ref().is_some_and(|c| {
+                let p = &planes[j];
+                let off = (c.normal.dot(&(c.point - p.centre)) - p.offset) / c.sigma_d;
+                let tilt = p.normal.cross(&c.normal).norm() / c.sigma_normal;
+                off.abs().max(tilt) <= settings.snooping * scale
+            })
+        })
+        .collect();
+    Screened {
+        rejected,
+        plane_active,
+        control_active,
+    }
+}
+
+/// The reduced unknowns' cofactor matrix after the last solve and the factor that makes it
+/// their covariance: σ̂0²·N̄⁻¹, or with correlated trajectory errors max(σ̂0, 1)²·(N̄⁻¹ +
+/// N̄⁻¹ M N̄⁻¹), M from the rows at the final state over the points the last solve `used`.
+#[allow(clippy::too_many_arguments)]
+pub fn final_covariance(
+    set: &TieSet,
+    sensor: &Sensor,
+    unknowns: &Unknowns,
+    settings: &Settings,
+    state: &State,
+    step: &Step,
+    used: &[bool],
+    sigma0: f64,
+) -> (Mat<f64>, f64) {
+    let n = unknowns.len();
+    let mut q = step.q.clone();
+    let mut scale = sigma0 * sigma0;
+    if settings.trajectory_correlation_s > 0.0 {
+        let model = corrected_sensor(sensor, &state.calibration).model();
+        let pass = state.pass(set, &model, unknowns, used);
+        let m = super::correlated::trajectory_term(
+            &pass,
+            &step.blocks,
+            settings.trajectory_correlation_s,
+        );
+        let m = Mat::<f64>::from_fn(n, n, |r, c| m[r * n + c]);
+        q = &q + &q * &m * &q;
+        // Shared errors are partly taken up by the planes, so the residuals understate the
+        // noise and σ̂0 < 1 says nothing about the model: it only scales up.
+        scale = scale.max(1.0);
+    }
+    (q, scale)
 }
