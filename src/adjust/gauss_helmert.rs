@@ -536,3 +536,84 @@ pub fn final_covariance(
     }
     (q, scale)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::adjust::synthetic::synthetic;
+
+    fn outcome(normalised: f64, weighted_square: f64) -> Outcome {
+        Outcome {
+            misclosure: 0.0,
+            residual: 0.0,
+            normalised,
+            v: [0.0; 8],
+            weighted_square,
+        }
+    }
+
+    /// σ̂0 = √((vᵀPv of the pseudo-observations + Σ w e² of the active points) / r), r = active
+    /// points + pseudo-observations − 3 per solved plane − reduced unknowns.
+    #[test]
+    fn sigma0_counts_only_the_active_points_and_the_solved_planes() {
+        let step = Step {
+            dx: vec![0.0; 2],
+            planes: vec![[0.0; 3]; 2],
+            q: Mat::zeros(2, 2),
+            blocks: vec![None, None],
+            omega_pseudo: 3.0,
+            pseudo_count: 4,
+        };
+        let out: Vec<Outcome> = (0..10).map(|i| outcome(0.0, i as f64)).collect();
+        let active: Vec<bool> = (0..10).map(|i| i % 2 == 0).collect();
+        let (s0, r) = sigma0(&step, &out, &active, &[true, true], 2);
+        // Active: 0, 2, 4, 6, 8 (Σ = 20); r = 5 + 4 − 0 − 2 = 7.
+        assert_eq!(r, 7.0);
+        assert!((s0 - (23.0f64 / 7.0).sqrt()).abs() < 1e-15, "{s0}");
+        // No redundancy: σ̂0 is taken as 1.
+        let (s0, r) = sigma0(&step, &out, &[false; 10], &[true, true], 6);
+        assert_eq!((s0, r), (1.0, -2.0));
+    }
+
+    /// One wild point is rejected and its plane stays (the median ignores it); a plane whose
+    /// points all sit at 3.5 σ (the snooping limit, not beyond it) is dropped by its spread
+    /// (1.4826 · 3.5 > `plane_rms`) while none of its points is rejected.
+    #[test]
+    fn screen_rejects_a_blunder_and_drops_a_bad_plane() {
+        let (set, _) = synthetic(4000, 20, 3, 7);
+        let settings = Settings::default();
+        let planes: Vec<PlaneState> = set
+            .planes
+            .iter()
+            .map(|p| PlaneState::new(p.normal, p.centre))
+            .collect();
+        let n = set.points.len();
+        let active = vec![true; n];
+        let mut out: Vec<Outcome> = (0..n)
+            .map(|i| outcome(if i % 3 == 0 { 0.8 } else { -0.6 }, 1.0))
+            .collect();
+        out[17].normalised = -100.0;
+        let s = screen(&set, &settings, &out, &active, &planes);
+        assert!(s.rejected[17]);
+        assert_eq!(s.rejected.iter().filter(|&&r| r).count(), 1);
+        let p17 = set.points[17].plane as usize;
+        assert!(s.plane_active[p17], "one blunder does not drop its plane");
+        assert!(s.plane_active.iter().all(|&a| a));
+        // Every point of the first plane at 3.5 (below snooping, above plane_rms).
+        let first = set.points[0].plane as usize;
+        for (i, p) in set.points.iter().enumerate() {
+            if p.plane as usize == first {
+                out[i].normalised = 3.5;
+            }
+        }
+        let s = screen(&set, &settings, &out, &active, &planes);
+        assert!(!s.plane_active[first], "{:?}", settings);
+        let wild = usize::from(set.points[17].plane as usize != first);
+        assert_eq!(s.rejected.iter().filter(|&&r| r).count(), wild);
+        assert_eq!(s.plane_active.iter().filter(|&&a| !a).count(), 1);
+        assert!(
+            s.control_active.iter().all(|&c| !c),
+            "no controls in the set"
+        );
+    }
+}
