@@ -85,25 +85,25 @@ fn benches(c: &mut Criterion) {
     // 18) beside the series per point above (`utm_own`), blocks of 16 384 points as georef
     // takes them, the fits included; and coordinates alone, both ways.
     let frame = OutputFrame::new(Crs::Utm(UtmZone::new(32, true).unwrap())).unwrap();
-    let local = |block: &[GeorefPoint]| {
-        let p = frame.for_block(block.iter().map(|g| g.ecef));
-        block
-            .iter()
-            .map(|g| {
-                let (x, s) = p.project_covariance(g.ecef, &g.covariance());
-                x[0] + s.sigma[0]
-            })
-            .sum::<f64>()
-    };
     let local_xyz = |block: &[GeorefPoint]| {
         let p = frame.for_block(block.iter().map(|g| g.ecef));
         block.iter().map(|g| p.project(g.ecef)[0]).sum::<f64>()
     };
     g.bench_function(BenchmarkId::new("1_thread", "utm_local_blocks"), |b| {
-        b.iter(|| points.chunks(16_384).map(local).sum::<f64>())
+        b.iter(|| {
+            points
+                .chunks(16_384)
+                .map(|k| local_blocks(&frame, k))
+                .sum::<f64>()
+        })
     });
     g.bench_function(BenchmarkId::new("all_cores", "utm_local_blocks"), |b| {
-        b.iter(|| points.par_chunks(16_384).map(local).sum::<f64>())
+        b.iter(|| {
+            points
+                .par_chunks(16_384)
+                .map(|k| local_blocks(&frame, k))
+                .sum::<f64>()
+        })
     });
     // Projected PROJ CRSs take the same fit, PROJ evaluated at its nodes only.
     for (name, crs) in [
@@ -111,19 +111,14 @@ fn benches(c: &mut Criterion) {
         ("ed50_utm32_helmert_proj_local_blocks", "EPSG:23032"),
         ("utm32_egm96_geoid_proj_local_blocks", "EPSG:32632+5773"),
     ] {
-        let frame = OutputFrame::new(crs.parse().unwrap()).unwrap();
-        let local = |block: &[GeorefPoint]| {
-            let p = frame.for_block(block.iter().map(|g| g.ecef));
-            block
-                .iter()
-                .map(|g| {
-                    let (x, s) = p.project_covariance(g.ecef, &g.covariance());
-                    x[0] + s.sigma[0]
-                })
-                .sum::<f64>()
-        };
+        let proj = OutputFrame::new(crs.parse().unwrap()).unwrap();
         g.bench_function(BenchmarkId::new("1_thread", name), |b| {
-            b.iter(|| points.chunks(16_384).map(local).sum::<f64>())
+            b.iter(|| {
+                points
+                    .chunks(16_384)
+                    .map(|k| local_blocks(&proj, k))
+                    .sum::<f64>()
+            })
         });
     }
     g.bench_function(BenchmarkId::new("1_thread", "utm_own_coordinates"), |b| {
@@ -137,7 +132,6 @@ fn benches(c: &mut Criterion) {
     // The LAS/LAZ writer: point by point on one thread (the writer thread's old work) against
     // records encoded in blocks on all cores and appended (`RecordEncoder`, georef's path
     // since issue 18); UTM coordinates with five σ extras, 200 000 points.
-    let frame = OutputFrame::new(Crs::Utm(UtmZone::new(32, true).unwrap())).unwrap();
     let las_points: Vec<(LasPoint, [f32; 5])> = points
         .iter()
         .map(|g| {
@@ -234,6 +228,19 @@ fn benches(c: &mut Criterion) {
         );
     }
     g.finish();
+}
+
+/// One block's points with σ through its local fit ([`OutputFrame::for_block`]), the fit
+/// included, as georef's compute stage takes them.
+fn local_blocks(frame: &OutputFrame, block: &[GeorefPoint]) -> f64 {
+    let p = frame.for_block(block.iter().map(|g| g.ecef));
+    block
+        .iter()
+        .map(|g| {
+            let (x, s) = p.project_covariance(g.ecef, &g.covariance());
+            x[0] + s.sigma[0]
+        })
+        .sum()
 }
 
 criterion_group!(georef_benches, benches);

@@ -215,32 +215,23 @@ pub struct Located {
     to_axes: Option<Mat3>,
 }
 
-/// A projected PROJ CRS as the exact map of a local fit: the same coordinates and Jacobian as
-/// [`OutputFrame::project_covariance`] (NaN where PROJ fails, which no fit accepts).
-struct ProjMap<'a>(&'a ProjFrame);
+/// A projected CRS (UTM, or PROJ's) as the exact map of a local fit: the coordinates and the
+/// Jacobian of [`OutputFrame::projected`] (NaN where PROJ fails, which no fit accepts).
+struct ForwardMap<'a>(&'a OutputFrame);
 
-impl ExactMap for ProjMap<'_> {
+impl ExactMap for ForwardMap<'_> {
     fn value(&self, ecef: &[f64; 3]) -> [f64; 3] {
-        let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(*ecef));
-        self.0
-            .forward(lat, lon, h, false)
-            .map_or([f64::NAN; 3], |(xyz, _)| xyz)
+        self.0.project(*ecef)
     }
 
     fn with_jacobian(&self, ecef: &[f64; 3]) -> ([f64; 3], Mat3) {
-        let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(*ecef));
-        match self.0.forward(lat, lon, h, true) {
-            Ok((xyz, Some(j))) => (xyz, j * ecef_to_enu_rotation(lat, lon)),
-            _ => ([f64::NAN; 3], Mat3::from_element(f64::NAN)),
-        }
+        self.0
+            .projected(*ecef)
+            .unwrap_or(([f64::NAN; 3], Mat3::from_element(f64::NAN)))
     }
 
-    /// PROJ's derivatives are the projection's alone, on the CRS's ellipsoid: a datum shift's
-    /// scale and rotation (a few 1e-6, see [`ProjFrame::check_derivatives`]) are in the
-    /// coordinates, and so in the fit's gradient, but not in them. The fit's σ then differ
-    /// from the per-point path's by that much, 50 nm on a σ of 5 cm.
     fn jacobian_tolerance(&self) -> f64 {
-        2e-5
+        self.0.fit_jacobian_tolerance()
     }
 }
 
@@ -258,19 +249,17 @@ impl ExactMap for InverseMap<'_> {
         let Ok(at) = self.0.locate(*xyz) else {
             return nan;
         };
-        match at.to_axes.or_else(|| self.0.axes_at(at.ecef)) {
+        match at
+            .to_axes
+            .or_else(|| self.0.projected(at.ecef).map(|(_, q)| q))
+        {
             Some(q) => q.try_inverse().map_or(nan, |inv| (at.ecef, inv)),
             None => nan,
         }
     }
 
-    /// UTM's Jacobian is the series' own; PROJ's leaves out a datum shift's scale (see
-    /// [`ProjMap`]).
     fn jacobian_tolerance(&self) -> f64 {
-        match self.0 {
-            OutputFrame::Utm(_) => crate::frames::local_utm::JACOBIAN_TOLERANCE,
-            _ => 2e-5,
-        }
+        self.0.fit_jacobian_tolerance()
     }
 }
 
@@ -458,10 +447,9 @@ impl OutputFrame {
     /// the frame itself otherwise (geographic, geocentric), or where no fit is accepted (a grid
     /// shift or geoid whose interpolation kinks inside the block, say).
     pub fn for_block(&self, points: impl IntoIterator<Item = [f64; 3]>) -> BlockProjection<'_> {
-        let fit = match self {
-            OutputFrame::Utm(zone) => LocalBox::of(points).and_then(|b| LocalUtm::fit(zone, &b)),
-            OutputFrame::Proj(p) if p.crs.horizontal == Horizontal::Projected => {
-                LocalBox::of(points).and_then(|b| LocalUtm::fit(&ProjMap(p), &b))
+        let fit = match self.horizontal() {
+            Horizontal::Projected => {
+                LocalBox::of(points).and_then(|b| LocalUtm::fit(&ForwardMap(self), &b))
             }
             _ => None,
         };
@@ -485,22 +473,39 @@ impl OutputFrame {
         BlockLocation { frame: self, fit }
     }
 
-    /// The map from ECEF to this CRS's axes at an ECEF point, for a projected CRS: the
-    /// Jacobian [`OutputFrame::project_covariance`] rotates covariances with.
-    fn axes_at(&self, ecef: [f64; 3]) -> Option<Mat3> {
+    /// A projected CRS's coordinates of an ECEF point and the Jacobian ∂(x, y, z)/∂(X, Y, Z)
+    /// its covariance rotates with (UTM: `enu_to_grid_at_height · enu`; PROJ: its derivatives
+    /// over the radii at the point's height, times enu); `None` for other CRSs and where PROJ
+    /// fails.
+    fn projected(&self, ecef: [f64; 3]) -> Option<([f64; 3], Mat3)> {
         let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(ecef));
+        let enu = ecef_to_enu_rotation(lat, lon);
         match self {
             OutputFrame::Utm(zone) => {
-                let g = zone.forward(lat, lon);
-                Some(g.enu_to_grid_at_height(lat, h) * ecef_to_enu_rotation(lat, lon))
+                let gp = zone.forward(lat, lon);
+                let to_grid = gp.enu_to_grid_at_height(lat, h) * enu;
+                Some(([gp.easting, gp.northing, h], to_grid))
             }
             OutputFrame::Proj(p) if p.crs.horizontal == Horizontal::Projected => {
                 match p.forward(lat, lon, h, true) {
-                    Ok((_, Some(j))) => Some(j * ecef_to_enu_rotation(lat, lon)),
+                    Ok((xyz, Some(j))) => Some((xyz, j * enu)),
                     _ => None,
                 }
             }
             _ => None,
+        }
+    }
+
+    /// How far a local fit's gradient may differ from [`OutputFrame::projected`]'s Jacobian:
+    /// UTM's is the series' own derivative; PROJ's derivatives are the projection's alone, on
+    /// the CRS's ellipsoid, so a datum shift's scale and rotation (a few 1e-6, see
+    /// [`ProjFrame::check_derivatives`]) are in the coordinates, and so in the fit's gradient,
+    /// but not in them. The fit's σ then differ from the per-point path's by that much, 50 nm
+    /// on a σ of 5 cm.
+    fn fit_jacobian_tolerance(&self) -> f64 {
+        match self {
+            OutputFrame::Utm(_) => crate::frames::local_utm::JACOBIAN_TOLERANCE,
+            _ => 2e-5,
         }
     }
 
@@ -543,41 +548,46 @@ impl OutputFrame {
     /// [`OutputFrame::project_with_sigma`] for a point and an ECEF covariance (m²) given
     /// apart. NaN where PROJ cannot transform the point.
     pub fn project_covariance(&self, ecef: [f64; 3], cov: &Mat3) -> ([f64; 3], PointSigma) {
+        let nan = || {
+            (
+                [f64::NAN; 3],
+                PointSigma {
+                    sigma: [f64::NAN; 3],
+                    total_thu: f64::NAN,
+                    total_tvu: f64::NAN,
+                },
+            )
+        };
+        // Projected: σ and THU/TVU in the grid axes.
+        if self.horizontal() == Horizontal::Projected {
+            return match self.projected(ecef) {
+                Some((xyz, axes)) => (xyz, point_sigma(cov, Some(&axes), None)),
+                None => nan(),
+            };
+        }
         let (lat, lon, h) = ecef_to_geodetic(&Vec3::from(ecef));
         let enu = ecef_to_enu_rotation(lat, lon);
         match self {
             OutputFrame::Ecef => (ecef, point_sigma(cov, None, Some(&enu))),
-            OutputFrame::Utm(zone) => {
-                let gp = zone.forward(lat, lon);
-                let to_grid = gp.enu_to_grid_at_height(lat, h) * enu;
-                (
-                    [gp.easting, gp.northing, h],
-                    point_sigma(cov, Some(&to_grid), None),
-                )
-            }
             OutputFrame::Geographic => (
                 [lon.to_degrees(), lat.to_degrees(), h],
                 point_sigma(cov, Some(&enu), None),
             ),
+            // Geographic (σ along east, north, up) or geocentric (along its axes, THU/TVU
+            // level at the point).
             OutputFrame::Proj(p) => match p.forward(lat, lon, h, true) {
                 Ok((xyz, Some(j))) => {
-                    let level = (p.crs.horizontal == Horizontal::Geocentric).then_some(&enu);
-                    let axes = if p.crs.horizontal == Horizontal::Geocentric {
-                        j
-                    } else {
-                        j * enu
-                    };
-                    (xyz, point_sigma(cov, Some(&axes), level))
+                    let geocentric = p.crs.horizontal == Horizontal::Geocentric;
+                    let axes = if geocentric { j } else { j * enu };
+                    (
+                        xyz,
+                        point_sigma(cov, Some(&axes), geocentric.then_some(&enu)),
+                    )
                 }
-                _ => (
-                    [f64::NAN; 3],
-                    PointSigma {
-                        sigma: [f64::NAN; 3],
-                        total_thu: f64::NAN,
-                        total_tvu: f64::NAN,
-                    },
-                ),
+                _ => nan(),
             },
+            // Projected: answered above.
+            OutputFrame::Utm(_) => nan(),
         }
     }
 
@@ -649,7 +659,8 @@ mod tests {
 
     /// The block path that georef takes for UTM against PROJ itself, over a whole zone and
     /// ±80° latitude: PROJ's inverse of EPSG:4978 gives each ECEF point's geodetic position,
-    /// PROJ's UTM its grid coordinates; rigor's fitted polynomial must be within 0.05 mm.
+    /// PROJ's UTM its grid coordinates; rigor's fitted polynomial must be within 5 µm (the fit's
+    /// own check; the issue asks for 0.05 mm).
     #[test]
     fn utm_blocks_match_proj_over_the_whole_zone() {
         let geocentric = Transform::new("EPSG:4978").unwrap();
@@ -684,7 +695,7 @@ mod tests {
                                 .abs()
                                 .max((with_sigma[k] - want[k]).abs());
                             worst = worst.max(d);
-                            assert!(d < 5e-5, "{lat}° {dlon}° axis {k}: {d} m");
+                            assert!(d < 5e-6, "{lat}° {dlon}° axis {k}: {d} m");
                         }
                     }
                 }
@@ -695,7 +706,7 @@ mod tests {
 
     /// Projected PROJ CRSs take the same local fit with PROJ as its exact map: Lambert-93,
     /// RD New, State Plane New York in US feet and UTM + the EGM96 geoid, each on a 2 km ×
-    /// 2 km × 1 km block inside its area. Coordinates within 0.05 mm (or 0.05 mm in feet) and
+    /// 2 km × 1 km block inside its area. Coordinates within 5 µm (or 5e-6 ft) and
     /// σ within 2e-5 relative of PROJ per point (its derivatives leave out the datum shift's
     /// scale, which the fit's gradient carries).
     #[test]
@@ -724,7 +735,7 @@ mod tests {
                 let (got, gs) = projection.project_covariance(*x, &cov);
                 for k in 0..3 {
                     assert!(
-                        (got[k] - want[k]).abs() < 5e-5,
+                        (got[k] - want[k]).abs() < 5e-6,
                         "{crs} axis {k}: {got:?} {want:?}"
                     );
                     let r = (gs.sigma[k] - ws.sigma[k]).abs() / ws.sigma[k];
@@ -745,7 +756,7 @@ mod tests {
 
     /// The inverse fit (CRS coordinates → ECEF, as `tpu` places delivered points) against
     /// the frame's own `locate`: UTM at ±60° and across a zone's edge, Lambert-93 and State
-    /// Plane New York in US feet; ECEF within 0.05 mm, σ within 2e-5 relative.
+    /// Plane New York in US feet; ECEF within 5 µm, σ within 2e-5 relative.
     #[test]
     fn inverse_blocks_match_locate() {
         let cov = Mat3::new(4e-4, 1e-5, -2e-5, 1e-5, 9e-4, 3e-5, -2e-5, 3e-5, 2.5e-3);
@@ -782,7 +793,7 @@ mod tests {
                 let want = frame.locate(*xyz).unwrap();
                 let got = located.locate(*xyz).unwrap();
                 let d = (Vec3::from(got.ecef) - Vec3::from(want.ecef)).norm();
-                assert!(d < 5e-5, "{frame:?}: {d} m");
+                assert!(d < 5e-6, "{frame:?}: {d} m");
                 let (a, b) = (frame.sigma_at(&got, &cov), frame.sigma_at(&want, &cov));
                 for k in 0..3 {
                     let r = (a.sigma[k] - b.sigma[k]).abs() / b.sigma[k];

@@ -678,7 +678,7 @@ impl Compute<'_> {
     /// The batch's LAS records, encoded in blocks of [`BLOCK`] points on the rayon pool. Every
     /// point fits the grid: [`Compute::check_representable`] has seen them all.
     fn encode(&self, batch: &Batch) -> Result<Vec<Records>> {
-        let dims = batch.dims.max(1);
+        let d = batch.dims;
         batch
             .points
             .par_chunks(BLOCK)
@@ -687,8 +687,8 @@ impl Compute<'_> {
                 let mut records = self.encoder.records(points.len());
                 for (k, p) in points.iter().enumerate() {
                     let i = b * BLOCK + k;
-                    let extras = batch.extras.get(i * dims..(i + 1) * dims);
-                    let extras = if batch.dims == 0 { &[][..] } else { extras.unwrap_or(&[]) };
+                    // `push` refuses extras of the wrong length, so a short slice cannot pass.
+                    let extras = batch.extras.get(i * d..(i + 1) * d).unwrap_or(&[]);
                     self.encoder.push(&mut records, p, extras).map_err(|axis| {
                         Error::Internal(format!(
                             "point {i} of a chunk does not fit the LAS grid (axis {axis}) after the grid check"

@@ -212,3 +212,17 @@ pub fn simulate_block(dir: &Path, config: &str) -> PathBuf {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     sim
 }
+
+/// The `strip` preset cut down to a few thousand pulses per line (a 300 m site, 100 m of
+/// flight at 5 kHz, 4 buildings, 10 trees), `strips` lines, simulated into `dir`.
+pub fn tiny_block(dir: &Path, strips: usize) {
+    use rigor::simulate::{SimConfig, Simulation, write_block};
+    let mut c = SimConfig::preset("strip").unwrap();
+    c.site.size_m = [300.0, 300.0];
+    c.flight.strips = strips;
+    c.flight.length_m = 100.0;
+    c.scanner.pulse_rate_hz = 5_000.0;
+    c.scene.buildings = 4;
+    c.scene.trees = 10;
+    write_block(&Simulation::new(c).unwrap(), dir, &|_, _, _| {}).unwrap();
+}

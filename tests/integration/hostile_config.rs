@@ -8,7 +8,7 @@ use std::process::{Command, Output};
 
 use rigor::io::las::{LasOptions, LasPoint, LasWriter};
 use rigor::observations::Pulse;
-use rigor::simulate::{SimConfig, Simulation, write_block};
+use rigor::simulate::{SimConfig, Simulation};
 
 use super::common::{line, rigor_bin, write_binary, write_sbet};
 
@@ -262,14 +262,7 @@ fn a_verify_grid_beyond_memory_is_refused_naming_the_strip() {
 fn the_missing_gpu_notice_comes_once_per_process() {
     let d = tempfile::tempdir().unwrap();
     let p = d.path();
-    let mut c = SimConfig::preset("strip").unwrap();
-    c.site.size_m = [300.0, 300.0];
-    c.flight.strips = 2;
-    c.flight.length_m = 100.0;
-    c.scanner.pulse_rate_hz = 5_000.0;
-    c.scene.buildings = 4;
-    c.scene.trees = 10;
-    write_block(&Simulation::new(c).unwrap(), p, &|_, _, _| {}).unwrap();
+    super::common::tiny_block(p, 2);
     // planes georeferences both strips and computes the cell moments: three device choices.
     let o = run(
         p,

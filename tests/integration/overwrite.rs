@@ -4,21 +4,13 @@
 
 use std::process::Command;
 
-use rigor::simulate::{SimConfig, Simulation, write_block};
-
 use super::common::{rigor_bin, snapshot};
 
 #[test]
 fn outputs_that_would_destroy_inputs_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path();
-    let mut c = SimConfig::preset("strip").unwrap();
-    c.site.size_m = [300.0, 300.0];
-    c.flight.length_m = 100.0;
-    c.scanner.pulse_rate_hz = 5_000.0;
-    c.scene.buildings = 4;
-    c.scene.trees = 10;
-    write_block(&Simulation::new(c).unwrap(), p, &|_, _, _| {}).unwrap();
+    super::common::tiny_block(p, 1);
     std::fs::create_dir(p.join("sub")).unwrap();
     // A project whose sensor is where adjust writes the adjusted one.
     let project = std::fs::read_to_string(p.join("project.toml")).unwrap();
@@ -191,13 +183,7 @@ fn outputs_that_would_destroy_inputs_are_refused() {
 fn a_failed_run_leaves_none_of_its_outputs() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path();
-    let mut c = SimConfig::preset("strip").unwrap();
-    c.site.size_m = [300.0, 300.0];
-    c.flight.length_m = 100.0;
-    c.scanner.pulse_rate_hz = 5_000.0;
-    c.scene.buildings = 4;
-    c.scene.trees = 10;
-    write_block(&Simulation::new(c).unwrap(), p, &|_, _, _| {}).unwrap();
+    super::common::tiny_block(p, 1);
     std::fs::create_dir(p.join("maps.png")).unwrap();
     std::fs::write(p.join("bad_planes.csv"), "id,nx\nP1,zero\n").unwrap();
     let project = std::fs::read_to_string(p.join("project.toml")).unwrap();

@@ -5,8 +5,6 @@
 use std::path::Path;
 use std::process::Command;
 
-use rigor::simulate::{SimConfig, Simulation, write_block};
-
 use super::common::rigor_bin;
 
 /// FNV-1a 64 (Fowler, Noll, Vo), written here from its definition, not taken from rigor.
@@ -158,13 +156,7 @@ fn a_stale_after_picture_without_an_adjustment_is_not_embedded() {
 fn a_precision_map_shows_until_its_strip_is_georeferenced_again() {
     let d = tempfile::tempdir().unwrap();
     let p = d.path();
-    let mut c = SimConfig::preset("strip").unwrap();
-    c.site.size_m = [300.0, 300.0];
-    c.flight.length_m = 100.0;
-    c.scanner.pulse_rate_hz = 5_000.0;
-    c.scene.buildings = 4;
-    c.scene.trees = 10;
-    write_block(&Simulation::new(c).unwrap(), p, &|_, _, _| {}).unwrap();
+    super::common::tiny_block(p, 1);
     let georef = |extra: &[&str]| {
         let o = Command::new(rigor_bin())
             .current_dir(p)
