@@ -39,7 +39,7 @@ fn benches(c: &mut Criterion) {
     let n = set.points.len();
     let v = vec![[0.0f32; 8]; n];
     let active = vec![true; n];
-    let strips = vec![[0.0; 6]; set.strip_names.len()];
+    let strips = vec![vec![[0.0; 6]]; set.strip_names.len()];
     let model = sensor.model();
     let pass = Pass {
         set: &set,

@@ -83,6 +83,10 @@ pub struct Adjust {
     pub prior_sigma: BTreeMap<String, f64>,
     /// Correlation time of the trajectory's errors (s), 0 when absent (README "Conventions").
     pub trajectory_correlation_s: f64,
+    /// How strip corrections vary in time (`strip_corrections`; constant when absent).
+    pub strip_corrections: crate::adjust::timeline::CorrectionModel,
+    /// The gauss-markov knot spacing (s); None: the default from τ and the tie planes.
+    pub knot_spacing_s: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -120,6 +124,8 @@ struct RawAdjust {
     #[serde(default)]
     prior_sigma: BTreeMap<String, f64>,
     trajectory_correlation_s: Option<f64>,
+    strip_corrections: Option<String>,
+    knot_spacing_s: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -259,8 +265,42 @@ impl Project {
                         ),
                     ));
                 }
+                use crate::adjust::timeline::CorrectionModel;
+                let model = match &a.strip_corrections {
+                    None => CorrectionModel::Constant,
+                    Some(m) => {
+                        CorrectionModel::parse(m).map_err(|e| Error::file(path, e.to_string()))?
+                    }
+                };
+                if let Some(h) = a.knot_spacing_s {
+                    if !(h.is_finite() && h > 0.0) {
+                        return Err(Error::file(
+                            path,
+                            format!(
+                                "[adjust] field 'knot_spacing_s': {h}: expected a spacing in seconds, > 0"
+                            ),
+                        ));
+                    }
+                    if model != CorrectionModel::GaussMarkov {
+                        return Err(Error::file(
+                            path,
+                            format!(
+                                "[adjust] field 'knot_spacing_s' is for strip_corrections = \"gauss-markov\", not \"{}\"",
+                                model.name()
+                            ),
+                        ));
+                    }
+                }
+                if model == CorrectionModel::GaussMarkov && tau == 0.0 {
+                    return Err(Error::file(
+                        path,
+                        "[adjust] strip_corrections = \"gauss-markov\" needs the trajectory error's correlation time: set trajectory_correlation_s (s, > 0)",
+                    ));
+                }
                 Adjust {
                     trajectory_correlation_s: tau,
+                    strip_corrections: model,
+                    knot_spacing_s: a.knot_spacing_s,
                     estimate: a.estimate,
                     fixed_strip: a.fixed_strip,
                     control_planes: a.control_planes.as_deref().map(rel),
@@ -388,6 +428,52 @@ mod tests {
             let e = Project::load(&p).unwrap_err();
             assert!(
                 e.is_bad_input() && e.to_string().contains("trajectory_correlation_s"),
+                "{bad}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn strip_corrections_and_knot_spacing_are_checked() {
+        use crate::adjust::timeline::CorrectionModel;
+        let d = tempfile::tempdir().unwrap();
+        let base = "sensor = \"s.toml\"\ncrs = \"utm\"\n[[strip]]\nname = \"L01\"\ntrajectory = \"t\"\nobservations = \"o\"\n[adjust]\n";
+        let p = write(d.path(), base);
+        let a = Project::load(&p).unwrap().adjust;
+        assert_eq!(
+            (a.strip_corrections, a.knot_spacing_s),
+            (CorrectionModel::Constant, None)
+        );
+        let p = write(
+            d.path(),
+            &format!(
+                "{base}strip_corrections = \"gauss-markov\"\ntrajectory_correlation_s = 20.0\nknot_spacing_s = 2.5\n"
+            ),
+        );
+        let a = Project::load(&p).unwrap().adjust;
+        assert_eq!(
+            (a.strip_corrections, a.knot_spacing_s),
+            (CorrectionModel::GaussMarkov, Some(2.5))
+        );
+        for (bad, field) in [
+            ("strip_corrections = \"spline\"\n", "strip_corrections"),
+            (
+                "strip_corrections = \"gauss-markov\"\n",
+                "trajectory_correlation_s",
+            ),
+            (
+                "strip_corrections = \"linear\"\nknot_spacing_s = 2.0\n",
+                "knot_spacing_s",
+            ),
+            (
+                "strip_corrections = \"gauss-markov\"\ntrajectory_correlation_s = 5.0\nknot_spacing_s = 0.0\n",
+                "knot_spacing_s",
+            ),
+        ] {
+            let p = write(d.path(), &format!("{base}{bad}"));
+            let e = Project::load(&p).unwrap_err();
+            assert!(
+                e.is_bad_input() && e.to_string().contains(field),
                 "{bad}: {e}"
             );
         }

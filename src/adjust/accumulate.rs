@@ -9,7 +9,7 @@
 use rayon::prelude::*;
 
 use super::model::{PlaneState, Row, evaluate};
-use super::tieset::TieSet;
+use super::tieset::{PlanePoint, TieSet};
 use super::unknowns::Unknowns;
 use crate::sensor::SensorModel;
 
@@ -63,16 +63,26 @@ pub fn packed(m: usize, i: usize, j: usize) -> usize {
     i * (2 * m - i + 1) / 2 + (j - i)
 }
 
-/// The row of A for the estimated unknowns, into `out` (length [`Unknowns::row_len`]).
+/// The row of A for the estimated unknowns, into `out` (length [`Unknowns::row_len`]); the
+/// strip corrections' partials are split between the left and right knot of the point's
+/// interval by `alpha`, the right knot's weight (0 for constant corrections).
 #[inline]
-pub fn pack_row(row: &Row, u: &Unknowns, out: &mut [f64]) {
+pub fn pack_row(row: &Row, u: &Unknowns, alpha: f64, out: &mut [f64]) {
     out[..3].copy_from_slice(&row.plane);
     let nc = u.calibration.len();
+    let ns = u.strip_kinds.len();
     for (k, &c) in u.calibration.iter().enumerate() {
         out[3 + k] = row.calibration[c];
     }
-    for (k, &s) in u.strip_kinds.iter().enumerate() {
-        out[3 + nc + k] = row.d[s];
+    if u.timeline.slots() == 1 {
+        for (k, &s) in u.strip_kinds.iter().enumerate() {
+            out[3 + nc + k] = row.d[s];
+        }
+    } else {
+        for (k, &s) in u.strip_kinds.iter().enumerate() {
+            out[3 + nc + k] = (1.0 - alpha) * row.d[s];
+            out[3 + nc + ns + k] = alpha * row.d[s];
+        }
     }
 }
 
@@ -80,7 +90,8 @@ pub fn pack_row(row: &Row, u: &Unknowns, out: &mut [f64]) {
 pub struct Pass<'a> {
     pub set: &'a TieSet,
     pub model: &'a SensorModel,
-    pub strips: &'a [[f64; 6]],
+    /// Per strip, its corrections at its knots ([`Unknowns::timeline`]).
+    pub strips: &'a [Vec<[f64; 6]>],
     pub planes: &'a [PlaneState],
     pub unknowns: &'a Unknowns,
     /// Observation residuals so far, one per point.
@@ -90,18 +101,51 @@ pub struct Pass<'a> {
 }
 
 impl Pass<'_> {
+    /// Point `i` as the adjustment weighs it: its trajectory σ scaled to what the strip's
+    /// knots leave to it ([`Unknowns::trajectory_scale`]).
+    #[inline]
+    pub fn point(&self, i: usize) -> PlanePoint {
+        let mut p = self.set.points[i];
+        if let Some(f) = self.unknowns.trajectory_scale.get(p.strip as usize) {
+            for (s, f) in p.sigma.iter_mut().zip(f) {
+                *s *= f;
+            }
+        }
+        p
+    }
+
+    /// The right knot's weight of point `i` in its interval.
+    #[inline]
+    pub fn alpha(&self, i: usize) -> f64 {
+        let p = &self.set.points[i];
+        self.unknowns.timeline.locate(p.strip as usize, p.time).1
+    }
+
     /// Evaluates point `i`.
     #[inline]
     pub fn row(&self, i: usize) -> Row {
-        let p = &self.set.points[i];
+        let p = self.point(i);
+        let s = p.strip as usize;
+        let strip = self
+            .unknowns
+            .timeline
+            .interpolate(s, &self.strips[s], p.time);
         evaluate(
             self.model,
             &self.set.frame,
-            &self.strips[p.strip as usize],
+            &strip,
             &self.planes[p.plane as usize],
-            p,
+            &p,
             &self.v[i],
         )
+    }
+
+    /// Point `i`'s row of A, into `out`; returns its row evaluation.
+    #[inline]
+    pub fn packed_row(&self, i: usize, out: &mut [f64]) -> Row {
+        let r = self.row(i);
+        pack_row(&r, self.unknowns, self.alpha(i), out);
+        r
     }
 
     /// The CPU accumulation: one [`Sums`] per group of the tie set.
@@ -117,8 +161,7 @@ impl Pass<'_> {
                     if !self.active[i] {
                         continue;
                     }
-                    let r = self.row(i);
-                    pack_row(&r, self.unknowns, &mut a);
+                    let r = self.packed_row(i, &mut a);
                     sums.add(&a, r.weight, r.misclosure);
                 }
                 sums

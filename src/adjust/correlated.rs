@@ -29,7 +29,7 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
-use super::accumulate::{Pass, pack_row};
+use super::accumulate::Pass;
 use super::solve::PlaneBlock;
 
 /// Bins per correlation time.
@@ -87,11 +87,12 @@ impl<'a, 'p> Strip<'a, 'p> {
         }
     }
 
-    /// ā = T_j a: a point row (or a sum of rows, m entries) of plane j in the reduced unknowns.
-    fn reduce(&self, j: usize, a: &[f64], out: &mut [f64]) {
+    /// ā = T_j a: a point row (or a sum of rows, m entries) of plane j in knot interval
+    /// `knot` in the reduced unknowns.
+    fn reduce(&self, (j, knot): (usize, usize), a: &[f64], out: &mut [f64]) {
         let k = &self.blocks[j].as_ref().expect("only planes with a block").k;
         for (r, &ar) in a.iter().enumerate().take(self.m).skip(3) {
-            if let Some(c) = self.pass.unknowns.column(self.strip, r) {
+            if let Some(c) = self.pass.unknowns.column(self.strip, knot, r) {
                 out[c] += ar;
             }
         }
@@ -110,16 +111,17 @@ impl<'a, 'p> Strip<'a, 'p> {
         let set = self.pass.set;
         let h = self.tau / BINS_PER_TAU;
         let mut total = vec![0.0; n * n];
-        // Per plane: Σ c_i a_i a_iᵀ (m × m), the i = j terms; c_i = Σ_k (w D_k σ_k)².
-        let mut diagonal: HashMap<usize, Vec<f64>> = HashMap::new();
-        // The open bin: per plane, Σ w D_k σ_k a (6 × m).
-        let mut bin: HashMap<usize, Vec<f64>> = HashMap::new();
+        // Per (plane, knot interval): Σ c_i a_i a_iᵀ (m × m), the i = j terms;
+        // c_i = Σ_k (w D_k σ_k)².
+        let mut diagonal: HashMap<(usize, usize), Vec<f64>> = HashMap::new();
+        // The open bin: per (plane, knot interval), Σ w D_k σ_k a (6 × m).
+        let mut bin: HashMap<(usize, usize), Vec<f64>> = HashMap::new();
         let mut f = vec![vec![0.0; n]; 6];
         // The open bin, and the bin flushed before it.
         let (mut open, mut flushed): (Option<i64>, Option<i64>) = (None, None);
         let mut a = vec![0.0; m];
         let mut q = vec![0.0; n];
-        let mut flush = |bin: &mut HashMap<usize, Vec<f64>>,
+        let mut flush = |bin: &mut HashMap<(usize, usize), Vec<f64>>,
                          f: &mut [Vec<f64>],
                          this: i64,
                          flushed: &mut Option<i64>,
@@ -147,7 +149,7 @@ impl<'a, 'p> Strip<'a, 'p> {
             bin.clear();
         };
         for &i in idx {
-            let p = &set.points[i];
+            let p = self.pass.point(i);
             let b = ((p.time - set.points[idx[0]].time) / h).floor() as i64;
             if let Some(prev) = open
                 && prev != b
@@ -155,9 +157,9 @@ impl<'a, 'p> Strip<'a, 'p> {
                 flush(&mut bin, &mut f, prev, &mut flushed, &mut total);
             }
             open = Some(b);
-            let row = self.pass.row(i);
-            pack_row(&row, self.pass.unknowns, &mut a);
-            let j = p.plane as usize;
+            let row = self.pass.packed_row(i, &mut a);
+            let knot = self.pass.unknowns.timeline.locate(self.strip, p.time).0;
+            let j = (p.plane as usize, knot);
             let sums = bin.entry(j).or_insert_with(|| vec![0.0; 6 * m]);
             let mut c = 0.0;
             for k in 0..6 {
@@ -249,7 +251,7 @@ mod tests {
             .iter()
             .map(|p| PlaneState::new(p.normal, p.centre))
             .collect();
-        let strips = vec![[0.0; 6]; set.strip_names.len()];
+        let strips = vec![vec![[0.0; 6]]; set.strip_names.len()];
         let v = vec![[0.0f32; 8]; set.points.len()];
         let active = vec![true; set.points.len()];
         let pass = Pass {
@@ -275,12 +277,12 @@ mod tests {
             let Some(b) = &step.blocks[p.plane as usize] else {
                 continue;
             };
-            let row = pass.row(i);
-            pack_row(&row, &u, &mut a);
+            let row = pass.packed_row(i, &mut a);
+            let knot = u.timeline.locate(p.strip as usize, p.time).0;
             // ā = a_o − (N_jj⁻¹ N_jo)ᵀ a_p.
             let mut abar = vec![0.0; n];
             for (r, &ar) in a.iter().enumerate().skip(3) {
-                if let Some(c) = u.column(p.strip as usize, r) {
+                if let Some(c) = u.column(p.strip as usize, knot, r) {
                     abar[c] += ar;
                 }
             }

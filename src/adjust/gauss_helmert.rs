@@ -96,8 +96,11 @@ pub struct Solution {
     /// Block-wide corrections (SI, [`crate::uncertainty::PARAMETERS`] order); zero where not
     /// estimated.
     pub calibration: [f64; 9],
-    /// Per strip (ΔN, ΔE, ΔD m, Δroll, Δpitch, Δheading rad).
+    /// Per strip (ΔN, ΔE, ΔD m, Δroll, Δpitch, Δheading rad): its time-mean correction
+    /// ([`super::timeline::Timeline::mean_weights`]; the correction itself when constant).
     pub strips: Vec<[f64; 6]>,
+    /// Per strip, its corrections at its knots ([`Unknowns::timeline`]).
+    pub knots: Vec<Vec<[f64; 6]>>,
     /// Values of the reduced unknowns, in [`Unknowns::list`] order.
     pub x: Vec<f64>,
     /// Their covariance, row-major n × n: σ̂0²·N̄⁻¹; with correlated trajectory errors
@@ -153,6 +156,12 @@ pub fn adjust(
     if n_pts == 0 {
         return Err(Error::Usage("no plane points to adjust".into()));
     }
+    if !set.is_split_for(&unknowns.timeline) {
+        return Err(Error::Internal(
+            "the tie set's groups are not split at the strips' knots (TieSet::split_at_knots)"
+                .into(),
+        ));
+    }
     let mut state = State {
         planes: set
             .planes
@@ -161,7 +170,12 @@ pub fn adjust(
             .collect(),
         x: vec![0.0; n],
         calibration: [0.0; 9],
-        strips: vec![[0.0; 6]; set.strip_names.len()],
+        strips: unknowns
+            .timeline
+            .knots
+            .iter()
+            .map(|k| vec![[0.0; 6]; k.len()])
+            .collect(),
         v: vec![[0.0f32; 8]; n_pts],
     };
     let mut screened = Screened {
@@ -247,9 +261,17 @@ pub fn adjust(
         planes,
         x,
         calibration,
-        strips,
+        strips: knots,
         ..
     } = state;
+    let strips = knots
+        .iter()
+        .enumerate()
+        .map(|(s, k)| {
+            let w = unknowns.timeline.mean_weights(s);
+            std::array::from_fn(|c| k.iter().zip(&w).map(|(v, w)| w * v[c]).sum())
+        })
+        .collect();
     Ok(Solution {
         converged,
         iterations,
@@ -257,6 +279,7 @@ pub fn adjust(
         redundancy,
         calibration,
         strips,
+        knots,
         x,
         covariance,
         cofactor,
@@ -284,7 +307,8 @@ pub struct State {
     /// The reduced unknowns, in [`Unknowns::list`] order.
     pub x: Vec<f64>,
     pub calibration: [f64; 9],
-    pub strips: Vec<[f64; 6]>,
+    /// Per strip, its corrections at its knots.
+    pub strips: Vec<Vec<[f64; 6]>>,
     pub v: Vec<[f32; 8]>,
 }
 
@@ -315,7 +339,7 @@ impl State {
             self.x[i] += step.dx[i];
             match u.strip {
                 None => self.calibration[u.index] += step.dx[i],
-                Some(s) => self.strips[s][u.index] += step.dx[i],
+                Some(s) => self.strips[s][u.knot][u.index] += step.dx[i],
             }
         }
         for ((plane, block), d) in self.planes.iter_mut().zip(&step.blocks).zip(&step.planes) {
@@ -352,19 +376,19 @@ pub fn residuals(pass: &Pass<'_>, step: &Step, active: &[bool]) -> Vec<Outcome> 
     (0..set.points.len())
         .into_par_iter()
         .map(|i| {
-            let p = &set.points[i];
-            let r = pass.row(i);
-            let j = p.plane as usize;
+            let p = pass.point(i);
             let mut a = vec![0.0; m];
-            super::accumulate::pack_row(&r, unknowns, &mut a);
+            let r = pass.packed_row(i, &mut a);
+            let j = p.plane as usize;
+            let knot = unknowns.timeline.locate(p.strip as usize, p.time).0;
             let dp = step.planes[j];
             let mut ax = a[0] * dp[0] + a[1] * dp[1] + a[2] * dp[2];
             for k in 0..nc {
                 ax += a[3 + k] * step.dx[k];
             }
-            if let Some(b) = unknowns.strip_base[p.strip as usize] {
-                for k in 0..unknowns.strip_kinds.len() {
-                    ax += a[3 + nc + k] * step.dx[b + k];
+            for (r, &ar) in a.iter().enumerate().skip(3 + nc) {
+                if let Some(c) = unknowns.column(p.strip as usize, knot, r) {
+                    ax += ar * step.dx[c];
                 }
             }
             let e = ax + r.misclosure;

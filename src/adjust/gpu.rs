@@ -195,6 +195,7 @@ impl GpuAccumulator {
 
 impl Accumulator for GpuAccumulator {
     fn accumulate(&mut self, pass: &Pass<'_>) -> Result<Vec<Sums>> {
+        Packed::supported(pass)?;
         if !self
             .uploaded
             .as_ref()

@@ -21,6 +21,7 @@ pub mod report;
 pub mod solve;
 pub mod synthetic;
 pub mod tieset;
+pub mod timeline;
 pub mod twin;
 pub mod unknowns;
 

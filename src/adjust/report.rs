@@ -6,6 +6,7 @@ use serde_json::{Map, Value, json};
 
 use super::gauss_helmert::Solution;
 use super::tieset::TieSet;
+use super::timeline::CorrectionModel;
 use super::unknowns::{Unknowns, unit_of};
 use crate::sensor::Sensor;
 use crate::uncertainty::PARAMETERS as CALIBRATION;
@@ -137,13 +138,97 @@ pub fn correlation(s: &Solution, a: usize, b: usize) -> f64 {
     }
 }
 
-/// A label for unknown i: `boresight_y_deg`, or `L02.down_m`.
+/// A label for unknown i: `boresight_y_deg`, `L02.down_m`, or `L02.down_m@123.50` for the
+/// knot at GPS time 123.50 s of a time-dependent correction.
 fn label(u: &Unknowns, set: &TieSet, i: usize) -> String {
     let k = &u.list[i];
     match k.strip {
+        Some(s) if u.timeline.model != CorrectionModel::Constant => format!(
+            "{}.{}@{:.2}",
+            set.strip_names[s],
+            k.key(),
+            u.timeline.knots[s][k.knot]
+        ),
         Some(s) => format!("{}.{}", set.strip_names[s], k.key()),
         None => k.key(),
     }
+}
+
+/// Per strip and knot: whether a point used by the adjustment lies in an interval next to
+/// the knot (the knot's correction then enters its condition).
+pub fn seen_knots(set: &TieSet, u: &Unknowns, s: &Solution) -> Vec<Vec<bool>> {
+    let mut seen: Vec<Vec<bool>> = u
+        .timeline
+        .knots
+        .iter()
+        .map(|k| vec![false; k.len()])
+        .collect();
+    for (p, r) in set.points.iter().zip(&s.points) {
+        if r.rejected {
+            continue;
+        }
+        let st = p.strip as usize;
+        let (k, alpha) = u.timeline.locate(st, p.time);
+        let row = &mut seen[st];
+        if alpha < 1.0 {
+            row[k] = true;
+        }
+        if alpha > 0.0 && k + 1 < row.len() {
+            row[k + 1] = true;
+        }
+    }
+    seen
+}
+
+/// The time series of a strip's corrections (FORMATS.md `knots`) and its time-mean
+/// correction per component, with σ, from the knots' covariance.
+fn strip_series(u: &Unknowns, s: &Solution, strip: usize, seen: &[bool]) -> Map<String, Value> {
+    let n = u.len();
+    let w = u.timeline.mean_weights(strip);
+    let mut out = Map::new();
+    let mut series = Map::new();
+    series.insert("time".into(), json!(u.timeline.knots[strip]));
+    series.insert("seen_by_tie_planes".into(), json!(seen));
+    for kind in 0..u.strip_kinds.len() {
+        let cols: Vec<usize> = (0..w.len())
+            .filter_map(|knot| u.strip_column(strip, knot, kind))
+            .collect();
+        if cols.is_empty() {
+            continue;
+        }
+        let unit = u.list[cols[0]].unit();
+        let key = u.list[cols[0]].key();
+        let prior = u.list[cols[0]].prior_sigma;
+        let value: f64 = cols.iter().zip(&w).map(|(&c, w)| w * s.x[c]).sum();
+        let var: f64 = cols
+            .iter()
+            .zip(&w)
+            .flat_map(|(&a, wa)| {
+                cols.iter()
+                    .zip(&w)
+                    .map(move |(&b, wb)| wa * wb * s.covariance[a * n + b])
+            })
+            .sum();
+        out.insert(
+            key.clone(),
+            json!({
+                "value": unit.report(value),
+                "sigma": unit.report(var.max(0.0).sqrt()),
+                "prior_sigma": unit.report(prior),
+                "mean_of_knots": true,
+            }),
+        );
+        series.insert(
+            key,
+            json!({
+                "value": cols.iter().map(|&c| unit.report(s.x[c])).collect::<Vec<_>>(),
+                "sigma": cols.iter().map(|&c| unit.report(s.sigma(c))).collect::<Vec<_>>(),
+                "posterior_to_prior": cols.iter().map(|&c| s.sigma(c) / prior).collect::<Vec<_>>(),
+            }),
+        );
+    }
+    out.insert("knots".into(), Value::Object(series));
+    out
 }
 
 /// Residual statistics of a set of distances (m).
@@ -161,12 +246,17 @@ fn stats(values: impl Iterator<Item = f64>) -> Value {
     json!({"points": n, "mean_ds_m": s / n as f64, "rms_ds_m": (s2 / n as f64).sqrt(), "max_abs_ds_m": mx})
 }
 
-/// Pairs of reduced unknowns with |ρ| above the limit, largest first.
+/// Pairs of reduced unknowns with |ρ| above the limit, largest first. The knots of one
+/// strip correction are left out: a process's neighbouring knots are meant to correlate.
 pub fn correlated_pairs(u: &Unknowns, s: &Solution) -> Vec<(usize, usize, f64)> {
     let n = u.len();
     let mut out = Vec::new();
     for a in 0..n {
         for b in a + 1..n {
+            let (ka, kb) = (&u.list[a], &u.list[b]);
+            if ka.strip.is_some() && ka.strip == kb.strip && ka.index == kb.index {
+                continue;
+            }
             let r = correlation(s, a, b);
             if r.abs() > CORRELATION_LIMIT {
                 out.push((a, b, r));
@@ -185,6 +275,18 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
     let mut strips: Map<String, Value> = Map::new();
     let mut determinability = Vec::new();
     let pairs = correlated_pairs(u, s);
+    let timed = u.timeline.model != CorrectionModel::Constant;
+    let seen = seen_knots(set, u, s);
+    if timed {
+        for (st, name) in set.strip_names.iter().enumerate() {
+            if u.strip_base[st].is_some() {
+                strips.insert(
+                    name.clone(),
+                    Value::Object(strip_series(u, s, st, &seen[st])),
+                );
+            }
+        }
+    }
     for (i, k) in u.list.iter().enumerate() {
         let unit = k.unit();
         let sigma = s.sigma(i);
@@ -198,6 +300,7 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
             None => {
                 params.insert(k.key(), entry);
             }
+            Some(_) if timed => {}
             Some(st) => {
                 strips
                     .entry(set.strip_names[st].clone())
@@ -218,6 +321,12 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
                 label(u, set, o),
                 correlation(s, i, o)
             ),
+            None if !determined && k.strip.is_some_and(|st| timed && !seen[st][k.knot]) => {
+                format!(
+                    "no tie plane within reach in time: σ falls back to {:.0} % of the prior",
+                    100.0 * ratio
+                )
+            }
             None if !determined => format!(
                 "not determined by the data (posterior σ ≈ prior σ): {}",
                 reason(k.name, &d, has_control)
@@ -261,6 +370,8 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
         "sigma0": s.sigma0,
         "redundancy": s.redundancy,
         "trajectory_correlation_s": s.trajectory_correlation_s,
+        "strip_corrections": u.timeline.model.name(),
+        "fixed_strip_mean": u.fixed_mean.map(|st| set.strip_names[st].clone()),
         "covariance_scale": s.covariance_scale,
         "points_used": s.points_used,
         "points_rejected": s.points_rejected,
@@ -312,12 +423,31 @@ pub fn adjusted_sensor(base: &Sensor, u: &Unknowns, s: &Solution) -> Sensor {
 
 /// The 15 × 15 covariance of (calibration, strip corrections) for strip `strip`: the
 /// adjustment's for estimated unknowns, the sensor file's σ for the calibration it held
-/// fixed, zero for strip corrections not estimated.
+/// fixed, zero for strip corrections not estimated. With time-dependent corrections it is
+/// the covariance at the strip's least certain knot (largest trace of the strip block), an
+/// envelope over the strip (README "Conventions").
 pub fn strip_covariance(
     base: &Sensor,
     u: &Unknowns,
     s: &Solution,
     strip: usize,
+) -> nalgebra::SMatrix<f64, 15, 15> {
+    (0..u.timeline.knots[strip].len())
+        .map(|k| strip_covariance_at(base, u, s, strip, k))
+        .max_by(|a, b| {
+            let tr = |c: &nalgebra::SMatrix<f64, 15, 15>| (9..15).map(|i| c[(i, i)]).sum::<f64>();
+            tr(a).total_cmp(&tr(b))
+        })
+        .expect("every strip has a knot")
+}
+
+/// [`strip_covariance`] with the strip corrections at knot `knot`.
+pub fn strip_covariance_at(
+    base: &Sensor,
+    u: &Unknowns,
+    s: &Solution,
+    strip: usize,
+    knot: usize,
 ) -> nalgebra::SMatrix<f64, 15, 15> {
     let st = &base.stochastic;
     let prior = [
@@ -336,7 +466,7 @@ pub fn strip_covariance(
     for (i, k) in u.list.iter().enumerate() {
         match k.strip {
             None => slot.push((i, k.index)),
-            Some(t) if t == strip => slot.push((i, 9 + k.index)),
+            Some(t) if t == strip && k.knot == knot => slot.push((i, 9 + k.index)),
             _ => {}
         }
     }

@@ -65,7 +65,7 @@ pub fn solve(
 ) -> Result<Step> {
     let n = unknowns.len();
     let m = unknowns.row_len();
-    let col = |s: usize, r: usize| unknowns.column(s, r);
+    let col = |s: usize, k: usize, r: usize| unknowns.column(s, k, r);
     let mut big = Mat::<f64>::zeros(n, n);
     let mut rhs = vec![0.0; n];
     // Per plane: N_jj, N_jo, b_j.
@@ -78,7 +78,7 @@ pub fn solve(
         if !plane_active[j] || s.count == 0 {
             continue;
         }
-        let strip = g.strip as usize;
+        let (strip, knot) = (g.strip as usize, g.knot as usize);
         if njo[j].is_empty() {
             njo[j] = vec![0.0; 3 * n];
         }
@@ -88,16 +88,20 @@ pub fn solve(
             }
             bj[j][a] += s.atb[a];
             for r in 3..m {
-                if let Some(c) = col(strip, r) {
+                if let Some(c) = col(strip, knot, r) {
                     njo[j][a * n + c] += s.ata[packed(m, a, r)];
                 }
             }
         }
         for r in 3..m {
-            let Some(cr) = col(strip, r) else { continue };
+            let Some(cr) = col(strip, knot, r) else {
+                continue;
+            };
             rhs[cr] += s.atb[r];
             for t in r..m {
-                let Some(ct) = col(strip, t) else { continue };
+                let Some(ct) = col(strip, knot, t) else {
+                    continue;
+                };
                 let v = s.ata[packed(m, r, t)];
                 big[(cr, ct)] += v;
                 if cr != ct {
@@ -169,12 +173,18 @@ pub fn solve(
             b_j: bj[j],
         });
     }
-    // Pseudo-observations of the reduced unknowns: value 0 (the sensor file / no strip
-    // correction) with the prior σ.
-    for (i, u) in unknowns.list.iter().enumerate() {
-        let w = 1.0 / (u.prior_sigma * u.prior_sigma);
-        big[(i, i)] += w;
-        rhs[i] -= w * x[i];
+    // Pseudo-observations of the reduced unknowns (their priors: the sensor file, no strip
+    // correction, the trajectory error's process): Σ c·x = 0 ± σ, misclosure a·x.
+    let pseudo = unknowns.pseudo_observations();
+    for p in &pseudo {
+        let w = 1.0 / (p.sigma * p.sigma);
+        let ax: f64 = p.terms.iter().map(|&(i, c)| c * x[i]).sum();
+        for &(i, ci) in &p.terms {
+            rhs[i] -= w * ci * ax;
+            for &(k, ck) in &p.terms {
+                big[(i, k)] += w * ci * ck;
+            }
+        }
         pseudo_count += 1;
     }
     let llt = big.llt(Side::Lower).map_err(|e| {
@@ -207,8 +217,13 @@ pub fn solve(
             }
         }
     }
-    for (i, u) in unknowns.list.iter().enumerate() {
-        let v = (x[i] + dx[i]) / u.prior_sigma;
+    for p in &pseudo {
+        let v = p
+            .terms
+            .iter()
+            .map(|&(i, c)| c * (x[i] + dx[i]))
+            .sum::<f64>()
+            / p.sigma;
         omega_pseudo += v * v;
     }
     Ok(Step {

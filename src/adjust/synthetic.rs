@@ -138,6 +138,7 @@ pub fn synthetic(points: usize, planes: usize, strips: usize, seed: u64) -> (Tie
     }
     out.sort_by_key(|p| (p.plane, p.strip, p.index));
     let groups = groups_of(&out);
+    let spans = super::tieset::spans_of(&out, strips);
     (
         TieSet {
             frame,
@@ -145,6 +146,7 @@ pub fn synthetic(points: usize, planes: usize, strips: usize, seed: u64) -> (Tie
             planes: tie,
             points: out,
             groups,
+            spans,
         },
         nominal,
     )

@@ -146,11 +146,14 @@ pub struct Control {
     pub sigma_normal: f64,
 }
 
-/// Points of one (plane, strip) pair: `points[start..end]`.
+/// Points of one (plane, strip, knot interval): `points[start..end]`. With constant strip
+/// corrections every group's `knot` is 0: one group per (plane, strip).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Group {
     pub plane: u32,
     pub strip: u32,
+    /// The first knot of the strip's knot interval the points fall in.
+    pub knot: u32,
     pub start: usize,
     pub end: usize,
 }
@@ -161,9 +164,11 @@ pub struct TieSet {
     pub frame: LocalFrame,
     pub strip_names: Vec<String>,
     pub planes: Vec<TiePlane>,
-    /// Sorted by (plane, strip).
+    /// Sorted by (plane, strip, knot interval).
     pub points: Vec<PlanePoint>,
     pub groups: Vec<Group>,
+    /// Per strip, the GPS times of its first and last pulse (None: no plane points).
+    pub spans: Vec<Option<(f64, f64)>>,
 }
 
 #[derive(Deserialize)]
@@ -263,12 +268,13 @@ impl TieSet {
         }
         let mut crs = None;
         let mut points = Vec::new();
+        let mut spans = vec![None; strip_names.len()];
         for (s, strip) in project.strips.iter().enumerate() {
             if needs[s].is_empty() {
                 continue;
             }
             progress(&strip.name);
-            let c = gather_strip(
+            let (c, span) = gather_strip(
                 project,
                 s,
                 &sensor,
@@ -278,6 +284,7 @@ impl TieSet {
                 &mut points,
             )?;
             crs.get_or_insert(c);
+            spans[s] = span;
         }
         let crs = crs.ok_or_else(|| {
             Error::file(planes_json, "no tie planes: the block has nothing to adjust (see `rigor planes`' diversity report)")
@@ -285,6 +292,13 @@ impl TieSet {
         let frame = LocalFrame::new(crs, doc.origin)?;
         points.sort_by_key(|p: &PlanePoint| (p.plane, p.strip, p.index));
         let groups = groups_of(&points);
+        for (s, span) in spans_of(&points, strip_names.len()).into_iter().enumerate() {
+            // A strip's knots cover its plane points at least.
+            spans[s] = match (spans[s], span) {
+                (Some((a, b)), Some((c, d))) => Some((a.min(c), b.max(d))),
+                (a, b) => a.or(b),
+            };
+        }
         let initial = initial_fits(&sensor, &frame, &points, doc.tie_planes.len());
         let mut planes = Vec::with_capacity(doc.tie_planes.len());
         for (k, t) in doc.tie_planes.iter().enumerate() {
@@ -321,6 +335,60 @@ impl TieSet {
             planes,
             points,
             groups,
+            spans,
+        })
+    }
+
+    /// Splits the groups at the knots of `timeline`: the points of each (plane, strip) sorted
+    /// by knot interval, then by LAS index. A no-op for constant corrections.
+    pub fn split_at_knots(&mut self, timeline: &super::timeline::Timeline) {
+        let knot = |p: &PlanePoint| timeline.locate(p.strip as usize, p.time).0 as u32;
+        self.points
+            .sort_by_key(|p| (p.plane, p.strip, knot(p), p.index));
+        self.groups = groups_at(&self.points, knot);
+    }
+
+    /// Per strip, when it sees each of its tie planes (the mean time of the plane's points
+    /// in the strip), in time order.
+    pub fn plane_times(&self) -> Vec<Vec<f64>> {
+        let mut out = vec![Vec::new(); self.strip_names.len()];
+        for g in groups_of(&self.points) {
+            let pts = &self.points[g.start..g.end];
+            let t = pts.iter().map(|p| p.time).sum::<f64>() / pts.len() as f64;
+            out[g.strip as usize].push(t);
+        }
+        for t in &mut out {
+            t.sort_by(f64::total_cmp);
+        }
+        out
+    }
+
+    /// Per strip, the RMS of its points' trajectory σ (N, E, D m; roll, pitch, heading rad):
+    /// the smrmsg's σ where the strip sees its planes; zero for a strip without points.
+    pub fn trajectory_sigma(&self) -> Vec<[f64; 6]> {
+        let mut sum = vec![[0.0f64; 6]; self.strip_names.len()];
+        let mut count = vec![0usize; self.strip_names.len()];
+        for p in &self.points {
+            let s = p.strip as usize;
+            count[s] += 1;
+            for k in 0..6 {
+                sum[s][k] += f64::from(p.sigma[k]).powi(2);
+            }
+        }
+        sum.iter()
+            .zip(&count)
+            .map(|(v, &c)| v.map(|x| if c == 0 { 0.0 } else { (x / c as f64).sqrt() }))
+            .collect()
+    }
+
+    /// Whether every group's points lie in its knot interval of `timeline`.
+    pub fn is_split_for(&self, timeline: &super::timeline::Timeline) -> bool {
+        self.groups.iter().all(|g| {
+            self.points[g.start..g.end].iter().all(|p| {
+                p.plane == g.plane
+                    && p.strip == g.strip
+                    && timeline.locate(p.strip as usize, p.time).0 as u32 == g.knot
+            })
         })
     }
 
@@ -369,19 +437,36 @@ fn initial_fits(
 
 /// Consecutive runs of equal (plane, strip) in sorted points.
 pub fn groups_of(points: &[PlanePoint]) -> Vec<Group> {
+    groups_at(points, |_| 0)
+}
+
+/// Consecutive runs of equal (plane, strip, `knot(point)`) in sorted points.
+fn groups_at(points: &[PlanePoint], knot: impl Fn(&PlanePoint) -> u32) -> Vec<Group> {
     let mut groups: Vec<Group> = Vec::new();
     for (i, p) in points.iter().enumerate() {
+        let k = knot(p);
         match groups.last_mut() {
-            Some(g) if g.plane == p.plane && g.strip == p.strip => g.end = i + 1,
+            Some(g) if g.plane == p.plane && g.strip == p.strip && g.knot == k => g.end = i + 1,
             _ => groups.push(Group {
                 plane: p.plane,
                 strip: p.strip,
+                knot: k,
                 start: i,
                 end: i + 1,
             }),
         }
     }
     groups
+}
+
+/// Per strip, the first and last time of its points.
+pub fn spans_of(points: &[PlanePoint], strips: usize) -> Vec<Option<(f64, f64)>> {
+    let mut spans: Vec<Option<(f64, f64)>> = vec![None; strips];
+    for p in points {
+        let s = &mut spans[p.strip as usize];
+        *s = Some(s.map_or((p.time, p.time), |(a, b)| (a.min(p.time), b.max(p.time))));
+    }
+    spans
 }
 
 /// The point with the sensor file's values and no corrections, ECEF.
@@ -394,7 +479,9 @@ pub fn nominal_point(model: &crate::sensor::SensorModel, p: &PlanePoint) -> Vec3
     Vec3::from(p.position) + r_l * u
 }
 
-/// Streams one strip's observations and keeps the sampled pulses; returns the strip's CRS.
+/// Streams one strip's observations and keeps the sampled pulses; returns the strip's CRS
+/// and, for raw observations, the span of its pulses (a delivered strip's is its plane
+/// points', found by the caller).
 fn gather_strip(
     project: &Project,
     s: usize,
@@ -403,11 +490,12 @@ fn gather_strip(
     planes_json: &Path,
     crs_so_far: Option<&Crs>,
     out: &mut Vec<PlanePoint>,
-) -> Result<Crs> {
+) -> Result<(Crs, Option<(f64, f64)>)> {
     let strip = &project.strips[s];
     needs.sort_by_key(|n| n.index);
     // A delivered strip: its observations recovered from its points (MODEL.md §8) with the
     // whole trajectory (its span matches the time bases); its CRS is its own.
+    let mut span = None;
     let (trajectory, recovery) = match &strip.source {
         StripSource::Observations(observations) => {
             if crate::observations::csd::is_csd(observations)? {
@@ -419,6 +507,7 @@ fn gather_strip(
                 ));
             }
             let summary = summarize(observations)?;
+            span = summary.span;
             let window = summary.span.map(|(a, b)| TimeWindow { start: a, end: b });
             let (t, _) = plausible::load_checked(
                 &strip.trajectory,
@@ -547,5 +636,5 @@ fn gather_strip(
             ),
         ));
     }
-    Ok(crs)
+    Ok((crs, span))
 }

@@ -563,9 +563,21 @@ impl Packed {
         pass.strips
             .iter()
             .map(|s| GpuStrip {
-                c: f32s(s.iter().copied()),
+                c: f32s(s[0].iter().copied()),
             })
             .collect()
+    }
+
+    /// The kernel's rows hold constant strip corrections only (one knot per strip).
+    pub fn supported(pass: &Pass<'_>) -> Result<()> {
+        if pass.unknowns.timeline.slots() == 1 {
+            Ok(())
+        } else {
+            Err(crate::Error::Usage(format!(
+                "the GPU accumulation takes constant strip corrections only, not \"{}\": run with --device cpu",
+                pass.unknowns.timeline.model.name()
+            )))
+        }
     }
 
     /// Residuals and active flags of points `range`, into `out`.
@@ -613,6 +625,7 @@ impl TwinAccumulator {
 
 impl super::Accumulator for TwinAccumulator {
     fn accumulate(&mut self, pass: &Pass<'_>) -> Result<Vec<Sums>> {
+        Packed::supported(pass)?;
         if !self.packed.as_ref().is_some_and(|p| p.matches(pass)) {
             self.packed = Some(Packed::new(pass));
         }
@@ -770,7 +783,7 @@ mod tests {
         let n = set.points.len();
         let mut v = vec![[0.0f32; 8]; n];
         let mut active = vec![true; n];
-        let mut strips = vec![[0.0; 6]; set.strip_names.len()];
+        let mut strips = vec![vec![[0.0; 6]]; set.strip_names.len()];
         let mut cal = [0.0; 9];
         let mut twin = TwinAccumulator::new();
         for state in 0..2 {
@@ -779,7 +792,7 @@ mod tests {
                 cal = [0.02, 2e-5, 3e-5, 1e-4, -2e-4, 3e-4, 0.01, -0.02, 0.03];
                 for (s, c) in strips.iter_mut().enumerate() {
                     let k = s as f64 + 1.0;
-                    *c = [0.05 * k, -0.03 * k, 0.08, 1e-4 * k, -2e-4, 5e-4 * k];
+                    *c = vec![[0.05 * k, -0.03 * k, 0.08, 1e-4 * k, -2e-4, 5e-4 * k]];
                 }
                 for p in planes.iter_mut() {
                     p.update([2e-3, -1e-3, 0.07]);
@@ -854,6 +867,7 @@ mod tests {
         let g = [Group {
             plane: 0,
             strip: 0,
+            knot: 0,
             start: 0,
             end: 100,
         }];

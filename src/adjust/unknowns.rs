@@ -8,6 +8,7 @@
 
 use std::collections::BTreeMap;
 
+use super::timeline::{CorrectionModel, Timeline};
 use crate::uncertainty::PARAMETERS as CALIBRATION;
 use crate::{Error, Result};
 
@@ -87,7 +88,9 @@ pub struct Unknown {
     pub strip: Option<usize>,
     /// Index into [`CALIBRATION`] or into [`STRIP`].
     pub index: usize,
-    /// Prior σ (SI).
+    /// The knot of a strip correction ([`Timeline`]; 0 for constant corrections).
+    pub knot: usize,
+    /// Prior σ (SI): of the correction at its knot.
     pub prior_sigma: f64,
 }
 
@@ -102,9 +105,11 @@ impl Unknown {
         format!("{base}{}", self.unit().suffix())
     }
 
-    /// A name that says which strip: `L02.strip_down`.
+    /// A name that says which strip (and knot, when the strip has several): `L02.strip_down`,
+    /// `L02.strip_down[3]`.
     pub fn label(&self, strips: &[String]) -> String {
         match self.strip {
+            Some(s) if self.knot > 0 => format!("{}.{}[{}]", strips[s], self.name, self.knot),
             Some(s) => format!("{}.{}", strips[s], self.name),
             None => self.name.to_string(),
         }
@@ -118,20 +123,57 @@ pub struct Unknowns {
     pub calibration: Vec<usize>,
     /// Estimated strip corrections, as indices into [`STRIP`].
     pub strip_kinds: Vec<usize>,
-    /// Per strip, the column of its first strip correction; `None` for the fixed strip.
+    /// Per strip, the column of its first strip correction (knot 0; knot k's follow at
+    /// k·[`STRIP`]-kinds); `None` for the fixed strip of constant corrections.
     pub strip_base: Vec<Option<usize>>,
     /// Every unknown in column order.
     pub list: Vec<Unknown>,
+    /// Where each strip's knots lie.
+    pub timeline: Timeline,
+    /// The strip whose mean correction is held at zero (time-dependent corrections with a
+    /// `fixed_strip`: its drift stays free).
+    pub fixed_mean: Option<usize>,
+    /// Per strip, the factors of its points' eight observation σ in the weights: √ of the
+    /// interpolation residual ([`Timeline::residual_fraction`]) for the trajectory
+    /// components its gauss-markov knots estimate, 1 otherwise. Empty when all are 1.
+    pub trajectory_scale: Vec<[f32; 8]>,
 }
+
+/// A pseudo-observation of the reduced unknowns: Σ coef·x = 0 with σ.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pseudo {
+    pub terms: Vec<(usize, f64)>,
+    pub sigma: f64,
+}
+
+/// How tightly a fixed strip's mean is held (fraction of its prior σ): tight enough to be a
+/// datum, loose enough to keep the normal matrix' condition within f64's reach.
+pub const FIXED_MEAN_FRACTION: f64 = 1e-4;
 
 impl Unknowns {
     /// From the project's `[adjust]` table: `estimate`, `fixed_strip`, `prior_sigma` (reported
-    /// units: degrees, metres, plain scale).
+    /// units: degrees, metres, plain scale), with constant strip corrections.
     pub fn new(
         estimate: &[String],
         fixed_strip: Option<&str>,
         prior_sigma: &BTreeMap<String, f64>,
         strips: &[String],
+    ) -> Result<Unknowns> {
+        let timeline = Timeline::constant(strips.len());
+        Unknowns::timed(estimate, fixed_strip, prior_sigma, strips, timeline, &[])
+    }
+
+    /// As [`Unknowns::new`], with strip corrections at the knots of `timeline`. For
+    /// gauss-markov corrections the process σ of a strip component is its
+    /// `[adjust.prior_sigma]` entry when given, else `process[strip][kind]` (SI: the strip's
+    /// smrmsg σ) when positive, else the default prior.
+    pub fn timed(
+        estimate: &[String],
+        fixed_strip: Option<&str>,
+        prior_sigma: &BTreeMap<String, f64>,
+        strips: &[String],
+        timeline: Timeline,
+        process: &[[f64; 6]],
     ) -> Result<Unknowns> {
         // A typo must not silently drop an unknown (`boresigth_y` adjusting one fewer).
         for name in estimate.iter().chain(prior_sigma.keys()) {
@@ -169,25 +211,43 @@ impl Unknowns {
                     name,
                     strip: None,
                     index: i,
+                    knot: 0,
                     prior_sigma: prior(name),
                 });
             }
         }
         let strip_kinds: Vec<usize> = (0..STRIP.len()).filter(|&k| wanted(STRIP[k])).collect();
+        let timed = timeline.model != CorrectionModel::Constant;
+        let gauss_markov = timeline.model == CorrectionModel::GaussMarkov;
         let mut strip_base = Vec::with_capacity(strips.len());
+        let mut fixed_mean = None;
         for (s, sname) in strips.iter().enumerate() {
-            if strip_kinds.is_empty() || fixed_strip == Some(sname.as_str()) {
+            let fixed = fixed_strip == Some(sname.as_str());
+            if strip_kinds.is_empty() || (fixed && !timed) {
                 strip_base.push(None);
                 continue;
             }
+            if fixed {
+                fixed_mean = Some(s);
+            }
             strip_base.push(Some(list.len()));
-            for &k in &strip_kinds {
-                list.push(Unknown {
-                    name: STRIP[k],
-                    strip: Some(s),
-                    index: k,
-                    prior_sigma: prior(STRIP[k]),
-                });
+            for knot in 0..timeline.knots[s].len() {
+                for &k in &strip_kinds {
+                    let given = prior_sigma.contains_key(STRIP[k]);
+                    let smrmsg = process.get(s).map_or(0.0, |p| p[k]);
+                    let sigma = if gauss_markov && !given && smrmsg > 0.0 {
+                        smrmsg
+                    } else {
+                        prior(STRIP[k])
+                    };
+                    list.push(Unknown {
+                        name: STRIP[k],
+                        strip: Some(s),
+                        index: k,
+                        knot,
+                        prior_sigma: sigma,
+                    });
+                }
             }
         }
         if list.is_empty() {
@@ -195,12 +255,71 @@ impl Unknowns {
                 "[adjust] estimate is empty: name the parameters to estimate, e.g. estimate = [\"scan_angle_offset\", \"scan_angle_scale\", \"boresight_y\", \"boresight_z\", \"strip_down\"]".into(),
             ));
         }
+        let trajectory_scale = if gauss_markov {
+            (0..strips.len())
+                .map(|s| {
+                    let f = timeline.residual_fraction(s).sqrt() as f32;
+                    std::array::from_fn(|k| if strip_kinds.contains(&k) { f } else { 1.0 })
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         Ok(Unknowns {
             calibration,
             strip_kinds,
             strip_base,
             list,
+            timeline,
+            fixed_mean,
+            trajectory_scale,
         })
+    }
+
+    /// The column of strip `strip`'s correction `kind` (a position in
+    /// [`Unknowns::strip_kinds`]) at knot `knot`.
+    #[inline]
+    pub fn strip_column(&self, strip: usize, knot: usize, kind: usize) -> Option<usize> {
+        self.strip_base[strip].map(|b| b + knot * self.strip_kinds.len() + kind)
+    }
+
+    /// The pseudo-observations of the reduced unknowns (ADJUSTMENT.md §4 priors): each
+    /// calibration parameter and constant or linear strip correction is 0 ± its prior σ; a
+    /// gauss-markov strip's first knot is 0 ± σ and each later one follows the process,
+    /// x_{k+1} − ρ x_k = 0 ± σ√(1 − ρ²); a fixed strip's time-mean is 0 ±
+    /// [`FIXED_MEAN_FRACTION`]·σ.
+    pub fn pseudo_observations(&self) -> Vec<Pseudo> {
+        let mut out = Vec::with_capacity(self.len() + 6);
+        let gm = self.timeline.model == CorrectionModel::GaussMarkov;
+        let ns = self.strip_kinds.len();
+        for (i, u) in self.list.iter().enumerate() {
+            match u.strip {
+                Some(s) if gm && u.knot > 0 => {
+                    let rho = self.timeline.rho(s, u.knot - 1);
+                    out.push(Pseudo {
+                        terms: vec![(i, 1.0), (i - ns, -rho)],
+                        sigma: u.prior_sigma * (1.0 - rho * rho).max(0.0).sqrt(),
+                    });
+                }
+                _ => out.push(Pseudo {
+                    terms: vec![(i, 1.0)],
+                    sigma: u.prior_sigma,
+                }),
+            }
+        }
+        if let Some(s) = self.fixed_mean {
+            let w = self.timeline.mean_weights(s);
+            for kind in 0..ns {
+                let terms: Vec<(usize, f64)> = w
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(k, &wk)| Some((self.strip_column(s, k, kind)?, wk)))
+                    .collect();
+                let sigma = self.list[terms[0].0].prior_sigma * FIXED_MEAN_FRACTION;
+                out.push(Pseudo { terms, sigma });
+            }
+        }
+        out
     }
 
     /// Columns of the reduced system.
@@ -212,20 +331,27 @@ impl Unknowns {
         self.list.is_empty()
     }
 
-    /// Where entry `r` (≥ 3: past the plane's three) of a point row of strip `strip` goes in
-    /// the reduced system; `None` for the corrections of the fixed strip.
-    pub fn column(&self, strip: usize, r: usize) -> Option<usize> {
+    /// Where entry `r` (≥ 3: past the plane's three) of a point row of strip `strip` in the
+    /// knot interval starting at `knot` goes in the reduced system; `None` for the
+    /// corrections of the fixed strip, and for the right knot of a strip's last knot.
+    #[inline]
+    pub fn column(&self, strip: usize, knot: usize, r: usize) -> Option<usize> {
         let nc = self.calibration.len();
         if r < 3 + nc {
-            Some(r - 3)
-        } else {
-            self.strip_base[strip].map(|b| b + (r - 3 - nc))
+            return Some(r - 3);
         }
+        let ns = self.strip_kinds.len();
+        let (slot, kind) = ((r - 3 - nc) / ns, (r - 3 - nc) % ns);
+        if knot + slot >= self.timeline.knots[strip].len() {
+            return None;
+        }
+        self.strip_column(strip, knot + slot, kind)
     }
 
-    /// Unknowns per point row besides its plane's three: calibration, then its strip's.
+    /// Unknowns per point row besides its plane's three: calibration, then its strip's at
+    /// the left (and, time-dependent, the right) knot of its interval.
     pub fn row_len(&self) -> usize {
-        3 + self.calibration.len() + self.strip_kinds.len()
+        3 + self.calibration.len() + self.strip_kinds.len() * self.timeline.slots()
     }
 }
 

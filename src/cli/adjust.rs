@@ -9,11 +9,12 @@ use serde_json::{Map, json};
 
 use crate::adjust::gauss_helmert::Solution;
 use crate::adjust::report::{adjusted_sensor, strip_covariance, summary, to_json};
+use crate::adjust::timeline::{CorrectionModel, Timeline};
 use crate::adjust::{
     Accumulator, CpuAccumulator, GpuAccumulator, Settings, TieSet, Unknowns, adjust,
 };
 use crate::delivered::tpu::{BlockStrip, Rewrite, TpuJob, run_rewrite};
-use crate::georef::pipeline::StripAdjustment;
+use crate::georef::pipeline::{StripAdjustment, TrajectoryCorrection};
 use crate::georef::{GeorefJob, run as georef_run};
 use crate::gpu::DeviceChoice;
 use crate::io::atomic::write_atomic;
@@ -167,7 +168,7 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
             write_las: None,
         })?;
     }
-    let set = TieSet::load(project, &planes, &|s| {
+    let mut set = TieSet::load(project, &planes, &|s| {
         eprintln!("gathering plane points of {s}")
     })?;
     let estimate = a
@@ -175,12 +176,23 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         .clone()
         .unwrap_or_else(|| project.adjust.estimate.clone());
     let strip_names = set.strip_names.clone();
-    let unknowns = Unknowns::new(
+    let settings = settings(a, project)?;
+    let timeline = Timeline::new(
+        project.adjust.strip_corrections,
+        &set.spans,
+        project.adjust.knot_spacing_s,
+        settings.trajectory_correlation_s,
+        &set.plane_times(),
+    )?;
+    let unknowns = Unknowns::timed(
         &estimate,
         project.adjust.fixed_strip.as_deref(),
         &project.adjust.prior_sigma,
         &strip_names,
+        timeline,
+        &set.trajectory_sigma(),
     )?;
+    set.split_at_knots(&unknowns.timeline);
     let sensor = Sensor::load(&project.sensor)?;
     println!(
         "adjusting {} plane points of {} tie planes ({} with control) in {} strips: {} unknowns",
@@ -190,8 +202,23 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         strip_names.len(),
         unknowns.len()
     );
+    let constant = unknowns.timeline.model == CorrectionModel::Constant;
+    if !constant {
+        let knots: usize = unknowns.timeline.knots.iter().map(Vec::len).sum();
+        println!(
+            "strip corrections: {}, {knots} knots in {} strips",
+            unknowns.timeline.model.name(),
+            strip_names.len()
+        );
+    }
     let mut accumulator: Box<dyn Accumulator> =
         match crate::gpu::Gpu::for_choice(DeviceChoice::resolve(a.device)?)? {
+            Some(_) if !constant => {
+                println!(
+                    "accumulating on the CPU: the GPU kernel takes constant strip corrections only"
+                );
+                Box::new(CpuAccumulator)
+            }
             Some(gpu) => {
                 println!("accumulating the normal equations on {}", gpu.info.name);
                 Box::new(GpuAccumulator::new(gpu)?)
@@ -202,7 +229,7 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         &set,
         &sensor,
         &unknowns,
-        &settings(a, project)?,
+        &settings,
         &mut *accumulator,
         &|it, s0| eprintln!("iteration {it}: σ̂0 = {s0:.3}"),
     )?;
@@ -342,7 +369,10 @@ fn write_adjusted_strips(
         tags.sort_by_key(|t| t.0);
         tags.dedup_by_key(|t| t.0);
         let adjustment = Arc::new(StripAdjustment {
-            trajectory_correction: s.strips[k],
+            trajectory_correction: TrajectoryCorrection {
+                times: u.timeline.knots[k].clone(),
+                values: s.knots[k].clone(),
+            },
             parameter_covariance: Some(ParameterCovariance::WithStrip(Box::new(strip_covariance(
                 sensor, u, s, k,
             )))),

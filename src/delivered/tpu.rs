@@ -201,7 +201,7 @@ pub fn run_rewrite(
                 sigma.params = c.clone();
             }
             let mut t = trajectory.clone();
-            t.apply_offsets(&a.trajectory_correction);
+            a.trajectory_correction.apply(&mut t);
             Some((s.model(), sigma, t, a.tags.as_slice()))
         }
     };

@@ -77,13 +77,56 @@ pub struct GeorefJob {
 #[derive(Debug, Clone, Default)]
 pub struct StripAdjustment {
     /// Added to every trajectory epoch: ΔN, ΔE, ΔD (m), Δroll, Δpitch, Δheading (rad).
-    pub trajectory_correction: [f64; 6],
+    pub trajectory_correction: TrajectoryCorrection,
     /// Replaces the sensor file's parameter σ in the propagation (with `uncertainty`).
     /// [`ParameterCovariance::WithStrip`] is computed on the CPU.
     pub parameter_covariance: Option<ParameterCovariance>,
     /// (LAS point index, tie plane id, residual m), sorted by index: written as the
     /// `plane_id` and `residual` extra bytes (−1 and 0 elsewhere).
     pub tags: Vec<(u64, i32, f32)>,
+}
+
+/// A strip's trajectory corrections in time: values at knots (GPS time, ascending),
+/// interpolated linearly between them and held at the end values beyond; one knot is a
+/// constant correction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrajectoryCorrection {
+    pub times: Vec<f64>,
+    pub values: Vec<[f64; 6]>,
+}
+
+impl Default for TrajectoryCorrection {
+    fn default() -> Self {
+        TrajectoryCorrection::constant([0.0; 6])
+    }
+}
+
+impl TrajectoryCorrection {
+    pub fn constant(c: [f64; 6]) -> TrajectoryCorrection {
+        TrajectoryCorrection {
+            times: vec![0.0],
+            values: vec![c],
+        }
+    }
+
+    /// The correction at time `t`.
+    pub fn at(&self, t: f64) -> [f64; 6] {
+        let v = &self.values;
+        let (i, a) = crate::adjust::timeline::locate(&self.times, t);
+        if a == 0.0 {
+            return v[i];
+        }
+        std::array::from_fn(|c| (1.0 - a) * v[i][c] + a * v[i + 1][c])
+    }
+
+    /// Adds the corrections to a trajectory's epochs.
+    pub fn apply(&self, t: &mut Trajectory) {
+        if self.times.len() < 2 {
+            t.apply_offsets(&self.values[0]);
+        } else {
+            t.apply_corrections(&|time| self.at(time));
+        }
+    }
 }
 
 /// The extra bytes of an adjusted strip, after the σ ones.
@@ -138,7 +181,7 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
         file_sources(job)?
     };
     if let Some(a) = &job.adjustment {
-        trajectory.apply_offsets(&a.trajectory_correction);
+        a.trajectory_correction.apply(&mut trajectory);
     }
     let frame = OutputFrame::new(resolve_crs(job.crs.clone(), &trajectory, summary.span))?;
     if job.precision_map.is_some() && !job.uncertainty {

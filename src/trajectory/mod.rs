@@ -69,9 +69,16 @@ impl Trajectory {
     /// geodetic frame) and attitude (Δroll, Δpitch, Δheading rad): the per-strip corrections
     /// of the block adjustment (ADJUSTMENT.md §3).
     pub fn apply_offsets(&mut self, c: &[f64; 6]) {
+        self.apply_corrections(&|_| *c);
+    }
+
+    /// Adds the corrections `at(time)` to each epoch, as [`Trajectory::apply_offsets`]: the
+    /// time-dependent strip corrections of the block adjustment, interpolated at each epoch.
+    pub fn apply_corrections(&mut self, at: &dyn Fn(f64) -> [f64; 6]) {
         use crate::frames::{Vec3, ecef_to_geodetic, geodetic_to_ecef, r_lgf_to_ecef};
-        let ned = Vec3::new(c[0], c[1], c[2]);
         for i in 0..self.len() {
+            let c = at(self.time[i]);
+            let ned = Vec3::new(c[0], c[1], c[2]);
             if ned != Vec3::zeros() {
                 let (lat, lon) = (self.lat[i], self.lon[i]);
                 let x = geodetic_to_ecef(lat, lon, self.height[i]) + r_lgf_to_ecef(lat, lon) * ned;

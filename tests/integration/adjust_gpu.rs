@@ -89,7 +89,7 @@ fn compare_on(set: &TieSet, acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDi
         .collect();
     let mut v = vec![[0.0f32; 8]; n];
     let mut active = vec![true; n];
-    let mut strips = vec![[0.0; 6]; set.strip_names.len()];
+    let mut strips = vec![vec![[0.0; 6]]; set.strip_names.len()];
     let mut cal = [0.0; 9];
     let mut out = Vec::new();
     for state in 0..2 {
@@ -98,7 +98,7 @@ fn compare_on(set: &TieSet, acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDi
             cal = [0.02, 2e-5, 3e-5, 1e-4, -2e-4, 3e-4, 0.01, -0.02, 0.03];
             for (s, c) in strips.iter_mut().enumerate() {
                 let k = s as f64 + 1.0;
-                *c = [0.05 * k, -0.03 * k, 0.08, 1e-4 * k, -2e-4, 5e-4 * k];
+                *c = vec![[0.05 * k, -0.03 * k, 0.08, 1e-4 * k, -2e-4, 5e-4 * k]];
             }
             for p in planes.iter_mut() {
                 p.update([2e-3, -1e-3, 0.07]);
@@ -156,7 +156,7 @@ fn gpu_sums_match_the_f64_reference_and_the_twin_on_the_demo_block() {
         .collect();
     let n = b.set.points.len();
     let (v, active) = (vec![[0.0f32; 8]; n], vec![true; n]);
-    let strips = vec![[0.0; 6]; b.set.strip_names.len()];
+    let strips = vec![vec![[0.0; 6]]; b.set.strip_names.len()];
     let model = b.sensor.model();
     let pass = Pass {
         set: &b.set,

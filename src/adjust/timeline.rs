@@ -1,0 +1,356 @@
+//! Strip corrections in time (FORMATS.md `[adjust] strip_corrections`): where each strip's
+//! knots lie, and where a pulse falls between them.
+//!
+//! - `constant`: one knot per strip, the correction of every pulse.
+//! - `linear`: knots at the strip's first and last pulse; the correction is interpolated
+//!   between them (an offset plus a drift), each knot with the prior σ.
+//! - `gauss-markov`: knots every `knot_spacing_s` over the strip, interpolated linearly.
+//!   Consecutive knots are tied by the first-order Gauss-Markov process of the trajectory
+//!   error (σ, correlation time τ): x_{k+1} − ρ x_k has variance σ²(1 − ρ²), ρ = e^(−Δt/τ),
+//!   and the first knot has the prior σ² (see [`super::unknowns::Unknowns::pseudo_observations`]).
+//!
+//! The knots model the process only down to their spacing: between two knots the process
+//! departs from the straight line by a residual whose variance is [`interpolation_residual`]
+//! of σ². That residual stays in the points' own stochastic model (their trajectory σ are
+//! scaled by its square root), so the weights neither count the process twice nor forget the
+//! part the knots cannot follow.
+
+use crate::{Error, Result};
+
+/// The correction model of every strip.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum CorrectionModel {
+    #[default]
+    Constant,
+    Linear,
+    GaussMarkov,
+}
+
+impl CorrectionModel {
+    /// From the project file's `strip_corrections`.
+    pub fn parse(s: &str) -> Result<CorrectionModel> {
+        match s {
+            "constant" => Ok(CorrectionModel::Constant),
+            "linear" => Ok(CorrectionModel::Linear),
+            "gauss-markov" => Ok(CorrectionModel::GaussMarkov),
+            other => Err(Error::Usage(format!(
+                "[adjust] field 'strip_corrections': \"{other}\": expected \"constant\", \"linear\" or \"gauss-markov\""
+            ))),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            CorrectionModel::Constant => "constant",
+            CorrectionModel::Linear => "linear",
+            CorrectionModel::GaussMarkov => "gauss-markov",
+        }
+    }
+}
+
+/// Residual variance (as a fraction of σ²) below which the default knot spacing keeps the
+/// straight line between knots: 0.05, a 2.5 % loss in σ.
+pub const RESIDUAL_TARGET: f64 = 0.05;
+
+/// Fewest seconds between default knots: the default never asks for more knots than the tie
+/// planes can see (see [`default_spacing`]).
+pub const MIN_SPACING_S: f64 = 0.25;
+
+/// The knots of every strip.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Timeline {
+    pub model: CorrectionModel,
+    /// Per strip, the GPS times of its knots (ascending; one knot: constant).
+    pub knots: Vec<Vec<f64>>,
+    /// Correlation time of the trajectory error (s; gauss-markov only, else 0).
+    pub tau: f64,
+}
+
+impl Timeline {
+    /// One knot per strip.
+    pub fn constant(strips: usize) -> Timeline {
+        Timeline {
+            model: CorrectionModel::Constant,
+            knots: vec![vec![0.0]; strips],
+            tau: 0.0,
+        }
+    }
+
+    /// The knots of `model` over each strip's `spans` (first and last pulse time; None: a
+    /// strip without plane points, which keeps one knot). `spacing` is the gauss-markov knot
+    /// spacing (s; None: [`default_spacing`] from τ and `plane_times`, each strip's tie-plane
+    /// times).
+    pub fn new(
+        model: CorrectionModel,
+        spans: &[Option<(f64, f64)>],
+        spacing: Option<f64>,
+        tau: f64,
+        plane_times: &[Vec<f64>],
+    ) -> Result<Timeline> {
+        if model == CorrectionModel::Constant {
+            return Ok(Timeline::constant(spans.len()));
+        }
+        if model == CorrectionModel::GaussMarkov && !(tau.is_finite() && tau > 0.0) {
+            return Err(Error::Usage(
+                "[adjust] strip_corrections = \"gauss-markov\" needs the trajectory error's correlation time: set trajectory_correlation_s (s, > 0)".into(),
+            ));
+        }
+        if let Some(h) = spacing
+            && !(h.is_finite() && h > 0.0)
+        {
+            return Err(Error::Usage(format!(
+                "[adjust] field 'knot_spacing_s': {h}: expected a spacing in seconds, > 0"
+            )));
+        }
+        let knots = spans
+            .iter()
+            .enumerate()
+            .map(|(s, span)| {
+                let Some((t0, t1)) = *span else {
+                    return Ok(vec![0.0]);
+                };
+                let len = t1 - t0;
+                if model == CorrectionModel::Linear || len <= 0.0 {
+                    return Ok(if len > 0.0 { vec![t0, t1] } else { vec![t0] });
+                }
+                let h = spacing.unwrap_or_else(|| {
+                    default_spacing(tau, plane_times.get(s).map_or(&[][..], |v| &v[..]))
+                });
+                let intervals = (len / h).ceil().max(1.0);
+                if intervals > 1e5 {
+                    return Err(Error::Usage(format!(
+                        "[adjust] knot_spacing_s = {h}: {intervals} knots for a {len:.0} s strip; give a spacing of at least {:.3} s",
+                        len / 1e5
+                    )));
+                }
+                let k = intervals as usize;
+                let step = len / k as f64;
+                Ok((0..=k).map(|i| t0 + step * i as f64).collect())
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Timeline { model, knots, tau })
+    }
+
+    /// Corrections per point row besides the calibration: one knot (constant) or two.
+    pub fn slots(&self) -> usize {
+        if self.model == CorrectionModel::Constant {
+            1
+        } else {
+            2
+        }
+    }
+
+    /// The knot interval of time `t` in strip `strip` and the weight of its right knot:
+    /// c(t) = (1 − α) c_k + α c_{k+1}. Times outside the knots take the nearest end knot.
+    #[inline]
+    pub fn locate(&self, strip: usize, t: f64) -> (usize, f64) {
+        locate(&self.knots[strip], t)
+    }
+
+    /// The correction at `t` from a strip's knot values.
+    #[inline]
+    pub fn interpolate(&self, strip: usize, values: &[[f64; 6]], t: f64) -> [f64; 6] {
+        let (i, a) = self.locate(strip, t);
+        if a == 0.0 || values.len() < 2 {
+            return values[i];
+        }
+        std::array::from_fn(|k| (1.0 - a) * values[i][k] + a * values[i + 1][k])
+    }
+
+    /// Weights of a strip's knots in its time-mean correction (the trapezoid rule over the
+    /// interpolated correction; they sum to 1).
+    pub fn mean_weights(&self, strip: usize) -> Vec<f64> {
+        let k = &self.knots[strip];
+        if k.len() < 2 {
+            return vec![1.0];
+        }
+        let total = k[k.len() - 1] - k[0];
+        let mut w = vec![0.0; k.len()];
+        for i in 0..k.len() - 1 {
+            let h = (k[i + 1] - k[i]) / (2.0 * total);
+            w[i] += h;
+            w[i + 1] += h;
+        }
+        w
+    }
+
+    /// ρ = e^(−Δt/τ) between knots `i` and `i + 1` of a strip.
+    pub fn rho(&self, strip: usize, i: usize) -> f64 {
+        let k = &self.knots[strip];
+        (-(k[i + 1] - k[i]) / self.tau).exp()
+    }
+
+    /// The fraction of the trajectory σ² the points keep in their own stochastic model: the
+    /// interpolation residual for gauss-markov, everything otherwise.
+    pub fn residual_fraction(&self, strip: usize) -> f64 {
+        let k = &self.knots[strip];
+        if self.model != CorrectionModel::GaussMarkov || k.len() < 2 {
+            return 1.0;
+        }
+        interpolation_residual((k[1] - k[0]) / self.tau)
+    }
+}
+
+/// The interval of time `t` among ascending `knots` and the weight of its right knot:
+/// c(t) = (1 − α) c_k + α c_{k+1}; outside the knots, the nearest end knot.
+#[inline]
+pub fn locate(knots: &[f64], t: f64) -> (usize, f64) {
+    if knots.len() < 2 {
+        return (0, 0.0);
+    }
+    let last = knots.len() - 2;
+    let i = knots
+        .partition_point(|&x| x <= t)
+        .saturating_sub(1)
+        .min(last);
+    let alpha = ((t - knots[i]) / (knots[i + 1] - knots[i])).clamp(0.0, 1.0);
+    (i, alpha)
+}
+
+/// E[(x(t) − x̃(t))²] / σ² averaged over a knot interval, for a first-order Gauss-Markov
+/// process x of correlation time τ and its linear interpolation x̃ between knots `x = Δt/τ`
+/// apart. At α = (t − t_k)/Δt, with ρ₁ = e^(−αx), ρ₂ = e^(−(1−α)x), ρ = e^(−x):
+/// 1 + (1−α)² + α² − 2(1−α)ρ₁ − 2αρ₂ + 2α(1−α)ρ, averaged by Simpson's rule. For small x it
+/// is ≈ x/3 (a Brownian bridge); for large x it tends to 1 + 2/3 − … (the knots do not see
+/// the process at all), so it is capped at 1.
+pub fn interpolation_residual(x: f64) -> f64 {
+    let f = |a: f64| {
+        let (r1, r2, r) = ((-a * x).exp(), (-(1.0 - a) * x).exp(), (-x).exp());
+        1.0 + (1.0 - a).powi(2) + a * a - 2.0 * (1.0 - a) * r1 - 2.0 * a * r2
+            + 2.0 * a * (1.0 - a) * r
+    };
+    let n = 64;
+    let h = 1.0 / n as f64;
+    let mut s = f(0.0) + f(1.0);
+    for i in 1..n {
+        s += f(i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    (s * h / 3.0).clamp(0.0, 1.0)
+}
+
+/// The default gauss-markov knot spacing: the widest spacing whose interpolation residual is
+/// [`RESIDUAL_TARGET`] of σ² (about 0.15 τ), but no closer than the strip's median time
+/// between consecutive tie planes (`plane_times`: the times the strip sees its tie planes,
+/// one per plane): a knot between two planes is seen by neither, and only the prior ties it.
+/// Never below [`MIN_SPACING_S`].
+pub fn default_spacing(tau: f64, plane_times: &[f64]) -> f64 {
+    // Bisection on the monotone residual.
+    let (mut lo, mut hi) = (1e-6, 10.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if interpolation_residual(mid) > RESIDUAL_TARGET {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    let by_process = lo * tau;
+    let mut t: Vec<f64> = plane_times
+        .iter()
+        .copied()
+        .filter(|t| t.is_finite())
+        .collect();
+    t.sort_by(f64::total_cmp);
+    let mut gaps: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    let by_planes = if gaps.is_empty() {
+        0.0
+    } else {
+        let mid = gaps.len() / 2;
+        *gaps.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    by_process.max(by_planes).max(MIN_SPACING_S)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The residual against a Monte Carlo of the process itself: knots x = 0.3 τ apart,
+    /// 20 000 realisations (σ of the estimate about 1 % of its value).
+    #[test]
+    fn interpolation_residual_matches_a_simulated_process() {
+        use rand::{Rng, SeedableRng, rngs::SmallRng};
+        use rand_distr::StandardNormal;
+        let x = 0.3;
+        let steps = 30;
+        let rho = (-x / steps as f64).exp();
+        let inn = (1.0 - rho * rho).sqrt();
+        let mut rng = SmallRng::seed_from_u64(3);
+        let (mut sum, mut count) = (0.0, 0usize);
+        for _ in 0..20_000 {
+            let mut path = vec![rng.sample::<f64, _>(StandardNormal)];
+            for _ in 0..steps {
+                let w: f64 = rng.sample(StandardNormal);
+                path.push(rho * path[path.len() - 1] + inn * w);
+            }
+            let (a, b) = (path[0], path[steps]);
+            for (i, v) in path.iter().enumerate().take(steps).skip(1) {
+                let al = i as f64 / steps as f64;
+                let e = v - ((1.0 - al) * a + al * b);
+                sum += e * e;
+                count += 1;
+            }
+        }
+        // The simulation averages over interior samples only: the trapezoid of the end
+        // zeros is in the formula's mean, so compare the interior mean.
+        let mc = sum / count as f64;
+        let want = interpolation_residual(x) * steps as f64 / (steps - 1) as f64;
+        assert!((mc - want).abs() < 0.03 * want, "{mc} vs {want}");
+        // Small spacing: a Brownian bridge, x/3.
+        let r = interpolation_residual(0.01);
+        assert!((r - 0.01 / 3.0).abs() < 1e-4, "{r}");
+    }
+
+    #[test]
+    fn knots_span_each_strip_and_locate_interpolates() {
+        let t = Timeline::new(
+            CorrectionModel::GaussMarkov,
+            &[Some((100.0, 110.0)), None],
+            Some(3.0),
+            20.0,
+            &[],
+        )
+        .unwrap();
+        assert_eq!(t.knots[0].len(), 5); // 4 intervals of 2.5 s
+        assert_eq!(t.knots[0][4], 110.0);
+        assert_eq!(t.knots[1], vec![0.0]);
+        assert_eq!(t.locate(0, 101.25), (0, 0.5));
+        assert_eq!(t.locate(0, 110.0), (3, 1.0));
+        assert_eq!(t.locate(0, 90.0), (0, 0.0));
+        assert_eq!(t.locate(1, 5.0), (0, 0.0));
+        let v: Vec<[f64; 6]> = (0..5).map(|i| [i as f64; 6]).collect();
+        assert!((t.interpolate(0, &v, 106.0)[2] - 2.4).abs() < 1e-12);
+        let w = t.mean_weights(0);
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        assert_eq!(w[0], 0.125);
+        let l =
+            Timeline::new(CorrectionModel::Linear, &[Some((5.0, 9.0))], None, 0.0, &[]).unwrap();
+        assert_eq!(l.knots[0], vec![5.0, 9.0]);
+        assert_eq!(l.residual_fraction(0), 1.0);
+    }
+
+    #[test]
+    fn default_spacing_follows_tau_and_the_planes() {
+        let h = default_spacing(20.0, &[]);
+        assert!((interpolation_residual(h / 20.0) - RESIDUAL_TARGET).abs() < 1e-6);
+        assert!(h > 2.5 && h < 3.5, "{h}");
+        // Planes 5 s apart: no denser than that.
+        let times: Vec<f64> = (0..10).map(|i| i as f64 * 5.0).collect();
+        assert_eq!(default_spacing(20.0, &times), 5.0);
+        assert_eq!(default_spacing(0.1, &[]), MIN_SPACING_S);
+    }
+
+    #[test]
+    fn bad_settings_are_usage_errors() {
+        let spans = [Some((0.0, 10.0))];
+        let e = Timeline::new(CorrectionModel::GaussMarkov, &spans, None, 0.0, &[]).unwrap_err();
+        assert!(e.to_string().contains("trajectory_correlation_s"), "{e}");
+        let e =
+            Timeline::new(CorrectionModel::GaussMarkov, &spans, Some(-1.0), 5.0, &[]).unwrap_err();
+        assert!(e.to_string().contains("knot_spacing_s"), "{e}");
+        let e =
+            Timeline::new(CorrectionModel::GaussMarkov, &spans, Some(1e-9), 5.0, &[]).unwrap_err();
+        assert!(e.is_bad_input(), "{e}");
+        assert!(CorrectionModel::parse("spline").is_err());
+    }
+}
