@@ -150,6 +150,20 @@ pub struct Pseudo {
 /// datum, loose enough to keep the normal matrix' condition within f64's reach.
 pub const FIXED_MEAN_FRACTION: f64 = 1e-4;
 
+/// What the unknowns of a tie set follow from besides the set itself: the project's
+/// `[adjust]` table and the trajectory errors' correlation time.
+#[derive(Debug, Clone)]
+pub struct UnknownsParams<'a> {
+    pub estimate: &'a [String],
+    pub fixed_strip: Option<&'a str>,
+    pub prior_sigma: &'a BTreeMap<String, f64>,
+    pub strip_corrections: CorrectionModel,
+    /// Gauss-markov knot spacing (s; None: [`super::timeline::default_spacing`]).
+    pub knot_spacing_s: Option<f64>,
+    /// τ of the trajectory errors (s).
+    pub correlation_s: f64,
+}
+
 impl Unknowns {
     /// From the project's `[adjust]` table: `estimate`, `fixed_strip`, `prior_sigma` (reported
     /// units: degrees, metres, plain scale), with constant strip corrections.
@@ -161,6 +175,29 @@ impl Unknowns {
     ) -> Result<Unknowns> {
         let timeline = Timeline::constant(strips.len());
         Unknowns::timed(estimate, fixed_strip, prior_sigma, strips, timeline, &[])
+    }
+
+    /// The unknowns of `set` with its strips' knots (over each strip's pulses, spaced from τ
+    /// and the tie planes' times, process σ from the points' smrmsg σ), and `set`'s groups
+    /// split at those knots, as [`super::adjust`] needs them.
+    pub fn for_tie_set(set: &mut super::TieSet, p: &UnknownsParams<'_>) -> Result<Unknowns> {
+        let timeline = Timeline::new(
+            p.strip_corrections,
+            &set.spans,
+            p.knot_spacing_s,
+            p.correlation_s,
+            &set.plane_times(),
+        )?;
+        let unknowns = Unknowns::timed(
+            p.estimate,
+            p.fixed_strip,
+            p.prior_sigma,
+            &set.strip_names,
+            timeline,
+            &set.trajectory_sigma(),
+        )?;
+        set.split_at_knots(&unknowns.timeline);
+        Ok(unknowns)
     }
 
     /// As [`Unknowns::new`], with strip corrections at the knots of `timeline`. For

@@ -9,7 +9,8 @@ use serde_json::{Map, json};
 
 use crate::adjust::gauss_helmert::Solution;
 use crate::adjust::report::{adjusted_sensor, strip_covariance, summary, to_json};
-use crate::adjust::timeline::{CorrectionModel, Timeline};
+use crate::adjust::timeline::CorrectionModel;
+use crate::adjust::unknowns::UnknownsParams;
 use crate::adjust::{
     Accumulator, CpuAccumulator, GpuAccumulator, Settings, TieSet, Unknowns, adjust,
 };
@@ -177,22 +178,17 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         .unwrap_or_else(|| project.adjust.estimate.clone());
     let strip_names = set.strip_names.clone();
     let settings = settings(a, project)?;
-    let timeline = Timeline::new(
-        project.adjust.strip_corrections,
-        &set.spans,
-        project.adjust.knot_spacing_s,
-        settings.trajectory_correlation_s,
-        &set.plane_times(),
+    let unknowns = Unknowns::for_tie_set(
+        &mut set,
+        &UnknownsParams {
+            estimate: &estimate,
+            fixed_strip: project.adjust.fixed_strip.as_deref(),
+            prior_sigma: &project.adjust.prior_sigma,
+            strip_corrections: project.adjust.strip_corrections,
+            knot_spacing_s: project.adjust.knot_spacing_s,
+            correlation_s: settings.trajectory_correlation_s,
+        },
     )?;
-    let unknowns = Unknowns::timed(
-        &estimate,
-        project.adjust.fixed_strip.as_deref(),
-        &project.adjust.prior_sigma,
-        &strip_names,
-        timeline,
-        &set.trajectory_sigma(),
-    )?;
-    set.split_at_knots(&unknowns.timeline);
     let sensor = Sensor::load(&project.sensor)?;
     println!(
         "adjusting {} plane points of {} tie planes ({} with control) in {} strips: {} unknowns",

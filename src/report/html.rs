@@ -423,7 +423,7 @@ fn adjustment(h: &mut String, out_dir: &Path) {
         let mut rows = Vec::new();
         for (strip, params) in s {
             if let Some(ps) = params.as_object() {
-                for (k, e) in ps {
+                for (k, e) in ps.iter().filter(|(k, _)| *k != "knots") {
                     rows.push(vec![
                         strip.clone(),
                         k.clone(),
@@ -434,6 +434,39 @@ fn adjustment(h: &mut String, out_dir: &Path) {
             }
         }
         table(h, &["strip", "parameter", "value", "σ"], &rows, 2);
+        let series: Vec<(&String, &Value)> = s
+            .iter()
+            .filter(|(_, p)| p["knots"].is_object())
+            .collect();
+        if !series.is_empty() {
+            h.push_str(&format!(
+                "<h3>Strip corrections in time ({})</h3>\n<p>Each strip's corrections at its knots, interpolated linearly between them, with ±1σ bands; hollow knots see no tie plane within their interval (their σ fall back towards the prior).</p>\n",
+                esc(&text(&v["strip_corrections"]))
+            ));
+        }
+        for (strip, p) in series {
+            let k = &p["knots"];
+            let times = floats(&k["time"]);
+            let seen: Vec<bool> = k["seen_by_tie_planes"]
+                .as_array()
+                .map(|a| a.iter().map(|b| b.as_bool().unwrap_or(true)).collect())
+                .unwrap_or_default();
+            h.push_str("<div class=series>");
+            for (key, e) in k.as_object().into_iter().flatten() {
+                if key == "time" || key == "seen_by_tie_planes" {
+                    continue;
+                }
+                let (values, sigmas) = (floats(&e["value"]), floats(&e["sigma"]));
+                h.push_str(&series_svg(
+                    &format!("{strip} {key}"),
+                    &times,
+                    &values,
+                    &sigmas,
+                    &seen,
+                ));
+            }
+            h.push_str("</div>\n");
+        }
     }
     if let Some(c) = v["correlations"].as_array() {
         h.push_str("<h3>Correlations above 0.9</h3>\n");
@@ -461,6 +494,75 @@ fn adjustment(h: &mut String, out_dir: &Path) {
             .collect();
         table(h, &["parameter", "reason", "σ posterior / prior"], &rows, 2);
     }
+}
+
+/// The numbers of a JSON array (non-numbers as NaN).
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+        .unwrap_or_default()
+}
+
+/// A small inline SVG of one correction against time: the ±1σ band, the interpolated line,
+/// and the knots (hollow where no tie plane sees them).
+pub fn series_svg(title: &str, times: &[f64], values: &[f64], sigmas: &[f64], seen: &[bool]) -> String {
+    let (w, ht, pad) = (360.0, 150.0, 34.0);
+    let n = times.len().min(values.len()).min(sigmas.len());
+    let finite = |x: &f64| x.is_finite();
+    if n == 0 || !times[..n].iter().all(finite) || !values[..n].iter().all(finite) {
+        return format!("<p>{}: no knots to draw</p>", esc(title));
+    }
+    let t0 = times[0];
+    let span = (times[n - 1] - t0).max(1e-9);
+    let lo = (0..n).map(|i| values[i] - sigmas[i].max(0.0)).fold(f64::INFINITY, f64::min);
+    let hi = (0..n).map(|i| values[i] + sigmas[i].max(0.0)).fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if hi - lo > 1e-12 { (lo, hi) } else { (lo - 1.0, hi + 1.0) };
+    let x = |t: f64| pad + (t - t0) / span * (w - 1.5 * pad);
+    let y = |v: f64| ht - pad + (lo - v) / (hi - lo) * (ht - 1.6 * pad);
+    let mut band: Vec<String> = (0..n)
+        .map(|i| format!("{:.1},{:.1}", x(times[i]), y(values[i] + sigmas[i])))
+        .collect();
+    band.extend((0..n).rev().map(|i| format!("{:.1},{:.1}", x(times[i]), y(values[i] - sigmas[i]))));
+    let line: Vec<String> = (0..n)
+        .map(|i| format!("{:.1},{:.1}", x(times[i]), y(values[i])))
+        .collect();
+    let mut svg = format!(
+        "<svg class=series width={w} height={ht} viewBox=\"0 0 {w} {ht}\" role=img aria-label=\"{t}\"><title>{t}</title>\
+<text x={pad} y=14 font-size=12>{t}</text>\
+<polygon points=\"{}\" fill=\"#9ecae1\" fill-opacity=0.6 />\
+<polyline points=\"{}\" fill=none stroke=\"#08519c\" stroke-width=1.5 />",
+        band.join(" "),
+        line.join(" "),
+        t = esc(title),
+    );
+    if lo < 0.0 && hi > 0.0 {
+        svg.push_str(&format!(
+            "<line x1={pad} x2={:.1} y1={:.1} y2={:.1} stroke=\"#888\" stroke-dasharray=3 />",
+            w - 0.5 * pad,
+            y(0.0),
+            y(0.0)
+        ));
+    }
+    for i in 0..n {
+        let fill = if seen.get(i).copied().unwrap_or(true) { "#08519c" } else { "white" };
+        svg.push_str(&format!(
+            "<circle cx={:.1} cy={:.1} r=2.5 fill=\"{fill}\" stroke=\"#08519c\" />",
+            x(times[i]),
+            y(values[i])
+        ));
+    }
+    svg.push_str(&format!(
+        "<text x={pad} y={:.1} font-size=10>{:+.4}</text><text x={pad} y={:.1} font-size=10>{:+.4}</text>\
+<text x={pad} y={:.1} font-size=10>t − {t0:.2} s: 0</text><text x={:.1} y={:.1} font-size=10 text-anchor=end>{span:.1} s</text></svg>",
+        y(hi) - 2.0,
+        hi,
+        y(lo) + 10.0,
+        lo,
+        ht - 4.0,
+        w - 0.5 * pad,
+        ht - 4.0,
+    ));
+    svg
 }
 
 fn stats_cells(v: &Value) -> Vec<String> {
@@ -779,6 +881,28 @@ fn pictures(h: &mut String, project: &Project, out_dir: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Three knots, the middle one unseen: a band of 6 vertices, a 3-point line, one hollow
+    /// knot, the axis at zero, and the extremes value ± σ as labels.
+    #[test]
+    fn series_svg_draws_band_line_and_unseen_knots() {
+        let svg = series_svg(
+            "L02 down_m",
+            &[100.0, 105.0, 110.0],
+            &[0.01, -0.02, 0.03],
+            &[0.005, 0.02, 0.005],
+            &[true, false, true],
+        );
+        let polygon = svg.split("<polygon points=\"").nth(1).unwrap();
+        let band = polygon.split('"').next().unwrap();
+        assert_eq!(band.split(' ').count(), 6, "{svg}");
+        assert_eq!(svg.matches("<circle").count(), 3);
+        assert_eq!(svg.matches("fill=\"white\"").count(), 1);
+        assert!(svg.contains("stroke-dasharray"), "zero line");
+        assert!(svg.contains("+0.0350") && svg.contains("-0.0400"), "{svg}");
+        assert!(svg.contains("10.0 s"));
+        assert!(series_svg("x", &[], &[], &[], &[]).contains("no knots"));
+    }
 
     #[test]
     fn escapes_and_captions() {

@@ -1,6 +1,7 @@
 //! Integration tests: one binary, one module per concern.
 
 mod adjust;
+mod adjust_drift;
 mod adjust_gpu;
 mod calibrate;
 mod cli;

@@ -1,0 +1,170 @@
+#!/usr/bin/env python3
+"""Issue 17's experiment: constant against gauss-markov strip corrections on simulated blocks
+whose trajectory error is a first-order Gauss-Markov process (σ 8 cm / 0.005°, τ given).
+
+For each seed: simulate five parallel strips with control planes, extract the planes, adjust
+with each correction model, and measure the adjusted points' RMS error against the true points
+(truth/L0k_points.las), horizontally (radial) and vertically. The noise floor is the same noisy
+observations georeferenced with the true sensor and the true trajectory (truth/). Points are
+matched by GPS time and return number. The figures printed (and written as JSON with --json)
+are the ratios RMS / floor.
+
+    python3 benches/drift_block.py --seeds 1 2 3 --tau 20 --work /tmp/drift
+
+Needs target/release/rigor (cargo build --release), numpy and laspy (test oracles only).
+"""
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+
+import laspy
+import numpy as np
+
+RIGOR = os.path.join(os.path.dirname(__file__), "..", "target", "release", "rigor")
+ESTIMATE = [
+    "scan_angle_offset",
+    "scan_angle_scale",
+    "boresight_x",
+    "boresight_y",
+    "boresight_z",
+    "strip_north",
+    "strip_east",
+    "strip_down",
+    "strip_roll",
+    "strip_pitch",
+    "strip_heading",
+]
+
+
+def sim_toml(seed, tau, length):
+    return f"""seed = {seed}
+[scene]
+buildings = 60
+trees = 150
+ramps = 4
+embankments = 2
+[flight]
+strips = 5
+cross_strips = 0
+second_height_strips = 0
+length_m = {length}
+[scanner]
+pulse_rate_hz = 50000.0
+[errors]
+lever_arm_m = [0.0, 0.0, 0.0]
+range_offset_m = 0.0
+strip_position_m = [0.0, 0.0, 0.0]
+strip_attitude_deg = [0.0, 0.0, 0.0]
+[noise]
+position_m = [0.08, 0.08, 0.08]
+attitude_deg = [0.005, 0.005, 0.005]
+correlation_time_s = {tau}
+"""
+
+
+def run(*args):
+    r = subprocess.run([RIGOR, *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.exit(f"rigor {' '.join(args)}: exit {r.returncode}\n{r.stdout}\n{r.stderr}")
+    return r.stdout
+
+
+def points(path):
+    las = laspy.read(path)
+    key = np.lexsort((np.asarray(las.return_number), np.asarray(las.gps_time)))
+    xyz = np.vstack([las.x, las.y, las.z]).T[key]
+    return np.asarray(las.gps_time)[key], xyz
+
+
+def errors(block, folder, strips, suffix):
+    """Horizontal and vertical RMS error against the truth over every strip."""
+    dh2, dz2, n = 0.0, 0.0, 0
+    for s in strips:
+        t_true, p_true = points(os.path.join(block, "truth", f"{s}_points.las"))
+        t, p = points(os.path.join(folder, f"{s}{suffix}"))
+        if len(t) != len(t_true) or not np.array_equal(t, t_true):
+            sys.exit(f"{folder}/{s}{suffix}: {len(t)} points, truth {len(t_true)}: not matched")
+        d = p - p_true
+        dh2 += float(np.sum(d[:, 0] ** 2 + d[:, 1] ** 2))
+        dz2 += float(np.sum(d[:, 2] ** 2))
+        n += len(t)
+    return np.sqrt(dh2 / n), np.sqrt(dz2 / n)
+
+
+def set_adjust(project, model, fixed, extra=""):
+    """Rewrite the project's [adjust]: the estimated kinds, the correction model, and L01 fixed
+    or (with the control planes as datum) no strip fixed."""
+    text = open(project).read()
+    text = re.sub(r"fixed_strip = \"[^\"]*\"\n", "", text)
+    if fixed:
+        extra = 'fixed_strip = "L01"\n' + extra
+    text = re.sub(r"estimate = \[[^\]]*\]", "estimate = [" + ", ".join(f'"{e}"' for e in ESTIMATE) + "]", text)
+    text = re.sub(r"strip_corrections = \"[^\"]*\"\n", "", text)
+    text = re.sub(r"knot_spacing_s = [^\n]*\n", "", text)
+    text = text.replace("[adjust]\n", f"[adjust]\nstrip_corrections = \"{model}\"\n{extra}", 1)
+    open(project, "w").write(text)
+
+
+def floor(block, strips):
+    out = os.path.join(block, "floor")
+    os.makedirs(out, exist_ok=True)
+    project = open(os.path.join(block, "project.toml")).read()
+    crs = re.search(r'crs = "([^"]*)"', project).group(1)
+    for s in strips:
+        dst = os.path.join(out, f"{s}.las")
+        if not os.path.exists(dst):
+            run("georef", "--trajectory", os.path.join(block, "truth", f"{s}.out"),
+                "--observations", os.path.join(block, f"{s}.obs"),
+                "--sensor", os.path.join(block, "truth", "sensor.toml"),
+                "--crs", crs, "-o", dst)
+    return errors(block, out, strips, ".las")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1])
+    ap.add_argument("--tau", type=float, default=20.0)
+    ap.add_argument("--length", type=float, default=900.0)
+    ap.add_argument("--models", nargs="+", default=["constant", "gauss-markov"])
+    ap.add_argument("--fixed", action="store_true", help="fix L01 (default: control planes only)")
+    ap.add_argument("--work", default="/tmp/rigor-drift")
+    ap.add_argument("--json")
+    a = ap.parse_args()
+    rows = []
+    for seed in a.seeds:
+        block = os.path.join(a.work, f"tau{a.tau:g}_seed{seed}")
+        if not os.path.exists(os.path.join(block, "project.toml")):
+            os.makedirs(a.work, exist_ok=True)
+            cfg = os.path.join(a.work, f"sim_{seed}.toml")
+            open(cfg, "w").write(sim_toml(seed, a.tau, a.length))
+            run("simulate", "--config", cfg, "-o", block)
+        strips = sorted(re.findall(r'name = "([^"]+)"', open(os.path.join(block, "project.toml")).read()))
+        project = os.path.join(block, "project.toml")
+        if not os.path.exists(os.path.join(block, "out", "planes.json")):
+            run("planes", "--project", project)
+        fh, fz = floor(block, strips)
+        row = {"seed": seed, "tau_s": a.tau, "floor_h_m": fh, "floor_v_m": fz}
+        for model in a.models:
+            set_adjust(project, model, a.fixed)
+            log = run("adjust", "--project", project)
+            doc = json.load(open(os.path.join(block, "out", "adjustment.json")))
+            adjusted = os.path.join(block, "out", "adjusted")
+            suffix = ".laz" if os.path.exists(os.path.join(adjusted, f"{strips[0]}.laz")) else ".las"
+            h, z = errors(block, adjusted, strips, suffix)
+            row[model] = {"rms_h_m": h, "rms_v_m": z, "ratio_h": h / fh, "ratio_v": z / fz,
+                          "sigma0": doc["sigma0"], "unknowns": len(doc.get("unknowns", [])) or None}
+            print(f"seed {seed} τ {a.tau:g} s {model:>12}: H {h:.4f} m ({h / fh:.2f}× floor {fh:.4f}), "
+                  f"V {z:.4f} m ({z / fz:.2f}× floor {fz:.4f}), σ̂0 {doc['sigma0']:.3f}", flush=True)
+            if "--verbose" in sys.argv:
+                print(log)
+        rows.append(row)
+    if a.json:
+        json.dump(rows, open(a.json, "w"), indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,221 @@
+//! Time-dependent strip corrections (issue 17) against a drift injected into one strip's
+//! trajectory: the synthetic tie set of `rigor::adjust::synthetic` (three strips, 33 s each,
+//! a boresight and range-offset error, 2 cm range noise), with strip L02's recorded
+//! positions moved up by a known d(t). A correction "down" of +d(t) undoes it.
+
+use std::collections::BTreeMap;
+
+use rigor::adjust::synthetic::synthetic;
+use rigor::adjust::timeline::{CorrectionModel, Timeline};
+use rigor::adjust::unknowns::UnknownsParams;
+use rigor::adjust::{CpuAccumulator, Settings, Solution, TieSet, Unknowns, adjust};
+use rigor::frames::Vec3;
+use rigor::sensor::Sensor;
+
+const ESTIMATE: [&str; 5] = [
+    "boresight_x",
+    "boresight_y",
+    "boresight_z",
+    "range_offset",
+    "strip_down",
+];
+
+fn estimate() -> Vec<String> {
+    ESTIMATE.iter().map(|s| s.to_string()).collect()
+}
+
+/// The synthetic block with strip L02 (index 1) raised by `drift(t)` metres.
+fn drifted(seed: u64, drift: &dyn Fn(f64) -> f64) -> (TieSet, Sensor) {
+    let (mut set, sensor) = synthetic(30_000, 90, 3, seed);
+    let up = set.frame.to_enu.transpose() * Vec3::new(0.0, 0.0, 1.0);
+    for p in set.points.iter_mut().filter(|p| p.strip == 1) {
+        p.position = (Vec3::from(p.position) + up * drift(p.time)).into();
+    }
+    (set, sensor)
+}
+
+fn solve(set: &TieSet, sensor: &Sensor, unknowns: &Unknowns, tau: f64) -> Solution {
+    let settings = Settings {
+        trajectory_correlation_s: tau,
+        ..Settings::default()
+    };
+    let s = adjust(set, sensor, unknowns, &settings, &mut CpuAccumulator, &|_, _| {}).unwrap();
+    assert!(s.converged, "{:?}", s.history);
+    s
+}
+
+/// The unknowns of `set` under `model`, L01's mean fixed.
+fn unknowns_for(
+    set: &mut TieSet,
+    model: CorrectionModel,
+    spacing: Option<f64>,
+    tau: f64,
+) -> Unknowns {
+    let prior = BTreeMap::new();
+    let estimate = estimate();
+    Unknowns::for_tie_set(
+        set,
+        &UnknownsParams {
+            estimate: &estimate,
+            fixed_strip: Some("L01"),
+            prior_sigma: &prior,
+            strip_corrections: model,
+            knot_spacing_s: spacing,
+            correlation_s: tau,
+        },
+    )
+    .unwrap()
+}
+
+/// L02's "down" correction relative to L01's at time `t`, with σ: without control, L01's
+/// mean is the datum and a drift common to all strips is seen by no tie plane (the planes
+/// are free), so what the planes determine is one strip against another. L01 has no drift
+/// of its own, so the truth is d(t).
+fn relative(u: &Unknowns, s: &Solution, t: f64) -> (f64, f64) {
+    let n = u.len();
+    let mut g = vec![0.0; n];
+    for (strip, sign) in [(1, 1.0), (0, -1.0)] {
+        let (i, a) = u.timeline.locate(strip, t);
+        g[u.strip_column(strip, i, 0).unwrap()] += sign * (1.0 - a);
+        if a > 0.0 {
+            g[u.strip_column(strip, i + 1, 0).unwrap()] += sign * a;
+        }
+    }
+    let value: f64 = g.iter().zip(&s.x).map(|(g, x)| g * x).sum();
+    let var: f64 = (0..n)
+        .flat_map(|a| (0..n).map(move |b| (a, b)))
+        .map(|(a, b)| g[a] * g[b] * s.covariance[a * n + b])
+        .sum();
+    (value, var.max(0.0).sqrt())
+}
+
+/// A gauss-markov strip with a single knot is the constant model: same normal equations,
+/// same prior, same estimates and σ (to 1e-9 σ). L01 is not fixed here, since the constant
+/// model removes a fixed strip's unknowns while a time-dependent one holds its mean.
+#[test]
+fn one_knot_gauss_markov_equals_constant() {
+    let (mut set, sensor) = drifted(5, &|t| 0.002 * t);
+    let names = set.strip_names.clone();
+    let prior: BTreeMap<String, f64> = [("strip_down".to_string(), 0.2)].into();
+    let estimate = estimate();
+    let constant = Unknowns::new(&estimate, None, &prior, &names).unwrap();
+    let a = solve(&set, &sensor, &constant, 0.0);
+    let mid: Vec<Vec<f64>> = set
+        .spans
+        .iter()
+        .map(|s| vec![s.map_or(0.0, |(t0, t1)| 0.5 * (t0 + t1))])
+        .collect();
+    let timeline = Timeline {
+        model: CorrectionModel::GaussMarkov,
+        knots: mid,
+        tau: 20.0,
+    };
+    let gm = Unknowns::timed(
+        &estimate,
+        None,
+        &prior,
+        &names,
+        timeline,
+        &set.trajectory_sigma(),
+    )
+    .unwrap();
+    set.split_at_knots(&gm.timeline);
+    assert_eq!(gm.len(), constant.len());
+    let b = solve(&set, &sensor, &gm, 0.0);
+    for i in 0..a.x.len() {
+        let (sa, sb) = (a.sigma(i), b.sigma(i));
+        let z = (a.x[i] - b.x[i]) / sa;
+        assert!(z.abs() < 1e-9, "unknown {i}: {} vs {} (σ {sa})", a.x[i], b.x[i]);
+        assert!((sa - sb).abs() < 1e-9 * sa, "σ of {i}: {sa} vs {sb}");
+    }
+    assert_eq!(a.iterations, b.iterations);
+}
+
+/// A linear drift of 6 cm over L02's 33 s: the linear model recovers L02 against L01 within
+/// 3σ at both ends (σ below 5 mm); the constant model's single value sits at the mean and
+/// misses both ends by about 3 cm.
+#[test]
+fn linear_corrections_recover_a_linear_drift() {
+    let drift = |t: f64| 0.06 * (t / 33.0) - 0.03;
+    let (mut set, sensor) = drifted(6, &drift);
+    let u = unknowns_for(&mut set, CorrectionModel::Linear, None, 0.0);
+    let s = solve(&set, &sensor, &u, 0.0);
+    let knots = u.timeline.knots[1].clone();
+    assert_eq!(knots.len(), 2);
+    for &t in &knots {
+        let (est, sigma) = relative(&u, &s, t);
+        let z = (est - drift(t)) / sigma;
+        eprintln!("t {t:5.2}: {est:+.4} m, truth {:+.4}, σ {sigma:.4}, z {z:+.2}", drift(t));
+        assert!(z.abs() < 3.0 && sigma < 0.005, "t {t}: z {z}, σ {sigma}");
+    }
+    // L01's mean is the datum: its time-mean correction is zero.
+    let cols: Vec<usize> = (0..2).map(|k| u.strip_column(0, k, 0).unwrap()).collect();
+    let n = u.len();
+    eprintln!(
+        "L01 knots {:?} σ {:?} ρ {:.6} mean {:+.6} knots of L02 {:?} L03 {:?}",
+        s.knots[0],
+        cols.iter().map(|&c| s.sigma(c)).collect::<Vec<_>>(),
+        s.covariance[cols[0] * n + cols[1]] / (s.sigma(cols[0]) * s.sigma(cols[1])),
+        s.strips[0][2],
+        s.knots[1],
+        s.knots[2]
+    );
+    assert!(s.strips[0][2].abs() < 1e-5, "{:?}", s.strips[0]);
+    let mut set_c = drifted(6, &drift).0;
+    let uc = unknowns_for(&mut set_c, CorrectionModel::Constant, None, 0.0);
+    let sc = solve(&set_c, &sensor, &uc, 0.0);
+    let c = sc.strips[1][2];
+    eprintln!("constant: {c:+.4}");
+    assert!(c.abs() < 0.01 && (c - drift(knots[0])).abs() > 0.02);
+}
+
+/// A wavy drift (±5 cm, 25 s period) followed by gauss-markov knots (τ 20 s, the smrmsg's
+/// 5 cm as process σ): L02 against L01 follows it within 3.5σ at every knot, with an RMS
+/// misfit a third of the constant and linear models' or less; half the knot spacing changes
+/// the curve by less than its σ.
+#[test]
+fn gauss_markov_corrections_follow_a_wavy_drift() {
+    let drift = |t: f64| 0.05 * (std::f64::consts::TAU * t / 25.0).sin();
+    let tau = 20.0;
+    let fit = |model: CorrectionModel, spacing: Option<f64>| {
+        let (mut set, sensor) = drifted(8, &drift);
+        let u = unknowns_for(&mut set, model, spacing, tau);
+        let s = solve(&set, &sensor, &u, tau);
+        let (t0, t1) = set.spans[1].unwrap();
+        let n = 200;
+        let rms = ((0..=n)
+            .map(|i| {
+                let t = t0 + (t1 - t0) * i as f64 / n as f64;
+                (relative(&u, &s, t).0 - drift(t)).powi(2)
+            })
+            .sum::<f64>()
+            / (n + 1) as f64)
+            .sqrt();
+        (u, s, rms)
+    };
+    let (u, s, rms_gm) = fit(CorrectionModel::GaussMarkov, None);
+    let knots = u.timeline.knots[1].clone();
+    eprintln!("{} knots, spacing {:.2} s", knots.len(), knots[1] - knots[0]);
+    assert!(knots.len() >= 5, "{knots:?}");
+    let mut worst = 0.0f64;
+    for &t in &knots {
+        let (est, sigma) = relative(&u, &s, t);
+        let z = (est - drift(t)) / sigma;
+        eprintln!("t {t:6.2}: {est:+.4} truth {:+.4} σ {sigma:.4} z {z:+.2}", drift(t));
+        worst = worst.max(z.abs());
+    }
+    assert!(worst < 3.5, "worst knot at {worst:.2}σ");
+    let (_, _, rms_c) = fit(CorrectionModel::Constant, None);
+    let (_, _, rms_l) = fit(CorrectionModel::Linear, None);
+    eprintln!("misfit rms: gauss-markov {rms_gm:.4} m, linear {rms_l:.4} m, constant {rms_c:.4} m");
+    assert!(rms_c > 3.0 * rms_gm && rms_l > 3.0 * rms_gm, "{rms_gm} {rms_l} {rms_c}");
+    // Half the spacing: the same curve within its σ.
+    let h = knots[1] - knots[0];
+    let (ud, sd, rms_d) = fit(CorrectionModel::GaussMarkov, Some(0.5 * h));
+    eprintln!("spacing {:.2} s: misfit rms {rms_d:.4} m", 0.5 * h);
+    for &t in &knots {
+        let (dense, _) = relative(&ud, &sd, t);
+        let (est, sigma) = relative(&u, &s, t);
+        assert!((dense - est).abs() < sigma, "t {t}: {dense} vs {est} (σ {sigma})");
+    }
+}
