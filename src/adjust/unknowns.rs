@@ -229,6 +229,14 @@ impl Unknowns {
                 )));
             }
         }
+        if let Some(f) = fixed_strip
+            && !strips.iter().any(|s| s == f)
+        {
+            return Err(Error::Usage(format!(
+                "fixed strip \"{f}\" is none of the tie set's strips ({})",
+                strips.join(", ")
+            )));
+        }
         let prior = |name: &str| {
             let u = unit_of(name);
             u.internal(
@@ -398,6 +406,19 @@ mod tests {
 
     fn names(v: &[&str]) -> Vec<String> {
         v.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// A fixed strip that names no strip of the set must not leave every strip free.
+    #[test]
+    fn a_fixed_strip_that_is_not_there_is_an_error() {
+        let e = Unknowns::new(
+            &names(&["strip_down"]),
+            Some("L1"),
+            &BTreeMap::new(),
+            &names(&["L01", "L02"]),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("\"L1\" is none of") && e.to_string().contains("L01, L02"), "{e}");
     }
 
     #[test]

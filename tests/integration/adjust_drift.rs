@@ -1,6 +1,6 @@
 //! Time-dependent strip corrections (issue 17) against a drift injected into one strip's
 //! trajectory: the synthetic tie set of `rigor::adjust::synthetic` (three strips, 33 s each,
-//! a boresight and range-offset error, 2 cm range noise), with strip L02's recorded
+//! a boresight and range-offset error, 2 cm range noise), with strip S02's recorded
 //! positions moved up by a known d(t). A correction "down" of +d(t) undoes it.
 
 use std::collections::BTreeMap;
@@ -24,7 +24,7 @@ fn estimate() -> Vec<String> {
     ESTIMATE.iter().map(|s| s.to_string()).collect()
 }
 
-/// The synthetic block with strip L02 (index 1) raised by `drift(t)` metres.
+/// The synthetic block with strip S02 (index 1) raised by `drift(t)` metres.
 fn drifted(seed: u64, drift: &dyn Fn(f64) -> f64) -> (TieSet, Sensor) {
     let (mut set, sensor) = synthetic(30_000, 90, 3, seed);
     let up = set.frame.to_enu.transpose() * Vec3::new(0.0, 0.0, 1.0);
@@ -44,7 +44,7 @@ fn solve(set: &TieSet, sensor: &Sensor, unknowns: &Unknowns, tau: f64) -> Soluti
     s
 }
 
-/// The unknowns of `set` under `model`, L01's mean fixed.
+/// The unknowns of `set` under `model`, S01's mean fixed.
 fn unknowns_for(
     set: &mut TieSet,
     model: CorrectionModel,
@@ -57,7 +57,7 @@ fn unknowns_for(
         set,
         &UnknownsParams {
             estimate: &estimate,
-            fixed_strip: Some("L01"),
+            fixed_strip: Some("S01"),
             prior_sigma: &prior,
             strip_corrections: model,
             knot_spacing_s: spacing,
@@ -67,16 +67,19 @@ fn unknowns_for(
     .unwrap()
 }
 
-/// L02's "down" correction relative to L01's at time `t`, with σ: without control, L01's
-/// mean is the datum and a drift common to all strips is seen by no tie plane (the planes
-/// are free), so what the planes determine is one strip against another. L01 has no drift
+/// S02's "down" correction relative to S01's at time `t`, with σ: without control, S01's
+/// mean is the datum (its whole correction under the constant model) and a drift common to all strips is seen by no tie plane (the planes
+/// are free), so what the planes determine is one strip against another. S01 has no drift
 /// of its own, so the truth is d(t).
 fn relative(u: &Unknowns, s: &Solution, t: f64) -> (f64, f64) {
     let n = u.len();
     let mut g = vec![0.0; n];
     for (strip, sign) in [(1, 1.0), (0, -1.0)] {
+        // A fixed strip under the constant model has no unknowns: its correction is zero.
         let (i, a) = u.timeline.locate(strip, t);
-        g[u.strip_column(strip, i, 0).unwrap()] += sign * (1.0 - a);
+        if let Some(c) = u.strip_column(strip, i, 0) {
+            g[c] += sign * (1.0 - a);
+        }
         if a > 0.0 {
             g[u.strip_column(strip, i + 1, 0).unwrap()] += sign * a;
         }
@@ -90,7 +93,7 @@ fn relative(u: &Unknowns, s: &Solution, t: f64) -> (f64, f64) {
 }
 
 /// A gauss-markov strip with a single knot is the constant model: same normal equations,
-/// same prior, same estimates and σ (to 1e-9 σ). L01 is not fixed here, since the constant
+/// same prior, same estimates and σ (to 1e-9 σ). S01 is not fixed here, since the constant
 /// model removes a fixed strip's unknowns while a time-dependent one holds its mean.
 #[test]
 fn one_knot_gauss_markov_equals_constant() {
@@ -131,7 +134,7 @@ fn one_knot_gauss_markov_equals_constant() {
     assert_eq!(a.iterations, b.iterations);
 }
 
-/// A linear drift of 6 cm over L02's 33 s: the linear model recovers L02 against L01 within
+/// A linear drift of 6 cm over S02's 33 s: the linear model recovers S02 against S01 within
 /// 3σ at both ends (σ below 5 mm); the constant model's single value sits at the mean and
 /// misses both ends by about 3 cm.
 #[test]
@@ -148,18 +151,7 @@ fn linear_corrections_recover_a_linear_drift() {
         eprintln!("t {t:5.2}: {est:+.4} m, truth {:+.4}, σ {sigma:.4}, z {z:+.2}", drift(t));
         assert!(z.abs() < 3.0 && sigma < 0.005, "t {t}: z {z}, σ {sigma}");
     }
-    // L01's mean is the datum: its time-mean correction is zero.
-    let cols: Vec<usize> = (0..2).map(|k| u.strip_column(0, k, 0).unwrap()).collect();
-    let n = u.len();
-    eprintln!(
-        "L01 knots {:?} σ {:?} ρ {:.6} mean {:+.6} knots of L02 {:?} L03 {:?}",
-        s.knots[0],
-        cols.iter().map(|&c| s.sigma(c)).collect::<Vec<_>>(),
-        s.covariance[cols[0] * n + cols[1]] / (s.sigma(cols[0]) * s.sigma(cols[1])),
-        s.strips[0][2],
-        s.knots[1],
-        s.knots[2]
-    );
+    // S01's mean is the datum: its time-mean correction is zero.
     assert!(s.strips[0][2].abs() < 1e-5, "{:?}", s.strips[0]);
     let mut set_c = drifted(6, &drift).0;
     let uc = unknowns_for(&mut set_c, CorrectionModel::Constant, None, 0.0);
@@ -170,7 +162,7 @@ fn linear_corrections_recover_a_linear_drift() {
 }
 
 /// A wavy drift (±5 cm, 25 s period) followed by gauss-markov knots (τ 20 s, the smrmsg's
-/// 5 cm as process σ): L02 against L01 follows it within 3.5σ at every knot, with an RMS
+/// 5 cm as process σ): S02 against S01 follows it within 3.5σ at every knot, with an RMS
 /// misfit a third of the constant and linear models' or less; half the knot spacing changes
 /// the curve by less than its σ.
 #[test]
