@@ -25,19 +25,12 @@ import laspy
 import numpy as np
 
 RIGOR = os.path.join(os.path.dirname(__file__), "..", "target", "release", "rigor")
-ESTIMATE = [
-    "scan_angle_offset",
-    "scan_angle_scale",
-    "boresight_x",
-    "boresight_y",
-    "boresight_z",
-    "strip_north",
-    "strip_east",
-    "strip_down",
-    "strip_roll",
-    "strip_pitch",
-    "strip_heading",
-]
+CALIBRATION = ["scan_angle_offset", "scan_angle_scale", "boresight_x", "boresight_y", "boresight_z"]
+STRIP_KINDS = ["north", "east", "down", "roll", "pitch", "heading"]
+
+
+POSITION_SIGMA_M = 0.08
+ATTITUDE_SIGMA_DEG = 0.005
 
 
 def sim_toml(seed, tau, length):
@@ -60,8 +53,8 @@ range_offset_m = 0.0
 strip_position_m = [0.0, 0.0, 0.0]
 strip_attitude_deg = [0.0, 0.0, 0.0]
 [noise]
-position_m = [0.08, 0.08, 0.08]
-attitude_deg = [0.005, 0.005, 0.005]
+position_m = [{POSITION_SIGMA_M}, {POSITION_SIGMA_M}, {POSITION_SIGMA_M}]
+attitude_deg = [{ATTITUDE_SIGMA_DEG}, {ATTITUDE_SIGMA_DEG}, {ATTITUDE_SIGMA_DEG}]
 correlation_time_s = {tau}
 """
 
@@ -95,31 +88,70 @@ def errors(block, folder, strips, suffix):
     return np.sqrt(dh2 / n), np.sqrt(dz2 / n)
 
 
-def set_adjust(project, model, fixed, extra=""):
+def set_adjust(project, model, fixed, kinds, extra=""):
     """Rewrite the project's [adjust]: the estimated kinds, the correction model, and L01 fixed
     or (with the control planes as datum) no strip fixed."""
     text = open(project).read()
     text = re.sub(r"fixed_strip = \"[^\"]*\"\n", "", text)
     if fixed:
         extra = 'fixed_strip = "L01"\n' + extra
-    text = re.sub(r"estimate = \[[^\]]*\]", "estimate = [" + ", ".join(f'"{e}"' for e in ESTIMATE) + "]", text)
+    estimate = CALIBRATION + [f"strip_{k}" for k in kinds]
+    text = re.sub(r"estimate = \[[^\]]*\]", "estimate = [" + ", ".join(f'"{e}"' for e in estimate) + "]", text)
     text = re.sub(r"strip_corrections = \"[^\"]*\"\n", "", text)
     text = re.sub(r"knot_spacing_s = [^\n]*\n", "", text)
     text = text.replace("[adjust]\n", f"[adjust]\nstrip_corrections = \"{model}\"\n{extra}", 1)
+    # Both models get the trajectory error's own σ as the strip corrections' prior (for
+    # gauss-markov the process σ, for constant the σ of a strip's mean error, nearly the same
+    # for strips shorter than τ): the default 1 m / 0.1° leaves a block with few control
+    # planes free to swing.
+    text = re.sub(r"\[adjust.prior_sigma\]\n(?:[a-z_]+ = [^\n]*\n)*", "", text)
+    prior = "".join(f"strip_{k} = {POSITION_SIGMA_M}\n" for k in ("north", "east", "down"))
+    prior += "".join(f"strip_{k} = {ATTITUDE_SIGMA_DEG}\n" for k in ("roll", "pitch", "heading"))
+    text = text.replace("[output]\n", f"[adjust.prior_sigma]\n{prior}\n[output]\n", 1)
     open(project, "w").write(text)
 
 
+def before(block, strips):
+    """The points as the user's trajectory and nominal sensor give them, unadjusted."""
+    return georef_all(block, strips, "before", "", "sensor.toml")
+
+
+def write_control(block, per_class, seed):
+    """Control planes as the simulator picks them (flat roofs and embankment tops, roof faces
+    sloped ≥ 10°, ramps; 1 cm σ), but up to `per_class` of each instead of 4: the file the
+    project names is rewritten."""
+    planes = json.load(open(os.path.join(block, "planes.json")))["planes"]
+    rng = np.random.default_rng(seed)
+    taken = {1: 0, 2: 0, 3: 0}
+    lines = ["id,nx,ny,nz,d,sigma_d"]
+    for p in planes:
+        kind, slope = p["kind"], p["slope_deg"]
+        cls = 1 if kind in ("roof_flat", "embankment_top") else 2 if kind in ("roof_gable", "roof_hip") and slope >= 10 else 3 if kind == "ramp" else 0
+        if cls == 0 or taken[cls] >= per_class:
+            continue
+        taken[cls] += 1
+        n, d = p["crs"]["normal"], p["crs"]["d"] + 0.01 * rng.standard_normal()
+        lines.append(f"P{p['id']},{n[0]!r},{n[1]!r},{n[2]!r},{d!r},0.01")
+    open(os.path.join(block, "control_planes.csv"), "w").write("\n".join(lines) + "\n")
+    return len(lines) - 1
+
+
 def floor(block, strips):
-    out = os.path.join(block, "floor")
+    """The same observations with the true trajectory and true sensor."""
+    return georef_all(block, strips, "floor", "truth", os.path.join("truth", "sensor.toml"))
+
+
+def georef_all(block, strips, name, trajectories, sensor):
+    out = os.path.join(block, name)
     os.makedirs(out, exist_ok=True)
     project = open(os.path.join(block, "project.toml")).read()
     crs = re.search(r'crs = "([^"]*)"', project).group(1)
     for s in strips:
         dst = os.path.join(out, f"{s}.las")
         if not os.path.exists(dst):
-            run("georef", "--trajectory", os.path.join(block, "truth", f"{s}.out"),
+            run("georef", "--trajectory", os.path.join(block, trajectories, f"{s}.out"),
                 "--observations", os.path.join(block, f"{s}.obs"),
-                "--sensor", os.path.join(block, "truth", "sensor.toml"),
+                "--sensor", os.path.join(block, sensor),
                 "--crs", crs, "-o", dst)
     return errors(block, out, strips, ".las")
 
@@ -130,6 +162,8 @@ def main():
     ap.add_argument("--tau", type=float, default=20.0)
     ap.add_argument("--length", type=float, default=900.0)
     ap.add_argument("--models", nargs="+", default=["constant", "gauss-markov"])
+    ap.add_argument("--kinds", nargs="+", default=STRIP_KINDS, help="strip correction kinds to estimate")
+    ap.add_argument("--control", type=int, help="control planes per class (default: the simulator's 4)")
     ap.add_argument("--fixed", action="store_true", help="fix L01 (default: control planes only)")
     ap.add_argument("--work", default="/tmp/rigor-drift")
     ap.add_argument("--json")
@@ -144,21 +178,29 @@ def main():
             run("simulate", "--config", cfg, "-o", block)
         strips = sorted(re.findall(r'name = "([^"]+)"', open(os.path.join(block, "project.toml")).read()))
         project = os.path.join(block, "project.toml")
-        if not os.path.exists(os.path.join(block, "out", "planes.json")):
+        if a.control:
+            print(f"{write_control(block, a.control, seed)} control planes", flush=True)
+        if a.control or not os.path.exists(os.path.join(block, "out", "planes.json")):
             run("planes", "--project", project)
         fh, fz = floor(block, strips)
         row = {"seed": seed, "tau_s": a.tau, "floor_h_m": fh, "floor_v_m": fz}
+        bh, bz = before(block, strips)
+        row["before"] = {"rms_h_m": bh, "rms_v_m": bz, "ratio_h": bh / fh, "ratio_v": bz / fz}
+        print(f"seed {seed} τ {a.tau:g} s {'before':>12}: H {bh:.4f} m ({bh / fh:.2f}× floor {fh:.4f}), "
+              f"V {bz:.4f} m ({bz / fz:.2f}× floor {fz:.4f})", flush=True)
         for model in a.models:
-            set_adjust(project, model, a.fixed)
+            set_adjust(project, model, a.fixed, a.kinds)
             log = run("adjust", "--project", project)
             doc = json.load(open(os.path.join(block, "out", "adjustment.json")))
             adjusted = os.path.join(block, "out", "adjusted")
             suffix = ".laz" if os.path.exists(os.path.join(adjusted, f"{strips[0]}.laz")) else ".las"
             h, z = errors(block, adjusted, strips, suffix)
             row[model] = {"rms_h_m": h, "rms_v_m": z, "ratio_h": h / fh, "ratio_v": z / fz,
-                          "sigma0": doc["sigma0"], "unknowns": len(doc.get("unknowns", [])) or None}
+                          "sigma0": doc["sigma0"], "control_planes_used": doc["control_planes_used"],
+                          "planes_used": doc["planes_used"]}
             print(f"seed {seed} τ {a.tau:g} s {model:>12}: H {h:.4f} m ({h / fh:.2f}× floor {fh:.4f}), "
-                  f"V {z:.4f} m ({z / fz:.2f}× floor {fz:.4f}), σ̂0 {doc['sigma0']:.3f}", flush=True)
+                  f"V {z:.4f} m ({z / fz:.2f}× floor {fz:.4f}), σ̂0 {doc['sigma0']:.3f}, "
+                  f"{doc['planes_used']} tie planes, {doc['control_planes_used']} with control", flush=True)
             if "--verbose" in sys.argv:
                 print(log)
         rows.append(row)
