@@ -33,10 +33,10 @@ POSITION_SIGMA_M = 0.08
 ATTITUDE_SIGMA_DEG = 0.005
 
 
-def sim_toml(seed, tau, length):
+def sim_toml(seed, tau, length, buildings):
     return f"""seed = {seed}
 [scene]
-buildings = 60
+buildings = {buildings}
 trees = 150
 ramps = 4
 embankments = 2
@@ -86,6 +86,48 @@ def errors(block, folder, strips, suffix):
         dz2 += float(np.sum(d[:, 2] ** 2))
         n += len(t)
     return np.sqrt(dh2 / n), np.sqrt(dz2 / n)
+
+
+def sbet(path):
+    return np.fromfile(path, dtype="<f8").reshape(-1, 17)
+
+
+def true_errors(block, strip):
+    """GPS time and the trajectory error true − believed per strip kind (north, east, down m;
+    roll, pitch, heading °): what a strip correction should find."""
+    b, t = sbet(os.path.join(block, f"{strip}.out")), sbet(os.path.join(block, "truth", f"{strip}.out"))
+    r = 6378137.0
+    e = np.vstack([(t[:, 1] - b[:, 1]) * r, (t[:, 2] - b[:, 2]) * r * np.cos(b[:, 1]), b[:, 3] - t[:, 3],
+                   *(np.degrees(t[:, c] - b[:, c]) for c in (7, 8, 9))]).T
+    return b[:, 0], e
+
+
+def z_scores(block, doc, strips, kinds):
+    """z = (estimate − truth) / σ of every estimated calibration parameter and strip
+    correction: knots against the true error at the knot's time, a constant strip's value
+    against the true error's mean over the strip's knots' span (its plane points' span)."""
+    truth = json.load(open(os.path.join(block, "truth.json")))["corrections"]
+    z = {}
+    for name, p in doc["parameters"].items():
+        if name in truth:
+            z.setdefault(name, []).append((p["value"] - truth[name]) / p["sigma"])
+    for s in strips:
+        entry = doc["strips"][s]
+        times, err = true_errors(block, s)
+        for kind in kinds:
+            key = next(k for k in entry if k.startswith(kind + "_"))
+            col = STRIP_KINDS.index(kind)
+            if "knots" in entry:
+                knots = entry["knots"]
+                tk = np.asarray(knots["time"])
+                true = np.interp(tk, times, err[:, col])
+                est, sig = np.asarray(knots[key]["value"]), np.asarray(knots[key]["sigma"])
+            else:
+                span = doc.get("strip_spans", {}).get(s)
+                true = np.array([np.mean(err[:, col])]) if span is None else np.array([np.mean(err[(times >= span[0]) & (times <= span[1]), col])])
+                est, sig = np.array([entry[key]["value"]]), np.array([entry[key]["sigma"]])
+            z.setdefault(f"strip_{kind}", []).extend(((est - true) / sig).tolist())
+    return z
 
 
 def set_adjust(project, model, fixed, kinds, extra=""):
@@ -161,6 +203,7 @@ def main():
     ap.add_argument("--seeds", type=int, nargs="+", default=[1])
     ap.add_argument("--tau", type=float, default=20.0)
     ap.add_argument("--length", type=float, default=900.0)
+    ap.add_argument("--buildings", type=int, default=60)
     ap.add_argument("--models", nargs="+", default=["constant", "gauss-markov"])
     ap.add_argument("--kinds", nargs="+", default=STRIP_KINDS, help="strip correction kinds to estimate")
     ap.add_argument("--control", type=int, help="control planes per class (default: the simulator's 4)")
@@ -170,11 +213,11 @@ def main():
     a = ap.parse_args()
     rows = []
     for seed in a.seeds:
-        block = os.path.join(a.work, f"tau{a.tau:g}_seed{seed}")
+        block = os.path.join(a.work, f"tau{a.tau:g}_b{a.buildings}_seed{seed}")
         if not os.path.exists(os.path.join(block, "project.toml")):
             os.makedirs(a.work, exist_ok=True)
             cfg = os.path.join(a.work, f"sim_{seed}.toml")
-            open(cfg, "w").write(sim_toml(seed, a.tau, a.length))
+            open(cfg, "w").write(sim_toml(seed, a.tau, a.length, a.buildings))
             run("simulate", "--config", cfg, "-o", block)
         strips = sorted(re.findall(r'name = "([^"]+)"', open(os.path.join(block, "project.toml")).read()))
         project = os.path.join(block, "project.toml")
@@ -195,12 +238,16 @@ def main():
             adjusted = os.path.join(block, "out", "adjusted")
             suffix = ".laz" if os.path.exists(os.path.join(adjusted, f"{strips[0]}.laz")) else ".las"
             h, z = errors(block, adjusted, strips, suffix)
-            row[model] = {"rms_h_m": h, "rms_v_m": z, "ratio_h": h / fh, "ratio_v": z / fz,
+            zs = z_scores(block, doc, strips, a.kinds)
+            rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in zs.items()}
+            pooled = float(np.sqrt(np.mean(np.square(np.concatenate([np.asarray(v) for v in zs.values()])))))
+            row[model] = {"rms_z": rms, "pooled_rms_z": pooled,"rms_h_m": h, "rms_v_m": z, "ratio_h": h / fh, "ratio_v": z / fz,
                           "sigma0": doc["sigma0"], "control_planes_used": doc["control_planes_used"],
                           "planes_used": doc["planes_used"]}
             print(f"seed {seed} τ {a.tau:g} s {model:>12}: H {h:.4f} m ({h / fh:.2f}× floor {fh:.4f}), "
                   f"V {z:.4f} m ({z / fz:.2f}× floor {fz:.4f}), σ̂0 {doc['sigma0']:.3f}, "
-                  f"{doc['planes_used']} tie planes, {doc['control_planes_used']} with control", flush=True)
+                  f"{doc['planes_used']} tie planes, {doc['control_planes_used']} with control; pooled RMS z {pooled:.2f} "
+                  + " ".join(f"{k.removeprefix('strip_')} {v:.2f}" for k, v in rms.items()), flush=True)
             if "--verbose" in sys.argv:
                 print(log)
         rows.append(row)

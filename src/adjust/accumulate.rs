@@ -101,17 +101,10 @@ pub struct Pass<'a> {
 }
 
 impl Pass<'_> {
-    /// Point `i` as the adjustment weighs it: its trajectory σ scaled to what the strip's
-    /// knots leave to it ([`Unknowns::trajectory_scale`]).
+    /// Point `i` as the adjustment weighs it.
     #[inline]
     pub fn point(&self, i: usize) -> PlanePoint {
-        let mut p = self.set.points[i];
-        if let Some(f) = self.unknowns.trajectory_scale.get(p.strip as usize) {
-            for (s, f) in p.sigma.iter_mut().zip(f) {
-                *s *= f;
-            }
-        }
-        p
+        self.set.points[i]
     }
 
     /// The right knot's weight of point `i` in its interval.

@@ -11,9 +11,14 @@
 //!
 //! The knots model the process only down to their spacing: between two knots the process
 //! departs from the straight line by a residual whose variance is [`interpolation_residual`]
-//! of σ². That residual stays in the points' own stochastic model (their trajectory σ are
-//! scaled by its square root), so the weights neither count the process twice nor forget the
-//! part the knots cannot follow.
+//! of σ², which sets the default spacing ([`default_spacing`]). The points keep their whole
+//! trajectory σ in the weights and in the sandwich covariance (`adjust::correlated`), as
+//! under constant corrections. Scaling them down to the interpolation residual, the exact
+//! share the knots leave, was built first and measured worse on simulated blocks: σ optimistic
+//! by 1.2–2.2× (pooled RMS z) and the adjusted points further from the truth; with the whole σ
+//! the pooled RMS z was 0.65–1.02 (README "Block adjustment"). Point-wise weights cannot carry
+//! the correlation, and with the small residual σ thousands of points per plane outweigh the
+//! process prior as if their shared error were independent.
 
 use crate::{Error, Result};
 
@@ -179,16 +184,6 @@ impl Timeline {
         let k = &self.knots[strip];
         (-(k[i + 1] - k[i]) / self.tau).exp()
     }
-
-    /// The fraction of the trajectory σ² the points keep in their own stochastic model: the
-    /// interpolation residual for gauss-markov, everything otherwise.
-    pub fn residual_fraction(&self, strip: usize) -> f64 {
-        let k = &self.knots[strip];
-        if self.model != CorrectionModel::GaussMarkov || k.len() < 2 {
-            return 1.0;
-        }
-        interpolation_residual((k[1] - k[0]) / self.tau)
-    }
 }
 
 /// The interval of time `t` among ascending `knots` and the weight of its right knot:
@@ -326,7 +321,6 @@ mod tests {
         let l =
             Timeline::new(CorrectionModel::Linear, &[Some((5.0, 9.0))], None, 0.0, &[]).unwrap();
         assert_eq!(l.knots[0], vec![5.0, 9.0]);
-        assert_eq!(l.residual_fraction(0), 1.0);
     }
 
     #[test]

@@ -133,10 +133,6 @@ pub struct Unknowns {
     /// The strip whose mean correction is held at zero (time-dependent corrections with a
     /// `fixed_strip`: its drift stays free).
     pub fixed_mean: Option<usize>,
-    /// Per strip, the factors of its points' eight observation σ in the weights: √ of the
-    /// interpolation residual ([`Timeline::residual_fraction`]) for the trajectory
-    /// components its gauss-markov knots estimate, 1 otherwise. Empty when all are 1.
-    pub trajectory_scale: Vec<[f32; 8]>,
 }
 
 /// A pseudo-observation of the reduced unknowns: Σ coef·x = 0 with σ.
@@ -149,6 +145,12 @@ pub struct Pseudo {
 /// How tightly a fixed strip's mean is held (fraction of its prior σ): tight enough to be a
 /// datum, loose enough to keep the normal matrix' condition within f64's reach.
 pub const FIXED_MEAN_FRACTION: f64 = 1e-4;
+
+/// The most reduced unknowns the dense solve takes: it holds several n × n matrices (the
+/// normal matrix, its inverse, the covariance and cofactor, the sandwich's middle) and factors
+/// in O(n³), so a knot spacing that is too fine for a large block is refused before anything
+/// is allocated rather than exhausting memory (issue 17: a sparse solve would lift it).
+pub const MAX_UNKNOWNS: usize = 6000;
 
 /// What the unknowns of a tie set follow from besides the set itself: the project's
 /// `[adjust]` table and the trajectory errors' correlation time.
@@ -264,6 +266,25 @@ impl Unknowns {
         let strip_kinds: Vec<usize> = (0..STRIP.len()).filter(|&k| wanted(STRIP[k])).collect();
         let timed = timeline.model != CorrectionModel::Constant;
         let gauss_markov = timeline.model == CorrectionModel::GaussMarkov;
+        // Counted before anything is allocated for them.
+        let count = calibration.len()
+            + strips
+                .iter()
+                .enumerate()
+                .filter(|(_, n)| !(fixed_strip == Some(n.as_str()) && !timed))
+                .map(|(s, _)| timeline.knots.get(s).map_or(1, Vec::len) * strip_kinds.len())
+                .sum::<usize>();
+        if count > MAX_UNKNOWNS {
+            let knots: usize = timeline.knots.iter().map(Vec::len).sum();
+            return Err(Error::Usage(format!(
+                "{} unknowns ({} calibration, {} strip components at {knots} knots in {} strips): the reduced system is solved dense, for at most {MAX_UNKNOWNS} unknowns (≈ {:.0} MB per n × n matrix); give a larger [adjust] knot_spacing_s, or estimate fewer strip components",
+                count,
+                calibration.len(),
+                strip_kinds.len(),
+                strips.len(),
+                (MAX_UNKNOWNS * MAX_UNKNOWNS * 8) as f64 / 1e6
+            )));
+        }
         let mut strip_base = Vec::with_capacity(strips.len());
         let mut fixed_mean = None;
         for (s, sname) in strips.iter().enumerate() {
@@ -300,16 +321,6 @@ impl Unknowns {
                 "[adjust] estimate is empty: name the parameters to estimate, e.g. estimate = [\"scan_angle_offset\", \"scan_angle_scale\", \"boresight_y\", \"boresight_z\", \"strip_down\"]".into(),
             ));
         }
-        let trajectory_scale = if gauss_markov {
-            (0..strips.len())
-                .map(|s| {
-                    let f = timeline.residual_fraction(s).sqrt() as f32;
-                    std::array::from_fn(|k| if strip_kinds.contains(&k) { f } else { 1.0 })
-                })
-                .collect()
-        } else {
-            Vec::new()
-        };
         Ok(Unknowns {
             calibration,
             strip_kinds,
@@ -317,7 +328,6 @@ impl Unknowns {
             list,
             timeline,
             fixed_mean,
-            trajectory_scale,
         })
     }
 
@@ -408,6 +418,43 @@ mod tests {
         v.iter().map(|s| s.to_string()).collect()
     }
 
+    /// Knots too fine for the dense solve are refused with what to change.
+    #[test]
+    fn too_many_unknowns_are_refused_before_allocating() {
+        let strips: Vec<String> = (0..100).map(|i| format!("L{i:03}")).collect();
+        let timeline = Timeline {
+            model: CorrectionModel::GaussMarkov,
+            knots: vec![(0..30).map(|k| k as f64).collect(); 100],
+            tau: 20.0,
+        };
+        let kinds = names(&[
+            "strip_north",
+            "strip_east",
+            "strip_down",
+            "strip_roll",
+            "strip_pitch",
+            "strip_heading",
+        ]);
+        let e = Unknowns::timed(
+            &kinds,
+            None,
+            &BTreeMap::new(),
+            &strips,
+            timeline.clone(),
+            &[],
+        )
+        .unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("18000 unknowns") && msg.contains("knot_spacing_s"),
+            "{msg}"
+        );
+        // 100 strips × 2 components × 30 knots = 6000: still taken.
+        let two = names(&["strip_down", "strip_heading"]);
+        let u = Unknowns::timed(&two, None, &BTreeMap::new(), &strips, timeline, &[]).unwrap();
+        assert_eq!(u.len(), MAX_UNKNOWNS);
+    }
+
     /// A fixed strip that names no strip of the set must not leave every strip free.
     #[test]
     fn a_fixed_strip_that_is_not_there_is_an_error() {
@@ -418,7 +465,10 @@ mod tests {
             &names(&["L01", "L02"]),
         )
         .unwrap_err();
-        assert!(e.to_string().contains("\"L1\" is none of") && e.to_string().contains("L01, L02"), "{e}");
+        assert!(
+            e.to_string().contains("\"L1\" is none of") && e.to_string().contains("L01, L02"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -62,6 +62,14 @@ pub struct Args {
     /// trajectory_correlation_s, else 0.
     #[arg(long, value_name = "SECONDS")]
     trajectory_correlation: Option<f64>,
+    /// How strip corrections vary in time: constant, linear or gauss-markov (default: the
+    /// project's [adjust] strip_corrections, else constant).
+    #[arg(long, value_name = "MODEL")]
+    strip_corrections: Option<String>,
+    /// Gauss-markov knot spacing in seconds (default: the project's knot_spacing_s, else
+    /// from the correlation time and the tie planes).
+    #[arg(long, value_name = "SECONDS")]
+    knot_spacing: Option<f64>,
     /// Parameters to estimate, comma-separated (default: the project's [adjust] estimate).
     #[arg(long, value_delimiter = ',', value_name = "NAMES")]
     estimate: Option<Vec<String>>,
@@ -95,6 +103,8 @@ impl Args {
             estimate: None,
             output: None,
             trajectory_correlation: None,
+            strip_corrections: None,
+            knot_spacing: None,
         }
     }
 }
@@ -158,6 +168,31 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
     let out = &project.output_dir;
     let planes = a.planes.clone().unwrap_or_else(|| out.join("planes.json"));
     check_outputs(project, &planes, !a.no_strips)?;
+    // Before any work: the options that pick the unknowns.
+    let model = match &a.strip_corrections {
+        Some(m) => CorrectionModel::parse(m).map_err(|_| {
+            crate::Error::Usage(format!(
+                "--strip-corrections {m}: expected constant, linear or gauss-markov"
+            ))
+        })?,
+        None => project.adjust.strip_corrections,
+    };
+    if let Some(h) = a.knot_spacing
+        && model != CorrectionModel::GaussMarkov
+    {
+        return Err(crate::Error::Usage(format!(
+            "--knot-spacing {h}: knots are for gauss-markov strip corrections, not {}",
+            model.name()
+        ))
+        .into());
+    }
+    let settings = settings(a, project)?;
+    if model == CorrectionModel::GaussMarkov && settings.trajectory_correlation_s <= 0.0 {
+        return Err(crate::Error::Usage(
+            "gauss-markov strip corrections need the trajectory error's correlation time: set [adjust] trajectory_correlation_s or --trajectory-correlation (s, > 0)".into(),
+        )
+        .into());
+    }
     if !planes.is_file() {
         println!("{} missing: extracting planes first", planes.display());
         super::planes::run(super::planes::Args {
@@ -177,15 +212,14 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         .clone()
         .unwrap_or_else(|| project.adjust.estimate.clone());
     let strip_names = set.strip_names.clone();
-    let settings = settings(a, project)?;
     let unknowns = Unknowns::for_tie_set(
         &mut set,
         &UnknownsParams {
             estimate: &estimate,
             fixed_strip: project.adjust.fixed_strip.as_deref(),
             prior_sigma: &project.adjust.prior_sigma,
-            strip_corrections: project.adjust.strip_corrections,
-            knot_spacing_s: project.adjust.knot_spacing_s,
+            strip_corrections: model,
+            knot_spacing_s: a.knot_spacing.or(project.adjust.knot_spacing_s),
             correlation_s: settings.trajectory_correlation_s,
         },
     )?;
@@ -462,6 +496,8 @@ fn pre_analysis(a: &Args) -> Result<()> {
             snooping: a.snooping,
             estimate: a.estimate.clone(),
             trajectory_correlation: a.trajectory_correlation,
+            strip_corrections: a.strip_corrections.clone(),
+            knot_spacing: a.knot_spacing,
             ..Args::for_project(project.path.clone(), a.device)
         };
         let o = adjust_project(&project, &args)?;

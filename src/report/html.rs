@@ -434,10 +434,8 @@ fn adjustment(h: &mut String, out_dir: &Path) {
             }
         }
         table(h, &["strip", "parameter", "value", "σ"], &rows, 2);
-        let series: Vec<(&String, &Value)> = s
-            .iter()
-            .filter(|(_, p)| p["knots"].is_object())
-            .collect();
+        let series: Vec<(&String, &Value)> =
+            s.iter().filter(|(_, p)| p["knots"].is_object()).collect();
         if !series.is_empty() {
             h.push_str(&format!(
                 "<h3>Strip corrections in time ({})</h3>\n<p>Each strip's corrections at its knots, interpolated linearly between them, with ±1σ bands; hollow knots see no tie plane within their interval (their σ fall back towards the prior).</p>\n",
@@ -505,7 +503,13 @@ fn floats(v: &Value) -> Vec<f64> {
 
 /// A small inline SVG of one correction against time: the ±1σ band, the interpolated line,
 /// and the knots (hollow where no tie plane sees them).
-pub fn series_svg(title: &str, times: &[f64], values: &[f64], sigmas: &[f64], seen: &[bool]) -> String {
+pub fn series_svg(
+    title: &str,
+    times: &[f64],
+    values: &[f64],
+    sigmas: &[f64],
+    seen: &[bool],
+) -> String {
     let (w, ht, pad) = (360.0, 150.0, 34.0);
     let n = times.len().min(values.len()).min(sigmas.len());
     let finite = |x: &f64| x.is_finite();
@@ -514,15 +518,27 @@ pub fn series_svg(title: &str, times: &[f64], values: &[f64], sigmas: &[f64], se
     }
     let t0 = times[0];
     let span = (times[n - 1] - t0).max(1e-9);
-    let lo = (0..n).map(|i| values[i] - sigmas[i].max(0.0)).fold(f64::INFINITY, f64::min);
-    let hi = (0..n).map(|i| values[i] + sigmas[i].max(0.0)).fold(f64::NEG_INFINITY, f64::max);
-    let (lo, hi) = if hi - lo > 1e-12 { (lo, hi) } else { (lo - 1.0, hi + 1.0) };
+    let lo = (0..n)
+        .map(|i| values[i] - sigmas[i].max(0.0))
+        .fold(f64::INFINITY, f64::min);
+    let hi = (0..n)
+        .map(|i| values[i] + sigmas[i].max(0.0))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if hi - lo > 1e-12 {
+        (lo, hi)
+    } else {
+        (lo - 1.0, hi + 1.0)
+    };
     let x = |t: f64| pad + (t - t0) / span * (w - 1.5 * pad);
     let y = |v: f64| ht - pad + (lo - v) / (hi - lo) * (ht - 1.6 * pad);
     let mut band: Vec<String> = (0..n)
         .map(|i| format!("{:.1},{:.1}", x(times[i]), y(values[i] + sigmas[i])))
         .collect();
-    band.extend((0..n).rev().map(|i| format!("{:.1},{:.1}", x(times[i]), y(values[i] - sigmas[i]))));
+    band.extend(
+        (0..n)
+            .rev()
+            .map(|i| format!("{:.1},{:.1}", x(times[i]), y(values[i] - sigmas[i]))),
+    );
     let line: Vec<String> = (0..n)
         .map(|i| format!("{:.1},{:.1}", x(times[i]), y(values[i])))
         .collect();
@@ -544,7 +560,11 @@ pub fn series_svg(title: &str, times: &[f64], values: &[f64], sigmas: &[f64], se
         ));
     }
     for i in 0..n {
-        let fill = if seen.get(i).copied().unwrap_or(true) { "#08519c" } else { "white" };
+        let fill = if seen.get(i).copied().unwrap_or(true) {
+            "#08519c"
+        } else {
+            "white"
+        };
         svg.push_str(&format!(
             "<circle cx={:.1} cy={:.1} r=2.5 fill=\"{fill}\" stroke=\"#08519c\" />",
             x(times[i]),

@@ -417,6 +417,90 @@ fn pre_analysis_predicts_the_sigma_of_the_adjustment() {
     }
 }
 
+/// The pre-analysis with gauss-markov strip corrections (issue 17) predicts the σ of every
+/// knot that the adjustment of the same block reports (σ0 = 1 against the reported σ, which
+/// scale by max(σ̂0, 1)²): same knots, since the knots follow from τ and the same tie planes.
+#[test]
+fn pre_analysis_predicts_the_knots_sigma() {
+    let d = tempfile::tempdir().unwrap();
+    let mut cfg = config(4, 500.0, 30_000.0);
+    let default = rigor::simulate::config::Noise::default();
+    cfg.noise.position_m = default.position_m;
+    cfg.noise.attitude_deg = default.attitude_deg;
+    cfg.noise.correlation_time_s = 20.0;
+    let sim_toml = d.path().join("sim.toml");
+    std::fs::write(&sim_toml, toml::to_string(&cfg).unwrap()).unwrap();
+    let gm = ["--strip-corrections", "gauss-markov"];
+    let o = Command::new(rigor_bin())
+        .args([
+            "adjust",
+            "--pre-analysis",
+            "--estimate",
+            ESTIMATE,
+            "--config",
+        ])
+        .arg(&sim_toml)
+        .arg("-o")
+        .arg(d.path().join("pre"))
+        .args(gm)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(d.path().join("pre/pre_analysis.json")).unwrap();
+    let pre: Value = serde_json::from_str(&text).unwrap();
+    let predicted: Vec<(String, f64)> = pre["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let label = p["parameter"].as_str().unwrap().to_string();
+            (label, p["predicted_sigma"].as_f64().unwrap())
+        })
+        .collect();
+    let block = d.path().join("block");
+    prepare(&block, cfg);
+    let doc = run_adjust_with(&block, ESTIMATE, false, &gm);
+    assert_eq!(doc["strip_corrections"], "gauss-markov");
+    let mut reported: Vec<(String, f64)> = doc["parameters"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v["sigma"].as_f64().unwrap()))
+        .collect();
+    for (s, params) in doc["strips"].as_object().unwrap() {
+        let sigma = params["knots"]["down_m"]["sigma"].as_array().unwrap();
+        for (k, v) in sigma.iter().enumerate() {
+            let label = if k == 0 {
+                format!("{s}.down_m")
+            } else {
+                format!("{s}.down_m[{k}]")
+            };
+            reported.push((label, v.as_f64().unwrap()));
+        }
+    }
+    assert_eq!(
+        reported.len(),
+        predicted.len(),
+        "{predicted:?}\n{reported:?}"
+    );
+    assert!(
+        reported.len() > 4 + 4 * 2,
+        "several knots per strip: {reported:?}"
+    );
+    for (label, p) in &predicted {
+        let r = reported
+            .iter()
+            .find(|(n, _)| n.ends_with(label.as_str()) || label.ends_with(n.as_str()))
+            .unwrap_or_else(|| panic!("{label} not in {reported:?}"))
+            .1;
+        eprintln!("{label}: predicted {p:.3e}, reported {r:.3e}");
+        assert!(
+            (0.75..1.33).contains(&(p / r)),
+            "{label}: predicted {p:e} vs reported {r:e}"
+        );
+    }
+}
+
 /// The adjustment alone, without plane extraction in the loop: one block simulated without
 /// noise, its tie set adjusted again and again with fresh Gaussian range and scan-angle noise
 /// of the stochastic model's σ (drawn here, independently of which points extraction chose).

@@ -39,7 +39,15 @@ fn solve(set: &TieSet, sensor: &Sensor, unknowns: &Unknowns, tau: f64) -> Soluti
         trajectory_correlation_s: tau,
         ..Settings::default()
     };
-    let s = adjust(set, sensor, unknowns, &settings, &mut CpuAccumulator, &|_, _| {}).unwrap();
+    let s = adjust(
+        set,
+        sensor,
+        unknowns,
+        &settings,
+        &mut CpuAccumulator,
+        &|_, _| {},
+    )
+    .unwrap();
     assert!(s.converged, "{:?}", s.history);
     s
 }
@@ -128,7 +136,12 @@ fn one_knot_gauss_markov_equals_constant() {
     for i in 0..a.x.len() {
         let (sa, sb) = (a.sigma(i), b.sigma(i));
         let z = (a.x[i] - b.x[i]) / sa;
-        assert!(z.abs() < 1e-9, "unknown {i}: {} vs {} (σ {sa})", a.x[i], b.x[i]);
+        assert!(
+            z.abs() < 1e-9,
+            "unknown {i}: {} vs {} (σ {sa})",
+            a.x[i],
+            b.x[i]
+        );
         assert!((sa - sb).abs() < 1e-9 * sa, "σ of {i}: {sa} vs {sb}");
     }
     assert_eq!(a.iterations, b.iterations);
@@ -148,7 +161,10 @@ fn linear_corrections_recover_a_linear_drift() {
     for &t in &knots {
         let (est, sigma) = relative(&u, &s, t);
         let z = (est - drift(t)) / sigma;
-        eprintln!("t {t:5.2}: {est:+.4} m, truth {:+.4}, σ {sigma:.4}, z {z:+.2}", drift(t));
+        eprintln!(
+            "t {t:5.2}: {est:+.4} m, truth {:+.4}, σ {sigma:.4}, z {z:+.2}",
+            drift(t)
+        );
         assert!(z.abs() < 3.0 && sigma < 0.005, "t {t}: z {z}, σ {sigma}");
     }
     // S01's mean is the datum: its time-mean correction is zero.
@@ -162,9 +178,10 @@ fn linear_corrections_recover_a_linear_drift() {
 }
 
 /// A wavy drift (±5 cm, 25 s period) followed by gauss-markov knots (τ 20 s, the smrmsg's
-/// 5 cm as process σ): S02 against S01 follows it within 3.5σ at every knot, with an RMS
-/// misfit a third of the constant and linear models' or less; half the knot spacing changes
-/// the curve by less than its σ.
+/// 5 cm as process σ): S02 against S01 follows it within 3.5σ at every knot and within 5 mm
+/// RMS over the strip (the σ, 7 cm, are conservative: the sandwich counts the smrmsg's
+/// 3–5 cm shared error that the synthetic set does not inject), a third of the constant and
+/// linear models' misfit or less; half the knot spacing changes the curve by less than 5 mm.
 #[test]
 fn gauss_markov_corrections_follow_a_wavy_drift() {
     let drift = |t: f64| 0.05 * (std::f64::consts::TAU * t / 25.0).sin();
@@ -187,27 +204,43 @@ fn gauss_markov_corrections_follow_a_wavy_drift() {
     };
     let (u, s, rms_gm) = fit(CorrectionModel::GaussMarkov, None);
     let knots = u.timeline.knots[1].clone();
-    eprintln!("{} knots, spacing {:.2} s", knots.len(), knots[1] - knots[0]);
+    eprintln!(
+        "{} knots, spacing {:.2} s",
+        knots.len(),
+        knots[1] - knots[0]
+    );
     assert!(knots.len() >= 5, "{knots:?}");
     let mut worst = 0.0f64;
     for &t in &knots {
         let (est, sigma) = relative(&u, &s, t);
         let z = (est - drift(t)) / sigma;
-        eprintln!("t {t:6.2}: {est:+.4} truth {:+.4} σ {sigma:.4} z {z:+.2}", drift(t));
+        eprintln!(
+            "t {t:6.2}: {est:+.4} truth {:+.4} σ {sigma:.4} z {z:+.2}",
+            drift(t)
+        );
         worst = worst.max(z.abs());
     }
     assert!(worst < 3.5, "worst knot at {worst:.2}σ");
     let (_, _, rms_c) = fit(CorrectionModel::Constant, None);
     let (_, _, rms_l) = fit(CorrectionModel::Linear, None);
     eprintln!("misfit rms: gauss-markov {rms_gm:.4} m, linear {rms_l:.4} m, constant {rms_c:.4} m");
-    assert!(rms_c > 3.0 * rms_gm && rms_l > 3.0 * rms_gm, "{rms_gm} {rms_l} {rms_c}");
-    // Half the spacing: the same curve within its σ.
+    assert!(rms_gm < 0.005, "misfit {rms_gm}");
+    assert!(
+        rms_c > 3.0 * rms_gm && rms_l > 3.0 * rms_gm,
+        "{rms_gm} {rms_l} {rms_c}"
+    );
+    // Half the spacing: the same curve, within its σ and within 5 mm.
     let h = knots[1] - knots[0];
     let (ud, sd, rms_d) = fit(CorrectionModel::GaussMarkov, Some(0.5 * h));
     eprintln!("spacing {:.2} s: misfit rms {rms_d:.4} m", 0.5 * h);
+    assert!(rms_d < 0.005, "misfit {rms_d} at half the spacing");
     for &t in &knots {
         let (dense, _) = relative(&ud, &sd, t);
         let (est, sigma) = relative(&u, &s, t);
-        assert!((dense - est).abs() < sigma, "t {t}: {dense} vs {est} (σ {sigma})");
+        let d = (dense - est).abs();
+        assert!(
+            d < sigma && d < 0.005,
+            "t {t}: {dense} vs {est} (σ {sigma})"
+        );
     }
 }
