@@ -33,7 +33,7 @@ POSITION_SIGMA_M = 0.08
 ATTITUDE_SIGMA_DEG = 0.005
 
 
-def sim_toml(seed, tau, length, buildings):
+def sim_toml(seed, tau, length, buildings, shared):
     return f"""seed = {seed}
 [scene]
 buildings = {buildings}
@@ -56,6 +56,7 @@ strip_attitude_deg = [0.0, 0.0, 0.0]
 position_m = [{POSITION_SIGMA_M}, {POSITION_SIGMA_M}, {POSITION_SIGMA_M}]
 attitude_deg = [{ATTITUDE_SIGMA_DEG}, {ATTITUDE_SIGMA_DEG}, {ATTITUDE_SIGMA_DEG}]
 correlation_time_s = {tau}
+shared_across_strips = {"true" if shared else "false"}
 """
 
 
@@ -130,11 +131,13 @@ def z_scores(block, doc, strips, kinds):
     return z
 
 
-def set_adjust(project, model, fixed, kinds, extra=""):
+def set_adjust(project, model, fixed, kinds, extra="", apart=False):
     """Rewrite the project's [adjust]: the estimated kinds, the correction model, and L01 fixed
     or (with the control planes as datum) no strip fixed."""
     text = open(project).read()
     text = re.sub(r"fixed_strip = \"[^\"]*\"\n", "", text)
+    if apart:
+        text = text.replace("strips_share_trajectory_error = true\n", "")
     if fixed:
         extra = 'fixed_strip = "L01"\n' + extra
     estimate = CALIBRATION + [f"strip_{k}" for k in kinds]
@@ -204,6 +207,11 @@ def main():
     ap.add_argument("--tau", type=float, default=20.0)
     ap.add_argument("--length", type=float, default=900.0)
     ap.add_argument("--buildings", type=int, default=60)
+    ap.add_argument("--apart", action="store_true",
+                    help="adjust as if the strips' errors were independent (drop strips_share_trajectory_error)")
+    ap.add_argument("--shared", action="store_true",
+                    help="one trajectory error process across the flight (strips back to back); "
+                         "the project then says strips_share_trajectory_error = true")
     ap.add_argument("--models", nargs="+", default=["constant", "gauss-markov"])
     ap.add_argument("--kinds", nargs="+", default=STRIP_KINDS, help="strip correction kinds to estimate")
     ap.add_argument("--control", type=int, help="control planes per class (default: the simulator's 4)")
@@ -213,11 +221,11 @@ def main():
     a = ap.parse_args()
     rows = []
     for seed in a.seeds:
-        block = os.path.join(a.work, f"tau{a.tau:g}_b{a.buildings}_seed{seed}")
+        block = os.path.join(a.work, f"tau{a.tau:g}_b{a.buildings}{'_shared' if a.shared else ''}_seed{seed}")
         if not os.path.exists(os.path.join(block, "project.toml")):
             os.makedirs(a.work, exist_ok=True)
             cfg = os.path.join(a.work, f"sim_{seed}.toml")
-            open(cfg, "w").write(sim_toml(seed, a.tau, a.length, a.buildings))
+            open(cfg, "w").write(sim_toml(seed, a.tau, a.length, a.buildings, a.shared))
             run("simulate", "--config", cfg, "-o", block)
         strips = sorted(re.findall(r'name = "([^"]+)"', open(os.path.join(block, "project.toml")).read()))
         project = os.path.join(block, "project.toml")
@@ -232,7 +240,7 @@ def main():
         print(f"seed {seed} τ {a.tau:g} s {'before':>12}: H {bh:.4f} m ({bh / fh:.2f}× floor {fh:.4f}), "
               f"V {bz:.4f} m ({bz / fz:.2f}× floor {fz:.4f})", flush=True)
         for model in a.models:
-            set_adjust(project, model, a.fixed, a.kinds)
+            set_adjust(project, model, a.fixed, a.kinds, apart=a.apart)
             log = run("adjust", "--project", project)
             doc = json.load(open(os.path.join(block, "out", "adjustment.json")))
             adjusted = os.path.join(block, "out", "adjusted")

@@ -87,6 +87,9 @@ pub struct Adjust {
     pub strip_corrections: crate::adjust::timeline::CorrectionModel,
     /// The gauss-markov knot spacing (s); None: the default from τ and the tie planes.
     pub knot_spacing_s: Option<f64>,
+    /// Strips flown back to back share one trajectory error process
+    /// (`strips_share_trajectory_error`; false when absent).
+    pub strips_share_trajectory_error: bool,
 }
 
 #[derive(Deserialize)]
@@ -126,6 +129,8 @@ struct RawAdjust {
     trajectory_correlation_s: Option<f64>,
     strip_corrections: Option<String>,
     knot_spacing_s: Option<f64>,
+    #[serde(default)]
+    strips_share_trajectory_error: bool,
 }
 
 #[derive(Deserialize)]
@@ -297,7 +302,14 @@ impl Project {
                         "[adjust] strip_corrections = \"gauss-markov\" needs the trajectory error's correlation time: set trajectory_correlation_s (s, > 0)",
                     ));
                 }
+                if a.strips_share_trajectory_error && tau == 0.0 {
+                    return Err(Error::file(
+                        path,
+                        "[adjust] strips_share_trajectory_error needs the trajectory error's correlation time: set trajectory_correlation_s (s, > 0)",
+                    ));
+                }
                 Adjust {
+                    strips_share_trajectory_error: a.strips_share_trajectory_error,
                     trajectory_correlation_s: tau,
                     strip_corrections: model,
                     knot_spacing_s: a.knot_spacing_s,
@@ -468,6 +480,10 @@ mod tests {
             (
                 "strip_corrections = \"gauss-markov\"\ntrajectory_correlation_s = 5.0\nknot_spacing_s = 0.0\n",
                 "knot_spacing_s",
+            ),
+            (
+                "strips_share_trajectory_error = true\n",
+                "strips_share_trajectory_error",
             ),
         ] {
             let p = write(d.path(), &format!("{base}{bad}"));

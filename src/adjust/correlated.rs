@@ -11,12 +11,15 @@
 //!   C = N̄⁻¹ (N̄ + M) N̄⁻¹ = N̄⁻¹ + N̄⁻¹ M N̄⁻¹,
 //!   M = Σ_k Σ_{i ≠ j, same strip} q_i^k q_j^kᵀ e^{−|t_i − t_j| / τ},   q_i^k = ā_i w_i D_ik σ_ik,
 //!
+//! (every pair of the block, not only of one strip, when strips flown back to back share one
+//! process: `strips_share_trajectory_error`),
+//!
 //! for the six trajectory components k (north, east, down, roll, pitch, heading; independent of
 //! each other), ā_i being point i's row in the reduced unknowns (its plane's three eliminated:
 //! a_o − K_jᵀ a_p with K_j = N_jj⁻¹ N_jo from [`super::solve::PlaneBlock`]), w_i its weight, D_ik
 //! its condition's partial by trajectory component k and σ_ik that component's σ (smrmsg).
 //!
-//! The double sum runs per strip in time order. Points are binned by time (bins of τ/100,
+//! The double sum runs per strip (or over the whole flight) in time order. Points are binned by time (bins of τ/100,
 //! inside which the correlation is taken as 1: at most 1 % off), and the exponential kernel
 //! makes the sum over bin pairs a recursion, F_b = Q_b + e^{−Δt/τ} F_{b−1},
 //! Σ_{b, b'} Q_b Q_b'ᵀ e^{−|t_b − t_b'|/τ} = Σ_b (Q_b F_bᵀ + (F_b − Q_b) Q_bᵀ), so the cost is
@@ -36,23 +39,35 @@ use super::solve::PlaneBlock;
 const BINS_PER_TAU: f64 = 100.0;
 
 /// M (n × n, row-major) for correlation time `tau` (s), over the points that are active and
-/// whose plane has a block.
+/// whose plane has a block. Strips are independent unless the timeline's process runs across
+/// them ([`super::timeline::Timeline::across_strips`]: strips flown back to back share one
+/// error process): then every pair of points of the block counts, one time-ordered sequence.
 pub fn trajectory_term(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Vec<f64> {
     let u = pass.unknowns;
     let n = u.len();
     let set = pass.set;
     let strips = set.strip_names.len();
+    let take = |i: usize| {
+        let p = &set.points[i];
+        pass.active[i] && blocks[p.plane as usize].is_some()
+    };
+    let by_time = |mut idx: Vec<usize>| {
+        idx.sort_by(|&a, &b| set.points[a].time.total_cmp(&set.points[b].time));
+        idx
+    };
+    let sequence = Sequence::new(pass, blocks, tau);
+    if u.timeline.across_strips {
+        return sequence.sum(&by_time(
+            (0..set.points.len()).filter(|&i| take(i)).collect(),
+        ));
+    }
     (0..strips)
         .into_par_iter()
         .map(|s| {
-            let mut idx: Vec<usize> = (0..set.points.len())
-                .filter(|&i| {
-                    let p = &set.points[i];
-                    p.strip as usize == s && pass.active[i] && blocks[p.plane as usize].is_some()
-                })
+            let idx = (0..set.points.len())
+                .filter(|&i| take(i) && set.points[i].strip as usize == s)
                 .collect();
-            idx.sort_by(|&a, &b| set.points[a].time.total_cmp(&set.points[b].time));
-            Strip::new(pass, blocks, s, tau).sum(&idx)
+            sequence.sum(&by_time(idx))
         })
         .reduce(
             || vec![0.0; n * n],
@@ -65,34 +80,35 @@ pub fn trajectory_term(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64)
         )
 }
 
-/// One strip's share of M.
-struct Strip<'a, 'p> {
+/// The points of one error process (a strip, or the whole flight): their share of M.
+struct Sequence<'a, 'p> {
     pass: &'a Pass<'p>,
     blocks: &'a [Option<PlaneBlock>],
-    strip: usize,
     tau: f64,
     n: usize,
     m: usize,
 }
 
-impl<'a, 'p> Strip<'a, 'p> {
-    fn new(pass: &'a Pass<'p>, blocks: &'a [Option<PlaneBlock>], strip: usize, tau: f64) -> Self {
-        Strip {
+/// A group of rows: (strip, plane, knot interval).
+type Key = (usize, usize, usize);
+
+impl<'a, 'p> Sequence<'a, 'p> {
+    fn new(pass: &'a Pass<'p>, blocks: &'a [Option<PlaneBlock>], tau: f64) -> Self {
+        Sequence {
             pass,
             blocks,
-            strip,
             tau,
             n: pass.unknowns.len(),
             m: pass.unknowns.row_len(),
         }
     }
 
-    /// ā = T_j a: a point row (or a sum of rows, m entries) of plane j in knot interval
-    /// `knot` in the reduced unknowns.
-    fn reduce(&self, (j, knot): (usize, usize), a: &[f64], out: &mut [f64]) {
+    /// ā = T_j a: a point row (or a sum of rows, m entries) of plane j of strip `strip` in
+    /// knot interval `knot` in the reduced unknowns.
+    fn reduce(&self, (strip, j, knot): Key, a: &[f64], out: &mut [f64]) {
         let k = &self.blocks[j].as_ref().expect("only planes with a block").k;
         for (r, &ar) in a.iter().enumerate().take(self.m).skip(3) {
-            if let Some(c) = self.pass.unknowns.column(self.strip, knot, r) {
+            if let Some(c) = self.pass.unknowns.column(strip, knot, r) {
                 out[c] += ar;
             }
         }
@@ -111,17 +127,17 @@ impl<'a, 'p> Strip<'a, 'p> {
         let set = self.pass.set;
         let h = self.tau / BINS_PER_TAU;
         let mut total = vec![0.0; n * n];
-        // Per (plane, knot interval): Σ c_i a_i a_iᵀ (m × m), the i = j terms;
+        // Per (strip, plane, knot interval): Σ c_i a_i a_iᵀ (m × m), the i = j terms;
         // c_i = Σ_k (w D_k σ_k)².
-        let mut diagonal: HashMap<(usize, usize), Vec<f64>> = HashMap::new();
-        // The open bin: per (plane, knot interval), Σ w D_k σ_k a (6 × m).
-        let mut bin: HashMap<(usize, usize), Vec<f64>> = HashMap::new();
+        let mut diagonal: HashMap<Key, Vec<f64>> = HashMap::new();
+        // The open bin: per (strip, plane, knot interval), Σ w D_k σ_k a (6 × m).
+        let mut bin: HashMap<Key, Vec<f64>> = HashMap::new();
         let mut f = vec![vec![0.0; n]; 6];
         // The open bin, and the bin flushed before it.
         let (mut open, mut flushed): (Option<i64>, Option<i64>) = (None, None);
         let mut a = vec![0.0; m];
         let mut q = vec![0.0; n];
-        let mut flush = |bin: &mut HashMap<(usize, usize), Vec<f64>>,
+        let mut flush = |bin: &mut HashMap<Key, Vec<f64>>,
                          f: &mut [Vec<f64>],
                          this: i64,
                          flushed: &mut Option<i64>,
@@ -158,8 +174,9 @@ impl<'a, 'p> Strip<'a, 'p> {
             }
             open = Some(b);
             let row = self.pass.packed_row(i, &mut a);
-            let knot = self.pass.unknowns.timeline.locate(self.strip, p.time).0;
-            let j = (p.plane as usize, knot);
+            let strip = p.strip as usize;
+            let knot = self.pass.unknowns.timeline.locate(strip, p.time).0;
+            let j = (strip, p.plane as usize, knot);
             let sums = bin.entry(j).or_insert_with(|| vec![0.0; 6 * m]);
             let mut c = 0.0;
             for k in 0..6 {
@@ -225,9 +242,19 @@ mod tests {
     use crate::adjust::synthetic::synthetic;
     use crate::adjust::unknowns::Unknowns;
 
-    /// The binned recursion against the plain double sum over every pair of points.
+    /// The binned recursion against the plain double sum over every pair of points of a strip.
     #[test]
     fn binned_recursion_matches_the_double_sum() {
+        recursion_against_double_sum(false);
+    }
+
+    /// The same with one process across the strips: pairs of different strips count too.
+    #[test]
+    fn one_process_across_strips_matches_the_double_sum() {
+        recursion_against_double_sum(true);
+    }
+
+    fn recursion_against_double_sum(across: bool) {
         let (set, sensor) = synthetic(3000, 30, 3, 11);
         let estimate: Vec<String> = [
             "scan_angle_offset",
@@ -238,13 +265,14 @@ mod tests {
         .iter()
         .map(|s| s.to_string())
         .collect();
-        let u = Unknowns::new(
+        let mut u = Unknowns::new(
             &estimate,
             Some("S01"),
             &Default::default(),
             &set.strip_names,
         )
         .unwrap();
+        u.timeline.across_strips = across;
         let model = sensor.model();
         let planes: Vec<PlaneState> = set
             .planes
@@ -299,7 +327,7 @@ mod tests {
         let mut want = vec![0.0; n * n];
         for (x, (sx, tx, qx)) in q.iter().enumerate() {
             for (sy, ty, qy) in &q[x + 1..] {
-                if sx != sy {
+                if sx != sy && !across {
                     continue;
                 }
                 let rho = (-(tx - ty).abs() / tau).exp();
@@ -314,6 +342,24 @@ mod tests {
         }
         let scale = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
         assert!(scale > 0.0);
+        if across {
+            // The pairs across strips change M beyond the tolerance below.
+            let mut apart_u = u.clone();
+            apart_u.timeline.across_strips = false;
+            let pass = Pass {
+                unknowns: &apart_u,
+                ..pass
+            };
+            let apart = trajectory_term(&pass, &step.blocks, tau);
+            let moved = apart
+                .iter()
+                .zip(&got)
+                .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+            assert!(
+                moved > 0.1 * scale,
+                "cross-strip pairs moved M by {moved:e} of {scale:e}"
+            );
+        }
         for (g, w) in got.iter().zip(&want) {
             assert!(
                 (g - w).abs() <= 0.02 * scale,

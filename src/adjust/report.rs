@@ -154,41 +154,80 @@ fn label(u: &Unknowns, set: &TieSet, i: usize) -> String {
     }
 }
 
-/// Per strip and knot: whether a point used by the adjustment lies in an interval next to
-/// the knot (the knot's correction then enters its condition).
-pub fn seen_knots(set: &TieSet, u: &Unknowns, s: &Solution) -> Vec<Vec<bool>> {
-    let mut seen: Vec<Vec<bool>> = u
+/// What the tie planes give a knot: the points used by the adjustment, and the tie planes
+/// they belong to, in the two intervals next to it (the knot's correction enters their
+/// conditions). A knot with none is seen by no tie plane: only its prior holds it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct KnotSupport {
+    pub points: usize,
+    pub tie_planes: usize,
+}
+
+/// Per strip and knot, its [`KnotSupport`].
+pub fn knot_support(set: &TieSet, u: &Unknowns, s: &Solution) -> Vec<Vec<KnotSupport>> {
+    let mut planes: Vec<Vec<std::collections::BTreeSet<u32>>> = u
         .timeline
         .knots
         .iter()
-        .map(|k| vec![false; k.len()])
+        .map(|k| vec![Default::default(); k.len()])
         .collect();
+    let mut points: Vec<Vec<usize>> = u.timeline.knots.iter().map(|k| vec![0; k.len()]).collect();
     for (p, r) in set.points.iter().zip(&s.points) {
         if r.rejected {
             continue;
         }
         let st = p.strip as usize;
         let (k, alpha) = u.timeline.locate(st, p.time);
-        let row = &mut seen[st];
+        let knots = points[st].len();
+        let mut touch = |knot: usize| {
+            points[st][knot] += 1;
+            planes[st][knot].insert(p.plane);
+        };
         if alpha < 1.0 {
-            row[k] = true;
+            touch(k);
         }
-        if alpha > 0.0 && k + 1 < row.len() {
-            row[k + 1] = true;
+        if alpha > 0.0 && k + 1 < knots {
+            touch(k + 1);
         }
     }
-    seen
+    points
+        .iter()
+        .zip(&planes)
+        .map(|(p, t)| {
+            p.iter()
+                .zip(t)
+                .map(|(&points, t)| KnotSupport {
+                    points,
+                    tie_planes: t.len(),
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// The time series of a strip's corrections (FORMATS.md `knots`) and its time-mean
 /// correction per component, with σ, from the knots' covariance.
-fn strip_series(u: &Unknowns, s: &Solution, strip: usize, seen: &[bool]) -> Map<String, Value> {
+fn strip_series(
+    u: &Unknowns,
+    s: &Solution,
+    strip: usize,
+    support: &[KnotSupport],
+) -> Map<String, Value> {
     let n = u.len();
     let w = u.timeline.mean_weights(strip);
     let mut out = Map::new();
     let mut series = Map::new();
     series.insert("time".into(), json!(u.timeline.knots[strip]));
+    let seen: Vec<bool> = support.iter().map(|k| k.points > 0).collect();
     series.insert("seen_by_tie_planes".into(), json!(seen));
+    series.insert(
+        "tie_planes".into(),
+        json!(support.iter().map(|k| k.tie_planes).collect::<Vec<_>>()),
+    );
+    series.insert(
+        "points".into(),
+        json!(support.iter().map(|k| k.points).collect::<Vec<_>>()),
+    );
     for kind in 0..u.strip_kinds.len() {
         let cols: Vec<usize> = (0..w.len())
             .filter_map(|knot| u.strip_column(strip, knot, kind))
@@ -276,13 +315,13 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
     let mut determinability = Vec::new();
     let pairs = correlated_pairs(u, s);
     let timed = u.timeline.model != CorrectionModel::Constant;
-    let seen = seen_knots(set, u, s);
+    let support = knot_support(set, u, s);
     if timed {
         for (st, name) in set.strip_names.iter().enumerate() {
             if u.strip_base[st].is_some() {
                 strips.insert(
                     name.clone(),
-                    Value::Object(strip_series(u, s, st, &seen[st])),
+                    Value::Object(strip_series(u, s, st, &support[st])),
                 );
             }
         }
@@ -321,7 +360,10 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
                 label(u, set, o),
                 correlation(s, i, o)
             ),
-            None if !determined && k.strip.is_some_and(|st| timed && !seen[st][k.knot]) => {
+            None if !determined
+                && k.strip
+                    .is_some_and(|st| timed && support[st][k.knot].points == 0) =>
+            {
                 format!(
                     "no tie plane within reach in time: σ falls back to {:.0} % of the prior",
                     100.0 * ratio

@@ -69,6 +69,9 @@ pub struct Timeline {
     pub knots: Vec<Vec<f64>>,
     /// Correlation time of the trajectory error (s; gauss-markov only, else 0).
     pub tau: f64,
+    /// One process across the flight (`strips_share_trajectory_error`): each strip's first
+    /// gauss-markov knot follows the previous strip's last one in time.
+    pub across_strips: bool,
 }
 
 impl Timeline {
@@ -78,6 +81,7 @@ impl Timeline {
             model: CorrectionModel::Constant,
             knots: vec![vec![0.0]; strips],
             tau: 0.0,
+            across_strips: false,
         }
     }
 
@@ -133,7 +137,12 @@ impl Timeline {
                 Ok((0..=k).map(|i| t0 + step * i as f64).collect())
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(Timeline { model, knots, tau })
+        Ok(Timeline {
+            model,
+            knots,
+            tau,
+            across_strips: false,
+        })
     }
 
     /// Corrections per point row besides the calibration: one knot (constant) or two.
@@ -177,6 +186,23 @@ impl Timeline {
             w[i + 1] += h;
         }
         w
+    }
+
+    /// The strip flown just before `strip` and the gap to it (s): the strip whose last knot
+    /// is the latest at or before `strip`'s first; None for the first strip, a strip without
+    /// plane points, or when the process does not run across strips.
+    pub fn previous(&self, strip: usize) -> Option<(usize, f64)> {
+        if !self.across_strips || self.model != CorrectionModel::GaussMarkov {
+            return None;
+        }
+        let first = *self.knots[strip].first()?;
+        self.knots
+            .iter()
+            .enumerate()
+            .filter(|&(s, k)| s != strip && k.len() > 1)
+            .filter_map(|(s, k)| k.last().map(|&t| (s, first - t)))
+            .filter(|&(_, gap)| gap >= 0.0)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
     }
 
     /// ρ = e^(−Δt/τ) between knots `i` and `i + 1` of a strip.

@@ -164,6 +164,8 @@ pub struct UnknownsParams<'a> {
     pub knot_spacing_s: Option<f64>,
     /// τ of the trajectory errors (s).
     pub correlation_s: f64,
+    /// Strips flown back to back share one error process ([`Timeline::across_strips`]).
+    pub across_strips: bool,
 }
 
 impl Unknowns {
@@ -183,13 +185,14 @@ impl Unknowns {
     /// and the tie planes' times, process σ from the points' smrmsg σ), and `set`'s groups
     /// split at those knots, as [`super::adjust`] needs them.
     pub fn for_tie_set(set: &mut super::TieSet, p: &UnknownsParams<'_>) -> Result<Unknowns> {
-        let timeline = Timeline::new(
+        let mut timeline = Timeline::new(
             p.strip_corrections,
             &set.spans,
             p.knot_spacing_s,
             p.correlation_s,
             &set.plane_times(),
         )?;
+        timeline.across_strips = p.across_strips && p.correlation_s > 0.0;
         let unknowns = Unknowns::timed(
             p.estimate,
             p.fixed_strip,
@@ -341,18 +344,29 @@ impl Unknowns {
     /// The pseudo-observations of the reduced unknowns (ADJUSTMENT.md §4 priors): each
     /// calibration parameter and constant or linear strip correction is 0 ± its prior σ; a
     /// gauss-markov strip's first knot is 0 ± σ and each later one follows the process,
-    /// x_{k+1} − ρ x_k = 0 ± σ√(1 − ρ²); a fixed strip's time-mean is 0 ±
+    /// x_{k+1} − ρ x_k = 0 ± σ√(1 − ρ²) (across the turn from the previous strip's last knot
+    /// when the process runs across strips); a fixed strip's time-mean is 0 ±
     /// [`FIXED_MEAN_FRACTION`]·σ.
     pub fn pseudo_observations(&self) -> Vec<Pseudo> {
         let mut out = Vec::with_capacity(self.len() + 6);
         let gm = self.timeline.model == CorrectionModel::GaussMarkov;
         let ns = self.strip_kinds.len();
         for (i, u) in self.list.iter().enumerate() {
-            match u.strip {
-                Some(s) if gm && u.knot > 0 => {
-                    let rho = self.timeline.rho(s, u.knot - 1);
+            // The knot before this one: in this strip, or the previous strip's last.
+            let before = match u.strip {
+                Some(s) if gm && u.knot > 0 => Some((i - ns, self.timeline.rho(s, u.knot - 1))),
+                Some(s) if gm => self.timeline.previous(s).and_then(|(p, gap)| {
+                    let last = self.timeline.knots[p].len() - 1;
+                    let kind = self.strip_kinds.iter().position(|&k| k == u.index)?;
+                    let c = self.strip_column(p, last, kind)?;
+                    Some((c, (-gap / self.timeline.tau).exp()))
+                }),
+                _ => None,
+            };
+            match before {
+                Some((b, rho)) => {
                     out.push(Pseudo {
-                        terms: vec![(i, 1.0), (i - ns, -rho)],
+                        terms: vec![(i, 1.0), (b, -rho)],
                         sigma: u.prior_sigma * (1.0 - rho * rho).max(0.0).sqrt(),
                     });
                 }
@@ -426,6 +440,7 @@ mod tests {
             model: CorrectionModel::GaussMarkov,
             knots: vec![(0..30).map(|k| k as f64).collect(); 100],
             tau: 20.0,
+            across_strips: false,
         };
         let kinds = names(&[
             "strip_north",
@@ -453,6 +468,55 @@ mod tests {
         let two = names(&["strip_down", "strip_heading"]);
         let u = Unknowns::timed(&two, None, &BTreeMap::new(), &strips, timeline, &[]).unwrap();
         assert_eq!(u.len(), MAX_UNKNOWNS);
+    }
+
+    /// Back to back, a strip's first gauss-markov knot follows the previous strip's last one
+    /// over the turn; otherwise it takes the process prior alone.
+    #[test]
+    fn one_process_links_consecutive_strips() {
+        let timeline = |across| Timeline {
+            model: CorrectionModel::GaussMarkov,
+            knots: vec![vec![40.0, 45.0], vec![0.0, 5.0, 10.0]],
+            tau: 20.0,
+            across_strips: across,
+        };
+        let strips = names(&["L02", "L01"]);
+        let process = [[0.05; 6]; 2];
+        let kinds = names(&["strip_down", "strip_heading"]);
+        let u = Unknowns::timed(
+            &kinds,
+            None,
+            &BTreeMap::new(),
+            &strips,
+            timeline(true),
+            &process,
+        )
+        .unwrap();
+        assert_eq!(u.timeline.previous(0), Some((1, 30.0)));
+        assert_eq!(u.timeline.previous(1), None);
+        let pseudo = u.pseudo_observations();
+        // L02's first heading knot (column 1) after L01's last (column 4 + 2·2 + 1).
+        let p = &pseudo[1];
+        let rho = (-30.0f64 / 20.0).exp();
+        assert_eq!(
+            p.terms,
+            vec![(1, 1.0), (u.strip_column(1, 2, 1).unwrap(), -rho)]
+        );
+        assert_eq!(p.terms[1].0, 9);
+        assert!((p.sigma - 0.05 * (1.0 - rho * rho).sqrt()).abs() < 1e-15);
+        // L01's first knot: the prior alone.
+        let first = u.strip_column(1, 0, 0).unwrap();
+        assert_eq!(pseudo[first].terms, vec![(first, 1.0)]);
+        let apart = Unknowns::timed(
+            &kinds,
+            None,
+            &BTreeMap::new(),
+            &strips,
+            timeline(false),
+            &process,
+        )
+        .unwrap();
+        assert_eq!(apart.pseudo_observations()[1].terms, vec![(1, 1.0)]);
     }
 
     /// A fixed strip that names no strip of the set must not leave every strip free.

@@ -221,6 +221,7 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
             strip_corrections: model,
             knot_spacing_s: a.knot_spacing.or(project.adjust.knot_spacing_s),
             correlation_s: settings.trajectory_correlation_s,
+            across_strips: project.adjust.strips_share_trajectory_error,
         },
     )?;
     let sensor = Sensor::load(&project.sensor)?;

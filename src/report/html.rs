@@ -451,7 +451,9 @@ fn adjustment(h: &mut String, out_dir: &Path) {
                 .unwrap_or_default();
             h.push_str("<div class=series>");
             for (key, e) in k.as_object().into_iter().flatten() {
-                if key == "time" || key == "seen_by_tie_planes" {
+                // The components are objects; `time`, `seen_by_tie_planes`, `tie_planes` and
+                // `points` are per-knot arrays.
+                if !e.is_object() {
                     continue;
                 }
                 let (values, sigmas) = (floats(&e["value"]), floats(&e["sigma"]));

@@ -162,6 +162,10 @@ pub struct Noise {
     /// Correlation time of the trajectory errors (first-order Gauss-Markov, s); 0 is white
     /// noise per epoch.
     pub correlation_time_s: f64,
+    /// One trajectory error process across the flight (strips flown back to back, as GNSS
+    /// drift is): each strip starts from the error the previous one ended with, decayed over
+    /// the turn by e^(−Δt/τ). Off: every strip's error starts afresh.
+    pub shared_across_strips: bool,
     /// Seed of the random observation and trajectory noise (and of which tree scatterers a beam
     /// hits); the block's `seed` when absent. Changing it alone repeats the same scene, flight
     /// and injected errors with fresh noise: a Monte Carlo of everything downstream.
@@ -285,6 +289,7 @@ impl Default for Noise {
             position_m: [0.02, 0.02, 0.03],
             attitude_deg: [0.002, 0.002, 0.005],
             correlation_time_s: 1.0,
+            shared_across_strips: false,
             seed: None,
         }
     }

@@ -306,15 +306,27 @@ impl StripOffsets {
     }
 }
 
+/// The trajectory error process at one epoch (N, E, D m; roll, pitch, heading rad): where a
+/// strip ended, for the next one when the process runs across strips.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorState {
+    pub time: f64,
+    pub error: [f64; 6],
+}
+
 /// The trajectory the user believes, and its accuracy file: truth minus the strip offsets,
 /// plus first-order Gauss-Markov errors with the smrmsg's σ (white per epoch when the
-/// correlation time is 0). With noise off only the offsets are applied.
+/// correlation time is 0). With noise off only the offsets are applied. `previous`: where the
+/// process stood at the end of the strip flown before (`noise.shared_across_strips`): this
+/// strip's first error follows from it over the gap; `None` starts the process afresh.
+/// Returns the error at this strip's last epoch as well.
 pub fn believed(
     cfg: &SimConfig,
     strip_index: usize,
     truth: &[SbetRecord],
     offsets: &StripOffsets,
-) -> (Vec<SbetRecord>, Vec<SmrmsgRecord>) {
+    previous: Option<ErrorState>,
+) -> (Vec<SbetRecord>, Vec<SmrmsgRecord>, ErrorState) {
     let n = &cfg.noise;
     let sigma = [
         n.position_m[0],
@@ -336,17 +348,23 @@ pub fn believed(
     );
     let mut e = [0.0f64; 6];
     let mut first = true;
+    // The first epoch's (ρ, innovation): afresh, or on from the previous strip's last error.
+    let start = match previous {
+        Some(p) if n.correlation_time_s > 0.0 && !truth.is_empty() => {
+            e = p.error;
+            let r = (-(truth[0].time - p.time).max(0.0) / n.correlation_time_s).exp();
+            (r, (1.0 - r * r).sqrt())
+        }
+        _ => (0.0, 1.0),
+    };
     let out = truth
         .iter()
         .map(|r| {
             if n.enabled {
+                let (rho, innovation) = if first { start } else { (rho, innovation) };
                 for k in 0..6 {
                     let w: f64 = rng.sample(StandardNormal);
-                    e[k] = if first {
-                        sigma[k] * w
-                    } else {
-                        rho * e[k] + innovation * sigma[k] * w
-                    };
+                    e[k] = rho * e[k] + innovation * sigma[k] * w;
                 }
                 first = false;
             }
@@ -383,5 +401,47 @@ pub fn believed(
             heading: arcmin(sigma[5]),
         })
         .collect();
-    (out, acc)
+    let last = ErrorState { time: t1, error: e };
+    (out, acc, last)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulate::{SimConfig, Simulation};
+
+    /// With the process across strips, the second strip starts where the first ended (τ of
+    /// 10⁸ s: the turn decays it by a millionth, the innovation is 1e-3 σ); afresh, it starts
+    /// independently.
+    #[test]
+    fn a_shared_process_carries_the_error_over_the_turn() {
+        let mut cfg = SimConfig::preset("demo").unwrap();
+        cfg.flight.length_m = 200.0;
+        cfg.noise.correlation_time_s = 1e8;
+        let sim = Simulation::new(cfg.clone()).unwrap();
+        let (a, b) = (sim.strip_truth(0), sim.strip_truth(1));
+        let (_, _, end) = believed(&cfg, 0, &a.epochs, &a.offsets, None);
+        assert_eq!(end.time, a.epochs.last().unwrap().time);
+        let first_error = |previous| {
+            let (t, _, _) = believed(&cfg, 1, &b.epochs, &b.offsets, previous);
+            (t[0].roll - b.epochs[0].roll, t[0].pitch - b.epochs[0].pitch)
+        };
+        let offsets = b.offsets.at(b.epochs[0].time).1;
+        let shared = first_error(Some(end));
+        let sigma = cfg.noise.attitude_deg[0].to_radians();
+        let gap = b.epochs[0].time - end.time;
+        let spread = sigma * (1.0 - (-2.0 * gap / 1e8f64).exp()).sqrt();
+        assert!(gap > 10.0, "strips are flown one after another: gap {gap}");
+        assert!(
+            (shared.0 + offsets[0] - end.error[3]).abs() < 5.0 * spread + 1e-12,
+            "roll error {} vs {} at the end of the strip before",
+            shared.0 + offsets[0],
+            end.error[3]
+        );
+        let fresh = first_error(None);
+        assert!(
+            (fresh.0 + offsets[0] - end.error[3]).abs() > 5.0 * spread,
+            "a fresh start is independent of the strip before"
+        );
+    }
 }

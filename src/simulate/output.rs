@@ -149,6 +149,8 @@ pub fn write_block(
     let centre = frame.project(sim.frame.origin.into());
     let mut strips = Vec::new();
     let mut truth_strips = serde_json::Map::new();
+    // Where the trajectory error process stood at the end of the strip before.
+    let mut carried = None;
     for (i, plan) in sim.strips.iter().enumerate() {
         let truth = sim.strip_truth(i);
         let name = plan.name.clone();
@@ -156,8 +158,10 @@ pub fn write_block(
             &truth_dir.join(format!("{name}.out")),
             truth.epochs.iter().cloned(),
         )?;
-        let (believed, acc) =
-            super::flight::believed(&sim.config, i, &truth.epochs, &truth.offsets);
+        let previous = carried.filter(|_| sim.config.noise.shared_across_strips);
+        let (believed, acc, last) =
+            super::flight::believed(&sim.config, i, &truth.epochs, &truth.offsets, previous);
+        carried = Some(last);
         let traj_path = dir.join(format!("{name}.out"));
         let acc_path = dir.join(format!("{name}.smrmsg"));
         sbet::write(&traj_path, believed)?;
@@ -503,7 +507,12 @@ fn write_project(sim: &Simulation, dir: &Path, strips: &[StripSummary]) -> Resul
         (true, false) => Some(0.5 / sim.config.flight.trajectory_rate_hz),
     };
     let tau_line = tau.map_or(String::new(), |t| {
-        format!("trajectory_correlation_s = {t}\n")
+        let across = if n.shared_across_strips && n.correlation_time_s > 0.0 {
+            "strips_share_trajectory_error = true\n"
+        } else {
+            ""
+        };
+        format!("trajectory_correlation_s = {t}\n{across}")
     });
     t.push_str(&format!(
         "\n[adjust]\nestimate = [{}]\nfixed_strip = \"{}\"\ncontrol_planes = \"control_planes.csv\"\ncontrol_points = \"control_points.csv\"\n{tau_line}\n[output]\ndir = \"out\"\n",

@@ -467,14 +467,12 @@ fn pre_analysis_predicts_the_knots_sigma() {
         .iter()
         .map(|(k, v)| (k.clone(), v["sigma"].as_f64().unwrap()))
         .collect();
+    // A knot is labelled by its strip and time: `L02.down_m@123.45`.
     for (s, params) in doc["strips"].as_object().unwrap() {
-        let sigma = params["knots"]["down_m"]["sigma"].as_array().unwrap();
-        for (k, v) in sigma.iter().enumerate() {
-            let label = if k == 0 {
-                format!("{s}.down_m")
-            } else {
-                format!("{s}.down_m[{k}]")
-            };
+        let knots = &params["knots"];
+        let sigma = knots["down_m"]["sigma"].as_array().unwrap();
+        for (t, v) in knots["time"].as_array().unwrap().iter().zip(sigma) {
+            let label = format!("{s}.down_m@{:.2}", t.as_f64().unwrap());
             reported.push((label, v.as_f64().unwrap()));
         }
     }
@@ -490,7 +488,7 @@ fn pre_analysis_predicts_the_knots_sigma() {
     for (label, p) in &predicted {
         let r = reported
             .iter()
-            .find(|(n, _)| n.ends_with(label.as_str()) || label.ends_with(n.as_str()))
+            .find(|(n, _)| n == label)
             .unwrap_or_else(|| panic!("{label} not in {reported:?}"))
             .1;
         eprintln!("{label}: predicted {p:.3e}, reported {r:.3e}");

@@ -70,6 +70,7 @@ fn unknowns_for(
             strip_corrections: model,
             knot_spacing_s: spacing,
             correlation_s: tau,
+            across_strips: false,
         },
     )
     .unwrap()
@@ -120,6 +121,7 @@ fn one_knot_gauss_markov_equals_constant() {
         model: CorrectionModel::GaussMarkov,
         knots: mid,
         tau: 20.0,
+        across_strips: false,
     };
     let gm = Unknowns::timed(
         &estimate,
@@ -167,6 +169,29 @@ fn linear_corrections_recover_a_linear_drift() {
         );
         assert!(z.abs() < 3.0 && sigma < 0.005, "t {t}: z {z}, σ {sigma}");
     }
+    // The plane yield along time: with one interval per strip, both knots of S02 see (nearly)
+    // all of its used points and tie planes.
+    let support = rigor::adjust::report::knot_support(&set, &u, &s);
+    let used: Vec<&rigor::adjust::tieset::PlanePoint> = set
+        .points
+        .iter()
+        .zip(&s.points)
+        .filter(|(p, r)| p.strip == 1 && !r.rejected)
+        .map(|(p, _)| p)
+        .collect();
+    let planes: std::collections::BTreeSet<u32> = used.iter().map(|p| p.plane).collect();
+    for k in &support[1] {
+        assert!(
+            k.points + 2 >= used.len() && k.points <= used.len(),
+            "{k:?} of {}",
+            used.len()
+        );
+        assert!(
+            k.tie_planes + 1 >= planes.len() && k.tie_planes <= planes.len(),
+            "{k:?}"
+        );
+    }
+    assert!(planes.len() > 10);
     // S01's mean is the datum: its time-mean correction is zero.
     assert!(s.strips[0][2].abs() < 1e-5, "{:?}", s.strips[0]);
     let mut set_c = drifted(6, &drift).0;
