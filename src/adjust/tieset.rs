@@ -371,8 +371,8 @@ impl TieSet {
         for p in &self.points {
             let s = p.strip as usize;
             count[s] += 1;
-            for k in 0..6 {
-                sum[s][k] += f64::from(p.sigma[k]).powi(2);
+            for (acc, &sigma) in sum[s].iter_mut().zip(&p.sigma[..6]) {
+                *acc += f64::from(sigma).powi(2);
             }
         }
         sum.iter()

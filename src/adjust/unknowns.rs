@@ -274,7 +274,7 @@ impl Unknowns {
             + strips
                 .iter()
                 .enumerate()
-                .filter(|(_, n)| !(fixed_strip == Some(n.as_str()) && !timed))
+                .filter(|(_, n)| timed || fixed_strip != Some(n.as_str()))
                 .map(|(s, _)| timeline.knots.get(s).map_or(1, Vec::len) * strip_kinds.len())
                 .sum::<usize>();
         if count > MAX_UNKNOWNS {
