@@ -131,13 +131,17 @@ def z_scores(block, doc, strips, kinds):
     return z
 
 
-def set_adjust(project, model, fixed, kinds, extra="", apart=False):
+def set_adjust(project, model, fixed, kinds, extra="", apart=False, control=True):
     """Rewrite the project's [adjust]: the estimated kinds, the correction model, and L01 fixed
     or (with the control planes as datum) no strip fixed."""
     text = open(project).read()
     text = re.sub(r"fixed_strip = \"[^\"]*\"\n", "", text)
     if apart:
         text = text.replace("strips_share_trajectory_error = true\n", "")
+    if not control:
+        text = re.sub(r"control_planes = \"[^\"]*\"\n", "", text)
+    elif "control_planes =" not in text:
+        text = text.replace("[adjust]\n", "[adjust]\ncontrol_planes = \"control_planes.csv\"\n", 1)
     if fixed:
         extra = 'fixed_strip = "L01"\n' + extra
     estimate = CALIBRATION + [f"strip_{k}" for k in kinds]
@@ -181,6 +185,28 @@ def write_control(block, per_class, seed):
     return len(lines) - 1
 
 
+def floor_tie_residual(block):
+    """The tie-plane residual RMS of the noise floor: the block's observations with the true
+    trajectories and the true sensor, its own planes extracted, before any adjustment."""
+    cache = os.path.join(block, "floor_tie.json")
+    if os.path.exists(cache):
+        return json.load(open(cache))["rms_ds_m"]
+    text = open(os.path.join(block, "project.toml")).read()
+    text = re.sub(r'trajectory = "([^"]+)"', r'trajectory = "truth/\1"', text)
+    text = text.replace('sensor = "sensor.toml"', 'sensor = "truth/sensor.toml"')
+    text = re.sub(r'dir = "[^"]*"', 'dir = "out_floor"', text)
+    text = re.sub(r"control_planes = \"[^\"]*\"\n", "", text)
+    project = os.path.join(block, "project_floor.toml")
+    open(project, "w").write(text)
+    run("planes", "--project", project)
+    run("adjust", "--project", project, "--no-strips", "--estimate", "scan_angle_offset",
+        "--strip-corrections", "constant")
+    doc = json.load(open(os.path.join(block, "out_floor", "adjustment.json")))
+    rms = doc["verification"]["before"]["rms_ds_m"]
+    json.dump({"rms_ds_m": rms}, open(cache, "w"))
+    return rms
+
+
 def floor(block, strips):
     """The same observations with the true trajectory and true sensor."""
     return georef_all(block, strips, "floor", "truth", os.path.join("truth", "sensor.toml"))
@@ -207,6 +233,8 @@ def main():
     ap.add_argument("--tau", type=float, default=20.0)
     ap.add_argument("--length", type=float, default=900.0)
     ap.add_argument("--buildings", type=int, default=60)
+    ap.add_argument("--no-control", action="store_true",
+                    help="no control planes, L01's mean fixed: relative accuracy (tie-plane residuals against the floor's)")
     ap.add_argument("--apart", action="store_true",
                     help="adjust as if the strips' errors were independent (drop strips_share_trajectory_error)")
     ap.add_argument("--shared", action="store_true",
@@ -235,12 +263,14 @@ def main():
             run("planes", "--project", project)
         fh, fz = floor(block, strips)
         row = {"seed": seed, "tau_s": a.tau, "floor_h_m": fh, "floor_v_m": fz}
+        if a.no_control:
+            row["floor_tie_rms_m"] = floor_tie_residual(block)
         bh, bz = before(block, strips)
         row["before"] = {"rms_h_m": bh, "rms_v_m": bz, "ratio_h": bh / fh, "ratio_v": bz / fz}
         print(f"seed {seed} τ {a.tau:g} s {'before':>12}: H {bh:.4f} m ({bh / fh:.2f}× floor {fh:.4f}), "
               f"V {bz:.4f} m ({bz / fz:.2f}× floor {fz:.4f})", flush=True)
         for model in a.models:
-            set_adjust(project, model, a.fixed, a.kinds, apart=a.apart)
+            set_adjust(project, model, a.fixed or a.no_control, a.kinds, apart=a.apart, control=not a.no_control)
             log = run("adjust", "--project", project)
             doc = json.load(open(os.path.join(block, "out", "adjustment.json")))
             adjusted = os.path.join(block, "out", "adjusted")
@@ -252,6 +282,13 @@ def main():
             row[model] = {"rms_z": rms, "pooled_rms_z": pooled,"rms_h_m": h, "rms_v_m": z, "ratio_h": h / fh, "ratio_v": z / fz,
                           "sigma0": doc["sigma0"], "control_planes_used": doc["control_planes_used"],
                           "planes_used": doc["planes_used"]}
+            tie = doc["verification"]
+            row[model]["tie_rms_before_m"] = tie["before"]["rms_ds_m"]
+            row[model]["tie_rms_after_m"] = tie["after"]["rms_ds_m"]
+            if a.no_control:
+                print(f"seed {seed} τ {a.tau:g} s {model:>12}: tie-plane residual RMS {tie['before']['rms_ds_m']:.4f} → "
+                      f"{tie['after']['rms_ds_m']:.4f} m (floor {row['floor_tie_rms_m']:.4f} m, "
+                      f"{tie['after']['rms_ds_m'] / row['floor_tie_rms_m']:.2f}×)", flush=True)
             print(f"seed {seed} τ {a.tau:g} s {model:>12}: H {h:.4f} m ({h / fh:.2f}× floor {fh:.4f}), "
                   f"V {z:.4f} m ({z / fz:.2f}× floor {fz:.4f}), σ̂0 {doc['sigma0']:.3f}, "
                   f"{doc['planes_used']} tie planes, {doc['control_planes_used']} with control; pooled RMS z {pooled:.2f} "

@@ -926,6 +926,43 @@ mod tests {
         assert!(series_svg("x", &[], &[], &[], &[]).contains("no knots"));
     }
 
+    /// A gauss-markov adjustment.json: the strips table without the knots, one plot per strip
+    /// component (none for the per-knot arrays), and the unseen knot hollow.
+    #[test]
+    fn time_dependent_corrections_are_plotted_per_strip() {
+        let d = tempfile::tempdir().unwrap();
+        let doc = serde_json::json!({
+            "strip_corrections": "gauss-markov",
+            "strips": {"L02": {
+                "down_m": {"value": 0.01, "sigma": 0.002, "prior_sigma": 0.05, "mean_of_knots": true},
+                "knots": {
+                    "time": [10.0, 13.0, 16.0],
+                    "seen_by_tie_planes": [true, false, true],
+                    "tie_planes": [3, 0, 2],
+                    "points": [400, 0, 250],
+                    "down_m": {"value": [0.01, 0.02, 0.0], "sigma": [0.002, 0.04, 0.003], "posterior_to_prior": [0.04, 0.8, 0.06]}
+                }
+            }}
+        });
+        std::fs::write(d.path().join("adjustment.json"), doc.to_string()).unwrap();
+        let mut h = String::new();
+        adjustment(&mut h, d.path());
+        assert!(
+            h.contains("Strip corrections in time (gauss-markov)"),
+            "{h}"
+        );
+        assert_eq!(h.matches("<svg class=series").count(), 1, "{h}");
+        assert!(
+            h.contains("L02 down_m") && !h.contains("no knots to draw"),
+            "{h}"
+        );
+        assert_eq!(h.matches("fill=\"white\"").count(), 1);
+        assert!(
+            !h.contains(">knots<"),
+            "the strips table leaves the knots out: {h}"
+        );
+    }
+
     #[test]
     fn escapes_and_captions() {
         assert_eq!(esc("<a & \"b\">"), "&lt;a &amp; &quot;b&quot;&gt;");
