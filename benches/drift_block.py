@@ -259,7 +259,14 @@ def main():
         project = os.path.join(block, "project.toml")
         if a.control:
             print(f"{write_control(block, a.control, seed)} control planes", flush=True)
-        if a.control or not os.path.exists(os.path.join(block, "out", "planes.json")):
+        # Control planes attach to tie planes in `rigor planes`: the project says whether
+        # there are any before the planes are extracted.
+        text = open(project).read()
+        text = re.sub(r"control_planes = \"[^\"]*\"\n", "", text)
+        if not a.no_control:
+            text = text.replace("[adjust]\n", "[adjust]\ncontrol_planes = \"control_planes.csv\"\n", 1)
+        open(project, "w").write(text)
+        if a.control or a.no_control or not os.path.exists(os.path.join(block, "out", "planes.json")):
             run("planes", "--project", project)
         fh, fz = floor(block, strips)
         row = {"seed": seed, "tau_s": a.tau, "floor_h_m": fh, "floor_v_m": fz}
