@@ -6,11 +6,14 @@
 //!
 //!   N̄ = N_oo − Σ_j N_oj N_jj⁻¹ N_jo,   b̄ = b_o − Σ_j N_oj N_jj⁻¹ b_j,
 //!
-//! the reduced system N̄ x̂_o = b̄ is small (calibration + 6 per strip) and dense, so faer's
-//! dense Cholesky factors it; each plane then follows by back-substitution,
+//! the reduced system N̄ x̂_o = b̄ holds the calibration and, per strip, up to 6 corrections
+//! at each of its knots (one knot for constant corrections); faer's dense Cholesky factors it
+//! (at most [`super::unknowns::MAX_UNKNOWNS`] unknowns: a sparse factorisation for blocks of
+//! many strips and knots is not built); each plane then follows by back-substitution,
 //! x̂_j = N_jj⁻¹ (b_j − N_jo x̂_o). C_x̂ₒx̂ₒ = N̄⁻¹ exactly (the Schur complement's inverse is the
 //! o-block of N⁻¹). Every reduced unknown has its pseudo-observation (prior 0 correction, prior
-//! σ), a control plane adds pseudo-observations of its tie plane's three parameters.
+//! σ, or the Gauss-Markov process between knots), a control plane adds pseudo-observations of
+//! its tie plane's three parameters.
 
 use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Mat, Side};
