@@ -113,6 +113,8 @@ def z_scores(block, doc, strips, kinds):
         if name in truth:
             z.setdefault(name, []).append((p["value"] - truth[name]) / p["sigma"])
     for s in strips:
+        if s not in doc["strips"]:
+            continue  # the fixed strip under constant corrections: nothing estimated
         entry = doc["strips"][s]
         times, err = true_errors(block, s)
         for kind in kinds:
