@@ -442,14 +442,7 @@ mod tests {
             tau: 20.0,
             across_strips: false,
         };
-        let kinds = names(&[
-            "strip_north",
-            "strip_east",
-            "strip_down",
-            "strip_roll",
-            "strip_pitch",
-            "strip_heading",
-        ]);
+        let kinds = names(&STRIP);
         let e = Unknowns::timed(
             &kinds,
             None,

@@ -9,7 +9,7 @@
 //! except in the rolling-ground test, which checks that the curved ground does not bias the
 //! estimates.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use rigor::adjust::{CpuAccumulator, Settings, TieSet, Unknowns, adjust};
@@ -322,35 +322,11 @@ fn correlated_trajectory_errors_leave_the_sigma_honest() {
 #[test]
 fn pre_analysis_predicts_the_sigma_of_the_adjustment() {
     let d = tempfile::tempdir().unwrap();
-    let mut cfg = config(4, 500.0, 30_000.0);
-    let default = rigor::simulate::config::Noise::default();
-    cfg.noise.position_m = default.position_m;
-    cfg.noise.attitude_deg = default.attitude_deg;
-    let sim_toml = d.path().join("sim.toml");
-    std::fs::write(&sim_toml, toml::to_string(&cfg).unwrap()).unwrap();
+    let (cfg, sim_toml) = planned_block(d.path(), None);
     let predict = |more: &[&str], out: &str| -> Vec<f64> {
-        let o = Command::new(rigor_bin())
-            .args([
-                "adjust",
-                "--pre-analysis",
-                "--estimate",
-                ESTIMATE,
-                "--config",
-            ])
-            .arg(&sim_toml)
-            .arg("-o")
-            .arg(d.path().join(out))
-            .args(more)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let text = std::fs::read_to_string(d.path().join(out).join("pre_analysis.json")).unwrap();
-        let doc: Value = serde_json::from_str(&text).unwrap();
-        doc["parameters"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|p| p["predicted_sigma"].as_f64().unwrap())
+        pre_analysis(&sim_toml, &d.path().join(out), more)
+            .into_iter()
+            .map(|(_, sigma)| sigma)
             .collect()
     };
     let correlated = predict(&[], "pre");
@@ -417,20 +393,24 @@ fn pre_analysis_predicts_the_sigma_of_the_adjustment() {
     }
 }
 
-/// The pre-analysis with gauss-markov strip corrections (issue 17) predicts the σ of every
-/// knot that the adjustment of the same block reports (σ0 = 1 against the reported σ, which
-/// scale by max(σ̂0, 1)²): same knots, since the knots follow from τ and the same tie planes.
-#[test]
-fn pre_analysis_predicts_the_knots_sigma() {
-    let d = tempfile::tempdir().unwrap();
+/// The pre-analyses' planned block: the small test block with the simulator's default
+/// trajectory noise (correlation time `tau` when given), written to `dir`/sim.toml.
+fn planned_block(dir: &Path, tau: Option<f64>) -> (SimConfig, PathBuf) {
     let mut cfg = config(4, 500.0, 30_000.0);
     let default = rigor::simulate::config::Noise::default();
     cfg.noise.position_m = default.position_m;
     cfg.noise.attitude_deg = default.attitude_deg;
-    cfg.noise.correlation_time_s = 20.0;
-    let sim_toml = d.path().join("sim.toml");
+    if let Some(t) = tau {
+        cfg.noise.correlation_time_s = t;
+    }
+    let sim_toml = dir.join("sim.toml");
     std::fs::write(&sim_toml, toml::to_string(&cfg).unwrap()).unwrap();
-    let gm = ["--strip-corrections", "gauss-markov"];
+    (cfg, sim_toml)
+}
+
+/// `rigor adjust --pre-analysis` of the block `sim_toml` into `out` with `more` arguments:
+/// each unknown's label and predicted σ.
+fn pre_analysis(sim_toml: &Path, out: &Path, more: &[&str]) -> Vec<(String, f64)> {
     let o = Command::new(rigor_bin())
         .args([
             "adjust",
@@ -439,16 +419,16 @@ fn pre_analysis_predicts_the_knots_sigma() {
             ESTIMATE,
             "--config",
         ])
-        .arg(&sim_toml)
+        .arg(sim_toml)
         .arg("-o")
-        .arg(d.path().join("pre"))
-        .args(gm)
+        .arg(out)
+        .args(more)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text = std::fs::read_to_string(d.path().join("pre/pre_analysis.json")).unwrap();
-    let pre: Value = serde_json::from_str(&text).unwrap();
-    let predicted: Vec<(String, f64)> = pre["parameters"]
+    let text = std::fs::read_to_string(out.join("pre_analysis.json")).unwrap();
+    let doc: Value = serde_json::from_str(&text).unwrap();
+    doc["parameters"]
         .as_array()
         .unwrap()
         .iter()
@@ -456,7 +436,18 @@ fn pre_analysis_predicts_the_knots_sigma() {
             let label = p["parameter"].as_str().unwrap().to_string();
             (label, p["predicted_sigma"].as_f64().unwrap())
         })
-        .collect();
+        .collect()
+}
+
+/// The pre-analysis with gauss-markov strip corrections (issue 17) predicts the σ of every
+/// knot that the adjustment of the same block reports (σ0 = 1 against the reported σ, which
+/// scale by max(σ̂0, 1)²): same knots, since the knots follow from τ and the same tie planes.
+#[test]
+fn pre_analysis_predicts_the_knots_sigma() {
+    let d = tempfile::tempdir().unwrap();
+    let (cfg, sim_toml) = planned_block(d.path(), Some(20.0));
+    let gm = ["--strip-corrections", "gauss-markov"];
+    let predicted = pre_analysis(&sim_toml, &d.path().join("pre"), &gm);
     let block = d.path().join("block");
     prepare(&block, cfg);
     let doc = run_adjust_with(&block, ESTIMATE, false, &gm);
