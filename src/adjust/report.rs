@@ -571,6 +571,9 @@ pub fn summary(set: &TieSet, u: &Unknowns, s: &Solution) -> String {
             s.sigma(i) / k.prior_sigma
         ));
     }
+    if u.timeline.model != CorrectionModel::Constant {
+        t.push_str(&knot_yield(set, u, s));
+    }
     for (a, b, r) in correlated_pairs(u, s) {
         t.push_str(&format!(
             "warning: {} and {} are inseparable (ρ = {r:.3}): estimate one, fix the other\n",
@@ -590,6 +593,24 @@ pub fn summary(set: &TieSet, u: &Unknowns, s: &Solution) -> String {
         rms(&|i| s.points[i].before),
         rms(&|i| s.points[i].after)
     ));
+    t
+}
+
+/// Per strip, what its knots see ([`knot_support`]): the plane yield along time, with a
+/// warning for knots no tie plane reaches (only their prior holds them).
+fn knot_yield(set: &TieSet, u: &Unknowns, s: &Solution) -> String {
+    let mut t = String::from("tie planes per knot (the two intervals next to it):\n");
+    for (name, k) in set.strip_names.iter().zip(knot_support(set, u, s)) {
+        let planes: Vec<String> = k.iter().map(|k| k.tie_planes.to_string()).collect();
+        t.push_str(&format!("  {name:<12} {}\n", planes.join(" ")));
+        let unseen = k.iter().filter(|k| k.points == 0).count();
+        if unseen > 0 {
+            t.push_str(&format!(
+                "warning: {name}: {unseen} of {} knots see no tie plane: only their prior holds them\n",
+                k.len()
+            ));
+        }
+    }
     t
 }
 

@@ -192,6 +192,16 @@ fn linear_corrections_recover_a_linear_drift() {
         );
     }
     assert!(planes.len() > 10);
+    let summary = rigor::adjust::report::summary(&set, &u, &s);
+    let line = format!(
+        "  {:<12} {} {}",
+        "S02", support[1][0].tie_planes, support[1][1].tie_planes
+    );
+    assert!(
+        summary.contains("tie planes per knot") && summary.contains(&line),
+        "{summary}"
+    );
+    assert!(!summary.contains("see no tie plane"), "{summary}");
     // S01's mean is the datum: its time-mean correction is zero.
     assert!(s.strips[0][2].abs() < 1e-5, "{:?}", s.strips[0]);
     let mut set_c = drifted(6, &drift).0;
