@@ -11,6 +11,9 @@ are the ratios RMS / floor.
 
     python3 benches/drift_block.py --seeds 1 2 3 --tau 20 --work /tmp/drift
 
+It works in blocks it simulates under --work and rewrites their project.toml (the [adjust]
+table), control_planes.csv (--control) and out/ on every run: point it at no real project.
+
 Needs target/release/rigor (cargo build --release), numpy and laspy (test oracles only).
 """
 

@@ -23,21 +23,13 @@ import collections
 import json
 import os
 import re
-import subprocess
-import sys
 
 import laspy
 import numpy as np
 
-RIGOR = os.path.join(os.path.dirname(__file__), "..", "target", "release", "rigor")
+from drift_block import run  # this folder's: rigor in target/release, exit on failure
+
 FACES = ("roof_flat", "roof_gable", "roof_hip", "ramp")
-
-
-def run(*args):
-    r = subprocess.run([RIGOR, *args], capture_output=True, text=True)
-    if r.returncode != 0:
-        sys.exit(f"rigor {' '.join(args)}: exit {r.returncode}\n{r.stdout}\n{r.stderr}")
-    return r.stdout
 
 
 def sparse_block(path, seed, height, rate):

@@ -277,31 +277,8 @@ impl Project {
                         CorrectionModel::parse(m).map_err(|e| Error::file(path, e.to_string()))?
                     }
                 };
-                if let Some(h) = a.knot_spacing_s {
-                    if !(h.is_finite() && h > 0.0) {
-                        return Err(Error::file(
-                            path,
-                            format!(
-                                "[adjust] field 'knot_spacing_s': {h}: expected a spacing in seconds, > 0"
-                            ),
-                        ));
-                    }
-                    if model != CorrectionModel::GaussMarkov {
-                        return Err(Error::file(
-                            path,
-                            format!(
-                                "[adjust] field 'knot_spacing_s' is for strip_corrections = \"gauss-markov\", not \"{}\"",
-                                model.name()
-                            ),
-                        ));
-                    }
-                }
-                if model == CorrectionModel::GaussMarkov && tau == 0.0 {
-                    return Err(Error::file(
-                        path,
-                        "[adjust] strip_corrections = \"gauss-markov\" needs the trajectory error's correlation time: set trajectory_correlation_s (s, > 0)",
-                    ));
-                }
+                crate::adjust::timeline::check_settings(model, a.knot_spacing_s, tau)
+                    .map_err(|e| Error::file(path, format!("[adjust] {e}")))?;
                 if a.strips_share_trajectory_error && tau == 0.0 {
                     return Err(Error::file(
                         path,

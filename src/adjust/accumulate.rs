@@ -9,7 +9,7 @@
 use rayon::prelude::*;
 
 use super::model::{PlaneState, Row, evaluate};
-use super::tieset::{PlanePoint, TieSet};
+use super::tieset::TieSet;
 use super::unknowns::Unknowns;
 use crate::sensor::SensorModel;
 
@@ -101,44 +101,41 @@ pub struct Pass<'a> {
 }
 
 impl Pass<'_> {
-    /// Point `i` as the adjustment weighs it.
+    /// Point `i`'s knot interval and the weight of its right knot ([`super::timeline::locate`]).
     #[inline]
-    pub fn point(&self, i: usize) -> PlanePoint {
-        self.set.points[i]
-    }
-
-    /// The right knot's weight of point `i` in its interval.
-    #[inline]
-    pub fn alpha(&self, i: usize) -> f64 {
+    fn place(&self, i: usize) -> (usize, f64) {
         let p = &self.set.points[i];
-        self.unknowns.timeline.locate(p.strip as usize, p.time).1
+        self.unknowns.timeline.locate(p.strip as usize, p.time)
     }
 
-    /// Evaluates point `i`.
+    /// Evaluates point `i` at `place`, its strip correction interpolated there.
     #[inline]
-    pub fn row(&self, i: usize) -> Row {
-        let p = self.point(i);
-        let s = p.strip as usize;
-        let strip = self
-            .unknowns
-            .timeline
-            .interpolate(s, &self.strips[s], p.time);
+    fn row_at(&self, i: usize, place: (usize, f64)) -> Row {
+        let p = &self.set.points[i];
+        let strip = super::timeline::blend(&self.strips[p.strip as usize], place);
         evaluate(
             self.model,
             &self.set.frame,
             &strip,
             &self.planes[p.plane as usize],
-            &p,
+            p,
             &self.v[i],
         )
     }
 
-    /// Point `i`'s row of A, into `out`; returns its row evaluation.
+    /// Evaluates point `i`.
     #[inline]
-    pub fn packed_row(&self, i: usize, out: &mut [f64]) -> Row {
-        let r = self.row(i);
-        pack_row(&r, self.unknowns, self.alpha(i), out);
-        r
+    pub fn row(&self, i: usize) -> Row {
+        self.row_at(i, self.place(i))
+    }
+
+    /// Point `i`'s row of A, into `out`; returns its evaluation and its knot interval.
+    #[inline]
+    pub fn packed_row(&self, i: usize, out: &mut [f64]) -> (Row, usize) {
+        let place = self.place(i);
+        let r = self.row_at(i, place);
+        pack_row(&r, self.unknowns, place.1, out);
+        (r, place.0)
     }
 
     /// The CPU accumulation: one [`Sums`] per group of the tie set.
@@ -154,7 +151,7 @@ impl Pass<'_> {
                     if !self.active[i] {
                         continue;
                     }
-                    let r = self.packed_row(i, &mut a);
+                    let (r, _) = self.packed_row(i, &mut a);
                     sums.add(&a, r.weight, r.misclosure);
                 }
                 sums

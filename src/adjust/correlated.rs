@@ -19,9 +19,9 @@
 //! a_o − K_jᵀ a_p with K_j = N_jj⁻¹ N_jo from [`super::solve::PlaneBlock`]), w_i its weight, D_ik
 //! its condition's partial by trajectory component k and σ_ik that component's σ (smrmsg).
 //!
-//! The double sum runs per strip (or over the whole flight) in time order. Points are binned by time (bins of τ/100,
-//! inside which the correlation is taken as 1: at most 1 % off), and the exponential kernel
-//! makes the sum over bin pairs a recursion, F_b = Q_b + e^{−Δt/τ} F_{b−1},
+//! The double sum runs per strip (or over the whole flight) in time order. Points are binned
+//! by time (bins of τ/100, inside which the correlation is taken as 1: at most 1 % off), and
+//! the exponential kernel makes the sum over bin pairs a recursion, F_b = Q_b + e^{−Δt/τ} F_{b−1},
 //! Σ_{b, b'} Q_b Q_b'ᵀ e^{−|t_b − t_b'|/τ} = Σ_b (Q_b F_bᵀ + (F_b − Q_b) Q_bᵀ), so the cost is
 //! O(row length) per point and O(n²) per bin, not O(points²). Within a bin, a point's row is
 //! summed per plane in the row's own m entries and mapped to the reduced unknowns once per
@@ -165,7 +165,7 @@ impl<'a, 'p> Sequence<'a, 'p> {
             bin.clear();
         };
         for &i in idx {
-            let p = self.pass.point(i);
+            let p = &set.points[i];
             let b = ((p.time - set.points[idx[0]].time) / h).floor() as i64;
             if let Some(prev) = open
                 && prev != b
@@ -173,10 +173,8 @@ impl<'a, 'p> Sequence<'a, 'p> {
                 flush(&mut bin, &mut f, prev, &mut flushed, &mut total);
             }
             open = Some(b);
-            let row = self.pass.packed_row(i, &mut a);
-            let strip = p.strip as usize;
-            let knot = self.pass.unknowns.timeline.locate(strip, p.time).0;
-            let j = (strip, p.plane as usize, knot);
+            let (row, knot) = self.pass.packed_row(i, &mut a);
+            let j = (p.strip as usize, p.plane as usize, knot);
             let sums = bin.entry(j).or_insert_with(|| vec![0.0; 6 * m]);
             let mut c = 0.0;
             for k in 0..6 {
@@ -305,7 +303,7 @@ mod tests {
             let Some(b) = &step.blocks[p.plane as usize] else {
                 continue;
             };
-            let row = pass.packed_row(i, &mut a);
+            let (row, _) = pass.packed_row(i, &mut a);
             let knot = u.timeline.locate(p.strip as usize, p.time).0;
             // ā = a_o − (N_jj⁻¹ N_jo)ᵀ a_p.
             let mut abar = vec![0.0; n];

@@ -376,11 +376,10 @@ pub fn residuals(pass: &Pass<'_>, step: &Step, active: &[bool]) -> Vec<Outcome> 
     (0..set.points.len())
         .into_par_iter()
         .map(|i| {
-            let p = pass.point(i);
+            let p = &set.points[i];
             let mut a = vec![0.0; m];
-            let r = pass.packed_row(i, &mut a);
+            let (r, knot) = pass.packed_row(i, &mut a);
             let j = p.plane as usize;
-            let knot = unknowns.timeline.locate(p.strip as usize, p.time).0;
             let dp = step.planes[j];
             let mut ax = a[0] * dp[0] + a[1] * dp[1] + a[2] * dp[2];
             for k in 0..nc {

@@ -315,7 +315,12 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
     let mut determinability = Vec::new();
     let pairs = correlated_pairs(u, s);
     let timed = u.timeline.model != CorrectionModel::Constant;
-    let support = knot_support(set, u, s);
+    // What each knot sees: only time-dependent corrections have knots to speak of.
+    let support = if timed {
+        knot_support(set, u, s)
+    } else {
+        Vec::new()
+    };
     if timed {
         for (st, name) in set.strip_names.iter().enumerate() {
             if u.strip_base[st].is_some() {
@@ -362,7 +367,7 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
             ),
             None if !determined
                 && k.strip
-                    .is_some_and(|st| timed && support[st][k.knot].points == 0) =>
+                    .is_some_and(|st| support.get(st).is_some_and(|k2| k2[k.knot].points == 0)) =>
             {
                 format!(
                     "no tie plane within reach in time: σ falls back to {:.0} % of the prior",
@@ -467,7 +472,7 @@ pub fn adjusted_sensor(base: &Sensor, u: &Unknowns, s: &Solution) -> Sensor {
 /// adjustment's for estimated unknowns, the sensor file's σ for the calibration it held
 /// fixed, zero for strip corrections not estimated. With time-dependent corrections it is
 /// the covariance at the strip's least certain knot (largest trace of the strip block), an
-/// envelope over the strip (README "Conventions").
+/// envelope over the strip (README "Block adjustment").
 pub fn strip_covariance(
     base: &Sensor,
     u: &Unknowns,

@@ -167,7 +167,8 @@ pub struct TieSet {
     /// Sorted by (plane, strip, knot interval).
     pub points: Vec<PlanePoint>,
     pub groups: Vec<Group>,
-    /// Per strip, the GPS times of its first and last pulse (None: no plane points).
+    /// Per strip, the GPS times of its first and last pulse (raw observations) or plane point
+    /// (delivered strips); None: no plane points.
     pub spans: Vec<Option<(f64, f64)>>,
 }
 

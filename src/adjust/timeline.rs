@@ -53,6 +53,31 @@ impl CorrectionModel {
     }
 }
 
+/// Whether a correction model, a knot spacing (s) and the trajectory error's correlation time
+/// τ (s) go together: a spacing is for gauss-markov only and positive, and gauss-markov needs
+/// τ > 0. One check for the project file, the command line and the library.
+pub fn check_settings(model: CorrectionModel, spacing: Option<f64>, tau: f64) -> Result<()> {
+    if let Some(h) = spacing {
+        if !(h.is_finite() && h > 0.0) {
+            return Err(Error::Usage(format!(
+                "knot_spacing_s (--knot-spacing) {h}: expected a spacing in seconds, > 0"
+            )));
+        }
+        if model != CorrectionModel::GaussMarkov {
+            return Err(Error::Usage(format!(
+                "knot_spacing_s (--knot-spacing) is for strip_corrections = \"gauss-markov\", not \"{}\"",
+                model.name()
+            )));
+        }
+    }
+    if model == CorrectionModel::GaussMarkov && !(tau.is_finite() && tau > 0.0) {
+        return Err(Error::Usage(
+            "strip_corrections = \"gauss-markov\" needs the trajectory error's correlation time: set [adjust] trajectory_correlation_s or --trajectory-correlation (s, > 0)".into(),
+        ));
+    }
+    Ok(())
+}
+
 /// Residual variance (as a fraction of σ²) below which the default knot spacing keeps the
 /// straight line between knots: 0.05, a 2.5 % loss in σ.
 pub const RESIDUAL_TARGET: f64 = 0.05;
@@ -85,8 +110,9 @@ impl Timeline {
         }
     }
 
-    /// The knots of `model` over each strip's `spans` (first and last pulse time; None: a
-    /// strip without plane points, which keeps one knot). `spacing` is the gauss-markov knot
+    /// The knots of `model` over each strip's `spans` ([`super::TieSet::spans`]: its pulses,
+    /// or a delivered strip's plane points; None: a strip without plane points, which keeps
+    /// one knot). `spacing` is the gauss-markov knot
     /// spacing (s; None: [`default_spacing`] from τ and `plane_times`, each strip's tie-plane
     /// times).
     pub fn new(
@@ -96,20 +122,9 @@ impl Timeline {
         tau: f64,
         plane_times: &[Vec<f64>],
     ) -> Result<Timeline> {
+        check_settings(model, spacing, tau)?;
         if model == CorrectionModel::Constant {
             return Ok(Timeline::constant(spans.len()));
-        }
-        if model == CorrectionModel::GaussMarkov && !(tau.is_finite() && tau > 0.0) {
-            return Err(Error::Usage(
-                "[adjust] strip_corrections = \"gauss-markov\" needs the trajectory error's correlation time: set trajectory_correlation_s (s, > 0)".into(),
-            ));
-        }
-        if let Some(h) = spacing
-            && !(h.is_finite() && h > 0.0)
-        {
-            return Err(Error::Usage(format!(
-                "[adjust] field 'knot_spacing_s': {h}: expected a spacing in seconds, > 0"
-            )));
         }
         let knots = spans
             .iter()
@@ -164,11 +179,7 @@ impl Timeline {
     /// The correction at `t` from a strip's knot values.
     #[inline]
     pub fn interpolate(&self, strip: usize, values: &[[f64; 6]], t: f64) -> [f64; 6] {
-        let (i, a) = self.locate(strip, t);
-        if a == 0.0 || values.len() < 2 {
-            return values[i];
-        }
-        std::array::from_fn(|k| (1.0 - a) * values[i][k] + a * values[i + 1][k])
+        blend(values, self.locate(strip, t))
     }
 
     /// Weights of a strip's knots in its time-mean correction (the trapezoid rule over the
@@ -226,6 +237,15 @@ pub fn locate(knots: &[f64], t: f64) -> (usize, f64) {
         .min(last);
     let alpha = ((t - knots[i]) / (knots[i + 1] - knots[i])).clamp(0.0, 1.0);
     (i, alpha)
+}
+
+/// Knot values `values` blended at a place from [`locate`]: (1 − α) c_k + α c_{k+1}.
+#[inline]
+pub fn blend(values: &[[f64; 6]], (i, a): (usize, f64)) -> [f64; 6] {
+    if a == 0.0 {
+        return values[i];
+    }
+    std::array::from_fn(|k| (1.0 - a) * values[i][k] + a * values[i + 1][k])
 }
 
 /// E[(x(t) − x̃(t))²] / σ² averaged over a knot interval, for a first-order Gauss-Markov

@@ -234,6 +234,13 @@ impl Unknowns {
                 )));
             }
         }
+        if timeline.knots.len() != strips.len() {
+            return Err(Error::Internal(format!(
+                "a timeline of {} strips for {} strips",
+                timeline.knots.len(),
+                strips.len()
+            )));
+        }
         if let Some(f) = fixed_strip
             && !strips.iter().any(|s| s == f)
         {
@@ -275,7 +282,7 @@ impl Unknowns {
                 .iter()
                 .enumerate()
                 .filter(|(_, n)| timed || fixed_strip != Some(n.as_str()))
-                .map(|(s, _)| timeline.knots.get(s).map_or(1, Vec::len) * strip_kinds.len())
+                .map(|(s, _)| timeline.knots[s].len() * strip_kinds.len())
                 .sum::<usize>();
         if count > MAX_UNKNOWNS {
             let knots: usize = timeline.knots.iter().map(Vec::len).sum();
@@ -467,24 +474,26 @@ mod tests {
     /// over the turn; otherwise it takes the process prior alone.
     #[test]
     fn one_process_links_consecutive_strips() {
-        let timeline = |across| Timeline {
-            model: CorrectionModel::GaussMarkov,
-            knots: vec![vec![40.0, 45.0], vec![0.0, 5.0, 10.0]],
-            tau: 20.0,
-            across_strips: across,
-        };
         let strips = names(&["L02", "L01"]);
-        let process = [[0.05; 6]; 2];
         let kinds = names(&["strip_down", "strip_heading"]);
-        let u = Unknowns::timed(
-            &kinds,
-            None,
-            &BTreeMap::new(),
-            &strips,
-            timeline(true),
-            &process,
-        )
-        .unwrap();
+        let unknowns = |across| {
+            let timeline = Timeline {
+                model: CorrectionModel::GaussMarkov,
+                knots: vec![vec![40.0, 45.0], vec![0.0, 5.0, 10.0]],
+                tau: 20.0,
+                across_strips: across,
+            };
+            Unknowns::timed(
+                &kinds,
+                None,
+                &BTreeMap::new(),
+                &strips,
+                timeline,
+                &[[0.05; 6]; 2],
+            )
+            .unwrap()
+        };
+        let u = unknowns(true);
         assert_eq!(u.timeline.previous(0), Some((1, 30.0)));
         assert_eq!(u.timeline.previous(1), None);
         let pseudo = u.pseudo_observations();
@@ -500,16 +509,10 @@ mod tests {
         // L01's first knot: the prior alone.
         let first = u.strip_column(1, 0, 0).unwrap();
         assert_eq!(pseudo[first].terms, vec![(first, 1.0)]);
-        let apart = Unknowns::timed(
-            &kinds,
-            None,
-            &BTreeMap::new(),
-            &strips,
-            timeline(false),
-            &process,
-        )
-        .unwrap();
-        assert_eq!(apart.pseudo_observations()[1].terms, vec![(1, 1.0)]);
+        assert_eq!(
+            unknowns(false).pseudo_observations()[1].terms,
+            vec![(1, 1.0)]
+        );
     }
 
     /// A fixed strip that names no strip of the set must not leave every strip free.

@@ -177,22 +177,13 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
         })?,
         None => project.adjust.strip_corrections,
     };
-    if let Some(h) = a.knot_spacing
-        && model != CorrectionModel::GaussMarkov
-    {
-        return Err(crate::Error::Usage(format!(
-            "--knot-spacing {h}: knots are for gauss-markov strip corrections, not {}",
-            model.name()
-        ))
-        .into());
-    }
     let settings = settings(a, project)?;
-    if model == CorrectionModel::GaussMarkov && settings.trajectory_correlation_s <= 0.0 {
-        return Err(crate::Error::Usage(
-            "gauss-markov strip corrections need the trajectory error's correlation time: set [adjust] trajectory_correlation_s or --trajectory-correlation (s, > 0)".into(),
-        )
-        .into());
-    }
+    let knot_spacing = a.knot_spacing.or(project.adjust.knot_spacing_s);
+    crate::adjust::timeline::check_settings(
+        model,
+        knot_spacing,
+        settings.trajectory_correlation_s,
+    )?;
     if !planes.is_file() {
         println!("{} missing: extracting planes first", planes.display());
         super::planes::run(super::planes::Args {
@@ -219,7 +210,7 @@ pub(super) fn adjust_project(project: &Project, a: &Args) -> Result<Outcome> {
             fixed_strip: project.adjust.fixed_strip.as_deref(),
             prior_sigma: &project.adjust.prior_sigma,
             strip_corrections: model,
-            knot_spacing_s: a.knot_spacing.or(project.adjust.knot_spacing_s),
+            knot_spacing_s: knot_spacing,
             correlation_s: settings.trajectory_correlation_s,
             across_strips: project.adjust.strips_share_trajectory_error,
         },

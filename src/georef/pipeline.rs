@@ -111,21 +111,13 @@ impl TrajectoryCorrection {
 
     /// The correction at time `t`.
     pub fn at(&self, t: f64) -> [f64; 6] {
-        let v = &self.values;
-        let (i, a) = crate::adjust::timeline::locate(&self.times, t);
-        if a == 0.0 {
-            return v[i];
-        }
-        std::array::from_fn(|c| (1.0 - a) * v[i][c] + a * v[i + 1][c])
+        use crate::adjust::timeline::{blend, locate};
+        blend(&self.values, locate(&self.times, t))
     }
 
     /// Adds the corrections to a trajectory's epochs.
     pub fn apply(&self, t: &mut Trajectory) {
-        if self.times.len() < 2 {
-            t.apply_offsets(&self.values[0]);
-        } else {
-            t.apply_corrections(&|time| self.at(time));
-        }
+        t.apply_corrections(&|time| self.at(time));
     }
 }
 

@@ -518,13 +518,15 @@ pub fn series_svg(
     if n == 0 || !times[..n].iter().all(finite) || !values[..n].iter().all(finite) {
         return format!("<p>{}: no knots to draw</p>", esc(title));
     }
+    // A σ that is not a number draws no band.
+    let sigmas: Vec<f64> = sigmas[..n].iter().map(|s| s.max(0.0)).collect();
     let t0 = times[0];
     let span = (times[n - 1] - t0).max(1e-9);
     let lo = (0..n)
-        .map(|i| values[i] - sigmas[i].max(0.0))
+        .map(|i| values[i] - sigmas[i])
         .fold(f64::INFINITY, f64::min);
     let hi = (0..n)
-        .map(|i| values[i] + sigmas[i].max(0.0))
+        .map(|i| values[i] + sigmas[i])
         .fold(f64::NEG_INFINITY, f64::max);
     let (lo, hi) = if hi - lo > 1e-12 {
         (lo, hi)
@@ -924,6 +926,8 @@ mod tests {
         assert!(svg.contains("+0.0350") && svg.contains("-0.0400"), "{svg}");
         assert!(svg.contains("10.0 s"));
         assert!(series_svg("x", &[], &[], &[], &[]).contains("no knots"));
+        let no_sigma = series_svg("x", &[0.0, 1.0], &[0.1, 0.2], &[f64::NAN, 0.01], &[]);
+        assert!(!no_sigma.contains("NaN"), "{no_sigma}");
     }
 
     /// A gauss-markov adjustment.json: the strips table without the knots, one plot per strip

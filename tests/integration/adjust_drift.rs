@@ -77,9 +77,9 @@ fn unknowns_for(
 }
 
 /// S02's "down" correction relative to S01's at time `t`, with σ: without control, S01's
-/// mean is the datum (its whole correction under the constant model) and a drift common to all strips is seen by no tie plane (the planes
-/// are free), so what the planes determine is one strip against another. S01 has no drift
-/// of its own, so the truth is d(t).
+/// mean is the datum (its whole correction under the constant model) and a drift common to
+/// all strips is seen by no tie plane (the planes are free), so what the planes determine is
+/// one strip against another. S01 has no drift of its own, so the truth is d(t).
 fn relative(u: &Unknowns, s: &Solution, t: f64) -> (f64, f64) {
     let n = u.len();
     let mut g = vec![0.0; n];
@@ -99,6 +99,17 @@ fn relative(u: &Unknowns, s: &Solution, t: f64) -> (f64, f64) {
         .map(|(a, b)| g[a] * g[b] * s.covariance[a * n + b])
         .sum();
     (value, var.max(0.0).sqrt())
+}
+
+/// z = (relative estimate − drift)/σ at time `t`, and σ, printed for the record.
+fn knot_z(u: &Unknowns, s: &Solution, t: f64, drift: &dyn Fn(f64) -> f64) -> (f64, f64) {
+    let (est, sigma) = relative(u, s, t);
+    let z = (est - drift(t)) / sigma;
+    eprintln!(
+        "t {t:6.2}: {est:+.4} m, truth {:+.4}, σ {sigma:.4}, z {z:+.2}",
+        drift(t)
+    );
+    (z, sigma)
 }
 
 /// A gauss-markov strip with a single knot is the constant model: same normal equations,
@@ -150,8 +161,8 @@ fn one_knot_gauss_markov_equals_constant() {
 }
 
 /// A linear drift of 6 cm over S02's 33 s: the linear model recovers S02 against S01 within
-/// 3σ at both ends (σ below 5 mm); the constant model's single value sits at the mean and
-/// misses both ends by about 3 cm.
+/// 3σ at both ends (σ below 2 mm: thousands of points with 2 cm range noise); the constant
+/// model's single value sits at the mean and misses both ends by about 3 cm.
 #[test]
 fn linear_corrections_recover_a_linear_drift() {
     let drift = |t: f64| 0.06 * (t / 33.0) - 0.03;
@@ -161,13 +172,8 @@ fn linear_corrections_recover_a_linear_drift() {
     let knots = u.timeline.knots[1].clone();
     assert_eq!(knots.len(), 2);
     for &t in &knots {
-        let (est, sigma) = relative(&u, &s, t);
-        let z = (est - drift(t)) / sigma;
-        eprintln!(
-            "t {t:5.2}: {est:+.4} m, truth {:+.4}, σ {sigma:.4}, z {z:+.2}",
-            drift(t)
-        );
-        assert!(z.abs() < 3.0 && sigma < 0.005, "t {t}: z {z}, σ {sigma}");
+        let (z, sigma) = knot_z(&u, &s, t, &drift);
+        assert!(z.abs() < 3.0 && sigma < 0.002, "t {t}: z {z}, σ {sigma}");
     }
     // The plane yield along time: with one interval per strip, both knots of S02 see (nearly)
     // all of its used points and tie planes.
@@ -247,13 +253,7 @@ fn gauss_markov_corrections_follow_a_wavy_drift() {
     assert!(knots.len() >= 5, "{knots:?}");
     let mut worst = 0.0f64;
     for &t in &knots {
-        let (est, sigma) = relative(&u, &s, t);
-        let z = (est - drift(t)) / sigma;
-        eprintln!(
-            "t {t:6.2}: {est:+.4} truth {:+.4} σ {sigma:.4} z {z:+.2}",
-            drift(t)
-        );
-        worst = worst.max(z.abs());
+        worst = worst.max(knot_z(&u, &s, t, &drift).0.abs());
     }
     assert!(worst < 3.5, "worst knot at {worst:.2}σ");
     let (_, _, rms_c) = fit(CorrectionModel::Constant, None);
