@@ -20,6 +20,7 @@ pub mod project;
 pub mod report;
 pub mod sensor;
 pub mod simulate;
+pub mod stage;
 pub mod trajectory;
 pub mod uncertainty;
 pub mod verify;

@@ -8,6 +8,9 @@ use anyhow::Result;
 
 use crate::georef::{GeorefJob, run as georef_run};
 use crate::gpu::DeviceChoice;
+use crate::stage::adjust::{AdjustParams, adjust_project};
+use crate::stage::planes::{PlanesParams, extract_planes};
+use crate::stage::simulate::{check_block_output, config, simulate};
 
 /// Run the whole chain on simulated data: simulate → georef with uncertainty → LAZ → planes.
 #[derive(clap::Args)]
@@ -31,9 +34,10 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let start = std::time::Instant::now();
-    super::simulate::check_block_output(a.config.as_deref(), &a.output)?;
-    let cfg = super::simulate::config(Some(&a.preset), a.config.as_deref())?;
-    let sim = super::simulate::simulate(cfg, &a.output)?;
+    let terminal = super::progress::Terminal::default();
+    check_block_output(a.config.as_deref(), &a.output)?;
+    let cfg = config(Some(&a.preset), a.config.as_deref())?;
+    let sim = simulate(cfg, &a.output, &terminal)?;
     println!(
         "simulated {} strips, {} pulses into {} ({:.1} s)",
         sim.strips.len(),
@@ -77,20 +81,20 @@ pub fn run(a: Args) -> Result<()> {
         );
     }
     println!("\nplanes: extraction and cross-strip matching");
-    super::planes::run(super::planes::Args {
-        project: a.output.join("project.toml"),
-        output: None,
-        las: None,
-        device: Some(device),
-        cell: None,
-        write_las: None,
-    })?;
-    println!("\nblock adjustment (Gauss-Helmert, planes as ties, strip L01 fixed)");
     let project = crate::project::Project::load(&a.output.join("project.toml"))?;
-    let o = super::adjust::adjust_project(
-        &project,
-        &super::adjust::Args::for_project(project.path.clone(), Some(device)),
-    )?;
+    let planes = PlanesParams {
+        device: Some(device),
+        ..PlanesParams::default()
+    };
+    let p = extract_planes(&project, &planes, &terminal)?;
+    print!("{}", p.report);
+    println!("wrote {} ({:.1} s)", p.planes_file.display(), p.seconds);
+    println!("\nblock adjustment (Gauss-Helmert, planes as ties, strip L01 fixed)");
+    let params = AdjustParams {
+        device: Some(device),
+        ..AdjustParams::default()
+    };
+    let o = adjust_project(&project, &params, &terminal)?;
     print!(
         "{}",
         crate::adjust::report::summary(&o.set, &o.unknowns, &o.solution)

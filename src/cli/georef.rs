@@ -235,7 +235,12 @@ fn run_block(
         print_report(job, report);
     }
     for s in project.strips.iter().filter(|s| s.delivered().is_some()) {
-        super::planes::delivered_with_sigma(&project, s, &dir)?;
+        crate::stage::planes::delivered_with_sigma(
+            &project,
+            s,
+            &dir,
+            &super::progress::Terminal::default(),
+        )?;
     }
     let pulses: u64 = reports.iter().map(|(_, r)| r.pulses).sum();
     let points: u64 = reports.iter().map(|(_, r)| r.points_written).sum();

@@ -1,0 +1,48 @@
+//! The stage API: each verb's work as a library function over a [`Project`](crate::project::Project),
+//! with plain parameters structs in and plain outcomes out.
+//!
+//! The command line (`cli/`), the Python package (`python/`) and the distributed engine
+//! (`rigor.distributed`) all call these functions; none of them holds orchestration of its
+//! own. A stage tells its caller what it does through a [`Reporter`]: the CLI prints lines and
+//! draws progress bars, Python logs or stays silent.
+//!
+//! - [`simulate`]: a survey block with known truth.
+//! - [`planes`]: extract and match the tie planes of a block (`planes.json`).
+//! - [`adjust`]: the block adjustment with all its outputs, and the pre-analysis.
+
+pub mod adjust;
+pub mod planes;
+pub mod simulate;
+
+/// Where a stage reports what it does.
+pub trait Reporter: Sync {
+    /// One line for the user (the CLI prints it on stdout).
+    fn message(&self, text: &str);
+    /// A warning (the CLI prints it on stderr).
+    fn warning(&self, text: &str) {
+        self.message(&format!("warning: {text}"));
+    }
+    /// Progress of the piece of work `task`: `done` of `total` `unit`s.
+    fn progress(&self, _task: &str, _unit: &str, _done: u64, _total: u64) {}
+    /// `task` ended (its progress display can go).
+    fn finish(&self, _task: &str) {}
+}
+
+/// A reporter that keeps everything to itself.
+pub struct Silent;
+
+impl Reporter for Silent {
+    fn message(&self, _text: &str) {}
+}
+
+/// Runs `work` as `task`, handing it a (done, total) callback that reports to `reporter`.
+pub fn with_progress<T>(
+    reporter: &dyn Reporter,
+    task: &str,
+    unit: &str,
+    work: impl FnOnce(&(dyn Fn(u64, u64) + Sync)) -> T,
+) -> T {
+    let out = work(&|done, total| reporter.progress(task, unit, done, total));
+    reporter.finish(task);
+    out
+}
