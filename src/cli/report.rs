@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::project::Project;
-use crate::report::html::render_report;
+use crate::stage::report::write_report;
 
 /// Gather a block's results into one self-contained HTML report.
 #[derive(clap::Args)]
@@ -24,21 +24,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let project = Project::load(&a.project)?;
-    let out = a
-        .output
-        .unwrap_or_else(|| project.output_dir.join("report.html"));
-    crate::io::paths::check_extension("-o", &out, "an HTML page", &["html", "htm"])?;
-    let inputs = crate::io::paths::project_inputs(&project);
-    let inputs: Vec<(&str, &std::path::Path)> = inputs
-        .iter()
-        .map(|(n, p)| (n.as_str(), p.as_path()))
-        .collect();
-    crate::io::paths::check_distinct(&inputs, &[("-o", &out)])?;
-    let html = render_report(&project, &project.output_dir)?;
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        crate::io::journal::create_dir_all(parent)?;
-    }
-    crate::io::atomic::write_atomic(&out, html.as_bytes())?;
+    let out = write_report(&project, a.output.as_deref())?;
     println!("wrote {}", out.display());
     Ok(())
 }

@@ -1,12 +1,13 @@
 //! `rigor verify`: accuracy verification of a block (ADJUSTMENT.md §7), before and after the
 //! adjustment.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Result;
 
 use crate::project::Project;
-use crate::verify::{VerifyOptions, verify};
+use crate::stage::verify::verify_block;
+use crate::verify::VerifyOptions;
 
 /// Check a block's accuracy: tie-plane residuals, ΔH at control points, strip differences.
 #[derive(clap::Args)]
@@ -31,45 +32,6 @@ pub struct Args {
     json: bool,
 }
 
-/// Before any work: no file verify writes is one it reads (the project's files, the control
-/// points, the tie planes, the strips before and after).
-fn check_outputs(project: &Project, control_points: Option<&Path>) -> crate::Result<()> {
-    use crate::io::paths::strip_clouds;
-    let out = &project.output_dir;
-    let mut inputs = vec![("the tie planes".to_string(), out.join("planes.json"))];
-    if let Some(c) = control_points {
-        inputs.push(("--control-points".to_string(), c.to_path_buf()));
-    }
-    inputs.extend(strip_clouds(project, out, "point cloud"));
-    inputs.extend(strip_clouds(
-        project,
-        &out.join("adjusted"),
-        "adjusted point cloud",
-    ));
-    // The difference rasters diff_<A>_<B>_<before|after>.png/.tif: by name, not one per pair.
-    let all = crate::io::paths::project_inputs(project);
-    if let Some((what, p)) = all.iter().chain(&inputs).find(|(_, p)| {
-        let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
-        p.parent() == Some(out.as_path())
-            && name.is_some_and(|n| {
-                n.starts_with("diff_")
-                    && [".png", ".tif"].iter().any(|e| n.ends_with(e))
-                    && ["_before.", "_after."].iter().any(|s| n.contains(s))
-            })
-    }) {
-        return Err(crate::Error::Usage(format!(
-            "{what} {} is named like a difference raster verify writes: rigor never overwrites an input; rename it",
-            p.display()
-        )));
-    }
-    let outputs: Vec<(String, PathBuf)> =
-        ["verification.json", "verify_residuals.png", "verify_dh.png"]
-            .iter()
-            .map(|f| (format!("verify's {f}"), out.join(f)))
-            .collect();
-    crate::io::paths::check_project(project, &inputs, &outputs)
-}
-
 pub fn run(a: Args) -> Result<()> {
     if let Some(c) = a.cell
         && !(0.2..=50.0).contains(&c)
@@ -82,7 +44,6 @@ pub fn run(a: Args) -> Result<()> {
         );
     }
     let project = Project::load(&a.project)?;
-    check_outputs(&project, a.control_points.as_deref())?;
     let mut opts = VerifyOptions {
         control_points: a.control_points,
         cell_m: a.cell,
@@ -91,11 +52,7 @@ pub fn run(a: Args) -> Result<()> {
     opts.control.radius_m = a.radius;
     opts.control.max_edge_m = a.radius;
     let quiet = a.json;
-    let v = verify(&project, &opts, &|line| {
-        if !quiet {
-            eprintln!("{line}");
-        }
-    })?;
+    let v = verify_block(&project, &opts, &Lines { quiet })?;
     if a.json {
         println!(
             "{}",
@@ -109,4 +66,17 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Verification's progress lines on stderr (none with --json).
+struct Lines {
+    quiet: bool,
+}
+
+impl crate::stage::Reporter for Lines {
+    fn message(&self, text: &str) {
+        if !self.quiet {
+            eprintln!("{text}");
+        }
+    }
 }

@@ -5,6 +5,7 @@
 //! [`pipeline`] streams an observation file through both into a LAS/LAZ file in bounded memory,
 //! and [`block`] runs it for every strip of a project.
 
+pub mod arrays;
 pub mod block;
 pub mod cpu;
 pub mod output;

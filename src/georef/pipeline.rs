@@ -40,7 +40,7 @@ pub const CHUNK: usize = 1 << 16;
 /// Pulses per projection block ([`OutputFrame::for_block`]): a UTM fit costs about 60 exact
 /// projections, under 5 % of a block this long (41 ms of a 400 kHz scanner, a few metres of
 /// strip), and four blocks per chunk keep both cores busy.
-const BLOCK: usize = 1 << 14;
+pub(crate) const BLOCK: usize = 1 << 14;
 
 /// What to georeference and where to write it.
 #[derive(Debug, Clone)]

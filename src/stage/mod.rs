@@ -9,10 +9,13 @@
 //! - [`simulate`]: a survey block with known truth.
 //! - [`planes`]: extract and match the tie planes of a block (`planes.json`).
 //! - [`adjust`]: the block adjustment with all its outputs, and the pre-analysis.
+//! - [`verify`]: verification before and after; [`report`]: the HTML report.
 
 pub mod adjust;
 pub mod planes;
+pub mod report;
 pub mod simulate;
+pub mod verify;
 
 /// Where a stage reports what it does.
 pub trait Reporter: Sync {
@@ -45,4 +48,28 @@ pub fn with_progress<T>(
     let out = work(&|done, total| reporter.progress(task, unit, done, total));
     reporter.finish(task);
     out
+}
+
+/// Runs `work` as one journaled run, as the CLI runs a command: its outputs stay together
+/// when it succeeds, and are rolled back (previous files restored, new ones removed) when it
+/// fails. The journal is the process's, so runs in one process take turns.
+pub fn journaled<T>(work: impl FnOnce() -> crate::Result<T>) -> crate::Result<T> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    crate::io::journal::begin();
+    let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work));
+    match out {
+        Ok(Ok(v)) => {
+            crate::io::journal::commit();
+            Ok(v)
+        }
+        Ok(Err(e)) => {
+            crate::io::journal::rollback();
+            Err(e)
+        }
+        Err(panic) => {
+            crate::io::journal::rollback();
+            std::panic::resume_unwind(panic)
+        }
+    }
 }
