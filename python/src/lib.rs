@@ -1,1 +1,889 @@
+//! `rigor._rigor`: the native module of the `rigor` Python package.
+//!
+//! A thin layer over the crate's stage API (`rigor::stage`) and its in-memory georeferencing
+//! (`rigor::georef::arrays`): arguments in, the crate's function called with the GIL released,
+//! numpy arrays and plain Python values out. Every file-writing call is one journaled run, as
+//! a CLI command is: it leaves all its outputs or none. Bad input raises `rigor.InputError`
+//! (a `ValueError`, the CLI's exit 2) with the CLI's message; a bug raises `RuntimeError`.
 
+use std::path::PathBuf;
+
+use numpy::{IntoPyArray, PyReadonlyArray1, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict, PyTuple};
+
+use rigor::crs::Crs;
+use rigor::gpu::DeviceChoice;
+use rigor::observations::Pulse;
+use rigor::project::Project;
+use rigor::sensor::Sensor;
+use rigor::stage::{self, Reporter};
+use rigor::trajectory::{Accuracy, Trajectory};
+
+pyo3::create_exception!(
+    rigor,
+    InputError,
+    PyValueError,
+    "rigor refused an input: a file, record, field or parameter (the CLI's exit code 2)."
+);
+
+fn to_py(e: rigor::Error) -> PyErr {
+    if e.is_bad_input() {
+        InputError::new_err(e.to_string())
+    } else {
+        PyRuntimeError::new_err(e.to_string())
+    }
+}
+
+fn usage(message: String) -> PyErr {
+    InputError::new_err(message)
+}
+
+/// A JSON value as Python objects (through the `json` module: exactly what `json.load` of the
+/// file gives).
+fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(v).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// Collects a stage's messages, for the caller to log or show.
+#[derive(Default)]
+struct Messages(std::sync::Mutex<Vec<String>>);
+
+impl Reporter for Messages {
+    fn message(&self, text: &str) {
+        self.0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(text.to_string());
+    }
+}
+
+impl Messages {
+    fn take(self) -> Vec<String> {
+        self.0.into_inner().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+fn device_choice(name: Option<&str>) -> PyResult<Option<DeviceChoice>> {
+    name.map(|d| {
+        d.parse::<DeviceChoice>()
+            .map_err(|e| usage(format!("device {d:?}: {e}")))
+    })
+    .transpose()
+}
+
+/// A sensor file: calibration, stochastic model, plausibility limits.
+#[pyclass(module = "rigor", name = "Sensor", frozen)]
+struct PySensor {
+    inner: Sensor,
+    /// The TOML it was read from (its pickled form).
+    toml: String,
+}
+
+#[pymethods]
+impl PySensor {
+    /// Reads a sensor file (FORMATS.md "Sensor file").
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        let text = rigor::io::input::read_text(&path, rigor::io::input::TEXT_CAP).map_err(to_py)?;
+        let inner = Sensor::from_toml(&text).map_err(|m| to_py(rigor::Error::file(&path, m)))?;
+        Ok(PySensor { inner, toml: text })
+    }
+
+    /// Parses sensor TOML text.
+    #[staticmethod]
+    fn from_toml(text: &str) -> PyResult<Self> {
+        let inner = Sensor::from_toml(text).map_err(|m| usage(format!("sensor TOML: {m}")))?;
+        Ok(PySensor {
+            inner,
+            toml: text.to_string(),
+        })
+    }
+
+    /// The sensor as TOML (what `Sensor.from_toml` reads back).
+    fn to_toml(&self) -> String {
+        self.toml.clone()
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let ctor = py.get_type::<PySensor>().getattr("from_toml")?;
+        (ctor, (slf.get().toml.clone(),)).into_pyobject(py)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Sensor(angle_factor={}, range_offset={} m)",
+            self.inner.angle_factor, self.inner.range_offset
+        )
+    }
+}
+
+/// A GNSS/IMU trajectory: time, position and attitude per epoch, and optionally its σ.
+#[pyclass(module = "rigor", name = "Trajectory", frozen)]
+struct PyTrajectory {
+    inner: Trajectory,
+    /// Names it in messages: its file, or "<arrays>".
+    name: PathBuf,
+}
+
+/// A 1-D float64 array's values (a copy only where the array is not contiguous).
+fn values(a: &PyReadonlyArray1<'_, f64>) -> Vec<f64> {
+    match a.as_slice() {
+        Ok(s) => s.to_vec(),
+        Err(_) => a.as_array().iter().copied().collect(),
+    }
+}
+
+#[pymethods]
+impl PyTrajectory {
+    /// Reads an SBET (angles in radians) or a CSV trajectory (degrees), with an optional
+    /// smrmsg accuracy file.
+    #[staticmethod]
+    #[pyo3(signature = (path, accuracy=None))]
+    fn load(py: Python<'_>, path: PathBuf, accuracy: Option<PathBuf>) -> PyResult<Self> {
+        let inner = py
+            .detach(|| Trajectory::load(&path, accuracy.as_deref(), None))
+            .map_err(to_py)?;
+        Ok(PyTrajectory { inner, name: path })
+    }
+
+    /// A trajectory from arrays: GPS time (s), latitude, longitude, ellipsoidal height (m),
+    /// roll, pitch, true heading; angles in degrees unless `degrees=False` (radians).
+    #[staticmethod]
+    #[pyo3(signature = (time, lat, lon, height, roll, pitch, heading, *, degrees=true))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_arrays(
+        time: PyReadonlyArray1<'_, f64>,
+        lat: PyReadonlyArray1<'_, f64>,
+        lon: PyReadonlyArray1<'_, f64>,
+        height: PyReadonlyArray1<'_, f64>,
+        roll: PyReadonlyArray1<'_, f64>,
+        pitch: PyReadonlyArray1<'_, f64>,
+        heading: PyReadonlyArray1<'_, f64>,
+        degrees: bool,
+    ) -> PyResult<Self> {
+        let n = time.len();
+        let named = [
+            ("lat", &lat),
+            ("lon", &lon),
+            ("height", &height),
+            ("roll", &roll),
+            ("pitch", &pitch),
+            ("heading", &heading),
+        ];
+        for (name, a) in named {
+            if a.len() != n {
+                return Err(usage(format!(
+                    "trajectory array '{name}' holds {} values, 'time' {n}: one per epoch",
+                    a.len()
+                )));
+            }
+        }
+        let angle = |a: &PyReadonlyArray1<'_, f64>| {
+            let v = values(a);
+            if degrees {
+                v.into_iter().map(f64::to_radians).collect()
+            } else {
+                v
+            }
+        };
+        let inner = Trajectory {
+            time: values(&time),
+            lat: angle(&lat),
+            lon: angle(&lon),
+            height: values(&height),
+            roll: angle(&roll),
+            pitch: angle(&pitch),
+            heading: angle(&heading),
+            accuracy: None,
+        };
+        Ok(PyTrajectory {
+            inner,
+            name: PathBuf::from("<trajectory arrays>"),
+        })
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.time.len()
+    }
+
+    /// The epochs as arrays (angles in degrees unless `degrees=False`).
+    #[pyo3(signature = (*, degrees=true))]
+    fn to_arrays<'py>(&self, py: Python<'py>, degrees: bool) -> PyResult<Bound<'py, PyDict>> {
+        let t = &self.inner;
+        let d = PyDict::new(py);
+        let angle = |v: &[f64]| -> Vec<f64> {
+            if degrees {
+                v.iter().map(|x| x.to_degrees()).collect()
+            } else {
+                v.to_vec()
+            }
+        };
+        d.set_item("time", t.time.clone().into_pyarray(py))?;
+        d.set_item("lat", angle(&t.lat).into_pyarray(py))?;
+        d.set_item("lon", angle(&t.lon).into_pyarray(py))?;
+        d.set_item("height", t.height.clone().into_pyarray(py))?;
+        d.set_item("roll", angle(&t.roll).into_pyarray(py))?;
+        d.set_item("pitch", angle(&t.pitch).into_pyarray(py))?;
+        d.set_item("heading", angle(&t.heading).into_pyarray(py))?;
+        Ok(d)
+    }
+
+    /// Its pickled form: every array as little-endian f64 bytes.
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &encode_trajectory(&self.inner, &self.name))
+    }
+
+    #[staticmethod]
+    fn _from_state(state: &[u8]) -> PyResult<Self> {
+        let (inner, name) = decode_trajectory(state)
+            .ok_or_else(|| usage("a pickled rigor.Trajectory that is cut or corrupt".into()))?;
+        Ok(PyTrajectory { inner, name })
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let ctor = py.get_type::<PyTrajectory>().getattr("_from_state")?;
+        (ctor, (slf.get().__getstate__(py),)).into_pyobject(py)
+    }
+
+    fn __repr__(&self) -> String {
+        let (a, b) = if self.inner.time.is_empty() {
+            (f64::NAN, f64::NAN)
+        } else {
+            self.inner.span()
+        };
+        format!(
+            "Trajectory({} epochs, {a:.3} s to {b:.3} s, {})",
+            self.inner.time.len(),
+            self.name.display()
+        )
+    }
+}
+
+/// The pickled form: the name's length (u64) and bytes, the array count (7, or 10 with the
+/// accuracy), then each array as its length (u64) and little-endian f64 values.
+fn encode_trajectory(t: &Trajectory, name: &std::path::Path) -> Vec<u8> {
+    let name = name.to_string_lossy();
+    let mut arrays: Vec<Vec<f64>> = [
+        &t.time, &t.lat, &t.lon, &t.height, &t.roll, &t.pitch, &t.heading,
+    ]
+    .iter()
+    .map(|v| v.to_vec())
+    .collect();
+    if let Some(a) = &t.accuracy {
+        arrays.push(a.time.clone());
+        arrays.push(a.position.iter().flatten().copied().collect());
+        arrays.push(a.attitude.iter().flatten().copied().collect());
+    }
+    let mut out = Vec::new();
+    out.extend((name.len() as u64).to_le_bytes());
+    out.extend(name.as_bytes());
+    out.extend((arrays.len() as u64).to_le_bytes());
+    for v in &arrays {
+        out.extend((v.len() as u64).to_le_bytes());
+        for x in v {
+            out.extend(x.to_le_bytes());
+        }
+    }
+    out
+}
+
+fn decode_trajectory(b: &[u8]) -> Option<(Trajectory, PathBuf)> {
+    let mut at = 0usize;
+    let mut take = |n: usize| -> Option<&[u8]> {
+        let end = at.checked_add(n).filter(|&e| e <= b.len())?;
+        let s = &b[at..end];
+        at = end;
+        Some(s)
+    };
+    let len = |s: &[u8]| u64::from_le_bytes(s.try_into().expect("8 bytes")) as usize;
+    let name_len = len(take(8)?);
+    let name = String::from_utf8_lossy(take(name_len)?).into_owned();
+    let arrays_len = len(take(8)?);
+    if arrays_len != 7 && arrays_len != 10 {
+        return None;
+    }
+    let mut arrays = Vec::with_capacity(arrays_len);
+    for _ in 0..arrays_len {
+        let n = len(take(8)?);
+        let bytes = take(n.checked_mul(8)?)?;
+        arrays.push(
+            bytes
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+                .collect::<Vec<f64>>(),
+        );
+    }
+    let triples =
+        |v: &[f64]| -> Vec<[f64; 3]> { v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect() };
+    let accuracy = (arrays_len == 10).then(|| Accuracy {
+        time: arrays[7].clone(),
+        position: triples(&arrays[8]),
+        attitude: triples(&arrays[9]),
+    });
+    arrays.truncate(7);
+    let [time, lat, lon, height, roll, pitch, heading]: [Vec<f64>; 7] = arrays.try_into().ok()?;
+    let t = Trajectory {
+        time,
+        lat,
+        lon,
+        height,
+        roll,
+        pitch,
+        heading,
+        accuracy,
+    };
+    Some((t, PathBuf::from(name)))
+}
+
+/// Georeferences pulses held in arrays: the CLI's checks, kernel and projection, in memory.
+/// Returns a dict of arrays (see `rigor.georeference`).
+#[pyfunction]
+#[pyo3(signature = (trajectory, sensor, time, range, scan_angle, along_track, intensity, return_number, number_of_returns, crs, uncertainty))]
+#[allow(clippy::too_many_arguments)]
+fn georeference<'py>(
+    py: Python<'py>,
+    trajectory: &PyTrajectory,
+    sensor: &PySensor,
+    time: PyReadonlyArray1<'py, f64>,
+    range: PyReadonlyArray1<'py, f64>,
+    scan_angle: PyReadonlyArray1<'py, f64>,
+    along_track: Option<PyReadonlyArray1<'py, f64>>,
+    intensity: Option<PyReadonlyArray1<'py, u16>>,
+    return_number: Option<PyReadonlyArray1<'py, u8>>,
+    number_of_returns: Option<PyReadonlyArray1<'py, u8>>,
+    crs: &str,
+    uncertainty: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let crs: Crs = crs
+        .parse()
+        .map_err(|e| usage(format!("crs {crs:?}: {e}")))?;
+    let n = time.len();
+    let check = |name: &str, len: usize| {
+        if len == n {
+            Ok(())
+        } else {
+            Err(usage(format!(
+                "observation array '{name}' holds {len} values, 'time' {n}: one per pulse"
+            )))
+        }
+    };
+    check("range", range.len())?;
+    check("scan_angle", scan_angle.len())?;
+    if let Some(a) = &along_track {
+        check("along_track", a.len())?;
+    }
+    if let Some(a) = &intensity {
+        check("intensity", a.len())?;
+    }
+    if let Some(a) = &return_number {
+        check("return_number", a.len())?;
+    }
+    if let Some(a) = &number_of_returns {
+        check("number_of_returns", a.len())?;
+    }
+    let (t, r, s) = (time.as_array(), range.as_array(), scan_angle.as_array());
+    let pulses: Vec<Pulse> = (0..n)
+        .map(|i| Pulse {
+            time: t[i],
+            range: r[i],
+            scan_angle_deg: s[i],
+            along_track_deg: along_track.as_ref().map_or(0.0, |a| a.as_array()[i]),
+            return_number: return_number.as_ref().map_or(1, |a| a.as_array()[i]),
+            number_of_returns: number_of_returns.as_ref().map_or(1, |a| a.as_array()[i]),
+            intensity: intensity.as_ref().map_or(0, |a| a.as_array()[i]),
+        })
+        .collect();
+    let job = rigor::georef::arrays::InMemoryJob {
+        trajectory: &trajectory.inner,
+        trajectory_name: trajectory.name.clone(),
+        sensor: &sensor.inner,
+        pulses: &pulses,
+        pulses_name: PathBuf::from("<observation arrays>"),
+        crs,
+        uncertainty,
+    };
+    let out = py
+        .detach(|| rigor::georef::arrays::georeference_pulses(&job))
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    let column = |k: usize| -> Vec<f64> { out.xyz.iter().map(|p| p[k]).collect() };
+    d.set_item("x", column(0).into_pyarray(py))?;
+    d.set_item("y", column(1).into_pyarray(py))?;
+    d.set_item("z", column(2).into_pyarray(py))?;
+    let times: Vec<f64> = out.pulse.iter().map(|&i| pulses[i as usize].time).collect();
+    d.set_item("gps_time", times.into_pyarray(py))?;
+    d.set_item("pulse", out.pulse.clone().into_pyarray(py))?;
+    d.set_item("beam_angle", out.beam_angle_deg.clone().into_pyarray(py))?;
+    if uncertainty {
+        for (k, name) in ["sigma_x", "sigma_y", "sigma_z", "total_thu", "total_tvu"]
+            .iter()
+            .enumerate()
+        {
+            let v: Vec<f64> = out.sigma.iter().map(|s| s[k]).collect();
+            d.set_item(*name, v.into_pyarray(py))?;
+        }
+    }
+    d.set_item("crs", out.crs.map(|c| c.to_string()))?;
+    Ok(d)
+}
+
+/// An observation file (rigor binary, CSV or Optech CSD), every record checked, as arrays.
+#[pyfunction]
+fn read_observations<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let pulses = py
+        .detach(|| -> rigor::Result<Vec<Pulse>> {
+            let mut reader = rigor::observations::ObservationReader::open(&path)?;
+            let mut all = Vec::new();
+            let mut chunk = Vec::new();
+            loop {
+                chunk.clear();
+                if reader.read_chunk(&mut chunk, 1 << 16)? == 0 {
+                    return Ok(all);
+                }
+                all.extend_from_slice(&chunk);
+            }
+        })
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    let f = |g: fn(&Pulse) -> f64| pulses.iter().map(g).collect::<Vec<f64>>();
+    d.set_item("time", f(|p| p.time).into_pyarray(py))?;
+    d.set_item("range", f(|p| p.range).into_pyarray(py))?;
+    d.set_item("scan_angle", f(|p| p.scan_angle_deg).into_pyarray(py))?;
+    d.set_item("along_track", f(|p| p.along_track_deg).into_pyarray(py))?;
+    let u8s = |g: fn(&Pulse) -> u8| pulses.iter().map(g).collect::<Vec<u8>>();
+    d.set_item("return_number", u8s(|p| p.return_number).into_pyarray(py))?;
+    d.set_item(
+        "number_of_returns",
+        u8s(|p| p.number_of_returns).into_pyarray(py),
+    )?;
+    let i: Vec<u16> = pulses.iter().map(|p| p.intensity).collect();
+    d.set_item("intensity", i.into_pyarray(py))?;
+    Ok(d)
+}
+
+/// A LAS/LAZ file rigor wrote (or any LAS 1.2-1.4), as arrays: coordinates, the fields rigor
+/// writes, and every typed extra dimension by its name (`sigma_x`, `total_thu`, ...).
+#[pyfunction]
+fn read_las<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let (info, points, extras) = py
+        .detach(|| -> rigor::Result<_> {
+            let info = rigor::io::las::read_info(&path)?;
+            let (points, extras) = rigor::io::las::read_points(&path)?;
+            Ok((info, points, extras))
+        })
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    let f = |g: fn(&rigor::io::las::LasPoint) -> f64| points.iter().map(g).collect::<Vec<f64>>();
+    d.set_item("x", f(|p| p.x).into_pyarray(py))?;
+    d.set_item("y", f(|p| p.y).into_pyarray(py))?;
+    d.set_item("z", f(|p| p.z).into_pyarray(py))?;
+    d.set_item("gps_time", f(|p| p.gps_time).into_pyarray(py))?;
+    d.set_item(
+        "scan_angle",
+        f(|p| f64::from(p.scan_angle_deg)).into_pyarray(py),
+    )?;
+    let i: Vec<u16> = points.iter().map(|p| p.intensity).collect();
+    d.set_item("intensity", i.into_pyarray(py))?;
+    let r: Vec<u8> = points.iter().map(|p| p.return_number).collect();
+    d.set_item("return_number", r.into_pyarray(py))?;
+    let r: Vec<u8> = points.iter().map(|p| p.number_of_returns).collect();
+    d.set_item("number_of_returns", r.into_pyarray(py))?;
+    let s: Vec<u16> = points.iter().map(|p| p.point_source_id).collect();
+    d.set_item("point_source_id", s.into_pyarray(py))?;
+    let c: Vec<u8> = points.iter().map(|p| p.classification).collect();
+    d.set_item("classification", c.into_pyarray(py))?;
+    for (k, name) in info.extra_dims.iter().enumerate() {
+        let v: Vec<f32> = extras
+            .iter()
+            .map(|e| e.get(k).copied().unwrap_or(f32::NAN))
+            .collect();
+        d.set_item(name.as_str(), v.into_pyarray(py))?;
+    }
+    d.set_item("crs", info.crs.map(|c| c.to_string()))?;
+    Ok(d)
+}
+
+/// A block's project file (FORMATS.md "Project file"). Pickles as its path: workers on
+/// shared storage read the same file.
+#[pyclass(module = "rigor", name = "Project", frozen)]
+struct PyProject {
+    inner: Project,
+}
+
+#[pymethods]
+impl PyProject {
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        Ok(PyProject {
+            inner: Project::load(&path).map_err(to_py)?,
+        })
+    }
+
+    #[getter]
+    fn path(&self) -> PathBuf {
+        self.inner.path.clone()
+    }
+
+    #[getter]
+    fn output_dir(&self) -> PathBuf {
+        self.inner.output_dir.clone()
+    }
+
+    #[getter]
+    fn crs(&self) -> String {
+        self.inner.crs.to_string()
+    }
+
+    /// The strips' names, in block order.
+    #[getter]
+    fn strips(&self) -> Vec<String> {
+        self.inner.strips.iter().map(|s| s.name.clone()).collect()
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let ctor = py.get_type::<PyProject>().getattr("load")?;
+        (ctor, (slf.get().inner.path.clone(),)).into_pyobject(py)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Project({}, {} strips, {})",
+            self.inner.path.display(),
+            self.inner.strips.len(),
+            self.inner.crs
+        )
+    }
+}
+
+/// Simulates a block with known truth into `output` (a preset or a sim.toml).
+#[pyfunction]
+#[pyo3(signature = (output, preset=None, config=None))]
+fn simulate<'py>(
+    py: Python<'py>,
+    output: PathBuf,
+    preset: Option<String>,
+    config: Option<PathBuf>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let messages = Messages::default();
+    let s = py
+        .detach(|| {
+            stage::journaled(|| {
+                stage::simulate::check_block_output(config.as_deref(), &output)?;
+                let cfg = stage::simulate::config(preset.as_deref(), config.as_deref())?;
+                stage::simulate::simulate(cfg, &output, &messages)
+            })
+        })
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("dir", s.dir.clone())?;
+    d.set_item("project", s.dir.join("project.toml"))?;
+    d.set_item("crs", s.crs.to_string())?;
+    d.set_item("pulses", s.pulses())?;
+    d.set_item(
+        "strips",
+        s.strips.iter().map(|x| x.name.clone()).collect::<Vec<_>>(),
+    )?;
+    d.set_item("planes", s.planes)?;
+    d.set_item("seconds", s.seconds)?;
+    Ok(d)
+}
+
+/// Georeferences strip `index` of the project (raw observations) into `output_dir`
+/// (default: the project's output folder) as `<strip>.<extension>` with σ.
+#[pyfunction]
+#[pyo3(signature = (project, index, output_dir=None, extension="laz", device=None))]
+fn georef_strip<'py>(
+    py: Python<'py>,
+    project: &PyProject,
+    index: usize,
+    output_dir: Option<PathBuf>,
+    extension: &str,
+    device: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let p = &project.inner;
+    if index >= p.strips.len() {
+        return Err(usage(format!(
+            "strip index {index}: the project has {} strips",
+            p.strips.len()
+        )));
+    }
+    if !matches!(extension, "las" | "laz") {
+        return Err(usage(format!(
+            "extension {extension:?}: expected las or laz"
+        )));
+    }
+    let device = DeviceChoice::resolve(device_choice(device)?).map_err(to_py)?;
+    let dir = output_dir.unwrap_or_else(|| p.output_dir.clone());
+    let report = py
+        .detach(|| {
+            stage::journaled(|| {
+                rigor::io::journal::create_dir_all(&dir)?;
+                let job = rigor::georef::block::strip_job(p, index, &dir, extension, device)?;
+                let report = rigor::georef::run(&job, &|_, _| {})?;
+                Ok((job.output, report))
+            })
+        })
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("output", report.0)?;
+    d.set_item("pulses", report.1.pulses)?;
+    d.set_item("points", report.1.points_written)?;
+    d.set_item("outside_trajectory", report.1.outside_trajectory)?;
+    d.set_item("crs", report.1.crs.to_string())?;
+    d.set_item("seconds", report.1.seconds)?;
+    Ok(d)
+}
+
+/// Extracts and matches the block's tie planes (`rigor planes`).
+#[pyfunction]
+#[pyo3(signature = (project, output=None, las=None, cell=None, write_las=None, device=None))]
+fn extract_planes<'py>(
+    py: Python<'py>,
+    project: &PyProject,
+    output: Option<PathBuf>,
+    las: Option<PathBuf>,
+    cell: Option<f64>,
+    write_las: Option<PathBuf>,
+    device: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let params = stage::planes::PlanesParams {
+        output,
+        las,
+        device: device_choice(device)?,
+        write_las,
+        cell,
+    };
+    let messages = Messages::default();
+    let o = py
+        .detach(|| {
+            stage::journaled(|| stage::planes::extract_planes(&project.inner, &params, &messages))
+        })
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("planes_file", o.planes_file)?;
+    d.set_item("strip_files", o.strip_files)?;
+    d.set_item("tie_planes", o.tie_planes)?;
+    d.set_item("patches", o.patches)?;
+    d.set_item("points", o.points)?;
+    d.set_item("cell_m", o.cell_m)?;
+    d.set_item("report", o.report)?;
+    d.set_item("seconds", o.seconds)?;
+    d.set_item("messages", messages.take())?;
+    Ok(d)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn adjust_params(
+    planes: Option<PathBuf>,
+    write_strips: bool,
+    max_iterations: usize,
+    snooping: f64,
+    trajectory_correlation: Option<f64>,
+    strip_corrections: Option<&str>,
+    knot_spacing: Option<f64>,
+    estimate: Option<Vec<String>>,
+    device: Option<&str>,
+) -> PyResult<stage::adjust::AdjustParams> {
+    let strip_corrections = strip_corrections
+        .map(|m| {
+            rigor::adjust::timeline::CorrectionModel::parse(m).map_err(|_| {
+                usage(format!(
+                    "strip_corrections {m:?}: expected constant, linear or gauss-markov"
+                ))
+            })
+        })
+        .transpose()?;
+    Ok(stage::adjust::AdjustParams {
+        planes,
+        device: device_choice(device)?,
+        write_strips,
+        max_iterations,
+        snooping,
+        trajectory_correlation,
+        strip_corrections,
+        knot_spacing,
+        estimate,
+    })
+}
+
+/// Adjusts the block (`rigor adjust`); returns adjustment.json's content.
+#[pyfunction]
+#[pyo3(signature = (project, *, planes=None, write_strips=true, max_iterations=12, snooping=3.5, trajectory_correlation=None, strip_corrections=None, knot_spacing=None, estimate=None, device=None))]
+#[allow(clippy::too_many_arguments)]
+fn adjust<'py>(
+    py: Python<'py>,
+    project: &PyProject,
+    planes: Option<PathBuf>,
+    write_strips: bool,
+    max_iterations: usize,
+    snooping: f64,
+    trajectory_correlation: Option<f64>,
+    strip_corrections: Option<&str>,
+    knot_spacing: Option<f64>,
+    estimate: Option<Vec<String>>,
+    device: Option<&str>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let params = adjust_params(
+        planes,
+        write_strips,
+        max_iterations,
+        snooping,
+        trajectory_correlation,
+        strip_corrections,
+        knot_spacing,
+        estimate,
+        device,
+    )?;
+    let messages = Messages::default();
+    let doc = py
+        .detach(|| {
+            stage::journaled(|| {
+                stage::adjust::adjust_project(&project.inner, &params, &messages).map(|o| o.json)
+            })
+        })
+        .map_err(to_py)?;
+    json_to_py(py, &doc)
+}
+
+/// Predicts a planned block's parameter σ (`rigor adjust --pre-analysis`).
+#[pyfunction]
+#[pyo3(signature = (config, *, output=None, estimate=None, trajectory_correlation=None, strip_corrections=None, knot_spacing=None))]
+fn pre_analysis<'py>(
+    py: Python<'py>,
+    config: PathBuf,
+    output: Option<PathBuf>,
+    estimate: Option<Vec<String>>,
+    trajectory_correlation: Option<f64>,
+    strip_corrections: Option<&str>,
+    knot_spacing: Option<f64>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let adjust = adjust_params(
+        None,
+        false,
+        1,
+        3.5,
+        trajectory_correlation,
+        strip_corrections,
+        knot_spacing,
+        estimate,
+        None,
+    )?;
+    let p = stage::adjust::PreAnalysisParams {
+        config,
+        output,
+        adjust,
+    };
+    let messages = Messages::default();
+    let (_, doc) = py
+        .detach(|| stage::journaled(|| stage::adjust::pre_analysis(&p, &messages)))
+        .map_err(to_py)?;
+    json_to_py(py, &doc)
+}
+
+/// The predicted 1σ point accuracy across a planned swath (`rigor precision`).
+#[pyfunction]
+#[pyo3(signature = (sensor, agl, half_fov, *, heading=0.0, lat=45.0, lon=0.0, samples=201))]
+#[allow(clippy::too_many_arguments)]
+fn precision<'py>(
+    py: Python<'py>,
+    sensor: &PySensor,
+    agl: f64,
+    half_fov: f64,
+    heading: f64,
+    lat: f64,
+    lon: f64,
+    samples: usize,
+) -> PyResult<Bound<'py, PyAny>> {
+    if !(-90.0..=90.0).contains(&lat) {
+        return Err(usage(format!("lat must be within ±90°, got {lat}")));
+    }
+    let plan = rigor::uncertainty::precision::Plan {
+        agl,
+        half_fov: half_fov.to_radians(),
+        heading: heading.to_radians(),
+        lat: lat.to_radians(),
+        lon: lon.to_radians(),
+        samples,
+    };
+    let p = rigor::uncertainty::precision::pre_analysis(&sensor.inner, &plan).map_err(to_py)?;
+    let v = serde_json::to_value(&p).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    json_to_py(py, &v)
+}
+
+/// Verifies the block before and after (`rigor verify`); returns verification.json's content.
+#[pyfunction]
+#[pyo3(signature = (project, *, control_points=None, cell=None, radius=3.0))]
+fn verify<'py>(
+    py: Python<'py>,
+    project: &PyProject,
+    control_points: Option<PathBuf>,
+    cell: Option<f64>,
+    radius: f64,
+) -> PyResult<Bound<'py, PyAny>> {
+    if let Some(c) = cell
+        && !(0.2..=50.0).contains(&c)
+    {
+        return Err(usage(format!("cell {c}: expected 0.2 to 50 m")));
+    }
+    if !(0.5..=50.0).contains(&radius) {
+        return Err(usage(format!("radius {radius}: expected 0.5 to 50 m")));
+    }
+    let mut opts = rigor::verify::VerifyOptions {
+        control_points,
+        cell_m: cell,
+        ..Default::default()
+    };
+    opts.control.radius_m = radius;
+    opts.control.max_edge_m = radius;
+    let messages = Messages::default();
+    let doc = py
+        .detach(|| {
+            stage::journaled(|| {
+                stage::verify::verify_block(&project.inner, &opts, &messages)
+                    .map(|v| v.to_json(&project.inner))
+            })
+        })
+        .map_err(to_py)?;
+    json_to_py(py, &doc)
+}
+
+/// Writes the block's HTML report; returns its path.
+#[pyfunction]
+#[pyo3(signature = (project, output=None))]
+fn report(py: Python<'_>, project: &PyProject, output: Option<PathBuf>) -> PyResult<PathBuf> {
+    py.detach(|| {
+        stage::journaled(|| stage::report::write_report(&project.inner, output.as_deref()))
+    })
+    .map_err(to_py)
+}
+
+#[pymodule]
+fn _rigor(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("InputError", m.py().get_type::<InputError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<PySensor>()?;
+    m.add_class::<PyTrajectory>()?;
+    m.add_class::<PyProject>()?;
+    for f in [
+        wrap_pyfunction!(georeference, m)?,
+        wrap_pyfunction!(read_observations, m)?,
+        wrap_pyfunction!(read_las, m)?,
+        wrap_pyfunction!(simulate, m)?,
+        wrap_pyfunction!(georef_strip, m)?,
+        wrap_pyfunction!(extract_planes, m)?,
+        wrap_pyfunction!(adjust, m)?,
+        wrap_pyfunction!(pre_analysis, m)?,
+        wrap_pyfunction!(precision, m)?,
+        wrap_pyfunction!(verify, m)?,
+        wrap_pyfunction!(report, m)?,
+    ] {
+        m.add_function(f)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,172 @@
+"""Georeferencing from numpy arrays against the CLI's LAS, read back with laspy (an
+independent reader): the same points to the LAS unit, σ to float32 precision."""
+
+import pickle
+import threading
+import time
+
+import laspy
+import numpy as np
+import pytest
+
+import rigor
+
+from conftest import run_cli
+
+
+def strip_inputs(block, name="L01"):
+    traj = rigor.Trajectory.load(block / f"{name}.out", accuracy=block / f"{name}.smrmsg")
+    sensor = rigor.Sensor.load(block / "sensor.toml")
+    obs = rigor.read_observations(block / f"{name}.obs")
+    return traj, sensor, obs
+
+
+def georeference(traj, sensor, obs, **kw):
+    return rigor.georeference(
+        traj,
+        sensor,
+        obs["time"],
+        obs["range"],
+        obs["scan_angle"],
+        intensity=obs["intensity"],
+        return_number=obs["return_number"],
+        number_of_returns=obs["number_of_returns"],
+        **kw,
+    )
+
+
+@pytest.fixture(scope="module")
+def cli_las(block, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "L01.las"
+    p = run_cli(
+        "georef",
+        "--trajectory", block / "L01.out",
+        "--accuracy", block / "L01.smrmsg",
+        "--observations", block / "L01.obs",
+        "--sensor", block / "sensor.toml",
+        "--crs", "utm:32N",
+        "-o", out,
+    )
+    assert p.returncode == 0, p.stderr
+    return laspy.read(out)
+
+
+def test_points_equal_the_cli_las_to_its_unit_and_sigma_to_1e6(block, cli_las):
+    traj, sensor, obs = strip_inputs(block)
+    pts = georeference(traj, sensor, obs, crs="utm:32N")
+    las = cli_las
+    assert pts["crs"] == "utm:32N"
+    assert len(pts["x"]) == len(las.x) > 90_000
+    np.testing.assert_array_equal(pts["gps_time"], np.asarray(las.gps_time))
+    unit = las.header.scales
+    for k, axis in enumerate("xyz"):
+        d = np.abs(pts[axis] - np.asarray(getattr(las, axis)))
+        # Quantisation to the grid (half a unit) plus the µm of the block fits.
+        assert d.max() <= unit[k] * 0.5 + 1e-5, (axis, d.max())
+    for name in ["sigma_x", "sigma_y", "sigma_z", "total_thu", "total_tvu"]:
+        ref = np.asarray(las[name], dtype=np.float64)
+        assert ref.min() > 1e-3, name  # a real σ, not zeros on both sides
+        rel = np.abs(pts[name] - ref) / ref
+        assert rel.max() <= 1e-6, (name, rel.max())
+    np.testing.assert_array_equal(pts["pulse"][:3], [0, 1, 2])
+
+
+def test_a_trajectory_from_arrays_gives_the_same_points(block):
+    traj, sensor, obs = strip_inputs(block)
+    a = traj.to_arrays()
+    bare = rigor.Trajectory.from_arrays(
+        a["time"], a["lat"], a["lon"], a["height"], a["roll"], a["pitch"], a["heading"]
+    )
+    cut = slice(0, 20_000)
+    first = {k: v[cut] for k, v in obs.items()}
+    with_acc = georeference(traj, sensor, first, uncertainty=False)
+    from_arrays = georeference(bare, sensor, first, uncertainty=False)
+    # Degrees and back: the same poses to 1e-15 relative, points within 1 µm.
+    for axis in "xyz":
+        assert np.abs(with_acc[axis] - from_arrays[axis]).max() < 1e-6
+    assert "sigma_x" not in from_arrays
+
+
+def test_sensor_trajectory_and_project_pickle(block):
+    traj, sensor, obs = strip_inputs(block)
+    traj2 = pickle.loads(pickle.dumps(traj))
+    sensor2 = pickle.loads(pickle.dumps(sensor))
+    project = rigor.Project.load(block / "project.toml")
+    project2 = pickle.loads(pickle.dumps(project))
+    assert len(traj2) == len(traj) > 100
+    assert sensor2.to_toml() == sensor.to_toml()
+    assert project2.strips == project.strips == ["L01", "L02", "L03"]
+    cut = {k: v[:5000] for k, v in obs.items()}
+    a = georeference(traj, sensor, cut)
+    b = georeference(traj2, sensor2, cut)
+    for k in ["x", "y", "z", "sigma_x", "total_tvu"]:
+        np.testing.assert_array_equal(a[k], b[k])
+    with pytest.raises(rigor.InputError, match="cut or corrupt"):
+        type(traj)._from_state(pickle.dumps(traj)[:-20])
+
+
+def test_read_las_agrees_with_laspy(block, cli_las, tmp_path):
+    traj, sensor, obs = strip_inputs(block)
+    path = tmp_path / "L01.laz"
+    p = run_cli(
+        "georef", "--trajectory", block / "L01.out", "--accuracy", block / "L01.smrmsg",
+        "--observations", block / "L01.obs", "--sensor", block / "sensor.toml",
+        "--crs", "utm:32N", "-o", path,
+    )
+    assert p.returncode == 0, p.stderr
+    ours = rigor.read_las(path)
+    las = laspy.read(path)
+    for axis in "xyz":
+        np.testing.assert_array_equal(ours[axis], np.asarray(getattr(las, axis)))
+    np.testing.assert_array_equal(ours["sigma_z"], np.asarray(las["sigma_z"]))
+    np.testing.assert_array_equal(ours["intensity"], np.asarray(las.intensity))
+    assert ours["crs"] == "utm:32N"
+
+
+def test_bad_inputs_raise_input_error_naming_the_array_or_record(block):
+    traj, sensor, obs = strip_inputs(block)
+    t, r, s = obs["time"], obs["range"], obs["scan_angle"]
+    with pytest.raises(rigor.InputError, match="'range' holds 9 values"):
+        rigor.georeference(traj, sensor, t[:10], r[:9], s[:10])
+    with pytest.raises(rigor.InputError, match="outside the trajectory"):
+        rigor.georeference(traj, sensor, t[:10] + 1e6, r[:10], s[:10])
+    bad = r[:10].copy()
+    bad[3] = -5.0
+    with pytest.raises(rigor.InputError, match=r"record 4, field 'range'"):
+        rigor.georeference(traj, sensor, t[:10], bad, s[:10])
+    with pytest.raises(rigor.InputError, match="look like radians"):
+        rigor.georeference(traj, sensor, t[:20_000], r[:20_000], np.radians(s[:20_000]))
+    with pytest.raises(rigor.InputError, match="expected integers"):
+        rigor.georeference(traj, sensor, t[:10], r[:10], s[:10], intensity=np.ones(10) * 0.5)
+    with pytest.raises(rigor.InputError, match="expected 0 to 255"):
+        rigor.georeference(traj, sensor, t[:10], r[:10], s[:10], return_number=np.full(10, 300))
+    with pytest.raises(rigor.InputError, match="no_such.out"):
+        rigor.Trajectory.load(block / "no_such.out")
+    with pytest.raises(rigor.InputError, match="crs"):
+        rigor.georeference(traj, sensor, t[:10], r[:10], s[:10], crs="EPSG:999999")
+
+
+def test_the_gil_is_released_while_georeferencing(block):
+    traj, sensor, obs = strip_inputs(block)
+    stamps = []
+    done = threading.Event()
+
+    def count():
+        while not done.is_set():
+            stamps.append(time.perf_counter())
+
+    worker = threading.Thread(target=count)
+    worker.start()
+    try:
+        start = time.perf_counter()
+        georeference(traj, sensor, obs, uncertainty=True)
+        end = time.perf_counter()
+    finally:
+        done.set()
+        worker.join()
+    # Python hands the GIL over every 5 ms; a call that held it would leave the middle of
+    # the interval without a tick. Released, the counter runs all along.
+    margin = 0.2 * (end - start)
+    inside = [t for t in stamps if start + margin < t < end - margin]
+    assert end - start > 0.02, end - start
+    assert len(inside) > 1000, len(inside)
