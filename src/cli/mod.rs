@@ -12,6 +12,7 @@ mod plots;
 mod precision;
 mod progress;
 mod report;
+mod run_unit;
 mod signals;
 mod simulate;
 mod tpu;
@@ -47,6 +48,7 @@ enum Command {
     Calibrate(calibrate::Args),
     Convert(convert::Args),
     Report(report::Args),
+    RunUnit(run_unit::Args),
 }
 
 /// Runs the CLI and maps errors to exit codes.
@@ -82,6 +84,7 @@ pub fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::run(a),
         Command::Convert(a) => convert::run(a),
         Command::Report(a) => report::run(a),
+        Command::RunUnit(a) => run_unit::run(a),
     };
     match result {
         Ok(()) => {

@@ -149,7 +149,7 @@ pub fn auto_cell_size(points: &[[f64; 3]], cfg: &ExtractConfig) -> f64 {
 /// First and second moments of a set of points about a reference point, plus the sum of their
 /// squared σ per axis. The sums combine exactly (f64) after [`Moments::about`]; this layout is
 /// what a GPU kernel twin would accumulate per cell.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Moments {
     pub n: u32,
     /// Σ (p − r).
@@ -161,7 +161,7 @@ pub struct Moments {
 }
 
 /// A least-squares plane of a set of points.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct PlaneFit {
     /// Unit normal, pointing up (nz ≥ 0).
     pub normal: [f64; 3],
@@ -393,7 +393,7 @@ pub fn cell_moments(
 }
 
 /// A planar patch of one strip.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Patch {
     pub fit: PlaneFit,
     /// Indices into the strip's points, ascending: within [`RING_SIGMAS`] of the plane, the

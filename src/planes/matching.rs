@@ -40,7 +40,7 @@ impl Default for MatchConfig {
 }
 
 /// What matching keeps of a strip once its points are gone.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct StripInfo {
     pub name: String,
     /// Points in the strip's LAS.

@@ -274,15 +274,8 @@ pub fn adjust_project(
     };
     if a.write_strips {
         for k in 0..project.strips.len() {
-            write_adjusted_strip(
-                project,
-                &outcome,
-                &sensor,
-                &sensor_out,
-                k,
-                a.device,
-                reporter,
-            )?;
+            let spec = adjusted_strip_spec(&outcome, &sensor, &sensor_out, k)?;
+            write_adjusted_strip(project, &spec, a.device, reporter)?;
         }
     }
     reporter.message(&format!(
@@ -336,121 +329,174 @@ fn residual_histogram(path: &Path, s: &Solution) -> Result<()> {
     )
 }
 
-/// Re-georeferences the project's strip `k` with the adjusted sensor (`sensor_file`, written
-/// from `sensor`) and the strip's corrections, with post-adjustment σ, `plane_id` and
-/// `residual`, into `<output dir>/adjusted/`; returns the file written. A delivered strip's
-/// records are kept, x, y, z re-computed from their recovered observations.
-pub fn write_adjusted_strip(
-    project: &Project,
+/// What writing one adjusted strip needs of an adjustment: plain values, so that another
+/// process (`rigor run-unit`) can write the strip.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AdjustedStripSpec {
+    /// The strip's index in the project.
+    pub strip: usize,
+    /// The strip's corrections at its knots (GPS time; ΔN, ΔE, ΔD m, Δroll, Δpitch, Δheading
+    /// rad).
+    pub knot_times: Vec<f64>,
+    pub knot_values: Vec<[f64; 6]>,
+    /// The joint covariance of the calibration and the strip's corrections, 15 × 15 row by
+    /// row.
+    pub covariance: Vec<f64>,
+    /// (LAS point index, tie plane id or -2 for a blunder, residual m), by index.
+    pub tags: Vec<(u64, i32, f32)>,
+    /// The adjusted sensor file.
+    pub sensor_file: PathBuf,
+    /// The CRS of the adjustment's frame.
+    pub crs: String,
+}
+
+/// Strip `k`'s part of the adjustment `o` (`sensor`: the sensor it started from;
+/// `sensor_file`: the adjusted one written).
+pub fn adjusted_strip_spec(
     o: &Outcome,
     sensor: &Sensor,
     sensor_file: &Path,
     k: usize,
+) -> Result<AdjustedStripSpec> {
+    let (set, u, s) = (&o.set, &o.unknowns, &o.solution);
+    if k >= u.timeline.knots.len() {
+        return Err(Error::Internal(format!("no strip {k} in the adjustment")));
+    }
+    let mut tags: Vec<(u64, i32, f32)> = set
+        .points
+        .iter()
+        .zip(&s.points)
+        .filter(|(p, _)| p.strip as usize == k)
+        .map(|(p, r)| {
+            let id = set.planes[p.plane as usize].id as i32;
+            (
+                u64::from(p.index),
+                if r.rejected { -2 } else { id },
+                r.after,
+            )
+        })
+        .collect();
+    tags.sort_by_key(|t| t.0);
+    tags.dedup_by_key(|t| t.0);
+    let c = strip_covariance(sensor, u, s, k);
+    Ok(AdjustedStripSpec {
+        strip: k,
+        knot_times: u.timeline.knots[k].clone(),
+        knot_values: s.knots[k].clone(),
+        covariance: (0..225).map(|i| c[(i / 15, i % 15)]).collect(),
+        tags,
+        sensor_file: sensor_file.to_path_buf(),
+        crs: set.frame.crs.to_string(),
+    })
+}
+
+/// Re-georeferences the project's strip `spec.strip` with the adjusted sensor and the strip's
+/// corrections, with post-adjustment σ, `plane_id` and `residual`, into
+/// `<output dir>/adjusted/`; returns the file written. A delivered strip's records are kept,
+/// x, y, z re-computed from their recovered observations.
+pub fn write_adjusted_strip(
+    project: &Project,
+    spec: &AdjustedStripSpec,
     device: Option<DeviceChoice>,
     reporter: &dyn Reporter,
 ) -> Result<PathBuf> {
-    let (set, u, s) = (&o.set, &o.unknowns, &o.solution);
+    let k = spec.strip;
     let strip = project
         .strips
         .get(k)
         .ok_or_else(|| Error::Internal(format!("no strip {k} in {}", project.path.display())))?;
+    if spec.covariance.len() != 225 || spec.knot_times.len() != spec.knot_values.len() {
+        return Err(Error::Internal(format!(
+            "strip {}'s adjustment: {} covariance values (225 expected), {} knot times for {} values",
+            strip.name,
+            spec.covariance.len(),
+            spec.knot_times.len(),
+            spec.knot_values.len()
+        )));
+    }
+    let crs: crate::crs::Crs = spec
+        .crs
+        .parse()
+        .map_err(|e| Error::Internal(format!("the adjustment's CRS {:?}: {e}", spec.crs)))?;
+    let sensor_file = spec.sensor_file.as_path();
     let dir = project.output_dir.join("adjusted");
     crate::io::journal::create_dir_all(&dir)?;
+    let ext = if project
+        .output_dir
+        .join(format!("{}.las", strip.name))
+        .is_file()
     {
-        let ext = if project
-            .output_dir
-            .join(format!("{}.las", strip.name))
-            .is_file()
-        {
-            "las"
-        } else {
-            "laz"
-        };
-        let mut tags: Vec<(u64, i32, f32)> = set
-            .points
-            .iter()
-            .zip(&s.points)
-            .filter(|(p, _)| p.strip as usize == k)
-            .map(|(p, r)| {
-                let id = set.planes[p.plane as usize].id as i32;
-                (
-                    u64::from(p.index),
-                    if r.rejected { -2 } else { id },
-                    r.after,
-                )
-            })
-            .collect();
-        tags.sort_by_key(|t| t.0);
-        tags.dedup_by_key(|t| t.0);
-        let adjustment = Arc::new(StripAdjustment {
-            trajectory_correction: TrajectoryCorrection {
-                times: u.timeline.knots[k].clone(),
-                values: s.knots[k].clone(),
-            },
-            parameter_covariance: Some(ParameterCovariance::WithStrip(Box::new(strip_covariance(
-                sensor, u, s, k,
-            )))),
-            tags,
-        });
-        let output = dir.join(format!("{}.{ext}", strip.name));
-        let observations = match &strip.source {
-            StripSource::Observations(o) => o.clone(),
-            StripSource::Delivered { points, gps_week } => {
-                let job = TpuJob {
-                    points: points.clone(),
-                    trajectory: strip.trajectory.clone(),
-                    accuracy: strip.accuracy.clone(),
-                    // Recovered with the calibration the points were made with.
-                    sensor: project.sensor.clone(),
-                    gps_week: *gps_week,
-                    crs: None,
-                    max_along_track: None,
-                    output,
-                };
-                let rewrite = Rewrite {
-                    block: Some(BlockStrip {
-                        name: &strip.name,
-                        project_file: &project.path,
-                        project_crs: &project.crs,
-                    }),
-                    adjusted: Some((sensor_file, &adjustment)),
-                };
-                with_progress(
-                    reporter,
-                    &format!("adjusted {}", strip.name),
-                    "points",
-                    |progress| run_rewrite(&job, &rewrite, progress),
-                )?;
-                reporter.message(&format!(
-                    "wrote {} (delivered records, adjusted)",
-                    job.output.display()
-                ));
-                return Ok(job.output);
-            }
-        };
-        let job = GeorefJob {
-            trajectory: Some(strip.trajectory.clone()),
-            accuracy: strip.accuracy.clone(),
-            observations,
-            sensor: Some(sensor_file.to_path_buf()),
-            crs: set.frame.crs.clone(),
-            output,
-            strip_id: (k + 1) as u16,
-            uncertainty: true,
-            precision_map: None,
-            device: DeviceChoice::resolve(device)?,
-            adjustment: Some(adjustment),
-            scale: None,
-        };
-        with_progress(
-            reporter,
-            &format!("adjusted {}", strip.name),
-            "pulses",
-            |progress| georef_run(&job, progress),
-        )?;
-        reporter.message(&format!("wrote {}", job.output.display()));
-        Ok(job.output)
-    }
+        "las"
+    } else {
+        "laz"
+    };
+    let covariance = nalgebra::SMatrix::<f64, 15, 15>::from_row_slice(&spec.covariance);
+    let adjustment = Arc::new(StripAdjustment {
+        trajectory_correction: TrajectoryCorrection {
+            times: spec.knot_times.clone(),
+            values: spec.knot_values.clone(),
+        },
+        parameter_covariance: Some(ParameterCovariance::WithStrip(Box::new(covariance))),
+        tags: spec.tags.clone(),
+    });
+    let output = dir.join(format!("{}.{ext}", strip.name));
+    let observations = match &strip.source {
+        StripSource::Observations(o) => o.clone(),
+        StripSource::Delivered { points, gps_week } => {
+            let job = TpuJob {
+                points: points.clone(),
+                trajectory: strip.trajectory.clone(),
+                accuracy: strip.accuracy.clone(),
+                // Recovered with the calibration the points were made with.
+                sensor: project.sensor.clone(),
+                gps_week: *gps_week,
+                crs: None,
+                max_along_track: None,
+                output,
+            };
+            let rewrite = Rewrite {
+                block: Some(BlockStrip {
+                    name: &strip.name,
+                    project_file: &project.path,
+                    project_crs: &project.crs,
+                }),
+                adjusted: Some((sensor_file, &adjustment)),
+            };
+            with_progress(
+                reporter,
+                &format!("adjusted {}", strip.name),
+                "points",
+                |progress| run_rewrite(&job, &rewrite, progress),
+            )?;
+            reporter.message(&format!(
+                "wrote {} (delivered records, adjusted)",
+                job.output.display()
+            ));
+            return Ok(job.output);
+        }
+    };
+    let job = GeorefJob {
+        trajectory: Some(strip.trajectory.clone()),
+        accuracy: strip.accuracy.clone(),
+        observations,
+        sensor: Some(sensor_file.to_path_buf()),
+        crs,
+        output,
+        strip_id: (k + 1) as u16,
+        uncertainty: true,
+        precision_map: None,
+        device: DeviceChoice::resolve(device)?,
+        adjustment: Some(adjustment),
+        scale: None,
+    };
+    with_progress(
+        reporter,
+        &format!("adjusted {}", strip.name),
+        "pulses",
+        |progress| georef_run(&job, progress),
+    )?;
+    reporter.message(&format!("wrote {}", job.output.display()));
+    Ok(job.output)
 }
 
 /// Simulates the planned block, extracts its planes and predicts the parameters' σ from one

@@ -10,11 +10,13 @@
 //! - [`planes`]: extract and match the tie planes of a block (`planes.json`).
 //! - [`adjust`]: the block adjustment with all its outputs, and the pre-analysis.
 //! - [`verify`]: verification before and after; [`report`]: the HTML report.
+//! - [`units`]: the block as units of work for many processes (`rigor run-unit`, Dask).
 
 pub mod adjust;
 pub mod planes;
 pub mod report;
 pub mod simulate;
+pub mod units;
 pub mod verify;
 
 /// Where a stage reports what it does.

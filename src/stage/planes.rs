@@ -35,6 +35,29 @@ pub struct PlanesParams {
     pub cell: Option<f64>,
 }
 
+/// Where [`prepare`] left a block: its strips' point clouds and where the planes go.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Prepared {
+    /// Each strip's point cloud, in block order.
+    pub files: Vec<PathBuf>,
+    pub planes_file: PathBuf,
+    /// The block's local origin (the first strip's LAS offset).
+    pub origin: [f64; 3],
+}
+
+/// One strip's part of the extraction ([`strip_patches`]).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct StripPatches {
+    pub info: StripInfo,
+    /// The flight direction from the trajectory, when it has one.
+    pub direction: Option<[f64; 2]>,
+    pub patches: Vec<crate::planes::extract::Patch>,
+    /// The cell edge used (m).
+    pub cell_m: f64,
+    /// Time of the extraction itself (s).
+    pub seconds: f64,
+}
+
 /// What [`extract_planes`] found and wrote.
 #[derive(Debug, Clone)]
 pub struct PlanesOutcome {
@@ -150,12 +173,9 @@ pub fn delivered_with_sigma(
     Ok(job.output)
 }
 
-pub fn extract_planes(
-    project: &Project,
-    a: &PlanesParams,
-    reporter: &dyn Reporter,
-) -> Result<PlanesOutcome> {
-    let start = std::time::Instant::now();
+/// Before any extraction: checks the project and the outputs, georeferences (or gives σ to)
+/// the strips without a current point cloud; returns where everything is.
+pub fn prepare(project: &Project, a: &PlanesParams, reporter: &dyn Reporter) -> Result<Prepared> {
     if let Err(e) = project
         .crs
         .require_metric_projected("plane extraction (it grids the ground)")
@@ -264,33 +284,135 @@ pub fn extract_planes(
         files.push(job.output);
     }
     let origin = origin_of(&files[0])?;
-    let mut cfg = ExtractConfig::default();
-    if let Some(c) = a.cell {
-        cfg.cell_m = c;
+    Ok(Prepared {
+        files,
+        planes_file: out,
+        origin,
+    })
+}
+
+/// Extracts the planes of a block (`rigor planes`): [`prepare`], [`strip_patches`] strip
+/// after strip (the first one sets the automatic cell size), [`match_strips`].
+pub fn extract_planes(
+    project: &Project,
+    a: &PlanesParams,
+    reporter: &dyn Reporter,
+) -> Result<PlanesOutcome> {
+    let start = std::time::Instant::now();
+    let prepared = prepare(project, a, reporter)?;
+    let mut gpu = moments_device(a.device, reporter)?;
+    // Strip after strip: read, extract, keep the patches and what matching needs; the points
+    // go before the next strip is read, so memory follows the largest strip, not the block.
+    let mut strips: Vec<StripPatches> = Vec::new();
+    let mut cell = a.cell;
+    for i in 0..project.strips.len() {
+        let s = strip_patches(project, i, &prepared, cell, gpu.as_mut())?;
+        cell = Some(s.cell_m);
+        strips.push(s);
     }
-    let device = DeviceChoice::resolve(a.device)?;
-    let mut gpu = Gpu::for_choice(device)?
+    let mut o = match_strips(project, a, &prepared, strips, reporter)?;
+    o.seconds = start.elapsed().as_secs_f64();
+    Ok(o)
+}
+
+/// The GPU for the cells' moments, when the device choice gives one.
+pub fn moments_device(
+    device: Option<DeviceChoice>,
+    reporter: &dyn Reporter,
+) -> Result<Option<GpuMoments>> {
+    let gpu = Gpu::for_choice(DeviceChoice::resolve(device)?)?
         .map(GpuMoments::with_default_chunk)
         .transpose()?;
     if let Some(g) = &gpu {
         reporter.message(&format!("cell moments on {}", g.gpu().info.name));
     }
-    // Strip after strip: read, extract, keep the patches and what matching needs; the points
-    // go before the next strip is read, so memory follows the largest strip, not the block.
-    let (mut strips, mut spans, mut patches) = (Vec::new(), Vec::new(), Vec::new());
-    let mut secs = 0.0;
-    for (i, (s, f)) in project.strips.iter().zip(&files).enumerate() {
-        let (strip, span) = read_strip_and_span(&s.name, f, origin)?;
-        check_span(s, f, span)?;
-        let t = std::time::Instant::now();
-        if i == 0 && a.cell.is_none() {
-            cfg.cell_m = auto_cell_size(&strip.xyz, &cfg);
+    Ok(gpu)
+}
+
+/// Strip `i`'s patches (cell edge `cell`, or from its point density when `None`) and what
+/// matching needs of it: the points themselves are gone when this returns.
+pub fn strip_patches(
+    project: &Project,
+    i: usize,
+    prepared: &Prepared,
+    cell: Option<f64>,
+    gpu: Option<&mut GpuMoments>,
+) -> Result<StripPatches> {
+    let (s, f) = match (project.strips.get(i), prepared.files.get(i)) {
+        (Some(s), Some(f)) => (s, f),
+        _ => {
+            return Err(Error::Internal(format!(
+                "no strip {i} in {}",
+                project.path.display()
+            )));
         }
-        patches.push(extract_strip_on(&strip, &cfg, gpu.as_mut())?);
-        secs += t.elapsed().as_secs_f64();
-        strips.push(StripInfo::of(&strip));
-        spans.push(span);
+    };
+    let (strip, span) = read_strip_and_span(&s.name, f, prepared.origin)?;
+    check_span(s, f, span)?;
+    let t = std::time::Instant::now();
+    let mut cfg = ExtractConfig::default();
+    cfg.cell_m = match cell {
+        Some(c) => c,
+        None => auto_cell_size(&strip.xyz, &cfg),
+    };
+    let patches = extract_strip_on(&strip, &cfg, gpu)?;
+    let seconds = t.elapsed().as_secs_f64();
+    let info = StripInfo::of(&strip);
+    drop(strip);
+    // The flight direction from the trajectory over the strip's time span.
+    let direction = if s.trajectory.is_file() {
+        let t = Trajectory::load(&s.trajectory, None, None)?;
+        // A delivered strip's GPS times in the trajectory's time base.
+        let span = match (&s.source, span) {
+            (StripSource::Delivered { points, gps_week }, Some((a, b))) => {
+                let m = time_match(points, &t, *gps_week)?;
+                Some((m.to_trajectory(a), m.to_trajectory(b)))
+            }
+            (_, span) => span,
+        };
+        trajectory_direction(&t, project.crs.clone(), span)
+    } else {
+        None
+    };
+    Ok(StripPatches {
+        info,
+        direction,
+        patches,
+        cell_m: cfg.cell_m,
+        seconds,
+    })
+}
+
+/// Links the strips' patches into tie planes, reads the sampled points' coordinates and
+/// writes planes.json (and, with `write_las`, the strips with `plane_id`).
+pub fn match_strips(
+    project: &Project,
+    a: &PlanesParams,
+    prepared: &Prepared,
+    strips: Vec<StripPatches>,
+    reporter: &dyn Reporter,
+) -> Result<PlanesOutcome> {
+    let start = std::time::Instant::now();
+    let (files, out, origin) = (&prepared.files, &prepared.planes_file, prepared.origin);
+    if strips.len() != project.strips.len() || files.len() != strips.len() {
+        return Err(Error::Internal(format!(
+            "{} strips' patches for the {} strips of {}",
+            strips.len(),
+            project.strips.len(),
+            project.path.display()
+        )));
     }
+    let cell_m = strips.first().map_or(0.0, |s| s.cell_m);
+    let secs: f64 = strips.iter().map(|s| s.seconds).sum();
+    let mut infos = Vec::new();
+    let mut patches = Vec::new();
+    let mut directions = Vec::new();
+    for s in strips {
+        infos.push(s.info);
+        patches.push(s.patches);
+        directions.push(s.direction);
+    }
+    let strips = infos;
     let points: usize = strips.iter().map(|s| s.points).sum();
     reporter.message(&format!(
         "extracted {} patches from {} points in {:.2} s ({:.1} M points/s, cell {:.2} m)",
@@ -298,31 +420,17 @@ pub fn extract_planes(
         points,
         secs,
         points as f64 / secs.max(1e-9) / 1e6,
-        cfg.cell_m
+        cell_m
     ));
     let controls = match &project.adjust.control_planes {
         Some(p) => read_control_planes(p)?,
         None => Vec::new(),
     };
     let mut block = match_block(&strips, &patches, origin, controls, &MatchConfig::default());
-    // Flight directions from the trajectories over each strip's time span; the point cloud's
-    // long axis where a trajectory is missing or has no dominant direction.
+    // Flight directions from the trajectories; the point cloud's long axis where a
+    // trajectory is missing or has no dominant direction.
     for (i, s) in project.strips.iter().enumerate() {
-        let dir = if s.trajectory.is_file() {
-            let t = Trajectory::load(&s.trajectory, None, None)?;
-            // A delivered strip's GPS times in the trajectory's time base.
-            let span = match (&s.source, spans[i]) {
-                (StripSource::Delivered { points, gps_week }, Some((a, b))) => {
-                    let m = time_match(points, &t, *gps_week)?;
-                    Some((m.to_trajectory(a), m.to_trajectory(b)))
-                }
-                (_, span) => span,
-            };
-            trajectory_direction(&t, project.crs.clone(), span)
-        } else {
-            None
-        };
-        match dir {
+        match directions[i] {
             Some(d) => block.set_flight_direction(i, d),
             None => reporter.message(&format!(
                 "{}: flight direction from the point cloud's long axis (no usable trajectory {})",
@@ -347,7 +455,7 @@ pub fn extract_planes(
     }
     let doc = block.to_json(&|s, k| sampled[s][&k], &project.crs.to_string());
     write_atomic(
-        &out,
+        out,
         serde_json::to_string(&doc)
             .map_err(|e| Error::Internal(e.to_string()))?
             .as_bytes(),
@@ -368,12 +476,12 @@ pub fn extract_planes(
         }
     }
     Ok(PlanesOutcome {
-        planes_file: out,
-        strip_files: files,
+        planes_file: out.clone(),
+        strip_files: files.clone(),
         tie_planes: block.ties.len(),
         patches: block.patches_per_strip.iter().sum(),
         points,
-        cell_m: cfg.cell_m,
+        cell_m,
         report: block.report(),
         seconds: start.elapsed().as_secs_f64(),
     })

@@ -1,0 +1,333 @@
+//! A block as units of work that separate processes, on separate machines, can run: what
+//! `rigor.distributed` submits to Dask and `rigor run-unit unit.json` runs from a job array.
+//!
+//! A unit is plain JSON naming the project file and what to do; its inputs and outputs are
+//! files on storage every worker shares, so no point data travels with it. Between units the
+//! intermediate results wait in `<output dir>/.units/` (the strips' patches as postcard, the
+//! adjusted strips' corrections and covariance as JSON), which [`Unit::Finish`] removes.
+//! [`plan`] gives the units of a block in waves: the units of one wave are independent of each
+//! other, and each wave needs the ones before it. Every unit writes its files atomically and
+//! gives the same files when run again, so a unit whose worker died is simply run again.
+//!
+//! Run one after the other, the plan gives the outputs of `rigor planes`, `rigor adjust`,
+//! `rigor verify` and `rigor report`, byte for byte: the same functions run in the same order
+//! on the same inputs, only their intermediate results go through files.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use super::Reporter;
+use super::adjust::{AdjustParams, AdjustedStripSpec, adjust_project, adjusted_strip_spec};
+use super::planes::{PlanesParams, Prepared, StripPatches};
+use crate::gpu::DeviceChoice;
+use crate::io::atomic::write_atomic;
+use crate::project::{Project, StripSource};
+use crate::{Error, Result};
+
+/// One unit of work on a block.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "unit", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Unit {
+    /// Georeference strip `strip` (raw observations) into the output folder with σ, or give
+    /// a delivered strip its σ.
+    Georef { project: PathBuf, strip: usize },
+    /// Check the block for plane extraction; note where the strips' point clouds are.
+    PlanesPrepare { project: PathBuf },
+    /// Extract strip `strip`'s patches (strip 0 sets the automatic cell size for the others).
+    PlanesStrip { project: PathBuf, strip: usize },
+    /// Match every strip's patches into tie planes; write planes.json.
+    PlanesMatch { project: PathBuf },
+    /// The block adjustment (the project's `[adjust]`): adjustment.json, the adjusted sensor,
+    /// the histogram, and each strip's corrections for [`Unit::AdjustedStrip`].
+    Adjust { project: PathBuf },
+    /// Write adjusted strip `strip`.
+    AdjustedStrip { project: PathBuf, strip: usize },
+    /// Verification before and after: verification.json and its pictures.
+    Verify { project: PathBuf },
+    /// The HTML report.
+    Report { project: PathBuf },
+    /// Remove the intermediate results (`<output dir>/.units/`).
+    Finish { project: PathBuf },
+}
+
+impl Unit {
+    /// The project file the unit works on.
+    pub fn project(&self) -> &Path {
+        match self {
+            Unit::Georef { project, .. }
+            | Unit::PlanesPrepare { project }
+            | Unit::PlanesStrip { project, .. }
+            | Unit::PlanesMatch { project }
+            | Unit::Adjust { project }
+            | Unit::AdjustedStrip { project, .. }
+            | Unit::Verify { project }
+            | Unit::Report { project }
+            | Unit::Finish { project } => project,
+        }
+    }
+
+    /// A short name, unique within a block's plan (a task key).
+    pub fn name(&self) -> String {
+        match self {
+            Unit::Georef { strip, .. } => format!("georef-{strip}"),
+            Unit::PlanesPrepare { .. } => "planes-prepare".into(),
+            Unit::PlanesStrip { strip, .. } => format!("planes-strip-{strip}"),
+            Unit::PlanesMatch { .. } => "planes-match".into(),
+            Unit::Adjust { .. } => "adjust".into(),
+            Unit::AdjustedStrip { strip, .. } => format!("adjusted-strip-{strip}"),
+            Unit::Verify { .. } => "verify".into(),
+            Unit::Report { .. } => "report".into(),
+            Unit::Finish { .. } => "finish".into(),
+        }
+    }
+
+    /// Reads a unit from its JSON text (`source` names it in messages).
+    pub fn from_json(text: &str, source: &Path) -> Result<Unit> {
+        serde_json::from_str(text).map_err(|e| {
+            Error::file(
+                source,
+                format!(
+                    "not a unit of work: {e} (expected {{\"unit\": \"georef\", \"project\": \"block/project.toml\", \"strip\": 0}}, or see `rigor run-unit --plan`)"
+                ),
+            )
+        })
+    }
+}
+
+/// The units of the project's block, in waves: the units of a wave are independent, and each
+/// wave needs all the waves before it.
+pub fn plan(project: &Project) -> Vec<Vec<Unit>> {
+    let p = || project.path.clone();
+    let strips = 0..project.strips.len();
+    let mut waves = vec![
+        strips
+            .clone()
+            .map(|strip| Unit::Georef {
+                project: p(),
+                strip,
+            })
+            .collect(),
+        vec![Unit::PlanesPrepare { project: p() }],
+        vec![Unit::PlanesStrip {
+            project: p(),
+            strip: 0,
+        }],
+    ];
+    if project.strips.len() > 1 {
+        waves.push(
+            strips
+                .clone()
+                .skip(1)
+                .map(|strip| Unit::PlanesStrip {
+                    project: p(),
+                    strip,
+                })
+                .collect(),
+        );
+    }
+    waves.push(vec![Unit::PlanesMatch { project: p() }]);
+    waves.push(vec![Unit::Adjust { project: p() }]);
+    waves.push(
+        strips
+            .map(|strip| Unit::AdjustedStrip {
+                project: p(),
+                strip,
+            })
+            .collect(),
+    );
+    waves.push(vec![Unit::Verify { project: p() }]);
+    waves.push(vec![Unit::Report { project: p() }]);
+    waves.push(vec![Unit::Finish { project: p() }]);
+    waves
+}
+
+/// Where a block's intermediate results wait between units.
+pub fn units_dir(project: &Project) -> PathBuf {
+    project.output_dir.join(".units")
+}
+
+fn prepared_file(project: &Project) -> PathBuf {
+    units_dir(project).join("planes_prepared.json")
+}
+
+fn patches_file(project: &Project, strip: usize) -> PathBuf {
+    units_dir(project).join(format!("patches_{strip}.postcard"))
+}
+
+fn cell_file(project: &Project) -> PathBuf {
+    units_dir(project).join("planes_cell.json")
+}
+
+fn adjusted_file(project: &Project, strip: usize) -> PathBuf {
+    units_dir(project).join(format!("adjusted_{strip}.json"))
+}
+
+fn write_json(path: &Path, v: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string(v).map_err(|e| Error::Internal(e.to_string()))?;
+    write_atomic(path, text.as_bytes())
+}
+
+/// Reads an intermediate result another unit wrote (missing: that unit has not run).
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path, from: &str) -> Result<T> {
+    if !path.is_file() {
+        return Err(Error::file(
+            path,
+            format!("missing: run the unit {from} of this block first"),
+        ));
+    }
+    let text = crate::io::input::read_text(path, crate::io::input::JSON_CAP)?;
+    serde_json::from_str(&text).map_err(|e| Error::file(path, e.to_string()))
+}
+
+fn check_strip(project: &Project, strip: usize) -> Result<()> {
+    if strip < project.strips.len() {
+        Ok(())
+    } else {
+        Err(Error::Usage(format!(
+            "strip {strip}: {} has {} strips (0 to {})",
+            project.path.display(),
+            project.strips.len(),
+            project.strips.len().saturating_sub(1)
+        )))
+    }
+}
+
+/// Runs one unit; returns what it did, as JSON (files written, counts, seconds).
+pub fn run_unit(unit: &Unit, reporter: &dyn Reporter) -> Result<serde_json::Value> {
+    let start = std::time::Instant::now();
+    let project = Project::load(unit.project())?;
+    let project = &project;
+    let out = &project.output_dir;
+    let mut result = match unit {
+        Unit::Georef { strip, .. } => {
+            check_strip(project, *strip)?;
+            crate::io::journal::create_dir_all(out)?;
+            let s = &project.strips[*strip];
+            let output = match &s.source {
+                StripSource::Delivered { .. } => {
+                    super::planes::delivered_with_sigma(project, s, out, reporter)?
+                }
+                StripSource::Observations(_) => {
+                    let job = crate::georef::block::strip_job(
+                        project,
+                        *strip,
+                        out,
+                        "laz",
+                        DeviceChoice::resolve(None)?,
+                    )?;
+                    crate::georef::run(&job, &|_, _| {})?;
+                    job.output
+                }
+            };
+            json!({ "output": output })
+        }
+        Unit::PlanesPrepare { .. } => {
+            let prepared = super::planes::prepare(project, &PlanesParams::default(), reporter)?;
+            crate::io::journal::create_dir_all(&units_dir(project))?;
+            write_json(&prepared_file(project), &prepared)?;
+            json!({ "strips": prepared.files })
+        }
+        Unit::PlanesStrip { strip, .. } => {
+            check_strip(project, *strip)?;
+            let prepared: Prepared = read_json(&prepared_file(project), "planes_prepare")?;
+            let cell = if *strip == 0 {
+                None
+            } else {
+                Some(read_json::<f64>(&cell_file(project), "planes_strip 0")?)
+            };
+            let mut gpu = super::planes::moments_device(None, reporter)?;
+            let patches =
+                super::planes::strip_patches(project, *strip, &prepared, cell, gpu.as_mut())?;
+            let bytes =
+                postcard::to_stdvec(&patches).map_err(|e| Error::Internal(e.to_string()))?;
+            write_atomic(&patches_file(project, *strip), &bytes)?;
+            if *strip == 0 {
+                write_json(&cell_file(project), &patches.cell_m)?;
+            }
+            json!({ "patches": patches.patches.len(), "cell_m": patches.cell_m })
+        }
+        Unit::PlanesMatch { .. } => {
+            let prepared: Prepared = read_json(&prepared_file(project), "planes_prepare")?;
+            let strips = (0..project.strips.len())
+                .map(|i| read_patches(&patches_file(project, i)))
+                .collect::<Result<Vec<_>>>()?;
+            let o = super::planes::match_strips(
+                project,
+                &PlanesParams::default(),
+                &prepared,
+                strips,
+                reporter,
+            )?;
+            reporter.message(&o.report);
+            json!({ "planes_file": o.planes_file, "tie_planes": o.tie_planes })
+        }
+        Unit::Adjust { .. } => {
+            let params = AdjustParams {
+                write_strips: false,
+                ..AdjustParams::default()
+            };
+            let o = adjust_project(project, &params, reporter)?;
+            let sensor = crate::sensor::Sensor::load(&project.sensor)?;
+            let sensor_file = out.join("sensor.adjusted.toml");
+            crate::io::journal::create_dir_all(&units_dir(project))?;
+            for k in 0..project.strips.len() {
+                let spec = adjusted_strip_spec(&o, &sensor, &sensor_file, k)?;
+                write_json(&adjusted_file(project, k), &spec)?;
+            }
+            json!({
+                "sigma0": o.solution.sigma0,
+                "iterations": o.solution.iterations,
+                "converged": o.solution.converged,
+            })
+        }
+        Unit::AdjustedStrip { strip, .. } => {
+            check_strip(project, *strip)?;
+            let spec: AdjustedStripSpec = read_json(&adjusted_file(project, *strip), "adjust")?;
+            if spec.strip != *strip {
+                return Err(Error::file(
+                    adjusted_file(project, *strip),
+                    format!(
+                        "holds strip {}'s corrections, not strip {strip}'s",
+                        spec.strip
+                    ),
+                ));
+            }
+            let output = super::adjust::write_adjusted_strip(project, &spec, None, reporter)?;
+            json!({ "output": output })
+        }
+        Unit::Verify { .. } => {
+            let v = super::verify::verify_block(project, &Default::default(), reporter)?;
+            json!({ "written": v.written })
+        }
+        Unit::Report { .. } => {
+            json!({ "report": super::report::write_report(project, None)? })
+        }
+        Unit::Finish { .. } => {
+            let dir = units_dir(project);
+            if dir.is_dir() {
+                std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+            }
+            json!({ "removed": dir })
+        }
+    };
+    result["unit"] = json!(unit.name());
+    result["seconds"] = json!(start.elapsed().as_secs_f64());
+    Ok(result)
+}
+
+fn read_patches(path: &Path) -> Result<StripPatches> {
+    if !path.is_file() {
+        return Err(Error::file(
+            path,
+            "missing: run the planes_strip units of this block first",
+        ));
+    }
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    postcard::from_bytes(&bytes).map_err(|e| {
+        Error::file(
+            path,
+            format!("not a strip's patches ({e}): run its planes_strip unit again"),
+        )
+    })
+}
