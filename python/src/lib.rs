@@ -863,6 +863,31 @@ fn report(py: Python<'_>, project: &PyProject, output: Option<PathBuf>) -> PyRes
     .map_err(to_py)
 }
 
+/// The block's units of work in waves (`rigor run-unit --plan`), as lists of dicts.
+#[pyfunction]
+fn plan<'py>(py: Python<'py>, project: &PyProject) -> PyResult<Bound<'py, PyAny>> {
+    let waves = stage::units::plan(&project.inner);
+    let v = serde_json::to_value(&waves).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    json_to_py(py, &v)
+}
+
+/// Runs one unit of work (a dict from `plan`) as one journaled run; returns what it did.
+#[pyfunction]
+fn run_unit<'py>(py: Python<'py>, unit: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let text: String = py
+        .import("json")?
+        .call_method1("dumps", (unit,))?
+        .extract()?;
+    let unit =
+        stage::units::Unit::from_json(&text, std::path::Path::new("<unit>")).map_err(to_py)?;
+    let messages = Messages::default();
+    let mut done = py
+        .detach(|| stage::journaled(|| stage::units::run_unit(&unit, &messages)))
+        .map_err(to_py)?;
+    done["messages"] = serde_json::json!(messages.take());
+    json_to_py(py, &done)
+}
+
 #[pymodule]
 fn _rigor(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InputError", m.py().get_type::<InputError>())?;
@@ -882,6 +907,8 @@ fn _rigor(m: &Bound<'_, PyModule>) -> PyResult<()> {
         wrap_pyfunction!(precision, m)?,
         wrap_pyfunction!(verify, m)?,
         wrap_pyfunction!(report, m)?,
+        wrap_pyfunction!(plan, m)?,
+        wrap_pyfunction!(run_unit, m)?,
     ] {
         m.add_function(f)?;
     }

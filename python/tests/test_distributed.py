@@ -1,0 +1,108 @@
+"""rigor.distributed on a LocalCluster against the CLI on the same block: the same
+adjustment.json values (within 1e-6 σ), byte-identical adjusted strips and tie planes,
+with 1, 2 and 4 workers, and with a worker killed mid-block."""
+
+import json
+import os
+import shutil
+import signal
+import threading
+import time
+
+import pytest
+
+distributed = pytest.importorskip("distributed")
+from dask.distributed import Client, LocalCluster  # noqa: E402
+
+import rigor  # noqa: E402
+import rigor.distributed  # noqa: E402
+
+from conftest import run_cli  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def cli_reference(block, tmp_path_factory):
+    """The block processed by the CLI verbs, one after the other."""
+    ref = tmp_path_factory.mktemp("cli") / "sim"
+    shutil.copytree(block, ref)
+    for verb in ["planes", "adjust", "verify", "report"]:
+        p = run_cli(verb, "--project", ref / "project.toml")
+        assert p.returncode == 0, (verb, p.stderr)
+    return ref / "out"
+
+
+def cluster(n):
+    return LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        host="127.0.0.1",
+        dashboard_address=None,
+        processes=True,
+    )
+
+
+def assert_same_outputs(out, ref):
+    a = json.loads((out / "adjustment.json").read_text())
+    b = json.loads((ref / "adjustment.json").read_text())
+    assert a["parameters"].keys() == b["parameters"].keys() and a["parameters"]
+    for k, v in b["parameters"].items():
+        assert abs(a["parameters"][k]["value"] - v["value"]) <= 1e-6 * v["sigma"], k
+        assert abs(a["parameters"][k]["sigma"] - v["sigma"]) <= 1e-6 * v["sigma"], k
+    for s, params in b["strips"].items():
+        for k, v in params.items():
+            if isinstance(v, dict) and "value" in v and v.get("sigma"):
+                got = a["strips"][s][k]
+                assert abs(got["value"] - v["value"]) <= 1e-6 * v["sigma"], (s, k)
+    assert a["sigma0"] == pytest.approx(b["sigma0"], rel=1e-12)
+    assert (out / "planes.json").read_bytes() == (ref / "planes.json").read_bytes()
+    strips = sorted(p.name for p in (ref / "adjusted").iterdir())
+    assert strips == ["L01.laz", "L02.laz", "L03.laz"]
+    for name in strips:
+        assert (out / "adjusted" / name).read_bytes() == (ref / "adjusted" / name).read_bytes()
+    assert (out / "sensor.adjusted.toml").read_text() == (ref / "sensor.adjusted.toml").read_text()
+    v = json.loads((out / "verification.json").read_text())
+    w = json.loads((ref / "verification.json").read_text())
+    assert v.keys() == w.keys()
+    assert (out / "report.html").is_file()
+    assert not (out / ".units").exists(), "the intermediate results are removed"
+
+
+@pytest.mark.parametrize("workers", [1, 2, 4])
+def test_process_block_equals_the_cli(block_copy, cli_reference, workers):
+    with cluster(workers) as c, Client(c) as client:
+        done = rigor.distributed.process_block(block_copy / "project.toml", client)
+    assert done["adjust"]["converged"] is True
+    assert set(done) >= {"georef-0", "planes-match", "adjusted-strip-2", "verify", "report"}
+    assert_same_outputs(block_copy / "out", cli_reference)
+
+
+def test_a_killed_worker_changes_nothing(block_copy, cli_reference):
+    with cluster(2) as c, Client(c) as client:
+        pids = client.run(os.getpid)
+        killed = []
+
+        def kill_one():
+            # The first worker seen running the adjustment or the verification dies.
+            deadline = time.time() + 120
+            while time.time() < deadline and not killed:
+                for addr, keys in client.processing().items():
+                    if any(("-adjust" in k or "-verify" in k) for k in map(str, keys)):
+                        os.kill(pids[addr], signal.SIGKILL)
+                        killed.append(addr)
+                        return
+                time.sleep(0.005)
+
+        watcher = threading.Thread(target=kill_one)
+        watcher.start()
+        done = rigor.distributed.process_block(block_copy / "project.toml", client)
+        watcher.join()
+    assert killed, "no worker was killed: the test did not test anything"
+    assert done["verify"]["written"]
+    assert_same_outputs(block_copy / "out", cli_reference)
+
+
+def test_run_unit_refuses_a_bad_unit(block):
+    with pytest.raises(rigor.InputError, match="not a unit of work"):
+        rigor.run_unit({"unit": "georef", "project": str(block / "project.toml"), "strp": 0})
+    with pytest.raises(rigor.InputError, match="has 3 strips"):
+        rigor.run_unit({"unit": "georef", "project": str(block / "project.toml"), "strip": 7})
