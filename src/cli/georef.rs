@@ -3,10 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use crate::crs::Crs;
-use crate::georef::block::{self, BlockJob};
 use crate::georef::{GeorefJob, GeorefReport, run as georef_run};
 use crate::gpu::DeviceChoice;
 use crate::project::Project;
+use crate::stage::georef::{BlockParams, georef_block};
 use anyhow::Result;
 
 /// Georeference one strip: trajectory + raw observations + sensor → LAS/LAZ 1.4.
@@ -177,81 +177,44 @@ fn run_block(
     jobs: Option<usize>,
     device: Option<DeviceChoice>,
 ) -> Result<()> {
-    let start = std::time::Instant::now();
     let project = Project::load(path)?;
-    let dir = dir.map_or_else(|| project.output_dir.clone(), Path::to_path_buf);
-    if dir.is_file() || dir.extension().is_some_and(|e| e == "las" || e == "laz") {
-        return Err(crate::Error::Usage(format!(
-            "-o {}: with --project, -o is the folder for the strips' point clouds",
-            dir.display()
-        ))
-        .into());
-    }
-    if jobs == Some(0) {
-        return Err(crate::Error::Usage("--jobs 0: expected at least 1".into()).into());
-    }
-    let extension = if las { "las" } else { "laz" };
-    let outputs: Vec<(String, PathBuf)> = project
-        .strips
-        .iter()
-        .map(|s| {
-            let ext = if s.delivered().is_some() {
-                "laz"
-            } else {
-                extension
-            };
-            (
-                format!("strip {}'s point cloud", s.name),
-                dir.join(format!("{}.{ext}", s.name)),
-            )
-        })
-        .collect();
-    crate::io::paths::check_project(&project, &[], &outputs)?;
-    crate::io::journal::create_dir_all(&dir)?;
-    let raw: Vec<usize> = (0..project.strips.len())
-        .filter(|&i| project.strips[i].delivered().is_none())
-        .collect();
-    let cores = rayon::current_num_threads();
-    let job = BlockJob {
-        output_dir: dir.clone(),
-        extension: extension.into(),
-        device: DeviceChoice::resolve(device)?,
-        concurrent: jobs.unwrap_or(if cores >= 4 { cores / 2 } else { 2 }),
+    let params = BlockParams {
+        dir: dir.map(Path::to_path_buf),
+        las,
+        jobs,
+        device,
     };
     let pb = super::progress::bar("georef", "pulses");
-    let reports = block::run(&project, &raw, &job, &|p| {
-        pb.set_message(format!(
-            "block {}/{} strips ({})",
-            p.strips_done,
-            p.strips,
-            p.running.join(", ")
-        ));
-        pb.set_length(p.pulses_total);
-        pb.set_position(p.pulses_done);
-    });
+    let outcome = georef_block(
+        &project,
+        &params,
+        &|p| {
+            pb.set_message(format!(
+                "block {}/{} strips ({})",
+                p.strips_done,
+                p.strips,
+                p.running.join(", ")
+            ));
+            pb.set_length(p.pulses_total);
+            pb.set_position(p.pulses_done);
+        },
+        &super::progress::Terminal::default(),
+    );
     pb.finish_and_clear();
-    let reports = reports?;
-    for (job, report) in &reports {
+    let o = outcome?;
+    for (job, report) in &o.reports {
         print_report(job, report);
     }
-    for s in project.strips.iter().filter(|s| s.delivered().is_some()) {
-        crate::stage::planes::delivered_with_sigma(
-            &project,
-            s,
-            &dir,
-            &super::progress::Terminal::default(),
-        )?;
-    }
-    let pulses: u64 = reports.iter().map(|(_, r)| r.pulses).sum();
-    let points: u64 = reports.iter().map(|(_, r)| r.points_written).sum();
-    let secs = start.elapsed().as_secs_f64();
+    let pulses: u64 = o.reports.iter().map(|(_, r)| r.pulses).sum();
+    let points: u64 = o.reports.iter().map(|(_, r)| r.points_written).sum();
     println!(
-        "block {}: {} strips, {points} points in {} ({secs:.1} s, {:.2} M pulses/s, {} at a time)",
+        "block {}: {} strips, {points} points in {} ({:.1} s, {:.2} M pulses/s, {} at a time)",
         project.path.display(),
         project.strips.len(),
-        dir.display(),
-        pulses as f64 / secs.max(1e-9) / 1e6,
-        job.concurrent.min(raw.len().max(1))
+        o.dir.display(),
+        o.seconds,
+        pulses as f64 / o.seconds.max(1e-9) / 1e6,
+        o.concurrent
     );
     Ok(())
 }

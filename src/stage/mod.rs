@@ -6,13 +6,16 @@
 //! own. A stage tells its caller what it does through a [`Reporter`]: the CLI prints lines and
 //! draws progress bars, Python logs or stays silent.
 //!
-//! - [`simulate`]: a survey block with known truth.
+//! - [`simulate`]: a survey block with known truth; [`demo`]: the whole job on one.
+//! - [`georef`]: every strip of a block georeferenced.
 //! - [`planes`]: extract and match the tie planes of a block (`planes.json`).
 //! - [`adjust`]: the block adjustment with all its outputs, and the pre-analysis.
 //! - [`verify`]: verification before and after; [`report`]: the HTML report.
 //! - [`units`]: the block as units of work for many processes (`rigor run-unit`, Dask).
 
 pub mod adjust;
+pub mod demo;
+pub mod georef;
 pub mod planes;
 pub mod report;
 pub mod simulate;
