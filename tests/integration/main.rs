@@ -23,4 +23,5 @@ mod planes;
 mod readers;
 mod report;
 mod simulate;
+mod units;
 mod verify;

@@ -1,0 +1,128 @@
+//! `rigor run-unit`: a block's plan run unit by unit, as a job array would, gives the CLI
+//! verbs' outputs byte for byte; bad units are refused with exit 2.
+
+use std::path::Path;
+use std::process::Command;
+
+use super::common::{rigor_bin, simulate_block};
+
+const SMALL: &str = "[site]\nsize_m = [500.0, 500.0]\n[scene]\nbuildings = 10\ntrees = 20\n[flight]\nstrips = 2\ncross_strips = 1\nlength_m = 300.0\n[scanner]\npulse_rate_hz = 20000.0\n";
+
+fn rigor(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    Command::new(rigor_bin()).args(args).output().unwrap()
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), dst).unwrap();
+        }
+    }
+}
+
+#[test]
+fn the_plan_run_unit_by_unit_equals_the_cli_verbs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sim = simulate_block(tmp.path(), SMALL);
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    copy_dir(&sim, &a);
+    copy_dir(&sim, &b);
+    // The CLI verbs on b.
+    for verb in ["planes", "adjust", "verify", "report"] {
+        let o = rigor(&[
+            verb.as_ref(),
+            "--project".as_ref(),
+            b.join("project.toml").as_os_str(),
+        ]);
+        assert!(
+            o.status.success(),
+            "{verb}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    // The plan on a, one process per unit.
+    let o = rigor(&[
+        "run-unit".as_ref(),
+        "--plan".as_ref(),
+        a.join("project.toml").as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let waves: Vec<Vec<serde_json::Value>> = serde_json::from_slice(&o.stdout).unwrap();
+    let sizes: Vec<usize> = waves.iter().map(Vec::len).collect();
+    assert_eq!(sizes, [3, 1, 1, 2, 1, 1, 3, 1, 1, 1]);
+    for (w, wave) in waves.iter().enumerate() {
+        // Within a wave, in reverse: the order must not matter.
+        for (i, unit) in wave.iter().enumerate().rev() {
+            let f = tmp.path().join(format!("u{w}_{i}.json"));
+            std::fs::write(&f, unit.to_string()).unwrap();
+            let o = rigor(&["run-unit".as_ref(), f.as_os_str()]);
+            assert!(
+                o.status.success(),
+                "{unit}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            let done: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            assert!(done["seconds"].as_f64().is_some(), "{done}");
+        }
+    }
+    let (oa, ob) = (a.join("out"), b.join("out"));
+    let same = |f: &str| {
+        assert_eq!(
+            std::fs::read(oa.join(f)).unwrap(),
+            std::fs::read(ob.join(f)).unwrap(),
+            "{f} differs"
+        )
+    };
+    for f in [
+        "planes.json",
+        "L01.laz",
+        "L03.laz",
+        "sensor.adjusted.toml",
+        "adjusted/L01.laz",
+        "adjusted/L02.laz",
+        "adjusted/L03.laz",
+    ] {
+        same(f);
+    }
+    let json = |d: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(d.join("adjustment.json")).unwrap()).unwrap()
+    };
+    let (ja, jb) = (json(&oa), json(&ob));
+    assert!(!ja["parameters"].as_object().unwrap().is_empty());
+    assert_eq!(ja["parameters"], jb["parameters"]);
+    assert_eq!(ja["strips"], jb["strips"]);
+    assert_eq!(ja["sigma0"], jb["sigma0"]);
+    assert!(oa.join("verification.json").is_file() && oa.join("report.html").is_file());
+    assert!(
+        !oa.join(".units").exists(),
+        "the finish unit removes the intermediate results"
+    );
+}
+
+#[test]
+fn bad_units_are_refused_naming_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let f = tmp.path().join("u.json");
+    std::fs::write(&f, r#"{"unit": "georef", "project": "p.toml", "strp": 0}"#).unwrap();
+    let o = rigor(&["run-unit".as_ref(), f.as_os_str()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("u.json") && err.contains("not a unit of work"),
+        "{err}"
+    );
+    // A later unit before the one it needs.
+    let sim = simulate_block(tmp.path(), SMALL);
+    let unit = serde_json::json!({"unit": "planes_match", "project": sim.join("project.toml")});
+    std::fs::write(&f, unit.to_string()).unwrap();
+    let o = rigor(&["run-unit".as_ref(), f.as_os_str()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("run the unit planes_prepare"), "{err}");
+    assert!(!sim.join("out").exists(), "a refused unit writes nothing");
+}
