@@ -10,7 +10,7 @@
 //! LAStools) all accept, and from which PROJ recovers the code; WKT1 has no geographic 3D CRS,
 //! so EPSG:4979 is written in WKT2:2015, which PROJ (laspy/pyproj, PDAL, GDAL) reads back as 4979.
 //!
-//! Every other CRS — an EPSG code, "EPSG:<horizontal>+<vertical>", WKT, PROJJSON or a PROJ
+//! Every other CRS — an EPSG code, `EPSG:<horizontal>+<vertical>`, WKT, PROJJSON or a PROJ
 //! string — goes through PROJ ([`Crs::Proj`], module [`proj`]). A PROJ definition that is one of
 //! the three above (a WKT of EPSG:32611, say) becomes that variant, so the fast path applies.
 

@@ -49,7 +49,7 @@ impl Sums {
         self.count += 1;
     }
 
-    /// N[i][j] for any i, j.
+    /// N\[i\]\[j\] for any i, j.
     #[inline]
     pub fn n(&self, m: usize, i: usize, j: usize) -> f64 {
         let (i, j) = if i <= j { (i, j) } else { (j, i) };

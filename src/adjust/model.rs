@@ -9,7 +9,7 @@
 //! vertical planes.
 //!
 //! All partial derivatives come from the sensor model's analytic Jacobian
-//! ([`crate::uncertainty::jacobian`]), in NED at the trajectory point; one row vector
+//! ([`crate::uncertainty::jacobian`](mod@crate::uncertainty::jacobian)), in NED at the trajectory point; one row vector
 //! m = (R_ECEF^ENU R_LGF^ECEF)ᵀ n turns each NED partial into a scalar ∂g/∂·. The strip
 //! corrections are constant offsets of the trajectory observations, so their partials are the
 //! first six of D.

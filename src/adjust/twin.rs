@@ -83,7 +83,7 @@ pub struct Params {
     /// Which of the nine calibration partials and six strip partials the row holds.
     pub cal_idx: [u32; 9],
     pub strip_idx: [u32; 6],
-    /// Entry e is Σ z_i z_j with (i, j) = (pairs[e] & 255, pairs[e] >> 8).
+    /// Entry e is Σ z_i z_j with (i, j) = (`pairs[e] & 255`, `pairs[e] >> 8`).
     pub pairs: [u32; ENTRIES],
 }
 

@@ -2,7 +2,7 @@
 //! turned back into the observations they were computed from (MODEL.md §8), so that their
 //! covariance, the block adjustment and adjusted points follow exactly as for raw records.
 //!
-//! [`recover`] is the inverse model, [`timebase`] matches the strip's GPS times to the
+//! [`recover`](mod@recover) is the inverse model, [`timebase`] matches the strip's GPS times to the
 //! trajectory's, [`source`] recovers a strip's points with the checks they share and streams
 //! them as raw observations, [`along_track`] summarises the recovered ψ, [`extra_bytes`] lays
 //! out a rewrite's extra bytes, and [`tpu`] streams a strip through all of them into a LAS/LAZ

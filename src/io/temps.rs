@@ -1,5 +1,5 @@
 //! The process's live temporary files: every one is created and renamed into place through
-//! here, under one lock, so that an interrupt ([`interrupted`]) sees a consistent set, removes
+//! here, under one lock, so that an interrupt (`interrupted`) sees a consistent set, removes
 //! them all and rolls the run's [`super::journal`] back before the process exits.
 //!
 //! Names are `.{target name}.{pid}-{n}.tmp` beside the target: hidden, unique per process and
@@ -115,7 +115,7 @@ pub fn discard(temp: &Path) {
 }
 
 /// A temporary folder `.{name}.{pid}-{n}.tmp` in `parent` (after sweeping it of stale ones),
-/// removed by [`interrupted`] or [`remove_folder`].
+/// removed by `interrupted` or [`remove_folder`].
 pub fn create_folder(parent: &Path, name: &str) -> Result<PathBuf> {
     let mut s = lock();
     s.sweep_once(parent);

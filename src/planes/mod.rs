@@ -1,5 +1,5 @@
 //! Planar surfaces for the strip adjustment (ADJUSTMENT.md §1, §2, §6): per-strip extraction
-//! ([`extract`]), correspondence across strips into tie planes ([`matching`]), control planes,
+//! ([`extract`](mod@extract)), correspondence across strips into tie planes ([`matching`]), control planes,
 //! and the diversity report that says which parameters the planes can determine.
 
 pub mod extract;

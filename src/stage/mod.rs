@@ -11,9 +11,11 @@
 //! - [`planes`]: extract and match the tie planes of a block (`planes.json`).
 //! - [`adjust`]: the block adjustment with all its outputs, and the pre-analysis.
 //! - [`verify`]: verification before and after; [`report`]: the HTML report.
+//! - [`calibrate`]: lab calibration of range and scan angle.
 //! - [`units`]: the block as units of work for many processes (`rigor run-unit`, Dask).
 
 pub mod adjust;
+pub mod calibrate;
 pub mod demo;
 pub mod georef;
 pub mod planes;

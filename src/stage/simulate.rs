@@ -56,7 +56,7 @@ pub fn check_block_output(config: Option<&Path>, dir: &Path) -> Result<()> {
     crate::io::paths::check_distinct(&[("--config", config)], &outputs)
 }
 
-/// Simulates into `dir`, reporting each strip's progress as task "simulate <strip>".
+/// Simulates into `dir`, reporting each strip's progress as task `simulate <strip>`.
 pub fn simulate(config: SimConfig, dir: &Path, reporter: &dyn Reporter) -> Result<SimSummary> {
     let sim = Simulation::new(config)?;
     crate::io::journal::create_dir_all(dir)?;

@@ -221,7 +221,7 @@ impl Default for VerifyOptions {
     }
 }
 
-/// Default of [`VerifyOptions::max_member_rms_m`]: five times a typical 3 cm point noise.
+/// Default of `VerifyOptions::max_member_rms_m`: five times a typical 3 cm point noise.
 pub const DEFAULT_MAX_MEMBER_RMS_M: f64 = 0.15;
 
 impl VerifyOptions {

@@ -1,0 +1,65 @@
+#!/usr/bin/env python3
+"""rigor.distributed's overhead: a block processed by the CLI verbs one after the other
+(`rigor planes` georeferences the strips, then adjust, verify, report) beside
+rigor.distributed.process_block on a LocalCluster with 1, 2 and 4 workers, wall clock.
+
+    target/python-venv/bin/python benches/distributed_block.py [--preset demo | --config sim.toml]
+
+Needs the package installed (`pip install "./python[distributed]"`) and the CLI built.
+"""
+
+import argparse
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+from dask.distributed import Client, LocalCluster
+
+import rigor.distributed
+
+REPO = Path(__file__).resolve().parents[1]
+RIGOR = os.environ.get("RIGOR_BIN", str(REPO / "target" / "release" / "rigor"))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--preset", default="demo")
+    ap.add_argument("--config")
+    ap.add_argument("--workers", default="1,2,4")
+    a = ap.parse_args()
+    root = Path(tempfile.mkdtemp(prefix="rigor-dist-"))
+    try:
+        src = root / "sim"
+        how = ["--config", a.config] if a.config else ["--preset", a.preset]
+        subprocess.run([RIGOR, "simulate", *how, "-o", str(src)], check=True, capture_output=True)
+        ref = root / "cli"
+        shutil.copytree(src, ref)
+        t = time.perf_counter()
+        for verb in ["planes", "adjust", "verify", "report"]:
+            subprocess.run([RIGOR, verb, "--project", str(ref / "project.toml")], check=True,
+                           capture_output=True)
+        cli = time.perf_counter() - t
+        print(f"CLI verbs one after the other: {cli:.1f} s")
+        for n in map(int, a.workers.split(",")):
+            d = root / f"w{n}"
+            shutil.copytree(src, d)
+            t0 = time.perf_counter()
+            with LocalCluster(n_workers=n, threads_per_worker=1, host="127.0.0.1",
+                              dashboard_address=None) as c, Client(c) as client:
+                t1 = time.perf_counter()
+                done = rigor.distributed.process_block(d / "project.toml", client)
+                t2 = time.perf_counter()
+            work = sum(u["seconds"] for u in done.values())
+            print(f"{n} worker(s): process_block {t2 - t1:.1f} s (units' own time {work:.1f} s), "
+                  f"cluster start {t1 - t0:.1f} s")
+            same = (d / "out" / "planes.json").read_bytes() == (ref / "out" / "planes.json").read_bytes()
+            print(f"  planes.json identical to the CLI's: {same}")
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
