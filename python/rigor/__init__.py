@@ -14,6 +14,11 @@ Example::
     pts = rigor.georeference(traj, sensor, obs["time"], obs["range"], obs["scan_angle"])
     pts["x"], pts["sigma_z"], pts["crs"]
 
+From files to a LAS/LAZ file, as ``rigor georef`` does::
+
+    rigor.georef("L01.obs", "L01.laz", trajectory="L01.out", sensor="sensor.toml",
+                 accuracy="L01.smrmsg", crs="EPSG:32632")
+
 A whole block, stage by stage (what ``rigor demo`` does)::
 
     block = rigor.simulate("sim", preset="demo")
@@ -38,6 +43,7 @@ from ._rigor import (
     __version__,
     adjust,
     extract_planes,
+    georef,
     georef_strip,
     plan,
     pre_analysis,
@@ -58,6 +64,7 @@ __all__ = [
     "__version__",
     "adjust",
     "extract_planes",
+    "georef",
     "georef_strip",
     "georeference",
     "plan",

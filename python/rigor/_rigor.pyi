@@ -66,6 +66,19 @@ def georeference(
     crs: str,
     uncertainty: bool,
 ) -> dict[str, Any]: ...
+def georef(
+    observations: _Path,
+    output: _Path,
+    *,
+    trajectory: Optional[_Path] = None,
+    sensor: Optional[_Path] = None,
+    accuracy: Optional[_Path] = None,
+    crs: str = "utm",
+    uncertainty: bool = True,
+    strip_id: int = 1,
+    precision_map: Optional[_Path] = None,
+    device: Optional[str] = None,
+) -> dict[str, Any]: ...
 def read_observations(path: _Path) -> dict[str, npt.NDArray[Any]]: ...
 def read_las(path: _Path) -> dict[str, Any]: ...
 def simulate(

@@ -561,6 +561,56 @@ impl PyProject {
     }
 }
 
+/// Georeferences one strip from its files into a LAS/LAZ 1.4 file (`rigor georef`).
+#[pyfunction]
+#[pyo3(signature = (observations, output, *, trajectory=None, sensor=None, accuracy=None, crs="utm", uncertainty=true, strip_id=1, precision_map=None, device=None))]
+#[allow(clippy::too_many_arguments)]
+fn georef<'py>(
+    py: Python<'py>,
+    observations: PathBuf,
+    output: PathBuf,
+    trajectory: Option<PathBuf>,
+    sensor: Option<PathBuf>,
+    accuracy: Option<PathBuf>,
+    crs: &str,
+    uncertainty: bool,
+    strip_id: u16,
+    precision_map: Option<PathBuf>,
+    device: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let crs: Crs = crs
+        .parse()
+        .map_err(|e| usage(format!("crs {crs:?}: {e}")))?;
+    let job = rigor::georef::GeorefJob {
+        trajectory,
+        accuracy,
+        observations,
+        sensor,
+        crs,
+        output,
+        strip_id,
+        uncertainty,
+        precision_map,
+        device: DeviceChoice::resolve(device_choice(device)?).map_err(to_py)?,
+        adjustment: None,
+        scale: None,
+    };
+    let messages = Messages::default();
+    let report = py
+        .detach(|| stage::journaled(|| stage::georef::georef_strip(&job, &messages)))
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("output", job.output.clone())?;
+    d.set_item("pulses", report.pulses)?;
+    d.set_item("points", report.points_written)?;
+    d.set_item("outside_trajectory", report.outside_trajectory)?;
+    d.set_item("in_trajectory_gaps", report.in_trajectory_gaps)?;
+    d.set_item("crs", report.crs.to_string())?;
+    d.set_item("seconds", report.seconds)?;
+    d.set_item("messages", messages.take())?;
+    Ok(d)
+}
+
 /// Simulates a block with known truth into `output` (a preset or a sim.toml).
 #[pyfunction]
 #[pyo3(signature = (output, preset=None, config=None))]
@@ -897,6 +947,7 @@ fn _rigor(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyProject>()?;
     for f in [
         wrap_pyfunction!(georeference, m)?,
+        wrap_pyfunction!(georef, m)?,
         wrap_pyfunction!(read_observations, m)?,
         wrap_pyfunction!(read_las, m)?,
         wrap_pyfunction!(simulate, m)?,

@@ -170,3 +170,26 @@ def test_the_gil_is_released_while_georeferencing(block):
     inside = [t for t in stamps if start + margin < t < end - margin]
     assert end - start > 0.02, end - start
     assert len(inside) > 1000, len(inside)
+
+
+def test_georef_from_files_writes_the_cli_file(block, tmp_path):
+    ours = tmp_path / "ours.laz"
+    cli = tmp_path / "cli.laz"
+    args = dict(trajectory=block / "L02.out", sensor=block / "sensor.toml",
+                accuracy=block / "L02.smrmsg", crs="utm:32N", strip_id=2)
+    done = rigor.georef(block / "L02.obs", ours, **args)
+    assert done["points"] > 90_000 and done["crs"] == "utm:32N"
+    p = run_cli(
+        "georef", "--observations", block / "L02.obs", "--trajectory", block / "L02.out",
+        "--sensor", block / "sensor.toml", "--accuracy", block / "L02.smrmsg",
+        "--crs", "utm:32N", "--strip-id", 2, "-o", cli,
+    )
+    assert p.returncode == 0, p.stderr
+    assert ours.read_bytes() == cli.read_bytes()
+    with pytest.raises(rigor.InputError, match="must end in .las or .laz"):
+        rigor.georef(block / "L02.obs", tmp_path / "x.txt", **args)
+    odd = tmp_path / "obs.laz"  # observations under a point cloud's name
+    odd.write_bytes((block / "L02.obs").read_bytes())
+    with pytest.raises(rigor.InputError, match="--observations"):
+        rigor.georef(odd, odd, **args)
+    assert odd.read_bytes() == (block / "L02.obs").read_bytes(), "an input is never overwritten"

@@ -3,10 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use crate::crs::Crs;
-use crate::georef::{GeorefJob, GeorefReport, run as georef_run};
+use crate::georef::{GeorefJob, GeorefReport};
 use crate::gpu::DeviceChoice;
 use crate::project::Project;
-use crate::stage::georef::{BlockParams, georef_block};
+use crate::stage::georef::{BlockParams, georef_block, georef_strip};
 use anyhow::Result;
 
 /// Georeference one strip: trajectory + raw observations + sensor → LAS/LAZ 1.4.
@@ -84,29 +84,12 @@ pub fn run(a: Args) -> Result<()> {
         .as_deref()
         .map(|s| parse_scale(s, crs.is_geographic()))
         .transpose()?;
-    super::check_point_cloud_name(&output)?;
-    let mut inputs = vec![("--observations", observations.as_path())];
-    for (option, path) in [
-        ("--trajectory", &a.trajectory),
-        ("--accuracy", &a.accuracy),
-        ("--sensor", &a.sensor),
-    ] {
-        if let Some(p) = path {
-            inputs.push((option, p.as_path()));
-        }
-    }
-    let mut outputs = vec![("-o", output.as_path())];
-    if let Some(map) = &a.precision_map {
-        crate::io::paths::check_extension("--precision-map", map, "a PNG picture", &["png"])?;
-        outputs.push(("--precision-map", map.as_path()));
-    }
-    crate::io::paths::check_distinct(&inputs, &outputs)?;
     let job = GeorefJob {
         trajectory: a.trajectory,
         accuracy: a.accuracy,
         observations,
         sensor: a.sensor,
-        crs: crs.clone(),
+        crs,
         output,
         strip_id: a.strip_id.unwrap_or(1),
         uncertainty: !a.no_uncertainty,
@@ -115,24 +98,7 @@ pub fn run(a: Args) -> Result<()> {
         adjustment: None,
         scale,
     };
-    if let Ok(frame) = crate::georef::output::OutputFrame::new(crs.clone().resolve(0.0, 0.0))
-        && let Some((op, accuracy, missing)) = frame.operation()
-    {
-        println!(
-            "PROJ: {op}{}",
-            accuracy.map_or(String::new(), |a| format!(" (accuracy {a} m)"))
-        );
-        if !missing.is_empty() {
-            eprintln!(
-                "warning: more accurate transformations need the grid(s) {}, which are not \
-                 installed; with them PROJ would likely choose another one (and other \
-                 coordinates)",
-                missing.join(", ")
-            );
-        }
-    }
-    let report =
-        super::progress::with_bar("georef", "pulses", |progress| georef_run(&job, progress))?;
+    let report = georef_strip(&job, &super::progress::Terminal::default())?;
     print_report(&job, &report);
     Ok(())
 }

@@ -99,21 +99,6 @@ pub fn main() -> ExitCode {
     }
 }
 
-/// A point cloud output must be named `.las` or `.laz` (the extension picks the compression).
-fn check_point_cloud_name(path: &std::path::Path) -> crate::Result<()> {
-    let ext = path
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase());
-    if matches!(ext.as_deref(), Some("las" | "laz")) {
-        Ok(())
-    } else {
-        Err(crate::Error::Usage(format!(
-            "-o {}: the point cloud's file name must end in .las or .laz",
-            path.display()
-        )))
-    }
-}
-
 /// The error and its causes, each text once: a rigor error already quotes its OS error (and
 /// `{:#}` would repeat it), so a cause whose text is already said is left out.
 fn message(e: &anyhow::Error) -> String {

@@ -46,7 +46,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    super::check_point_cloud_name(&a.output)?;
+    crate::stage::georef::check_point_cloud_name(&a.output)?;
     if let Some(d) = a.max_along_track
         && !(d.is_finite() && d > 0.0 && d < 90.0)
     {

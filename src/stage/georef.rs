@@ -1,5 +1,6 @@
-//! Every strip of a block georeferenced in one call (`rigor georef --project`): the raw
-//! strips several at a time ([`crate::georef::block`]), then the delivered strips given σ.
+//! Georeferencing (`rigor georef`): one strip from its files, with the checks of its inputs
+//! and outputs; or every strip of a block in one call (`--project`): the raw strips several
+//! at a time ([`crate::georef::block`]), then the delivered strips given σ.
 
 use std::path::{Path, PathBuf};
 
@@ -9,6 +10,60 @@ use crate::georef::{GeorefJob, GeorefReport};
 use crate::gpu::DeviceChoice;
 use crate::project::Project;
 use crate::{Error, Result};
+
+/// A point cloud output must be named `.las` or `.laz` (the extension picks the compression).
+pub fn check_point_cloud_name(path: &Path) -> Result<()> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    if matches!(ext.as_deref(), Some("las" | "laz")) {
+        Ok(())
+    } else {
+        Err(Error::Usage(format!(
+            "-o {}: the point cloud's file name must end in .las or .laz",
+            path.display()
+        )))
+    }
+}
+
+/// Georeferences one strip (`rigor georef`): its outputs checked against its inputs first,
+/// the PROJ operation and any missing grid reported, progress as task "georef".
+pub fn georef_strip(job: &GeorefJob, reporter: &dyn Reporter) -> Result<GeorefReport> {
+    check_point_cloud_name(&job.output)?;
+    let mut inputs = vec![("--observations", job.observations.as_path())];
+    for (option, path) in [
+        ("--trajectory", &job.trajectory),
+        ("--accuracy", &job.accuracy),
+        ("--sensor", &job.sensor),
+    ] {
+        if let Some(p) = path {
+            inputs.push((option, p.as_path()));
+        }
+    }
+    let mut outputs = vec![("-o", job.output.as_path())];
+    if let Some(map) = &job.precision_map {
+        crate::io::paths::check_extension("--precision-map", map, "a PNG picture", &["png"])?;
+        outputs.push(("--precision-map", map.as_path()));
+    }
+    crate::io::paths::check_distinct(&inputs, &outputs)?;
+    if let Ok(frame) = crate::georef::output::OutputFrame::new(job.crs.clone().resolve(0.0, 0.0))
+        && let Some((op, accuracy, missing)) = frame.operation()
+    {
+        reporter.message(&format!(
+            "PROJ: {op}{}",
+            accuracy.map_or(String::new(), |a| format!(" (accuracy {a} m)"))
+        ));
+        if !missing.is_empty() {
+            reporter.warning(&format!(
+                "more accurate transformations need the grid(s) {}, which are not installed; with them PROJ would likely choose another one (and other coordinates)",
+                missing.join(", ")
+            ));
+        }
+    }
+    super::with_progress(reporter, "georef", "pulses", |progress| {
+        crate::georef::run(job, progress)
+    })
+}
 
 /// How to georeference a block.
 #[derive(Debug, Clone, Default)]
