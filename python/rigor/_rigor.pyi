@@ -1,12 +1,14 @@
 """Typed stubs of rigor's native module (rigor._rigor); see the rigor package's docstrings."""
 
 from os import PathLike
-from typing import Any, Optional, Sequence, Union
+from typing import Any, Callable, Optional, Sequence, Union
 
 import numpy as np
 import numpy.typing as npt
 
 _Path = Union[str, PathLike[str]]
+# progress(task, done, total): called as work advances (with the GIL; exceptions are printed).
+_Progress = Optional[Callable[[str, int, int], Any]]
 
 __version__: str
 
@@ -78,11 +80,16 @@ def georef(
     strip_id: int = 1,
     precision_map: Optional[_Path] = None,
     device: Optional[str] = None,
+    progress: _Progress = None,
 ) -> dict[str, Any]: ...
 def read_observations(path: _Path) -> dict[str, npt.NDArray[Any]]: ...
 def read_las(path: _Path) -> dict[str, Any]: ...
 def simulate(
-    output: _Path, preset: Optional[str] = None, config: Optional[_Path] = None
+    output: _Path,
+    preset: Optional[str] = None,
+    config: Optional[_Path] = None,
+    *,
+    progress: _Progress = None,
 ) -> dict[str, Any]: ...
 def georef_strip(
     project: Project,
@@ -90,6 +97,8 @@ def georef_strip(
     output_dir: Optional[_Path] = None,
     extension: str = "laz",
     device: Optional[str] = None,
+    *,
+    progress: _Progress = None,
 ) -> dict[str, Any]: ...
 def extract_planes(
     project: Project,
@@ -98,6 +107,8 @@ def extract_planes(
     cell: Optional[float] = None,
     write_las: Optional[_Path] = None,
     device: Optional[str] = None,
+    *,
+    progress: _Progress = None,
 ) -> dict[str, Any]: ...
 def adjust(
     project: Project,
@@ -111,6 +122,7 @@ def adjust(
     knot_spacing: Optional[float] = None,
     estimate: Optional[Sequence[str]] = None,
     device: Optional[str] = None,
+    progress: _Progress = None,
 ) -> dict[str, Any]: ...
 def pre_analysis(
     config: _Path,

@@ -47,22 +47,44 @@ fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py
     py.import("json")?.call_method1("loads", (text,))
 }
 
-/// Collects a stage's messages, for the caller to log or show.
+/// Collects a stage's messages, for the caller to log or show, and hands its progress to an
+/// optional Python callable `progress(task, done, total)` (called with the GIL taken; an
+/// exception it raises is printed, not propagated: the work goes on).
 #[derive(Default)]
-struct Messages(std::sync::Mutex<Vec<String>>);
+struct Messages {
+    lines: std::sync::Mutex<Vec<String>>,
+    progress: Option<Py<PyAny>>,
+}
 
 impl Reporter for Messages {
     fn message(&self, text: &str) {
-        self.0
+        self.lines
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .push(text.to_string());
     }
+
+    fn progress(&self, task: &str, _unit: &str, done: u64, total: u64) {
+        if let Some(callback) = &self.progress {
+            Python::attach(|py| {
+                if let Err(e) = callback.call1(py, (task, done, total)) {
+                    e.print(py);
+                }
+            });
+        }
+    }
 }
 
 impl Messages {
+    fn with(progress: Option<Py<PyAny>>) -> Messages {
+        Messages {
+            progress,
+            ..Messages::default()
+        }
+    }
+
     fn take(self) -> Vec<String> {
-        self.0.into_inner().unwrap_or_else(|e| e.into_inner())
+        self.lines.into_inner().unwrap_or_else(|e| e.into_inner())
     }
 }
 
@@ -563,7 +585,7 @@ impl PyProject {
 
 /// Georeferences one strip from its files into a LAS/LAZ 1.4 file (`rigor georef`).
 #[pyfunction]
-#[pyo3(signature = (observations, output, *, trajectory=None, sensor=None, accuracy=None, crs="utm", uncertainty=true, strip_id=1, precision_map=None, device=None))]
+#[pyo3(signature = (observations, output, *, trajectory=None, sensor=None, accuracy=None, crs="utm", uncertainty=true, strip_id=1, precision_map=None, device=None, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn georef<'py>(
     py: Python<'py>,
@@ -577,6 +599,7 @@ fn georef<'py>(
     strip_id: u16,
     precision_map: Option<PathBuf>,
     device: Option<&str>,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let crs: Crs = crs
         .parse()
@@ -595,7 +618,7 @@ fn georef<'py>(
         adjustment: None,
         scale: None,
     };
-    let messages = Messages::default();
+    let messages = Messages::with(progress);
     let report = py
         .detach(|| stage::journaled(|| stage::georef::georef_strip(&job, &messages)))
         .map_err(to_py)?;
@@ -613,14 +636,15 @@ fn georef<'py>(
 
 /// Simulates a block with known truth into `output` (a preset or a sim.toml).
 #[pyfunction]
-#[pyo3(signature = (output, preset=None, config=None))]
+#[pyo3(signature = (output, preset=None, config=None, *, progress=None))]
 fn simulate<'py>(
     py: Python<'py>,
     output: PathBuf,
     preset: Option<String>,
     config: Option<PathBuf>,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let messages = Messages::default();
+    let messages = Messages::with(progress);
     let s = py
         .detach(|| {
             stage::journaled(|| {
@@ -647,7 +671,7 @@ fn simulate<'py>(
 /// Georeferences strip `index` of the project (raw observations) into `output_dir`
 /// (default: the project's output folder) as `<strip>.<extension>` with σ.
 #[pyfunction]
-#[pyo3(signature = (project, index, output_dir=None, extension="laz", device=None))]
+#[pyo3(signature = (project, index, output_dir=None, extension="laz", device=None, *, progress=None))]
 fn georef_strip<'py>(
     py: Python<'py>,
     project: &PyProject,
@@ -655,6 +679,7 @@ fn georef_strip<'py>(
     output_dir: Option<PathBuf>,
     extension: &str,
     device: Option<&str>,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let p = &project.inner;
     if index >= p.strips.len() {
@@ -670,12 +695,16 @@ fn georef_strip<'py>(
     }
     let device = DeviceChoice::resolve(device_choice(device)?).map_err(to_py)?;
     let dir = output_dir.unwrap_or_else(|| p.output_dir.clone());
+    let messages = Messages::with(progress);
+    let task = format!("georef {}", p.strips[index].name);
     let report = py
         .detach(|| {
             stage::journaled(|| {
                 rigor::io::journal::create_dir_all(&dir)?;
                 let job = rigor::georef::block::strip_job(p, index, &dir, extension, device)?;
-                let report = rigor::georef::run(&job, &|_, _| {})?;
+                let report = stage::with_progress(&messages, &task, "pulses", |progress| {
+                    rigor::georef::run(&job, progress)
+                })?;
                 Ok((job.output, report))
             })
         })
@@ -692,7 +721,7 @@ fn georef_strip<'py>(
 
 /// Extracts and matches the block's tie planes (`rigor planes`).
 #[pyfunction]
-#[pyo3(signature = (project, output=None, las=None, cell=None, write_las=None, device=None))]
+#[pyo3(signature = (project, output=None, las=None, cell=None, write_las=None, device=None, *, progress=None))]
 fn extract_planes<'py>(
     py: Python<'py>,
     project: &PyProject,
@@ -701,6 +730,7 @@ fn extract_planes<'py>(
     cell: Option<f64>,
     write_las: Option<PathBuf>,
     device: Option<&str>,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let params = stage::planes::PlanesParams {
         output,
@@ -709,7 +739,7 @@ fn extract_planes<'py>(
         write_las,
         cell,
     };
-    let messages = Messages::default();
+    let messages = Messages::with(progress);
     let o = py
         .detach(|| {
             stage::journaled(|| stage::planes::extract_planes(&project.inner, &params, &messages))
@@ -764,7 +794,7 @@ fn adjust_params(
 
 /// Adjusts the block (`rigor adjust`); returns adjustment.json's content.
 #[pyfunction]
-#[pyo3(signature = (project, *, planes=None, write_strips=true, max_iterations=12, snooping=3.5, trajectory_correlation=None, strip_corrections=None, knot_spacing=None, estimate=None, device=None))]
+#[pyo3(signature = (project, *, planes=None, write_strips=true, max_iterations=12, snooping=3.5, trajectory_correlation=None, strip_corrections=None, knot_spacing=None, estimate=None, device=None, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn adjust<'py>(
     py: Python<'py>,
@@ -778,6 +808,7 @@ fn adjust<'py>(
     knot_spacing: Option<f64>,
     estimate: Option<Vec<String>>,
     device: Option<&str>,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let params = adjust_params(
         planes,
@@ -790,7 +821,7 @@ fn adjust<'py>(
         estimate,
         device,
     )?;
-    let messages = Messages::default();
+    let messages = Messages::with(progress);
     let doc = py
         .detach(|| {
             stage::journaled(|| {

@@ -193,3 +193,25 @@ def test_georef_from_files_writes_the_cli_file(block, tmp_path):
     with pytest.raises(rigor.InputError, match="--observations"):
         rigor.georef(odd, odd, **args)
     assert odd.read_bytes() == (block / "L02.obs").read_bytes(), "an input is never overwritten"
+
+
+def test_progress_reaches_python_and_a_failing_callback_does_not_stop_the_work(block, tmp_path):
+    calls = []
+    done = rigor.georef(
+        block / "L01.obs", tmp_path / "a.las", trajectory=block / "L01.out",
+        sensor=block / "sensor.toml", crs="utm:32N",
+        progress=lambda task, n, total: calls.append((task, n, total)),
+    )
+    assert len(calls) >= 2, calls
+    assert all(t == "georef" for t, _, _ in calls)
+    counts = [n for _, n, _ in calls]
+    assert counts == sorted(counts) and counts[-1] == calls[-1][2] == done["pulses"]
+
+    def broken(task, n, total):
+        raise RuntimeError("a broken progress callback")
+
+    again = rigor.georef(
+        block / "L01.obs", tmp_path / "b.las", trajectory=block / "L01.out",
+        sensor=block / "sensor.toml", crs="utm:32N", progress=broken,
+    )
+    assert again["points"] == done["points"]
