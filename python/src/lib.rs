@@ -722,6 +722,7 @@ fn georef_strip<'py>(
 /// Extracts and matches the block's tie planes (`rigor planes`).
 #[pyfunction]
 #[pyo3(signature = (project, output=None, las=None, cell=None, write_las=None, device=None, *, progress=None))]
+#[allow(clippy::too_many_arguments)]
 fn extract_planes<'py>(
     py: Python<'py>,
     project: &PyProject,
