@@ -222,10 +222,9 @@ impl PyTrajectory {
             heading: angle(&heading),
             accuracy: None,
         };
-        Ok(PyTrajectory {
-            inner,
-            name: PathBuf::from("<trajectory arrays>"),
-        })
+        let name = PathBuf::from("<trajectory arrays>");
+        inner.check_epochs(&name).map_err(to_py)?;
+        Ok(PyTrajectory { inner, name })
     }
 
     fn __len__(&self) -> usize {

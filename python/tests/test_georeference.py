@@ -215,3 +215,33 @@ def test_progress_reaches_python_and_a_failing_callback_does_not_stop_the_work(b
         sensor=block / "sensor.toml", crs="utm:32N", progress=broken,
     )
     assert again["points"] == done["points"]
+
+
+def test_trajectory_arrays_are_checked_like_a_file(block):
+    a = rigor.Trajectory.load(block / "L01.out").to_arrays()
+    cols = [a[k] for k in ["time", "lat", "lon", "height", "roll", "pitch", "heading"]]
+    bad = [c.copy() for c in cols]
+    bad[1][3] = np.nan
+    with pytest.raises(rigor.InputError, match=r"record 4, field 'latitude': NaN is not a finite"):
+        rigor.Trajectory.from_arrays(*bad)
+    bad = [c.copy() for c in cols]
+    bad[0] = bad[0][::-1].copy()
+    with pytest.raises(rigor.InputError, match=r"record 2, field 'time'.*strictly increasing"):
+        rigor.Trajectory.from_arrays(*bad)
+    with pytest.raises(rigor.InputError, match="needs at least 2"):
+        rigor.Trajectory.from_arrays(*[c[:1] for c in cols])
+    bad = [c.copy() for c in cols]
+    bad[1] = np.full_like(bad[1], 95.0)
+    with pytest.raises(rigor.InputError, match=r"field 'latitude'.*outside ±90°"):
+        rigor.Trajectory.from_arrays(*bad)
+    # Degrees given as radians: a latitude of 47 rad.
+    with pytest.raises(rigor.InputError, match=r"record 1, field 'latitude'.*angle units"):
+        rigor.Trajectory.from_arrays(*cols, degrees=False)
+    # Radians of a plausible latitude but degrees of attitude read as radians: the
+    # plausibility checks refuse the roll when the trajectory is used.
+    mixed = [c.copy() for c in cols]
+    mixed[1], mixed[2] = np.radians(mixed[1]), np.radians(mixed[2])
+    rad = rigor.Trajectory.from_arrays(*mixed, degrees=False)
+    traj, sensor, obs = strip_inputs(block)
+    with pytest.raises(rigor.InputError, match="field 'roll'|field 'pitch'|field 'heading'"):
+        georeference(rad, sensor, {k: v[:1000] for k, v in obs.items()})

@@ -165,6 +165,48 @@ impl Trajectory {
         self.time.is_empty()
     }
 
+    /// Checks epochs that did not come through a reader (arrays from Python): the readers'
+    /// rules, at least 2 epochs of equal-length columns, every value finite, time strictly
+    /// increasing, latitude within ±90°. `name` stands for the source in messages, an
+    /// epoch's record number is its 1-based index.
+    pub fn check_epochs(&self, name: &Path) -> Result<()> {
+        let n = self.time.len();
+        let columns = [
+            ("latitude", &self.lat),
+            ("longitude", &self.lon),
+            ("height", &self.height),
+            ("roll", &self.roll),
+            ("pitch", &self.pitch),
+            ("heading", &self.heading),
+        ];
+        if let Some((field, c)) = columns.iter().find(|(_, c)| c.len() != n) {
+            return Err(Error::file(
+                name,
+                format!("{} values of {field} for {n} times: one per epoch", c.len()),
+            ));
+        }
+        if n < 2 {
+            return Err(Error::file(
+                name,
+                format!("holds {n} epoch(s); a trajectory needs at least 2"),
+            ));
+        }
+        let mut check = Checker::new(name);
+        for i in 0..n {
+            let record = i as u64 + 1;
+            check.time(record, self.time[i])?;
+            for (field, c) in &columns {
+                check.finite(record, field, c[i])?;
+            }
+            check.latitude(
+                record,
+                self.lat[i],
+                &format!("{:.6}°", self.lat[i].to_degrees()),
+            )?;
+        }
+        Ok(())
+    }
+
     /// First and last epoch time (s); NaN for an empty trajectory.
     pub fn span(&self) -> (f64, f64) {
         let first = self.time.first().copied().unwrap_or(f64::NAN);
@@ -494,5 +536,44 @@ mod tests {
                 let _ = csv::read(&p, window);
             }
         }
+    }
+
+    /// Epochs from arrays: the readers' rules, each failure naming the epoch and field.
+    #[test]
+    fn check_epochs_names_the_epoch_and_field() {
+        let good = || Trajectory {
+            time: vec![0.0, 1.0, 2.0],
+            lat: vec![0.8; 3],
+            lon: vec![0.1; 3],
+            height: vec![500.0; 3],
+            roll: vec![0.0; 3],
+            pitch: vec![0.0; 3],
+            heading: vec![1.0; 3],
+            accuracy: None,
+        };
+        let name = Path::new("<arrays>");
+        assert!(good().check_epochs(name).is_ok());
+        let err = |t: Trajectory| t.check_epochs(name).unwrap_err().to_string();
+        let mut t = good();
+        t.height[2] = f64::INFINITY;
+        assert!(err(t).contains("record 3, field 'height'"));
+        let mut t = good();
+        t.time[1] = 0.0;
+        assert!(err(t).contains("record 2, field 'time'"));
+        let mut t = good();
+        t.lat[0] = 2.0;
+        assert!(err(t).contains("record 1, field 'latitude'"));
+        let mut t = good();
+        t.roll.pop();
+        assert!(err(t).contains("2 values of roll for 3 times"));
+        let mut t = good();
+        t.time.truncate(1);
+        t.lat.truncate(1);
+        t.lon.truncate(1);
+        t.height.truncate(1);
+        t.roll.truncate(1);
+        t.pitch.truncate(1);
+        t.heading.truncate(1);
+        assert!(err(t).contains("at least 2"));
     }
 }
