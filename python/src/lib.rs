@@ -470,6 +470,57 @@ fn read_observations<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py,
             }
         })
         .map_err(to_py)?;
+    pulses_to_dict(py, &pulses)
+}
+
+/// An observation file in chunks of at most `size` records (bounded memory for files larger
+/// than it): iterate for dicts of arrays as `read_observations` gives.
+#[pyclass(module = "rigor", name = "ObservationChunks")]
+struct ObservationChunks {
+    reader: rigor::observations::ObservationReader,
+    size: usize,
+}
+
+#[pymethods]
+impl ObservationChunks {
+    fn __iter__(slf: PyRef<'_, Self>) -> PyRef<'_, Self> {
+        slf
+    }
+
+    fn __next__<'py>(
+        mut slf: PyRefMut<'py, Self>,
+        py: Python<'py>,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let size = slf.size;
+        let reader = &mut slf.reader;
+        let chunk = py
+            .detach(|| -> rigor::Result<Vec<Pulse>> {
+                let mut chunk = Vec::with_capacity(size.min(1 << 20));
+                reader.read_chunk(&mut chunk, size)?;
+                Ok(chunk)
+            })
+            .map_err(to_py)?;
+        if chunk.is_empty() {
+            return Ok(None);
+        }
+        pulses_to_dict(py, &chunk).map(Some)
+    }
+}
+
+/// Opens an observation file for reading in chunks of `size` records.
+#[pyfunction]
+#[pyo3(signature = (path, size=1_048_576))]
+fn iter_observations(path: PathBuf, size: usize) -> PyResult<ObservationChunks> {
+    if !(1..=1 << 26).contains(&size) {
+        return Err(usage(format!(
+            "size {size}: expected 1 to 67 108 864 records per chunk"
+        )));
+    }
+    let reader = rigor::observations::ObservationReader::open(&path).map_err(to_py)?;
+    Ok(ObservationChunks { reader, size })
+}
+
+fn pulses_to_dict<'py>(py: Python<'py>, pulses: &[Pulse]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let f = |g: fn(&Pulse) -> f64| pulses.iter().map(g).collect::<Vec<f64>>();
     d.set_item("time", f(|p| p.time).into_pyarray(py))?;
@@ -976,10 +1027,12 @@ fn _rigor(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySensor>()?;
     m.add_class::<PyTrajectory>()?;
     m.add_class::<PyProject>()?;
+    m.add_class::<ObservationChunks>()?;
     for f in [
         wrap_pyfunction!(georeference, m)?,
         wrap_pyfunction!(georef, m)?,
         wrap_pyfunction!(read_observations, m)?,
+        wrap_pyfunction!(iter_observations, m)?,
         wrap_pyfunction!(read_las, m)?,
         wrap_pyfunction!(simulate, m)?,
         wrap_pyfunction!(georef_strip, m)?,

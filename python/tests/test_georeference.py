@@ -245,3 +245,19 @@ def test_trajectory_arrays_are_checked_like_a_file(block):
     traj, sensor, obs = strip_inputs(block)
     with pytest.raises(rigor.InputError, match="field 'roll'|field 'pitch'|field 'heading'"):
         georeference(rad, sensor, {k: v[:1000] for k, v in obs.items()})
+
+
+def test_chunks_of_a_file_give_the_whole_file_and_the_same_points(block):
+    traj, sensor, obs = strip_inputs(block)
+    chunks = list(rigor.iter_observations(block / "L01.obs", size=30_000))
+    assert [len(c["time"]) for c in chunks] == [30_000, 30_000, 30_000, len(obs["time"]) - 90_000]
+    for k, v in obs.items():
+        np.testing.assert_array_equal(np.concatenate([c[k] for c in chunks]), v)
+    parts = [georeference(traj, sensor, c) for c in chunks]
+    whole = georeference(traj, sensor, obs)
+    for axis in "xyz":
+        # Other chunk boundaries, other local projection fits: within 5 µm.
+        d = np.abs(np.concatenate([p[axis] for p in parts]) - whole[axis])
+        assert d.max() < 5e-6, d.max()
+    with pytest.raises(rigor.InputError, match="records per chunk"):
+        rigor.iter_observations(block / "L01.obs", size=0)
