@@ -43,7 +43,15 @@ pub enum Unit {
     Adjust { project: PathBuf },
     /// Write adjusted strip `strip`.
     AdjustedStrip { project: PathBuf, strip: usize },
-    /// Verification before and after: verification.json and its pictures.
+    /// Read strip `strip` of verification set `set` (0: before, 1: after the adjustment;
+    /// nothing to do when the block has no such set).
+    VerifyStrip {
+        project: PathBuf,
+        set: usize,
+        strip: usize,
+    },
+    /// Verification before and after from the strips' passes: verification.json and its
+    /// pictures.
     Verify { project: PathBuf },
     /// The HTML report.
     Report { project: PathBuf },
@@ -61,6 +69,7 @@ impl Unit {
             | Unit::PlanesMatch { project }
             | Unit::Adjust { project }
             | Unit::AdjustedStrip { project, .. }
+            | Unit::VerifyStrip { project, .. }
             | Unit::Verify { project }
             | Unit::Report { project }
             | Unit::Finish { project } => project,
@@ -76,6 +85,7 @@ impl Unit {
             Unit::PlanesMatch { .. } => "planes-match".into(),
             Unit::Adjust { .. } => "adjust".into(),
             Unit::AdjustedStrip { strip, .. } => format!("adjusted-strip-{strip}"),
+            Unit::VerifyStrip { set, strip, .. } => format!("verify-strip-{set}-{strip}"),
             Unit::Verify { .. } => "verify".into(),
             Unit::Report { .. } => "report".into(),
             Unit::Finish { .. } => "finish".into(),
@@ -136,6 +146,16 @@ pub fn plan(project: &Project) -> Vec<Vec<Unit>> {
             })
             .collect(),
     );
+    waves.push(
+        (0..2)
+            .flat_map(|set| (0..project.strips.len()).map(move |strip| (set, strip)))
+            .map(|(set, strip)| Unit::VerifyStrip {
+                project: p(),
+                set,
+                strip,
+            })
+            .collect(),
+    );
     waves.push(vec![Unit::Verify { project: p() }]);
     waves.push(vec![Unit::Report { project: p() }]);
     waves.push(vec![Unit::Finish { project: p() }]);
@@ -161,6 +181,10 @@ fn cell_file(project: &Project) -> PathBuf {
 
 fn adjusted_file(project: &Project, strip: usize) -> PathBuf {
     units_dir(project).join(format!("adjusted_{strip}.json"))
+}
+
+fn verify_file(project: &Project, set: usize, strip: usize) -> PathBuf {
+    units_dir(project).join(format!("verify_{set}_{strip}.postcard"))
 }
 
 fn write_json(path: &Path, v: &impl serde::Serialize) -> Result<()> {
@@ -296,8 +320,36 @@ pub fn run_unit(unit: &Unit, reporter: &dyn Reporter) -> Result<serde_json::Valu
             let output = super::adjust::write_adjusted_strip(project, &spec, None, reporter)?;
             json!({ "output": output })
         }
+        Unit::VerifyStrip { set, strip, .. } => {
+            check_strip(project, *strip)?;
+            let opts = crate::verify::VerifyOptions::default();
+            let prep = crate::verify::prepare(project, &opts)?;
+            if *set >= prep.sets.len() {
+                json!({ "skipped": format!("the block has no verification set {set}") })
+            } else {
+                let pass = crate::verify::strip_pass(&prep, &opts, *set, *strip, &|l| {
+                    reporter.message(l)
+                })?;
+                let bytes =
+                    postcard::to_stdvec(&pass).map_err(|e| Error::Internal(e.to_string()))?;
+                crate::io::journal::create_dir_all(&units_dir(project))?;
+                write_atomic(&verify_file(project, *set, *strip), &bytes)?;
+                json!({ "set": prep.sets[*set].label, "members": pass.members.len() })
+            }
+        }
         Unit::Verify { .. } => {
-            let v = super::verify::verify_block(project, &Default::default(), reporter)?;
+            let opts = crate::verify::VerifyOptions::default();
+            super::verify::check_outputs(project, None)?;
+            let prep = crate::verify::prepare(project, &opts)?;
+            let mut passes = Vec::new();
+            for (s, set) in prep.sets.iter().enumerate() {
+                passes.push(
+                    (0..set.files.len())
+                        .map(|k| read_postcard(&verify_file(project, s, k), "verify_strip"))
+                        .collect::<Result<Vec<crate::verify::StripPass>>>()?,
+                );
+            }
+            let v = crate::verify::merge(project, &opts, prep, passes, &|l| reporter.message(l))?;
             json!({ "written": v.written })
         }
         Unit::Report { .. } => {
@@ -317,17 +369,22 @@ pub fn run_unit(unit: &Unit, reporter: &dyn Reporter) -> Result<serde_json::Valu
 }
 
 fn read_patches(path: &Path) -> Result<StripPatches> {
+    read_postcard(path, "planes_strip")
+}
+
+/// Reads an intermediate result in postcard that the units `from` wrote.
+fn read_postcard<T: serde::de::DeserializeOwned>(path: &Path, from: &str) -> Result<T> {
     if !path.is_file() {
         return Err(Error::file(
             path,
-            "missing: run the planes_strip units of this block first",
+            format!("missing: run the {from} units of this block first"),
         ));
     }
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     postcard::from_bytes(&bytes).map_err(|e| {
         Error::file(
             path,
-            format!("not a strip's patches ({e}): run its planes_strip unit again"),
+            format!("not what a {from} unit writes ({e}): run it again"),
         )
     })
 }

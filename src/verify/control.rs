@@ -113,7 +113,7 @@ impl HasPosition for Vertex {
 }
 
 /// Why a strip gives a control point no ΔH.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Miss {
     /// Fewer than 3 last returns within the radius.
     NoPoints,

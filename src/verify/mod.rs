@@ -264,6 +264,46 @@ pub fn verify(
     opts: &VerifyOptions,
     progress: &dyn Fn(&str),
 ) -> Result<Verification> {
+    let prepared = prepare(project, opts)?;
+    let mut passes = Vec::new();
+    for (s, set) in prepared.sets.iter().enumerate() {
+        passes.push(
+            (0..set.files.len())
+                .map(|k| strip_pass(&prepared, opts, s, k, progress))
+                .collect::<Result<Vec<_>>>()?,
+        );
+    }
+    merge(project, opts, prepared, passes, progress)
+}
+
+/// What every pass of a verification shares, from the headers and the small inputs before
+/// any point is read: the same for the same output folder, so each unit of work makes its
+/// own.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub sets: Vec<StripSet>,
+    pub planes_path: PathBuf,
+    pub planes_file: Option<planes::PlanesFile>,
+    pub control_path: Option<PathBuf>,
+    pub control_points: Option<Vec<control::ControlPoint>>,
+    pub grid: diffmap::Grid,
+    pub dcfg: diffmap::DiffConfig,
+    pub warnings: Vec<String>,
+}
+
+/// One strip of one set, read once: what verification keeps of it.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct StripPass {
+    /// (tie plane, member, its points) for the members of this strip.
+    pub members: Vec<(usize, usize, Vec<[f64; 3]>)>,
+    /// ΔH of each control point in this strip, or why there is none.
+    pub dh: Option<Vec<std::result::Result<f64, control::Miss>>>,
+    /// The strip's smooth-surface heights on the block grid.
+    pub heights: Vec<f32>,
+}
+
+/// The sets, the tie planes, the control points and the block grid.
+pub fn prepare(project: &Project, opts: &VerifyOptions) -> Result<Prepared> {
     if let Err(e) = project
         .crs
         .require_metric_projected("verification (it grids the ground)")
@@ -329,9 +369,122 @@ pub fn verify(
     let per_set = sets.iter().map(|s| s.files.len()).max().unwrap_or(0);
     check_grid_memory(lo, hi, cell, per_set, widest.map(|w| w.1))?;
     let grid = diffmap::Grid::covering(lo, hi, cell);
+    Ok(Prepared {
+        sets,
+        planes_path,
+        planes_file,
+        control_path,
+        control_points,
+        grid,
+        dcfg,
+        warnings,
+    })
+}
+
+/// Reads strip `strip` of set `set` once, in chunks: only the sampled plane points, the
+/// returns near control points and the grid's sums are kept.
+pub fn strip_pass(
+    prep: &Prepared,
+    opts: &VerifyOptions,
+    set: usize,
+    strip: usize,
+    progress: &dyn Fn(&str),
+) -> Result<StripPass> {
+    let (label, (name, file)) = match prep.sets.get(set).map(|s| (s.label, s.files.get(strip))) {
+        Some((label, Some(f))) => (label, f),
+        _ => {
+            return Err(Error::Internal(format!(
+                "verification has no strip {strip} in set {set}"
+            )));
+        }
+    };
+    progress(&format!("{label}: reading {}", file.display()));
+    let planes_file = prep.planes_file.as_ref();
+    let gathered = planes_file.map(planes::Gathered::new);
+    let mut wanted = match (&gathered, planes_file) {
+        (Some(g), Some(p)) => Some(g.wanted(p, name)),
+        _ => None,
+    };
+    let mut near = prep
+        .control_points
+        .as_ref()
+        .map(|pts| control::NearbyLastReturns::new(pts, opts.control.radius_m));
+    let mut sums = diffmap::HeightSums::new(&prep.grid);
+    let mut count = 0u64;
+    for_each_point(file, |record, p, _| {
+        if let Some(w) = wanted.as_mut() {
+            w.add(record - 1, p);
+        }
+        if let Some(n) = near.as_mut() {
+            n.add(p);
+        }
+        sums.add(p);
+        count = record;
+        Ok(())
+    })?;
+    let mut members = Vec::new();
+    if let (Some(w), Some(mut g), Some(p)) = (wanted, gathered, planes_file) {
+        w.finish(&mut g, p, &prep.planes_path, name, file, count)?;
+        for (t, plane) in p.tie_planes.iter().enumerate() {
+            for (m, member) in plane.members.iter().enumerate() {
+                if member.strip == *name {
+                    members.push((t, m, std::mem::take(&mut g.points[t][m])));
+                }
+            }
+        }
+    }
+    let dh = match (&prep.control_points, near) {
+        (Some(pts), Some(near)) => Some(
+            near.points
+                .iter()
+                .zip(pts)
+                .map(|(nearby, cp)| {
+                    control::tin_height(nearby, cp.x, cp.y, &opts.control).map(|h| h - cp.z)
+                })
+                .collect(),
+        ),
+        _ => None,
+    };
+    Ok(StripPass {
+        members,
+        dh,
+        heights: sums.heights(&prep.dcfg),
+    })
+}
+
+/// The statistics of every set from its strips' passes (`passes[set][strip]`), the pictures
+/// and verification.json.
+pub fn merge(
+    project: &Project,
+    opts: &VerifyOptions,
+    prep: Prepared,
+    passes: Vec<Vec<StripPass>>,
+    progress: &dyn Fn(&str),
+) -> Result<Verification> {
+    let out = &project.output_dir;
+    let Prepared {
+        sets,
+        planes_path,
+        planes_file,
+        control_path,
+        control_points,
+        grid,
+        dcfg,
+        mut warnings,
+    } = prep;
+    if passes.len() != sets.len()
+        || passes
+            .iter()
+            .zip(&sets)
+            .any(|(p, s)| p.len() != s.files.len())
+    {
+        return Err(Error::Internal(
+            "verification: the strips' passes do not match the sets".into(),
+        ));
+    }
     let mut results = Vec::new();
     let mut not_planar: Option<BTreeMap<u64, f64>> = None;
-    for set in &sets {
+    for (set, set_passes) in sets.iter().zip(passes) {
         let mut gathered = planes_file.as_ref().map(planes::Gathered::new);
         let mut heights: Vec<(String, Vec<f32>)> = Vec::new();
         let mut ctrl = control_points.as_ref().map(|pts| control::ControlStats {
@@ -340,45 +493,18 @@ pub fn verify(
             points: pts.clone(),
             dh: BTreeMap::new(),
         });
-        for (name, file) in &set.files {
-            progress(&format!("{}: reading {}", set.label, file.display()));
-            // One pass in chunks: only the sampled plane points, the returns near control
-            // points and the grid's sums are kept.
-            let mut wanted = match (&gathered, &planes_file) {
-                (Some(g), Some(p)) => Some(g.wanted(p, name)),
-                _ => None,
-            };
-            let mut near = ctrl
-                .as_ref()
-                .map(|c| control::NearbyLastReturns::new(&c.points, opts.control.radius_m));
-            let mut sums = diffmap::HeightSums::new(&grid);
-            let mut count = 0u64;
-            for_each_point(file, |record, p, _| {
-                if let Some(w) = wanted.as_mut() {
-                    w.add(record - 1, p);
+        for ((name, _), pass) in set.files.iter().zip(set_passes) {
+            if let Some(g) = gathered.as_mut() {
+                for (t, m, points) in pass.members {
+                    if let Some(slot) = g.points.get_mut(t).and_then(|p| p.get_mut(m)) {
+                        *slot = points;
+                    }
                 }
-                if let Some(n) = near.as_mut() {
-                    n.add(p);
-                }
-                sums.add(p);
-                count = record;
-                Ok(())
-            })?;
-            if let (Some(w), Some(g), Some(p)) = (wanted, gathered.as_mut(), planes_file.as_ref()) {
-                w.finish(g, p, &planes_path, name, file, count)?;
             }
-            let near = near.map(|n| n.points);
-            if let (Some(c), Some(near)) = (ctrl.as_mut(), near) {
-                let dh: Vec<std::result::Result<f64, control::Miss>> = near
-                    .iter()
-                    .zip(&c.points)
-                    .map(|(pts, cp)| {
-                        control::tin_height(pts, cp.x, cp.y, &opts.control).map(|h| h - cp.z)
-                    })
-                    .collect();
+            if let (Some(c), Some(dh)) = (ctrl.as_mut(), pass.dh) {
                 c.dh.insert(name.clone(), dh);
             }
-            heights.push((name.clone(), sums.heights(&dcfg)));
+            heights.push((name.clone(), pass.heights));
         }
         let plane_stats = match (&planes_file, &gathered) {
             (Some(p), Some(g)) => {
@@ -419,7 +545,7 @@ pub fn verify(
     }
     let mut v = Verification {
         sets: results,
-        cell_m: cell,
+        cell_m: dcfg.cell_m,
         epsg: project.crs.epsg(),
         warnings,
         written: Vec::new(),

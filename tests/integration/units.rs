@@ -54,7 +54,7 @@ fn the_plan_run_unit_by_unit_equals_the_cli_verbs() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let waves: Vec<Vec<serde_json::Value>> = serde_json::from_slice(&o.stdout).unwrap();
     let sizes: Vec<usize> = waves.iter().map(Vec::len).collect();
-    assert_eq!(sizes, [3, 1, 1, 2, 1, 1, 3, 1, 1, 1]);
+    assert_eq!(sizes, [3, 1, 1, 2, 1, 1, 3, 6, 1, 1, 1]);
     for (w, wave) in waves.iter().enumerate() {
         // Within a wave, in reverse: the order must not matter.
         for (i, unit) in wave.iter().enumerate().rev() {
@@ -97,7 +97,21 @@ fn the_plan_run_unit_by_unit_equals_the_cli_verbs() {
     assert_eq!(ja["parameters"], jb["parameters"]);
     assert_eq!(ja["strips"], jb["strips"]);
     assert_eq!(ja["sigma0"], jb["sigma0"]);
-    assert!(oa.join("verification.json").is_file() && oa.join("report.html").is_file());
+    // Verification from six strip passes equals the one pass of `rigor verify`, but for
+    // the paths of the two folders.
+    let verification = |d: &Path, root: &Path| {
+        let text = std::fs::read_to_string(d.join("verification.json")).unwrap();
+        text.replace(&root.display().to_string(), "ROOT")
+    };
+    assert_eq!(verification(&oa, &a), verification(&ob, &b));
+    for f in [
+        "verify_dh.png",
+        "verify_residuals.png",
+        "diff_L01_L02_after.tif",
+    ] {
+        same(f);
+    }
+    assert!(oa.join("report.html").is_file());
     assert!(
         !oa.join(".units").exists(),
         "the finish unit removes the intermediate results"
