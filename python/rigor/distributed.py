@@ -63,6 +63,6 @@ def process_block(project_path, client, *, retries=2):
 
 
 def _unit_name(unit):
-    strip = unit.get("strip")
-    name = unit["unit"].replace("_", "-")
-    return f"{name}-{strip}" if strip is not None else name
+    """A task key part unique within the plan: the unit's name and its numbers (set, strip)."""
+    numbers = [str(unit[k]) for k in sorted(unit) if k not in ("unit", "project")]
+    return "-".join([unit["unit"].replace("_", "-"), *numbers])

@@ -106,3 +106,11 @@ def test_run_unit_refuses_a_bad_unit(block):
         rigor.run_unit({"unit": "georef", "project": str(block / "project.toml"), "strp": 0})
     with pytest.raises(rigor.InputError, match="has 3 strips"):
         rigor.run_unit({"unit": "georef", "project": str(block / "project.toml"), "strip": 7})
+
+
+def test_every_unit_of_a_plan_has_its_own_task_key(block):
+    # Dask runs one task per key: two units with one key would silently run once.
+    waves = rigor.plan(rigor.Project.load(block / "project.toml"))
+    units = [u for wave in waves for u in wave]
+    keys = {rigor.distributed._unit_name(u) for u in units}
+    assert len(keys) == len(units) == 3 + 1 + 1 + 2 + 1 + 1 + 3 + 6 + 1 + 1 + 1
