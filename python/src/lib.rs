@@ -151,7 +151,7 @@ struct PyTrajectory {
     name: PathBuf,
 }
 
-/// A 1-D float64 array's values (a copy only where the array is not contiguous).
+/// A 1-D float64 array's values, copied into the trajectory's own column.
 fn values(a: &PyReadonlyArray1<'_, f64>) -> Vec<f64> {
     match a.as_slice() {
         Ok(s) => s.to_vec(),
@@ -732,12 +732,6 @@ fn georef_strip<'py>(
     progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let p = &project.inner;
-    if index >= p.strips.len() {
-        return Err(usage(format!(
-            "strip index {index}: the project has {} strips",
-            p.strips.len()
-        )));
-    }
     if !matches!(extension, "las" | "laz") {
         return Err(usage(format!(
             "extension {extension:?}: expected las or laz"
@@ -746,26 +740,23 @@ fn georef_strip<'py>(
     let device = DeviceChoice::resolve(device_choice(device)?).map_err(to_py)?;
     let dir = output_dir.unwrap_or_else(|| p.output_dir.clone());
     let messages = Messages::with(progress);
-    let task = format!("georef {}", p.strips[index].name);
-    let report = py
+    let written = py
         .detach(|| {
             stage::journaled(|| {
-                rigor::io::journal::create_dir_all(&dir)?;
-                let job = rigor::georef::block::strip_job(p, index, &dir, extension, device)?;
-                let report = stage::with_progress(&messages, &task, "pulses", |progress| {
-                    rigor::georef::run(&job, progress)
-                })?;
-                Ok((job.output, report))
+                stage::georef::georef_project_strip(p, index, &dir, extension, device, &messages)
             })
         })
         .map_err(to_py)?;
     let d = PyDict::new(py);
-    d.set_item("output", report.0)?;
-    d.set_item("pulses", report.1.pulses)?;
-    d.set_item("points", report.1.points_written)?;
-    d.set_item("outside_trajectory", report.1.outside_trajectory)?;
-    d.set_item("crs", report.1.crs.to_string())?;
-    d.set_item("seconds", report.1.seconds)?;
+    d.set_item("output", written.output)?;
+    if let Some(r) = written.report {
+        d.set_item("pulses", r.pulses)?;
+        d.set_item("points", r.points_written)?;
+        d.set_item("outside_trajectory", r.outside_trajectory)?;
+        d.set_item("crs", r.crs.to_string())?;
+        d.set_item("seconds", r.seconds)?;
+    }
+    d.set_item("messages", messages.take())?;
     Ok(d)
 }
 

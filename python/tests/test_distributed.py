@@ -48,11 +48,14 @@ def assert_same_outputs(out, ref):
     for k, v in b["parameters"].items():
         assert abs(a["parameters"][k]["value"] - v["value"]) <= 1e-6 * v["sigma"], k
         assert abs(a["parameters"][k]["sigma"] - v["sigma"]) <= 1e-6 * v["sigma"], k
+    compared = 0
     for s, params in b["strips"].items():
         for k, v in params.items():
             if isinstance(v, dict) and "value" in v and v.get("sigma"):
                 got = a["strips"][s][k]
                 assert abs(got["value"] - v["value"]) <= 1e-6 * v["sigma"], (s, k)
+                compared += 1
+    assert compared >= 2, "the strips' corrections were compared"
     assert a["sigma0"] == pytest.approx(b["sigma0"], rel=1e-12)
     assert (out / "planes.json").read_bytes() == (ref / "planes.json").read_bytes()
     strips = sorted(p.name for p in (ref / "adjusted").iterdir())

@@ -61,8 +61,8 @@ def test_points_equal_the_cli_las_to_its_unit_and_sigma_to_1e6(block, cli_las):
     unit = las.header.scales
     for k, axis in enumerate("xyz"):
         d = np.abs(pts[axis] - np.asarray(getattr(las, axis)))
-        # Quantisation to the grid (half a unit) plus the µm of the block fits.
-        assert d.max() <= unit[k] * 0.5 + 1e-5, (axis, d.max())
+        # Quantisation to the grid (half a unit) plus the block fits' 5 µm at most.
+        assert d.max() <= unit[k] * 0.5 + 5e-6, (axis, d.max())
     for name in ["sigma_x", "sigma_y", "sigma_z", "total_thu", "total_tvu"]:
         ref = np.asarray(las[name], dtype=np.float64)
         assert ref.min() > 1e-3, name  # a real σ, not zeros on both sides

@@ -6,16 +6,16 @@
 //! local UTM fit ([`OutputFrame::for_block`]) is the one `rigor georef` makes for the same
 //! pulses: the coordinates equal the CLI's LAS to its quantisation.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use rayon::prelude::*;
 
 use super::cpu::{GeorefPoint, georeference_par};
 use super::output::OutputFrame;
-use super::pipeline::{BLOCK, CHUNK, resolve_crs};
+use super::pipeline::{BLOCK, CHUNK, all_outside, check_swath, gap_error, resolve_crs};
 use crate::crs::Crs;
 use crate::observations::Pulse;
-use crate::observations::PulseCheck;
+use crate::observations::{PulseCheck, SensorBounds};
 use crate::sensor::Sensor;
 use crate::trajectory::Trajectory;
 use crate::trajectory::plausible;
@@ -67,10 +67,19 @@ pub fn georeference_pulses(job: &InMemoryJob<'_>) -> Result<InMemoryPoints> {
     let mut check = PulseCheck::with_sensor(job.sensor);
     for (i, p) in job.pulses.iter().enumerate() {
         check.pulse(&job.pulses_name, i as u64 + 1, p)?;
-        if let Some((a, b)) = gaps.containing(p.time)
+        if let Some(gap) = gaps.containing(p.time)
             && !limits.skip_trajectory_gaps
         {
-            return Err(gap_error(&job.pulses_name, i, p.time, (a, b)));
+            let record = i as u64 + 1;
+            let name = &job.trajectory_name;
+            return Err(gap_error(
+                &job.pulses_name,
+                record,
+                p.time,
+                gap,
+                name,
+                gaps.max_gap_s,
+            ));
         }
     }
     let len = u32::try_from(job.pulses.len())
@@ -90,10 +99,12 @@ pub fn georeference_pulses(job: &InMemoryJob<'_>) -> Result<InMemoryPoints> {
         // The pipeline's chunks: a short first one, then CHUNK.
         let size = if start == 0 { CHUNK / 8 } else { CHUNK };
         let end = (start + size).min(len as usize);
-        let mut chunk = job.pulses[start..end].to_vec();
-        for p in &mut chunk {
-            if gaps.containing(p.time).is_some() {
-                p.time = f64::NAN; // dropped, as the pipeline does with skip_trajectory_gaps
+        let mut chunk = std::borrow::Cow::Borrowed(&job.pulses[start..end]);
+        if !gaps.spans.is_empty() {
+            for p in chunk.to_mut() {
+                if gaps.containing(p.time).is_some() {
+                    p.time = f64::NAN; // dropped, as the pipeline does with skip_trajectory_gaps
+                }
             }
         }
         geo.clear();
@@ -103,32 +114,18 @@ pub fn georeference_pulses(job: &InMemoryJob<'_>) -> Result<InMemoryPoints> {
         start = end;
     }
     if out.xyz.is_empty() {
-        let (t0, t1) = job.trajectory.span();
-        return Err(Error::record(
+        return Err(all_outside(
             &job.pulses_name,
-            1,
-            "time",
-            format!(
-                "every one of its {len} pulses lies outside the trajectory {} ({t0:.3} s to {t1:.3} s): check that both use the same time base (GPS seconds of week vs. adjusted standard time)",
-                job.trajectory_name.display()
-            ),
+            &format!("every one of its {len} pulses"),
+            &job.trajectory_name,
+            job.trajectory.span(),
         ));
     }
-    let widest = out
-        .beam_angle_deg
-        .iter()
-        .fold(0.0f64, |m, b| m.max(b.abs()));
-    let min = limits.min_swath_half_angle_deg;
-    if len as u64 >= crate::limits::Limits::SWATH_MIN_RETURNS && widest < min {
-        return Err(Error::record(
-            &job.pulses_name,
-            1,
-            "scan_angle",
-            format!(
-                "the widest beam angle of all {len} pulses is {widest:.4}°, a swath narrower than ±{min}°: scan angles are degrees, and these look like radians. A profiling sensor sets `[limits] min_swath_half_angle_deg = 0`"
-            ),
-        ));
-    }
+    let bounds = SensorBounds::of(job.sensor);
+    let widest = job.pulses.iter().fold(0.0f64, |m, p| {
+        m.max(bounds.beam_angle_deg(p.scan_angle_deg).abs())
+    });
+    check_swath(&job.pulses_name, job.sensor, u64::from(len), widest)?;
     Ok(out)
 }
 
@@ -179,16 +176,4 @@ fn span_of(pulses: &[Pulse]) -> Option<(f64, f64)> {
         (a.min(t), b.max(t))
     });
     (a <= b).then_some((a, b))
-}
-
-fn gap_error(name: &Path, i: usize, t: f64, (a, b): (f64, f64)) -> Error {
-    Error::record(
-        name,
-        i as u64 + 1,
-        "time",
-        format!(
-            "{t} s falls in a {:.3} s gap of the trajectory (no epoch from {a} s to {b} s): its pose would be guessed, so no point is computed. Set `[limits] skip_trajectory_gaps = true` in the sensor to drop such pulses",
-            b - a
-        ),
-    )
 }

@@ -364,6 +364,17 @@ fn check_strip(
             trajectory.span(),
         ));
     }
+    check_swath(obs, sensor, pulses, max_beam_deg)
+}
+
+/// A strip of `pulses` whose widest beam angle is `max_beam_deg` must reach the sensor's
+/// minimum swath, or its scan angles are radians read as degrees.
+pub(crate) fn check_swath(
+    obs: &std::path::Path,
+    sensor: &Sensor,
+    pulses: u64,
+    max_beam_deg: f64,
+) -> Result<()> {
     let min = sensor.limits.min_swath_half_angle_deg;
     if pulses >= Limits::SWATH_MIN_RETURNS && max_beam_deg < min {
         return Err(Error::file(
@@ -378,7 +389,7 @@ fn check_strip(
 }
 
 /// The observations `obs` (`which` of them) lie outside the trajectory's span (s).
-fn all_outside(
+pub(crate) fn all_outside(
     obs: &std::path::Path,
     which: &str,
     trajectory: &std::path::Path,
@@ -391,6 +402,27 @@ fn all_outside(
         format!(
             "{which} lies outside the trajectory {} ({t0:.3} s to {t1:.3} s): check that both use the same time base (GPS seconds of week vs. adjusted standard time) and that the files belong to the same flight line",
             trajectory.display()
+        ),
+    )
+}
+
+/// Record `record` of `obs`, at time `t`, falls in the trajectory's gap from `a` to `b`.
+pub(crate) fn gap_error(
+    obs: &std::path::Path,
+    record: u64,
+    t: f64,
+    (a, b): (f64, f64),
+    trajectory: &std::path::Path,
+    max_gap_s: f64,
+) -> Error {
+    Error::record(
+        obs,
+        record,
+        "time",
+        format!(
+            "{t} s falls in a {:.3} s gap of the trajectory {} (no epoch from {a} s to {b} s; at most {max_gap_s:.3} s is interpolated across): its pose would be guessed, so no point is computed. Fill the gap (reprocess the trajectory), cut the strip there, or set `[limits] skip_trajectory_gaps = true` in the sensor file to drop these pulses (counted and reported), or `max_trajectory_gap_s` to interpolate across",
+            b - a,
+            trajectory.display(),
         ),
     )
 }
@@ -611,17 +643,13 @@ impl Compute<'_> {
                 continue;
             };
             if !self.limits.skip_trajectory_gaps {
-                return Err(Error::record(
+                return Err(gap_error(
                     self.files.observations,
                     before + i as u64 + 1,
-                    "time",
-                    format!(
-                        "{} s falls in a {:.3} s gap of the trajectory {} (no epoch from {a} s to {b} s; at most {:.3} s is interpolated across): its pose would be guessed, so no point is computed. Fill the gap (reprocess the trajectory), cut the strip there, or set `[limits] skip_trajectory_gaps = true` in the sensor file to drop these pulses (counted and reported), or `max_trajectory_gap_s` to interpolate across",
-                        p.time,
-                        b - a,
-                        self.files.trajectory.display(),
-                        self.gaps.max_gap_s
-                    ),
+                    p.time,
+                    (a, b),
+                    self.files.trajectory,
+                    self.gaps.max_gap_s,
                 ));
             }
             p.time = f64::NAN;

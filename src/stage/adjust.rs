@@ -440,6 +440,14 @@ pub fn write_adjusted_strip(
         tags: spec.tags.clone(),
     });
     let output = dir.join(format!("{}.{ext}", strip.name));
+    crate::io::paths::check_project(
+        project,
+        &[],
+        &[(
+            format!("strip {}'s adjusted point cloud", strip.name),
+            output.clone(),
+        )],
+    )?;
     let observations = match &strip.source {
         StripSource::Observations(o) => o.clone(),
         StripSource::Delivered { points, gps_week } => {

@@ -59,13 +59,21 @@ pub fn lab_limits(max_range_error_m: f64, max_angle_error_deg: f64) -> Result<La
     })
 }
 
+/// What a calibration gives before anything is written.
+struct Found {
+    json: serde_json::Value,
+    table: String,
+    warnings: Vec<String>,
+}
+
 /// Checks the outputs, writes the sensor file (with `apply`) and the plot.
 fn finish(
     c: &CalibrationOutputs,
     input: &Path,
+    found: Found,
     plot: &dyn Fn(&Path) -> Result<()>,
     apply: &dyn Fn(&mut Sensor) -> Result<()>,
-) -> Result<(Option<PathBuf>, PathBuf)> {
+) -> Result<Calibrated> {
     // Before anything is written: the lab file is never overwritten, the plot is not the
     // sensor file; `write` may be the `sensor` file (an update in place, atomic).
     let plot_path = c.plot.clone().unwrap_or_else(|| default_plot(input));
@@ -91,7 +99,13 @@ fn finish(
         written = Some(out.clone());
     }
     plot(&plot_path)?;
-    Ok((written, plot_path))
+    Ok(Calibrated {
+        json: found.json,
+        table: found.table,
+        warnings: found.warnings,
+        sensor_written: written,
+        plot: plot_path,
+    })
 }
 
 /// The range offset Δr (and with `scale` a range scale, a diagnosis only) from `targets`.
@@ -111,14 +125,12 @@ pub fn calibrate_range(
         cal.to_json()["targets"],
         cal.fit.table("m")
     );
-    let (sensor_written, plot) = finish(outputs, targets, &|p| cal.plot(p), &|s| cal.apply(s))?;
-    Ok(Calibrated {
+    let found = Found {
         json: cal.to_json(),
         table,
         warnings: cal.warnings.clone(),
-        sensor_written,
-        plot,
-    })
+    };
+    finish(outputs, targets, found, &|p| cal.plot(p), &|s| cal.apply(s))
 }
 
 /// The scan-angle offset ΔΘ and scale Δs from `angles` (k from `angle_factor`, else from the
@@ -147,12 +159,10 @@ pub fn calibrate_scanner(
         cal.readings.len(),
         cal.fit.table("° (recorded)")
     );
-    let (sensor_written, plot) = finish(outputs, angles, &|p| cal.plot(p), &|s| cal.apply(s))?;
-    Ok(Calibrated {
+    let found = Found {
         json: cal.to_json(),
         table,
         warnings: cal.warnings.clone(),
-        sensor_written,
-        plot,
-    })
+    };
+    finish(outputs, angles, found, &|p| cal.plot(p), &|s| cal.apply(s))
 }

@@ -65,6 +65,63 @@ pub fn georef_strip(job: &GeorefJob, reporter: &dyn Reporter) -> Result<GeorefRe
     })
 }
 
+/// One strip of a project written by [`georef_project_strip`].
+#[derive(Debug)]
+pub struct ProjectStrip {
+    pub output: PathBuf,
+    /// The georeferencing report of a raw strip (a delivered strip has none).
+    pub report: Option<GeorefReport>,
+}
+
+/// The project's strip `index` into `<dir>/<name>.<extension>` with σ: raw observations
+/// georeferenced (progress as task "georef <name>"), a delivered strip given its σ (always
+/// `.laz`). Refuses, before any work, an output that is one of the project's inputs.
+pub fn georef_project_strip(
+    project: &Project,
+    index: usize,
+    dir: &Path,
+    extension: &str,
+    device: DeviceChoice,
+    reporter: &dyn Reporter,
+) -> Result<ProjectStrip> {
+    let s = project.strips.get(index).ok_or_else(|| {
+        Error::Usage(format!(
+            "strip {index}: {} has {} strips (0 to {})",
+            project.path.display(),
+            project.strips.len(),
+            project.strips.len().saturating_sub(1)
+        ))
+    })?;
+    let ext = if s.delivered().is_some() {
+        "laz"
+    } else {
+        extension
+    };
+    let output = dir.join(format!("{}.{ext}", s.name));
+    crate::io::paths::check_project(
+        project,
+        &[],
+        &[(format!("strip {}'s point cloud", s.name), output)],
+    )?;
+    crate::io::journal::create_dir_all(dir)?;
+    if s.delivered().is_some() {
+        let output = super::planes::delivered_with_sigma(project, s, dir, reporter)?;
+        return Ok(ProjectStrip {
+            output,
+            report: None,
+        });
+    }
+    let job = block::strip_job(project, index, dir, extension, device)?;
+    let report = super::with_progress(reporter, &format!("georef {}", s.name), "pulses", |p| {
+        crate::georef::run(&job, p)
+    })?;
+    reporter.message(&format!("georeferenced {}", job.output.display()));
+    Ok(ProjectStrip {
+        output: job.output,
+        report: Some(report),
+    })
+}
+
 /// How to georeference a block.
 #[derive(Debug, Clone, Default)]
 pub struct BlockParams {

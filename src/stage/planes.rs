@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use super::{Reporter, with_progress};
 use crate::delivered::source::{block_crs_of, time_match};
 use crate::delivered::tpu::{BlockStrip, Rewrite, TpuJob, run_rewrite};
-use crate::georef::run as georef_run;
 use crate::gpu::{DeviceChoice, Gpu, GpuMoments};
 use crate::io::atomic::write_atomic;
 use crate::planes::extract::auto_cell_size;
@@ -262,26 +261,10 @@ pub fn prepare(project: &Project, a: &PlanesParams, reporter: &dyn Reporter) -> 
                 s.name
             )));
         }
-        crate::io::journal::create_dir_all(&dir)?;
-        let StripSource::Observations(_) = &s.source else {
-            files.push(delivered_with_sigma(project, s, &dir, reporter)?);
-            continue;
-        };
-        let job = crate::georef::block::strip_job(
-            project,
-            i,
-            &dir,
-            "laz",
-            DeviceChoice::resolve(a.device)?,
-        )?;
-        with_progress(
-            reporter,
-            &format!("georef {}", s.name),
-            "pulses",
-            |progress| georef_run(&job, progress),
-        )?;
-        reporter.message(&format!("georeferenced {}", job.output.display()));
-        files.push(job.output);
+        let device = DeviceChoice::resolve(a.device)?;
+        let written =
+            super::georef::georef_project_strip(project, i, &dir, "laz", device, reporter)?;
+        files.push(written.output);
     }
     let origin = origin_of(&files[0])?;
     Ok(Prepared {

@@ -22,7 +22,7 @@ use super::adjust::{AdjustParams, AdjustedStripSpec, adjust_project, adjusted_st
 use super::planes::{PlanesParams, Prepared, StripPatches};
 use crate::gpu::DeviceChoice;
 use crate::io::atomic::write_atomic;
-use crate::project::{Project, StripSource};
+use crate::project::Project;
 use crate::{Error, Result};
 
 /// One unit of work on a block.
@@ -187,6 +187,22 @@ fn verify_file(project: &Project, set: usize, strip: usize) -> PathBuf {
     units_dir(project).join(format!("verify_{set}_{strip}.postcard"))
 }
 
+/// Removes the intermediate results whose names start with one of `prefixes` (`""`: all).
+fn clear(project: &Project, prefixes: &[&str]) -> Result<()> {
+    let dir = units_dir(project);
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return Ok(()); // none yet
+    };
+    for e in entries {
+        let e = e.map_err(|e| Error::io(&dir, e))?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        if e.path().is_file() && prefixes.iter().any(|p| name.starts_with(p)) {
+            std::fs::remove_file(e.path()).map_err(|err| Error::io(e.path(), err))?;
+        }
+    }
+    Ok(())
+}
+
 fn write_json(path: &Path, v: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string(v).map_err(|e| Error::Internal(e.to_string()))?;
     write_atomic(path, text.as_bytes())
@@ -225,29 +241,16 @@ pub fn run_unit(unit: &Unit, reporter: &dyn Reporter) -> Result<serde_json::Valu
     let out = &project.output_dir;
     let mut result = match unit {
         Unit::Georef { strip, .. } => {
-            check_strip(project, *strip)?;
-            crate::io::journal::create_dir_all(out)?;
-            let s = &project.strips[*strip];
-            let output = match &s.source {
-                StripSource::Delivered { .. } => {
-                    super::planes::delivered_with_sigma(project, s, out, reporter)?
-                }
-                StripSource::Observations(_) => {
-                    let job = crate::georef::block::strip_job(
-                        project,
-                        *strip,
-                        out,
-                        "laz",
-                        DeviceChoice::resolve(None)?,
-                    )?;
-                    crate::georef::run(&job, &|_, _| {})?;
-                    job.output
-                }
-            };
-            json!({ "output": output })
+            let device = DeviceChoice::resolve(None)?;
+            let written =
+                super::georef::georef_project_strip(project, *strip, out, "laz", device, reporter)?;
+            json!({ "output": written.output })
         }
         Unit::PlanesPrepare { .. } => {
             let prepared = super::planes::prepare(project, &PlanesParams::default(), reporter)?;
+            // A new block run: no intermediate result of an earlier one may stand in for a
+            // unit of this one that was not run.
+            clear(project, &[""])?;
             crate::io::journal::create_dir_all(&units_dir(project))?;
             write_json(&prepared_file(project), &prepared)?;
             json!({ "strips": prepared.files })
@@ -294,6 +297,8 @@ pub fn run_unit(unit: &Unit, reporter: &dyn Reporter) -> Result<serde_json::Valu
             let o = adjust_project(project, &params, reporter)?;
             let sensor = crate::sensor::Sensor::load(&project.sensor)?;
             let sensor_file = out.join("sensor.adjusted.toml");
+            // The units after this one read what it writes, never an earlier run's.
+            clear(project, &["adjusted_", "verify_"])?;
             crate::io::journal::create_dir_all(&units_dir(project))?;
             for k in 0..project.strips.len() {
                 let spec = adjusted_strip_spec(&o, &sensor, &sensor_file, k)?;

@@ -139,4 +139,42 @@ fn bad_units_are_refused_naming_the_file() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("run the unit planes_prepare"), "{err}");
     assert!(!sim.join("out").exists(), "a refused unit writes nothing");
+    let run = |unit: serde_json::Value| {
+        std::fs::write(&f, unit.to_string()).unwrap();
+        rigor(&["run-unit".as_ref(), f.as_os_str()])
+    };
+    let project = sim.join("project.toml");
+    // A planes_strip unit that was not run in this block run: its patches from an earlier
+    // run must not stand in for it.
+    for strip in 0..3 {
+        let o = run(serde_json::json!({"unit": "georef", "project": project, "strip": strip}));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let prepare = serde_json::json!({"unit": "planes_prepare", "project": project});
+    assert!(run(prepare.clone()).status.success());
+    for strip in 0..3 {
+        let o =
+            run(serde_json::json!({"unit": "planes_strip", "project": project, "strip": strip}));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert!(run(prepare).status.success());
+    let o = run(serde_json::json!({"unit": "planes_match", "project": project}));
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("patches_0.postcard") && err.contains("missing"),
+        "{err}"
+    );
+    // A strip's point cloud that is another strip's observations file is refused, and the
+    // observations stay as they were.
+    let obs = sim.join("out").join("L02.laz");
+    std::fs::copy(sim.join("L01.obs"), &obs).unwrap();
+    let text = std::fs::read_to_string(&project).unwrap();
+    std::fs::write(&project, text.replacen("\"L01.obs\"", "\"out/L02.laz\"", 1)).unwrap();
+    let before = std::fs::read(&obs).unwrap();
+    let o = run(serde_json::json!({"unit": "georef", "project": project, "strip": 1}));
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("L02.laz"), "{err}");
+    assert_eq!(std::fs::read(&obs).unwrap(), before);
 }
