@@ -74,7 +74,7 @@ pub struct ProjectStrip {
 }
 
 /// The project's strip `index` into `<dir>/<name>.<extension>` with σ: raw observations
-/// georeferenced (progress as task "georef <name>"), a delivered strip given its σ (always
+/// georeferenced (progress as task `georef <name>`), a delivered strip given its σ (always
 /// `.laz`). Refuses, before any work, an output that is one of the project's inputs.
 pub fn georef_project_strip(
     project: &Project,
