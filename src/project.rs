@@ -90,6 +90,8 @@ pub struct Adjust {
     /// Strips flown back to back share one trajectory error process
     /// (`strips_share_trajectory_error`; false when absent).
     pub strips_share_trajectory_error: bool,
+    /// Plane points per partition of the adjustment (`partition_points`; None: 65 536).
+    pub partition_points: Option<usize>,
 }
 
 #[derive(Deserialize)]
@@ -131,6 +133,7 @@ struct RawAdjust {
     knot_spacing_s: Option<f64>,
     #[serde(default)]
     strips_share_trajectory_error: bool,
+    partition_points: Option<u64>,
 }
 
 #[derive(Deserialize)]
@@ -285,7 +288,20 @@ impl Project {
                         "[adjust] strips_share_trajectory_error needs the trajectory error's correlation time: set trajectory_correlation_s (s, > 0)",
                     ));
                 }
+                let partition_points = match a.partition_points {
+                    None => None,
+                    Some(p) if (1..=1 << 40).contains(&p) => Some(p as usize),
+                    Some(p) => {
+                        return Err(Error::file(
+                            path,
+                            format!(
+                                "[adjust] field 'partition_points': {p}: expected a count of plane points ≥ 1 (65536 when absent)"
+                            ),
+                        ));
+                    }
+                };
                 Adjust {
+                    partition_points,
                     strips_share_trajectory_error: a.strips_share_trajectory_error,
                     trajectory_correlation_s: tau,
                     strip_corrections: model,

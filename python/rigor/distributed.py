@@ -9,6 +9,15 @@ atomically and gives the same files when run again, so a task whose worker died 
 without changing the result. The outputs are exactly the CLI's, in the project's output
 folder.
 
+The adjustment's iterations run on the workers too: the ``adjust`` unit (the driver, itself
+a task) writes the tie planes with their points as partitions of about ``partition_points``
+plane points each (``[adjust]`` in the project file), and each worker keeps its partitions
+in memory across the iterations. Per iteration only the state, the update and each
+partition's share of the reduced normal equations travel, merged pairwise in a fixed tree
+over the partitions in order, so the result is the same for any number of workers. A
+partition lost with its worker is rebuilt on another from its file by replaying the requests
+that changed it.
+
 Example::
 
     from dask.distributed import Client, LocalCluster
@@ -23,14 +32,118 @@ itself), e.g. ``dask-jobqueue``'s ``SLURMCluster(cores=1, processes=1, job_cpu=3
 """
 
 import os
+import threading
+import uuid
 from pathlib import Path
 
 from . import _rigor
 
+# On each worker: the adjustment partitions it holds, by (run, index).
+_PARTITIONS = {}
+_LOCK = threading.Lock()
 
-def _run(unit):
-    """One unit, on a worker."""
-    return _rigor.run_unit(unit)
+
+def _run(unit, retries=2):
+    """One unit, on a worker; the adjustment with its partitions on all workers."""
+    if unit["unit"] != "adjust":
+        return _rigor.run_unit(unit)
+    from distributed import worker_client
+
+    # worker_client: this task waits for the partitions' tasks without holding a thread.
+    with worker_client() as client:
+        partitions = _DaskPartitions(client, retries)
+        try:
+            return _rigor.run_unit(unit, partitions=partitions)
+        finally:
+            partitions.close()
+
+
+def _partition_task(run, index, path, history, request):
+    """A request to partition ``index``: from this worker's memory, else loaded and brought
+    to where the driver's other requests left it."""
+    key = (run, index)
+    with _LOCK:
+        part = _PARTITIONS.get(key)
+    if part is None or part.applied != len(history):
+        part = _rigor.Partition.load(path)
+        part.replay(history)
+        with _LOCK:
+            _PARTITIONS[key] = part
+    return part.handle(request)
+
+
+def _merge(a, b):
+    return _rigor.merge_replies(a, b)
+
+
+def _forget(run):
+    with _LOCK:
+        for key in [k for k in _PARTITIONS if k[0] == run]:
+            del _PARTITIONS[key]
+
+
+class _DaskPartitions:
+    """The adjustment's partitions on a client's workers (what ``_rigor.run_unit`` asks)."""
+
+    def __init__(self, client, retries):
+        self.client = client
+        self.retries = retries
+        self.run = uuid.uuid4().hex
+        self.files = []
+        self.home = []
+        self.history = []
+        self.calls = 0
+
+    def start(self, files):
+        self.files = list(files)
+        workers = sorted(self.client.scheduler_info()["workers"])
+        self.home = [workers[k % len(workers)] for k in range(len(self.files))]
+
+    def _homes(self):
+        """Each partition's worker; one whose worker left moves to one still there."""
+        alive = sorted(self.client.scheduler_info()["workers"])
+        for k, w in enumerate(self.home):
+            if alive and w not in alive:
+                self.home[k] = alive[k % len(alive)]
+        return self.home
+
+    def request(self, request):
+        call = self.calls
+        self.calls += 1
+        tag = f"rigor-partition-{self.run}-{call}"
+        history = list(self.history)
+        level = [
+            self.client.submit(
+                _partition_task, self.run, k, path, history, request,
+                key=f"{tag}-{k}", workers=[home], allow_other_workers=True,
+                retries=self.retries, pure=False,
+            )
+            for k, (path, home) in enumerate(zip(self.files, self._homes()))
+        ]
+        # The fixed tree: (0, 1), (2, 3), ... level by level, an odd last one going up.
+        depth = 0
+        while len(level) > 1:
+            merged = [
+                self.client.submit(
+                    _merge, level[i], level[i + 1], key=f"{tag}-merge-{depth}-{i // 2}",
+                    retries=self.retries, pure=False,
+                )
+                for i in range(0, len(level) - 1, 2)
+            ]
+            if len(level) % 2:
+                merged.append(level[-1])
+            level = merged
+            depth += 1
+        reply = level[0].result()
+        if _rigor.request_changes_state(request):
+            self.history.append(request)
+        return reply
+
+    def close(self):
+        try:
+            self.client.run(_forget, self.run)
+        except Exception:  # a worker that left holds nothing to forget
+            pass
 
 
 def process_block(project_path, client, *, retries=2):
@@ -53,7 +166,10 @@ def process_block(project_path, client, *, retries=2):
     done = {}
     for wave in _rigor.plan(project):
         futures = [
-            client.submit(_run, unit, key=f"{tag}-{_unit_name(unit)}", retries=retries, pure=False)
+            client.submit(
+                _run, unit, retries, key=f"{tag}-{_unit_name(unit)}", retries=retries,
+                pure=False,
+            )
             for unit in wave
         ]
         # A wave starts when the one before has finished.

@@ -831,6 +831,8 @@ fn adjust_params(
         strip_corrections,
         knot_spacing,
         estimate,
+        // The project's `partition_points` (what `rigor.distributed` uses too).
+        partition_points: None,
     })
 }
 
@@ -995,8 +997,16 @@ fn plan<'py>(py: Python<'py>, project: &PyProject) -> PyResult<Bound<'py, PyAny>
 }
 
 /// Runs one unit of work (a dict from `plan`) as one journaled run; returns what it did.
+/// `partitions`: for the `adjust` unit, an object with `start(files)` and `request(bytes) ->
+/// bytes` that holds the adjustment's partitions elsewhere (`rigor.distributed`); None: in
+/// this process.
 #[pyfunction]
-fn run_unit<'py>(py: Python<'py>, unit: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+#[pyo3(signature = (unit, partitions=None))]
+fn run_unit<'py>(
+    py: Python<'py>,
+    unit: &Bound<'py, PyAny>,
+    partitions: Option<Py<PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
     let text: String = py
         .import("json")?
         .call_method1("dumps", (unit,))?
@@ -1004,11 +1014,131 @@ fn run_unit<'py>(py: Python<'py>, unit: &Bound<'py, PyAny>) -> PyResult<Bound<'p
     let unit =
         stage::units::Unit::from_json(&text, std::path::Path::new("<unit>")).map_err(to_py)?;
     let messages = Messages::default();
+    let mut remote = partitions.map(|object| PyRemote { object });
     let mut done = py
-        .detach(|| stage::journaled(|| stage::units::run_unit(&unit, &messages)))
+        .detach(|| {
+            stage::journaled(|| {
+                let remote = remote
+                    .as_mut()
+                    .map(|r| r as &mut dyn rigor::adjust::partition::Remote);
+                stage::units::run_unit_on(&unit, &messages, remote)
+            })
+        })
         .map_err(to_py)?;
     done["messages"] = serde_json::json!(messages.take());
     json_to_py(py, &done)
+}
+
+/// The adjustment's partitions held by a Python object (`rigor.distributed`): the driver's
+/// requests go to its `request`, with the GIL taken for the call only.
+struct PyRemote {
+    object: Py<PyAny>,
+}
+
+fn remote_error(e: PyErr) -> rigor::Error {
+    rigor::Error::Internal(format!("the adjustment's partitions: {e}"))
+}
+
+impl rigor::adjust::partition::Partitions for PyRemote {
+    fn request(
+        &mut self,
+        request: &rigor::adjust::partition::Request,
+    ) -> rigor::Result<rigor::adjust::partition::Reply> {
+        let bytes = request.to_bytes()?;
+        let reply: Vec<u8> = Python::attach(|py| {
+            self.object
+                .call_method1(py, "request", (PyBytes::new(py, &bytes),))
+                .and_then(|r| r.extract(py))
+        })
+        .map_err(remote_error)?;
+        rigor::adjust::partition::Reply::from_bytes(&reply)
+    }
+}
+
+impl rigor::adjust::partition::Remote for PyRemote {
+    fn start(&mut self, files: &[PathBuf]) -> rigor::Result<()> {
+        let files: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+        Python::attach(|py| self.object.call_method1(py, "start", (files,)).map(|_| ()))
+            .map_err(remote_error)
+    }
+}
+
+/// One partition of a block adjustment (planes with their points), kept in a worker's memory
+/// across the iterations; the driver's requests and the replies travel as bytes.
+#[pyclass(name = "Partition", module = "rigor._rigor")]
+struct PyPartition {
+    leaf: rigor::adjust::partition::Leaf,
+}
+
+#[pymethods]
+impl PyPartition {
+    /// A partition file that the `adjust` unit wrote for the workers.
+    #[staticmethod]
+    fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyPartition> {
+        let leaf = py
+            .detach(|| rigor::adjust::partition::Leaf::load(&path))
+            .map_err(to_py)?;
+        Ok(PyPartition { leaf })
+    }
+
+    /// Requests that changed its state so far.
+    #[getter]
+    fn applied(&self) -> usize {
+        self.leaf.applied()
+    }
+
+    /// Its plane points.
+    #[getter]
+    fn points(&self) -> usize {
+        self.leaf.points()
+    }
+
+    /// Replays the state-changing requests another copy of it answered (a lost worker's).
+    fn replay(&mut self, py: Python<'_>, history: Vec<Vec<u8>>) -> PyResult<()> {
+        let leaf = &mut self.leaf;
+        py.detach(|| {
+            let requests = history
+                .iter()
+                .map(|b| rigor::adjust::partition::Request::from_bytes(b))
+                .collect::<rigor::Result<Vec<_>>>()?;
+            leaf.replay(&requests)
+        })
+        .map_err(to_py)
+    }
+
+    /// Answers one request (bytes) with its reply (bytes).
+    fn handle<'py>(&mut self, py: Python<'py>, request: Vec<u8>) -> PyResult<Bound<'py, PyBytes>> {
+        let leaf = &mut self.leaf;
+        let reply = py
+            .detach(|| {
+                let r = rigor::adjust::partition::Request::from_bytes(&request)?;
+                leaf.handle(&r, &mut rigor::adjust::CpuAccumulator)?
+                    .to_bytes()
+            })
+            .map_err(to_py)?;
+        Ok(PyBytes::new(py, &reply))
+    }
+}
+
+/// Two replies of one request merged, `a` the earlier partitions' (the tree's pairs).
+#[pyfunction]
+fn merge_replies<'py>(py: Python<'py>, a: Vec<u8>, b: Vec<u8>) -> PyResult<Bound<'py, PyBytes>> {
+    let merged = py
+        .detach(|| {
+            let a = rigor::adjust::partition::Reply::from_bytes(&a)?;
+            let b = rigor::adjust::partition::Reply::from_bytes(&b)?;
+            a.merge(b)?.to_bytes()
+        })
+        .map_err(to_py)?;
+    Ok(PyBytes::new(py, &merged))
+}
+
+/// Whether a request changes a partition's state (a rebuilt partition replays those).
+#[pyfunction]
+fn request_changes_state(request: Vec<u8>) -> PyResult<bool> {
+    Ok(rigor::adjust::partition::Request::from_bytes(&request)
+        .map_err(to_py)?
+        .changes_state())
 }
 
 #[pymodule]
@@ -1019,6 +1149,7 @@ fn _rigor(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyTrajectory>()?;
     m.add_class::<PyProject>()?;
     m.add_class::<ObservationChunks>()?;
+    m.add_class::<PyPartition>()?;
     for f in [
         wrap_pyfunction!(georeference, m)?,
         wrap_pyfunction!(georef, m)?,
@@ -1035,6 +1166,8 @@ fn _rigor(m: &Bound<'_, PyModule>) -> PyResult<()> {
         wrap_pyfunction!(report, m)?,
         wrap_pyfunction!(plan, m)?,
         wrap_pyfunction!(run_unit, m)?,
+        wrap_pyfunction!(merge_replies, m)?,
+        wrap_pyfunction!(request_changes_state, m)?,
     ] {
         m.add_function(f)?;
     }

@@ -46,6 +46,15 @@ def block(tmp_path_factory):
     sim = root / "sim"
     p = run_cli("simulate", "--config", cfg, "-o", sim)
     assert p.returncode == 0, p.stderr
+    # Small partitions of the adjustment, so that a LocalCluster's workers share several
+    # (the CLI reads the same project file, so both use them).
+    project = sim / "project.toml"
+    text = project.read_text()
+    if "[adjust]" in text:
+        text = text.replace("[adjust]", "[adjust]\npartition_points = 1500", 1)
+    else:
+        text += "\n[adjust]\npartition_points = 1500\n"
+    project.write_text(text)
     return sim
 
 

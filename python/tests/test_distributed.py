@@ -76,24 +76,44 @@ def test_process_block_equals_the_cli(block_copy, cli_reference, workers):
         done = rigor.distributed.process_block(block_copy / "project.toml", client)
     assert done["adjust"]["converged"] is True
     assert set(done) >= {"georef-0", "planes-match", "adjusted-strip-2", "verify", "report"}
+    assert partitions(done) >= 4, "the iterations ran on several partitions"
     assert_same_outputs(block_copy / "out", cli_reference)
 
 
-def test_a_killed_worker_changes_nothing(block_copy, cli_reference):
+def partitions(done):
+    """How many partitions the adjust unit said it sent to the workers."""
+    lines = [m for m in done["adjust"]["messages"] if "partitions of about" in m]
+    assert len(lines) == 1, done["adjust"]["messages"]
+    return int(lines[0].split()[0])
+
+
+def doomed(keys, target):
+    """Whether a worker processing ``keys`` is the one to kill."""
+    keys = list(map(str, keys))
+    if target == "driver":
+        # The adjustment's driver or a verification unit.
+        return any(("-adjust" in k or "-verify" in k) for k in keys)
+    # A worker that holds partitions mid-iterations (the 4th request on) but not the driver.
+    mid = any(k.startswith("rigor-partition-") and int(k.split("-")[3]) >= 3 for k in keys)
+    return mid and not any("-adjust" in k for k in keys)
+
+
+@pytest.mark.parametrize("target", ["driver", "partitions"])
+def test_a_killed_worker_changes_nothing(block_copy, cli_reference, target):
     with cluster(2) as c, Client(c) as client:
         pids = client.run(os.getpid)
         killed = []
 
         def kill_one():
-            # The first worker seen running the adjustment or the verification dies.
+            # The first worker seen running what `target` names dies.
             deadline = time.time() + 120
             while time.time() < deadline and not killed:
                 for addr, keys in client.processing().items():
-                    if any(("-adjust" in k or "-verify" in k) for k in map(str, keys)):
+                    if doomed(keys, target):
                         os.kill(pids[addr], signal.SIGKILL)
                         killed.append(addr)
                         return
-                time.sleep(0.005)
+                time.sleep(0.002)
 
         watcher = threading.Thread(target=kill_one)
         watcher.start()

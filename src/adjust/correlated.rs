@@ -20,17 +20,23 @@
 //! its condition's partial by trajectory component k and σ_ik that component's σ (smrmsg).
 //!
 //! The double sum runs per strip (or over the whole flight) in time order. Points are binned
-//! by time (bins of τ/100, inside which the correlation is taken as 1: at most 1 % off), and
+//! by GPS time (bins of τ/100 from t = 0, inside which the correlation is taken as 1: at most
+//! 1 % off), and
 //! the exponential kernel makes the sum over bin pairs a recursion, F_b = Q_b + e^{−Δt/τ} F_{b−1},
 //! Σ_{b, b'} Q_b Q_b'ᵀ e^{−|t_b − t_b'|/τ} = Σ_b (Q_b F_bᵀ + (F_b − Q_b) Q_bᵀ), so the cost is
 //! O(row length) per point and O(n²) per bin, not O(points²). Within a bin, a point's row is
 //! summed per plane in the row's own m entries and mapped to the reduced unknowns once per
 //! (bin, plane). The i = j terms, already in N̄, are taken out exactly.
+//!
+//! The bins' sums Q_b and the i = j terms add over any partition of the planes ([`Terms`],
+//! [`terms`]); only the recursion ([`combine`]) needs them all, so a block's partitions
+//! compute their shares where their points are and send n-vectors per bin.
 //! Written by hand: no crate does a Gauss-Markov sandwich over a Schur-reduced system.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use super::accumulate::Pass;
 use super::solve::PlaneBlock;
@@ -38,46 +44,133 @@ use super::solve::PlaneBlock;
 /// Bins per correlation time.
 const BINS_PER_TAU: f64 = 100.0;
 
+/// A partition's share of M: per (error process, time bin), the six trajectory components'
+/// Q_b = Σ q_i^k over its points in the bin (6 × n), and Σ_i Σ_k q_i^k q_i^kᵀ (n × n,
+/// row-major), the i = j terms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Terms {
+    pub bins: BTreeMap<(u32, i64), Vec<f64>>,
+    pub diagonal: Vec<f64>,
+}
+
+impl Terms {
+    pub fn zeros(n: usize) -> Terms {
+        Terms {
+            bins: BTreeMap::new(),
+            diagonal: vec![0.0; n * n],
+        }
+    }
+
+    /// Adds another partition's share.
+    pub fn add(&mut self, other: &Terms) {
+        for (key, q) in &other.bins {
+            match self.bins.get_mut(key) {
+                Some(mine) => mine.iter_mut().zip(q).for_each(|(a, b)| *a += b),
+                None => {
+                    self.bins.insert(*key, q.clone());
+                }
+            }
+        }
+        for (a, b) in self.diagonal.iter_mut().zip(&other.diagonal) {
+            *a += b;
+        }
+    }
+}
+
 /// M (n × n, row-major) for correlation time `tau` (s), over the points that are active and
 /// whose plane has a block. Strips are independent unless the timeline's process runs across
 /// them ([`super::timeline::Timeline::across_strips`]: strips flown back to back share one
 /// error process): then every pair of points of the block counts, one time-ordered sequence.
 pub fn trajectory_term(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Vec<f64> {
+    combine(&terms(pass, blocks, tau), pass.unknowns.len(), tau)
+}
+
+/// The share of M of the pass's points (a partition of the block's planes, or all of them).
+pub fn terms(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Terms {
     let u = pass.unknowns;
-    let n = u.len();
     let set = pass.set;
-    let strips = set.strip_names.len();
     let take = |i: usize| {
         let p = &set.points[i];
         pass.active[i] && blocks[p.plane as usize].is_some()
     };
-    let by_time = |mut idx: Vec<usize>| {
-        idx.sort_by(|&a, &b| set.points[a].time.total_cmp(&set.points[b].time));
-        idx
+    let process = |i: usize| {
+        if u.timeline.across_strips {
+            0
+        } else {
+            set.points[i].strip
+        }
     };
-    let sequence = Sequence::new(pass, blocks, tau);
-    if u.timeline.across_strips {
-        return sequence.sum(&by_time(
-            (0..set.points.len()).filter(|&i| take(i)).collect(),
-        ));
+    let mut idx: Vec<usize> = (0..set.points.len()).filter(|&i| take(i)).collect();
+    idx.sort_by(|&a, &b| {
+        (process(a), set.points[a].time)
+            .partial_cmp(&(process(b), set.points[b].time))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    // Each process's points, in time order.
+    let mut runs: Vec<&[usize]> = Vec::new();
+    let mut rest = &idx[..];
+    while let Some(&first) = rest.first() {
+        let len = rest
+            .iter()
+            .take_while(|&&i| process(i) == process(first))
+            .count();
+        let (run, tail) = rest.split_at(len);
+        runs.push(run);
+        rest = tail;
     }
-    (0..strips)
-        .into_par_iter()
-        .map(|s| {
-            let idx = (0..set.points.len())
-                .filter(|&i| take(i) && set.points[i].strip as usize == s)
-                .collect();
-            sequence.sum(&by_time(idx))
-        })
+    let sequence = Sequence::new(pass, blocks, tau);
+    runs.par_iter()
+        .map(|run| sequence.terms(process(run[0]), run))
         .reduce(
-            || vec![0.0; n * n],
+            || Terms::zeros(u.len()),
             |mut a, b| {
-                for (x, y) in a.iter_mut().zip(b) {
-                    *x += y;
-                }
+                a.add(&b);
                 a
             },
         )
+}
+
+/// M from the merged shares: per process, the recursion over its bins in time order, minus
+/// the i = j terms.
+pub fn combine(terms: &Terms, n: usize, tau: f64) -> Vec<f64> {
+    let h = tau / BINS_PER_TAU;
+    let mut total = vec![0.0; n * n];
+    let mut f = vec![vec![0.0; n]; 6];
+    let mut previous: Option<(u32, i64)> = None;
+    for (&(process, b), q) in &terms.bins {
+        let decay = match previous {
+            Some((p, before)) if p == process => (-((b - before) as f64) * h / tau).exp(),
+            _ => 0.0,
+        };
+        previous = Some((process, b));
+        for (k, fk) in f.iter_mut().enumerate() {
+            let q = &q[k * n..(k + 1) * n];
+            for (fv, qv) in fk.iter_mut().zip(q) {
+                *fv = qv + decay * *fv;
+            }
+            for r in 0..n {
+                if q[r] == 0.0 && fk[r] == 0.0 {
+                    continue;
+                }
+                let row = &mut total[r * n..(r + 1) * n];
+                for c in 0..n {
+                    row[c] += q[r] * fk[c] + (fk[r] - q[r]) * q[c];
+                }
+            }
+        }
+    }
+    for (t, d) in total.iter_mut().zip(&terms.diagonal) {
+        *t -= d;
+    }
+    // Symmetric by construction up to rounding.
+    for r in 0..n {
+        for c in r + 1..n {
+            let v = 0.5 * (total[r * n + c] + total[c * n + r]);
+            total[r * n + c] = v;
+            total[c * n + r] = v;
+        }
+    }
+    total
 }
 
 /// The points of one error process (a strip, or the whole flight): their share of M.
@@ -121,56 +214,36 @@ impl<'a, 'p> Sequence<'a, 'p> {
         }
     }
 
-    /// M's share of the points `idx` (time-sorted).
-    fn sum(&self, idx: &[usize]) -> Vec<f64> {
+    /// The share of M's terms of the points `idx` (time-sorted) of error process `process`.
+    fn terms(&self, process: u32, idx: &[usize]) -> Terms {
         let (n, m) = (self.n, self.m);
         let set = self.pass.set;
         let h = self.tau / BINS_PER_TAU;
-        let mut total = vec![0.0; n * n];
+        let mut out = Terms::zeros(n);
         // Per (strip, plane, knot interval): Σ c_i a_i a_iᵀ (m × m), the i = j terms;
         // c_i = Σ_k (w D_k σ_k)².
-        let mut diagonal: HashMap<Key, Vec<f64>> = HashMap::new();
+        let mut diagonal: BTreeMap<Key, Vec<f64>> = BTreeMap::new();
         // The open bin: per (strip, plane, knot interval), Σ w D_k σ_k a (6 × m).
-        let mut bin: HashMap<Key, Vec<f64>> = HashMap::new();
-        let mut f = vec![vec![0.0; n]; 6];
-        // The open bin, and the bin flushed before it.
-        let (mut open, mut flushed): (Option<i64>, Option<i64>) = (None, None);
+        let mut bin: BTreeMap<Key, Vec<f64>> = BTreeMap::new();
+        let mut open: Option<i64> = None;
         let mut a = vec![0.0; m];
-        let mut q = vec![0.0; n];
-        let mut flush = |bin: &mut HashMap<Key, Vec<f64>>,
-                         f: &mut [Vec<f64>],
-                         this: i64,
-                         flushed: &mut Option<i64>,
-                         total: &mut [f64]| {
-            let decay = flushed.map_or(0.0, |b| (-((this - b) as f64) * h / self.tau).exp());
-            *flushed = Some(this);
-            for (k, fk) in f.iter_mut().enumerate() {
-                q.iter_mut().for_each(|v| *v = 0.0);
-                for (&j, sums) in bin.iter() {
-                    self.reduce(j, &sums[k * m..(k + 1) * m], &mut q);
-                }
-                for (fv, qv) in fk.iter_mut().zip(&q) {
-                    *fv = qv + decay * *fv;
-                }
-                for r in 0..n {
-                    if q[r] == 0.0 && fk[r] == 0.0 {
-                        continue;
-                    }
-                    let row = &mut total[r * n..(r + 1) * n];
-                    for c in 0..n {
-                        row[c] += q[r] * fk[c] + (fk[r] - q[r]) * q[c];
-                    }
+        let flush = |bin: &mut BTreeMap<Key, Vec<f64>>, this: i64, out: &mut Terms| {
+            let mut q = vec![0.0; 6 * n];
+            for (&j, sums) in bin.iter() {
+                for k in 0..6 {
+                    self.reduce(j, &sums[k * m..(k + 1) * m], &mut q[k * n..(k + 1) * n]);
                 }
             }
+            out.bins.insert((process, this), q);
             bin.clear();
         };
         for &i in idx {
             let p = &set.points[i];
-            let b = ((p.time - set.points[idx[0]].time) / h).floor() as i64;
+            let b = (p.time / h).floor() as i64;
             if let Some(prev) = open
                 && prev != b
             {
-                flush(&mut bin, &mut f, prev, &mut flushed, &mut total);
+                flush(&mut bin, prev, &mut out);
             }
             open = Some(b);
             let (row, knot) = self.pass.packed_row(i, &mut a);
@@ -193,42 +266,34 @@ impl<'a, 'p> Sequence<'a, 'p> {
             }
         }
         if let Some(b) = open {
-            flush(&mut bin, &mut f, b, &mut flushed, &mut total);
+            flush(&mut bin, b, &mut out);
         }
-        // Minus T_j D_j T_jᵀ per plane.
+        // T_j D_j T_jᵀ per plane.
         for (j, d) in &diagonal {
             // Y = T_j D_j (n × m), column by column.
             let mut y = vec![0.0; n * m];
             let mut col = vec![0.0; m];
-            let mut out = vec![0.0; n];
+            let mut reduced = vec![0.0; n];
             for t in 0..m {
                 for r in 0..m {
                     col[r] = d[r * m + t];
                 }
-                out.iter_mut().for_each(|v| *v = 0.0);
-                self.reduce(*j, &col, &mut out);
+                reduced.iter_mut().for_each(|v| *v = 0.0);
+                self.reduce(*j, &col, &mut reduced);
                 for c in 0..n {
-                    y[c * m + t] = out[c];
+                    y[c * m + t] = reduced[c];
                 }
             }
             // Z = Y T_jᵀ: column c' of Z is T_j applied to row c' of Y.
             for c2 in 0..n {
-                out.iter_mut().for_each(|v| *v = 0.0);
-                self.reduce(*j, &y[c2 * m..(c2 + 1) * m], &mut out);
+                reduced.iter_mut().for_each(|v| *v = 0.0);
+                self.reduce(*j, &y[c2 * m..(c2 + 1) * m], &mut reduced);
                 for c in 0..n {
-                    total[c * n + c2] -= out[c];
+                    out.diagonal[c * n + c2] += reduced[c];
                 }
             }
         }
-        // Symmetric by construction up to rounding.
-        for r in 0..n {
-            for c in r + 1..n {
-                let v = 0.5 * (total[r * n + c] + total[c * n + r]);
-                total[r * n + c] = v;
-                total[c * n + r] = v;
-            }
-        }
-        total
+        out
     }
 }
 

@@ -17,20 +17,27 @@
 //! is dropped the same way; the median is blind to a few blunders, which snooping removes.
 //! Converged: the largest update of a reduced unknown is below `tolerance` times its σ and
 //! the active sets did not change.
+//!
+//! The points live in partitions of the planes ([`super::partition`]): everything a plane
+//! needs (its elimination, back-substitution, residuals, screening) stays in its partition,
+//! and [`drive`] sees only what partitions send: their shares of the reduced system, sums of
+//! vᵀPv and counts, and a histogram for the robust σ̂0's median. The same loop runs a block
+//! in one process ([`adjust`]) or across machines (`rigor.distributed`).
 
 use faer::Mat;
 use rayon::prelude::*;
 
 use super::accumulate::{Pass, Sums};
-use super::model::{PlaneState, corrected_sensor};
-use super::solve::{Step, solve};
+use super::model::PlaneState;
+use super::partition::{Linearisation, LocalPartitions, Partitions, Request};
+use super::solve::{PlaneBlock, solve_reduced};
 use super::tieset::TieSet;
 use super::unknowns::Unknowns;
 use crate::sensor::Sensor;
 use crate::{Error, Result};
 
 /// Iteration control.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Settings {
     pub max_iterations: usize,
     /// Largest update / its σ at convergence.
@@ -45,7 +52,14 @@ pub struct Settings {
     /// parameters' covariance accounts for the errors the points of a strip share
     /// ([`super::correlated`]); 0 takes them as independent per point (ADJUSTMENT.md §4).
     pub trajectory_correlation_s: f64,
+    /// Plane points per partition ([`TieSet::partitions`]): the unit of work a machine keeps
+    /// across iterations. The result depends on it only through the order of its sums
+    /// (rounding), never on how many machines share the partitions.
+    pub partition_points: usize,
 }
+
+/// The default [`Settings::partition_points`].
+pub const PARTITION_POINTS: usize = 65_536;
 
 impl Default for Settings {
     fn default() -> Self {
@@ -56,6 +70,7 @@ impl Default for Settings {
             plane_rms: 2.5,
             min_plane_points: 5,
             trajectory_correlation_s: 0.0,
+            partition_points: PARTITION_POINTS,
         }
     }
 }
@@ -75,7 +90,7 @@ impl Accumulator for CpuAccumulator {
 }
 
 /// One point's outcome.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PointResult {
     /// Its distance from its plane before the adjustment (initial plane fit, sensor file) (m).
     pub before: f32,
@@ -136,12 +151,8 @@ impl Solution {
     }
 }
 
-/// Runs the adjustment from the sensor file's values and zero strip corrections.
-///
-/// Each iteration is the sequence of named steps below: accumulate (pass A, `accumulator`),
-/// [`solve`] (reduce the plane blocks and solve), [`residuals`] (pass B), [`sigma0`],
-/// [`State::apply`] (move the state by the update) and [`screen`] (data snooping, planes and
-/// controls for the next iteration); then [`final_covariance`].
+/// Runs the adjustment from the sensor file's values and zero strip corrections, the tie set
+/// cut into [`Settings::partition_points`] partitions in this process.
 pub fn adjust(
     set: &TieSet,
     sensor: &Sensor,
@@ -150,10 +161,14 @@ pub fn adjust(
     accumulator: &mut dyn Accumulator,
     progress: &dyn Fn(usize, f64),
 ) -> Result<Solution> {
-    let n_pts = set.points.len();
-    let np = set.planes.len();
-    let n = unknowns.len();
-    if n_pts == 0 {
+    check_tie_set(set, unknowns)?;
+    let mut parts = LocalPartitions::new(set, sensor, unknowns, settings, accumulator);
+    drive(&Block::of(set), unknowns, settings, &mut parts, progress)
+}
+
+/// Before any work: points to adjust, grouped as the unknowns need.
+pub fn check_tie_set(set: &TieSet, unknowns: &Unknowns) -> Result<()> {
+    if set.points.is_empty() {
         return Err(Error::Usage("no plane points to adjust".into()));
     }
     if !set.is_split_for(&unknowns.timeline) {
@@ -162,13 +177,43 @@ pub fn adjust(
                 .into(),
         ));
     }
-    let mut state = State {
-        planes: set
-            .planes
-            .iter()
-            .map(|p| PlaneState::new(p.normal, p.centre))
-            .collect(),
-        x: vec![0.0; n],
+    Ok(())
+}
+
+/// What the driver knows of the tie set: its counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Block {
+    pub points: usize,
+    pub planes: usize,
+    pub controls: usize,
+}
+
+impl Block {
+    pub fn of(set: &TieSet) -> Block {
+        Block {
+            points: set.points.len(),
+            planes: set.planes.len(),
+            controls: set.control_count(),
+        }
+    }
+}
+
+/// The iterations over partitions that hold the points (see the module doc): each iteration
+/// asks the partitions for their shares of the reduced system at the current state (pass A
+/// and the plane elimination), solves it ([`solve_reduced`]), sends the update (pass B:
+/// back-substitution, residuals, σ̂0's sums), finds the robust σ̂0 ([`Histogram`]) and has
+/// the partitions screen their points and planes; then the covariance ([`super::correlated`]
+/// from the partitions' [`super::correlated::Terms`] with correlated trajectory errors) and
+/// the partitions' planes and points.
+pub fn drive(
+    block: &Block,
+    unknowns: &Unknowns,
+    settings: &Settings,
+    parts: &mut dyn Partitions,
+    progress: &dyn Fn(usize, f64),
+) -> Result<Solution> {
+    let n = unknowns.len();
+    let mut lin = Linearisation {
         calibration: [0.0; 9],
         strips: unknowns
             .timeline
@@ -176,94 +221,94 @@ pub fn adjust(
             .iter()
             .map(|k| vec![[0.0; 6]; k.len()])
             .collect(),
-        v: vec![[0.0f32; 8]; n_pts],
     };
-    let mut screened = Screened {
-        rejected: vec![false; n_pts],
-        plane_active: vec![true; np],
-        control_active: set.planes.iter().map(|p| p.control.is_some()).collect(),
-    };
-    let mut results = vec![PointResult::default(); n_pts];
+    let mut x = vec![0.0; n];
     let mut history = Vec::new();
     let mut converged = false;
-    // The last solve, its σ̂0 and redundancy, and the points it used.
-    let mut last: Option<(Step, f64, f64, Vec<bool>)> = None;
+    // The last solve's cofactor matrix, σ̂0 and redundancy.
+    let mut last: Option<(Mat<f64>, f64, f64)> = None;
     let start = std::time::Instant::now();
     let mut iterations = 0;
     while iterations < settings.max_iterations {
         iterations += 1;
-        let model = corrected_sensor(sensor, &state.calibration).model();
-        let active: Vec<bool> = (0..n_pts)
-            .map(|i| !screened.rejected[i] && screened.plane_active[set.points[i].plane as usize])
-            .collect();
-        let pass = state.pass(set, &model, unknowns, &active);
-        let sums = accumulator.accumulate(&pass)?;
-        let step = solve(
-            set,
-            unknowns,
-            &sums,
-            &state.planes,
-            &screened.plane_active,
-            &screened.control_active,
-            &state.x,
-        )?;
-        let first = iterations == 1;
-        let outcome = residuals(&pass, &step, &active);
-        let (sigma0, redundancy) = sigma0(&step, &outcome, &active, &screened.plane_active, n);
+        let reduced = parts
+            .request(&Request::Contribute(lin.clone()))?
+            .into_reduced()?;
+        let solved = solve_reduced(unknowns, &reduced, &x)?;
+        let summary = parts
+            .request(&Request::Update(solved.dx.clone()))?
+            .into_summary()?;
+        let (sigma0, redundancy) = sigma0(
+            summary.omega + solved.omega_pseudo,
+            summary.used,
+            solved.pseudo_count,
+            summary.planes_used,
+            n,
+        );
         history.push(sigma0);
-        state.apply(unknowns, &step, &outcome);
-        for (i, o) in outcome.iter().enumerate() {
-            if first {
-                results[i].before = o.misclosure as f32;
+        for (i, u) in unknowns.list.iter().enumerate() {
+            x[i] += solved.dx[i];
+            match u.strip {
+                None => lin.calibration[u.index] += solved.dx[i],
+                Some(s) => lin.strips[s][u.knot][u.index] += solved.dx[i],
             }
-            results[i].after = o.residual as f32;
-            results[i].normalised = o.normalised.abs() as f32;
         }
-        let next = screen(set, settings, &outcome, &active, &state.planes);
-        let changed = next.rejected != screened.rejected
-            || next.plane_active != screened.plane_active
-            || next.control_active != screened.control_active;
-        let max_ratio = unknowns
-            .list
-            .iter()
-            .enumerate()
-            .map(|(i, _)| step.dx[i].abs() / (step.q[(i, i)].max(1e-300).sqrt() * sigma0.max(1e-9)))
+        let robust = match summary.histogram.kth(summary.histogram.count() / 2) {
+            None => 1.0,
+            Some(bin) => {
+                let values = parts.request(&Request::Select(bin))?.into_values()?;
+                1.4826 * summary.histogram.pick(bin, values)?
+            }
+        };
+        let changed = parts
+            .request(&Request::Screen(robust.max(1.0)))?
+            .into_changed()?;
+        let max_ratio = (0..n)
+            .map(|i| solved.dx[i].abs() / (solved.q[(i, i)].max(1e-300).sqrt() * sigma0.max(1e-9)))
             .fold(0.0f64, f64::max);
         progress(iterations, sigma0);
-        last = Some((step, sigma0, redundancy, active));
-        screened = next;
-        if max_ratio < settings.tolerance && !changed && !first {
+        last = Some((solved.q, sigma0, redundancy));
+        if max_ratio < settings.tolerance && !changed && iterations > 1 {
             converged = true;
             break;
         }
     }
-    let (step, sigma0, redundancy, used) = last.expect("at least one iteration");
-    let (q, scale) = final_covariance(
-        set, sensor, unknowns, settings, &state, &step, &used, sigma0,
-    );
+    let (mut q, sigma0, redundancy) = last.expect("at least one iteration");
+    let mut scale = sigma0 * sigma0;
+    if settings.trajectory_correlation_s > 0.0 {
+        let tau = settings.trajectory_correlation_s;
+        let terms = parts
+            .request(&Request::Terms {
+                at: lin.clone(),
+                tau,
+            })?
+            .into_terms()?;
+        let m = super::correlated::combine(&terms, n, tau);
+        let m = Mat::<f64>::from_fn(n, n, |r, c| m[r * n + c]);
+        q = &q + &q * &m * &q;
+        // Shared errors are partly taken up by the planes, so the residuals understate the
+        // noise and σ̂0 < 1 says nothing about the model: it only scales up.
+        scale = scale.max(1.0);
+    }
     let cofactor: Vec<f64> = (0..n * n).map(|k| q[(k / n, k % n)]).collect();
     let covariance: Vec<f64> = cofactor.iter().map(|q| scale * q).collect();
-    let Screened {
-        rejected,
-        plane_active,
-        control_active,
-    } = screened;
-    for (i, r) in results.iter_mut().enumerate() {
-        r.rejected = rejected[i] || !plane_active[set.points[i].plane as usize];
+    let r = parts.request(&Request::Results)?.into_results()?;
+    if r.points.len() != block.points || r.planes.len() != block.planes {
+        return Err(Error::Internal(format!(
+            "the partitions returned {} points and {} planes of {} and {}",
+            r.points.len(),
+            r.planes.len(),
+            block.points,
+            block.planes
+        )));
     }
-    let points_rejected = rejected.iter().filter(|&&r| r).count();
-    let controls_used = (0..np)
-        .filter(|&j| control_active[j] && plane_active[j])
-        .count();
-    let controls_rejected = set.control_count() - controls_used;
-    let planes_rejected = plane_active.iter().filter(|&&a| !a).count();
-    let State {
-        planes,
-        x,
+    let points_rejected = r.rejected;
+    let controls_used = r.controls_used;
+    let planes_rejected = r.plane_active.iter().filter(|&&a| !a).count();
+    let Linearisation {
         calibration,
         strips: knots,
-        ..
-    } = state;
+    } = lin;
     let strips = knots
         .iter()
         .enumerate()
@@ -283,74 +328,20 @@ pub fn adjust(
         x,
         covariance,
         cofactor,
-        points_used: results.iter().filter(|r| !r.rejected).count(),
+        points_used: r.points.iter().filter(|p| !p.rejected).count(),
         points_rejected,
-        planes_used: np - planes_rejected,
+        planes_used: block.planes - planes_rejected,
         planes_rejected,
         controls_used,
-        controls_rejected,
-        planes,
-        plane_active,
-        points: results,
+        controls_rejected: block.controls - controls_used,
+        planes: r.planes,
+        plane_active: r.plane_active,
+        points: r.points,
         history,
         seconds_per_iteration: start.elapsed().as_secs_f64() / iterations as f64,
         trajectory_correlation_s: settings.trajectory_correlation_s,
         covariance_scale: scale,
     })
-}
-
-/// Where the adjustment stands: the unknowns, the planes, and each point's observation
-/// residuals (the next linearisation point is l + v).
-#[derive(Debug, Clone)]
-pub struct State {
-    pub planes: Vec<PlaneState>,
-    /// The reduced unknowns, in [`Unknowns::list`] order.
-    pub x: Vec<f64>,
-    pub calibration: [f64; 9],
-    /// Per strip, its corrections at its knots.
-    pub strips: Vec<Vec<[f64; 6]>>,
-    pub v: Vec<[f32; 8]>,
-}
-
-impl State {
-    /// The pass over the tie set at this state, with the sensor `model` this state's
-    /// calibration gives and the points `active`.
-    pub fn pass<'a>(
-        &'a self,
-        set: &'a TieSet,
-        model: &'a crate::sensor::SensorModel,
-        unknowns: &'a Unknowns,
-        active: &'a [bool],
-    ) -> Pass<'a> {
-        Pass {
-            set,
-            model,
-            strips: &self.strips,
-            planes: &self.planes,
-            unknowns,
-            v: &self.v,
-            active,
-        }
-    }
-
-    /// Moves the state by the solve's update and takes pass B's observation residuals.
-    pub fn apply(&mut self, unknowns: &Unknowns, step: &Step, outcome: &[Outcome]) {
-        for (i, u) in unknowns.list.iter().enumerate() {
-            self.x[i] += step.dx[i];
-            match u.strip {
-                None => self.calibration[u.index] += step.dx[i],
-                Some(s) => self.strips[s][u.knot][u.index] += step.dx[i],
-            }
-        }
-        for ((plane, block), d) in self.planes.iter_mut().zip(&step.blocks).zip(&step.planes) {
-            if block.is_some() {
-                plane.update(*d);
-            }
-        }
-        for (v, o) in self.v.iter_mut().zip(outcome) {
-            *v = o.v;
-        }
-    }
 }
 
 /// One point after a solve (pass B).
@@ -368,8 +359,15 @@ pub struct Outcome {
     pub weighted_square: f64,
 }
 
-/// Pass B: every point evaluated again at the pass's state with the solve's update.
-pub fn residuals(pass: &Pass<'_>, step: &Step, active: &[bool]) -> Vec<Outcome> {
+/// Pass B: every point evaluated again at the pass's state with the solve's update `dx` of
+/// the reduced unknowns and `planes` of the planes (`blocks`: the planes' eliminations).
+pub fn residuals(
+    pass: &Pass<'_>,
+    dx: &[f64],
+    planes: &[[f64; 3]],
+    blocks: &[Option<PlaneBlock>],
+    active: &[bool],
+) -> Vec<Outcome> {
     let (set, unknowns) = (pass.set, pass.unknowns);
     let m = unknowns.row_len();
     let nc = unknowns.calibration.len();
@@ -380,18 +378,18 @@ pub fn residuals(pass: &Pass<'_>, step: &Step, active: &[bool]) -> Vec<Outcome> 
             let mut a = vec![0.0; m];
             let (r, knot) = pass.packed_row(i, &mut a);
             let j = p.plane as usize;
-            let dp = step.planes[j];
+            let dp = planes[j];
             let mut ax = a[0] * dp[0] + a[1] * dp[1] + a[2] * dp[2];
             for k in 0..nc {
-                ax += a[3 + k] * step.dx[k];
+                ax += a[3 + k] * dx[k];
             }
             for (r, &ar) in a.iter().enumerate().skip(3 + nc) {
                 if let Some(c) = unknowns.column(p.strip as usize, knot, r) {
-                    ax += ar * step.dx[c];
+                    ax += ar * dx[c];
                 }
             }
             let e = ax + r.misclosure;
-            let redundancy = match &step.blocks[j] {
+            let redundancy = match &blocks[j] {
                 Some(b) => {
                     let ap = nalgebra::Vector3::new(a[0], a[1], a[2]);
                     (1.0 - r.weight * (ap.transpose() * b.inv * ap)[0]).clamp(0.05, 1.0)
@@ -418,32 +416,78 @@ pub fn residuals(pass: &Pass<'_>, step: &Step, active: &[bool]) -> Vec<Outcome> 
         .collect()
 }
 
-/// σ̂0 and the redundancy from pass B over the points the solve used (`n` reduced unknowns).
-pub fn sigma0(
-    step: &Step,
-    outcome: &[Outcome],
-    active: &[bool],
-    plane_active: &[bool],
-    n: usize,
-) -> (f64, f64) {
-    let mut omega = step.omega_pseudo;
-    let mut used = 0usize;
-    for (i, o) in outcome.iter().enumerate() {
-        if active[i] {
-            omega += o.weighted_square; // vᵀ C_ll⁻¹ v = w e² for a scalar condition
-            used += 1;
-        }
-    }
-    let planes_used = (0..plane_active.len())
-        .filter(|&j| plane_active[j] && step.blocks[j].is_some())
-        .count();
-    let redundancy = (used + step.pseudo_count) as f64 - (3 * planes_used + n) as f64;
+/// σ̂0 and the redundancy: `omega` = vᵀPv of the `used` points (w e² each for a scalar
+/// condition) and of the `pseudo` pseudo-observations, `planes` solved planes, `n` reduced
+/// unknowns. No redundancy: σ̂0 is taken as 1.
+pub fn sigma0(omega: f64, used: usize, pseudo: usize, planes: usize, n: usize) -> (f64, f64) {
+    let redundancy = (used + pseudo) as f64 - (3 * planes + n) as f64;
     let sigma0 = if redundancy > 0.0 {
         (omega / redundancy).sqrt()
     } else {
         1.0
     };
     (sigma0, redundancy)
+}
+
+/// The k-th smallest (0-based) of non-negative values spread over partitions, exactly, in at
+/// most two exchanges: each partition counts its values per bin (the top 24 bits of the f64,
+/// 2⁻¹² relative width, so a bin holds few values), and only the bin that holds the k-th
+/// sends its values. Counts add, so the result is that of one sorted list of all values.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Histogram {
+    pub bins: std::collections::BTreeMap<u32, u64>,
+}
+
+impl Histogram {
+    /// The bin of a value ≥ 0 (monotone in the value).
+    #[inline]
+    pub fn bin(v: f64) -> u32 {
+        (v.abs().to_bits() >> 40) as u32
+    }
+
+    pub fn add_value(&mut self, v: f64) {
+        *self.bins.entry(Histogram::bin(v)).or_insert(0) += 1;
+    }
+
+    pub fn add(&mut self, other: &Histogram) {
+        for (b, c) in &other.bins {
+            *self.bins.entry(*b).or_insert(0) += c;
+        }
+    }
+
+    pub fn count(&self) -> u64 {
+        self.bins.values().sum()
+    }
+
+    /// The bin that holds the k-th value, whose values [`Histogram::pick`] needs; None when
+    /// there are fewer than k + 1 values.
+    pub fn kth(&self, k: u64) -> Option<u32> {
+        let mut below = 0;
+        for (&b, &c) in &self.bins {
+            if k < below + c {
+                return Some(b);
+            }
+            below += c;
+        }
+        None
+    }
+
+    /// The k-th value (k = count / 2, as [`Histogram::kth`] was asked) from the values of
+    /// `bin`.
+    pub fn pick(&self, bin: u32, mut values: Vec<f64>) -> Result<f64> {
+        let k = self.count() / 2;
+        let below: u64 = self.bins.range(..bin).map(|(_, c)| c).sum();
+        let want = self.bins.get(&bin).copied().unwrap_or(0);
+        if values.len() as u64 != want || k < below || k - below >= want {
+            return Err(Error::Internal(format!(
+                "the partitions sent {} values of a bin that counts {want}",
+                values.len()
+            )));
+        }
+        let i = (k - below) as usize;
+        values.select_nth_unstable_by(i, f64::total_cmp);
+        Ok(values[i])
+    }
 }
 
 /// What the next iteration uses: points not rejected as blunders, planes and control planes
@@ -455,19 +499,9 @@ pub struct Screened {
     pub control_active: Vec<bool>,
 }
 
-/// Data snooping (ADJUSTMENT.md §5) on pass B's residuals, for the next iteration: points
-/// beyond `snooping`·σ, planes whose robust spread exceeds `plane_rms`·σ or that keep fewer
-/// than `min_plane_points`, control planes that disagree with their adjusted tie plane (σ:
-/// max(1, the robust σ̂0 of the `active` points)); `planes` are the adjusted ones.
-pub fn screen(
-    set: &TieSet,
-    settings: &Settings,
-    outcome: &[Outcome],
-    active: &[bool],
-    planes: &[PlaneState],
-) -> Screened {
-    let n_pts = set.points.len();
-    let np = set.planes.len();
+/// The robust σ̂0 of the `active` points' normalised residuals, 1.4826·median (the upper
+/// median), at least 1: the σ of [`screen_at`].
+pub fn robust_scale(outcome: &[Outcome], active: &[bool]) -> f64 {
     let mut norms: Vec<f64> = outcome
         .iter()
         .enumerate()
@@ -481,7 +515,40 @@ pub fn screen(
         norms.select_nth_unstable_by(mid, f64::total_cmp);
         1.4826 * norms[mid]
     };
-    let scale = robust.max(1.0);
+    robust.max(1.0)
+}
+
+/// Data snooping (ADJUSTMENT.md §5) on pass B's residuals, for the next iteration, σ being
+/// [`robust_scale`] of the `active` points; `planes` are the adjusted ones.
+pub fn screen(
+    set: &TieSet,
+    settings: &Settings,
+    outcome: &[Outcome],
+    active: &[bool],
+    planes: &[PlaneState],
+) -> Screened {
+    screen_at(
+        set,
+        settings,
+        outcome,
+        planes,
+        robust_scale(outcome, active),
+    )
+}
+
+/// Data snooping with σ = `scale`: points beyond `snooping`·σ, planes whose robust spread
+/// exceeds `plane_rms`·σ or that keep fewer than `min_plane_points`, control planes that
+/// disagree with their adjusted tie plane. Everything here is of one plane at a time, so a
+/// partition screens its own planes.
+pub fn screen_at(
+    set: &TieSet,
+    settings: &Settings,
+    outcome: &[Outcome],
+    planes: &[PlaneState],
+    scale: f64,
+) -> Screened {
+    let n_pts = set.points.len();
+    let np = set.planes.len();
     let rejected: Vec<bool> = outcome
         .iter()
         .map(|o| o.normalised.abs() > settings.snooping * scale)
@@ -526,40 +593,6 @@ pub fn screen(
     }
 }
 
-/// The reduced unknowns' cofactor matrix after the last solve and the factor that makes it
-/// their covariance: σ̂0²·N̄⁻¹, or with correlated trajectory errors max(σ̂0, 1)²·(N̄⁻¹ +
-/// N̄⁻¹ M N̄⁻¹), M from the rows at the final state over the points the last solve `used`.
-#[allow(clippy::too_many_arguments)]
-pub fn final_covariance(
-    set: &TieSet,
-    sensor: &Sensor,
-    unknowns: &Unknowns,
-    settings: &Settings,
-    state: &State,
-    step: &Step,
-    used: &[bool],
-    sigma0: f64,
-) -> (Mat<f64>, f64) {
-    let n = unknowns.len();
-    let mut q = step.q.clone();
-    let mut scale = sigma0 * sigma0;
-    if settings.trajectory_correlation_s > 0.0 {
-        let model = corrected_sensor(sensor, &state.calibration).model();
-        let pass = state.pass(set, &model, unknowns, used);
-        let m = super::correlated::trajectory_term(
-            &pass,
-            &step.blocks,
-            settings.trajectory_correlation_s,
-        );
-        let m = Mat::<f64>::from_fn(n, n, |r, c| m[r * n + c]);
-        q = &q + &q * &m * &q;
-        // Shared errors are partly taken up by the planes, so the residuals understate the
-        // noise and σ̂0 < 1 says nothing about the model: it only scales up.
-        scale = scale.max(1.0);
-    }
-    (q, scale)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -575,26 +608,62 @@ mod tests {
         }
     }
 
+    /// The exact median from two partitions' histograms and one bin's values.
+    #[test]
+    fn the_histogram_median_is_the_sorted_lists() {
+        // Values in few bins, some equal, a zero: the k-th of the merged histograms (two
+        // partitions) against sorting everything.
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for len in [1usize, 2, 3, 10, 101, 1000] {
+            let values: Vec<f64> = (0..len)
+                .map(|i| match i % 7 {
+                    0 => 0.0,
+                    1 => 0.5,
+                    _ => 0.5 + 1e-5 * next(),
+                })
+                .collect();
+            let (a, b) = values.split_at(len / 3);
+            let mut h = Histogram::default();
+            let mut h2 = Histogram::default();
+            a.iter().for_each(|&v| h.add_value(v));
+            b.iter().for_each(|&v| h2.add_value(v));
+            h.add(&h2);
+            let k = h.count() / 2;
+            let bin = h.kth(k).unwrap();
+            let inside: Vec<f64> = values
+                .iter()
+                .copied()
+                .filter(|&v| Histogram::bin(v) == bin)
+                .collect();
+            let got = h.pick(bin, inside).unwrap();
+            let mut sorted = values.clone();
+            sorted.sort_by(f64::total_cmp);
+            assert_eq!(got, sorted[len / 2], "{len} values");
+        }
+        assert_eq!(Histogram::default().kth(0), None);
+    }
+
     /// σ̂0 = √((vᵀPv of the pseudo-observations + Σ w e² of the active points) / r), r = active
     /// points + pseudo-observations − 3 per solved plane − reduced unknowns.
     #[test]
-    fn sigma0_counts_only_the_active_points_and_the_solved_planes() {
-        let step = Step {
-            dx: vec![0.0; 2],
-            planes: vec![[0.0; 3]; 2],
-            q: Mat::zeros(2, 2),
-            blocks: vec![None, None],
-            omega_pseudo: 3.0,
-            pseudo_count: 4,
-        };
-        let out: Vec<Outcome> = (0..10).map(|i| outcome(0.0, i as f64)).collect();
-        let active: Vec<bool> = (0..10).map(|i| i % 2 == 0).collect();
-        let (s0, r) = sigma0(&step, &out, &active, &[true, true], 2);
-        // Active: 0, 2, 4, 6, 8 (Σ = 20); r = 5 + 4 − 0 − 2 = 7.
+    fn sigma0_counts_the_points_pseudo_observations_planes_and_unknowns() {
+        // 5 points (Σ w e² = 20), 4 pseudo-observations (3.0), no plane, 2 unknowns:
+        // r = 5 + 4 − 0 − 2 = 7.
+        let (s0, r) = sigma0(23.0, 5, 4, 0, 2);
         assert_eq!(r, 7.0);
         assert!((s0 - (23.0f64 / 7.0).sqrt()).abs() < 1e-15, "{s0}");
+        // Two planes take 6: r = 1.
+        let (s0, r) = sigma0(23.0, 5, 4, 2, 2);
+        assert_eq!(r, 1.0);
+        assert!((s0 - 23.0f64.sqrt()).abs() < 1e-15, "{s0}");
         // No redundancy: σ̂0 is taken as 1.
-        let (s0, r) = sigma0(&step, &out, &[false; 10], &[true, true], 6);
+        let (s0, r) = sigma0(3.0, 0, 4, 0, 6);
         assert_eq!((s0, r), (1.0, -2.0));
     }
 

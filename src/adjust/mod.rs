@@ -7,7 +7,8 @@
 //! - [`model`]: one point's condition and its linearisation.
 //! - [`accumulate`]: normal-equation sums per (plane, strip).
 //! - [`solve`]: plane elimination (Schur complement) and the faer solve.
-//! - [`gauss_helmert`]: iterations, σ̂0, blunders.
+//! - [`gauss_helmert`]: iterations, σ̂0, blunders; [`partition`]: the points in partitions
+//!   of the planes that the iterations talk to (one process or many machines).
 //! - [`correlated`]: the covariance under time-correlated trajectory errors.
 //! - [`twin`], [`gpu`]: the accumulation as a GPU kernel (`shaders/accumulate.wgsl`) and its
 //!   f32 CPU twin; [`synthetic`]: large synthetic tie sets for benchmarks.
@@ -17,6 +18,7 @@ pub mod correlated;
 pub mod gauss_helmert;
 pub mod gpu;
 pub mod model;
+pub mod partition;
 pub mod report;
 pub mod solve;
 pub mod synthetic;

@@ -21,7 +21,7 @@ use crate::uncertainty::jacobian;
 use super::tieset::{LocalFrame, PlanePoint};
 
 /// A plane during the adjustment.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PlaneState {
     pub normal: Vec3,
     /// Unit vectors ⟂ normal: the axes of the two rotation unknowns.

@@ -18,6 +18,7 @@
 use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Mat, Side};
 use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
 
 use super::accumulate::{Sums, packed};
 use super::model::PlaneState;
@@ -26,7 +27,7 @@ use super::unknowns::Unknowns;
 use crate::{Error, Result};
 
 /// One plane's eliminated block, kept for back-substitution and redundancy numbers.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct PlaneBlock {
     /// N_jj⁻¹ (including its control's pseudo-observations).
     pub inv: Matrix3<f64>,
@@ -55,8 +56,76 @@ pub struct Step {
     pub pseudo_count: usize,
 }
 
+/// A partition's share of the reduced system: N̄ and b̄ of its planes' points with those planes
+/// eliminated. Shares add: the reduced system of a block is the sum over any partition of its
+/// planes ([`super::partition`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Reduced {
+    /// N̄'s share, its upper triangle packed row by row (n(n+1)/2).
+    pub normal: Vec<f64>,
+    /// b̄'s share (n).
+    pub rhs: Vec<f64>,
+    /// Pseudo-observations in it (three per control plane used).
+    pub pseudo_count: usize,
+}
+
+impl Reduced {
+    pub fn zeros(n: usize) -> Reduced {
+        Reduced {
+            normal: vec![0.0; n * (n + 1) / 2],
+            rhs: vec![0.0; n],
+            pseudo_count: 0,
+        }
+    }
+
+    /// Adds another share (of other planes).
+    pub fn add(&mut self, other: &Reduced) {
+        for (a, b) in self.normal.iter_mut().zip(&other.normal) {
+            *a += b;
+        }
+        for (a, b) in self.rhs.iter_mut().zip(&other.rhs) {
+            *a += b;
+        }
+        self.pseudo_count += other.pseudo_count;
+    }
+
+    /// Its order n.
+    pub fn order(&self) -> usize {
+        self.rhs.len()
+    }
+
+    #[inline]
+    fn at(&mut self, r: usize, c: usize) -> &mut f64 {
+        let n = self.rhs.len();
+        let (r, c) = if r <= c { (r, c) } else { (c, r) };
+        &mut self.normal[packed(n, r, c)]
+    }
+}
+
+/// What a partition keeps of its planes' elimination for back-substitution: each plane's block
+/// (None: dropped or degenerate) and its control's pseudo-observations (targets and weights).
+#[derive(Debug, Clone, Default)]
+pub struct Eliminated {
+    pub blocks: Vec<Option<PlaneBlock>>,
+    pub controls: Vec<Option<([f64; 3], [f64; 3])>>,
+}
+
+/// The solve of a (merged) reduced system.
+#[derive(Debug, Clone)]
+pub struct Solved {
+    /// Updates of the reduced unknowns (SI).
+    pub dx: Vec<f64>,
+    /// N̄⁻¹.
+    pub q: Mat<f64>,
+    /// vᵀPv of the reduced unknowns' pseudo-observations after the update.
+    pub omega_pseudo: f64,
+    /// Pseudo-observations: the reduced unknowns' and the controls' of the merged shares.
+    pub pseudo_count: usize,
+}
+
 /// Builds the reduced system from the group sums, solves it and back-substitutes the planes.
 /// `x` holds the current values of the reduced unknowns (their pseudo-observations say 0).
+/// The composition of [`reduce`], [`solve_reduced`] and [`back_substitute`] for one partition.
 pub fn solve(
     set: &TieSet,
     unknowns: &Unknowns,
@@ -66,11 +135,33 @@ pub fn solve(
     control_active: &[bool],
     x: &[f64],
 ) -> Result<Step> {
+    let (reduced, eliminated) = reduce(set, unknowns, sums, planes, plane_active, control_active);
+    let solved = solve_reduced(unknowns, &reduced, x)?;
+    let (plane_dx, omega_controls) = back_substitute(&eliminated, &solved.dx);
+    Ok(Step {
+        dx: solved.dx,
+        planes: plane_dx,
+        q: solved.q,
+        blocks: eliminated.blocks,
+        omega_pseudo: omega_controls + solved.omega_pseudo,
+        pseudo_count: solved.pseudo_count,
+    })
+}
+
+/// A partition's planes eliminated from its group sums: its share of N̄ and b̄, and the blocks
+/// for back-substitution. `set` holds the partition's planes and points.
+pub fn reduce(
+    set: &TieSet,
+    unknowns: &Unknowns,
+    sums: &[Sums],
+    planes: &[PlaneState],
+    plane_active: &[bool],
+    control_active: &[bool],
+) -> (Reduced, Eliminated) {
     let n = unknowns.len();
     let m = unknowns.row_len();
     let col = |s: usize, k: usize, r: usize| unknowns.column(s, k, r);
-    let mut big = Mat::<f64>::zeros(n, n);
-    let mut rhs = vec![0.0; n];
+    let mut big = Reduced::zeros(n);
     // Per plane: N_jj, N_jo, b_j.
     let np = set.planes.len();
     let mut njj = vec![Matrix3::<f64>::zeros(); np];
@@ -100,24 +191,18 @@ pub fn solve(
             let Some(cr) = col(strip, knot, r) else {
                 continue;
             };
-            rhs[cr] += s.atb[r];
+            big.rhs[cr] += s.atb[r];
             for t in r..m {
                 let Some(ct) = col(strip, knot, t) else {
                     continue;
                 };
-                let v = s.ata[packed(m, r, t)];
-                big[(cr, ct)] += v;
-                if cr != ct {
-                    big[(ct, cr)] += v;
-                }
+                *big.at(cr, ct) += s.ata[packed(m, r, t)];
             }
         }
     }
     // Control planes: pseudo-observations of the plane's rotation (toward the control normal)
     // and offset (toward the control plane through the centre's normal line).
-    let mut omega_pseudo = 0.0;
-    let mut pseudo_count = 0;
-    let mut control_target = vec![None; np];
+    let mut controls = vec![None; np];
     for (j, tp) in set.planes.iter().enumerate() {
         let (Some(c), true) = (&tp.control, plane_active[j] && control_active[j]) else {
             continue;
@@ -137,8 +222,8 @@ pub fn solve(
             njj[j][(k, k)] += w[k];
             bj[j][k] += w[k] * target[k];
         }
-        control_target[j] = Some((target, w));
-        pseudo_count += 3;
+        controls[j] = Some((target, w));
+        big.pseudo_count += 3;
     }
     let mut blocks: Vec<Option<PlaneBlock>> = vec![None; np];
     for j in 0..np {
@@ -162,12 +247,12 @@ pub fn solve(
             }
         }
         let kb = inv * bj[j];
-        for &r in &nz {
-            for &c in &nz {
+        for (ir, &r) in nz.iter().enumerate() {
+            for &c in &nz[ir..] {
                 let v: f64 = (0..3).map(|a| njo[j][a * n + r] * k[a * n + c]).sum();
-                big[(r, c)] -= v;
+                *big.at(r, c) -= v;
             }
-            rhs[r] -= (0..3).map(|a| njo[j][a * n + r] * kb[a]).sum::<f64>();
+            big.rhs[r] -= (0..3).map(|a| njo[j][a * n + r] * kb[a]).sum::<f64>();
         }
         blocks[j] = Some(PlaneBlock {
             inv,
@@ -176,8 +261,26 @@ pub fn solve(
             b_j: bj[j],
         });
     }
-    // Pseudo-observations of the reduced unknowns (their priors: the sensor file, no strip
-    // correction, the trajectory error's process): Σ c·x = 0 ± σ, misclosure a·x.
+    (big, Eliminated { blocks, controls })
+}
+
+/// Solves the merged reduced system with the reduced unknowns' pseudo-observations (their
+/// priors: the sensor file, no strip correction, the trajectory error's process; Σ c·x = 0 ±
+/// σ, misclosure a·x at the current values `x`).
+pub fn solve_reduced(unknowns: &Unknowns, reduced: &Reduced, x: &[f64]) -> Result<Solved> {
+    let n = unknowns.len();
+    if reduced.order() != n || x.len() != n {
+        return Err(Error::Internal(format!(
+            "a reduced system of order {} for {n} unknowns",
+            reduced.order()
+        )));
+    }
+    let mut big = Mat::<f64>::from_fn(n, n, |r, c| {
+        let (r, c) = if r <= c { (r, c) } else { (c, r) };
+        reduced.normal[packed(n, r, c)]
+    });
+    let mut rhs = reduced.rhs.clone();
+    let mut pseudo_count = reduced.pseudo_count;
     let pseudo = unknowns.pseudo_observations();
     for p in &pseudo {
         let w = 1.0 / (p.sigma * p.sigma);
@@ -204,22 +307,7 @@ pub fn solve(
         ));
     }
     let q = llt.inverse();
-    let mut plane_dx = vec![[0.0; 3]; np];
-    for (j, b) in blocks.iter().enumerate() {
-        let Some(b) = b else { continue };
-        let mut r = b.b_j;
-        for a in 0..3 {
-            r[a] -= (0..n).map(|c| b.n_jo[a * n + c] * dx[c]).sum::<f64>();
-        }
-        let d = b.inv * r;
-        plane_dx[j] = [d[0], d[1], d[2]];
-        if let Some((target, w)) = control_target[j] {
-            for k in 0..3 {
-                let res = d[k] - target[k];
-                omega_pseudo += w[k] * res * res;
-            }
-        }
-    }
+    let mut omega_pseudo = 0.0;
     for p in &pseudo {
         let v = p
             .terms
@@ -229,12 +317,34 @@ pub fn solve(
             / p.sigma;
         omega_pseudo += v * v;
     }
-    Ok(Step {
+    Ok(Solved {
         dx,
-        planes: plane_dx,
         q,
-        blocks,
         omega_pseudo,
         pseudo_count,
     })
+}
+
+/// Each plane's update from the reduced unknowns' update `dx`, x̂_j = N_jj⁻¹ (b_j − N_jo x̂_o),
+/// and vᵀPv of the controls' pseudo-observations after it.
+pub fn back_substitute(eliminated: &Eliminated, dx: &[f64]) -> (Vec<[f64; 3]>, f64) {
+    let n = dx.len();
+    let mut omega = 0.0;
+    let mut plane_dx = vec![[0.0; 3]; eliminated.blocks.len()];
+    for (j, b) in eliminated.blocks.iter().enumerate() {
+        let Some(b) = b else { continue };
+        let mut r = b.b_j;
+        for a in 0..3 {
+            r[a] -= (0..n).map(|c| b.n_jo[a * n + c] * dx[c]).sum::<f64>();
+        }
+        let d = b.inv * r;
+        plane_dx[j] = [d[0], d[1], d[2]];
+        if let Some((target, w)) = eliminated.controls[j] {
+            for k in 0..3 {
+                let res = d[k] - target[k];
+                omega += w[k] * res * res;
+            }
+        }
+    }
+    (plane_dx, omega)
 }

@@ -12,7 +12,7 @@
 
 use std::path::Path;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::crs::Crs;
 use crate::delivered::source::{CrsOf, DeliveredReader, Recovery, StripReader};
@@ -98,7 +98,7 @@ fn crs_to_geodetic(crs: &Crs, p: [f64; 3]) -> Result<(f64, f64)> {
 }
 
 /// One sampled plane point: its plane and strip, and the observations it came from.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlanePoint {
     pub plane: u32,
     pub strip: u32,
@@ -124,7 +124,7 @@ pub struct PlanePoint {
 }
 
 /// A tie plane as the adjustment starts from it.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TiePlane {
     /// planes.json's id.
     pub id: u32,
@@ -136,7 +136,7 @@ pub struct TiePlane {
 }
 
 /// A control plane in the local frame: the pseudo-observations of a tie plane's parameters.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Control {
     pub id: String,
     pub normal: Vec3,
@@ -148,7 +148,7 @@ pub struct Control {
 
 /// Points of one (plane, strip, knot interval): `points[start..end]`. With constant strip
 /// corrections every group's `knot` is 0: one group per (plane, strip).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Group {
     pub plane: u32,
     pub strip: u32,
@@ -406,6 +406,65 @@ impl TieSet {
     /// Tie planes with a control plane.
     pub fn control_count(&self) -> usize {
         self.planes.iter().filter(|p| p.control.is_some()).count()
+    }
+
+    /// The planes `planes` (a range of plane indices) with their points and groups, planes
+    /// numbered from 0 (a partition of the adjustment, [`super::partition`]).
+    pub fn planes_part(&self, planes: std::ops::Range<usize>) -> TieSet {
+        let (lo, hi) = (planes.start as u32, planes.end as u32);
+        let first = self.points.partition_point(|p| p.plane < lo);
+        let end = self.points.partition_point(|p| p.plane < hi);
+        let points = self.points[first..end]
+            .iter()
+            .map(|p| PlanePoint {
+                plane: p.plane - lo,
+                ..*p
+            })
+            .collect();
+        let groups = self
+            .groups
+            .iter()
+            .filter(|g| (lo..hi).contains(&g.plane))
+            .map(|g| Group {
+                plane: g.plane - lo,
+                start: g.start - first,
+                end: g.end - first,
+                ..*g
+            })
+            .collect();
+        TieSet {
+            frame: self.frame.clone(),
+            strip_names: self.strip_names.clone(),
+            planes: self.planes[planes].to_vec(),
+            points,
+            groups,
+            spans: self.spans.clone(),
+        }
+    }
+
+    /// Cuts the planes into consecutive ranges of about `points` plane points each (at least
+    /// one plane per range): a function of the tie set alone, so that every machine count
+    /// sums the same partitions in the same order.
+    pub fn partitions(&self, points: usize) -> Vec<std::ops::Range<usize>> {
+        let points = points.max(1);
+        let mut ranges = Vec::new();
+        let (mut start, mut count) = (0, 0);
+        let mut i = 0;
+        for j in 0..self.planes.len() {
+            while i < self.points.len() && self.points[i].plane as usize == j {
+                count += 1;
+                i += 1;
+            }
+            if count >= points {
+                ranges.push(start..j + 1);
+                start = j + 1;
+                count = 0;
+            }
+        }
+        if start < self.planes.len() || ranges.is_empty() {
+            ranges.push(start..self.planes.len());
+        }
+        ranges
     }
 }
 

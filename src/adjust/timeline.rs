@@ -20,10 +20,12 @@
 //! the correlation, and with the small residual σ thousands of points per plane outweigh the
 //! process prior as if their shared error were independent.
 
+use serde::{Deserialize, Serialize};
+
 use crate::{Error, Result};
 
 /// The correction model of every strip.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub enum CorrectionModel {
     #[default]
     Constant,
@@ -87,7 +89,7 @@ pub const RESIDUAL_TARGET: f64 = 0.05;
 pub const MIN_SPACING_S: f64 = 0.25;
 
 /// The knots of every strip.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Timeline {
     pub model: CorrectionModel,
     /// Per strip, the GPS times of its knots (ascending; one knot: constant).

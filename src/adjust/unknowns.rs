@@ -80,7 +80,7 @@ pub fn default_prior(name: &str) -> f64 {
 }
 
 /// One unknown of the reduced system.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Unknown {
     /// The project-file parameter name.
     pub name: &'static str,
@@ -117,7 +117,7 @@ impl Unknown {
 }
 
 /// The layout of the reduced system.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Unknowns {
     /// Estimated calibration parameters, as indices into [`CALIBRATION`], in column order.
     pub calibration: Vec<usize>,
@@ -133,6 +133,38 @@ pub struct Unknowns {
     /// The strip whose mean correction is held at zero (time-dependent corrections with a
     /// `fixed_strip`: its drift stays free).
     pub fixed_mean: Option<usize>,
+}
+
+/// An unknown's name travels as text and comes back as the parameter list's own `&'static
+/// str` (a name that is none of them is refused).
+mod parameter_name {
+    #[derive(serde::Deserialize)]
+    pub struct Text {
+        name: String,
+        strip: Option<usize>,
+        index: usize,
+        knot: usize,
+        prior_sigma: f64,
+    }
+
+    impl<'de> serde::Deserialize<'de> for super::Unknown {
+        fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            use serde::de::Error;
+            let t = Text::deserialize(d)?;
+            let name = crate::project::PARAMETERS
+                .iter()
+                .find(|p| **p == t.name)
+                .copied()
+                .ok_or_else(|| D::Error::custom(format!("unknown parameter \"{}\"", t.name)))?;
+            Ok(super::Unknown {
+                name,
+                strip: t.strip,
+                index: t.index,
+                knot: t.knot,
+                prior_sigma: t.prior_sigma,
+            })
+        }
+    }
 }
 
 /// A pseudo-observation of the reduced unknowns: Σ coef·x = 0 with σ.

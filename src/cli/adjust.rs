@@ -60,6 +60,11 @@ pub struct Args {
     /// Parameters to estimate, comma-separated (default: the project's [adjust] estimate).
     #[arg(long, value_delimiter = ',', value_name = "NAMES")]
     estimate: Option<Vec<String>>,
+    /// Plane points per partition of the iterations (default: the project's
+    /// partition_points, else 65536): what one machine keeps with rigor.distributed; the
+    /// result depends on it only by rounding.
+    #[arg(long, value_name = "POINTS")]
+    partition_points: Option<usize>,
     /// With --pre-analysis: where the simulated block and the prediction go (default: a
     /// temporary folder, removed afterwards; the prediction is printed and written to
     /// ./pre_analysis.json).
@@ -88,6 +93,7 @@ impl Args {
             strip_corrections,
             knot_spacing: self.knot_spacing,
             estimate: self.estimate.clone(),
+            partition_points: self.partition_points,
         })
     }
 }

@@ -10,6 +10,8 @@ use super::planes::PlanesParams;
 use super::simulate::{check_block_output, config, simulate};
 use super::{Reporter, with_progress};
 use crate::adjust::gauss_helmert::Solution;
+use crate::adjust::gauss_helmert::{Block, check_tie_set, drive};
+use crate::adjust::partition::{self, Remote};
 use crate::adjust::report::{adjusted_sensor, strip_covariance, to_json};
 use crate::adjust::timeline::CorrectionModel;
 use crate::adjust::unknowns::UnknownsParams;
@@ -48,6 +50,9 @@ pub struct AdjustParams {
     pub knot_spacing: Option<f64>,
     /// Parameters to estimate (default: the project's `[adjust] estimate`).
     pub estimate: Option<Vec<String>>,
+    /// Plane points per partition (default: the project's `partition_points`, else
+    /// [`crate::adjust::gauss_helmert::PARTITION_POINTS`]).
+    pub partition_points: Option<usize>,
 }
 
 impl Default for AdjustParams {
@@ -62,6 +67,7 @@ impl Default for AdjustParams {
             strip_corrections: None,
             knot_spacing: None,
             estimate: None,
+            partition_points: None,
         }
     }
 }
@@ -121,10 +127,20 @@ fn settings(a: &AdjustParams, project: &Project) -> Result<Settings> {
             "--trajectory-correlation {tau}: expected a correlation time in seconds, ≥ 0 (0: errors independent per point)"
         )));
     }
+    let partition_points = a
+        .partition_points
+        .or(project.adjust.partition_points)
+        .unwrap_or(crate::adjust::gauss_helmert::PARTITION_POINTS);
+    if partition_points == 0 {
+        return Err(Error::Usage(
+            "partition_points 0: expected a count of plane points ≥ 1".into(),
+        ));
+    }
     Ok(Settings {
         max_iterations: a.max_iterations,
         snooping: a.snooping,
         trajectory_correlation_s: tau,
+        partition_points,
         ..Settings::default()
     })
 }
@@ -134,6 +150,18 @@ pub fn adjust_project(
     project: &Project,
     a: &AdjustParams,
     reporter: &dyn Reporter,
+) -> Result<Outcome> {
+    adjust_project_on(project, a, reporter, None)
+}
+
+/// [`adjust_project`] with the iterations' partitions on other machines (`remote`, which
+/// loads them from `<output dir>/.units/partitions/`; removed afterwards), or in this process
+/// (None).
+pub fn adjust_project_on(
+    project: &Project,
+    a: &AdjustParams,
+    reporter: &dyn Reporter,
+    remote: Option<&mut dyn Remote>,
 ) -> Result<Outcome> {
     let start = std::time::Instant::now();
     check_estimate(a.estimate.iter().flatten())?;
@@ -210,31 +238,23 @@ pub fn adjust_project(
             strip_names.len()
         ));
     }
-    let mut accumulator: Box<dyn Accumulator> =
-        match crate::gpu::Gpu::for_choice(DeviceChoice::resolve(a.device)?)? {
-            Some(_) if !constant => {
-                reporter.message(
-                    "accumulating on the CPU: the GPU kernel takes constant strip corrections only",
-                );
-                Box::new(CpuAccumulator)
-            }
-            Some(gpu) => {
-                reporter.message(&format!(
-                    "accumulating the normal equations on {}",
-                    gpu.info.name
-                ));
-                Box::new(GpuAccumulator::new(gpu)?)
-            }
-            None => Box::new(CpuAccumulator),
-        };
-    let solution = adjust(
-        &set,
-        &sensor,
-        &unknowns,
-        &settings,
-        &mut *accumulator,
-        &|it, s0| reporter.message(&format!("iteration {it}: σ̂0 = {s0:.3}")),
-    )?;
+    let progress = |it: usize, s0: f64| reporter.message(&format!("iteration {it}: σ̂0 = {s0:.3}"));
+    let solution = match remote {
+        Some(remote) => solve_remote(
+            project, &set, &sensor, &unknowns, &settings, remote, &progress, reporter,
+        )?,
+        None => {
+            let mut accumulator = accumulator(a, constant, reporter)?;
+            adjust(
+                &set,
+                &sensor,
+                &unknowns,
+                &settings,
+                &mut *accumulator,
+                &progress,
+            )?
+        }
+    };
     crate::io::journal::create_dir_all(out)?;
     let adjusted = adjusted_sensor(&sensor, &unknowns, &solution);
     let sensor_out = out.join("sensor.adjusted.toml");
@@ -283,6 +303,76 @@ pub fn adjust_project(
         start.elapsed().as_secs_f64()
     ));
     Ok(outcome)
+}
+
+/// Where pass A runs in this process: the GPU when there is one (constant corrections only).
+fn accumulator(
+    a: &AdjustParams,
+    constant: bool,
+    reporter: &dyn Reporter,
+) -> Result<Box<dyn Accumulator>> {
+    Ok(
+        match crate::gpu::Gpu::for_choice(DeviceChoice::resolve(a.device)?)? {
+            Some(_) if !constant => {
+                reporter.message(
+                    "accumulating on the CPU: the GPU kernel takes constant strip corrections only",
+                );
+                Box::new(CpuAccumulator)
+            }
+            Some(gpu) => {
+                reporter.message(&format!(
+                    "accumulating the normal equations on {}",
+                    gpu.info.name
+                ));
+                Box::new(GpuAccumulator::new(gpu)?)
+            }
+            None => Box::new(CpuAccumulator),
+        },
+    )
+}
+
+/// The iterations with the partitions on other machines: the partitions written to
+/// `<output dir>/.units/partitions/` for them to load, removed when done (or failed).
+#[allow(clippy::too_many_arguments)]
+fn solve_remote(
+    project: &Project,
+    set: &TieSet,
+    sensor: &Sensor,
+    unknowns: &Unknowns,
+    settings: &Settings,
+    remote: &mut dyn Remote,
+    progress: &dyn Fn(usize, f64),
+    reporter: &dyn Reporter,
+) -> Result<Solution> {
+    check_tie_set(set, unknowns)?;
+    let dir = super::units::units_dir(project).join("partitions");
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    }
+    crate::io::journal::create_dir_all(&dir)?;
+    let mut run = || -> Result<Solution> {
+        let mut files = Vec::new();
+        for (k, leaf) in partition::leaves(set, sensor, unknowns, settings)
+            .iter()
+            .enumerate()
+        {
+            let file = dir.join(format!("partition_{k:05}.bin"));
+            leaf.save(&file)?;
+            files.push(file);
+        }
+        reporter.message(&format!(
+            "{} partitions of about {} plane points on the workers",
+            files.len(),
+            settings.partition_points
+        ));
+        remote.start(&files)?;
+        drive(&Block::of(set), unknowns, settings, remote, progress)
+    };
+    let solution = run();
+    let removed = std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e));
+    let solution = solution?;
+    removed?;
+    Ok(solution)
 }
 
 /// Before any work: the tie planes are a JSON file (made when missing), and no output is an

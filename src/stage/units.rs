@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use serde_json::json;
 
 use super::Reporter;
-use super::adjust::{AdjustParams, AdjustedStripSpec, adjust_project, adjusted_strip_spec};
+use super::adjust::{AdjustParams, AdjustedStripSpec, adjust_project_on, adjusted_strip_spec};
 use super::planes::{PlanesParams, Prepared, StripPatches};
 use crate::gpu::DeviceChoice;
 use crate::io::atomic::write_atomic;
@@ -235,6 +235,16 @@ fn check_strip(project: &Project, strip: usize) -> Result<()> {
 
 /// Runs one unit; returns what it did, as JSON (files written, counts, seconds).
 pub fn run_unit(unit: &Unit, reporter: &dyn Reporter) -> Result<serde_json::Value> {
+    run_unit_on(unit, reporter, None)
+}
+
+/// [`run_unit`] with the adjustment's partitions on other machines ([`Unit::Adjust`] only;
+/// [`super::adjust::adjust_project_on`]).
+pub fn run_unit_on(
+    unit: &Unit,
+    reporter: &dyn Reporter,
+    remote: Option<&mut dyn crate::adjust::partition::Remote>,
+) -> Result<serde_json::Value> {
     let start = std::time::Instant::now();
     let project = Project::load(unit.project())?;
     let project = &project;
@@ -294,7 +304,7 @@ pub fn run_unit(unit: &Unit, reporter: &dyn Reporter) -> Result<serde_json::Valu
                 write_strips: false,
                 ..AdjustParams::default()
             };
-            let o = adjust_project(project, &params, reporter)?;
+            let o = adjust_project_on(project, &params, reporter, remote)?;
             let sensor = crate::sensor::Sensor::load(&project.sensor)?;
             let sensor_file = out.join("sensor.adjusted.toml");
             // The units after this one read what it writes, never an earlier run's.
