@@ -1,9 +1,12 @@
 #!/usr/bin/env python3
 """rigor.distributed's overhead: a block processed by the CLI verbs one after the other
 (`rigor planes` georeferences the strips, then adjust, verify, report) beside
-rigor.distributed.process_block on a LocalCluster with 1, 2 and 4 workers, wall clock.
+rigor.distributed.process_block on a LocalCluster with 1, 2 and 4 workers, wall clock; and
+the adjustment alone (`rigor adjust` against the adjust unit, whose iterations run on the
+workers' partitions).
 
     target/python-venv/bin/python benches/distributed_block.py [--preset demo | --config sim.toml]
+        [--partition-points N]
 
 Needs the package installed (`pip install "./python[distributed]"`) and the CLI built.
 """
@@ -29,20 +32,35 @@ def main():
     ap.add_argument("--preset", default="demo")
     ap.add_argument("--config")
     ap.add_argument("--workers", default="1,2,4")
+    ap.add_argument("--partition-points", type=int,
+                    help="[adjust] partition_points for the CLI and the workers alike")
     a = ap.parse_args()
     root = Path(tempfile.mkdtemp(prefix="rigor-dist-"))
     try:
         src = root / "sim"
         how = ["--config", a.config] if a.config else ["--preset", a.preset]
         subprocess.run([RIGOR, "simulate", *how, "-o", str(src)], check=True, capture_output=True)
+        if a.partition_points:
+            project = src / "project.toml"
+            text = project.read_text()
+            key = f"partition_points = {a.partition_points}"
+            text = (text.replace("[adjust]", f"[adjust]\n{key}", 1) if "[adjust]" in text
+                    else text + f"\n[adjust]\n{key}\n")
+            project.write_text(text)
         ref = root / "cli"
         shutil.copytree(src, ref)
         t = time.perf_counter()
+        verbs = {}
         for verb in ["planes", "adjust", "verify", "report"]:
-            subprocess.run([RIGOR, verb, "--project", str(ref / "project.toml")], check=True,
-                           capture_output=True)
+            tv = time.perf_counter()
+            p = subprocess.run([RIGOR, verb, "--project", str(ref / "project.toml")], check=True,
+                               capture_output=True, text=True)
+            verbs[verb] = time.perf_counter() - tv
+            if verb == "adjust":
+                print("  " + "\n  ".join(l for l in p.stderr.splitlines()
+                                          if "partitions" in l or "adjusting" in l))
         cli = time.perf_counter() - t
-        print(f"CLI verbs one after the other: {cli:.1f} s")
+        print(f"CLI verbs one after the other: {cli:.1f} s (adjust {verbs['adjust']:.2f} s)")
         for n in map(int, a.workers.split(",")):
             d = root / f"w{n}"
             shutil.copytree(src, d)
@@ -54,7 +72,8 @@ def main():
                 t2 = time.perf_counter()
             work = sum(u["seconds"] for u in done.values())
             print(f"{n} worker(s): process_block {t2 - t1:.1f} s (units' own time {work:.1f} s), "
-                  f"cluster start {t1 - t0:.1f} s")
+                  f"cluster start {t1 - t0:.1f} s; adjust unit {done['adjust']['seconds']:.2f} s, "
+                  f"{done['adjust']['iterations']} iterations")
             same = (d / "out" / "planes.json").read_bytes() == (ref / "out" / "planes.json").read_bytes()
             print(f"  planes.json identical to the CLI's: {same}")
     finally:

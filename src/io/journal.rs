@@ -82,10 +82,12 @@ pub fn begin() {
     lock().journal = Some(Journal::default());
 }
 
-/// The run succeeded: its outputs stay, the previous files go.
+/// The run succeeded: its outputs stay, the previous files go. Under the lock: an interrupt
+/// meanwhile waits for the last backup to go (it found the journal gone and left the
+/// remaining backups behind before).
 pub fn commit() {
-    let j = lock().journal.take();
-    if let Some(j) = j {
+    let mut s = lock();
+    if let Some(j) = s.journal.take() {
         j.commit();
     }
 }

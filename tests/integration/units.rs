@@ -178,3 +178,102 @@ fn bad_units_are_refused_naming_the_file() {
     assert!(err.contains("L02.laz"), "{err}");
     assert_eq!(std::fs::read(&obs).unwrap(), before);
 }
+
+/// Partitions that load their files as a worker would and answer on threads of their own,
+/// in reverse order: what `rigor.distributed` does, without Dask.
+struct FileWorkers {
+    leaves: Vec<rigor::adjust::partition::Leaf>,
+    requests: usize,
+}
+
+impl rigor::adjust::partition::Partitions for FileWorkers {
+    fn request(
+        &mut self,
+        r: &rigor::adjust::partition::Request,
+    ) -> rigor::Result<rigor::adjust::partition::Reply> {
+        use rigor::adjust::partition::{Reply, Request, merge_tree};
+        self.requests += 1;
+        // Through bytes, as they travel.
+        let r = Request::from_bytes(&r.to_bytes()?)?;
+        let mut replies: Vec<(usize, Vec<u8>)> = std::thread::scope(|s| {
+            let handles: Vec<_> = self
+                .leaves
+                .iter_mut()
+                .enumerate()
+                .rev()
+                .map(|(k, l)| {
+                    let r = &r;
+                    s.spawn(move || {
+                        let reply = l.handle(r, &mut rigor::adjust::CpuAccumulator)?;
+                        Ok::<_, rigor::Error>((k, reply.to_bytes()?))
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap())
+                .collect::<rigor::Result<Vec<_>>>()
+        })?;
+        replies.sort_by_key(|(k, _)| *k);
+        let replies = replies
+            .iter()
+            .map(|(_, b)| Reply::from_bytes(b))
+            .collect::<rigor::Result<Vec<_>>>()?;
+        merge_tree(replies)
+    }
+}
+
+impl rigor::adjust::partition::Remote for FileWorkers {
+    fn start(&mut self, files: &[std::path::PathBuf]) -> rigor::Result<()> {
+        self.leaves = files
+            .iter()
+            .map(|f| rigor::adjust::partition::Leaf::load(f))
+            .collect::<rigor::Result<_>>()?;
+        Ok(())
+    }
+}
+
+/// The adjustment with its partitions written to files, loaded elsewhere and answering
+/// through bytes gives the in-process adjustment's numbers bit for bit, with correlated
+/// trajectory errors (the sandwich's shares travel too); the partition files are removed.
+#[test]
+fn remote_partitions_adjust_as_the_local_ones() {
+    use rigor::stage::adjust::{AdjustParams, adjust_project, adjust_project_on};
+    let tmp = tempfile::tempdir().unwrap();
+    let sim = simulate_block(tmp.path(), SMALL);
+    let project = sim.join("project.toml");
+    let o = rigor(&["planes".as_ref(), "--project".as_ref(), project.as_os_str()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let p = rigor::project::Project::load(&project).unwrap();
+    let params = AdjustParams {
+        write_strips: false,
+        partition_points: Some(100),
+        trajectory_correlation: Some(1.0),
+        ..AdjustParams::default()
+    };
+    let local = adjust_project(&p, &params, &rigor::stage::Silent).unwrap();
+    let mut workers = FileWorkers {
+        leaves: Vec::new(),
+        requests: 0,
+    };
+    let remote = adjust_project_on(&p, &params, &rigor::stage::Silent, Some(&mut workers)).unwrap();
+    // Partitions end at plane boundaries: this block's few tie planes hold hundreds of
+    // points each.
+    assert!(
+        workers.leaves.len() >= 2,
+        "{} partitions of {} points in {} planes",
+        workers.leaves.len(),
+        local.set.points.len(),
+        local.set.planes.len()
+    );
+    assert!(workers.requests >= 4 * local.solution.iterations);
+    let (a, b) = (&local.solution, &remote.solution);
+    assert_eq!(a.x, b.x);
+    assert_eq!(a.covariance, b.covariance);
+    assert_eq!(a.sigma0, b.sigma0);
+    assert_eq!(a.history, b.history);
+    assert_eq!(a.points, b.points);
+    assert_eq!(a.planes, b.planes);
+    assert!(a.trajectory_correlation_s > 0.0);
+    assert!(!p.output_dir.join(".units/partitions").exists());
+}
