@@ -51,9 +51,9 @@ def block(tmp_path_factory):
     project = sim / "project.toml"
     text = project.read_text()
     if "[adjust]" in text:
-        text = text.replace("[adjust]", "[adjust]\npartition_points = 1500", 1)
+        text = text.replace("[adjust]", "[adjust]\npartition_points = 150", 1)
     else:
-        text += "\n[adjust]\npartition_points = 1500\n"
+        text += "\n[adjust]\npartition_points = 150\n"
     project.write_text(text)
     return sim
 

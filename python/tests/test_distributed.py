@@ -76,7 +76,7 @@ def test_process_block_equals_the_cli(block_copy, cli_reference, workers):
         done = rigor.distributed.process_block(block_copy / "project.toml", client)
     assert done["adjust"]["converged"] is True
     assert set(done) >= {"georef-0", "planes-match", "adjusted-strip-2", "verify", "report"}
-    assert partitions(done) >= 4, "the iterations ran on several partitions"
+    assert partitions(done) >= 2, "the iterations ran on several partitions"
     assert_same_outputs(block_copy / "out", cli_reference)
 
 

@@ -288,8 +288,8 @@ impl<'a, 'p> Sequence<'a, 'p> {
             for c2 in 0..n {
                 reduced.iter_mut().for_each(|v| *v = 0.0);
                 self.reduce(*j, &y[c2 * m..(c2 + 1) * m], &mut reduced);
-                for c in 0..n {
-                    out.diagonal[c * n + c2] += reduced[c];
+                for (c, r) in reduced.iter().enumerate() {
+                    out.diagonal[c * n + c2] += r;
                 }
             }
         }
