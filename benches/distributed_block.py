@@ -12,6 +12,7 @@ Needs the package installed (`pip install "./python[distributed]"`) and the CLI 
 """
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
@@ -25,6 +26,19 @@ import rigor.distributed
 
 REPO = Path(__file__).resolve().parents[1]
 RIGOR = os.environ.get("RIGOR_BIN", str(REPO / "target" / "release" / "rigor"))
+
+
+def per_iteration(block):
+    doc = json.loads((block / "out" / "adjustment.json").read_text())
+    seconds = next(v for k, v in _walk(doc) if k == "seconds_per_iteration")
+    return f"{1000 * seconds:.0f} ms per iteration"
+
+
+def _walk(doc):
+    for k, v in doc.items():
+        yield k, v
+        if isinstance(v, dict):
+            yield from _walk(v)
 
 
 def main():
@@ -60,7 +74,8 @@ def main():
                 print("  " + "\n  ".join(l for l in p.stderr.splitlines()
                                           if "partitions" in l or "adjusting" in l))
         cli = time.perf_counter() - t
-        print(f"CLI verbs one after the other: {cli:.1f} s (adjust {verbs['adjust']:.2f} s)")
+        print(f"CLI verbs one after the other: {cli:.1f} s (adjust {verbs['adjust']:.2f} s, "
+              f"{per_iteration(ref)})")
         for n in map(int, a.workers.split(",")):
             d = root / f"w{n}"
             shutil.copytree(src, d)
@@ -73,7 +88,8 @@ def main():
             work = sum(u["seconds"] for u in done.values())
             print(f"{n} worker(s): process_block {t2 - t1:.1f} s (units' own time {work:.1f} s), "
                   f"cluster start {t1 - t0:.1f} s; adjust unit {done['adjust']['seconds']:.2f} s, "
-                  f"{done['adjust']['iterations']} iterations")
+                  f"{done['adjust']['iterations']} iterations, {per_iteration(d)}")
+            print("  " + "; ".join(m for m in done["adjust"]["messages"] if "partitions" in m))
             same = (d / "out" / "planes.json").read_bytes() == (ref / "out" / "planes.json").read_bytes()
             print(f"  planes.json identical to the CLI's: {same}")
     finally:
