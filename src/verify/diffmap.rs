@@ -5,6 +5,10 @@
 //! [`DiffConfig::max_rms_m`] (vegetation, roof edges and walls fail it) and a slope of at most
 //! [`DiffConfig::max_slope_deg`]. Where two strips both have such a cell, the difference
 //! h_B − h_A is the raster value.
+//!
+//! Each strip keeps its heights only on its own window of the block grid ([`Grid::window`]:
+//! the cells its header's extent covers), so a set of strips holds about the block's area
+//! times its overlap, not the block's area per strip.
 
 use std::path::Path;
 
@@ -51,8 +55,8 @@ impl DiffConfig {
     }
 }
 
-/// The block's grid: origin (south-west corner) and size.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The block's grid: origin (south-west corner) and size; or a strip's window of it.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Grid {
     pub origin: [f64; 2],
     pub cell: f64,
@@ -71,6 +75,51 @@ impl Grid {
             width: ((max[0] - ox) / cell).floor() as usize + 1,
             height: ((max[1] - oy) / cell).floor() as usize + 1,
         }
+    }
+
+    /// The window of this grid holding `min..max` (x, y), clamped to the grid: the same
+    /// cells, at their place in the grid ([`Grid::offset_in`]).
+    pub fn window(&self, min: [f64; 2], max: [f64; 2]) -> Grid {
+        let cell_of = |v: f64, o: f64, n: usize| {
+            let c = ((v - o) / self.cell).floor();
+            if c.is_nan() {
+                0
+            } else {
+                c.clamp(0.0, n.saturating_sub(1) as f64) as usize
+            }
+        };
+        let (c0, c1) = (
+            cell_of(min[0], self.origin[0], self.width),
+            cell_of(max[0], self.origin[0], self.width),
+        );
+        let (r0, r1) = (
+            cell_of(min[1], self.origin[1], self.height),
+            cell_of(max[1], self.origin[1], self.height),
+        );
+        let (c1, r1) = (c1.max(c0), r1.max(r0));
+        Grid {
+            origin: [
+                self.origin[0] + c0 as f64 * self.cell,
+                self.origin[1] + r0 as f64 * self.cell,
+            ],
+            cell: self.cell,
+            width: c1 - c0 + 1,
+            height: r1 - r0 + 1,
+        }
+    }
+
+    /// Column and row of this window's first cell in `grid`.
+    pub fn offset_in(&self, grid: &Grid) -> (usize, usize) {
+        let at = |o: f64, g: f64| ((o - g) / grid.cell).round().max(0.0) as usize;
+        (
+            at(self.origin[0], grid.origin[0]),
+            at(self.origin[1], grid.origin[1]),
+        )
+    }
+
+    /// Cells.
+    pub fn cells(&self) -> usize {
+        self.width * self.height
     }
 
     fn index(&self, x: f64, y: f64) -> Option<usize> {
@@ -200,26 +249,46 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     }
 }
 
-/// The difference of two strips' heights, `None` when they share too few cells.
+/// One strip's heights on its window of the block grid.
+#[derive(Debug, Clone, Copy)]
+pub struct Heights<'a> {
+    pub name: &'a str,
+    pub window: &'a Grid,
+    pub values: &'a [f32],
+}
+
+/// The difference of two strips' heights, `None` when they share too few cells. The raster is
+/// cropped to the common cells, in the block `grid`'s places.
 pub fn pair_diff(
-    a: (&str, &[f32]),
-    b: (&str, &[f32]),
+    a: Heights<'_>,
+    b: Heights<'_>,
     grid: &Grid,
     cfg: &DiffConfig,
 ) -> Option<PairDiff> {
+    let (ac, ar) = a.window.offset_in(grid);
+    let (bc, br) = b.window.offset_in(grid);
+    // The windows' overlap, in block cells.
+    let (lo_c, lo_r) = (ac.max(bc), ar.max(br));
+    let hi_c = (ac + a.window.width).min(bc + b.window.width);
+    let hi_r = (ar + a.window.height).min(br + b.window.height);
+    let at = |h: &Heights<'_>, (oc, or): (usize, usize), c: usize, r: usize| {
+        h.values[(r - or) * h.window.width + (c - oc)]
+    };
     let (mut c0, mut r0, mut c1, mut r1) = (usize::MAX, usize::MAX, 0, 0);
-    let mut values = Vec::new();
-    for (i, (ha, hb)) in a.1.iter().zip(b.1).enumerate() {
-        if ha.is_finite() && hb.is_finite() {
-            let (c, r) = (i % grid.width, i / grid.width);
-            c0 = c0.min(c);
-            r0 = r0.min(r);
-            c1 = c1.max(c);
-            r1 = r1.max(r);
-            values.push(i);
+    let mut cells = Vec::new();
+    for r in lo_r..hi_r.max(lo_r) {
+        for c in lo_c..hi_c.max(lo_c) {
+            let (ha, hb) = (at(&a, (ac, ar), c, r), at(&b, (bc, br), c, r));
+            if ha.is_finite() && hb.is_finite() {
+                c0 = c0.min(c);
+                r0 = r0.min(r);
+                c1 = c1.max(c);
+                r1 = r1.max(r);
+                cells.push((c, r, (hb - ha) as f64));
+            }
         }
     }
-    if values.len() < cfg.min_common_cells {
+    if cells.len() < cfg.min_common_cells {
         return None;
     }
     let (w, h) = (c1 - c0 + 1, r1 - r0 + 1);
@@ -233,18 +302,16 @@ pub fn pair_diff(
         h,
     );
     let mut stats = Stats::default();
-    let mut d = Vec::with_capacity(values.len());
-    for &i in &values {
-        let v = (b.1[i] - a.1[i]) as f64;
-        let (c, r) = (i % grid.width, i / grid.width);
+    let mut d = Vec::with_capacity(cells.len());
+    for &(c, r, v) in &cells {
         raster.set(c - c0, r - r0, v as f32);
         stats.push(v);
         d.push(v);
     }
     d.sort_by(f64::total_cmp);
     Some(PairDiff {
-        a: a.0.to_string(),
-        b: b.0.to_string(),
+        a: a.name.to_string(),
+        b: b.name.to_string(),
         raster,
         stats,
         median: quantile(&d, 0.5),
@@ -398,8 +465,38 @@ mod tests {
         }
         let ha = strip_heights(&a, &grid, &cfg);
         let hb = strip_heights(&b, &grid, &cfg);
-        let d = pair_diff(("a", &ha), ("b", &hb), &grid, &cfg).unwrap();
+        let on = |name, window, values| Heights {
+            name,
+            window,
+            values,
+        };
+        let d = pair_diff(on("a", &grid, &ha), on("b", &grid, &hb), &grid, &cfg).unwrap();
         assert_eq!(d.stats.count, 15 * 20);
+        // Each strip on a window of its own (b's cut to its eastern part, a's to all but
+        // the last column): the same differences where the windows overlap, in the same places.
+        let wa = grid.window([0.0, 0.0], [37.9, 39.9]);
+        let wb = grid.window([20.3, 0.0], [39.9, 39.9]);
+        assert_eq!((wa.width, wa.height, wb.width, wb.height), (19, 20, 10, 20));
+        assert_eq!(wb.offset_in(&grid), (10, 0));
+        let part = pair_diff(
+            on("a", &wa, &strip_heights(&a, &wa, &cfg)),
+            on("b", &wb, &strip_heights(&b, &wb, &cfg)),
+            &grid,
+            &cfg,
+        )
+        .unwrap();
+        assert_eq!(part.stats.count, 9 * 20);
+        for r in 0..part.raster.height {
+            for c in 0..part.raster.width {
+                let (gc, gr) = (c + 10, r);
+                let whole = d.raster.get(gc - 5, gr).unwrap();
+                assert_eq!(
+                    part.raster.get(c, r).unwrap().to_bits(),
+                    whole.to_bits(),
+                    "{c} {r}"
+                );
+            }
+        }
         assert!((d.stats.mean() - 0.05).abs() < 1e-4, "{}", d.stats.mean());
         assert!(d.stats.std() < 1e-4);
         // The GeoTIFF reads back north-up with its georeferencing.

@@ -298,7 +298,9 @@ pub struct StripPass {
     pub members: Vec<(usize, usize, Vec<[f64; 3]>)>,
     /// ΔH of each control point in this strip, or why there is none.
     pub dh: Option<Vec<std::result::Result<f64, control::Miss>>>,
-    /// The strip's smooth-surface heights on the block grid.
+    /// The strip's window of the block grid (its header's extent).
+    pub window: diffmap::Grid,
+    /// The strip's smooth-surface heights on its window.
     pub heights: Vec<f32>,
 }
 
@@ -340,9 +342,11 @@ pub fn prepare(project: &Project, opts: &VerifyOptions) -> Result<Prepared> {
     let (mut count, mut area) = (0u64, 0.0);
     // The strip whose header spans the most, named when the grid is too large.
     let mut widest: Option<(f64, PathBuf)> = None;
+    let mut extents = Vec::new();
     for set in &sets {
         for (_, f) in &set.files {
             let i = read_info(f)?;
+            extents.push(([i.min[0], i.min[1]], [i.max[0], i.max[1]]));
             for k in 0..2 {
                 lo[k] = lo[k].min(i.min[k]);
                 hi[k] = hi[k].max(i.max[k]);
@@ -366,8 +370,7 @@ pub fn prepare(project: &Project, opts: &VerifyOptions) -> Result<Prepared> {
         cell_m: cell,
         ..Default::default()
     };
-    let per_set = sets.iter().map(|s| s.files.len()).max().unwrap_or(0);
-    check_grid_memory(lo, hi, cell, per_set, widest.map(|w| w.1))?;
+    check_grid_memory(lo, hi, &extents, cell, widest.map(|w| w.1))?;
     let grid = diffmap::Grid::covering(lo, hi, cell);
     Ok(Prepared {
         sets,
@@ -409,7 +412,11 @@ pub fn strip_pass(
         .control_points
         .as_ref()
         .map(|pts| control::NearbyLastReturns::new(pts, opts.control.radius_m));
-    let mut sums = diffmap::HeightSums::new(&prep.grid);
+    let info = read_info(file)?;
+    let window = prep
+        .grid
+        .window([info.min[0], info.min[1]], [info.max[0], info.max[1]]);
+    let mut sums = diffmap::HeightSums::new(&window);
     let mut count = 0u64;
     for_each_point(file, |record, p, _| {
         if let Some(w) = wanted.as_mut() {
@@ -449,6 +456,7 @@ pub fn strip_pass(
         members,
         dh,
         heights: sums.heights(&prep.dcfg),
+        window,
     })
 }
 
@@ -486,7 +494,7 @@ pub fn merge(
     let mut not_planar: Option<BTreeMap<u64, f64>> = None;
     for (set, set_passes) in sets.iter().zip(passes) {
         let mut gathered = planes_file.as_ref().map(planes::Gathered::new);
-        let mut heights: Vec<(String, Vec<f32>)> = Vec::new();
+        let mut heights: Vec<(String, diffmap::Grid, Vec<f32>)> = Vec::new();
         let mut ctrl = control_points.as_ref().map(|pts| control::ControlStats {
             file: control_path.clone().expect("with points"),
             config: Some(opts.control),
@@ -504,7 +512,12 @@ pub fn merge(
             if let (Some(c), Some(dh)) = (ctrl.as_mut(), pass.dh) {
                 c.dh.insert(name.clone(), dh);
             }
-            heights.push((name.clone(), pass.heights));
+            if pass.heights.len() != pass.window.cells() {
+                return Err(Error::Internal(format!(
+                    "verification: strip {name}'s heights do not fill its window"
+                )));
+            }
+            heights.push((name.clone(), pass.window, pass.heights));
         }
         let plane_stats = match (&planes_file, &gathered) {
             (Some(p), Some(g)) => {
@@ -529,8 +542,8 @@ pub fn merge(
         let mut diffs = Vec::new();
         for i in 0..heights.len() {
             for j in i + 1..heights.len() {
-                let (a, b) = (&heights[i], &heights[j]);
-                if let Some(d) = diffmap::pair_diff((&a.0, &a.1), (&b.0, &b.1), &grid, &dcfg) {
+                if let Some(d) = diffmap::pair_diff(on(&heights[i]), on(&heights[j]), &grid, &dcfg)
+                {
                     diffs.push(d);
                 }
             }
@@ -564,23 +577,39 @@ pub fn merge(
     Ok(v)
 }
 
-/// Most memory the difference grids may take: one strip's sums and every strip's heights of
-/// a set (README "Limits"); a block beyond it needs a coarser `--cell`.
+/// A strip's heights as [`diffmap::pair_diff`] takes them.
+fn on(h: &(String, diffmap::Grid, Vec<f32>)) -> diffmap::Heights<'_> {
+    diffmap::Heights {
+        name: &h.0,
+        window: &h.1,
+        values: &h.2,
+    }
+}
+
+/// Most memory the difference grids may take: one strip's sums on its window and every
+/// strip's heights on its window, of both sets (README "Limits"); a block beyond it needs a
+/// coarser `--cell`.
 pub const MAX_GRID_BYTES: f64 = 4.0 * (1u64 << 30) as f64;
 
-/// Refuses a grid over `lo`..`hi` of `cell` m whose sums and `strips` height rasters would
-/// take more than [`MAX_GRID_BYTES`], naming the strip that spans the most and a cell that fits.
+/// Refuses cells of `cell` m whose sums and height rasters on the strips' windows (the header
+/// `extents` of every strip of every set, within `lo`..`hi`) would take more than
+/// [`MAX_GRID_BYTES`], or a window of more than [`crate::planes::MAX_CELLS`] cells, naming the
+/// strip that spans the most and a cell that fits.
 fn check_grid_memory(
     lo: [f64; 2],
     hi: [f64; 2],
+    extents: &[([f64; 2], [f64; 2])],
     cell: f64,
-    strips: usize,
     widest: Option<PathBuf>,
 ) -> Result<()> {
+    let cells =
+        |(a, b): &([f64; 2], [f64; 2])| ((b[0] - a[0]) / cell + 2.0) * ((b[1] - a[1]) / cell + 2.0);
+    let total: f64 = extents.iter().map(cells).sum();
+    let largest = extents.iter().map(cells).fold(0.0f64, f64::max);
+    let bytes = total * 4.0 + largest * diffmap::SUMS_BYTES_PER_CELL as f64;
+    let strips = extents.len();
     let (w, h) = ((hi[0] - lo[0]) / cell + 1.0, (hi[1] - lo[1]) / cell + 1.0);
-    let per_cell = (diffmap::SUMS_BYTES_PER_CELL + 4 * strips) as f64;
-    let bytes = w * h * per_cell;
-    if bytes.is_finite() && bytes <= MAX_GRID_BYTES && w * h <= crate::planes::MAX_CELLS as f64 {
+    if bytes.is_finite() && bytes <= MAX_GRID_BYTES && largest <= crate::planes::MAX_CELLS as f64 {
         return Ok(());
     }
     let fits = (cell * (bytes / MAX_GRID_BYTES).sqrt() * 2.0).ceil() / 2.0;
@@ -590,10 +619,11 @@ fn check_grid_memory(
         "a stray point or a wrong header? (--cell goes up to 50 m)".into()
     };
     let msg = format!(
-        "the strips span {:.0} m × {:.0} m: {:.3e} cells of {cell} m for {strips} strips need {:.1} GB, more than {:.0} GB; {hint}",
+        "the strips span {:.0} m × {:.0} m ({:.3e} cells of {cell} m): their {strips} windows of {:.3e} cells in all need {:.1} GB, more than {:.0} GB; {hint}",
         hi[0] - lo[0],
         hi[1] - lo[1],
         w * h,
+        total,
         bytes / 1e9,
         MAX_GRID_BYTES / 1e9
     );
