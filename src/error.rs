@@ -35,6 +35,9 @@ pub enum Error {
     /// A bug or an environment failure, not the user's input.
     #[error("internal error: {0}")]
     Internal(String),
+    /// The caller asked the call to stop ([`crate::cancel`]: Python's Ctrl-C).
+    #[error("interrupted")]
+    Interrupted,
 }
 
 /// "line" for a text file (CSV, TOML), whose readers count lines, "record" for a binary one.
@@ -88,7 +91,7 @@ impl Error {
                 std::io::ErrorKind::OutOfMemory | std::io::ErrorKind::Interrupted
             ),
             Error::Record { .. } | Error::File { .. } | Error::Usage(_) => true,
-            Error::Internal(_) => false,
+            Error::Internal(_) | Error::Interrupted => false,
         }
     }
 }

@@ -5,6 +5,7 @@
 
 pub mod adjust;
 pub mod calibrate;
+pub mod cancel;
 pub mod cli;
 pub mod crs;
 pub mod delivered;

@@ -29,10 +29,66 @@ pyo3::create_exception!(
 );
 
 fn to_py(e: rigor::Error) -> PyErr {
+    if matches!(e, rigor::Error::Interrupted) {
+        return pyo3::exceptions::PyKeyboardInterrupt::new_err("interrupted");
+    }
     if e.is_bad_input() {
         InputError::new_err(e.to_string())
     } else {
         PyRuntimeError::new_err(e.to_string())
+    }
+}
+
+/// Ctrl-C for the long calls: the work runs without the GIL on a thread of its own while the
+/// calling thread waits and checks Python's signals every 50 ms; a signal's exception (the
+/// main thread only: Python runs handlers there) asks the work to stop at its next
+/// [`rigor::cancel::check`] and the call ends in `Error::Interrupted` (KeyboardInterrupt),
+/// its outputs rolled back by the journal. A signal seen after the work finished interrupts
+/// too: the Ctrl-C is not lost.
+trait Interruptible {
+    fn interruptible<T: Send>(
+        self,
+        work: impl FnOnce() -> rigor::Result<T> + Send,
+    ) -> rigor::Result<T>;
+}
+
+impl Interruptible for Python<'_> {
+    fn interruptible<T: Send>(
+        self,
+        work: impl FnOnce() -> rigor::Result<T> + Send,
+    ) -> rigor::Result<T> {
+        let _scope = rigor::cancel::Scope::new();
+        let mut signalled = false;
+        let done = (std::sync::Mutex::new(false), std::sync::Condvar::new());
+        let out = std::thread::scope(|s| {
+            let handle = s.spawn(|| {
+                let r = work();
+                *done.0.lock().unwrap_or_else(|e| e.into_inner()) = true;
+                done.1.notify_all();
+                r
+            });
+            loop {
+                let finished = self.detach(|| {
+                    let g = done.0.lock().unwrap_or_else(|e| e.into_inner());
+                    let wait = std::time::Duration::from_millis(50);
+                    let g = done.1.wait_timeout_while(g, wait, |d| !*d);
+                    g.map(|(g, _)| *g).unwrap_or(true)
+                });
+                if finished || handle.is_finished() {
+                    break;
+                }
+                if !signalled && self.check_signals().is_err() {
+                    signalled = true;
+                    rigor::cancel::request();
+                }
+            }
+            handle.join()
+        });
+        match out {
+            Err(panic) => std::panic::resume_unwind(panic),
+            Ok(_) if signalled => Err(rigor::Error::Interrupted),
+            Ok(r) => r,
+        }
     }
 }
 
@@ -167,7 +223,7 @@ impl PyTrajectory {
     #[pyo3(signature = (path, accuracy=None))]
     fn load(py: Python<'_>, path: PathBuf, accuracy: Option<PathBuf>) -> PyResult<Self> {
         let inner = py
-            .detach(|| Trajectory::load(&path, accuracy.as_deref(), None))
+            .interruptible(|| Trajectory::load(&path, accuracy.as_deref(), None))
             .map_err(to_py)?;
         Ok(PyTrajectory { inner, name: path })
     }
@@ -429,7 +485,7 @@ fn georeference<'py>(
         uncertainty,
     };
     let out = py
-        .detach(|| rigor::georef::arrays::georeference_pulses(&job))
+        .interruptible(|| rigor::georef::arrays::georeference_pulses(&job))
         .map_err(to_py)?;
     let d = PyDict::new(py);
     let column = |k: usize| -> Vec<f64> { out.xyz.iter().map(|p| p[k]).collect() };
@@ -457,7 +513,7 @@ fn georeference<'py>(
 #[pyfunction]
 fn read_observations<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
     let pulses = py
-        .detach(|| -> rigor::Result<Vec<Pulse>> {
+        .interruptible(|| -> rigor::Result<Vec<Pulse>> {
             let mut reader = rigor::observations::ObservationReader::open(&path)?;
             let mut all = Vec::new();
             let mut chunk = Vec::new();
@@ -494,7 +550,7 @@ impl ObservationChunks {
         let size = slf.size;
         let reader = &mut slf.reader;
         let chunk = py
-            .detach(|| -> rigor::Result<Vec<Pulse>> {
+            .interruptible(|| -> rigor::Result<Vec<Pulse>> {
                 let mut chunk = Vec::with_capacity(size.min(1 << 20));
                 reader.read_chunk(&mut chunk, size)?;
                 Ok(chunk)
@@ -543,7 +599,7 @@ fn pulses_to_dict<'py>(py: Python<'py>, pulses: &[Pulse]) -> PyResult<Bound<'py,
 #[pyfunction]
 fn read_las<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
     let (info, points, extras) = py
-        .detach(|| -> rigor::Result<_> {
+        .interruptible(|| -> rigor::Result<_> {
             let info = rigor::io::las::read_info(&path)?;
             let (points, extras) = rigor::io::las::read_points(&path)?;
             Ok((info, points, extras))
@@ -670,7 +726,7 @@ fn georef<'py>(
     };
     let messages = Messages::with(progress);
     let report = py
-        .detach(|| stage::journaled(|| stage::georef::georef_strip(&job, &messages)))
+        .interruptible(|| stage::journaled(|| stage::georef::georef_strip(&job, &messages)))
         .map_err(to_py)?;
     let d = PyDict::new(py);
     d.set_item("output", job.output.clone())?;
@@ -696,7 +752,7 @@ fn simulate<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let messages = Messages::with(progress);
     let s = py
-        .detach(|| {
+        .interruptible(|| {
             stage::journaled(|| {
                 stage::simulate::check_block_output(config.as_deref(), &output)?;
                 let cfg = stage::simulate::config(preset.as_deref(), config.as_deref())?;
@@ -741,7 +797,7 @@ fn georef_strip<'py>(
     let dir = output_dir.unwrap_or_else(|| p.output_dir.clone());
     let messages = Messages::with(progress);
     let written = py
-        .detach(|| {
+        .interruptible(|| {
             stage::journaled(|| {
                 stage::georef::georef_project_strip(p, index, &dir, extension, device, &messages)
             })
@@ -783,7 +839,7 @@ fn extract_planes<'py>(
     };
     let messages = Messages::with(progress);
     let o = py
-        .detach(|| {
+        .interruptible(|| {
             stage::journaled(|| stage::planes::extract_planes(&project.inner, &params, &messages))
         })
         .map_err(to_py)?;
@@ -867,7 +923,7 @@ fn adjust<'py>(
     )?;
     let messages = Messages::with(progress);
     let doc = py
-        .detach(|| {
+        .interruptible(|| {
             stage::journaled(|| {
                 stage::adjust::adjust_project(&project.inner, &params, &messages).map(|o| o.json)
             })
@@ -906,7 +962,7 @@ fn pre_analysis<'py>(
     };
     let messages = Messages::default();
     let (_, doc) = py
-        .detach(|| stage::journaled(|| stage::adjust::pre_analysis(&p, &messages)))
+        .interruptible(|| stage::journaled(|| stage::adjust::pre_analysis(&p, &messages)))
         .map_err(to_py)?;
     json_to_py(py, &doc)
 }
@@ -968,7 +1024,7 @@ fn verify<'py>(
     opts.control.max_edge_m = radius;
     let messages = Messages::default();
     let doc = py
-        .detach(|| {
+        .interruptible(|| {
             stage::journaled(|| {
                 stage::verify::verify_block(&project.inner, &opts, &messages)
                     .map(|v| v.to_json(&project.inner))
@@ -982,7 +1038,7 @@ fn verify<'py>(
 #[pyfunction]
 #[pyo3(signature = (project, output=None))]
 fn report(py: Python<'_>, project: &PyProject, output: Option<PathBuf>) -> PyResult<PathBuf> {
-    py.detach(|| {
+    py.interruptible(|| {
         stage::journaled(|| stage::report::write_report(&project.inner, output.as_deref()))
     })
     .map_err(to_py)
@@ -1016,7 +1072,7 @@ fn run_unit<'py>(
     let messages = Messages::default();
     let mut remote = partitions.map(|object| PyRemote { object });
     let mut done = py
-        .detach(|| {
+        .interruptible(|| {
             stage::journaled(|| {
                 let remote = remote
                     .as_mut()

@@ -69,3 +69,38 @@ def test_pre_analysis_predicts_sigma(tmp_path):
     for p in doc["parameters"]:
         assert 0 < p["predicted_sigma"] < p["prior_sigma"]
     assert json.loads((out / "pre_analysis.json").read_text()) == doc
+
+
+def test_ctrl_c_stops_a_long_call_and_leaves_none_of_its_outputs(tmp_path):
+    # A block large enough that georeferencing its strips takes seconds (the demo preset).
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    sim = tmp_path / "sim"
+    p = run_cli("simulate", "--preset", "demo", "-o", sim)
+    assert p.returncode == 0, p.stderr
+    child = subprocess.Popen(
+        [sys.executable, "-c", (
+            "import sys, rigor\n"
+            "seen = []\n"
+            "def progress(task, done, total):\n"
+            "    if not seen:\n"
+            "        seen.append(1); print('started', flush=True)\n"
+            "rigor.extract_planes(rigor.Project.load(sys.argv[1]), progress=progress)\n"
+            "print('finished', flush=True)\n"
+        ), str(sim / "project.toml")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    assert child.stdout.readline().strip() == "started"
+    time.sleep(0.3)
+    sent = time.monotonic()
+    child.send_signal(signal.SIGINT)
+    out, err = child.communicate(timeout=60)
+    took = time.monotonic() - sent
+    assert "finished" not in out, "the call ran to its end: the test tested nothing"
+    assert child.returncode != 0 and "KeyboardInterrupt" in err, err
+    assert took < 2.0, f"{took:.2f} s from Ctrl-C to the end"
+    leftovers = sorted(str(p.relative_to(sim)) for p in (sim / "out").rglob("*")) if (sim / "out").exists() else []
+    assert leftovers == [], leftovers

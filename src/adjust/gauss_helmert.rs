@@ -230,6 +230,7 @@ pub fn drive(
     let start = std::time::Instant::now();
     let mut iterations = 0;
     while iterations < settings.max_iterations {
+        crate::cancel::check()?;
         iterations += 1;
         let reduced = parts
             .request(&Request::Contribute(lin.clone()))?

@@ -630,6 +630,7 @@ fn gather_strip(
     let mut chunk: Vec<Pulse> = Vec::new();
     let (mut valid, mut record, mut next) = (0u64, 0u64, 0usize);
     while next < needs.len() {
+        crate::cancel::check()?;
         chunk.clear();
         if reader.read_chunk(&mut chunk, 1 << 16)? == 0 {
             break;

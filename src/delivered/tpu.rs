@@ -438,6 +438,7 @@ impl Compute<'_> {
         let mut xyz = Vec::new();
         let mut tag_cursor = 0usize;
         for chunk in rx {
+            crate::cancel::check()?;
             let chunk = chunk?;
             let data = &chunk.data;
             let xyzt: Vec<[f64; 4]> = match data.gps_time() {

@@ -96,6 +96,7 @@ pub fn georeference_pulses(job: &InMemoryJob<'_>) -> Result<InMemoryPoints> {
     let mut start = 0usize;
     let mut geo = Vec::new();
     while start < len as usize {
+        crate::cancel::check()?;
         // The pipeline's chunks: a short first one, then CHUNK.
         let size = if start == 0 { CHUNK / 8 } else { CHUNK };
         let end = (start + size).min(len as usize);

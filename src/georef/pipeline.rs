@@ -579,6 +579,7 @@ impl Compute<'_> {
         let (mut pulses, mut outside, mut first_outside) = (0u64, 0u64, None);
         let mut geo = Vec::new();
         for chunk in rx {
+            crate::cancel::check()?;
             let mut chunk = chunk?;
             self.screen(&mut chunk, pulses)?;
             geo.clear();

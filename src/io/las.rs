@@ -1052,6 +1052,7 @@ pub fn for_each_point(
     let mut extras = Vec::with_capacity(fields.len());
     let mut record = 0u64;
     loop {
+        crate::cancel::check()?;
         let data = reader
             .read_points(READ_POINTS)
             .map_err(|e| las_read_err(path, e))?;
