@@ -601,10 +601,28 @@ fn read_las<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>>
     let (info, points, extras) = py
         .interruptible(|| -> rigor::Result<_> {
             let info = rigor::io::las::read_info(&path)?;
-            let (points, extras) = rigor::io::las::read_points(&path)?;
+            let mut chunks = rigor::io::las::PointChunks::open(&path)?;
+            // A LAZ's count is not bounded by its size: reserve a bounded part, grow past it.
+            let n = usize::try_from(info.points).unwrap_or(0).min(1 << 20);
+            let (mut points, mut extras) = (Vec::with_capacity(n), Vec::new());
+            let (mut p, mut e) = (Vec::new(), Vec::new());
+            while chunks.next_chunk(rigor::io::las::READ_POINTS, &mut p, &mut e)? > 0 {
+                points.append(&mut p);
+                extras.append(&mut e);
+            }
             Ok((info, points, extras))
         })
         .map_err(to_py)?;
+    las_dict(py, &info, &points, &extras)
+}
+
+/// Points and their extra dimensions (`info.extra_dims` per point, flat) as `read_las`'s dict.
+fn las_dict<'py>(
+    py: Python<'py>,
+    info: &rigor::io::las::LasInfo,
+    points: &[rigor::io::las::LasPoint],
+    extras: &[f32],
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let f = |g: fn(&rigor::io::las::LasPoint) -> f64| points.iter().map(g).collect::<Vec<f64>>();
     d.set_item("x", f(|p| p.x).into_pyarray(py))?;
@@ -625,15 +643,97 @@ fn read_las<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>>
     d.set_item("point_source_id", s.into_pyarray(py))?;
     let c: Vec<u8> = points.iter().map(|p| p.classification).collect();
     d.set_item("classification", c.into_pyarray(py))?;
+    let dims = info.extra_dims.len();
     for (k, name) in info.extra_dims.iter().enumerate() {
-        let v: Vec<f32> = extras
-            .iter()
-            .map(|e| e.get(k).copied().unwrap_or(f32::NAN))
+        let v: Vec<f32> = (0..points.len())
+            .map(|i| extras.get(i * dims + k).copied().unwrap_or(f32::NAN))
             .collect();
         d.set_item(name.as_str(), v.into_pyarray(py))?;
     }
-    d.set_item("crs", info.crs.map(|c| c.to_string()))?;
+    d.set_item("crs", info.crs.as_ref().map(|c| c.to_string()))?;
     Ok(d)
+}
+
+/// A LAS/LAZ file in chunks of at most `size` points (bounded memory): iterate for dicts of
+/// arrays as `read_las` gives. A thread of its own reads one chunk ahead (the `las` reader
+/// cannot move between threads; memory is two chunks).
+#[pyclass(module = "rigor", name = "LasChunks")]
+struct LasChunks {
+    info: rigor::io::las::LasInfo,
+    chunks: std::sync::Mutex<std::sync::mpsc::Receiver<rigor::Result<LasChunk>>>,
+}
+
+type LasChunk = (Vec<rigor::io::las::LasPoint>, Vec<f32>);
+
+#[pymethods]
+impl LasChunks {
+    fn __iter__(slf: PyRef<'_, Self>) -> PyRef<'_, Self> {
+        slf
+    }
+
+    fn __next__<'py>(
+        slf: PyRef<'py, Self>,
+        py: Python<'py>,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let chunks = &slf.chunks;
+        let next = py
+            .interruptible(|| {
+                let rx = chunks.lock().unwrap_or_else(|e| e.into_inner());
+                // The reader thread ends (hangs up) after the last chunk or an error.
+                rx.recv().map_or(Ok(None), |c| c.map(Some))
+            })
+            .map_err(to_py)?;
+        match next {
+            Some((points, extras)) => las_dict(py, &slf.info, &points, &extras).map(Some),
+            None => Ok(None),
+        }
+    }
+}
+
+/// Opens a LAS/LAZ file for reading in chunks of `size` points.
+#[pyfunction]
+#[pyo3(signature = (path, size=1_048_576))]
+fn iter_las(path: PathBuf, size: u64) -> PyResult<LasChunks> {
+    if !(1..=1 << 26).contains(&size) {
+        return Err(usage(format!(
+            "size {size}: expected 1 to 67 108 864 points per chunk"
+        )));
+    }
+    let info = rigor::io::las::read_info(&path).map_err(to_py)?;
+    // Opened here, so that a bad file fails the call itself.
+    rigor::io::las::PointChunks::open(&path).map_err(to_py)?;
+    let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    std::thread::Builder::new()
+        .name("rigor-iter-las".into())
+        .spawn(move || {
+            let mut chunks = match rigor::io::las::PointChunks::open(&path) {
+                Ok(c) => c,
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            };
+            loop {
+                let (mut p, mut e) = (Vec::new(), Vec::new());
+                match chunks.next_chunk(size, &mut p, &mut e) {
+                    Ok(0) => return,
+                    Ok(_) => {
+                        if tx.send(Ok((p, e))).is_err() {
+                            return; // the iterator was dropped
+                        }
+                    }
+                    Err(err) => {
+                        let _ = tx.send(Err(err));
+                        return;
+                    }
+                }
+            }
+        })
+        .map_err(|e| PyRuntimeError::new_err(format!("starting a reader thread: {e}")))?;
+    Ok(LasChunks {
+        info,
+        chunks: std::sync::Mutex::new(rx),
+    })
 }
 
 /// A block's project file (FORMATS.md "Project file"). Pickles as its path: workers on
@@ -1205,6 +1305,7 @@ fn _rigor(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyTrajectory>()?;
     m.add_class::<PyProject>()?;
     m.add_class::<ObservationChunks>()?;
+    m.add_class::<LasChunks>()?;
     m.add_class::<PyPartition>()?;
     for f in [
         wrap_pyfunction!(georeference, m)?,
@@ -1212,6 +1313,7 @@ fn _rigor(m: &Bound<'_, PyModule>) -> PyResult<()> {
         wrap_pyfunction!(read_observations, m)?,
         wrap_pyfunction!(iter_observations, m)?,
         wrap_pyfunction!(read_las, m)?,
+        wrap_pyfunction!(iter_las, m)?,
         wrap_pyfunction!(simulate, m)?,
         wrap_pyfunction!(georef_strip, m)?,
         wrap_pyfunction!(extract_planes, m)?,

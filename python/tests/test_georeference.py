@@ -121,6 +121,17 @@ def test_read_las_agrees_with_laspy(block, cli_las, tmp_path):
     np.testing.assert_array_equal(ours["sigma_z"], np.asarray(las["sigma_z"]))
     np.testing.assert_array_equal(ours["intensity"], np.asarray(las.intensity))
     assert ours["crs"] == "utm:32N"
+    # In chunks: the same points, in order, each chunk at most `size`.
+    chunks = list(rigor.iter_las(path, size=30_000))
+    assert len(chunks) == -(-len(las.x) // 30_000) >= 2
+    assert all(len(c["x"]) <= 30_000 for c in chunks)
+    for key in ["x", "y", "z", "gps_time", "sigma_z", "intensity", "classification"]:
+        np.testing.assert_array_equal(np.concatenate([c[key] for c in chunks]), ours[key])
+    assert {c["crs"] for c in chunks} == {"utm:32N"}
+    with pytest.raises(rigor.InputError, match="size 0"):
+        rigor.iter_las(path, size=0)
+    with pytest.raises(rigor.InputError, match="nothing.laz"):
+        rigor.iter_las(tmp_path / "nothing.laz")
 
 
 def test_bad_inputs_raise_input_error_naming_the_array_or_record(block):

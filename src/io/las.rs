@@ -1047,22 +1047,69 @@ pub fn for_each_point(
     path: &Path,
     mut f: impl FnMut(u64, &LasPoint, &[f32]) -> Result<()>,
 ) -> Result<()> {
-    let mut reader = open_reader(path)?;
-    let fields = parse_extra_bytes(reader.header());
-    let mut extras = Vec::with_capacity(fields.len());
-    let mut record = 0u64;
-    loop {
-        crate::cancel::check()?;
-        let data = reader
-            .read_points(READ_POINTS)
-            .map_err(|e| las_read_err(path, e))?;
-        if data.is_empty() {
-            return Ok(());
+    let mut chunks = PointChunks::open(path)?;
+    let dims = chunks.dims();
+    let (mut points, mut extras) = (Vec::new(), Vec::new());
+    while chunks.next_chunk(READ_POINTS, &mut points, &mut extras)? > 0 {
+        let first = chunks.record() - points.len() as u64;
+        for (k, p) in points.iter().enumerate() {
+            f(first + k as u64 + 1, p, &extras[k * dims..(k + 1) * dims])?;
         }
+    }
+    Ok(())
+}
+
+/// A LAS/LAZ file read in chunks of points, in file order, each point decoded and checked as
+/// [`for_each_point`] does: memory is one chunk's.
+pub struct PointChunks {
+    path: std::path::PathBuf,
+    reader: las::Reader,
+    fields: Vec<ExtraField>,
+    record: u64,
+}
+
+impl PointChunks {
+    pub fn open(path: &Path) -> Result<PointChunks> {
+        let reader = open_reader(path)?;
+        let fields = parse_extra_bytes(reader.header());
+        Ok(PointChunks {
+            path: path.to_path_buf(),
+            reader,
+            fields,
+            record: 0,
+        })
+    }
+
+    /// Typed extra dimensions per point ([`LasInfo::extra_dims`]).
+    pub fn dims(&self) -> usize {
+        self.fields.len()
+    }
+
+    /// Points read so far.
+    pub fn record(&self) -> u64 {
+        self.record
+    }
+
+    /// Replaces `points` with up to `n` more points and `extras` with their extra dimensions
+    /// ([`PointChunks::dims`] per point, as f32); returns how many (0: the end).
+    pub fn next_chunk(
+        &mut self,
+        n: u64,
+        points: &mut Vec<LasPoint>,
+        extras: &mut Vec<f32>,
+    ) -> Result<usize> {
+        crate::cancel::check()?;
+        points.clear();
+        extras.clear();
+        let path = &self.path;
+        let data = self
+            .reader
+            .read_points(n)
+            .map_err(|e| las_read_err(path, e))?;
         for p in data.points() {
-            record += 1;
-            let p = p.map_err(|e| Error::record(path, record, "point", e.to_string()))?;
-            let point = LasPoint {
+            self.record += 1;
+            let p = p.map_err(|e| Error::record(path, self.record, "point", e.to_string()))?;
+            points.push(LasPoint {
                 x: p.x,
                 y: p.y,
                 z: p.z,
@@ -1073,11 +1120,10 @@ pub fn for_each_point(
                 scan_angle_deg: p.scan_angle,
                 point_source_id: p.point_source_id,
                 classification: u8::from(p.classification),
-            };
-            extras.clear();
-            extras.extend(fields.iter().map(|f| f.value(&p.extra_bytes)));
-            f(record, &point, &extras)?;
+            });
+            extras.extend(self.fields.iter().map(|f| f.value(&p.extra_bytes)));
         }
+        Ok(points.len())
     }
 }
 
