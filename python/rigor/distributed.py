@@ -33,14 +33,18 @@ itself), e.g. ``dask-jobqueue``'s ``SLURMCluster(cores=1, processes=1, job_cpu=3
 
 import os
 import threading
+import time
 import uuid
 from pathlib import Path
 
 from . import _rigor
 
-# On each worker: the adjustment partitions it holds, by (run, index).
+# On each worker: the adjustment partitions it holds, by (run, index), with when each was
+# last used. A run whose driver died never says "forget", so partitions unused for
+# _IDLE_S are dropped; one still needed is rebuilt by replay, so dropping is always safe.
 _PARTITIONS = {}
 _LOCK = threading.Lock()
+_IDLE_S = 900.0
 
 
 def _run(unit, retries=2):
@@ -62,14 +66,18 @@ def _partition_task(run, index, path, history, request):
     """A request to partition ``index``: from this worker's memory, else loaded and brought
     to where the driver's other requests left it."""
     key = (run, index)
+    now = time.monotonic()
     with _LOCK:
-        part = _PARTITIONS.get(key)
+        for k in [k for k, (_, used) in _PARTITIONS.items() if now - used > _IDLE_S]:
+            del _PARTITIONS[k]
+        part = _PARTITIONS.get(key, (None, now))[0]
     if part is None or part.applied != len(history):
         part = _rigor.Partition.load(path)
         part.replay(history)
-        with _LOCK:
-            _PARTITIONS[key] = part
-    return part.handle(request)
+    reply = part.handle(request)
+    with _LOCK:
+        _PARTITIONS[key] = (part, time.monotonic())
+    return reply
 
 
 def _merge(a, b):
@@ -94,14 +102,22 @@ class _DaskPartitions:
         self.history = []
         self.calls = 0
 
+    def _workers(self):
+        """Every worker's address (older clients list at most 5 unless asked for all)."""
+        try:
+            info = self.client.scheduler_info(n_workers=-1)
+        except TypeError:
+            info = self.client.scheduler_info()
+        return sorted(info["workers"])
+
     def start(self, files):
         self.files = list(files)
-        workers = sorted(self.client.scheduler_info()["workers"])
+        workers = self._workers()
         self.home = [workers[k % len(workers)] for k in range(len(self.files))]
 
     def _homes(self):
         """Each partition's worker; one whose worker left moves to one still there."""
-        alive = sorted(self.client.scheduler_info()["workers"])
+        alive = self._workers()
         for k, w in enumerate(self.home):
             if alive and w not in alive:
                 self.home[k] = alive[k % len(alive)]

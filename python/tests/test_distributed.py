@@ -137,3 +137,43 @@ def test_every_unit_of_a_plan_has_its_own_task_key(block):
     units = [u for wave in waves for u in wave]
     keys = {rigor.distributed._unit_name(u) for u in units}
     assert len(keys) == len(units) == 3 + 1 + 1 + 2 + 1 + 1 + 3 + 6 + 1 + 1 + 1
+
+
+def test_partitions_rebuilt_by_replay_on_every_request_change_nothing(block_copy, cli_reference, monkeypatch):
+    # Every cached partition counts as idle at once: each request loads its partition from
+    # the file again and replays the history first. The adjustment must not change a bit.
+    from rigor import _rigor
+
+    monkeypatch.setattr(rigor.distributed, "_IDLE_S", -1.0)
+    p = run_cli("planes", "--project", block_copy / "project.toml")
+    assert p.returncode == 0, p.stderr
+
+    class InProcess:
+        def __init__(self):
+            self.files, self.history, self.loads = [], [], 0
+
+        def start(self, files):
+            self.files = list(files)
+
+        def request(self, req):
+            replies = []
+            for k, f in enumerate(self.files):
+                before = rigor.distributed._PARTITIONS.get(("replay", k))
+                replies.append(rigor.distributed._partition_task("replay", k, f, list(self.history), req))
+                self.loads += before is None or rigor.distributed._PARTITIONS[("replay", k)][0] is not before[0]
+            while len(replies) > 1:
+                merged = [_rigor.merge_replies(replies[i], replies[i + 1]) for i in range(0, len(replies) - 1, 2)]
+                replies = merged + ([replies[-1]] if len(replies) % 2 else [])
+            if _rigor.request_changes_state(req):
+                self.history.append(req)
+            return replies[0]
+
+    parts = InProcess()
+    done = _rigor.run_unit({"unit": "adjust", "project": str(block_copy / "project.toml")}, partitions=parts)
+    assert len(parts.files) >= 2
+    assert parts.loads >= 4 * len(parts.files) * done["iterations"], "every request rebuilt its partition"
+    a = json.loads((block_copy / "out" / "adjustment.json").read_text())
+    b = json.loads((cli_reference / "adjustment.json").read_text())
+    assert a["parameters"] == b["parameters"]
+    assert a["strips"] == b["strips"]
+    assert a["sigma0"] == b["sigma0"]
