@@ -231,22 +231,62 @@ impl Request {
 /// The replies of the partitions in order, merged pairwise level by level: (0, 1), (2, 3), …,
 /// an odd last one going up as it is. Every machine count merges the same pairs, so sums are
 /// rounded the same way.
-pub fn merge_tree(mut replies: Vec<Reply>) -> Result<Reply> {
-    if replies.is_empty() {
-        return Err(Error::Internal("no partitions to merge".into()));
+pub fn merge_tree(replies: Vec<Reply>) -> Result<Reply> {
+    let mut tree = TreeMerge::default();
+    for r in replies {
+        tree.push(r)?;
     }
-    while replies.len() > 1 {
-        let mut next = Vec::with_capacity(replies.len().div_ceil(2));
-        let mut it = replies.into_iter();
-        while let Some(a) = it.next() {
-            next.push(match it.next() {
-                Some(b) => a.merge(b)?,
-                None => a,
-            });
+    tree.finish()
+}
+
+/// [`merge_tree`] one reply at a time, in partition order, holding one partial merge per
+/// level (log₂ of the partitions) instead of every reply: a full pair is merged as soon as
+/// its right half arrives, and what is left at the end is merged from the right, which
+/// pairs exactly as the level-by-level tree does (test).
+pub struct TreeMerge<T = Reply> {
+    /// (level, a merged run of 2^level items), levels strictly decreasing.
+    stack: Vec<(u32, T)>,
+}
+
+impl<T> Default for TreeMerge<T> {
+    fn default() -> Self {
+        TreeMerge { stack: Vec::new() }
+    }
+}
+
+impl<T> TreeMerge<T> {
+    /// Adds the next item; `merge(left, right)`.
+    pub fn push_with(&mut self, item: T, merge: &mut impl FnMut(T, T) -> Result<T>) -> Result<()> {
+        let (mut level, mut right) = (0, item);
+        while self.stack.last().is_some_and(|(l, _)| *l == level) {
+            let (_, left) = self.stack.pop().expect("checked");
+            right = merge(left, right)?;
+            level += 1;
         }
-        replies = next;
+        self.stack.push((level, right));
+        Ok(())
     }
-    Ok(replies.pop().expect("one reply"))
+
+    pub fn finish_with(self, merge: &mut impl FnMut(T, T) -> Result<T>) -> Result<T> {
+        let mut rest = self.stack.into_iter().rev().map(|(_, r)| r);
+        let mut acc = rest
+            .next()
+            .ok_or_else(|| Error::Internal("no partitions to merge".into()))?;
+        for left in rest {
+            acc = merge(left, acc)?;
+        }
+        Ok(acc)
+    }
+}
+
+impl TreeMerge<Reply> {
+    pub fn push(&mut self, reply: Reply) -> Result<()> {
+        self.push_with(reply, &mut Reply::merge)
+    }
+
+    pub fn finish(self) -> Result<Reply> {
+        self.finish_with(&mut Reply::merge)
+    }
 }
 
 /// Where the partitions live: answers a request with the partitions' replies merged by
@@ -306,19 +346,23 @@ pub fn leaves(
 
 impl Partitions for LocalPartitions<'_> {
     fn request(&mut self, request: &Request) -> Result<Reply> {
-        let replies = match request {
-            Request::Contribute(_) => self
-                .leaves
-                .iter_mut()
-                .map(|l| l.handle(request, &mut *self.accumulator))
-                .collect::<Result<Vec<_>>>()?,
-            _ => self
-                .leaves
-                .par_iter_mut()
-                .map(|l| l.handle(request, &mut CpuAccumulator))
-                .collect::<Result<Vec<_>>>()?,
-        };
-        merge_tree(replies)
+        match request {
+            // One partition after the other (pass A on the accumulator), each share merged
+            // as it comes: memory holds a share per tree level, not one per partition.
+            Request::Contribute(_) => {
+                let mut tree = TreeMerge::default();
+                for l in &mut self.leaves {
+                    tree.push(l.handle(request, &mut *self.accumulator)?)?;
+                }
+                tree.finish()
+            }
+            _ => merge_tree(
+                self.leaves
+                    .par_iter_mut()
+                    .map(|l| l.handle(request, &mut CpuAccumulator))
+                    .collect::<Result<Vec<_>>>()?,
+            ),
+        }
     }
 }
 
@@ -906,6 +950,48 @@ mod tests {
                 prop_assert!(close(&flat(&whole), &flat(&got)));
             }
         }
+    }
+
+    /// The streaming merge pairs as the level-by-level tree that `rigor.distributed` builds
+    /// from Dask tasks ((0, 1), (2, 3), …, an odd last one carried up), for 1 to 70
+    /// partitions: the bracketing of the partitions' replies (values as text) is the same.
+    #[test]
+    fn the_streaming_merge_is_the_level_by_level_tree() {
+        // The reference: `rigor.distributed`'s loop.
+        fn levels(mut items: Vec<String>) -> String {
+            while items.len() > 1 {
+                let mut next = Vec::new();
+                let mut i = 0;
+                while i + 1 < items.len() {
+                    next.push(format!("({},{})", items[i], items[i + 1]));
+                    i += 2;
+                }
+                if items.len() % 2 == 1 {
+                    next.push(items.pop().expect("odd"));
+                }
+                items = next;
+            }
+            items.pop().unwrap_or_default()
+        }
+        fn streaming(items: Vec<String>) -> String {
+            let mut merge = |a: String, b: String| Ok(format!("({a},{b})"));
+            let mut tree = TreeMerge::default();
+            for it in items {
+                tree.push_with(it, &mut merge).unwrap();
+            }
+            tree.finish_with(&mut merge).unwrap()
+        }
+        for k in 1..=70 {
+            let items: Vec<String> = (0..k).map(|i| i.to_string()).collect();
+            assert_eq!(streaming(items.clone()), levels(items), "{k} partitions");
+        }
+        // And TreeMerge is that streaming merge: values arrive in order.
+        let mut tree = TreeMerge::default();
+        for i in 0..9 {
+            tree.push(Reply::Values(vec![i as f64])).unwrap();
+        }
+        let all = tree.finish().unwrap().into_values().unwrap();
+        assert_eq!(all, (0..9).map(f64::from).collect::<Vec<_>>());
     }
 
     /// Replies of different requests do not merge.
