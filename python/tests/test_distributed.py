@@ -171,7 +171,7 @@ def test_partitions_rebuilt_by_replay_on_every_request_change_nothing(block_copy
     parts = InProcess()
     done = _rigor.run_unit({"unit": "adjust", "project": str(block_copy / "project.toml")}, partitions=parts)
     assert len(parts.files) >= 2
-    assert parts.loads >= 4 * len(parts.files) * done["iterations"], "every request rebuilt its partition"
+    assert parts.loads >= 3 * len(parts.files) * done["iterations"], "every request rebuilt its partition"
     a = json.loads((block_copy / "out" / "adjustment.json").read_text())
     b = json.loads((cli_reference / "adjustment.json").read_text())
     assert a["parameters"] == b["parameters"]

@@ -202,7 +202,8 @@ impl Block {
 /// asks the partitions for their shares of the reduced system at the current state (pass A
 /// and the plane elimination), solves it ([`solve_reduced`]), sends the update (pass B:
 /// back-substitution, residuals, σ̂0's sums), finds the robust σ̂0 ([`Histogram`]) and has
-/// the partitions screen their points and planes; then the covariance ([`super::correlated`]
+/// the partitions screen their points and planes (with the next contribution, unless this
+/// iteration may be the last: three exchanges per iteration, four in the last); then the covariance ([`super::correlated`]
 /// from the partitions' [`super::correlated::Terms`] with correlated trajectory errors) and
 /// the partitions' planes and points.
 pub fn drive(
@@ -229,11 +230,17 @@ pub fn drive(
     let mut last: Option<(Mat<f64>, f64, f64)> = None;
     let start = std::time::Instant::now();
     let mut iterations = 0;
+    // The screening σ of the iteration before, when it could not end the iterations: it
+    // travels with the next contribution (one exchange less).
+    let mut deferred = None;
     while iterations < settings.max_iterations {
         crate::cancel::check()?;
         iterations += 1;
         let reduced = parts
-            .request(&Request::Contribute(lin.clone()))?
+            .request(&Request::Contribute {
+                at: lin.clone(),
+                screen: deferred.take(),
+            })?
             .into_reduced()?;
         let solved = solve_reduced(unknowns, &reduced, &x)?;
         let summary = parts
@@ -261,17 +268,24 @@ pub fn drive(
                 1.4826 * summary.histogram.pick(bin, values)?
             }
         };
-        let changed = parts
-            .request(&Request::Screen(robust.max(1.0)))?
-            .into_changed()?;
         let max_ratio = (0..n)
             .map(|i| solved.dx[i].abs() / (solved.q[(i, i)].max(1e-300).sqrt() * sigma0.max(1e-9)))
             .fold(0.0f64, f64::max);
         progress(iterations, sigma0);
         last = Some((solved.q, sigma0, redundancy));
-        if max_ratio < settings.tolerance && !changed && iterations > 1 {
-            converged = true;
-            break;
+        // Converged when the update is small and the screening changes nothing: only then
+        // (or after the last iteration) is its answer needed now.
+        let may_end = max_ratio < settings.tolerance && iterations > 1;
+        if may_end || iterations == settings.max_iterations {
+            let changed = parts
+                .request(&Request::Screen(robust.max(1.0)))?
+                .into_changed()?;
+            if may_end && !changed {
+                converged = true;
+                break;
+            }
+        } else {
+            deferred = Some(robust.max(1.0));
         }
     }
     let (mut q, sigma0, redundancy) = last.expect("at least one iteration");

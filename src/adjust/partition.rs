@@ -49,8 +49,13 @@ pub struct Linearisation {
 /// What the driver asks of every partition.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Request {
-    /// Pass A and the elimination of the planes at this state: [`Reply::Reduced`].
-    Contribute(Linearisation),
+    /// Pass A and the elimination of the planes at this state, after screening with `screen`
+    /// (σ) when given (the screening of the iteration before, when it could not end the
+    /// iterations: one exchange less): [`Reply::Reduced`].
+    Contribute {
+        at: Linearisation,
+        screen: Option<f64>,
+    },
     /// The update of the reduced unknowns: back-substitution, pass B, the planes and v moved;
     /// [`Reply::Summary`].
     Update(Vec<f64>),
@@ -70,7 +75,7 @@ impl Request {
     pub fn changes_state(&self) -> bool {
         matches!(
             self,
-            Request::Contribute(_) | Request::Update(_) | Request::Screen(_)
+            Request::Contribute { .. } | Request::Update(_) | Request::Screen(_)
         )
     }
 }
@@ -349,7 +354,7 @@ impl Partitions for LocalPartitions<'_> {
         match request {
             // One partition after the other (pass A on the accumulator), each share merged
             // as it comes: memory holds a share per tree level, not one per partition.
-            Request::Contribute(_) => {
+            Request::Contribute { .. } => {
                 let mut tree = TreeMerge::default();
                 for l in &mut self.leaves {
                     tree.push(l.handle(request, &mut *self.accumulator)?)?;
@@ -481,7 +486,12 @@ impl Leaf {
         accumulator: &mut dyn Accumulator,
     ) -> Result<Reply> {
         let reply = match request {
-            Request::Contribute(at) => self.contribute(at, accumulator)?,
+            Request::Contribute { at, screen } => {
+                if let Some(scale) = screen {
+                    self.screen(*scale)?;
+                }
+                self.contribute(at, accumulator)?
+            }
             Request::Update(dx) => self.update(dx)?,
             Request::Select(bin) => Reply::Values(
                 self.outcome
@@ -518,6 +528,23 @@ impl Leaf {
             self.applied += 1;
         }
         Ok(reply)
+    }
+
+    /// Screens with σ = `scale` for the next iteration; whether anything changed.
+    fn screen(&mut self, scale: f64) -> Result<bool> {
+        if self.outcome.len() != self.set.points.len() {
+            return Err(Error::Internal("screening before an update".into()));
+        }
+        let next = screen_at(
+            &self.set,
+            &self.settings,
+            &self.outcome,
+            &self.planes,
+            scale,
+        );
+        let changed = next != self.screened;
+        self.screened = next;
+        Ok(changed)
     }
 
     fn contribute(
@@ -797,7 +824,7 @@ mod tests {
             calibration: [0.0; 9],
             strips: vec![vec![[0.0; 6]]; set.strip_names.len()],
         };
-        let request = Request::Contribute(at);
+        let request = Request::Contribute { at, screen: None };
         let mut cpu = CpuAccumulator;
         let mut local = LocalPartitions::new(&set, &sensor, &u, &s, &mut cpu);
         let want = local.request(&request).unwrap();
@@ -839,7 +866,11 @@ mod tests {
         };
         let mut history = Vec::new();
         for it in 0..2 {
-            let c = Request::Contribute(at.clone());
+            // The second contribution screens first, as the driver's deferred screening does.
+            let c = Request::Contribute {
+                at: at.clone(),
+                screen: (it > 0).then_some(1.5),
+            };
             leaves[1].handle(&c, &mut CpuAccumulator).unwrap();
             let dx: Vec<f64> = (0..n)
                 .map(|i| 1e-4 * (i as f64 + 1.0) / (it as f64 + 1.0))
@@ -855,7 +886,10 @@ mod tests {
         rebuilt.replay(&history).unwrap();
         assert_eq!(rebuilt.applied(), leaves[1].applied());
         let next = [
-            Request::Contribute(at.clone()),
+            Request::Contribute {
+                at: at.clone(),
+                screen: Some(1.2),
+            },
             Request::Update(vec![2e-5; n]),
             Request::Select(Histogram::bin(0.5)),
             Request::Screen(1.0),
@@ -888,7 +922,10 @@ mod tests {
             calibration: [0.0; 9],
             strips: vec![vec![[0.0; 6]]; set.strip_names.len()],
         };
-        let contribute = Request::Contribute(at.clone());
+        let contribute = Request::Contribute {
+            at: at.clone(),
+            screen: None,
+        };
         let terms = Request::Terms { at, tau };
         let mut bounds: Vec<usize> = cuts.iter().map(|c| c % set.planes.len()).collect();
         bounds.extend([0, set.planes.len()]);

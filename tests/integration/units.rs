@@ -266,7 +266,7 @@ fn remote_partitions_adjust_as_the_local_ones() {
         local.set.points.len(),
         local.set.planes.len()
     );
-    assert!(workers.requests >= 4 * local.solution.iterations);
+    assert!(workers.requests >= 3 * local.solution.iterations);
     let (a, b) = (&local.solution, &remote.solution);
     assert_eq!(a.x, b.x);
     assert_eq!(a.covariance, b.covariance);
