@@ -199,6 +199,7 @@ pub fn write_block(
         let mut returns = 0u64;
         let mut first = 0;
         while first < n {
+            crate::cancel::check()?;
             let count = CHUNK.min(n - first);
             let (pulses, points) = sim.cast(i, &truth, first, count);
             obs.write(&pulses)?;
