@@ -601,27 +601,20 @@ fn read_las<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>>
     let (info, points, extras) = py
         .interruptible(|| -> rigor::Result<_> {
             let info = rigor::io::las::read_info(&path)?;
-            let mut chunks = rigor::io::las::PointChunks::open(&path)?;
-            // A LAZ's count is not bounded by its size: reserve a bounded part, grow past it.
-            let n = usize::try_from(info.points).unwrap_or(0).min(1 << 20);
-            let (mut points, mut extras) = (Vec::with_capacity(n), Vec::new());
-            let (mut p, mut e) = (Vec::new(), Vec::new());
-            while chunks.next_chunk(rigor::io::las::READ_POINTS, &mut p, &mut e)? > 0 {
-                points.append(&mut p);
-                extras.append(&mut e);
-            }
+            let (points, extras) = rigor::io::las::read_points(&path)?;
             Ok((info, points, extras))
         })
         .map_err(to_py)?;
-    las_dict(py, &info, &points, &extras)
+    las_dict(py, &info, &points, |i, k| extras[i].get(k).copied())
 }
 
-/// Points and their extra dimensions (`info.extra_dims` per point, flat) as `read_las`'s dict.
+/// Points as `read_las`'s dict; `extra(i, k)`: point i's extra dimension k
+/// (`info.extra_dims` order).
 fn las_dict<'py>(
     py: Python<'py>,
     info: &rigor::io::las::LasInfo,
     points: &[rigor::io::las::LasPoint],
-    extras: &[f32],
+    extra: impl Fn(usize, usize) -> Option<f32>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let f = |g: fn(&rigor::io::las::LasPoint) -> f64| points.iter().map(g).collect::<Vec<f64>>();
@@ -643,10 +636,9 @@ fn las_dict<'py>(
     d.set_item("point_source_id", s.into_pyarray(py))?;
     let c: Vec<u8> = points.iter().map(|p| p.classification).collect();
     d.set_item("classification", c.into_pyarray(py))?;
-    let dims = info.extra_dims.len();
     for (k, name) in info.extra_dims.iter().enumerate() {
         let v: Vec<f32> = (0..points.len())
-            .map(|i| extras.get(i * dims + k).copied().unwrap_or(f32::NAN))
+            .map(|i| extra(i, k).unwrap_or(f32::NAN))
             .collect();
         d.set_item(name.as_str(), v.into_pyarray(py))?;
     }
@@ -684,7 +676,13 @@ impl LasChunks {
             })
             .map_err(to_py)?;
         match next {
-            Some((points, extras)) => las_dict(py, &slf.info, &points, &extras).map(Some),
+            Some((points, extras)) => {
+                let dims = slf.info.extra_dims.len();
+                las_dict(py, &slf.info, &points, |i, k| {
+                    extras.get(i * dims + k).copied()
+                })
+                .map(Some)
+            }
             None => Ok(None),
         }
     }
@@ -700,16 +698,20 @@ fn iter_las(path: PathBuf, size: u64) -> PyResult<LasChunks> {
         )));
     }
     let info = rigor::io::las::read_info(&path).map_err(to_py)?;
-    // Opened here, so that a bad file fails the call itself.
-    rigor::io::las::PointChunks::open(&path).map_err(to_py)?;
     let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    // The reader is opened on its thread (it cannot move between threads), which says
+    // first whether it could: a bad file fails this call, not the first chunk.
+    let (opened_tx, opened_rx) = std::sync::mpsc::sync_channel(1);
     std::thread::Builder::new()
         .name("rigor-iter-las".into())
         .spawn(move || {
             let mut chunks = match rigor::io::las::PointChunks::open(&path) {
-                Ok(c) => c,
+                Ok(c) => {
+                    let _ = opened_tx.send(Ok(()));
+                    c
+                }
                 Err(e) => {
-                    let _ = tx.send(Err(e));
+                    let _ = opened_tx.send(Err(e));
                     return;
                 }
             };
@@ -730,6 +732,15 @@ fn iter_las(path: PathBuf, size: u64) -> PyResult<LasChunks> {
             }
         })
         .map_err(|e| PyRuntimeError::new_err(format!("starting a reader thread: {e}")))?;
+    match opened_rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => return Err(to_py(e)),
+        Err(_) => {
+            return Err(PyRuntimeError::new_err(
+                "the reader thread ended at its start",
+            ));
+        }
+    }
     Ok(LasChunks {
         info,
         chunks: std::sync::Mutex::new(rx),
@@ -1241,12 +1252,6 @@ impl PyPartition {
     #[getter]
     fn applied(&self) -> usize {
         self.leaf.applied()
-    }
-
-    /// Its plane points.
-    #[getter]
-    fn points(&self) -> usize {
-        self.leaf.points()
     }
 
     /// Replays the state-changing requests another copy of it answered (a lost worker's).

@@ -102,9 +102,10 @@ pub fn terms(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Terms 
     };
     let mut idx: Vec<usize> = (0..set.points.len()).filter(|&i| take(i)).collect();
     idx.sort_by(|&a, &b| {
-        (process(a), set.points[a].time)
-            .partial_cmp(&(process(b), set.points[b].time))
-            .unwrap_or(std::cmp::Ordering::Equal)
+        let time = |i: usize| set.points[i].time;
+        process(a)
+            .cmp(&process(b))
+            .then(time(a).total_cmp(&time(b)))
     });
     // Each process's points, in time order.
     let mut runs: Vec<&[usize]> = Vec::new();

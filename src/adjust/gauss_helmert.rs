@@ -203,9 +203,9 @@ impl Block {
 /// and the plane elimination), solves it ([`solve_reduced`]), sends the update (pass B:
 /// back-substitution, residuals, σ̂0's sums), finds the robust σ̂0 ([`Histogram`]) and has
 /// the partitions screen their points and planes (with the next contribution, unless this
-/// iteration may be the last: three exchanges per iteration, four in the last); then the covariance ([`super::correlated`]
-/// from the partitions' [`super::correlated::Terms`] with correlated trajectory errors) and
-/// the partitions' planes and points.
+/// iteration may be the last: three exchanges per iteration, four in the last); then the
+/// covariance ([`super::correlated`] from the partitions' [`super::correlated::Terms`] with
+/// correlated trajectory errors) and the partitions' planes and points.
 pub fn drive(
     block: &Block,
     unknowns: &Unknowns,

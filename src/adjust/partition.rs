@@ -102,6 +102,32 @@ pub struct Results {
     pub controls_used: usize,
 }
 
+/// `Reply::$name(self)`: the reply of variant `$variant`, else an internal error naming
+/// what came instead.
+macro_rules! into_variant {
+    ($($name:ident: $variant:ident($t:ty), $what:literal;)*) => {
+        impl Reply {
+            $(
+                pub fn $name(self) -> Result<$t> {
+                    match self {
+                        Reply::$variant(r) => Ok(r),
+                        other => Err(other.wrong($what)),
+                    }
+                }
+            )*
+        }
+    };
+}
+
+into_variant! {
+    into_reduced: Reduced(Reduced), "a reduced system";
+    into_summary: Summary(Summary), "a summary";
+    into_values: Values(Vec<f64>), "values";
+    into_changed: Changed(bool), "changed";
+    into_terms: Terms(Terms), "terms";
+    into_results: Results(Results), "results";
+}
+
 /// A partition's answer; replies of one request merge ([`Reply::merge`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Reply {
@@ -169,48 +195,6 @@ impl Reply {
 
     fn wrong(self, want: &str) -> Error {
         Error::Internal(format!("a partition answered {} for {want}", self.kind()))
-    }
-
-    pub fn into_reduced(self) -> Result<Reduced> {
-        match self {
-            Reply::Reduced(r) => Ok(r),
-            other => Err(other.wrong("a reduced system")),
-        }
-    }
-
-    pub fn into_summary(self) -> Result<Summary> {
-        match self {
-            Reply::Summary(s) => Ok(s),
-            other => Err(other.wrong("a summary")),
-        }
-    }
-
-    pub fn into_values(self) -> Result<Vec<f64>> {
-        match self {
-            Reply::Values(v) => Ok(v),
-            other => Err(other.wrong("values")),
-        }
-    }
-
-    pub fn into_changed(self) -> Result<bool> {
-        match self {
-            Reply::Changed(c) => Ok(c),
-            other => Err(other.wrong("changed")),
-        }
-    }
-
-    pub fn into_terms(self) -> Result<Terms> {
-        match self {
-            Reply::Terms(t) => Ok(t),
-            other => Err(other.wrong("terms")),
-        }
-    }
-
-    pub fn into_results(self) -> Result<Results> {
-        match self {
-            Reply::Results(r) => Ok(r),
-            other => Err(other.wrong("results")),
-        }
     }
 
     /// Its compact encoding (what travels between machines).
@@ -386,9 +370,8 @@ pub struct Leaf {
     at: Option<Linearisation>,
     active: Vec<bool>,
     eliminated: Eliminated,
-    /// The last [`Request::Update`]'s pass B.
+    /// The last [`Request::Update`]'s pass B (empty before the first).
     outcome: Vec<Outcome>,
-    updates: usize,
     applied: usize,
 }
 
@@ -413,7 +396,6 @@ impl Leaf {
             active: Vec::new(),
             eliminated: Eliminated::default(),
             outcome: Vec::new(),
-            updates: 0,
             applied: 0,
             set,
             sensor,
@@ -425,11 +407,6 @@ impl Leaf {
     /// State-changing requests handled so far.
     pub fn applied(&self) -> usize {
         self.applied
-    }
-
-    /// Its plane points.
-    pub fn points(&self) -> usize {
-        self.set.points.len()
     }
 
     /// Replays requests that changed the state of this partition elsewhere (on the CPU),
@@ -501,21 +478,7 @@ impl Leaf {
                     .map(|(o, _)| o.normalised.abs())
                     .collect(),
             ),
-            Request::Screen(scale) => {
-                if self.outcome.len() != self.set.points.len() {
-                    return Err(Error::Internal("screening before an update".into()));
-                }
-                let next = screen_at(
-                    &self.set,
-                    &self.settings,
-                    &self.outcome,
-                    &self.planes,
-                    *scale,
-                );
-                let changed = next != self.screened;
-                self.screened = next;
-                Reply::Changed(changed)
-            }
+            Request::Screen(scale) => Reply::Changed(self.screen(*scale)?),
             Request::Terms { at, tau } => {
                 self.check_state(at)?;
                 let model = corrected_sensor(&self.sensor, &at.calibration).model();
@@ -619,16 +582,16 @@ impl Leaf {
                 plane.update(*d);
             }
         }
+        let first = self.outcome.is_empty();
         for (i, o) in outcome.iter().enumerate() {
             self.v[i] = o.v;
-            if self.updates == 0 {
+            if first {
                 self.results[i].before = o.misclosure as f32;
             }
             self.results[i].after = o.residual as f32;
             self.results[i].normalised = o.normalised.abs() as f32;
         }
         self.outcome = outcome;
-        self.updates += 1;
         Ok(Reply::Summary(summary))
     }
 

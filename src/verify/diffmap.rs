@@ -276,8 +276,8 @@ pub fn pair_diff(
     };
     let (mut c0, mut r0, mut c1, mut r1) = (usize::MAX, usize::MAX, 0, 0);
     let mut cells = Vec::new();
-    for r in lo_r..hi_r.max(lo_r) {
-        for c in lo_c..hi_c.max(lo_c) {
+    for r in lo_r..hi_r {
+        for c in lo_c..hi_c {
             let (ha, hb) = (at(&a, (ac, ar), c, r), at(&b, (bc, br), c, r));
             if ha.is_finite() && hb.is_finite() {
                 c0 = c0.min(c);

@@ -287,6 +287,8 @@ pub struct Prepared {
     pub control_path: Option<PathBuf>,
     pub control_points: Option<Vec<control::ControlPoint>>,
     pub grid: diffmap::Grid,
+    /// Per set, per strip: its window of the grid (its header's extent).
+    pub windows: Vec<Vec<diffmap::Grid>>,
     pub dcfg: diffmap::DiffConfig,
     pub warnings: Vec<String>,
 }
@@ -298,9 +300,7 @@ pub struct StripPass {
     pub members: Vec<(usize, usize, Vec<[f64; 3]>)>,
     /// ΔH of each control point in this strip, or why there is none.
     pub dh: Option<Vec<std::result::Result<f64, control::Miss>>>,
-    /// The strip's window of the block grid (its header's extent).
-    pub window: diffmap::Grid,
-    /// The strip's smooth-surface heights on its window.
+    /// The strip's smooth-surface heights on its window ([`Prepared::windows`]).
     pub heights: Vec<f32>,
 }
 
@@ -372,6 +372,17 @@ pub fn prepare(project: &Project, opts: &VerifyOptions) -> Result<Prepared> {
     };
     check_grid_memory(lo, hi, &extents, cell, widest.map(|w| w.1))?;
     let grid = diffmap::Grid::covering(lo, hi, cell);
+    let mut extent = extents.iter();
+    let windows = sets
+        .iter()
+        .map(|set| {
+            set.files
+                .iter()
+                .zip(&mut extent)
+                .map(|(_, (min, max))| grid.window(*min, *max))
+                .collect()
+        })
+        .collect();
     Ok(Prepared {
         sets,
         planes_path,
@@ -379,6 +390,7 @@ pub fn prepare(project: &Project, opts: &VerifyOptions) -> Result<Prepared> {
         control_path,
         control_points,
         grid,
+        windows,
         dcfg,
         warnings,
     })
@@ -412,11 +424,7 @@ pub fn strip_pass(
         .control_points
         .as_ref()
         .map(|pts| control::NearbyLastReturns::new(pts, opts.control.radius_m));
-    let info = read_info(file)?;
-    let window = prep
-        .grid
-        .window([info.min[0], info.min[1]], [info.max[0], info.max[1]]);
-    let mut sums = diffmap::HeightSums::new(&window);
+    let mut sums = diffmap::HeightSums::new(&prep.windows[set][strip]);
     let mut count = 0u64;
     for_each_point(file, |record, p, _| {
         if let Some(w) = wanted.as_mut() {
@@ -456,7 +464,6 @@ pub fn strip_pass(
         members,
         dh,
         heights: sums.heights(&prep.dcfg),
-        window,
     })
 }
 
@@ -477,6 +484,7 @@ pub fn merge(
         control_path,
         control_points,
         grid,
+        windows,
         dcfg,
         mut warnings,
     } = prep;
@@ -492,7 +500,7 @@ pub fn merge(
     }
     let mut results = Vec::new();
     let mut not_planar: Option<BTreeMap<u64, f64>> = None;
-    for (set, set_passes) in sets.iter().zip(passes) {
+    for ((set, set_passes), windows) in sets.iter().zip(passes).zip(windows) {
         let mut gathered = planes_file.as_ref().map(planes::Gathered::new);
         let mut heights: Vec<(String, diffmap::Grid, Vec<f32>)> = Vec::new();
         let mut ctrl = control_points.as_ref().map(|pts| control::ControlStats {
@@ -501,7 +509,7 @@ pub fn merge(
             points: pts.clone(),
             dh: BTreeMap::new(),
         });
-        for ((name, _), pass) in set.files.iter().zip(set_passes) {
+        for (((name, _), pass), window) in set.files.iter().zip(set_passes).zip(windows) {
             if let Some(g) = gathered.as_mut() {
                 for (t, m, points) in pass.members {
                     if let Some(slot) = g.points.get_mut(t).and_then(|p| p.get_mut(m)) {
@@ -512,12 +520,12 @@ pub fn merge(
             if let (Some(c), Some(dh)) = (ctrl.as_mut(), pass.dh) {
                 c.dh.insert(name.clone(), dh);
             }
-            if pass.heights.len() != pass.window.cells() {
+            if pass.heights.len() != window.cells() {
                 return Err(Error::Internal(format!(
                     "verification: strip {name}'s heights do not fill its window"
                 )));
             }
-            heights.push((name.clone(), pass.window, pass.heights));
+            heights.push((name.clone(), window, pass.heights));
         }
         let plane_stats = match (&planes_file, &gathered) {
             (Some(p), Some(g)) => {
