@@ -200,16 +200,17 @@ impl<'a, 'p> Sequence<'a, 'p> {
     /// ā = T_j a: a point row (or a sum of rows, m entries) of plane j of strip `strip` in
     /// knot interval `knot` in the reduced unknowns.
     fn reduce(&self, (strip, j, knot): Key, a: &[f64], out: &mut [f64]) {
-        let k = &self.blocks[j].as_ref().expect("only planes with a block").k;
+        let block = self.blocks[j].as_ref().expect("only planes with a block");
         for (r, &ar) in a.iter().enumerate().take(self.m).skip(3) {
             if let Some(c) = self.pass.unknowns.column(strip, knot, r) {
                 out[c] += ar;
             }
         }
+        let nz = block.columns.len();
         for (e, &ae) in a[..3].iter().enumerate() {
             if ae != 0.0 {
-                for (o, &ke) in out.iter_mut().zip(&k[e * self.n..(e + 1) * self.n]) {
-                    *o -= ke * ae;
+                for (&c, &ke) in block.columns.iter().zip(&block.k[e * nz..(e + 1) * nz]) {
+                    out[c as usize] -= ke * ae;
                 }
             }
         }
@@ -358,7 +359,17 @@ mod tests {
         let sums = pass.accumulate();
         let on = vec![true; set.planes.len()];
         let off = vec![false; set.planes.len()];
-        let step = solve(&set, &u, &sums, &planes, &on, &off, &vec![0.0; u.len()]).unwrap();
+        let step = solve(
+            &set,
+            &u,
+            &sums,
+            &planes,
+            &on,
+            &off,
+            &vec![0.0; u.len()],
+            Default::default(),
+        )
+        .unwrap();
         let tau = 1.5;
         let got = trajectory_term(&pass, &step.blocks, tau);
         // Brute force: every point's q^k in the reduced unknowns, every pair of one strip.
@@ -379,8 +390,9 @@ mod tests {
                 }
             }
             let ap = b.inv * nalgebra::Vector3::new(a[0], a[1], a[2]);
-            for (c, x) in abar.iter_mut().enumerate() {
-                *x -= (0..3).map(|e| ap[e] * b.n_jo[e * n + c]).sum::<f64>();
+            let nz = b.columns.len();
+            for (x, &c) in b.columns.iter().enumerate() {
+                abar[c as usize] -= (0..3).map(|e| ap[e] * b.n_jo[e * nz + x]).sum::<f64>();
             }
             let qk = std::array::from_fn(|k| {
                 let s = row.weight * row.d[k] * f64::from(p.sigma[k]);

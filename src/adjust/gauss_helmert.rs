@@ -30,7 +30,7 @@ use rayon::prelude::*;
 use super::accumulate::{Pass, Sums};
 use super::model::PlaneState;
 use super::partition::{Linearisation, LocalPartitions, Partitions, Request};
-use super::solve::{PlaneBlock, solve_reduced};
+use super::solve::{Cofactor, PlaneBlock, Solver, solve_reduced};
 use super::tieset::TieSet;
 use super::unknowns::Unknowns;
 use crate::sensor::Sensor;
@@ -56,6 +56,10 @@ pub struct Settings {
     /// across iterations. The result depends on it only through the order of its sums
     /// (rounding), never on how many machines share the partitions.
     pub partition_points: usize,
+    /// How the reduced system is factored ([`Solver::Auto`]: sparse beyond
+    /// [`super::solve::DENSE_UP_TO`] unknowns).
+    #[serde(default)]
+    pub solver: Solver,
 }
 
 /// The default [`Settings::partition_points`].
@@ -71,6 +75,7 @@ impl Default for Settings {
             min_plane_points: 5,
             trajectory_correlation_s: 0.0,
             partition_points: PARTITION_POINTS,
+            solver: Solver::Auto,
         }
     }
 }
@@ -227,7 +232,7 @@ pub fn drive(
     let mut history = Vec::new();
     let mut converged = false;
     // The last solve's cofactor matrix, σ̂0 and redundancy.
-    let mut last: Option<(Mat<f64>, f64, f64)> = None;
+    let mut last: Option<(Cofactor, f64, f64)> = None;
     let start = std::time::Instant::now();
     let mut iterations = 0;
     // The screening σ of the iteration before, when it could not end the iterations: it
@@ -242,7 +247,7 @@ pub fn drive(
                 screen: deferred.take(),
             })?
             .into_reduced()?;
-        let solved = solve_reduced(unknowns, &reduced, &x)?;
+        let solved = solve_reduced(unknowns, &reduced, &x, settings.solver)?;
         let summary = parts
             .request(&Request::Update(solved.dx.clone()))?
             .into_summary()?;
@@ -268,11 +273,12 @@ pub fn drive(
                 1.4826 * summary.histogram.pick(bin, values)?
             }
         };
+        let diagonal = solved.cofactor.diagonal();
         let max_ratio = (0..n)
-            .map(|i| solved.dx[i].abs() / (solved.q[(i, i)].max(1e-300).sqrt() * sigma0.max(1e-9)))
+            .map(|i| solved.dx[i].abs() / (diagonal[i].max(1e-300).sqrt() * sigma0.max(1e-9)))
             .fold(0.0f64, f64::max);
         progress(iterations, sigma0);
-        last = Some((solved.q, sigma0, redundancy));
+        last = Some((solved.cofactor, sigma0, redundancy));
         // Converged when the update is small and the screening changes nothing: only then
         // (or after the last iteration) is its answer needed now.
         let may_end = max_ratio < settings.tolerance && iterations > 1;
@@ -288,7 +294,8 @@ pub fn drive(
             deferred = Some(robust.max(1.0));
         }
     }
-    let (mut q, sigma0, redundancy) = last.expect("at least one iteration");
+    let (cofactor, sigma0, redundancy) = last.expect("at least one iteration");
+    let mut q = cofactor.into_dense();
     let mut scale = sigma0 * sigma0;
     if settings.trajectory_correlation_s > 0.0 {
         let tau = settings.trajectory_correlation_s;

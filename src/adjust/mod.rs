@@ -6,7 +6,8 @@
 //! - [`unknowns`]: which parameters are estimated, their order, priors and units.
 //! - [`model`]: one point's condition and its linearisation.
 //! - [`accumulate`]: normal-equation sums per (plane, strip).
-//! - [`solve`]: plane elimination (Schur complement) and the faer solve.
+//! - [`solve`]: plane elimination (Schur complement) and the faer solve; [`sparse`]: the
+//!   sparse Cholesky factor and selected inverse for many strips and knots.
 //! - [`gauss_helmert`]: iterations, σ̂0, blunders; [`partition`]: the points in partitions
 //!   of the planes that the iterations talk to (one process or many machines).
 //! - [`correlated`]: the covariance under time-correlated trajectory errors.
@@ -21,6 +22,7 @@ pub mod model;
 pub mod partition;
 pub mod report;
 pub mod solve;
+pub mod sparse;
 pub mod synthetic;
 pub mod tieset;
 pub mod timeline;

@@ -939,7 +939,12 @@ mod tests {
             for got in [left, right, tree] {
                 let got = got.into_reduced().unwrap();
                 prop_assert_eq!(got.pseudo_count, whole.pseudo_count);
-                prop_assert!(close(&whole.normal, &got.normal));
+                prop_assert_eq!(
+                    whole.entries.iter().map(|e| (e.column, e.row)).collect::<Vec<_>>(),
+                    got.entries.iter().map(|e| (e.column, e.row)).collect::<Vec<_>>()
+                );
+                let values = |r: &Reduced| r.entries.iter().map(|e| e.value).collect::<Vec<_>>();
+                prop_assert!(close(&values(&whole), &values(&got)));
                 prop_assert!(close(&whole.rhs, &got.rhs));
             }
             let tree = merge_tree(terms.clone()).unwrap().into_terms().unwrap();
