@@ -218,6 +218,7 @@ pub fn drive(
     parts: &mut dyn Partitions,
     progress: &dyn Fn(usize, f64),
 ) -> Result<Solution> {
+    unknowns.check_covariance_size()?;
     let n = unknowns.len();
     let mut lin = Linearisation {
         calibration: [0.0; 9],

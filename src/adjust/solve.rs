@@ -7,9 +7,10 @@
 //!   N̄ = N_oo − Σ_j N_oj N_jj⁻¹ N_jo,   b̄ = b_o − Σ_j N_oj N_jj⁻¹ b_j,
 //!
 //! the reduced system N̄ x̂_o = b̄ holds the calibration and, per strip, up to 6 corrections
-//! at each of its knots (one knot for constant corrections); faer's dense Cholesky factors it
-//! (at most [`super::unknowns::MAX_UNKNOWNS`] unknowns: a sparse factorisation for blocks of
-//! many strips and knots is not built); each plane then follows by back-substitution,
+//! at each of its knots (one knot for constant corrections). N̄ is sparse (a plane couples the
+//! calibration and the knots of the strips that see it), and kept so: faer's dense Cholesky
+//! factors it up to [`DENSE_UP_TO`] unknowns, [`super::sparse`] beyond; each plane then follows
+//! by back-substitution,
 //! x̂_j = N_jj⁻¹ (b_j − N_jo x̂_o). C_x̂ₒx̂ₒ = N̄⁻¹ exactly (the Schur complement's inverse is the
 //! o-block of N⁻¹). Every reduced unknown has its pseudo-observation (prior 0 correction, prior
 //! σ, or the Gauss-Markov process between knots), a control plane adds pseudo-observations of
@@ -265,10 +266,7 @@ pub enum Cofactor {
     /// The whole inverse.
     Dense(Mat<f64>),
     /// The factor, and the inverse on its pattern.
-    Sparse {
-        factor: SparseCholesky,
-        selected: SelectedInverse,
-    },
+    Sparse(Box<(SparseCholesky, SelectedInverse)>),
 }
 
 impl Cofactor {
@@ -276,7 +274,7 @@ impl Cofactor {
     pub fn diagonal(&self) -> Vec<f64> {
         match self {
             Cofactor::Dense(q) => (0..q.nrows()).map(|i| q[(i, i)]).collect(),
-            Cofactor::Sparse { selected, .. } => selected.diagonal(),
+            Cofactor::Sparse(f) => f.1.diagonal(),
         }
     }
 
@@ -284,7 +282,7 @@ impl Cofactor {
     pub fn into_dense(self) -> Mat<f64> {
         match self {
             Cofactor::Dense(q) => q,
-            Cofactor::Sparse { factor, .. } => factor.inverse(),
+            Cofactor::Sparse(f) => f.0.inverse(),
         }
     }
 }
@@ -537,7 +535,7 @@ pub fn solve_reduced(
         let factor = SparseCholesky::factor(n, &col_ptr, &rows, &values)?;
         let dx = factor.solve(&rhs);
         let selected = factor.selected_inverse()?;
-        (dx, Cofactor::Sparse { factor, selected })
+        (dx, Cofactor::Sparse(Box::new((factor, selected))))
     } else {
         let mut big = reduced.dense();
         for t in &terms {
@@ -612,7 +610,7 @@ mod tests {
     use crate::adjust::timeline::CorrectionModel;
     use crate::adjust::unknowns::UnknownsParams;
 
-    /// A gauss-markov block (4 strips, knots 2 s apart over 33 s: 4 + 4 × 3 × 17 unknowns)
+    /// A gauss-markov block (4 strips, knots 2 s apart over 33 s: 193 unknowns)
     /// adjusted with the dense and the sparse factorisation: the same estimates within 1e-9
     /// σ, the same σ̂0 history within 1e-12, every covariance entry within 1e-9 of the σ
     /// product, the same points rejected; with and without the correlated-errors covariance.

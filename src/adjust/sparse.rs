@@ -172,9 +172,7 @@ impl SparseCholesky {
             let sn = llt.supernode(s);
             let l = sn.val();
             let k = l.ncols();
-            for c in sn.start()..sn.start() + k {
-                node_of[c] = s as u32;
-            }
+            node_of[sn.start()..sn.start() + k].fill(s as u32);
             nodes.push(Node {
                 start: sn.start(),
                 width: k,

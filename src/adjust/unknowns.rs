@@ -178,11 +178,15 @@ pub struct Pseudo {
 /// datum, loose enough to keep the normal matrix' condition within f64's reach.
 pub const FIXED_MEAN_FRACTION: f64 = 1e-4;
 
-/// The most reduced unknowns the dense solve takes: it holds several n × n matrices (the
-/// normal matrix, its inverse, the covariance and cofactor, the sandwich's middle) and factors
-/// in O(n³), so a knot spacing that is too fine for a large block is refused before anything
-/// is allocated rather than exhausting memory (issue 17: a sparse solve would lift it).
+/// The most reduced unknowns an adjustment takes: its covariance, cofactor matrix and the
+/// sandwich's middle are kept as dense n × n matrices for the report, so a knot spacing that is
+/// too fine for a large block is refused before they are allocated rather than exhausting
+/// memory. The sparse solve itself ([`super::sparse`]) takes [`MAX_REDUCED`].
 pub const MAX_UNKNOWNS: usize = 6000;
+
+/// The most reduced unknowns that [`Unknowns::timed`] lays out (the sparse solve's reach,
+/// a bound against a knot spacing of nanoseconds).
+pub const MAX_REDUCED: usize = 1_000_000;
 
 /// What the unknowns of a tie set follow from besides the set itself: the project's
 /// `[adjust]` table and the trajectory errors' correlation time.
@@ -233,6 +237,7 @@ impl Unknowns {
             timeline,
             &set.trajectory_sigma(),
         )?;
+        unknowns.check_covariance_size()?;
         set.split_at_knots(&unknowns.timeline);
         Ok(unknowns)
     }
@@ -316,15 +321,9 @@ impl Unknowns {
                 .filter(|(_, n)| timed || fixed_strip != Some(n.as_str()))
                 .map(|(s, _)| timeline.knots[s].len() * strip_kinds.len())
                 .sum::<usize>();
-        if count > MAX_UNKNOWNS {
-            let knots: usize = timeline.knots.iter().map(Vec::len).sum();
+        if count > MAX_REDUCED {
             return Err(Error::Usage(format!(
-                "{} unknowns ({} calibration, {} strip components at {knots} knots in {} strips): the reduced system is solved dense, for at most {MAX_UNKNOWNS} unknowns (≈ {:.0} MB per n × n matrix); give a larger [adjust] knot_spacing_s, or estimate fewer strip components",
-                count,
-                calibration.len(),
-                strip_kinds.len(),
-                strips.len(),
-                (MAX_UNKNOWNS * MAX_UNKNOWNS * 8) as f64 / 1e6
+                "{count} unknowns: more than the {MAX_REDUCED} the solve takes; give a larger [adjust] knot_spacing_s, or estimate fewer strip components"
             )));
         }
         let mut strip_base = Vec::with_capacity(strips.len());
@@ -456,6 +455,22 @@ impl Unknowns {
         self.strip_column(strip, knot + slot, kind)
     }
 
+    /// Whether an adjustment can hold these unknowns' covariance ([`MAX_UNKNOWNS`]).
+    pub fn check_covariance_size(&self) -> Result<()> {
+        let count = self.len();
+        if count <= MAX_UNKNOWNS {
+            return Ok(());
+        }
+        let knots: usize = self.timeline.knots.iter().map(Vec::len).sum();
+        Err(Error::Usage(format!(
+            "{count} unknowns ({} calibration, {} strip components at {knots} knots in {} strips): the adjustment's covariance is kept dense, for at most {MAX_UNKNOWNS} unknowns (≈ {:.0} MB per n × n matrix); give a larger [adjust] knot_spacing_s, or estimate fewer strip components",
+            self.calibration.len(),
+            self.strip_kinds.len(),
+            self.timeline.knots.len(),
+            (MAX_UNKNOWNS * MAX_UNKNOWNS * 8) as f64 / 1e6
+        )))
+    }
+
     /// Unknowns per point row besides its plane's three: calibration, then its strip's at
     /// the left (and, time-dependent, the right) knot of its interval.
     pub fn row_len(&self) -> usize {
@@ -471,9 +486,11 @@ mod tests {
         v.iter().map(|s| s.to_string()).collect()
     }
 
-    /// Knots too fine for the dense solve are refused with what to change.
+    /// Knots too fine for the dense covariance are refused with what to change (by
+    /// [`Unknowns::for_tie_set`] and the adjustment); the unknowns themselves can be laid out
+    /// for the sparse solve.
     #[test]
-    fn too_many_unknowns_are_refused_before_allocating() {
+    fn too_many_unknowns_for_the_covariance_are_refused() {
         let strips: Vec<String> = (0..100).map(|i| format!("L{i:03}")).collect();
         let timeline = Timeline {
             model: CorrectionModel::GaussMarkov,
@@ -482,7 +499,7 @@ mod tests {
             across_strips: false,
         };
         let kinds = names(&STRIP);
-        let e = Unknowns::timed(
+        let u = Unknowns::timed(
             &kinds,
             None,
             &BTreeMap::new(),
@@ -490,8 +507,9 @@ mod tests {
             timeline.clone(),
             &[],
         )
-        .unwrap_err();
-        let msg = e.to_string();
+        .unwrap();
+        assert_eq!(u.len(), 18000);
+        let msg = u.check_covariance_size().unwrap_err().to_string();
         assert!(
             msg.contains("18000 unknowns") && msg.contains("knot_spacing_s"),
             "{msg}"
@@ -500,6 +518,18 @@ mod tests {
         let two = names(&["strip_down", "strip_heading"]);
         let u = Unknowns::timed(&two, None, &BTreeMap::new(), &strips, timeline, &[]).unwrap();
         assert_eq!(u.len(), MAX_UNKNOWNS);
+        u.check_covariance_size().unwrap();
+        // Nanosecond knots: refused before anything is laid out.
+        let fine = Timeline {
+            model: CorrectionModel::GaussMarkov,
+            knots: vec![(0..20_000).map(|k| k as f64).collect(); 100],
+            tau: 20.0,
+            across_strips: false,
+        };
+        let msg = Unknowns::timed(&two, None, &BTreeMap::new(), &strips, fine, &[])
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("4000000 unknowns"), "{msg}");
     }
 
     /// Back to back, a strip's first gauss-markov knot follows the previous strip's last one
