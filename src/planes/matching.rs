@@ -8,6 +8,7 @@ use std::path::Path;
 use serde_json::{Value, json};
 
 use super::StripPoints;
+use super::along_time::{StripYield, WINDOW_S, yield_along_time};
 use super::extract::{Moments, Patch, PlaneFit};
 use crate::{Error, Result, crs};
 
@@ -47,6 +48,9 @@ pub struct StripInfo {
     pub points: usize,
     /// Unit horizontal direction of the point cloud's long axis ([`flight_direction`]).
     pub flight_dir: [f64; 2],
+    /// Its points' GPS time span (s), when they have times.
+    #[serde(default)]
+    pub span: Option<[f64; 2]>,
 }
 
 impl StripInfo {
@@ -55,6 +59,9 @@ impl StripInfo {
             name: strip.name.clone(),
             points: strip.xyz.len(),
             flight_dir: flight_direction(&strip.xyz),
+            span: strip.time.iter().fold(None, |s: Option<[f64; 2]>, &t| {
+                Some(s.map_or([t, t], |[a, b]| [a.min(t), b.max(t)]))
+            }),
         }
     }
 }
@@ -127,6 +134,8 @@ pub struct BlockPlanes {
     pub controls: Vec<ControlPlane>,
     pub cap: usize,
     pub horizontal_deg: f64,
+    /// Per strip, the yield along time ([`BlockPlanes::set_patch_times`]; empty until then).
+    pub along_time: Vec<StripYield>,
 }
 
 fn dot3(a: &[f64; 3], b: &[f64; 3]) -> f64 {
@@ -389,6 +398,7 @@ pub fn match_block(
         controls,
         cap: cfg.cap,
         horizontal_deg: cfg.horizontal_deg,
+        along_time: Vec::new(),
     }
 }
 
@@ -398,6 +408,18 @@ fn strips_cell(patches: &[Vec<Patch>]) -> f64 {
 }
 
 impl BlockPlanes {
+    /// The yield along time from each strip's patch times (`times[s][k]`: the mean GPS time
+    /// of patch k of strip s, as [`StripPoints::patch_times`] gives it), its patches' point
+    /// counts and the strips' spans.
+    pub fn set_patch_times(
+        &mut self,
+        times: &[Vec<f64>],
+        points: &[Vec<usize>],
+        spans: &[Option<[f64; 2]>],
+    ) {
+        self.along_time = yield_along_time(times, points, spans, &self.ties, WINDOW_S);
+    }
+
     /// Replaces strip `s`'s flight direction (from the point cloud's long axis) by one from its
     /// trajectory ([`trajectory_direction`]).
     pub fn set_flight_direction(&mut self, s: usize, dir: [f64; 2]) {
@@ -545,6 +567,35 @@ impl BlockPlanes {
             }
         }
         s.push_str("(slopes classed against the first strip's flight direction)\n");
+        if !self.along_time.is_empty() {
+            s.push_str("yield along time (tied patches / patches, tie planes, windows of GPS time without a tie plane)\n");
+        }
+        for (name, y) in self.strip_names.iter().zip(&self.along_time) {
+            let empty: Vec<String> = y
+                .empty_windows()
+                .take(6)
+                .map(|w| format!("{:.0}–{:.0}", w.start, w.end))
+                .collect();
+            let gaps = y.empty_windows().count();
+            s.push_str(&format!(
+                "{name:<16}  {} / {} patches ({:.0} %), {} tie planes; {}\n",
+                y.tied_patches,
+                y.patches,
+                100.0 * y.tied_patches as f64 / y.patches.max(1) as f64,
+                y.tie_planes,
+                match gaps {
+                    0 if y.windows.is_empty() => "no GPS times".to_string(),
+                    0 => format!("every {:.0} s window has one", y.window_s),
+                    _ => format!(
+                        "{gaps} of {} windows of {:.0} s without: {}{} s",
+                        y.windows.len(),
+                        y.window_s,
+                        empty.join(", "),
+                        if gaps > empty.len() { ", …" } else { "" }
+                    ),
+                }
+            ));
+        }
         for w in self.warnings() {
             s.push_str(&format!("warning: {w}\n"));
         }
@@ -606,7 +657,8 @@ impl BlockPlanes {
             .map(|s| {
                 json!({"name": self.strip_names[s], "flight_direction": self.flight_dir[s],
                        "flight_direction_from": self.flight_dir_source[s],
-                       "patches": self.patches_per_strip[s], "diversity": self.diversity(s, None)})
+                       "patches": self.patches_per_strip[s], "diversity": self.diversity(s, None),
+                       "yield": self.along_time.get(s)})
             })
             .collect();
         json!({

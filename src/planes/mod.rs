@@ -2,6 +2,7 @@
 //! ([`extract`](mod@extract)), correspondence across strips into tie planes ([`matching`]), control planes,
 //! and the diversity report that says which parameters the planes can determine.
 
+pub mod along_time;
 pub mod extract;
 pub mod matching;
 pub mod moments_twin;
@@ -27,6 +28,29 @@ pub struct StripPoints {
     pub xyz: Vec<[f64; 3]>,
     /// σ along x, y, z per point, when the LAS carries them.
     pub sigma: Option<Vec<[f32; 3]>>,
+    /// GPS time per point (s; empty when not read).
+    pub time: Vec<f64>,
+}
+
+impl StripPoints {
+    /// The mean GPS time of each patch's points (NaN without times).
+    pub fn patch_times(&self, patches: &[Patch]) -> Vec<f64> {
+        patches
+            .iter()
+            .map(|p| {
+                let t: Vec<f64> = p
+                    .points
+                    .iter()
+                    .filter_map(|&i| self.time.get(i as usize).copied())
+                    .collect();
+                if t.is_empty() || t.len() < p.points.len() {
+                    f64::NAN
+                } else {
+                    t.iter().sum::<f64>() / t.len() as f64
+                }
+            })
+            .collect()
+    }
 }
 
 /// Reads a georeferenced strip (LAS/LAZ), subtracting `origin`; σ from the `sigma_x/y/z` extra
@@ -50,11 +74,13 @@ pub fn read_strip_and_span(
     };
     let n = usize::try_from(info.points).unwrap_or(0);
     let mut xyz = Vec::with_capacity(n);
+    let mut time = Vec::with_capacity(n);
     let mut sigma = sigma_cols.map(|_| Vec::with_capacity(n));
     let mut span: Option<(f64, f64)> = None;
     for_each_point(path, |record, p, e| {
         xyz.push([p.x - origin[0], p.y - origin[1], p.z - origin[2]]);
         let t = p.gps_time;
+        time.push(t);
         span = Some(span.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
         if let (Some([a, b, c]), Some(v)) = (sigma_cols, sigma.as_mut()) {
             let s = [e[a], e[b], e[c]];
@@ -74,6 +100,7 @@ pub fn read_strip_and_span(
         name: name.to_string(),
         xyz,
         sigma,
+        time,
     };
     Ok((strip, span))
 }
@@ -221,6 +248,7 @@ mod tests {
             name: "L07".into(),
             xyz: vec![[0.0; 3], [900_000.0, 900_000.0, 0.0]],
             sigma: None,
+            time: Vec::new(),
         };
         let cfg = ExtractConfig {
             cell_m: 1.0,

@@ -51,6 +51,9 @@ pub struct StripPatches {
     /// The flight direction from the trajectory, when it has one.
     pub direction: Option<[f64; 2]>,
     pub patches: Vec<crate::planes::extract::Patch>,
+    /// Each patch's mean GPS time (s; NaN without times).
+    #[serde(default)]
+    pub patch_times: Vec<f64>,
     /// The cell edge used (m).
     pub cell_m: f64,
     /// Time of the extraction itself (s).
@@ -341,6 +344,7 @@ pub fn strip_patches(
     let patches = extract_strip_on(&strip, &cfg, gpu)?;
     let seconds = t.elapsed().as_secs_f64();
     let info = StripInfo::of(&strip);
+    let patch_times = strip.patch_times(&patches);
     drop(strip);
     // The flight direction from the trajectory over the strip's time span.
     let direction = if s.trajectory.is_file() {
@@ -361,6 +365,7 @@ pub fn strip_patches(
         info,
         direction,
         patches,
+        patch_times,
         cell_m: cfg.cell_m,
         seconds,
     })
@@ -390,10 +395,12 @@ pub fn match_strips(
     let mut infos = Vec::new();
     let mut patches = Vec::new();
     let mut directions = Vec::new();
+    let mut times = Vec::new();
     for s in strips {
         infos.push(s.info);
         patches.push(s.patches);
         directions.push(s.direction);
+        times.push(s.patch_times);
     }
     let strips = infos;
     let points: usize = strips.iter().map(|s| s.points).sum();
@@ -410,6 +417,12 @@ pub fn match_strips(
         None => Vec::new(),
     };
     let mut block = match_block(&strips, &patches, origin, controls, &MatchConfig::default());
+    let counts: Vec<Vec<usize>> = patches
+        .iter()
+        .map(|ps| ps.iter().map(|p| p.points.len()).collect())
+        .collect();
+    let spans: Vec<Option<[f64; 2]>> = strips.iter().map(|s| s.span).collect();
+    block.set_patch_times(&times, &counts, &spans);
     // Flight directions from the trajectories; the point cloud's long axis where a
     // trajectory is missing or has no dominant direction.
     for (i, s) in project.strips.iter().enumerate() {

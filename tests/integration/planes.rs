@@ -384,6 +384,7 @@ fn cli_georeferences_missing_strips_writes_tie_planes_and_rejects_bad_projects()
     assert!(out.contains("L01–L02"), "{out}");
     check_flight_directions(&sim, &doc);
     check_plane_ids(&sim, &tagged, &doc);
+    check_yield_along_time(&sim, &doc, &out);
     // Bad input: exit 2, naming the file and the key.
     let bad = p.join("bad.toml");
     std::fs::write(
@@ -429,6 +430,76 @@ fn check_flight_directions(sim: &Path, doc: &serde_json::Value) {
             err <= 0.3,
             "{name}: flight direction {d:?} is {err:.3}° off the course"
         );
+    }
+}
+
+/// planes.json's yield along time, against the tie planes and the strips' GPS times read with
+/// the `las` crate: per strip, its tie planes and their sampled points are the tie planes with a
+/// member from it; the windows are contiguous, cover the strip's GPS time span and hold every
+/// tie plane once; each member's sampled points' mean time lies in (or within 1 s of) a window
+/// that counts a tie plane. The diversity report prints a line per strip.
+fn check_yield_along_time(sim: &Path, doc: &serde_json::Value, report: &str) {
+    assert!(report.contains("yield along time"), "{report}");
+    for s in doc["strips"].as_array().unwrap() {
+        let name = s["name"].as_str().unwrap();
+        let y = &s["yield"];
+        let times: Vec<f64> = super::common::las_points(&sim.join(format!("out/{name}.laz")))
+            .iter()
+            .map(|p| p.gps_time.unwrap())
+            .collect();
+        let (t0, t1) = times
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &t| (a.min(t), b.max(t)));
+        let members: Vec<&serde_json::Value> = doc["tie_planes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|t| t["members"].as_array().unwrap())
+            .filter(|m| m["strip"] == name)
+            .collect();
+        let count = |v: &serde_json::Value| v.as_u64().unwrap() as usize;
+        assert_eq!(count(&y["tie_planes"]), members.len(), "{name}");
+        let sampled: usize = members
+            .iter()
+            .map(|m| m["indices"].as_array().unwrap().len())
+            .sum();
+        assert_eq!(count(&y["tie_points"]), sampled, "{name}");
+        assert_eq!(count(&y["patches"]), count(&s["patches"]), "{name}");
+        assert!(count(&y["tied_patches"]) <= count(&y["patches"]));
+        let windows = y["windows"].as_array().unwrap();
+        let w = y["window_s"].as_f64().unwrap();
+        let at = |k: usize, key: &str| windows[k][key].as_f64().unwrap();
+        assert!(at(0, "start") <= t0 && t0 < at(0, "end"), "{name}: {t0}");
+        let last = windows.len() - 1;
+        assert!(
+            at(last, "start") <= t1 && t1 < at(last, "end"),
+            "{name}: {t1}"
+        );
+        for k in 0..windows.len() {
+            assert!((at(k, "end") - at(k, "start") - w).abs() < 1e-6);
+            if k > 0 {
+                assert_eq!(at(k, "start"), at(k - 1, "end"));
+            }
+        }
+        let per_window: usize = windows.iter().map(|x| count(&x["tie_planes"])).sum();
+        assert_eq!(per_window, members.len(), "{name}");
+        for m in &members {
+            let idx = m["indices"].as_array().unwrap();
+            let mean = idx
+                .iter()
+                .map(|i| times[i.as_u64().unwrap() as usize])
+                .sum::<f64>()
+                / idx.len() as f64;
+            let near = windows.iter().any(|x| {
+                count(&x["tie_planes"]) > 0
+                    && x["start"].as_f64().unwrap() - 1.0 <= mean
+                    && mean < x["end"].as_f64().unwrap() + 1.0
+            });
+            assert!(
+                near,
+                "{name}: a member at {mean} s in no window with a tie plane"
+            );
+        }
     }
 }
 
