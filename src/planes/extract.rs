@@ -87,6 +87,16 @@ fn ring_noise(f: &PlaneFit) -> f64 {
     f.sigma_n.min(f.rms.max(0.5 * f.sigma_n)).max(0.01)
 }
 
+/// The noise a patch's normal is judged with ([`ExtractConfig::max_normal_sigma_deg`]): the
+/// points' σ along the normal, but no more than twice the patch's own RMS, nor less than it.
+/// σ from the LAS includes the trajectory's errors, which are shared by a patch's points
+/// (scanned within a fraction of a second) and move it without tilting it: with a trajectory
+/// σ of 8 cm (σ along the normal 8.5 cm, RMS 3–4 cm) the σ alone refused most roof faces of
+/// 100–300 points, while on blocks whose σ is the points' own noise the test is unchanged.
+fn normal_noise(f: &PlaneFit) -> f64 {
+    f.sigma_n.min(2.0 * f.rms).max(f.rms)
+}
+
 /// Points per cell the automatic cell size aims at: enough for a stable normal, few enough for
 /// small roof faces.
 pub const POINTS_PER_CELL: f64 = 12.0;
@@ -693,7 +703,7 @@ fn patches_in_cell_order(
             let moments = sums.about(sub(f.centroid, fit.centroid));
             // The whole patch must be as planar as its cells: a patch grown across a shallow
             // bend (a low hip line) is not...
-            let normal_sigma = fit.normal_sigma(pts.len(), fit.rms.max(fit.sigma_n));
+            let normal_sigma = fit.normal_sigma(pts.len(), normal_noise(&fit));
             if fit.rms > cfg.rms_factor * fit.sigma_n + cfg.rms_floor_m
                 || fit.spread < cfg.min_spread_m
                 || normal_sigma.to_degrees() > cfg.max_normal_sigma_deg

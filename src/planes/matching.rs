@@ -18,8 +18,13 @@ pub struct MatchConfig {
     /// Normals of corresponding patches agree within this angle (deg)...
     pub angle_deg: f64,
     /// ...their planes within this distance along the normal at the overlap (m; strips still
-    /// carry their systematic errors, so a few dm)...
+    /// carry their systematic errors, so a few dm) on a horizontal face...
     pub offset_m: f64,
+    /// ...and, on a sloped one, what a horizontal displacement of this size between the strips
+    /// adds along its normal (m; a face of slope θ moves by shift · sin θ, so the tolerance is
+    /// offset · cos θ + shift · sin θ): before the adjustment strips disagree horizontally by
+    /// the angular errors times the range, about 0.9 m for 0.05° at 1000 m above ground...
+    pub shift_m: f64,
     /// ...and they share at least this many ground cells.
     pub min_shared_cells: usize,
     /// Points kept per tie plane and strip, evenly subsampled.
@@ -33,6 +38,7 @@ impl Default for MatchConfig {
         MatchConfig {
             angle_deg: 3.0,
             offset_m: 0.3,
+            shift_m: 1.0,
             min_shared_cells: 2,
             cap: 300,
             horizontal_deg: 5.0,
@@ -155,6 +161,14 @@ fn offset_at(a: &PlaneFit, b: &PlaneFit, o: [f64; 2]) -> f64 {
         (d - n[0] * o[0] - n[1] * o[1]) / n[2]
     };
     (z(a) - z(b)).abs() * 0.5 * (a.normal[2] + b.normal[2])
+}
+
+/// How far apart along the normal two strips' patches of one face may be: the vertical
+/// tolerance projected on the normal plus the horizontal one ([`MatchConfig::shift_m`]).
+fn offset_tolerance(a: &PlaneFit, b: &PlaneFit, cfg: &MatchConfig) -> f64 {
+    let cos = (0.5 * (a.normal[2] + b.normal[2])).clamp(0.0, 1.0);
+    let sin = (1.0 - cos * cos).sqrt();
+    cfg.offset_m * cos + cfg.shift_m * sin
 }
 
 /// A strip's flight direction from its trajectory: the positions over `span` (s; the whole
@@ -312,7 +326,7 @@ pub fn match_block(
             cells.iter().map(|c| (c.0 as f64 + 0.5) * cell).sum::<f64>() / k,
             cells.iter().map(|c| (c.1 as f64 + 0.5) * cell).sum::<f64>() / k,
         ];
-        if offset_at(fa, fb, o) <= cfg.offset_m {
+        if offset_at(fa, fb, o) <= offset_tolerance(fa, fb, cfg) {
             uf.union(a, b);
         }
     }
