@@ -33,10 +33,14 @@ struct Score {
     unlinked_pairs: Vec<(String, String)>,
 }
 
-fn simulate_georef_and_score(cfg: SimConfig) -> Score {
-    let dir = tempfile::tempdir().unwrap();
-    // Development aid: RIGOR_PLANES_CACHE=DIR keeps the simulated and georeferenced block there
-    // (one folder per configuration) and reuses it, so tuning the extraction skips the georef.
+/// Simulates the block of `cfg` under `p` and georeferences its strips (with σ) to
+/// `p/out/<strip>.las`. Development aid: RIGOR_PLANES_CACHE=DIR keeps the simulated and
+/// georeferenced block there (one folder per configuration) and reuses it, so tuning the
+/// extraction skips the georef; the folder used is returned with the strips' files.
+fn simulate_and_georef(
+    cfg: SimConfig,
+    dir: &Path,
+) -> (std::path::PathBuf, Vec<(String, std::path::PathBuf)>) {
     let cache = std::env::var("RIGOR_PLANES_CACHE").ok().map(|c| {
         let key = format!("{:016x}", {
             use std::hash::{Hash, Hasher};
@@ -46,7 +50,7 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
         });
         Path::new(&c).join(key)
     });
-    let p = cache.as_deref().unwrap_or(dir.path());
+    let p = cache.clone().unwrap_or(dir.to_path_buf());
     let cached = p.join("done").is_file();
     let sim = Simulation::new(cfg).unwrap();
     let out = p.join("out");
@@ -56,7 +60,7 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
             files.push((plan.name.clone(), out.join(format!("{}.las", plan.name))));
         }
     } else {
-        let summary = write_block(&sim, p, &|_, _, _| {}).unwrap();
+        let summary = write_block(&sim, &p, &|_, _, _| {}).unwrap();
         std::fs::create_dir_all(&out).unwrap();
         for (i, s) in summary.strips.iter().enumerate() {
             let job = GeorefJob {
@@ -80,6 +84,38 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
     if cache.is_some() {
         std::fs::write(p.join("done"), "").unwrap();
     }
+    (p, files)
+}
+
+/// Per strip, every georeferenced point's true plane (−1 for none), class and true position,
+/// from the simulator's truth/<strip>_points.las matched by GPS time and return number.
+fn truth_labels(p: &Path, files: &[(String, std::path::PathBuf)]) -> Vec<Vec<(i64, u8, [f64; 3])>> {
+    files
+        .iter()
+        .map(|(name, file)| {
+            let (tp, te) = read_points(&p.join(format!("truth/{name}_points.las"))).unwrap();
+            let by_pulse: HashMap<(u64, u8), (i64, u8, [f64; 3])> = tp
+                .iter()
+                .zip(&te)
+                .map(|(q, e)| {
+                    (
+                        (q.gps_time.to_bits(), q.return_number),
+                        (e[0] as i64, q.classification, [q.x, q.y, q.z]),
+                    )
+                })
+                .collect();
+            let (gp, _) = read_points(file).unwrap();
+            gp.iter()
+                .map(|q| by_pulse[&(q.gps_time.to_bits(), q.return_number)])
+                .collect()
+        })
+        .collect()
+}
+
+fn simulate_georef_and_score(cfg: SimConfig) -> Score {
+    let dir = tempfile::tempdir().unwrap();
+    let (p, files) = simulate_and_georef(cfg, dir.path());
+    let p = p.as_path();
     let origin = origin_of(&files[0].1).unwrap();
     let strips: Vec<StripPoints> = files
         .iter()
@@ -109,26 +145,12 @@ fn simulate_georef_and_score(cfg: SimConfig) -> Score {
         unlinked_pairs: Vec::new(),
     };
     // Per strip: the true plane (or -1) and class of every georeferenced point.
+    let labels = truth_labels(p, &files);
     let mut seen: Vec<HashMap<i64, usize>> = Vec::new();
     for (s, (name, _)) in files.iter().enumerate() {
-        let (tp, te) = read_points(&p.join(format!("truth/{name}_points.las"))).unwrap();
-        let by_pulse: HashMap<(u64, u8), (i64, u8, [f64; 3])> = tp
-            .iter()
-            .zip(&te)
-            .map(|(q, e)| {
-                (
-                    (q.gps_time.to_bits(), q.return_number),
-                    (e[0] as i64, q.classification, [q.x, q.y, q.z]),
-                )
-            })
-            .collect();
-        let (gp, _) = read_points(&files[s].1).unwrap();
-        let label: Vec<(i64, u8, [f64; 3])> = gp
-            .iter()
-            .map(|q| by_pulse[&(q.gps_time.to_bits(), q.return_number)])
-            .collect();
+        let label = &labels[s];
         let mut count: HashMap<i64, usize> = HashMap::new();
-        for l in &label {
+        for l in label {
             *count.entry(l.0).or_default() += 1;
         }
         let eligible: Vec<i64> = count
@@ -574,4 +596,90 @@ fn smaller_dense_block_planes_are_found_pure_accurate_and_tied() {
     c.site.size_m = [1000.0, 1000.0];
     c.flight.length_m = 800.0;
     check(simulate_georef_and_score(c));
+}
+
+/// The sparse block (five strips at 1000 m above ground, 20 kHz: about 1 point/m²),
+/// seeds 2 and 3: of the true roof and ramp faces that at least two strips see with at least
+/// 100 returns each, ≥ 90 % become tie planes (a tie plane finds the face most of its members'
+/// sampled points lie on, with members from ≥ 2 strips), and every member has ≥ 90 % of its
+/// sampled points on one true face. Before matching allowed for the strips' horizontal
+/// disagreement on sloped faces and judged normals by σ that holds shared trajectory errors,
+/// 18 of 23 (78 %) were found here.
+#[test]
+fn sparse_block_faces_become_pure_tie_planes() {
+    let faces = ["roof_flat", "roof_gable", "roof_hip", "ramp"];
+    let (mut eligible, mut found, mut members, mut impure) = (0, 0, 0, Vec::new());
+    for seed in [2, 3] {
+        let cfg = SimConfig::from_toml(&format!(
+            "seed = {seed}\n[scene]\nbuildings = 60\ntrees = 150\nramps = 4\nembankments = 2\n[flight]\nstrips = 5\ncross_strips = 0\nsecond_height_strips = 0\nlength_m = 900.0\nheight_agl_m = 1000.0\n[scanner]\npulse_rate_hz = 20000.0\n"
+        ))
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let (p, files) = simulate_and_georef(cfg, dir.path());
+        let truth = read_truth(&p.join("planes.json"));
+        let labels = truth_labels(&p, &files);
+        let origin = origin_of(&files[0].1).unwrap();
+        let strips: Vec<StripPoints> = files
+            .iter()
+            .map(|(n, f)| read_strip(n, f, origin).unwrap())
+            .collect();
+        let (patches, _) = extract_block(&strips, &ExtractConfig::default(), true).unwrap();
+        let infos: Vec<StripInfo> = strips.iter().map(StripInfo::of).collect();
+        let block = match_block(
+            &infos,
+            &patches,
+            origin,
+            Vec::new(),
+            &MatchConfig::default(),
+        );
+        // Returns per face and strip.
+        let mut seen: HashMap<i64, Vec<usize>> = HashMap::new();
+        for (s, label) in labels.iter().enumerate() {
+            for l in label.iter().filter(|l| l.0 >= 0) {
+                seen.entry(l.0).or_insert_with(|| vec![0; files.len()])[s] += 1;
+            }
+        }
+        let wanted: Vec<i64> = seen
+            .iter()
+            .filter(|(id, by)| {
+                faces.contains(&truth[**id as usize].kind.as_str())
+                    && by.iter().filter(|&&n| n >= 100).count() >= 2
+            })
+            .map(|(id, _)| *id)
+            .collect();
+        let mut tied = std::collections::HashSet::new();
+        for t in &block.ties {
+            let mut votes: HashMap<i64, usize> = HashMap::new();
+            let mut strips_of = std::collections::HashSet::new();
+            for m in &t.members {
+                strips_of.insert(m.strip);
+                let mut own: HashMap<i64, usize> = HashMap::new();
+                for &k in &m.sample {
+                    let id = labels[m.strip][k as usize].0;
+                    *own.entry(id).or_default() += 1;
+                    *votes.entry(id).or_default() += 1;
+                }
+                let top = own.values().copied().max().unwrap_or(0);
+                members += 1;
+                if (top as f64) < 0.9 * m.sample.len() as f64 {
+                    impure.push(format!("seed {seed} {}: {own:?}", files[m.strip].0));
+                }
+            }
+            let face = votes.into_iter().max_by_key(|e| (e.1, e.0)).unwrap().0;
+            if strips_of.len() >= 2 {
+                tied.insert(face);
+            }
+        }
+        eligible += wanted.len();
+        found += wanted.iter().filter(|id| tied.contains(id)).count();
+    }
+    println!(
+        "sparse blocks: {found} of {eligible} faces tied, {members} members, impure {impure:?}"
+    );
+    assert!(eligible >= 20, "{eligible} eligible faces");
+    assert!(
+        found as f64 >= 0.9 * eligible as f64,
+        "{found} of {eligible}"
+    );
+    assert!(impure.is_empty(), "{impure:?}");
 }
