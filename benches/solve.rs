@@ -15,12 +15,12 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use rigor::adjust::accumulate::Pass;
 use rigor::adjust::gauss_helmert::residuals;
 use rigor::adjust::model::PlaneState;
-use rigor::adjust::solve::{Solver, back_substitute, reduce, solve_reduced};
+use rigor::adjust::solve::{Solved, Solver, back_substitute, reduce, solve_reduced};
 use rigor::adjust::synthetic::synthetic;
 use rigor::adjust::timeline::{CorrectionModel, Timeline};
-use rigor::adjust::unknowns::STRIP;
+use rigor::adjust::unknowns::{MAX_UNKNOWNS, STRIP};
 use rigor::adjust::{TieSet, Unknowns};
-use rigor::sensor::Sensor;
+use rigor::sensor::{Sensor, SensorModel};
 
 /// The calibration estimated besides the six strip components ([`STRIP`]).
 const CALIBRATION: [&str; 5] = [
@@ -84,32 +84,57 @@ struct Timings {
     pass_b: f64,
 }
 
-/// One iteration at the start values; the σ of every unknown comes out with it.
-fn iteration(b: &Block, solver: Solver) -> (Vec<f64>, Vec<f64>, Timings) {
+/// The start values of a block's first iteration.
+struct Start {
+    planes: Vec<PlaneState>,
+    strips: Vec<Vec<[f64; 6]>>,
+    v: Vec<[f32; 8]>,
+    active: Vec<bool>,
+    model: SensorModel,
+}
+
+impl Start {
+    fn of(b: &Block) -> Start {
+        let n = b.set.points.len();
+        Start {
+            planes: b
+                .set
+                .planes
+                .iter()
+                .map(|p| PlaneState::new(p.normal, p.centre))
+                .collect(),
+            strips: b
+                .unknowns
+                .timeline
+                .knots
+                .iter()
+                .map(|k| vec![[0.0; 6]; k.len()])
+                .collect(),
+            v: vec![[0.0f32; 8]; n],
+            active: vec![true; n],
+            model: b.sensor.model(),
+        }
+    }
+
+    fn pass<'a>(&'a self, b: &'a Block) -> Pass<'a> {
+        Pass {
+            set: &b.set,
+            model: &self.model,
+            strips: &self.strips,
+            planes: &self.planes,
+            unknowns: &b.unknowns,
+            v: &self.v,
+            active: &self.active,
+        }
+    }
+}
+
+/// One iteration at the start values; the σ of every unknown comes out with it (and the
+/// solve, for the whole N̄⁻¹).
+fn iteration(b: &Block, solver: Solver) -> (Solved, Timings) {
     let (set, u) = (&b.set, &b.unknowns);
-    let planes: Vec<PlaneState> = set
-        .planes
-        .iter()
-        .map(|p| PlaneState::new(p.normal, p.centre))
-        .collect();
-    let strips: Vec<Vec<[f64; 6]>> = u
-        .timeline
-        .knots
-        .iter()
-        .map(|k| vec![[0.0; 6]; k.len()])
-        .collect();
-    let v = vec![[0.0f32; 8]; set.points.len()];
-    let active = vec![true; set.points.len()];
-    let model = b.sensor.model();
-    let pass = Pass {
-        set,
-        model: &model,
-        strips: &strips,
-        planes: &planes,
-        unknowns: u,
-        v: &v,
-        active: &active,
-    };
+    let start = Start::of(b);
+    let pass = start.pass(b);
     let on = vec![true; set.planes.len()];
     let off = vec![false; set.planes.len()];
     let mut timings = Timings::default();
@@ -120,21 +145,29 @@ fn iteration(b: &Block, solver: Solver) -> (Vec<f64>, Vec<f64>, Timings) {
     };
     let sums = pass.accumulate();
     lap(&mut timings.accumulate);
-    let (reduced, eliminated) = reduce(set, u, &sums, &planes, &on, &off);
+    let (reduced, eliminated) = reduce(set, u, &sums, &start.planes, &on, &off);
     lap(&mut timings.reduce);
     let solved = solve_reduced(u, &reduced, &vec![0.0; u.len()], solver).unwrap();
     let diagonal = solved.cofactor.diagonal();
+    assert_eq!(diagonal.len(), u.len());
     lap(&mut timings.solve);
     let (plane_dx, _) = back_substitute(&eliminated, &solved.dx);
-    let outcomes = residuals(&pass, &solved.dx, &plane_dx, &eliminated.blocks, &active);
+    let outcomes = residuals(
+        &pass,
+        &solved.dx,
+        &plane_dx,
+        &eliminated.blocks,
+        &start.active,
+    );
     lap(&mut timings.pass_b);
     assert_eq!(outcomes.len(), set.points.len());
-    (solved.dx, diagonal, timings)
+    (solved, timings)
 }
 
-/// Each step alone, once (where the time goes).
+/// Each step alone, once (where the time goes), and the whole N̄⁻¹ that an adjustment forms
+/// once, after its last iteration, where it is small enough to keep.
 fn steps(b: &Block, solver: Solver) {
-    let (_, _, t) = iteration(b, solver);
+    let (solved, t) = iteration(b, solver);
     eprintln!(
         "{solver:?}, {} unknowns, {} points, {} planes: accumulate {:.3} s, reduce {:.3} s, solve with σ {:.3} s, back-substitution and residuals {:.3} s",
         b.unknowns.len(),
@@ -145,6 +178,17 @@ fn steps(b: &Block, solver: Solver) {
         t.solve,
         t.pass_b
     );
+    if b.unknowns.len() <= MAX_UNKNOWNS {
+        let clock = Instant::now();
+        let q = solved.cofactor.into_dense();
+        eprintln!(
+            "{solver:?}, {} unknowns: the whole N̄⁻¹ ({} × {}) in {:.3} s",
+            b.unknowns.len(),
+            q.nrows(),
+            q.ncols(),
+            clock.elapsed().as_secs_f64()
+        );
+    }
 }
 
 fn benches(c: &mut Criterion) {
@@ -152,10 +196,14 @@ fn benches(c: &mut Criterion) {
     let large = block(1_000_000, 20_000, 100);
     // The two factorisations agree (the unit tests check it on an adjustment; here on the
     // benchmark's system: within 1e-6 relative, the dense path's own rounding at n = 3605).
-    let (dx_d, q_d, _) = iteration(&small, Solver::Dense);
-    let (dx_s, q_s, _) = iteration(&small, Solver::Sparse);
-    for i in 0..dx_d.len() {
-        assert!((dx_d[i] - dx_s[i]).abs() <= 1e-6 * q_d[i].sqrt(), "dx {i}");
+    let (dense, _) = iteration(&small, Solver::Dense);
+    let (sparse, _) = iteration(&small, Solver::Sparse);
+    let (q_d, q_s) = (dense.cofactor.diagonal(), sparse.cofactor.diagonal());
+    for i in 0..q_d.len() {
+        assert!(
+            (dense.dx[i] - sparse.dx[i]).abs() <= 1e-6 * q_d[i].sqrt(),
+            "dx {i}"
+        );
         assert!((q_d[i] - q_s[i]).abs() <= 1e-6 * q_d[i], "q {i}");
     }
     steps(&small, Solver::Dense);
