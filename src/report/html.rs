@@ -352,9 +352,13 @@ fn planes(h: &mut String, out_dir: &Path) {
         let rows: Vec<Vec<String>> = strips
             .iter()
             .map(|s| {
+                let y = &s["yield"];
                 vec![
                     text(&s["name"]),
                     text(&s["patches"]),
+                    text(&y["tied_patches"]),
+                    text(&y["tie_planes"]),
+                    windows_without_tie_planes(y),
                     text(&s["flight_direction"]),
                     text(&s["diversity"]),
                 ]
@@ -362,7 +366,15 @@ fn planes(h: &mut String, out_dir: &Path) {
             .collect();
         table(
             h,
-            &["strip", "patches", "flight direction", "diversity"],
+            &[
+                "strip",
+                "patches",
+                "tied patches",
+                "tie planes",
+                "time windows without a tie plane",
+                "flight direction",
+                "diversity",
+            ],
             &rows,
             1,
         );
@@ -372,6 +384,40 @@ fn planes(h: &mut String, out_dir: &Path) {
         h.push_str("<h3>Warnings</h3>\n");
         warnings(h, &w);
     }
+}
+
+/// planes.json's yield along time for one strip: how many of its windows no tie plane reaches,
+/// and the first few of them ("–" when planes.json has no yield).
+fn windows_without_tie_planes(y: &Value) -> String {
+    let Some(windows) = y["windows"].as_array() else {
+        return "–".into();
+    };
+    let empty: Vec<String> = windows
+        .iter()
+        .filter(|w| w["tie_planes"].as_u64() == Some(0))
+        .map(|w| {
+            format!(
+                "{:.0}–{:.0}",
+                w["start"].as_f64().unwrap_or(f64::NAN),
+                w["end"].as_f64().unwrap_or(f64::NAN)
+            )
+        })
+        .collect();
+    let shown = empty.iter().take(4).cloned().collect::<Vec<_>>().join(", ");
+    format!(
+        "{} of {} ({} s){}{}",
+        empty.len(),
+        windows.len(),
+        y["window_s"]
+            .as_f64()
+            .map_or("–".into(), |w| format!("{w:.0}")),
+        if empty.is_empty() { "" } else { ": " },
+        if empty.len() > 4 {
+            format!("{shown}, …")
+        } else {
+            shown
+        }
+    )
 }
 
 fn adjustment(h: &mut String, out_dir: &Path) {

@@ -113,7 +113,18 @@ fn a_stale_after_picture_without_an_adjustment_is_not_embedded() {
         ],
     });
     std::fs::write(out.join("verification.json"), v.to_string()).unwrap();
+    // planes.json's yield along time: one of L01's three windows has no tie plane.
+    let window = |start: f64, tie_planes: u32| serde_json::json!({"start": start, "end": start + 10.0, "patches": 2, "tied_patches": tie_planes, "tie_planes": tie_planes, "tie_points": 20 * tie_planes});
+    let planes = serde_json::json!({
+        "cap": 300, "tie_planes": [], "controls": [], "warnings": [],
+        "strips": [{"name": "L01", "patches": 6, "flight_direction": [0.0, 1.0], "diversity": {},
+                    "yield": {"window_s": 10.0, "patches": 6, "tied_patches": 2, "tie_planes": 2, "tie_points": 40,
+                              "windows": [window(100.0, 1), window(110.0, 0), window(120.0, 1)]}}],
+    });
+    std::fs::write(out.join("planes.json"), planes.to_string()).unwrap();
     let html = report(p);
+    assert!(html.contains("time windows without a tie plane"), "{html}");
+    assert!(html.contains("1 of 3 (10 s): 110–120"), "{html}");
     assert!(html.contains("not run: no adjustment.json"), "{html}");
     assert!(embedded(&html, &before), "this run's picture is shown");
     for (name, bytes) in [
