@@ -592,11 +592,12 @@ impl BlockPlanes {
                 .collect();
             let gaps = y.empty_windows().count();
             s.push_str(&format!(
-                "{name:<16}  {} / {} patches ({:.0} %), {} tie planes; {}\n",
+                "{name:<16}  {} / {} patches ({:.0} %), {} tie plane{}; {}\n",
                 y.tied_patches,
                 y.patches,
                 100.0 * y.tied_patches as f64 / y.patches.max(1) as f64,
                 y.tie_planes,
+                if y.tie_planes == 1 { "" } else { "s" },
                 match gaps {
                     0 if y.windows.is_empty() => "no GPS times".to_string(),
                     0 => format!("every {:.0} s window has one", y.window_s),
