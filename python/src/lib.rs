@@ -563,15 +563,22 @@ impl ObservationChunks {
     }
 }
 
+/// A chunk of 1 to 2²⁶ records or points: bounded memory per chunk.
+fn check_chunk_size(size: u64, what: &str) -> PyResult<()> {
+    if (1..=1 << 26).contains(&size) {
+        Ok(())
+    } else {
+        Err(usage(format!(
+            "size {size}: expected 1 to 67 108 864 {what} per chunk"
+        )))
+    }
+}
+
 /// Opens an observation file for reading in chunks of `size` records.
 #[pyfunction]
 #[pyo3(signature = (path, size=1_048_576))]
 fn iter_observations(path: PathBuf, size: usize) -> PyResult<ObservationChunks> {
-    if !(1..=1 << 26).contains(&size) {
-        return Err(usage(format!(
-            "size {size}: expected 1 to 67 108 864 records per chunk"
-        )));
-    }
+    check_chunk_size(size as u64, "records")?;
     let reader = rigor::observations::ObservationReader::open(&path).map_err(to_py)?;
     Ok(ObservationChunks { reader, size })
 }
@@ -692,11 +699,7 @@ impl LasChunks {
 #[pyfunction]
 #[pyo3(signature = (path, size=1_048_576))]
 fn iter_las(path: PathBuf, size: u64) -> PyResult<LasChunks> {
-    if !(1..=1 << 26).contains(&size) {
-        return Err(usage(format!(
-            "size {size}: expected 1 to 67 108 864 points per chunk"
-        )));
-    }
+    check_chunk_size(size, "points")?;
     let info = rigor::io::las::read_info(&path).map_err(to_py)?;
     let (tx, rx) = std::sync::mpsc::sync_channel(1);
     // The reader is opened on its thread (it cannot move between threads), which says

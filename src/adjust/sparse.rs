@@ -114,16 +114,6 @@ impl SparseCholesky {
         })
     }
 
-    /// The order n.
-    pub fn order(&self) -> usize {
-        self.n
-    }
-
-    /// Entries of L (the factor's memory, for reports and benchmarks).
-    pub fn factor_entries(&self) -> usize {
-        self.values.len()
-    }
-
     /// A⁻¹ B in place, B n × k column-major.
     pub fn solve_in_place(&self, rhs: &mut Mat<f64>) {
         let par = parallel();
@@ -211,15 +201,13 @@ impl SparseCholesky {
             z.subrows_mut(0, k).copy_from(&zjj);
             nodes[s].z = z;
         }
-        let (_, inv) = match self.symbolic.perm() {
-            Some(p) => {
-                let (fwd, inv) = p.arrays();
-                (fwd.to_vec(), inv.to_vec())
-            }
-            None => ((0..n).collect(), (0..n).collect()),
+        // Each unknown's place in the factor's order.
+        let position = match self.symbolic.perm() {
+            Some(p) => p.arrays().1.to_vec(),
+            None => (0..n).collect(),
         };
         Ok(SelectedInverse {
-            position: inv,
+            position,
             node_of,
             nodes,
         })

@@ -57,7 +57,7 @@ impl StripYield {
 pub fn yield_along_time(
     patch_times: &[Vec<f64>],
     patch_points: &[Vec<usize>],
-    spans: &[Option<[f64; 2]>],
+    spans: &[Option<(f64, f64)>],
     ties: &[TiePlane],
     window_s: f64,
 ) -> Vec<StripYield> {
@@ -95,7 +95,7 @@ pub fn yield_along_time(
                 tie_points: members[s].iter().map(|m| m.1).sum(),
                 windows: Vec::new(),
             };
-            let Some([a, b]) = spans.get(s).copied().flatten() else {
+            let Some((a, b)) = spans.get(s).copied().flatten() else {
                 return y;
             };
             if !(a.is_finite() && b.is_finite() && b >= a && window_s > 0.0) {
@@ -170,7 +170,7 @@ mod tests {
     fn windows_count_patches_and_tie_planes_by_time() {
         let times = vec![vec![101.0, 104.0, 118.0, 131.0], vec![205.0, 211.0]];
         let points = vec![vec![300, 50, 100, 80], vec![120, 90]];
-        let spans = vec![Some([100.0, 135.0]), Some([200.0, 212.0])];
+        let spans = vec![Some((100.0, 135.0)), Some((200.0, 212.0))];
         let ties = vec![
             TiePlane {
                 fit: fit(),
@@ -208,7 +208,7 @@ mod tests {
         assert_eq!(s1.windows[0].tie_planes, 1);
         assert_eq!(s1.windows[1].tie_planes, 1);
         // A strip with absurd times gets at most MAX_WINDOWS windows.
-        let wide = yield_along_time(&[vec![0.0]], &[vec![10]], &[Some([0.0, 1e9])], &[], 10.0);
+        let wide = yield_along_time(&[vec![0.0]], &[vec![10]], &[Some((0.0, 1e9))], &[], 10.0);
         assert!(wide[0].windows.len() <= MAX_WINDOWS);
         assert!(wide[0].window_s > 1e6);
         // Without times: the totals only.

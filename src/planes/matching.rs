@@ -55,8 +55,7 @@ pub struct StripInfo {
     /// Unit horizontal direction of the point cloud's long axis ([`flight_direction`]).
     pub flight_dir: [f64; 2],
     /// Its points' GPS time span (s), when they have times.
-    #[serde(default)]
-    pub span: Option<[f64; 2]>,
+    pub span: Option<(f64, f64)>,
 }
 
 impl StripInfo {
@@ -65,9 +64,7 @@ impl StripInfo {
             name: strip.name.clone(),
             points: strip.xyz.len(),
             flight_dir: flight_direction(&strip.xyz),
-            span: strip.time.iter().fold(None, |s: Option<[f64; 2]>, &t| {
-                Some(s.map_or([t, t], |[a, b]| [a.min(t), b.max(t)]))
-            }),
+            span: strip.time_span(),
         }
     }
 }
@@ -429,7 +426,7 @@ impl BlockPlanes {
         &mut self,
         times: &[Vec<f64>],
         points: &[Vec<usize>],
-        spans: &[Option<[f64; 2]>],
+        spans: &[Option<(f64, f64)>],
     ) {
         self.along_time = yield_along_time(times, points, spans, &self.ties, WINDOW_S);
     }

@@ -38,34 +38,26 @@ impl StripPoints {
         patches
             .iter()
             .map(|p| {
-                let t: Vec<f64> = p
-                    .points
-                    .iter()
-                    .filter_map(|&i| self.time.get(i as usize).copied())
-                    .collect();
-                if t.is_empty() || t.len() < p.points.len() {
-                    f64::NAN
-                } else {
-                    t.iter().sum::<f64>() / t.len() as f64
+                let sum: Option<f64> = p.points.iter().map(|&i| self.time.get(i as usize)).sum();
+                match sum {
+                    Some(s) if !p.points.is_empty() => s / p.points.len() as f64,
+                    _ => f64::NAN,
                 }
             })
             .collect()
     }
+
+    /// The span of its points' GPS times (`None` without points or times).
+    pub fn time_span(&self) -> Option<(f64, f64)> {
+        self.time.iter().fold(None, |s, &t| {
+            Some(s.map_or((t, t), |(a, b): (f64, f64)| (a.min(t), b.max(t))))
+        })
+    }
 }
 
 /// Reads a georeferenced strip (LAS/LAZ), subtracting `origin`; σ from the `sigma_x/y/z` extra
-/// bytes when present.
+/// bytes when present, and each point's GPS time.
 pub fn read_strip(name: &str, path: &Path, origin: [f64; 3]) -> Result<StripPoints> {
-    Ok(read_strip_and_span(name, path, origin)?.0)
-}
-
-/// [`read_strip`], and the span of its points' GPS times (`None` without points): the part of
-/// the trajectory the strip was flown over.
-pub fn read_strip_and_span(
-    name: &str,
-    path: &Path,
-    origin: [f64; 3],
-) -> Result<(StripPoints, Option<(f64, f64)>)> {
     let info = read_info(path)?;
     let col = |n: &str| info.extra_dims.iter().position(|d| d == n);
     let sigma_cols = match (col("sigma_x"), col("sigma_y"), col("sigma_z")) {
@@ -76,12 +68,9 @@ pub fn read_strip_and_span(
     let mut xyz = Vec::with_capacity(n);
     let mut time = Vec::with_capacity(n);
     let mut sigma = sigma_cols.map(|_| Vec::with_capacity(n));
-    let mut span: Option<(f64, f64)> = None;
     for_each_point(path, |record, p, e| {
         xyz.push([p.x - origin[0], p.y - origin[1], p.z - origin[2]]);
-        let t = p.gps_time;
-        time.push(t);
-        span = Some(span.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
+        time.push(p.gps_time);
         if let (Some([a, b, c]), Some(v)) = (sigma_cols, sigma.as_mut()) {
             let s = [e[a], e[b], e[c]];
             if s.iter().any(|x| !x.is_finite() || *x < 0.0) {
@@ -96,13 +85,12 @@ pub fn read_strip_and_span(
         }
         Ok(())
     })?;
-    let strip = StripPoints {
+    Ok(StripPoints {
         name: name.to_string(),
         xyz,
         sigma,
         time,
-    };
-    Ok((strip, span))
+    })
 }
 
 /// The local coordinates (minus `origin`) of the points `wanted` (0-based, ascending) of a

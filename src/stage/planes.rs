@@ -12,8 +12,8 @@ use crate::io::atomic::write_atomic;
 use crate::planes::extract::auto_cell_size;
 use crate::planes::{
     ExtractConfig, MatchConfig, StripInfo, extract_strip_on, match_block,
-    matching::trajectory_direction, origin_of, read_control_planes, read_points_at,
-    read_strip_and_span, write_with_plane_ids,
+    matching::trajectory_direction, origin_of, read_control_planes, read_points_at, read_strip,
+    write_with_plane_ids,
 };
 use crate::project::{Project, StripSource};
 use crate::trajectory::Trajectory;
@@ -52,7 +52,6 @@ pub struct StripPatches {
     pub direction: Option<[f64; 2]>,
     pub patches: Vec<crate::planes::extract::Patch>,
     /// Each patch's mean GPS time (s; NaN without times).
-    #[serde(default)]
     pub patch_times: Vec<f64>,
     /// The cell edge used (m).
     pub cell_m: f64,
@@ -333,7 +332,8 @@ pub fn strip_patches(
             )));
         }
     };
-    let (strip, span) = read_strip_and_span(&s.name, f, prepared.origin)?;
+    let strip = read_strip(&s.name, f, prepared.origin)?;
+    let span = strip.time_span();
     check_span(s, f, span)?;
     let t = std::time::Instant::now();
     let mut cfg = ExtractConfig::default();
@@ -397,6 +397,14 @@ pub fn match_strips(
     let mut directions = Vec::new();
     let mut times = Vec::new();
     for s in strips {
+        if s.patch_times.len() != s.patches.len() {
+            return Err(Error::Internal(format!(
+                "strip {}: {} patch times for {} patches",
+                s.info.name,
+                s.patch_times.len(),
+                s.patches.len()
+            )));
+        }
         infos.push(s.info);
         patches.push(s.patches);
         directions.push(s.direction);
@@ -421,7 +429,7 @@ pub fn match_strips(
         .iter()
         .map(|ps| ps.iter().map(|p| p.points.len()).collect())
         .collect();
-    let spans: Vec<Option<[f64; 2]>> = strips.iter().map(|s| s.span).collect();
+    let spans: Vec<Option<(f64, f64)>> = strips.iter().map(|s| s.span).collect();
     block.set_patch_times(&times, &counts, &spans);
     // Flight directions from the trajectories; the point cloud's long axis where a
     // trajectory is missing or has no dominant direction.
