@@ -961,6 +961,7 @@ fn extract_planes<'py>(
     d.set_item("planes_file", o.planes_file)?;
     d.set_item("strip_files", o.strip_files)?;
     d.set_item("tie_planes", o.tie_planes)?;
+    d.set_item("control_patches", o.control_patches)?;
     d.set_item("patches", o.patches)?;
     d.set_item("points", o.points)?;
     d.set_item("cell_m", o.cell_m)?;

@@ -391,7 +391,9 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
         .iter()
         .map(|&(a, b, r)| json!({"a": label(u, set, a), "b": label(u, set, b), "rho": r}))
         .collect();
-    let active = |i: usize| !s.points[i].rejected;
+    // Tie-plane residuals: the control patches (one strip each) tie no strips together.
+    let active =
+        |i: usize| !s.points[i].rejected && !set.planes[set.points[i].plane as usize].control_patch;
     let per_strip: Map<String, Value> = set
         .strip_names
         .iter()
@@ -425,6 +427,7 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
         "planes_used": s.planes_used,
         "planes_rejected": s.planes_rejected,
         "control_planes": set.control_count(),
+        "control_patches": set.planes.iter().filter(|p| p.control_patch).count(),
         "control_planes_used": s.controls_used,
         "control_planes_rejected": s.controls_rejected,
         "parameters": params,

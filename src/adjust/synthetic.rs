@@ -66,6 +66,7 @@ pub fn synthetic(points: usize, planes: usize, strips: usize, seed: u64) -> (Tie
             normal,
             centre,
             control: None,
+            control_patch: false,
         });
     }
     let strip_east: Vec<f64> = (0..strips).map(|s| s as f64 * spacing).collect();

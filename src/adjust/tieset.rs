@@ -133,6 +133,10 @@ pub struct TiePlane {
     pub centre: Vec3,
     /// The control plane it coincides with (local frame), if any.
     pub control: Option<Control>,
+    /// A control patch (planes.json `control_patches`): one strip's plane on a control plane,
+    /// no tie between strips; left out of the tie-plane residual statistics.
+    #[serde(default)]
+    pub control_patch: bool,
 }
 
 /// A control plane in the local frame: the pseudo-observations of a tie plane's parameters.
@@ -176,6 +180,9 @@ pub struct TieSet {
 struct PlanesDoc {
     origin: [f64; 3],
     tie_planes: Vec<TieDoc>,
+    /// Absent from planes.json written before control patches: none.
+    #[serde(default)]
+    control_patches: Vec<TieDoc>,
     #[serde(default)]
     controls: Vec<ControlDoc>,
 }
@@ -233,7 +240,9 @@ impl TieSet {
         let sensor = Sensor::load(&project.sensor)?;
         let strip_names: Vec<String> = project.strips.iter().map(|s| s.name.clone()).collect();
         let mut needs: Vec<Vec<Need>> = (0..strip_names.len()).map(|_| Vec::new()).collect();
-        for (k, t) in doc.tie_planes.iter().enumerate() {
+        let all_planes = || doc.tie_planes.iter().chain(&doc.control_patches);
+        let n_planes = doc.tie_planes.len() + doc.control_patches.len();
+        for (k, t) in all_planes().enumerate() {
             for m in &t.members {
                 let Some(s) = strip_names.iter().position(|n| *n == m.strip) else {
                     return Err(Error::file(
@@ -300,9 +309,9 @@ impl TieSet {
                 (a, b) => a.or(b),
             };
         }
-        let initial = initial_fits(&sensor, &frame, &points, doc.tie_planes.len());
-        let mut planes = Vec::with_capacity(doc.tie_planes.len());
-        for (k, t) in doc.tie_planes.iter().enumerate() {
+        let initial = initial_fits(&sensor, &frame, &points, n_planes);
+        let mut planes = Vec::with_capacity(n_planes);
+        for (k, t) in all_planes().enumerate() {
             let (normal, centre) = initial[k];
             let control = match t.control.first() {
                 None => None,
@@ -323,11 +332,24 @@ impl TieSet {
                     })
                 }
             };
+            let control_patch = k >= doc.tie_planes.len();
+            if control_patch && (control.is_none() || t.members.len() != 1) {
+                return Err(Error::file(
+                    planes_json,
+                    format!(
+                        "control patch {}: {} members and {} control planes, expected one of each: not a planes.json of `rigor planes`",
+                        t.id,
+                        t.members.len(),
+                        t.control.len()
+                    ),
+                ));
+            }
             planes.push(TiePlane {
                 id: t.id,
                 normal,
                 centre,
                 control,
+                control_patch,
             });
         }
         Ok(TieSet {

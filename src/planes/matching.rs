@@ -1,6 +1,13 @@
 //! Correspondence across strips (ADJUSTMENT.md §2): patches of different strips that agree in
-//! normal, offset and ground cells become one tie plane; control planes from file; and the
-//! diversity of the planes per block and strip pair against the §6 determinability table.
+//! normal, offset and ground cells become one tie plane; control planes from file, attached to
+//! tie planes and to the patches no other strip sees (control patches); and the diversity of
+//! the planes per block and strip pair against the §6 determinability table.
+//!
+//! A control patch is one strip's plane on a surveyed plane where no other strip's patch links
+//! to it: outside the overlap a strip sees most of its faces alone, and an edge strip may share
+//! only flat ground with its neighbour, so that without them a sloped control plane in its
+//! single coverage would leave its horizontal position to the prior (TerraMatch likewise ties
+//! one strip to a control surface).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -134,6 +141,9 @@ pub struct BlockPlanes {
     pub flight_dir_source: Vec<&'static str>,
     pub patches_per_strip: Vec<usize>,
     pub ties: Vec<TiePlane>,
+    /// One strip's patches on a control plane that no other strip's patch links to (one
+    /// member each; planes.json `control_patches`, ids after the tie planes').
+    pub control_patches: Vec<TiePlane>,
     pub controls: Vec<ControlPlane>,
     pub cap: usize,
     pub horizontal_deg: f64,
@@ -334,7 +344,30 @@ pub fn match_block(
     }
     let mut roots: Vec<usize> = groups.keys().copied().collect();
     roots.sort_unstable();
+    let member = |s: usize, ks: Vec<usize>| {
+        let member_patches = || ks.iter().map(|&k| &patches[s][k]);
+        let fit = merged_fit(member_patches())?;
+        // The adjustment's points: the patches' wide band (see `TIE_SIGMAS`); patches of one
+        // strip share no points.
+        let mut tie: Vec<u32> = member_patches()
+            .flat_map(|p| p.tie_points.iter().copied())
+            .collect();
+        if tie.is_empty() {
+            return None;
+        }
+        tie.sort_unstable();
+        let sample = subsample(&tie, cfg.cap);
+        Some(Member {
+            strip: s,
+            point_count: member_patches().map(|p| p.points.len()).sum(),
+            patches: ks,
+            fit,
+            sample,
+        })
+    };
     let mut ties = Vec::new();
+    // Patches no other strip's links to, per strip, as candidates for control patches.
+    let mut alone: Vec<(usize, usize)> = Vec::new();
     for r in roots {
         let g = &groups[&r];
         let mut per_strip: Vec<(usize, Vec<usize>)> = Vec::new();
@@ -346,33 +379,18 @@ pub fn match_block(
             }
         }
         if per_strip.len() < 2 {
+            alone.extend(
+                per_strip
+                    .iter()
+                    .flat_map(|(s, ks)| ks.iter().map(|&k| (*s, k))),
+            );
             continue;
         }
         per_strip.sort_unstable_by_key(|e| e.0);
-        let mut members = Vec::new();
-        for (s, ks) in per_strip {
-            let member_patches = || ks.iter().map(|&k| &patches[s][k]);
-            let Some(fit) = merged_fit(member_patches()) else {
-                continue;
-            };
-            // The adjustment's points: the patches' wide band (see `TIE_SIGMAS`); patches of
-            // one strip share no points.
-            let mut tie: Vec<u32> = member_patches()
-                .flat_map(|p| p.tie_points.iter().copied())
-                .collect();
-            if tie.is_empty() {
-                continue;
-            }
-            tie.sort_unstable();
-            let sample = subsample(&tie, cfg.cap);
-            members.push(Member {
-                strip: s,
-                point_count: member_patches().map(|p| p.points.len()).sum(),
-                patches: ks,
-                fit,
-                sample,
-            });
-        }
+        let members: Vec<Member> = per_strip
+            .into_iter()
+            .filter_map(|(s, ks)| member(s, ks))
+            .collect();
         if members.len() < 2 {
             continue;
         }
@@ -389,16 +407,34 @@ pub fn match_block(
             control: Vec::new(),
         });
     }
-    // Control planes: same normal and offset (at the tie plane's centroid) as a tie plane.
-    for (ci, c) in controls.iter().enumerate() {
-        let d_local = c.d - dot3(&c.normal, &origin);
-        for t in ties.iter_mut() {
-            let off = (dot3(&c.normal, &t.fit.centroid) - d_local).abs();
-            if angle_deg(&c.normal, &t.fit.normal) <= cfg.angle_deg && off <= cfg.offset_m {
-                t.control.push(ci);
-            }
+    attach_controls(&mut ties, &controls, origin, cfg);
+    // Control patches: a strip's lone patches on one control plane are one plane (a control
+    // plane is one surface; its patches in one strip are pieces of it).
+    let mut by_control: Vec<((usize, usize), Vec<usize>)> = Vec::new();
+    for (s, k) in alone {
+        let fit = &patches[s][k].fit;
+        let Some(c) = (0..controls.len()).find(|&c| on_control(&controls[c], fit, origin, cfg))
+        else {
+            continue;
+        };
+        match by_control.iter_mut().find(|e| e.0 == (s, c)) {
+            Some(e) => e.1.push(k),
+            None => by_control.push(((s, c), vec![k])),
         }
     }
+    by_control.sort_unstable();
+    let mut control_patches: Vec<TiePlane> = by_control
+        .into_iter()
+        .filter_map(|((s, _), ks)| {
+            let m = member(s, ks)?;
+            Some(TiePlane {
+                fit: m.fit,
+                members: vec![m],
+                control: Vec::new(),
+            })
+        })
+        .collect();
+    attach_controls(&mut control_patches, &controls, origin, cfg);
     BlockPlanes {
         origin,
         strip_names: strips.iter().map(|s| s.name.clone()).collect(),
@@ -406,10 +442,38 @@ pub fn match_block(
         flight_dir_source: vec!["points"; strips.len()],
         patches_per_strip: patches.iter().map(Vec::len).collect(),
         ties,
+        control_patches,
         controls,
         cap: cfg.cap,
         horizontal_deg: cfg.horizontal_deg,
         along_time: Vec::new(),
+    }
+}
+
+/// Whether plane `fit` (local frame) lies on control plane `c` (output CRS; `origin` the block
+/// origin): the same normal within [`MatchConfig::angle_deg`] and the same offset at the
+/// plane's centroid within what the strip's errors before the adjustment allow along the
+/// control's normal, as between strips ([`offset_tolerance`]: a sloped face moves along its
+/// normal by the strip's horizontal error times the sine of its slope).
+fn on_control(c: &ControlPlane, fit: &PlaneFit, origin: [f64; 3], cfg: &MatchConfig) -> bool {
+    let d_local = c.d - dot3(&c.normal, &origin);
+    let off = (dot3(&c.normal, &fit.centroid) - d_local).abs();
+    let cos = c.normal[2].abs().min(1.0);
+    let tolerance = cfg.offset_m * cos + cfg.shift_m * (1.0 - cos * cos).sqrt();
+    angle_deg(&c.normal, &fit.normal) <= cfg.angle_deg && off <= tolerance
+}
+
+/// Attaches to each plane the control planes it lies on ([`on_control`]).
+fn attach_controls(
+    planes: &mut [TiePlane],
+    controls: &[ControlPlane],
+    origin: [f64; 3],
+    cfg: &MatchConfig,
+) {
+    for t in planes.iter_mut() {
+        t.control = (0..controls.len())
+            .filter(|&c| on_control(&controls[c], &t.fit, origin, cfg))
+            .collect();
     }
 }
 
@@ -438,12 +502,17 @@ impl BlockPlanes {
         self.flight_dir_source[s] = "trajectory";
     }
 
-    /// Per point of strip `s` (`n_points` of them), the id of the tie plane it belongs to in
-    /// planes.json (its index in [`BlockPlanes::ties`]), or −1: every point of the strip's
-    /// patches that were merged into a tie plane, not only the sample.
+    /// The tie planes, then the control patches: planes.json's ids are indices into it.
+    pub fn planes(&self) -> impl Iterator<Item = &TiePlane> {
+        self.ties.iter().chain(&self.control_patches)
+    }
+
+    /// Per point of strip `s` (`n_points` of them), the id of the plane it belongs to in
+    /// planes.json (its index in [`BlockPlanes::planes`]), or −1: every point of the strip's
+    /// patches that were merged into a tie plane or control patch, not only the sample.
     pub fn plane_ids(&self, s: usize, patches: &[Patch], n_points: usize) -> Vec<i32> {
         let mut id = vec![-1i32; n_points];
-        for (t, tie) in self.ties.iter().enumerate() {
+        for (t, tie) in self.planes().enumerate() {
             for m in tie.members.iter().filter(|m| m.strip == s) {
                 for &k in &m.patches {
                     for &p in &patches[k].points {
@@ -514,13 +583,12 @@ impl BlockPlanes {
         // Control: block position needs sloped (> 10°) control planes with perpendicular
         // horizontal normals, and a horizontal one.
         let used: Vec<&ControlPlane> = self
-            .ties
-            .iter()
+            .planes()
             .flat_map(|t| t.control.iter().map(|&c| &self.controls[c]))
             .collect();
         let slope = |c: &ControlPlane| c.normal[2].clamp(-1.0, 1.0).acos().to_degrees();
         if !used.iter().any(|c| slope(c) < self.horizontal_deg) {
-            w.push("no horizontal control plane on a tie plane: block position down (strip_down of the fixed strip) is not determined".into());
+            w.push("no horizontal control plane on a tie plane or control patch: block position down (strip_down of the fixed strip) is not determined".into());
         }
         let sloped: Vec<[f64; 2]> = used
             .iter()
@@ -536,7 +604,7 @@ impl BlockPlanes {
                 .any(|b| (a[0] * b[0] + a[1] * b[1]).abs() < 0.5)
         });
         if !perpendicular {
-            w.push("no two sloped (> 10°) control planes with near-perpendicular normals on tie planes: block position north/east is not determined".into());
+            w.push("no two sloped (> 10°) control planes with near-perpendicular normals on tie planes or control patches: block position north/east is not determined".into());
         }
         w.push("never separable (estimate one, fix the other): boresight_x vs scan_angle_offset; lever_arm_z vs strip_down; range_offset vs strip_down".into());
         w
@@ -546,9 +614,10 @@ impl BlockPlanes {
     pub fn report(&self) -> String {
         let mut s = String::new();
         s.push_str(&format!(
-            "{} tie planes ({} with control); patches per strip: {}\n",
+            "{} tie planes ({} with control), {} control patches (one strip's plane on a control plane); patches per strip: {}\n",
             self.ties.len(),
             self.ties.iter().filter(|t| !t.control.is_empty()).count(),
+            self.control_patches.len(),
             self.strip_names
                 .iter()
                 .zip(&self.patches_per_strip)
@@ -618,8 +687,7 @@ impl BlockPlanes {
     /// coordinates [`BlockPlanes::to_json`] writes.
     pub fn sample_indices(&self, s: usize) -> Vec<u32> {
         let mut v: Vec<u32> = self
-            .ties
-            .iter()
+            .planes()
             .flat_map(|t| t.members.iter().filter(|m| m.strip == s))
             .flat_map(|m| m.sample.iter().copied())
             .collect();
@@ -638,12 +706,8 @@ impl BlockPlanes {
             let c = world(&f.centroid);
             json!({"normal": f.normal, "d": dot3(&f.normal, &c), "centroid": c, "rms": f.rms, "sigma_n": f.sigma_n})
         };
-        let ties: Vec<Value> = self
-            .ties
-            .iter()
-            .enumerate()
-            .map(|(i, t)| {
-                let members: Vec<Value> = t
+        let entry = |i: usize, t: &TiePlane| {
+            let members: Vec<Value> = t
                     .members
                     .iter()
                     .map(|m| {
@@ -656,30 +720,43 @@ impl BlockPlanes {
                         })
                     })
                     .collect();
-                json!({
-                    "id": i,
-                    "plane": plane(&t.fit),
-                    "slope_deg": t.fit.normal[2].clamp(-1.0, 1.0).acos().to_degrees(),
-                    "control": t.control.iter().map(|&c| self.controls[c].id.clone()).collect::<Vec<_>>(),
-                    "members": members,
-                })
+            json!({
+                "id": i,
+                "plane": plane(&t.fit),
+                "slope_deg": t.fit.normal[2].clamp(-1.0, 1.0).acos().to_degrees(),
+                "control": t.control.iter().map(|&c| self.controls[c].id.clone()).collect::<Vec<_>>(),
+                "members": members,
             })
+        };
+        let ties: Vec<Value> = self
+            .ties
+            .iter()
+            .enumerate()
+            .map(|(i, t)| entry(i, t))
+            .collect();
+        let control_patches: Vec<Value> = self
+            .control_patches
+            .iter()
+            .enumerate()
+            .map(|(i, t)| entry(self.ties.len() + i, t))
             .collect();
         let strips_v: Vec<Value> = (0..self.strip_names.len())
             .map(|s| {
                 json!({"name": self.strip_names[s], "flight_direction": self.flight_dir[s],
                        "flight_direction_from": self.flight_dir_source[s],
                        "patches": self.patches_per_strip[s], "diversity": self.diversity(s, None),
+                       "control_patches": self.control_patches.iter().filter(|t| t.members[0].strip == s).count(),
                        "yield": self.along_time.get(s)})
             })
             .collect();
         json!({
-            "about": "tie planes of rigor planes: n·p = d in the output CRS; per member (strip) its own plane fit, point count, and an even subsample (at most cap) of its points as 0-based indices into that strip's LAS and as CRS coordinates",
+            "about": "tie planes of rigor planes: n·p = d in the output CRS; per member (strip) its own plane fit, point count, and an even subsample (at most cap) of its points as 0-based indices into that strip's LAS and as CRS coordinates; control patches: one strip's plane on a control plane that no other strip's patch links to, in the same form with one member",
             "crs": crs,
             "origin": o,
             "cap": self.cap,
             "strips": strips_v,
             "tie_planes": ties,
+            "control_patches": control_patches,
             "controls": self.controls.iter().map(|c| json!({"id": c.id, "normal": c.normal, "d": c.d, "sigma_d": c.sigma_d})).collect::<Vec<_>>(),
             "warnings": self.warnings(),
         })
@@ -755,6 +832,134 @@ pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A patch of points on the plane z = z0 + gx·x + gy·y over the 2.5 m cells `cells`, four
+    /// points per cell (indices from `first`).
+    fn patch(first: u32, cells: &[(i64, i64)], z0: f64, gx: f64, gy: f64) -> Patch {
+        let cell_m = 2.5;
+        let mut xyz = Vec::new();
+        for &(i, j) in cells {
+            for (a, b) in [(0.2, 0.3), (0.8, 0.2), (0.3, 0.7), (0.7, 0.9)] {
+                let (x, y) = ((i as f64 + a) * cell_m, (j as f64 + b) * cell_m);
+                xyz.push([x, y, z0 + gx * x + gy * y]);
+            }
+        }
+        let mut m = Moments::default();
+        for q in &xyz {
+            m.add(*q, [0.03; 3]);
+        }
+        let fit = m.fit([0.0; 3]).expect("a plane");
+        let mut moments = Moments::default();
+        for q in &xyz {
+            let c = fit.centroid;
+            moments.add([q[0] - c[0], q[1] - c[1], q[2] - c[2]], [0.03; 3]);
+        }
+        let points: Vec<u32> = (first..first + xyz.len() as u32).collect();
+        Patch {
+            fit,
+            tie_points: points.clone(),
+            points,
+            cells: cells.to_vec(),
+            outline: Vec::new(),
+            cell_m,
+            moments,
+        }
+    }
+
+    fn strip(name: &str) -> StripInfo {
+        StripInfo {
+            name: name.into(),
+            points: 1000,
+            flight_dir: [0.0, 1.0],
+            span: None,
+        }
+    }
+
+    #[test]
+    fn lone_patches_on_a_control_plane_become_control_patches() {
+        let cells = |i0: i64| -> Vec<(i64, i64)> {
+            (0..4)
+                .flat_map(|i| (0..4).map(move |j| (i0 + i, j)))
+                .collect()
+        };
+        // A roof face (slope 0.5, facing −x) seen by both strips; a second face seen by B
+        // alone, on control plane C2; a third by A alone, on no control plane; a fourth by
+        // B alone in two patches, both on control plane C3.
+        let face = |i0: i64, first: u32, z0: f64| patch(first, &cells(i0), z0, 0.5, 0.0);
+        let a = vec![face(0, 0, 100.0), face(40, 100, 120.0)];
+        let b = vec![
+            face(0, 0, 100.05),
+            face(20, 100, 110.0),
+            patch(200, &cells(60), 130.0, 0.0, 0.3),
+            patch(300, &cells(64), 130.0, 0.0, 0.3),
+        ];
+        // n·p = d of z = z0 + gx·x + gy·y, in the CRS (origin added back).
+        let origin = [1000.0, 2000.0, 0.0];
+        let control = |id: &str, z0: f64, gx: f64, gy: f64| {
+            let l = (1.0 + gx * gx + gy * gy).sqrt();
+            let n = [-gx / l, -gy / l, 1.0 / l];
+            let d = z0 / l + n[0] * origin[0] + n[1] * origin[1];
+            ControlPlane {
+                id: id.into(),
+                normal: n,
+                d,
+                sigma_d: 0.01,
+            }
+        };
+        let controls = vec![
+            control("C1", 100.0, 0.5, 0.0),
+            control("C2", 110.1, 0.5, 0.0),
+            control("C3", 129.9, 0.0, 0.3),
+            control("far", 150.0, 0.0, 0.3),
+        ];
+        let block = match_block(
+            &[strip("A"), strip("B")],
+            &[a, b.clone()],
+            origin,
+            controls,
+            &MatchConfig::default(),
+        );
+        assert_eq!(block.ties.len(), 1);
+        assert_eq!(block.ties[0].control, vec![0]);
+        assert_eq!(block.ties[0].members.len(), 2);
+        let cp = &block.control_patches;
+        assert_eq!(cp.len(), 2, "{cp:?}");
+        assert_eq!(
+            (
+                cp[0].members[0].strip,
+                &cp[0].members[0].patches,
+                &cp[0].control
+            ),
+            (1, &vec![1], &vec![1])
+        );
+        assert_eq!(
+            (
+                cp[1].members[0].strip,
+                &cp[1].members[0].patches,
+                &cp[1].control
+            ),
+            (1, &vec![2, 3], &vec![2])
+        );
+        assert_eq!(cp[1].members[0].point_count, 128);
+        let doc = block.to_json(&|_, k| [k as f64, 0.0, 0.0], "utm:32N");
+        let ids: Vec<u64> = doc["control_patches"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t["id"].as_u64().unwrap())
+            .collect();
+        assert_eq!(ids, [1, 2]);
+        assert_eq!(doc["control_patches"][1]["control"][0], "C3");
+        assert_eq!(doc["strips"][1]["control_patches"], 2);
+        assert_eq!(doc["strips"][0]["control_patches"], 0);
+        let ids_b = block.plane_ids(1, &b, 400);
+        assert_eq!((ids_b[0], ids_b[100], ids_b[200], ids_b[300]), (0, 1, 2, 2));
+        assert!(
+            block.report().contains("2 control patches"),
+            "{}",
+            block.report()
+        );
+    }
 
     #[test]
     fn subsample_is_even_and_capped() {

@@ -343,9 +343,10 @@ fn planes(h: &mut String, out_dir: &Path) {
             .filter(|t| !strings(&t["control"]).is_empty())
             .count()
     });
+    let patches = v["control_patches"].as_array().map_or(0, Vec::len);
     let _ = writeln!(
         h,
-        "<p>{ties} tie planes; {controls} control planes read, {linked} tie planes carry a control plane; at most {} points per plane and strip.</p>",
+        "<p>{ties} tie planes; {controls} control planes read, {linked} tie planes carry a control plane, {patches} control patches (one strip's plane on a control plane, no other strip there); at most {} points per plane and strip.</p>",
         text(&v["cap"])
     );
     if let Some(strips) = v["strips"].as_array() {

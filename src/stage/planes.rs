@@ -67,6 +67,8 @@ pub struct PlanesOutcome {
     /// Each strip's point cloud, in block order.
     pub strip_files: Vec<PathBuf>,
     pub tie_planes: usize,
+    /// One strip's planes on a control plane ([`crate::planes::BlockPlanes::control_patches`]).
+    pub control_patches: usize,
     pub patches: usize,
     /// Points read from all strips.
     pub points: usize,
@@ -472,7 +474,7 @@ pub fn match_strips(
             let ids = block.plane_ids(i, &patches[i], strips[i].points);
             write_with_plane_ids(f, &dst, &ids)?;
             reporter.message(&format!(
-                "wrote {} ({} of {} points on tie planes)",
+                "wrote {} ({} of {} points on tie planes or control patches)",
                 dst.display(),
                 ids.iter().filter(|&&k| k >= 0).count(),
                 ids.len()
@@ -483,6 +485,7 @@ pub fn match_strips(
         planes_file: out.clone(),
         strip_files: files.clone(),
         tie_planes: block.ties.len(),
+        control_patches: block.control_patches.len(),
         patches: block.patches_per_strip.iter().sum(),
         points,
         cell_m,

@@ -114,6 +114,77 @@ pub(super) fn compare(dir: &Path, doc: &Value) -> Vec<(String, f64, f64, f64)> {
     out
 }
 
+/// Control patches (`rigor planes`: one strip's plane on a control plane where no other strip's
+/// patch links to it) tie that strip to the surveyed ground. With every strip's horizontal
+/// position unknown (0.1 m injected per strip, no strip fixed: the control planes are the
+/// datum), the adjustment with them determines the strips' north and east better than from the
+/// control planes on tie planes alone, the same planes.json without its control patches, and
+/// stays within 3σ of the truth.
+#[test]
+fn control_patches_tie_strips_to_surveyed_ground() {
+    let d = tempfile::tempdir().unwrap();
+    let mut c = config(3, 700.0, 50_000.0);
+    c.errors.strip_position_m = [0.1, 0.1, 0.05];
+    prepare(d.path(), c);
+    let project = d.path().join("project.toml");
+    let text = std::fs::read_to_string(&project).unwrap();
+    let text: String = text
+        .lines()
+        .filter(|l| !l.starts_with("fixed_strip"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&project, text).unwrap();
+    let planes: Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("out/planes.json")).unwrap())
+            .unwrap();
+    let patches = planes["control_patches"].as_array().unwrap().len();
+    assert!(patches >= 2, "{patches} control patches");
+    let mut without = planes.clone();
+    without["control_patches"] = serde_json::json!([]);
+    let without_file = d.path().join("planes_without_patches.json");
+    std::fs::write(&without_file, without.to_string()).unwrap();
+    let estimate = format!("{ESTIMATE},strip_north,strip_east");
+    let b = run_adjust_with(
+        d.path(),
+        &estimate,
+        false,
+        &["--planes", without_file.to_str().unwrap()],
+    );
+    let a = run_adjust(d.path(), &estimate, false);
+    assert_eq!(a["control_patches"].as_u64().unwrap() as usize, patches);
+    assert_eq!(b["control_patches"], 0);
+    assert!(
+        a["control_planes_used"].as_u64() > b["control_planes_used"].as_u64(),
+        "{} vs {}",
+        a["control_planes_used"],
+        b["control_planes_used"]
+    );
+    let (mut with, mut alone) = (0.0, 0.0);
+    for (name, est, sigma, truth) in compare(d.path(), &a) {
+        let z = (est - truth) / sigma;
+        eprintln!("{name:<24} estimate {est:+.6} truth {truth:+.6} σ {sigma:.6} z {z:+.2}");
+        assert!(z.abs() < 3.0, "{name}: {est} vs truth {truth}, σ {sigma}");
+        if name.ends_with(".north_m") || name.ends_with(".east_m") {
+            let (s, k) = name.split_once('.').unwrap();
+            let sigma_b = b["strips"][s][k]["sigma"].as_f64().unwrap();
+            eprintln!("    without control patches σ {sigma_b:.6}");
+            assert!(
+                sigma <= sigma_b * 1.001,
+                "{name}: σ {sigma} with, {sigma_b} without"
+            );
+            with += sigma * sigma;
+            alone += sigma_b * sigma_b;
+        }
+    }
+    // Strip horizontal σ (RMS over strips and components) at least 20 % smaller with them.
+    assert!(
+        with.sqrt() < 0.8 * alone.sqrt(),
+        "RMS σ {} with, {} without",
+        with.sqrt(),
+        alone.sqrt()
+    );
+}
+
 /// Seed 2: on this block seed 1 puts L02.down_m at −3.5σ, the only one of 42 estimates beyond
 /// 3σ over seeds 1–6 (pooled z RMS 1.11, README "Block adjustment"); honest σ allow that now
 /// and then, and the thirty-seed test below checks the σ themselves.

@@ -395,9 +395,17 @@ fn cli_georeferences_missing_strips_writes_tie_planes_and_rejects_bad_projects()
             .unwrap();
     let ties = doc["tie_planes"].as_array().unwrap();
     assert!(!ties.is_empty(), "{out}");
-    for t in ties {
+    // Control patches: one strip each, on a control plane, ids after the tie planes'.
+    let patches = doc["control_patches"].as_array().unwrap();
+    assert!(!patches.is_empty(), "{out}");
+    for (k, t) in patches.iter().enumerate() {
+        assert_eq!(t["members"].as_array().unwrap().len(), 1);
+        assert!(!t["control"].as_array().unwrap().is_empty());
+        assert_eq!(t["id"].as_u64().unwrap() as usize, ties.len() + k);
+    }
+    for t in ties.iter().chain(patches) {
         let m = t["members"].as_array().unwrap();
-        assert!(m.len() >= 2);
+        assert!(m.len() >= 2 || !t["control"].as_array().unwrap().is_empty());
         for x in m {
             let k = x["indices"].as_array().unwrap().len();
             assert!(k <= 300 && k == x["points"].as_array().unwrap().len());
@@ -556,7 +564,8 @@ fn check_plane_ids(sim: &Path, tagged: &Path, doc: &serde_json::Value) {
             *count.entry(e[col] as i64).or_default() += 1;
         }
         let mut want: HashMap<i64, usize> = HashMap::new();
-        for t in doc["tie_planes"].as_array().unwrap() {
+        let planes = doc["tie_planes"].as_array().unwrap().iter();
+        for t in planes.chain(doc["control_patches"].as_array().unwrap()) {
             for m in t["members"].as_array().unwrap() {
                 if m["strip"] == name {
                     want.insert(
