@@ -14,6 +14,7 @@ struct Params {
     width: u32,
     nc: u32,
     ns: u32,
+    slots: u32,
     angle_factor: f32,
     scale1: f32,
     d_scale: f32,
@@ -27,7 +28,7 @@ struct Params {
     ey: array<f32, 3>,
     cal_idx: array<u32, 9>,
     strip_idx: array<u32, 6>,
-    pairs: array<u32, 192>,
+    pairs: array<u32, 328>,
 }
 
 struct PointIn {
@@ -44,6 +45,7 @@ struct PointIn {
     sigma: array<f32, 8>,
     s_psi: f32,
     c_psi: f32,
+    alpha: f32,
 }
 
 struct Dyn {
@@ -60,19 +62,20 @@ struct GpuPlane {
 }
 
 struct GpuStrip {
-    c: array<f32, 6>,
+    c0: array<f32, 6>,
+    c1: array<f32, 6>,
 }
 
 struct GpuSlice {
     start: u32,
     count: u32,
     plane: u32,
-    strip: u32,
+    interval: u32,
 }
 
 const WG: u32 = 64u;
-const ROW: u32 = 20u;
-const ENTRIES: u32 = 192u;
+const ROW: u32 = 26u;
+const ENTRIES: u32 = 328u;
 
 
 @group(0) @binding(0) var<storage, read> params: Params;
@@ -83,7 +86,7 @@ const ENTRIES: u32 = 192u;
 @group(0) @binding(5) var<storage, read> slices: array<GpuSlice>;
 @group(0) @binding(6) var<storage, read_write> out: array<f32>;
 
-var<workgroup> z: array<f32, 1280>; // WG * ROW
+var<workgroup> z: array<f32, 1664>; // WG * ROW
 
 fn v3(a: array<f32, 3>) -> vec3<f32> {
     return vec3<f32>(a[0], a[1], a[2]);
@@ -103,7 +106,12 @@ fn point_row(pin: PointIn, din: Dyn, pl: GpuPlane, sc: GpuStrip, base: u32) {
     var p = pin;
     var v = din.v;
     let k = params.angle_factor;
-    let shift = vec3<f32>(sc.c[0] + v[0], sc.c[1] + v[1], sc.c[2] + v[2]);
+    // The strip correction at the point's time.
+    var correction: array<f32, 6>;
+    for (var i = 0u; i < 6u; i++) {
+        correction[i] = sc.c0[i] + p.alpha * (sc.c1[i] - sc.c0[i]);
+    }
+    let shift = vec3<f32>(correction[0] + v[0], correction[1] + v[1], correction[2] + v[2]);
     let d_r = params.d_range + v[7];
     let d_theta = k * (params.d_scale * p.scan + (params.scale1 * v[6] + params.d_offset));
     let bt = sin_cosm1(d_theta);
@@ -124,7 +132,7 @@ fn point_row(pin: PointIn, din: Dyn, pl: GpuPlane, sc: GpuStrip, base: u32) {
     var y = mul9(params.s0, xb);
     var dy = mul9(params.s1, dx) + mul9(params.ds, xb);
     // Roll.
-    let rr = sin_cosm1(sc.c[3] + v[3]);
+    let rr = sin_cosm1(correction[3] + v[3]);
     let s_r = rr.x;
     let c_r = rr.y;
     var w = y + dy;
@@ -132,7 +140,7 @@ fn point_row(pin: PointIn, din: Dyn, pl: GpuPlane, sc: GpuStrip, base: u32) {
     y = vec3<f32>(y.x, p.ca[0] * y.y - p.sa[0] * y.z, p.sa[0] * y.y + p.ca[0] * y.z);
     dy = vec3<f32>(e.x, p.ca[0] * e.y - p.sa[0] * e.z, p.sa[0] * e.y + p.ca[0] * e.z);
     // Pitch.
-    let rp = sin_cosm1(sc.c[4] + v[4]);
+    let rp = sin_cosm1(correction[4] + v[4]);
     let s_p = rp.x;
     let c_p = rp.y;
     w = y + dy;
@@ -140,7 +148,7 @@ fn point_row(pin: PointIn, din: Dyn, pl: GpuPlane, sc: GpuStrip, base: u32) {
     y = vec3<f32>(p.ca[1] * y.x + p.sa[1] * y.z, y.y, -p.sa[1] * y.x + p.ca[1] * y.z);
     dy = vec3<f32>(p.ca[1] * e.x + p.sa[1] * e.z, e.y, -p.sa[1] * e.x + p.ca[1] * e.z);
     // Heading.
-    let rh = sin_cosm1(sc.c[5] + v[5]);
+    let rh = sin_cosm1(correction[5] + v[5]);
     let s_h = rh.x;
     let c_h = rh.y;
     w = y + dy;
@@ -216,8 +224,17 @@ fn point_row(pin: PointIn, din: Dyn, pl: GpuPlane, sc: GpuStrip, base: u32) {
     for (var c = 0u; c < nc; c++) {
         z[base + 3u + c] = sw * dot(mv, jp[params.cal_idx[c]]);
     }
-    for (var s = 0u; s < params.ns; s++) {
-        z[base + 3u + nc + s] = sw * dd[params.strip_idx[s]];
+    let ns = params.ns;
+    if params.slots == 1u {
+        for (var s = 0u; s < ns; s++) {
+            z[base + 3u + nc + s] = sw * dd[params.strip_idx[s]];
+        }
+    } else {
+        for (var s = 0u; s < ns; s++) {
+            let ds = dd[params.strip_idx[s]];
+            z[base + 3u + nc + s] = sw * ((1.0 - p.alpha) * ds);
+            z[base + 3u + nc + ns + s] = sw * (p.alpha * ds);
+        }
     }
     let m = params.m;
     z[base + m] = sw * misclosure;
@@ -235,7 +252,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let base = lid * ROW;
     let i = sl.start + lid;
     if lid < sl.count && dyns[i].on != 0u {
-        point_row(points[i], dyns[i], planes[sl.plane], strips[sl.strip], base);
+        point_row(points[i], dyns[i], planes[sl.plane], strips[sl.interval], base);
     } else {
         for (var k = 0u; k < m + 2u; k++) {
             z[base + k] = 0.0;

@@ -100,7 +100,7 @@ impl GpuAccumulator {
         let device = &self.gpu.device;
         let q = &self.gpu.queue;
         let n_planes = pass.planes.len() as u64;
-        let n_strips = pass.strips.len() as u64;
+        let n_strips = Packed::strips(pass).len() as u64;
         let mut chunks = Vec::new();
         let mut first = 0;
         while first < packed.slices.len() {
@@ -195,7 +195,6 @@ impl GpuAccumulator {
 
 impl Accumulator for GpuAccumulator {
     fn accumulate(&mut self, pass: &Pass<'_>) -> Result<Vec<Sums>> {
-        Packed::supported(pass)?;
         if !self
             .uploaded
             .as_ref()

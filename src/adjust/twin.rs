@@ -48,23 +48,26 @@ use crate::uncertainty::jacobian::body_to_ned;
 
 /// Threads per workgroup and points per slice. Keep in sync with shaders/accumulate.wgsl.
 pub const WORKGROUP_SIZE: u32 = 64;
-/// Floats per point row in workgroup memory: 18 row entries, √w·misclosure, active.
-pub const ROW: usize = 20;
-/// Output floats per slice (≥ the most entries, 171 + 18 + 2).
-pub const ENTRIES: usize = 192;
+/// Floats per point row in workgroup memory: at most 24 row entries (3 plane, 9 calibration,
+/// 6 strip components at two knots), √w·misclosure, active.
+pub const ROW: usize = 26;
+/// Output floats per slice (≥ the most entries, 300 + 24 + 2).
+pub const ENTRIES: usize = 328;
 
 /// Per-pass constants. Keep in sync with `struct Params` in shaders/accumulate.wgsl.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub struct Params {
     pub n_slices: u32,
-    /// Row length m = 3 + nc + ns.
+    /// Row length m = 3 + nc + slots · ns.
     pub m: u32,
     pub n_entries: u32,
     /// Workgroups per row of the dispatch grid (slice = x + y·width).
     pub width: u32,
     pub nc: u32,
     pub ns: u32,
+    /// Knots per row: 1 (constant corrections) or 2 (the point's interval, split by α).
+    pub slots: u32,
     /// k, 1 + Δs (current), Δs − Δs₀, ΔΘ − ΔΘ₀ (rad), Δr − Δr₀ (m).
     pub angle_factor: f32,
     pub scale1: f32,
@@ -115,6 +118,9 @@ pub struct PointIn {
     /// records, recovered for delivered points): a constant of the point.
     pub s_psi: f32,
     pub c_psi: f32,
+    /// The weight α of the right knot of the point's interval (its time is fixed): its strip
+    /// correction is c₀ + α (c₁ − c₀); 0 for constant corrections.
+    pub alpha: f32,
 }
 
 /// One point's per-pass data. Keep in sync with `struct Dyn` in shaders/accumulate.wgsl.
@@ -138,11 +144,13 @@ pub struct GpuPlane {
     pub d_offset: f32,
 }
 
-/// A strip's corrections. Keep in sync with `struct GpuStrip` in shaders/accumulate.wgsl.
+/// A strip's corrections at the two knots of one of its knot intervals (the same twice for
+/// constant corrections). Keep in sync with `struct GpuStrip` in shaders/accumulate.wgsl.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
 pub struct GpuStrip {
-    pub c: [f32; 6],
+    pub c0: [f32; 6],
+    pub c1: [f32; 6],
 }
 
 /// ≤ 64 consecutive points of one group. Keep in sync with `struct GpuSlice` in
@@ -153,7 +161,8 @@ pub struct GpuSlice {
     pub start: u32,
     pub count: u32,
     pub plane: u32,
-    pub strip: u32,
+    /// Its strip's knot interval: the index into the strips buffer ([`Packed::strips`]).
+    pub interval: u32,
 }
 
 // ---- the kernel, in the shader's shape ----------------------------------------------------
@@ -173,8 +182,17 @@ pub fn point_row(
 ) {
     let v = d.v;
     let k = params.angle_factor;
+    // The strip correction at the point's time.
+    let mut correction = [0.0f32; 6];
+    for i in 0..6 {
+        correction[i] = sc.c0[i] + p.alpha * (sc.c1[i] - sc.c0[i]);
+    }
     // Changes of the observations from the base.
-    let shift = [sc.c[0] + v[0], sc.c[1] + v[1], sc.c[2] + v[2]];
+    let shift = [
+        correction[0] + v[0],
+        correction[1] + v[1],
+        correction[2] + v[2],
+    ];
     let d_r = params.d_range + v[7];
     let d_theta = k * (params.d_scale * p.scan + (params.scale1 * v[6] + params.d_offset));
     // The beam: sin θ′ − sin θ, cos θ′ − cos θ.
@@ -203,7 +221,7 @@ pub fn point_row(
     let mut y = mul(&params.s0, xb);
     let mut dy = add(mul(&params.s1, dx), mul(&params.ds, xb));
     // Roll: R_X^T(η + δ) = R_X^T(η) R_X^T(δ); base + correction.
-    let (s_r, c_r) = sin_cosm1(shift_att(sc, &v, 0));
+    let (s_r, c_r) = sin_cosm1(correction[3] + v[3]);
     let w = add(y, dy);
     let e = add(dy, [0.0, c_r * w[1] - s_r * w[2], s_r * w[1] + c_r * w[2]]);
     y = [
@@ -217,7 +235,7 @@ pub fn point_row(
         p.sa[0] * e[1] + p.ca[0] * e[2],
     ];
     // Pitch: R_Y^T.
-    let (s_p, c_p) = sin_cosm1(shift_att(sc, &v, 1));
+    let (s_p, c_p) = sin_cosm1(correction[4] + v[4]);
     let w = add(y, dy);
     let e = add(dy, [c_p * w[0] + s_p * w[2], 0.0, -s_p * w[0] + c_p * w[2]]);
     y = [
@@ -231,7 +249,7 @@ pub fn point_row(
         -p.sa[1] * e[0] + p.ca[1] * e[2],
     ];
     // Heading: R_Z^T.
-    let (s_h, c_h) = sin_cosm1(shift_att(sc, &v, 2));
+    let (s_h, c_h) = sin_cosm1(correction[5] + v[5]);
     let w = add(y, dy);
     let e = add(dy, [c_h * w[0] - s_h * w[1], s_h * w[0] + c_h * w[1], 0.0]);
     // (The base vector itself is not needed after the last rotation: u₀ comes from the host.)
@@ -321,18 +339,21 @@ pub fn point_row(
     for c in 0..nc {
         z[3 + c] = sw * dot(mv, jp[params.cal_idx[c] as usize]);
     }
-    for s in 0..params.ns as usize {
-        z[3 + nc + s] = sw * dd[params.strip_idx[s] as usize];
+    let ns = params.ns as usize;
+    if params.slots == 1 {
+        for s in 0..ns {
+            z[3 + nc + s] = sw * dd[params.strip_idx[s] as usize];
+        }
+    } else {
+        for s in 0..ns {
+            let ds = dd[params.strip_idx[s] as usize];
+            z[3 + nc + s] = sw * ((1.0 - p.alpha) * ds);
+            z[3 + nc + ns + s] = sw * (p.alpha * ds);
+        }
     }
     let m = params.m as usize;
     z[m] = sw * misclosure;
     z[m + 1] = 1.0;
-}
-
-/// The change of attitude angle `k`: strip correction plus residual.
-#[inline(always)]
-fn shift_att(sc: &GpuStrip, v: &[f32; 8], k: usize) -> f32 {
-    sc.c[3 + k] + v[3 + k]
 }
 
 /// The kernel: per slice, the [`ENTRIES`] partial sums (the first `n_entries` used).
@@ -360,7 +381,7 @@ pub fn accumulate(
                         &points[i],
                         &dyns[i],
                         &planes[sl.plane as usize],
-                        &strips[sl.strip as usize],
+                        &strips[sl.interval as usize],
                         row,
                     );
                 } else {
@@ -394,10 +415,32 @@ pub struct Packed {
     /// Per plane: centroid, base normal, base offset (f64).
     base_planes: Vec<(Vec3, Vec3, f64)>,
     n_points: usize,
+    /// The groups (start, end) and the strips' knot times packed for: the slices and each
+    /// point's α follow from them.
+    groups: Vec<(usize, usize)>,
+    knots: Vec<Vec<f64>>,
     pub points: Vec<PointIn>,
     pub slices: Vec<GpuSlice>,
     /// The group (index into `TieSet::groups`) of each slice.
     pub slice_group: Vec<u32>,
+}
+
+/// Knot intervals of a strip with these knots: one for a single knot.
+fn intervals<T>(knots: &[T]) -> usize {
+    knots.len().saturating_sub(1).max(1)
+}
+
+/// Per strip, the index of its first knot interval in the strips buffer.
+fn first_intervals(strips: &[Vec<[f64; 6]>]) -> Vec<u32> {
+    let mut next = 0u32;
+    strips
+        .iter()
+        .map(|k| {
+            let first = next;
+            next += intervals(k) as u32;
+            first
+        })
+        .collect()
 }
 
 fn f32s<const N: usize>(v: impl IntoIterator<Item = f64>) -> [f32; N] {
@@ -416,6 +459,7 @@ impl Packed {
     /// Packs `pass`'s tie set at `pass`'s state (the base).
     pub fn new(pass: &Pass<'_>) -> Packed {
         let set: &TieSet = pass.set;
+        let timeline = &pass.unknowns.timeline;
         let base = *pass.model;
         let frame = &set.frame;
         let points = set
@@ -444,10 +488,12 @@ impl Packed {
                     sigma: p.sigma,
                     s_psi: p.along.sin() as f32,
                     c_psi: p.along.cos() as f32,
+                    alpha: timeline.locate(p.strip as usize, p.time).1 as f32,
                 }
             })
             .collect();
         let wg = WORKGROUP_SIZE as usize;
+        let first = first_intervals(pass.strips);
         let mut slices = Vec::new();
         let mut slice_group = Vec::new();
         for (gi, g) in set.groups.iter().enumerate() {
@@ -458,7 +504,7 @@ impl Packed {
                     start: s as u32,
                     count: (e - s) as u32,
                     plane: g.plane,
-                    strip: g.strip,
+                    interval: first[g.strip as usize] + g.knot,
                 });
                 slice_group.push(gi as u32);
                 s = e;
@@ -472,15 +518,24 @@ impl Packed {
                 .map(|p| (p.centre, p.normal, p.offset))
                 .collect(),
             n_points: set.points.len(),
+            groups: set.groups.iter().map(|g| (g.start, g.end)).collect(),
+            knots: timeline.knots.clone(),
             points,
             slices,
             slice_group,
         }
     }
 
-    /// Whether this packing serves `pass` (same points, same plane centroids).
+    /// Whether this packing serves `pass` (same points, groups, knots and plane centroids).
     pub fn matches(&self, pass: &Pass<'_>) -> bool {
         self.n_points == pass.set.points.len()
+            && self.knots == pass.unknowns.timeline.knots
+            && self.groups.len() == pass.set.groups.len()
+            && self
+                .groups
+                .iter()
+                .zip(&pass.set.groups)
+                .all(|(a, g)| *a == (g.start, g.end))
             && self.base_planes.len() == pass.planes.len()
             && self
                 .base_planes
@@ -526,6 +581,7 @@ impl Packed {
             width: 0,
             nc: u.calibration.len() as u32,
             ns: u.strip_kinds.len() as u32,
+            slots: u.timeline.slots() as u32,
             angle_factor: c.angle_factor as f32,
             scale1: (1.0 + c.scan_angle_scale) as f32,
             d_scale: (c.scan_angle_scale - b.scan_angle_scale) as f32,
@@ -558,26 +614,18 @@ impl Packed {
             .collect()
     }
 
-    /// The strips' corrections.
+    /// The strips' corrections at the two knots of each knot interval, strip by strip
+    /// (a strip of one knot has one interval, its knot twice).
     pub fn strips(pass: &Pass<'_>) -> Vec<GpuStrip> {
         pass.strips
             .iter()
-            .map(|s| GpuStrip {
-                c: f32s(s[0].iter().copied()),
+            .flat_map(|knots| {
+                (0..intervals(knots)).map(|k| GpuStrip {
+                    c0: f32s(knots[k].iter().copied()),
+                    c1: f32s(knots[(k + 1).min(knots.len() - 1)].iter().copied()),
+                })
             })
             .collect()
-    }
-
-    /// The kernel's rows hold constant strip corrections only (one knot per strip).
-    pub fn supported(pass: &Pass<'_>) -> Result<()> {
-        if pass.unknowns.timeline.slots() == 1 {
-            Ok(())
-        } else {
-            Err(crate::Error::Usage(format!(
-                "the GPU accumulation takes constant strip corrections only, not \"{}\": run with --device cpu",
-                pass.unknowns.timeline.model.name()
-            )))
-        }
     }
 
     /// Residuals and active flags of points `range`, into `out`.
@@ -625,7 +673,6 @@ impl TwinAccumulator {
 
 impl super::Accumulator for TwinAccumulator {
     fn accumulate(&mut self, pass: &Pass<'_>) -> Result<Vec<Sums>> {
-        Packed::supported(pass)?;
         if !self.packed.as_ref().is_some_and(|p| p.matches(pass)) {
             self.packed = Some(Packed::new(pass));
         }

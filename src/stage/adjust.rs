@@ -221,10 +221,12 @@ pub fn adjust_project_on(
         },
     )?;
     let sensor = Sensor::load(&project.sensor)?;
+    let patches = set.planes.iter().filter(|p| p.control_patch).count();
     reporter.message(&format!(
-        "adjusting {} plane points of {} tie planes ({} with control) in {} strips: {} unknowns",
+        "adjusting {} plane points of {} tie planes and {} control patches ({} with control) in {} strips: {} unknowns",
         set.points.len(),
-        set.planes.len(),
+        set.planes.len() - patches,
+        patches,
         set.control_count(),
         strip_names.len(),
         unknowns.len()
@@ -244,7 +246,7 @@ pub fn adjust_project_on(
             project, &set, &sensor, &unknowns, &settings, remote, &progress, reporter,
         )?,
         None => {
-            let mut accumulator = accumulator(a, constant, reporter)?;
+            let mut accumulator = accumulator(a, reporter)?;
             adjust(
                 &set,
                 &sensor,
@@ -305,20 +307,10 @@ pub fn adjust_project_on(
     Ok(outcome)
 }
 
-/// Where pass A runs in this process: the GPU when there is one (constant corrections only).
-fn accumulator(
-    a: &AdjustParams,
-    constant: bool,
-    reporter: &dyn Reporter,
-) -> Result<Box<dyn Accumulator>> {
+/// Where pass A runs in this process: the GPU when there is one.
+fn accumulator(a: &AdjustParams, reporter: &dyn Reporter) -> Result<Box<dyn Accumulator>> {
     Ok(
         match crate::gpu::Gpu::for_choice(DeviceChoice::resolve(a.device)?)? {
-            Some(_) if !constant => {
-                reporter.message(
-                    "accumulating on the CPU: the GPU kernel takes constant strip corrections only",
-                );
-                Box::new(CpuAccumulator)
-            }
             Some(gpu) => {
                 reporter.message(&format!(
                     "accumulating the normal equations on {}",

@@ -80,6 +80,17 @@ fn compare(acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDifference> {
 
 /// [`compare`] on `set` (the demo block's points, or changed copies of them).
 fn compare_on(set: &TieSet, acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDifference> {
+    compare_with(set, &block().unknowns, acc, what)
+}
+
+/// [`compare_on`] with `unknowns` (their knots: `set` split at them); the moved state gives
+/// each knot of a strip its own correction.
+fn compare_with(
+    set: &TieSet,
+    unknowns: &Unknowns,
+    acc: &mut dyn Accumulator,
+    what: &str,
+) -> Vec<SumsDifference> {
     let b = block();
     let n = set.points.len();
     let mut planes: Vec<PlaneState> = set
@@ -89,7 +100,12 @@ fn compare_on(set: &TieSet, acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDi
         .collect();
     let mut v = vec![[0.0f32; 8]; n];
     let mut active = vec![true; n];
-    let mut strips = vec![vec![[0.0; 6]]; set.strip_names.len()];
+    let mut strips: Vec<Vec<[f64; 6]>> = unknowns
+        .timeline
+        .knots
+        .iter()
+        .map(|k| vec![[0.0; 6]; k.len()])
+        .collect();
     let mut cal = [0.0; 9];
     let mut out = Vec::new();
     for state in 0..2 {
@@ -98,7 +114,17 @@ fn compare_on(set: &TieSet, acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDi
             cal = [0.02, 2e-5, 3e-5, 1e-4, -2e-4, 3e-4, 0.01, -0.02, 0.03];
             for (s, c) in strips.iter_mut().enumerate() {
                 let k = s as f64 + 1.0;
-                *c = vec![[0.05 * k, -0.03 * k, 0.08, 1e-4 * k, -2e-4, 5e-4 * k]];
+                for (j, knot) in c.iter_mut().enumerate() {
+                    let w = (0.7 * j as f64).sin();
+                    *knot = [
+                        0.05 * k + 0.03 * w,
+                        -0.03 * k,
+                        0.08 - 0.04 * w,
+                        1e-4 * k,
+                        -2e-4 + 3e-4 * w,
+                        5e-4 * k,
+                    ];
+                }
             }
             for p in planes.iter_mut() {
                 p.update([2e-3, -1e-3, 0.07]);
@@ -116,13 +142,13 @@ fn compare_on(set: &TieSet, acc: &mut dyn Accumulator, what: &str) -> Vec<SumsDi
             model: &model,
             strips: &strips,
             planes: &planes,
-            unknowns: &b.unknowns,
+            unknowns,
             v: &v,
             active: &active,
         };
         let reference = pass.accumulate();
         let got = acc.accumulate(&pass).unwrap();
-        let d = sums_difference(&set.groups, b.unknowns.calibration.len(), &reference, &got);
+        let d = sums_difference(&set.groups, unknowns.calibration.len(), &reference, &got);
         eprintln!("{what}, state {state}: {d:?}");
         assert_eq!(d.count_mismatches, 0, "{what}: counts differ");
         assert!(d.max() < MAX_SUMS_REL, "{what}, state {state}: {d:?}");
@@ -196,12 +222,107 @@ fn sums_with_along_track_angles_match_the_f64_reference() {
     compare_on(&set, &mut GpuAccumulator::new(gpu).unwrap(), "GPU, ψ");
 }
 
+/// Gauss-markov strip corrections: each point's row splits its strip partials between the two
+/// knots of its interval (α, the right knot's weight) and its correction is interpolated
+/// between them; the twin and the GPU kernel form the same sums as the f64 reference. Every
+/// calibration parameter and all six strip components at 2 s knots: the longest row the
+/// kernel holds (24 entries).
+#[test]
+fn gauss_markov_sums_match_the_f64_reference() {
+    use rigor::adjust::timeline::CorrectionModel;
+    use rigor::adjust::unknowns::UnknownsParams;
+    let b = block();
+    let mut set = b.set.clone();
+    let estimate: Vec<String> = [
+        "range_offset",
+        "scan_angle_offset",
+        "scan_angle_scale",
+        "boresight_x",
+        "boresight_y",
+        "boresight_z",
+        "lever_arm_x",
+        "lever_arm_y",
+        "lever_arm_z",
+        "strip_north",
+        "strip_east",
+        "strip_down",
+        "strip_roll",
+        "strip_pitch",
+        "strip_heading",
+    ]
+    .map(String::from)
+    .to_vec();
+    let unknowns = Unknowns::for_tie_set(
+        &mut set,
+        &UnknownsParams {
+            estimate: &estimate,
+            fixed_strip: Some("L01"),
+            prior_sigma: &Default::default(),
+            strip_corrections: CorrectionModel::GaussMarkov,
+            knot_spacing_s: Some(2.0),
+            correlation_s: 20.0,
+            across_strips: false,
+        },
+    )
+    .unwrap();
+    assert_eq!(unknowns.row_len(), 24);
+    let knots: usize = unknowns.timeline.knots.iter().map(Vec::len).sum();
+    assert!(knots > 4 * set.strip_names.len(), "{knots} knots");
+    compare_with(
+        &set,
+        &unknowns,
+        &mut TwinAccumulator::new(),
+        "f32 twin, gauss-markov",
+    );
+    let Some(gpu) = gpu_for_tests("gauss_markov_sums_match_the_f64_reference") else {
+        return;
+    };
+    let mut acc = GpuAccumulator::new(gpu).unwrap();
+    compare_with(&set, &unknowns, &mut acc, "GPU, gauss-markov");
+    // A whole gauss-markov adjustment (4 s knots, τ 20 s) on the GPU: within 1 % of each
+    // unknown's σ of the CPU one.
+    let mut set = b.set.clone();
+    let estimate: Vec<String> = [
+        "scan_angle_offset",
+        "scan_angle_scale",
+        "boresight_y",
+        "boresight_z",
+        "strip_down",
+        "strip_roll",
+        "strip_pitch",
+    ]
+    .map(String::from)
+    .to_vec();
+    let unknowns = Unknowns::for_tie_set(
+        &mut set,
+        &UnknownsParams {
+            estimate: &estimate,
+            fixed_strip: Some("L01"),
+            prior_sigma: &Default::default(),
+            strip_corrections: CorrectionModel::GaussMarkov,
+            knot_spacing_s: Some(4.0),
+            correlation_s: 20.0,
+            across_strips: false,
+        },
+    )
+    .unwrap();
+    let cpu = run_with(&set, &unknowns, &mut CpuAccumulator);
+    assert!(cpu.converged);
+    let g = run_with(&set, &unknowns, &mut acc);
+    assert_same_solution_of(&set, &unknowns, &cpu, &g, "GPU, gauss-markov");
+}
+
 fn run(acc: &mut dyn Accumulator) -> Solution {
     let b = block();
+    run_with(&b.set, &b.unknowns, acc)
+}
+
+fn run_with(set: &TieSet, unknowns: &Unknowns, acc: &mut dyn Accumulator) -> Solution {
+    let b = block();
     adjust(
-        &b.set,
+        set,
         &b.sensor,
-        &b.unknowns,
+        unknowns,
         &Settings::default(),
         acc,
         &|_, _| {},
@@ -212,6 +333,16 @@ fn run(acc: &mut dyn Accumulator) -> Solution {
 /// Every reduced unknown of `got` within 1 % of its σ of `reference`.
 fn assert_same_solution(reference: &Solution, got: &Solution, what: &str) {
     let b = block();
+    assert_same_solution_of(&b.set, &b.unknowns, reference, got, what);
+}
+
+fn assert_same_solution_of(
+    set: &TieSet,
+    unknowns: &Unknowns,
+    reference: &Solution,
+    got: &Solution,
+    what: &str,
+) {
     let mut worst = 0.0f64;
     for i in 0..reference.x.len() {
         let r = (got.x[i] - reference.x[i]).abs() / reference.sigma(i);
@@ -219,7 +350,7 @@ fn assert_same_solution(reference: &Solution, got: &Solution, what: &str) {
         assert!(
             r < MAX_PARAMETER_SIGMA,
             "{what}: {} differs by {r:.4} σ ({} vs {})",
-            b.unknowns.list[i].label(&b.set.strip_names),
+            unknowns.list[i].label(&set.strip_names),
             got.x[i],
             reference.x[i]
         );
