@@ -183,6 +183,52 @@ fn control_patches_tie_strips_to_surveyed_ground() {
         with.sqrt(),
         alone.sqrt()
     );
+    // A blunder on a control plane that only a control patch carries (25 cm, 25 σ, and within
+    // the matching tolerance): the adjustment leaves that control out, and the rest holds.
+    let id = planes["control_patches"][0]["control"][0]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let on_ties = planes["tie_planes"].as_array().unwrap().iter().any(|t| {
+        t["control"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c == id.as_str())
+    });
+    let mut blunder = planes.clone();
+    for c in blunder["controls"].as_array_mut().unwrap() {
+        if c["id"] == id.as_str() {
+            c["d"] = serde_json::json!(c["d"].as_f64().unwrap() + 0.25);
+        }
+    }
+    let blunder_file = d.path().join("planes_blunder.json");
+    std::fs::write(&blunder_file, blunder.to_string()).unwrap();
+    let c = run_adjust_with(
+        d.path(),
+        &estimate,
+        false,
+        &["--planes", blunder_file.to_str().unwrap()],
+    );
+    let rejected = |doc: &Value| doc["control_planes_rejected"].as_u64().unwrap();
+    eprintln!(
+        "control {id} (on tie planes too: {on_ties}) off by 0.25 m: {} rejected, {} before",
+        rejected(&c),
+        rejected(&a)
+    );
+    assert!(
+        rejected(&c) > rejected(&a),
+        "{} vs {}",
+        rejected(&c),
+        rejected(&a)
+    );
+    for (name, est, sigma, truth) in compare(d.path(), &c) {
+        let z = (est - truth) / sigma;
+        assert!(
+            z.abs() < 3.0,
+            "with the blunder, {name}: {est} vs truth {truth}, σ {sigma}"
+        );
+    }
 }
 
 /// Seed 2: on this block seed 1 puts L02.down_m at −3.5σ, the only one of 42 estimates beyond
