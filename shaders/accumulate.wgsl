@@ -267,6 +267,6 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         for (var pt = 0u; pt < sl.count; pt++) {
             acc += z[pt * ROW + a] * z[pt * ROW + c];
         }
-        out[si * ENTRIES + e] = acc;
+        out[si * params.n_entries + e] = acc;
     }
 }

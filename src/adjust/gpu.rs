@@ -23,6 +23,12 @@ const POINT: u64 = std::mem::size_of::<PointIn>() as u64;
 const DYN: u64 = std::mem::size_of::<Dyn>() as u64;
 const OUT: u64 = (ENTRIES * 4) as u64;
 
+/// Bytes of `slices` slices' sums (`n_entries` floats each, packed), rounded up to the 8-byte
+/// alignment of a mapped range; at most the `slices × OUT` bytes of the buffers.
+fn readback(slices: u32, params: &Params) -> u64 {
+    (u64::from(slices) * u64::from(params.n_entries) * 4).next_multiple_of(8)
+}
+
 /// One chunk of slices and its buffers.
 struct Chunk {
     points: std::ops::Range<usize>,
@@ -235,18 +241,17 @@ impl Accumulator for GpuAccumulator {
                 cp.set_bind_group(0, &c.bind_group, &[]);
                 cp.dispatch_workgroups(width, n.div_ceil(width), 1);
             }
-            enc.copy_buffer_to_buffer(&c.out, 0, &c.staging, 0, u64::from(n) * OUT);
+            enc.copy_buffer_to_buffer(&c.out, 0, &c.staging, 0, readback(n, &base));
         }
         let idx = q.submit([enc.finish()]);
         let tally = Arc::new(AtomicU32::new(0));
         for c in &up.chunks {
             let tally = tally.clone();
-            c.staging.slice(..c.slices.len() as u64 * OUT).map_async(
-                wgpu::MapMode::Read,
-                move |r| {
+            c.staging
+                .slice(..readback(c.slices.len() as u32, &base))
+                .map_async(wgpu::MapMode::Read, move |r| {
                     tally.fetch_add(if r.is_ok() { 1 } else { 1 << 16 }, Ordering::SeqCst);
-                },
-            );
+                });
         }
         self.last_pack_s = t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();
@@ -258,7 +263,7 @@ impl Accumulator for GpuAccumulator {
         let m = pass.unknowns.row_len();
         let mut sums = vec![Sums::zeros(m); pass.set.groups.len()];
         for c in &up.chunks {
-            let size = c.slices.len() as u64 * OUT;
+            let size = readback(c.slices.len() as u32, &base);
             {
                 let view = c
                     .staging

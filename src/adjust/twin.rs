@@ -356,7 +356,8 @@ pub fn point_row(
     z[m + 1] = 1.0;
 }
 
-/// The kernel: per slice, the [`ENTRIES`] partial sums (the first `n_entries` used).
+/// The kernel: per slice, its `n_entries` partial sums (slice k's at k · n_entries: a
+/// short row sends back only what it fills).
 pub fn accumulate(
     params: &Params,
     points: &[PointIn],
@@ -365,8 +366,9 @@ pub fn accumulate(
     strips: &[GpuStrip],
     slices: &[GpuSlice],
 ) -> Vec<f32> {
-    let mut out = vec![0.0f32; slices.len() * ENTRIES];
-    out.par_chunks_mut(ENTRIES)
+    let n = params.n_entries as usize;
+    let mut out = vec![0.0f32; slices.len() * n];
+    out.par_chunks_mut(n)
         .zip(slices.par_iter())
         .for_each(|(o, sl)| {
             let wg = WORKGROUP_SIZE as usize;
@@ -641,10 +643,14 @@ impl Packed {
             });
     }
 
-    /// Adds the slices' partial sums (`out[k]` for slice `first + k`) into per-group [`Sums`].
+    /// Adds the slices' partial sums (slice `first + k`'s at k · n_entries of `out`, rows of
+    /// length `m`) into per-group [`Sums`].
     pub fn combine_into(&self, m: usize, first: usize, out: &[f32], sums: &mut [Sums]) {
         let nt = m * (m + 1) / 2;
-        for (k, o) in out.chunks_exact(ENTRIES).enumerate() {
+        let n_entries = nt + m + 2;
+        let slices = self.slice_group.len().saturating_sub(first);
+        let out = &out[..(out.len() / n_entries).min(slices) * n_entries];
+        for (k, o) in out.chunks_exact(n_entries).enumerate() {
             let s = &mut sums[self.slice_group[first + k] as usize];
             for e in 0..nt {
                 s.ata[e] += f64::from(o[e]);
