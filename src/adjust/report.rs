@@ -471,27 +471,9 @@ pub fn adjusted_sensor(base: &Sensor, u: &Unknowns, s: &Solution) -> Sensor {
     out
 }
 
-/// The 15 × 15 covariance of (calibration, strip corrections) for strip `strip`: the
-/// adjustment's for estimated unknowns, the sensor file's σ for the calibration it held
-/// fixed, zero for strip corrections not estimated. With time-dependent corrections it is
-/// the covariance at the strip's least certain knot (largest trace of the strip block), an
-/// envelope over the strip (README "Block adjustment").
-pub fn strip_covariance(
-    base: &Sensor,
-    u: &Unknowns,
-    s: &Solution,
-    strip: usize,
-) -> nalgebra::SMatrix<f64, 15, 15> {
-    (0..u.timeline.knots[strip].len())
-        .map(|k| strip_covariance_at(base, u, s, strip, k))
-        .max_by(|a, b| {
-            let tr = |c: &nalgebra::SMatrix<f64, 15, 15>| (9..15).map(|i| c[(i, i)]).sum::<f64>();
-            tr(a).total_cmp(&tr(b))
-        })
-        .expect("every strip has a knot")
-}
-
-/// [`strip_covariance`] with the strip corrections at knot `knot`.
+/// The 15 × 15 covariance of (calibration, strip corrections at knot `knot`) for strip
+/// `strip`: the adjustment's for estimated unknowns, the sensor file's σ for the calibration
+/// it held fixed, zero for strip corrections not estimated.
 pub fn strip_covariance_at(
     base: &Sensor,
     u: &Unknowns,
@@ -499,6 +481,48 @@ pub fn strip_covariance_at(
     strip: usize,
     knot: usize,
 ) -> nalgebra::SMatrix<f64, 15, 15> {
+    let mut c = nalgebra::SMatrix::<f64, 15, 15>::zeros();
+    fill_covariance(base, u, s, strip, &[knot], |a, b, v| c[(a, b)] = v);
+    c
+}
+
+/// Per knot interval of strip `strip`, the 21 × 21 covariance of (calibration, the
+/// corrections at the interval's left knot, at its right knot), filled as
+/// [`strip_covariance_at`]; None for a strip of one knot.
+pub fn strip_knot_covariance(
+    base: &Sensor,
+    u: &Unknowns,
+    s: &Solution,
+    strip: usize,
+) -> Option<crate::uncertainty::propagate::KnotCovariance> {
+    let knots = &u.timeline.knots[strip];
+    if knots.len() < 2 {
+        return None;
+    }
+    let intervals = (0..knots.len() - 1)
+        .map(|k| {
+            let mut c = nalgebra::SMatrix::<f64, 21, 21>::zeros();
+            fill_covariance(base, u, s, strip, &[k, k + 1], |a, b, v| c[(a, b)] = v);
+            c
+        })
+        .collect();
+    Some(crate::uncertainty::propagate::KnotCovariance {
+        knots: knots.clone(),
+        intervals,
+    })
+}
+
+/// Calls `set(a, b, value)` for the covariance of the calibration (indices 0–8) and strip
+/// `strip`'s corrections at `knots` (the i-th knot's six at 9 + 6i …): the adjustment's for
+/// estimated unknowns, the sensor file's σ² on the diagonal for calibration it held fixed.
+fn fill_covariance(
+    base: &Sensor,
+    u: &Unknowns,
+    s: &Solution,
+    strip: usize,
+    knots: &[usize],
+    mut set: impl FnMut(usize, usize, f64),
+) {
     let st = &base.stochastic;
     let prior = [
         st.range_offset,
@@ -511,27 +535,31 @@ pub fn strip_covariance_at(
         st.lever_arm[1],
         st.lever_arm[2],
     ];
-    let mut c = nalgebra::SMatrix::<f64, 15, 15>::zeros();
-    let mut slot: Vec<(usize, usize)> = Vec::new(); // (reduced index, 15-index)
+    let mut slot: Vec<(usize, usize)> = Vec::new(); // (reduced index, block index)
     for (i, k) in u.list.iter().enumerate() {
         match k.strip {
             None => slot.push((i, k.index)),
-            Some(t) if t == strip && k.knot == knot => slot.push((i, 9 + k.index)),
+            Some(t) if t == strip => {
+                for (n, &knot) in knots.iter().enumerate() {
+                    if k.knot == knot {
+                        slot.push((i, 9 + 6 * n + k.index));
+                    }
+                }
+            }
             _ => {}
         }
     }
-    for p in 0..9 {
+    for (p, sigma) in prior.iter().enumerate() {
         if !u.calibration.contains(&p) {
-            c[(p, p)] = prior[p] * prior[p];
+            set(p, p, sigma * sigma);
         }
     }
     let n = u.len();
     for &(a, ia) in &slot {
         for &(b, ib) in &slot {
-            c[(ia, ib)] = s.covariance[a * n + b];
+            set(ia, ib, s.covariance[a * n + b]);
         }
     }
-    c
 }
 
 /// A one-screen summary for the terminal.

@@ -92,7 +92,7 @@ pub fn georeference_pulse_with_covariance(
         along_track: sigma.along_track,
     };
     let r_l = lgf_to_ecef(pose);
-    let c = r_l * covariance_ned(&j, &s, &sigma.params) * r_l.transpose();
+    let c = r_l * covariance_ned(&j, &s, &sigma.params, pulse.time) * r_l.transpose();
     GeorefPoint {
         ecef: (Vec3::from(pose.ecef) + r_l * j.offset).into(),
         beam_angle: model.beam_angle(scan),

@@ -232,7 +232,7 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     let gpu = gpu.filter(|_| {
         !matches!(
             sigma.as_ref().map(|s| &s.params),
-            Some(ParameterCovariance::WithStrip(_))
+            Some(ParameterCovariance::WithStrip(_) | ParameterCovariance::WithKnots(_))
         )
     });
 

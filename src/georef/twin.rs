@@ -746,7 +746,7 @@ fn base_params(model: &SensorModel, sigma: Option<&SigmaModel>) -> Params {
                 }
             }
             // The pipeline computes strips with a strip covariance on the CPU.
-            ParameterCovariance::WithStrip(_) => {}
+            ParameterCovariance::WithStrip(_) | ParameterCovariance::WithKnots(_) => {}
             ParameterCovariance::Full(c) => {
                 p.flags |= FLAG_PARAMS_FULL;
                 for a in 0..9 {

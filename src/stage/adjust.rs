@@ -12,7 +12,7 @@ use super::{Reporter, with_progress};
 use crate::adjust::gauss_helmert::Solution;
 use crate::adjust::gauss_helmert::{Block, check_tie_set, drive};
 use crate::adjust::partition::{self, Remote};
-use crate::adjust::report::{adjusted_sensor, strip_covariance, to_json};
+use crate::adjust::report::{adjusted_sensor, strip_covariance_at, strip_knot_covariance, to_json};
 use crate::adjust::timeline::CorrectionModel;
 use crate::adjust::unknowns::UnknownsParams;
 use crate::adjust::{
@@ -27,6 +27,7 @@ use crate::project::{Project, StripSource};
 use crate::report::plot::histogram;
 use crate::sensor::Sensor;
 use crate::uncertainty::ParameterCovariance;
+use crate::uncertainty::propagate::KnotCovariance;
 use crate::{Error, Result};
 
 /// How to adjust a block.
@@ -421,8 +422,10 @@ pub struct AdjustedStripSpec {
     /// rad).
     pub knot_times: Vec<f64>,
     pub knot_values: Vec<[f64; 6]>,
-    /// The joint covariance of the calibration and the strip's corrections, 15 × 15 row by
-    /// row.
+    /// The joint covariance of the calibration and the strip's corrections, row by row:
+    /// 15 × 15 for a strip of one knot, else one 21 × 21 block per knot interval
+    /// (calibration, the left knot's corrections, the right knot's;
+    /// [`crate::adjust::report::strip_knot_covariance`]).
     pub covariance: Vec<f64>,
     /// (LAS point index, tie plane id or -2 for a blunder, residual m), by index.
     pub tags: Vec<(u64, i32, f32)>,
@@ -460,12 +463,22 @@ pub fn adjusted_strip_spec(
         .collect();
     tags.sort_by_key(|t| t.0);
     tags.dedup_by_key(|t| t.0);
-    let c = strip_covariance(sensor, u, s, k);
+    let covariance = match strip_knot_covariance(sensor, u, s, k) {
+        Some(kc) => kc
+            .intervals
+            .iter()
+            .flat_map(|c| (0..441).map(|i| c[(i / 21, i % 21)]))
+            .collect(),
+        None => {
+            let c = strip_covariance_at(sensor, u, s, k, 0);
+            (0..225).map(|i| c[(i / 15, i % 15)]).collect()
+        }
+    };
     Ok(AdjustedStripSpec {
         strip: k,
         knot_times: u.timeline.knots[k].clone(),
         knot_values: s.knots[k].clone(),
-        covariance: (0..225).map(|i| c[(i / 15, i % 15)]).collect(),
+        covariance,
         tags,
         sensor_file: sensor_file.to_path_buf(),
         crs: set.frame.crs.to_string(),
@@ -487,9 +500,11 @@ pub fn write_adjusted_strip(
         .strips
         .get(k)
         .ok_or_else(|| Error::Internal(format!("no strip {k} in {}", project.path.display())))?;
-    if spec.covariance.len() != 225 || spec.knot_times.len() != spec.knot_values.len() {
+    let intervals = spec.knot_times.len().saturating_sub(1);
+    let expected = if intervals == 0 { 225 } else { 441 * intervals };
+    if spec.covariance.len() != expected || spec.knot_times.len() != spec.knot_values.len() {
         return Err(Error::Internal(format!(
-            "strip {}'s adjustment: {} covariance values (225 expected), {} knot times for {} values",
+            "strip {}'s adjustment: {} covariance values ({expected} expected), {} knot times for {} values",
             strip.name,
             spec.covariance.len(),
             spec.knot_times.len(),
@@ -512,13 +527,26 @@ pub fn write_adjusted_strip(
     } else {
         "laz"
     };
-    let covariance = nalgebra::SMatrix::<f64, 15, 15>::from_row_slice(&spec.covariance);
+    let parameter_covariance = if intervals == 0 {
+        ParameterCovariance::WithStrip(Box::new(nalgebra::SMatrix::<f64, 15, 15>::from_row_slice(
+            &spec.covariance,
+        )))
+    } else {
+        ParameterCovariance::WithKnots(Box::new(KnotCovariance {
+            knots: spec.knot_times.clone(),
+            intervals: spec
+                .covariance
+                .chunks_exact(441)
+                .map(nalgebra::SMatrix::<f64, 21, 21>::from_row_slice)
+                .collect(),
+        }))
+    };
     let adjustment = Arc::new(StripAdjustment {
         trajectory_correction: TrajectoryCorrection {
             times: spec.knot_times.clone(),
             values: spec.knot_values.clone(),
         },
-        parameter_covariance: Some(ParameterCovariance::WithStrip(Box::new(covariance))),
+        parameter_covariance: Some(parameter_covariance),
         tags: spec.tags.clone(),
     });
     let output = dir.join(format!("{}.{ext}", strip.name));

@@ -132,7 +132,7 @@ pub fn pre_analysis(sensor: &Sensor, plan: &Plan) -> Result<Precision> {
             range: st.sigma_range(range),
             along_track: st.along_track,
         };
-        let c_ned = covariance_ned(&j, &sig, &params);
+        let c_ned = covariance_ned(&j, &sig, &params, 0.0);
         let point: Vec3 = reference + r_l * j.offset;
         let (plat, plon, _) = ecef_to_geodetic(&point);
         let c = congruence(&(ecef_to_enu_rotation(plat, plon) * r_l), &c_ned);

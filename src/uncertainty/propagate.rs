@@ -31,6 +31,21 @@ pub enum ParameterCovariance {
     /// strip's six trajectory corrections (ΔN, ΔE, ΔD m; Δroll, Δpitch, Δheading rad), whose
     /// partials are the first six observation partials.
     WithStrip(Box<SMatrix<f64, 15, 15>>),
+    /// The same for a strip whose corrections vary in time ([`KnotCovariance`]).
+    WithKnots(Box<KnotCovariance>),
+}
+
+/// The block adjustment's joint covariance of the nine calibration parameters and a strip's
+/// corrections at its knots, one 21 × 21 block per knot interval: (calibration, the six
+/// corrections at the interval's left knot, at its right knot). A pulse at time t with the
+/// right knot's weight α has the correction (1 − α) c_k + α c_{k+1}: its partials are the
+/// first six observation partials times 1 − α and α.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KnotCovariance {
+    /// Knot times (GPS s, ascending; at least two).
+    pub knots: Vec<f64>,
+    /// One block per interval (`knots.len() − 1`).
+    pub intervals: Vec<SMatrix<f64, 21, 21>>,
 }
 
 impl ParameterCovariance {
@@ -67,9 +82,15 @@ fn add_outer(c: &mut Mat3, a: &crate::frames::Vec3, var: f64) {
     c.m33 += var * z * z;
 }
 
-/// The laser point's covariance in the NED frame at the reference point (m²).
+/// The laser point's covariance in the NED frame at the reference point (m²); `time`, the
+/// pulse's GPS time, places it among the knots of [`ParameterCovariance::WithKnots`].
 #[inline]
-pub fn covariance_ned(j: &Jacobian, s: &ObservationSigmas, p: &ParameterCovariance) -> Mat3 {
+pub fn covariance_ned(
+    j: &Jacobian,
+    s: &ObservationSigmas,
+    p: &ParameterCovariance,
+    time: f64,
+) -> Mat3 {
     let mut c = Mat3::zeros();
     c.m11 = s.position[0] * s.position[0];
     c.m22 = s.position[1] * s.position[1];
@@ -100,6 +121,18 @@ pub fn covariance_ned(j: &Jacobian, s: &ObservationSigmas, p: &ParameterCovarian
                 std::array::from_fn(|k| if k < 9 { j.params[k] } else { j.obs[k - 9] });
             let jp = SMatrix::<f64, 3, 15>::from_columns(&cols);
             add_full(&mut c, &(jp * cpp.as_ref() * jp.transpose()));
+        }
+        ParameterCovariance::WithKnots(kc) => {
+            let (k, a) = crate::adjust::timeline::locate(&kc.knots, time);
+            let cols: [crate::frames::Vec3; 21] = std::array::from_fn(|i| match i {
+                0..9 => j.params[i],
+                9..15 => j.obs[i - 9] * (1.0 - a),
+                _ => j.obs[i - 15] * a,
+            });
+            let jp = SMatrix::<f64, 3, 21>::from_columns(&cols);
+            if let Some(block) = kc.intervals.get(k) {
+                add_full(&mut c, &(jp * block * jp.transpose()));
+            }
         }
     }
     c.m21 = c.m12;
@@ -201,4 +234,120 @@ pub fn congruence_diagonal(q: &Mat3, c: &Mat3) -> [f64; 3] {
         let cr = [0, 1, 2].map(|j| c[(j, 0)] * r[0] + c[(j, 1)] * r[1] + c[(j, 2)] * r[2]);
         r[0] * cr[0] + r[1] * cr[1] + r[2] * cr[2]
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensor::Sensor;
+    use rand::{Rng, SeedableRng};
+    use rand_distr::StandardNormal;
+
+    fn setup() -> (Jacobian, ObservationSigmas, SMatrix<f64, 21, 21>) {
+        let s = Sensor::from_toml(
+            "[scanner]\nangle_factor = 1.0\n[mounting]\nboresight_deg = [0.05, -0.03, 0.1]\nlever_arm_m = [0.3, -0.2, -1.1]\n",
+        )
+        .unwrap();
+        let (roll, pitch, heading) = (2.1f64.to_radians(), -1.3f64.to_radians(), 0.6f64);
+        let j = super::super::jacobian(
+            &s.model(),
+            [roll.sin(), pitch.sin(), heading.sin()],
+            [roll.cos(), pitch.cos(), heading.cos()],
+            1180.0,
+            (-7.25f64).to_radians(),
+            0.0,
+            true,
+        );
+        let sig = ObservationSigmas {
+            position: [0.02; 3],
+            attitude: [1e-5; 3],
+            scan_angle: 5e-6,
+            range: 0.02,
+            along_track: 0.0,
+        };
+        // A covariance of the calibration and two knots' corrections: parameter σ of a few
+        // cm and 1e-4 rad, the knots strongly correlated with each other.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let scale: [f64; 21] = std::array::from_fn(|i| match i {
+            0 | 6..=8 | 9..=11 | 15..=17 => 0.03,
+            2 => 1e-5,
+            _ => 1e-4,
+        });
+        let common = SMatrix::<f64, 21, 21>::from_fn(|i, k| {
+            // Knot k + 1's corrections share knot k's error, plus their own.
+            let same = i == k || (i >= 15 && k == i - 6);
+            if same { scale[i] } else { 0.0 }
+        });
+        let a = SMatrix::<f64, 21, 21>::from_fn(|i, _| scale[i] * rng.random_range(-0.3..0.3));
+        let m = common + a;
+        (j, sig, m * m.transpose())
+    }
+
+    /// A point at α between two knots gets the covariance of (1 − α) c_k + α c_{k+1}: at the
+    /// knots exactly that knot's 15 × 15, and in between what a Monte Carlo of the knots'
+    /// joint distribution gives (20 000 draws, 3 % on each variance).
+    #[test]
+    fn knot_covariance_interpolates_between_the_knots() {
+        let (j, sig, c21) = setup();
+        let kc = ParameterCovariance::WithKnots(Box::new(KnotCovariance {
+            knots: vec![100.0, 104.0],
+            intervals: vec![c21],
+        }));
+        for (time, right) in [(100.0, false), (104.0, true), (90.0, false), (110.0, true)] {
+            let pick = |i: usize| {
+                if i < 9 {
+                    i
+                } else if right {
+                    i + 6
+                } else {
+                    i
+                }
+            };
+            let c15 = SMatrix::<f64, 15, 15>::from_fn(|a, b| c21[(pick(a), pick(b))]);
+            let want = covariance_ned(
+                &j,
+                &sig,
+                &ParameterCovariance::WithStrip(Box::new(c15)),
+                0.0,
+            );
+            let got = covariance_ned(&j, &sig, &kc, time);
+            assert!(
+                (got - want).abs().max() < 1e-12 * want.abs().max(),
+                "t {time}: {got} vs {want}"
+            );
+        }
+        let base = covariance_ned(&j, &sig, &ParameterCovariance::None, 0.0);
+        let l = c21.cholesky().expect("SPD").l();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        let alpha = 0.3;
+        let n = 20_000;
+        let mut mc = Mat3::zeros();
+        for _ in 0..n {
+            let z = SMatrix::<f64, 21, 1>::from_fn(|_, _| rng.sample(StandardNormal));
+            let e = l * z;
+            let mut d = crate::frames::Vec3::zeros();
+            for i in 0..9 {
+                d += j.params[i] * e[i];
+            }
+            for i in 0..6 {
+                d += j.obs[i] * ((1.0 - alpha) * e[9 + i] + alpha * e[15 + i]);
+            }
+            mc += d * d.transpose() / n as f64;
+        }
+        let got = covariance_ned(&j, &sig, &kc, 100.0 + 4.0 * alpha) - base;
+        for i in 0..3 {
+            let r = got[(i, i)] / mc[(i, i)];
+            assert!(
+                (r - 1.0).abs() < 0.03,
+                "axis {i}: {} vs Monte Carlo {}",
+                got[(i, i)],
+                mc[(i, i)]
+            );
+        }
+        // And it is not the end knots' envelope: the midpoint of two correlated knots is
+        // better known than either end.
+        let ends = [100.0, 104.0].map(|t| (covariance_ned(&j, &sig, &kc, t) - base).trace());
+        let mid = (covariance_ned(&j, &sig, &kc, 102.0) - base).trace();
+        assert!(mid < ends[0].max(ends[1]), "{mid} vs {ends:?}");
+    }
 }
