@@ -229,42 +229,13 @@ fn sums_with_along_track_angles_match_the_f64_reference() {
 /// kernel holds (24 entries).
 #[test]
 fn gauss_markov_sums_match_the_f64_reference() {
-    use rigor::adjust::timeline::CorrectionModel;
-    use rigor::adjust::unknowns::UnknownsParams;
-    let b = block();
-    let mut set = b.set.clone();
-    let estimate: Vec<String> = [
-        "range_offset",
-        "scan_angle_offset",
-        "scan_angle_scale",
-        "boresight_x",
-        "boresight_y",
-        "boresight_z",
-        "lever_arm_x",
-        "lever_arm_y",
-        "lever_arm_z",
-        "strip_north",
-        "strip_east",
-        "strip_down",
-        "strip_roll",
-        "strip_pitch",
-        "strip_heading",
-    ]
-    .map(String::from)
-    .to_vec();
-    let unknowns = Unknowns::for_tie_set(
-        &mut set,
-        &UnknownsParams {
-            estimate: &estimate,
-            fixed_strip: Some("L01"),
-            prior_sigma: &Default::default(),
-            strip_corrections: CorrectionModel::GaussMarkov,
-            knot_spacing_s: Some(2.0),
-            correlation_s: 20.0,
-            across_strips: false,
-        },
-    )
-    .unwrap();
+    // Every calibration parameter and all six strip components.
+    let all: Vec<&str> = rigor::uncertainty::PARAMETERS
+        .iter()
+        .chain(&rigor::adjust::unknowns::STRIP)
+        .copied()
+        .collect();
+    let (set, unknowns) = gauss_markov(&all, 2.0);
     assert_eq!(unknowns.row_len(), 24);
     let knots: usize = unknowns.timeline.knots.iter().map(Vec::len).sum();
     assert!(knots > 4 * set.strip_names.len(), "{knots} knots");
@@ -281,18 +252,31 @@ fn gauss_markov_sums_match_the_f64_reference() {
     compare_with(&set, &unknowns, &mut acc, "GPU, gauss-markov");
     // A whole gauss-markov adjustment (4 s knots, τ 20 s) on the GPU: within 1 % of each
     // unknown's σ of the CPU one.
-    let mut set = b.set.clone();
-    let estimate: Vec<String> = [
-        "scan_angle_offset",
-        "scan_angle_scale",
-        "boresight_y",
-        "boresight_z",
-        "strip_down",
-        "strip_roll",
-        "strip_pitch",
-    ]
-    .map(String::from)
-    .to_vec();
+    let (set, unknowns) = gauss_markov(
+        &[
+            "scan_angle_offset",
+            "scan_angle_scale",
+            "boresight_y",
+            "boresight_z",
+            "strip_down",
+            "strip_roll",
+            "strip_pitch",
+        ],
+        4.0,
+    );
+    let cpu = run_with(&set, &unknowns, &mut CpuAccumulator);
+    assert!(cpu.converged);
+    let g = run_with(&set, &unknowns, &mut acc);
+    assert_same_solution_of(&set, &unknowns, &cpu, &g, "GPU, gauss-markov");
+}
+
+/// The demo block's tie set and its unknowns for `estimate` with gauss-markov corrections at
+/// knots `spacing` s apart (τ 20 s, L01 fixed), the set split at the knots.
+fn gauss_markov(estimate: &[&str], spacing: f64) -> (TieSet, Unknowns) {
+    use rigor::adjust::timeline::CorrectionModel;
+    use rigor::adjust::unknowns::UnknownsParams;
+    let mut set = block().set.clone();
+    let estimate: Vec<String> = estimate.iter().map(|s| s.to_string()).collect();
     let unknowns = Unknowns::for_tie_set(
         &mut set,
         &UnknownsParams {
@@ -300,16 +284,13 @@ fn gauss_markov_sums_match_the_f64_reference() {
             fixed_strip: Some("L01"),
             prior_sigma: &Default::default(),
             strip_corrections: CorrectionModel::GaussMarkov,
-            knot_spacing_s: Some(4.0),
+            knot_spacing_s: Some(spacing),
             correlation_s: 20.0,
             across_strips: false,
         },
     )
     .unwrap();
-    let cpu = run_with(&set, &unknowns, &mut CpuAccumulator);
-    assert!(cpu.converged);
-    let g = run_with(&set, &unknowns, &mut acc);
-    assert_same_solution_of(&set, &unknowns, &cpu, &g, "GPU, gauss-markov");
+    (set, unknowns)
 }
 
 fn run(acc: &mut dyn Accumulator) -> Solution {
