@@ -32,6 +32,7 @@ use crate::georef::output::{BlockLocation, OutputFrame};
 use crate::georef::pipeline::{ADJUSTMENT_DIMS, SIGMA_DIMS, StripAdjustment};
 use crate::io::atomic::TempPath;
 use crate::io::las::{las_read_err, las_write_err};
+use crate::io::laz_records::LazRecordWriter;
 use crate::sensor::{Sensor, SensorModel};
 use crate::trajectory::Interpolator;
 use crate::trajectory::plausible;
@@ -243,7 +244,15 @@ pub fn run_rewrite(
 
     let mut temp = TempPath::new(&job.output)?;
     let file = BufWriter::with_capacity(1 << 20, temp.create()?);
-    let writer = las::Writer::new(file, out_header).map_err(|e| las_write_err(&job.output, e))?;
+    let writer = if out_header.point_format().is_compressed {
+        Output::Laz(Box::new(LazRecordWriter::new(
+            file,
+            out_header,
+            &job.output,
+        )?))
+    } else {
+        Output::Las(las::Writer::new(file, out_header).map_err(|e| las_write_err(&job.output, e))?)
+    };
 
     let total = header.number_of_points();
     let (chunk_tx, chunk_rx) = sync_channel::<Result<Chunk>>(2);
@@ -724,20 +733,31 @@ fn read_chunks(path: &Path, tx: SyncSender<Result<Chunk>>) {
     }
 }
 
-fn write_chunks(
-    mut writer: las::Writer<BufWriter<File>>,
-    path: &Path,
-    rx: Receiver<las::PointData>,
-) -> Result<File> {
-    for data in rx {
-        writer
-            .write_points(&data)
-            .map_err(|e| las_write_err(path, e))?;
-    }
-    writer.close().map_err(|e| las_write_err(path, e))?;
-    writer
-        .into_inner()
-        .map_err(|e| las_write_err(path, e))?
-        .into_inner()
+/// The output file's writer: the `las` crate's for LAS; for LAZ laz-rs's parallel compressor,
+/// which `las::Writer` drives on one thread ([`LazRecordWriter`]).
+enum Output {
+    Las(las::Writer<BufWriter<File>>),
+    Laz(Box<LazRecordWriter<BufWriter<File>>>),
+}
+
+fn write_chunks(writer: Output, path: &Path, rx: Receiver<las::PointData>) -> Result<File> {
+    let file = match writer {
+        Output::Las(mut writer) => {
+            for data in rx {
+                writer
+                    .write_points(&data)
+                    .map_err(|e| las_write_err(path, e))?;
+            }
+            writer.close().map_err(|e| las_write_err(path, e))?;
+            writer.into_inner().map_err(|e| las_write_err(path, e))?
+        }
+        Output::Laz(mut writer) => {
+            for data in rx {
+                writer.write(data.raw_bytes())?;
+            }
+            writer.finish()?
+        }
+    };
+    file.into_inner()
         .map_err(|e| Error::io(path, e.into_error()))
 }

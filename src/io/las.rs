@@ -38,10 +38,10 @@ const FORMAT6_LEN: usize = 30;
 /// Points encoded before a slab goes to the file.
 const SLAB_POINTS: usize = 65_536;
 /// Points per LAZ chunk (the laz crate's default, LASzip's too).
-const LAZ_CHUNK_POINTS: usize = 50_000;
+pub(crate) const LAZ_CHUNK_POINTS: usize = 50_000;
 /// LAZ chunks per slab: laz-rs compresses the whole chunks of a slab in parallel on the rayon
 /// pool, so a slab of one chunk (as 65 536 points were) compresses on one core.
-const LAZ_CHUNKS_PER_SLAB: usize = 4;
+pub(crate) const LAZ_CHUNKS_PER_SLAB: usize = 4;
 /// LAS 1.4 scan angle unit, degrees.
 const SCAN_ANGLE_UNIT_DEG: f64 = 0.006;
 /// LAS 1.4 valid scan angle range in units (±180°).
@@ -217,15 +217,15 @@ enum Backend {
 
 /// Header statistics, kept on the stored integers.
 #[derive(Debug, Clone, Copy)]
-struct Stats {
-    points: u64,
-    by_return: [u64; 15],
-    min: [i32; 3],
-    max: [i32; 3],
+pub(crate) struct Stats {
+    pub(crate) points: u64,
+    pub(crate) by_return: [u64; 15],
+    pub(crate) min: [i32; 3],
+    pub(crate) max: [i32; 3],
 }
 
 impl Stats {
-    const EMPTY: Stats = Stats {
+    pub(crate) const EMPTY: Stats = Stats {
         points: 0,
         by_return: [0; 15],
         min: [i32::MAX; 3],
@@ -233,7 +233,7 @@ impl Stats {
     };
 
     #[inline]
-    fn add(&mut self, raw: [i32; 3], return_number: u8) {
+    pub(crate) fn add(&mut self, raw: [i32; 3], return_number: u8) {
         self.points += 1;
         self.by_return[usize::from(return_number - 1)] += 1;
         for (k, &r) in raw.iter().enumerate() {
