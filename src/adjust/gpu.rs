@@ -106,7 +106,7 @@ impl GpuAccumulator {
         let device = &self.gpu.device;
         let q = &self.gpu.queue;
         let n_planes = pass.planes.len() as u64;
-        let n_strips = Packed::strips(pass).len() as u64;
+        let n_strips = super::twin::interval_count(pass.strips) as u64;
         let mut chunks = Vec::new();
         let mut first = 0;
         while first < packed.slices.len() {

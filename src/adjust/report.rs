@@ -427,7 +427,7 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
         "planes_used": s.planes_used,
         "planes_rejected": s.planes_rejected,
         "control_planes": set.control_count(),
-        "control_patches": set.planes.iter().filter(|p| p.control_patch).count(),
+        "control_patches": set.control_patch_count(),
         "control_planes_used": s.controls_used,
         "control_planes_rejected": s.controls_rejected,
         "parameters": params,
@@ -494,10 +494,10 @@ pub fn strip_knot_covariance(
     u: &Unknowns,
     s: &Solution,
     strip: usize,
-) -> Option<crate::uncertainty::propagate::KnotCovariance> {
+) -> crate::Result<Option<crate::uncertainty::propagate::KnotCovariance>> {
     let knots = &u.timeline.knots[strip];
     if knots.len() < 2 {
-        return None;
+        return Ok(None);
     }
     let intervals = (0..knots.len() - 1)
         .map(|k| {
@@ -506,10 +506,7 @@ pub fn strip_knot_covariance(
             c
         })
         .collect();
-    Some(crate::uncertainty::propagate::KnotCovariance {
-        knots: knots.clone(),
-        intervals,
-    })
+    crate::uncertainty::propagate::KnotCovariance::new(knots.clone(), intervals).map(Some)
 }
 
 /// Calls `set(a, b, value)` for the covariance of the calibration (indices 0–8) and strip

@@ -430,6 +430,11 @@ impl TieSet {
         self.planes.iter().filter(|p| p.control.is_some()).count()
     }
 
+    /// Planes that are control patches (one strip's plane on a control plane).
+    pub fn control_patch_count(&self) -> usize {
+        self.planes.iter().filter(|p| p.control_patch).count()
+    }
+
     /// The planes `planes` (a range of plane indices) with their points and groups, planes
     /// numbered from 0 (a partition of the adjustment, [`super::partition`]).
     pub fn planes_part(&self, planes: std::ops::Range<usize>) -> TieSet {

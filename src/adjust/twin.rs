@@ -432,6 +432,11 @@ fn intervals<T>(knots: &[T]) -> usize {
     knots.len().saturating_sub(1).max(1)
 }
 
+/// Entries of the strips buffer ([`Packed::strips`]): every strip's knot intervals.
+pub fn interval_count(strips: &[Vec<[f64; 6]>]) -> usize {
+    strips.iter().map(|k| intervals(k)).sum()
+}
+
 /// Per strip, the index of its first knot interval in the strips buffer.
 fn first_intervals(strips: &[Vec<[f64; 6]>]) -> Vec<u32> {
     let mut next = 0u32;
@@ -647,10 +652,8 @@ impl Packed {
     /// length `m`) into per-group [`Sums`].
     pub fn combine_into(&self, m: usize, first: usize, out: &[f32], sums: &mut [Sums]) {
         let nt = m * (m + 1) / 2;
-        let n_entries = nt + m + 2;
-        let slices = self.slice_group.len().saturating_sub(first);
-        let out = &out[..(out.len() / n_entries).min(slices) * n_entries];
-        for (k, o) in out.chunks_exact(n_entries).enumerate() {
+        // (A readback padded to 8 bytes ends in a part of a slice: chunks_exact leaves it.)
+        for (k, o) in out.chunks_exact(nt + m + 2).enumerate() {
             let s = &mut sums[self.slice_group[first + k] as usize];
             for e in 0..nt {
                 s.ata[e] += f64::from(o[e]);

@@ -232,10 +232,16 @@ impl Stats {
         max: [i32::MIN; 3],
     };
 
+    /// A point; a return number outside 1–15 (0 in a foreign record) counts under none.
     #[inline]
     pub(crate) fn add(&mut self, raw: [i32; 3], return_number: u8) {
         self.points += 1;
-        self.by_return[usize::from(return_number - 1)] += 1;
+        if let Some(n) = self
+            .by_return
+            .get_mut(usize::from(return_number).wrapping_sub(1))
+        {
+            *n += 1;
+        }
         for (k, &r) in raw.iter().enumerate() {
             self.min[k] = self.min[k].min(r);
             self.max[k] = self.max[k].max(r);

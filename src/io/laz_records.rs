@@ -68,16 +68,8 @@ impl<W: Write + Seek + Send + Sync> LazRecordWriter<W> {
         }
         for r in records.chunks_exact(self.record_len) {
             let xyz = [0, 4, 8].map(|o| i32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]));
-            // Formats 6–10: the return number is the low nibble of byte 14; a record without
-            // one (0) counts as a point but under no return.
-            let number = r[14] & 0x0F;
-            if number == 0 {
-                let by_return = self.stats.by_return;
-                self.stats.add(xyz, 1);
-                self.stats.by_return = by_return;
-            } else {
-                self.stats.add(xyz, number);
-            }
+            // Formats 6–10: the return number is the low nibble of byte 14.
+            self.stats.add(xyz, r[14] & 0x0F);
         }
         self.pending.extend_from_slice(records);
         let slab = LAZ_CHUNK_POINTS * LAZ_CHUNKS_PER_SLAB * self.record_len;

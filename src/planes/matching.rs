@@ -9,7 +9,7 @@
 //! single coverage would leave its horizontal position to the prior (TerraMatch likewise ties
 //! one strip to a control surface).
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use serde_json::{Value, json};
@@ -173,9 +173,14 @@ fn offset_at(a: &PlaneFit, b: &PlaneFit, o: [f64; 2]) -> f64 {
 /// How far apart along the normal two strips' patches of one face may be: the vertical
 /// tolerance projected on the normal plus the horizontal one ([`MatchConfig::shift_m`]).
 fn offset_tolerance(a: &PlaneFit, b: &PlaneFit, cfg: &MatchConfig) -> f64 {
-    let cos = (0.5 * (a.normal[2] + b.normal[2])).clamp(0.0, 1.0);
-    let sin = (1.0 - cos * cos).sqrt();
-    cfg.offset_m * cos + cfg.shift_m * sin
+    tolerance_at(0.5 * (a.normal[2] + b.normal[2]), cfg)
+}
+
+/// The offset tolerance on a face whose normal has vertical component `cos` (cos θ, θ the
+/// slope): offset · cos θ + shift · sin θ.
+fn tolerance_at(cos: f64, cfg: &MatchConfig) -> f64 {
+    let cos = cos.abs().min(1.0);
+    cfg.offset_m * cos + cfg.shift_m * (1.0 - cos * cos).sqrt()
 }
 
 /// A strip's flight direction from its trajectory: the positions over `span` (s; the whole
@@ -410,19 +415,13 @@ pub fn match_block(
     attach_controls(&mut ties, &controls, origin, cfg);
     // Control patches: a strip's lone patches on one control plane are one plane (a control
     // plane is one surface; its patches in one strip are pieces of it).
-    let mut by_control: Vec<((usize, usize), Vec<usize>)> = Vec::new();
+    let mut by_control: BTreeMap<(usize, usize), Vec<usize>> = BTreeMap::new();
     for (s, k) in alone {
         let fit = &patches[s][k].fit;
-        let Some(c) = (0..controls.len()).find(|&c| on_control(&controls[c], fit, origin, cfg))
-        else {
-            continue;
-        };
-        match by_control.iter_mut().find(|e| e.0 == (s, c)) {
-            Some(e) => e.1.push(k),
-            None => by_control.push(((s, c), vec![k])),
+        if let Some(c) = (0..controls.len()).find(|&c| on_control(&controls[c], fit, origin, cfg)) {
+            by_control.entry((s, c)).or_default().push(k);
         }
     }
-    by_control.sort_unstable();
     let mut control_patches: Vec<TiePlane> = by_control
         .into_iter()
         .filter_map(|((s, _), ks)| {
@@ -435,6 +434,9 @@ pub fn match_block(
         })
         .collect();
     attach_controls(&mut control_patches, &controls, origin, cfg);
+    // The pieces' merged plane can lose the control its pieces lay on (a normal tilted past
+    // the angle): such a plane ties nothing and would make planes.json unreadable.
+    control_patches.retain(|t| !t.control.is_empty());
     BlockPlanes {
         origin,
         strip_names: strips.iter().map(|s| s.name.clone()).collect(),
@@ -453,14 +455,12 @@ pub fn match_block(
 /// Whether plane `fit` (local frame) lies on control plane `c` (output CRS; `origin` the block
 /// origin): the same normal within [`MatchConfig::angle_deg`] and the same offset at the
 /// plane's centroid within what the strip's errors before the adjustment allow along the
-/// control's normal, as between strips ([`offset_tolerance`]: a sloped face moves along its
+/// control's normal, as between strips ([`tolerance_at`]: a sloped face moves along its
 /// normal by the strip's horizontal error times the sine of its slope).
 fn on_control(c: &ControlPlane, fit: &PlaneFit, origin: [f64; 3], cfg: &MatchConfig) -> bool {
     let d_local = c.d - dot3(&c.normal, &origin);
     let off = (dot3(&c.normal, &fit.centroid) - d_local).abs();
-    let cos = c.normal[2].abs().min(1.0);
-    let tolerance = cfg.offset_m * cos + cfg.shift_m * (1.0 - cos * cos).sqrt();
-    angle_deg(&c.normal, &fit.normal) <= cfg.angle_deg && off <= tolerance
+    angle_deg(&c.normal, &fit.normal) <= cfg.angle_deg && off <= tolerance_at(c.normal[2], cfg)
 }
 
 /// Attaches to each plane the control planes it lies on ([`on_control`]).
@@ -708,18 +708,18 @@ impl BlockPlanes {
         };
         let entry = |i: usize, t: &TiePlane| {
             let members: Vec<Value> = t
-                    .members
-                    .iter()
-                    .map(|m| {
-                        json!({
-                            "strip": self.strip_names[m.strip],
-                            "plane": plane(&m.fit),
-                            "point_count": m.point_count,
-                            "indices": m.sample,
-                            "points": m.sample.iter().map(|&k| world(&xyz(m.strip, k))).collect::<Vec<_>>(),
-                        })
+                .members
+                .iter()
+                .map(|m| {
+                    json!({
+                        "strip": self.strip_names[m.strip],
+                        "plane": plane(&m.fit),
+                        "point_count": m.point_count,
+                        "indices": m.sample,
+                        "points": m.sample.iter().map(|&k| world(&xyz(m.strip, k))).collect::<Vec<_>>(),
                     })
-                    .collect();
+                })
+                .collect();
             json!({
                 "id": i,
                 "plane": plane(&t.fit),

@@ -222,7 +222,7 @@ pub fn adjust_project_on(
         },
     )?;
     let sensor = Sensor::load(&project.sensor)?;
-    let patches = set.planes.iter().filter(|p| p.control_patch).count();
+    let patches = set.control_patch_count();
     reporter.message(&format!(
         "adjusting {} plane points of {} tie planes and {} control patches ({} with control) in {} strips: {} unknowns",
         set.points.len(),
@@ -463,9 +463,9 @@ pub fn adjusted_strip_spec(
         .collect();
     tags.sort_by_key(|t| t.0);
     tags.dedup_by_key(|t| t.0);
-    let covariance = match strip_knot_covariance(sensor, u, s, k) {
+    let covariance = match strip_knot_covariance(sensor, u, s, k)? {
         Some(kc) => kc
-            .intervals
+            .intervals()
             .iter()
             .flat_map(|c| (0..441).map(|i| c[(i / 21, i % 21)]))
             .collect(),
@@ -532,14 +532,13 @@ pub fn write_adjusted_strip(
             &spec.covariance,
         )))
     } else {
-        ParameterCovariance::WithKnots(Box::new(KnotCovariance {
-            knots: spec.knot_times.clone(),
-            intervals: spec
-                .covariance
+        ParameterCovariance::WithKnots(Box::new(KnotCovariance::new(
+            spec.knot_times.clone(),
+            spec.covariance
                 .chunks_exact(441)
                 .map(nalgebra::SMatrix::<f64, 21, 21>::from_row_slice)
                 .collect(),
-        }))
+        )?))
     };
     let adjustment = Arc::new(StripAdjustment {
         trajectory_correction: TrajectoryCorrection {

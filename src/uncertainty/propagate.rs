@@ -43,9 +43,34 @@ pub enum ParameterCovariance {
 #[derive(Debug, Clone, PartialEq)]
 pub struct KnotCovariance {
     /// Knot times (GPS s, ascending; at least two).
-    pub knots: Vec<f64>,
+    knots: Vec<f64>,
     /// One block per interval (`knots.len() − 1`).
-    pub intervals: Vec<SMatrix<f64, 21, 21>>,
+    intervals: Vec<SMatrix<f64, 21, 21>>,
+}
+
+impl KnotCovariance {
+    /// One 21 × 21 block per interval of `knots` (at least two, ascending).
+    pub fn new(
+        knots: Vec<f64>,
+        intervals: Vec<SMatrix<f64, 21, 21>>,
+    ) -> crate::Result<KnotCovariance> {
+        if knots.len() < 2
+            || intervals.len() != knots.len() - 1
+            || !knots.windows(2).all(|w| w[0] < w[1])
+        {
+            return Err(crate::Error::Internal(format!(
+                "knot covariance: {} blocks for {} knots (ascending, at least two, one block per interval)",
+                intervals.len(),
+                knots.len()
+            )));
+        }
+        Ok(KnotCovariance { knots, intervals })
+    }
+
+    /// The blocks, one per knot interval.
+    pub fn intervals(&self) -> &[SMatrix<f64, 21, 21>] {
+        &self.intervals
+    }
 }
 
 impl ParameterCovariance {
@@ -130,9 +155,8 @@ pub fn covariance_ned(
                 _ => j.obs[i - 15] * a,
             });
             let jp = SMatrix::<f64, 3, 21>::from_columns(&cols);
-            if let Some(block) = kc.intervals.get(k) {
-                add_full(&mut c, &(jp * block * jp.transpose()));
-            }
+            // `locate` gives an interval of the knots, and `new` one block per interval.
+            add_full(&mut c, &(jp * kc.intervals[k] * jp.transpose()));
         }
     }
     c.m21 = c.m12;
@@ -289,10 +313,9 @@ mod tests {
     #[test]
     fn knot_covariance_interpolates_between_the_knots() {
         let (j, sig, c21) = setup();
-        let kc = ParameterCovariance::WithKnots(Box::new(KnotCovariance {
-            knots: vec![100.0, 104.0],
-            intervals: vec![c21],
-        }));
+        let kc = ParameterCovariance::WithKnots(Box::new(
+            KnotCovariance::new(vec![100.0, 104.0], vec![c21]).unwrap(),
+        ));
         for (time, right) in [(100.0, false), (104.0, true), (90.0, false), (110.0, true)] {
             let pick = |i: usize| {
                 if i < 9 {

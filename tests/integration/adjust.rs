@@ -185,17 +185,21 @@ fn control_patches_tie_strips_to_surveyed_ground() {
     );
     // A blunder on a control plane that only a control patch carries (25 cm, 25 σ, and within
     // the matching tolerance): the adjustment leaves that control out, and the rest holds.
-    let id = planes["control_patches"][0]["control"][0]
-        .as_str()
-        .unwrap()
-        .to_string();
-    let on_ties = planes["tie_planes"].as_array().unwrap().iter().any(|t| {
-        t["control"]
+    let on_ties = |id: &str| {
+        planes["tie_planes"]
             .as_array()
             .unwrap()
             .iter()
-            .any(|c| c == id.as_str())
-    });
+            .any(|t| t["control"].as_array().unwrap().iter().any(|c| c == id))
+    };
+    let id = planes["control_patches"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|t| t["control"].as_array().unwrap())
+        .map(|c| c.as_str().unwrap().to_string())
+        .find(|id| !on_ties(id))
+        .expect("a control plane only control patches carry");
     let mut blunder = planes.clone();
     for c in blunder["controls"].as_array_mut().unwrap() {
         if c["id"] == id.as_str() {
@@ -212,7 +216,7 @@ fn control_patches_tie_strips_to_surveyed_ground() {
     );
     let rejected = |doc: &Value| doc["control_planes_rejected"].as_u64().unwrap();
     eprintln!(
-        "control {id} (on tie planes too: {on_ties}) off by 0.25 m: {} rejected, {} before",
+        "control {id} off by 0.25 m: {} rejected, {} before",
         rejected(&c),
         rejected(&a)
     );
