@@ -5,6 +5,7 @@
 //! (rayon; georeferencing on the GPU instead with `device`), and a writer encodes the points. At most a few chunks are alive at once, whatever
 //! the strip's size; the output appears under its name only when complete.
 
+use std::cell::RefCell;
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
@@ -12,7 +13,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::cpu::{GeorefPoint, SigmaModel, georeference_par};
+use super::cpu::{GeorefPoint, SigmaModel, georeference};
 use super::output::OutputFrame;
 use super::precision_map::{MapPlane, PrecisionMap};
 use super::representable::{self, Files, Grid};
@@ -29,7 +30,7 @@ use crate::observations::{
 };
 use crate::sensor::{Sensor, SensorModel};
 use crate::trajectory::plausible::{self, Gaps};
-use crate::trajectory::{TimeWindow, Trajectory};
+use crate::trajectory::{Interpolator, TimeWindow, Trajectory};
 use crate::uncertainty::ParameterCovariance;
 use crate::{Error, Result};
 
@@ -154,12 +155,23 @@ pub struct GeorefReport {
     pub seconds: f64,
 }
 
-/// One computed chunk on its way to the writer.
-struct Batch {
+/// One block of a chunk, computed on one core ([`Compute::block`]).
+#[derive(Default)]
+struct Block {
+    /// The block's records, when encoded as it was computed.
+    records: Option<Records>,
+    /// Otherwise its LAS points, and `dims` extra values per point, point after point.
     points: Vec<LasPoint>,
-    /// `dims` values per point, point after point.
     extras: Vec<f32>,
     dims: usize,
+    /// Pulses outside the trajectory, and the block index of the first.
+    outside: u64,
+    first_outside: Option<usize>,
+    /// The first point the output's grid cannot hold: its pulse's block index, the point, the
+    /// axis.
+    misfit: Option<(usize, LasPoint, usize)>,
+    /// An encoding failure after the grid check (a bug).
+    error: Option<Error>,
 }
 
 /// Runs the job; `progress` is called with (pulses done, pulses in all) after each chunk.
@@ -577,49 +589,71 @@ impl Compute<'_> {
     ) -> Result<(u64, u64, Option<u64>)> {
         let interp = self.trajectory.interpolator();
         let (mut pulses, mut outside, mut first_outside) = (0u64, 0u64, None);
-        let mut geo = Vec::new();
+        let mut gpu_geo = Vec::new();
+        // Without tags or a precision map, which need the points in order, each block is
+        // encoded where it is projected.
+        let encode = self.tags.is_none() && self.map.is_none();
         for chunk in rx {
             crate::cancel::check()?;
             let mut chunk = chunk?;
             self.screen(&mut chunk, pulses)?;
-            geo.clear();
-            geo.resize(chunk.len(), GeorefPoint::default());
             // The GPU kernel models line scanners (ψ = 0); chunks with an along-track angle
             // (recovered observations) run on the f64 CPU path.
-            let missed = match &mut self.gpu {
+            let on_gpu = match &mut self.gpu {
                 Some((g, host)) if chunk.iter().all(|p| p.along_track_deg == 0.0) => {
-                    g.run(host, &chunk, &mut geo)?
+                    gpu_geo.clear();
+                    gpu_geo.resize(chunk.len(), GeorefPoint::default());
+                    g.run(host, &chunk, &mut gpu_geo)?;
+                    true
                 }
-                _ => georeference_par(self.model, self.sigma, &interp, &chunk, &mut geo),
+                _ => false,
             };
-            if missed > 0 && first_outside.is_none() {
-                let i = geo.iter().position(|g| !g.valid).unwrap_or(0);
-                first_outside = Some(pulses + i as u64 + 1);
-            }
+            let this = &*self;
+            let mut blocks: Vec<Block> = chunk
+                .par_chunks(BLOCK)
+                .enumerate()
+                .map(|(b, pulses)| {
+                    let geo = on_gpu.then(|| &gpu_geo[b * BLOCK..b * BLOCK + pulses.len()]);
+                    this.block(pulses, geo, &interp, encode)
+                })
+                .collect();
             let before = pulses;
             pulses += chunk.len() as u64;
-            outside += missed;
-            let mut batch = self.batch(&chunk, &geo);
-            self.check_representable(&chunk, &geo, &batch, before)?;
-            self.add_tags(&mut batch);
-            if let Some(map) = self.map {
-                let mut map = map.lock().expect("precision map lock");
-                let grid = self.frame.horizontal() == Horizontal::Projected;
-                for (p, e) in batch
-                    .points
-                    .iter()
-                    .zip(batch.extras.chunks_exact(batch.dims))
+            for (b, block) in blocks.iter_mut().enumerate() {
+                if let Some(e) = block.error.take() {
+                    return Err(e);
+                }
+                outside += block.outside;
+                if first_outside.is_none()
+                    && let Some(i) = block.first_outside
                 {
-                    let xyz = [p.x, p.y, p.z];
-                    let xyz = if grid {
-                        xyz
-                    } else {
-                        self.frame.to_ecef(xyz).unwrap_or(xyz)
-                    };
-                    map.add(xyz, e[3] as f64, e[4] as f64);
+                    first_outside = Some(before + (b * BLOCK + i) as u64 + 1);
+                }
+                if let Some((i, point, axis)) = &block.misfit {
+                    let i = b * BLOCK + i;
+                    return Err(representable::error(
+                        &self.files,
+                        &self.grid,
+                        before + i as u64 + 1,
+                        &chunk[i],
+                        point,
+                        *axis,
+                    ));
                 }
             }
-            if tx.send(self.encode(&batch)?).is_err() {
+            let records = if encode {
+                blocks.into_iter().filter_map(|b| b.records).collect()
+            } else {
+                for block in &mut blocks {
+                    self.add_tags(block);
+                    self.add_to_map(block);
+                }
+                blocks
+                    .par_iter()
+                    .map(|b| self.encode(b))
+                    .collect::<Result<Vec<_>>>()?
+            };
+            if tx.send(records).is_err() {
                 break; // the writer failed; its error is reported by the caller
             }
             progress(pulses);
@@ -659,118 +693,109 @@ impl Compute<'_> {
         Ok(())
     }
 
-    /// An error naming the input of the first point of `batch` that the output cannot hold
-    /// (`before`: pulses of the earlier chunks).
-    fn check_representable(
+    /// One block of [`BLOCK`] pulses, from the pulses to LAS records in one pass on one core:
+    /// georeferenced (unless the GPU gave `geo`), projected with the block's own projection
+    /// ([`OutputFrame::for_block`]), checked against the output's grid (the first point it
+    /// cannot hold stops the block, to be blamed on its input), and with `encode` encoded;
+    /// otherwise the points are kept for the steps that need them in order.
+    fn block(
         &self,
-        chunk: &[Pulse],
-        geo: &[GeorefPoint],
-        batch: &Batch,
-        before: u64,
-    ) -> Result<()> {
-        let Some((k, axis)) = batch
-            .points
-            .par_iter()
-            .enumerate()
-            .filter_map(|(k, p)| self.grid.misfit(p).map(|a| (k, a)))
-            .find_first(|_| true)
-        else {
-            return Ok(());
-        };
-        // The k-th valid pulse of the chunk gave the k-th point.
-        let i = (0..chunk.len())
-            .filter(|&i| geo[i].valid)
-            .nth(k)
-            .unwrap_or(0);
-        Err(representable::error(
-            &self.files,
-            &self.grid,
-            before + i as u64 + 1,
-            &chunk[i],
-            &batch.points[k],
-            axis,
-        ))
-    }
-
-    /// LAS points (and σ extras) of the valid pulses, in order: blocks of [`BLOCK`] pulses on
-    /// the rayon pool, each with its own projection ([`OutputFrame::for_block`]).
-    fn batch(&self, chunk: &[Pulse], geo: &[GeorefPoint]) -> Batch {
-        let dims = if self.sigma.is_some() {
-            SIGMA_DIMS.len()
-        } else {
-            0
-        };
-        let blocks: Vec<(Vec<LasPoint>, Vec<f32>)> = chunk
-            .par_chunks(BLOCK)
-            .zip(geo.par_chunks(BLOCK))
-            .map(|(pulses, geo)| {
-                let valid = || pulses.iter().zip(geo).filter(|(_, g)| g.valid);
-                let projection = self.frame.for_block(valid().map(|(_, g)| g.ecef));
-                let mut points = Vec::with_capacity(pulses.len());
-                let mut extras = Vec::with_capacity(pulses.len() * dims);
-                for (p, g) in valid() {
-                    if dims == 0 {
-                        points.push(self.las_point(p, g, projection.project(g.ecef)));
-                        continue;
-                    }
-                    let (xyz, s) = projection.project_covariance(g.ecef, &g.covariance());
-                    points.push(self.las_point(p, g, xyz));
-                    extras.extend_from_slice(&[
-                        s.sigma[0] as f32,
-                        s.sigma[1] as f32,
-                        s.sigma[2] as f32,
-                        s.total_thu as f32,
-                        s.total_tvu as f32,
-                    ]);
-                }
-                (points, extras)
-            })
-            .collect();
-        let n = blocks.iter().map(|b| b.0.len()).sum();
-        let mut batch = Batch {
-            points: Vec::with_capacity(n),
-            extras: Vec::with_capacity(n * dims),
-            dims,
-        };
-        for (points, extras) in blocks {
-            batch.points.extend_from_slice(&points);
-            batch.extras.extend_from_slice(&extras);
+        pulses: &[Pulse],
+        geo: Option<&[GeorefPoint]>,
+        interp: &Interpolator<'_>,
+        encode: bool,
+    ) -> Block {
+        thread_local! {
+            /// Each worker's georeferenced block, kept between blocks.
+            static GEO: RefCell<Vec<GeorefPoint>> = const { RefCell::new(Vec::new()) };
         }
-        batch
-    }
-
-    /// The batch's LAS records, encoded in blocks of [`BLOCK`] points on the rayon pool. Every
-    /// point fits the grid: [`Compute::check_representable`] has seen them all.
-    fn encode(&self, batch: &Batch) -> Result<Vec<Records>> {
-        let d = batch.dims;
-        batch
-            .points
-            .par_chunks(BLOCK)
-            .enumerate()
-            .map(|(b, points)| {
-                let mut records = self.encoder.records(points.len());
-                for (k, p) in points.iter().enumerate() {
-                    let i = b * BLOCK + k;
-                    // `push` refuses extras of the wrong length, so a short slice cannot pass.
-                    let extras = batch.extras.get(i * d..(i + 1) * d).unwrap_or(&[]);
-                    self.encoder.push(&mut records, p, extras).map_err(|axis| {
-                        Error::Internal(format!(
-                            "point {i} of a chunk does not fit the LAS grid (axis {axis}) after the grid check"
-                        ))
-                    })?;
+        GEO.with_borrow_mut(|buffer| {
+            let geo = match geo {
+                Some(g) => g,
+                None => {
+                    buffer.clear();
+                    buffer.resize(pulses.len(), GeorefPoint::default());
+                    georeference(self.model, self.sigma, &mut interp.clone(), pulses, buffer);
+                    &buffer[..]
                 }
-                Ok(records)
-            })
-            .collect()
+            };
+            let mut block = Block {
+                dims: if self.sigma.is_some() {
+                    SIGMA_DIMS.len()
+                } else {
+                    0
+                },
+                ..Block::default()
+            };
+            if encode {
+                block.records = Some(self.encoder.records(pulses.len()));
+            } else {
+                block.points.reserve(pulses.len());
+                block.extras.reserve(pulses.len() * block.dims);
+            }
+            let valid = || geo.iter().enumerate().filter(|(_, g)| g.valid);
+            block.outside = (pulses.len() - valid().count()) as u64;
+            block.first_outside = geo.iter().position(|g| !g.valid);
+            let projection = self.frame.for_block(valid().map(|(_, g)| g.ecef));
+            for (i, g) in valid() {
+                let (point, sigma) = if block.dims == 0 {
+                    (
+                        self.las_point(&pulses[i], g, projection.project(g.ecef)),
+                        [0.0; 5],
+                    )
+                } else {
+                    let (xyz, s) = projection.project_covariance(g.ecef, &g.covariance());
+                    let sigma = [s.sigma[0], s.sigma[1], s.sigma[2], s.total_thu, s.total_tvu];
+                    (self.las_point(&pulses[i], g, xyz), sigma.map(|v| v as f32))
+                };
+                if let Some(axis) = self.grid.misfit(&point) {
+                    block.misfit = Some((i, point, axis));
+                    break;
+                }
+                let extras = &sigma[..block.dims];
+                let pushed = match &mut block.records {
+                    Some(records) => self.encoder.push(records, &point, extras).is_ok(),
+                    None => {
+                        block.points.push(point);
+                        block.extras.extend_from_slice(extras);
+                        true
+                    }
+                };
+                if !pushed {
+                    block.error = Some(Error::Internal(
+                        "a point does not fit the LAS grid after the grid check".into(),
+                    ));
+                    break;
+                }
+            }
+            block
+        })
     }
 
-    /// Appends `plane_id` and `residual` to every point of the batch.
-    fn add_tags(&mut self, batch: &mut Batch) {
+    /// A kept block's LAS records. Every point fits the grid: [`Compute::block`] has seen them
+    /// all.
+    fn encode(&self, block: &Block) -> Result<Records> {
+        let d = block.dims;
+        let mut records = self.encoder.records(block.points.len());
+        for (i, p) in block.points.iter().enumerate() {
+            // `push` refuses extras of the wrong length, so a short slice cannot pass.
+            let extras = block.extras.get(i * d..(i + 1) * d).unwrap_or(&[]);
+            self.encoder.push(&mut records, p, extras).map_err(|axis| {
+                Error::Internal(format!(
+                    "point {i} of a block does not fit the LAS grid (axis {axis}) after the grid check"
+                ))
+            })?;
+        }
+        Ok(records)
+    }
+
+    /// Appends `plane_id` and `residual` to every point of the block (blocks in order).
+    fn add_tags(&mut self, block: &mut Block) {
         let Some(tags) = self.tags else { return };
-        let dims = batch.dims + 2;
-        let mut extras = Vec::with_capacity(batch.points.len() * dims);
-        for k in 0..batch.points.len() {
-            extras.extend_from_slice(&batch.extras[k * batch.dims..(k + 1) * batch.dims]);
+        let dims = block.dims + 2;
+        let mut extras = Vec::with_capacity(block.points.len() * dims);
+        for k in 0..block.points.len() {
+            extras.extend_from_slice(&block.extras[k * block.dims..(k + 1) * block.dims]);
             let index = self.written + k as u64;
             while self.tag_cursor < tags.len() && tags[self.tag_cursor].0 < index {
                 self.tag_cursor += 1;
@@ -782,9 +807,29 @@ impl Compute<'_> {
                 _ => extras.extend_from_slice(&[-1.0, 0.0]),
             }
         }
-        self.written += batch.points.len() as u64;
-        batch.extras = extras;
-        batch.dims = dims;
+        self.written += block.points.len() as u64;
+        block.extras = extras;
+        block.dims = dims;
+    }
+
+    /// Adds the block's THU and TVU to the precision map, when one is drawn.
+    fn add_to_map(&self, block: &Block) {
+        let Some(map) = self.map else { return };
+        let mut map = map.lock().expect("precision map lock");
+        let grid = self.frame.horizontal() == Horizontal::Projected;
+        for (p, e) in block
+            .points
+            .iter()
+            .zip(block.extras.chunks_exact(block.dims))
+        {
+            let xyz = [p.x, p.y, p.z];
+            let xyz = if grid {
+                xyz
+            } else {
+                self.frame.to_ecef(xyz).unwrap_or(xyz)
+            };
+            map.add(xyz, e[3] as f64, e[4] as f64);
+        }
     }
 
     #[inline]
