@@ -33,6 +33,7 @@ use crate::georef::pipeline::{ADJUSTMENT_DIMS, SIGMA_DIMS, StripAdjustment};
 use crate::io::atomic::TempPath;
 use crate::io::las::{las_read_err, las_write_err};
 use crate::io::laz_records::LazRecordWriter;
+use crate::io::writeback::Writeback;
 use crate::sensor::{Sensor, SensorModel};
 use crate::trajectory::Interpolator;
 use crate::trajectory::plausible;
@@ -243,7 +244,7 @@ pub fn run_rewrite(
         .map_err(|e| Error::Internal(e.to_string()))?;
 
     let mut temp = TempPath::new(&job.output)?;
-    let file = BufWriter::with_capacity(1 << 20, temp.create()?);
+    let file = BufWriter::with_capacity(1 << 20, Writeback::new(temp.create()?));
     let writer = if out_header.point_format().is_compressed {
         Output::Laz(Box::new(LazRecordWriter::new(
             file,
@@ -736,8 +737,8 @@ fn read_chunks(path: &Path, tx: SyncSender<Result<Chunk>>) {
 /// The output file's writer: the `las` crate's for LAS; for LAZ laz-rs's parallel compressor,
 /// which `las::Writer` drives on one thread ([`LazRecordWriter`]).
 enum Output {
-    Las(las::Writer<BufWriter<File>>),
-    Laz(Box<LazRecordWriter<BufWriter<File>>>),
+    Las(las::Writer<BufWriter<Writeback>>),
+    Laz(Box<LazRecordWriter<BufWriter<Writeback>>>),
 }
 
 fn write_chunks(writer: Output, path: &Path, rx: Receiver<las::PointData>) -> Result<File> {
@@ -759,5 +760,7 @@ fn write_chunks(writer: Output, path: &Path, rx: Receiver<las::PointData>) -> Re
         }
     };
     file.into_inner()
-        .map_err(|e| Error::io(path, e.into_error()))
+        .map_err(|e| Error::io(path, e.into_error()))?
+        .finish()
+        .map_err(|e| Error::io(path, e))
 }

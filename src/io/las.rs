@@ -552,7 +552,8 @@ impl LasWriter {
                 let file = file
                     .into_inner()
                     .map_err(|e| Error::io(&tmp, e.into_error()))?
-                    .into_inner();
+                    .finish()
+                    .map_err(|e| Error::io(&tmp, e))?;
                 (file, raw)
             }
             Some(Backend::Laz {
@@ -567,7 +568,8 @@ impl LasWriter {
                     .into_inner()
                     .into_inner()
                     .map_err(|e| Error::io(&tmp, e.into_error()))?
-                    .into_inner();
+                    .finish()
+                    .map_err(|e| Error::io(&tmp, e))?;
                 (file, raw)
             }
         };
