@@ -4,7 +4,9 @@
     python3 benches/peers.py [--rigor target/release/rigor] [--strip DIR] [--repeat 3]
 
 DIR holds a strip from `rigor simulate --preset strip` (made in a temporary folder when not
-given). Timed, best of `--repeat`, wall clock:
+given). Timed, wall clock, in `--repeat` rounds that run each case once in turn (so that a
+slow minute of a shared VM slows every case alike); the best and the median of the rounds are
+reported, and the ratios of both:
 
 - rigor georef, binary observations -> UTM with sigma -> LAS, and -> LAZ (the whole process:
   start, trajectory load, reading, computing, writing);
@@ -26,20 +28,26 @@ import time
 from pathlib import Path
 
 
-def best(repeat, f):
-    times = []
+def timed(f):
+    t = time.perf_counter()
+    f()
+    return time.perf_counter() - t
+
+
+def rounds(repeat, cases):
+    """Each case once per round, `repeat` rounds; {name: (best, median)}."""
+    times = {name: [] for name in cases}
     for _ in range(repeat):
-        t = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        for name, f in cases.items():
+            times[name].append(timed(f))
+    return {name: (min(t), sorted(t)[len(t) // 2]) for name, t in times.items()}
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--rigor", default="target/release/rigor")
     ap.add_argument("--strip")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--cores", help="pin every run to these CPUs (taskset -c)")
     args = ap.parse_args()
 
@@ -63,42 +71,45 @@ def main():
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
     las_out, laz_out, ecef_out = work / "u.las", work / "u.laz", work / "e.las"
-    t_las = best(args.repeat, lambda: georef(las_out))
-    t_laz = best(args.repeat, lambda: georef(laz_out))
+    georef(las_out)
     georef(ecef_out, crs="ecef", extra=["--no-uncertainty"])
 
     las = laspy.read(str(las_out))
     n = len(las.points)
     peer_laz = work / "peer.laz"
-
-    def laspy_write():
-        las.write(str(peer_laz), laz_backend=laspy.LazBackend.LazrsParallel)
-
-    t_laspy = best(args.repeat, laspy_write)
-
     e = laspy.read(str(ecef_out))
     x, y, z = (np.asarray(e.x), np.asarray(e.y), np.asarray(e.z))
     to_utm = Transformer.from_crs("EPSG:4978", "EPSG:32632")
-    t_proj = best(args.repeat, lambda: to_utm.transform(x, y, z))
 
+    t = rounds(args.repeat, {
+        "las": lambda: georef(las_out),
+        "laz": lambda: georef(laz_out),
+        "laspy": lambda: las.write(str(peer_laz), laz_backend=laspy.LazBackend.LazrsParallel),
+        "proj": lambda: to_utm.transform(x, y, z),
+    })
     rows = {
         "points": n,
-        "rigor_utm_sigma_las_s": t_las,
-        "rigor_utm_sigma_laz_s": t_laz,
-        "laspy_lazrs_parallel_write_laz_s": t_laspy,
-        "pyproj_ecef_to_utm_s": t_proj,
-        "ratio_laz_to_laspy": t_laz / t_laspy,
-        "ratio_las_to_proj": t_las / t_proj,
+        "rounds": args.repeat,
+        "rigor_utm_sigma_las_s": t["las"],
+        "rigor_utm_sigma_laz_s": t["laz"],
+        "laspy_lazrs_parallel_write_laz_s": t["laspy"],
+        "pyproj_ecef_to_utm_s": t["proj"],
+        "ratio_laz_to_laspy": [t["laz"][i] / t["laspy"][i] for i in (0, 1)],
+        "ratio_las_to_proj": [t["las"][i] / t["proj"][i] for i in (0, 1)],
         "cores": args.cores or str(os.cpu_count()),
         "load": os.getloadavg()[0],
     }
-    print(f"{n} points (cores {rows['cores']}, load {rows['load']:.1f}), best of {args.repeat}:")
-    print(f"  rigor georef -> UTM + sigma -> LAS   {t_las:.3f} s  ({n / t_las / 1e6:.2f} M/s)")
-    print(f"  rigor georef -> UTM + sigma -> LAZ   {t_laz:.3f} s  ({n / t_laz / 1e6:.2f} M/s)")
-    print(f"  laspy + lazrs (parallel) write LAZ   {t_laspy:.3f} s")
-    print(f"  pyproj ECEF -> UTM, one thread       {t_proj:.3f} s")
-    print(f"  LAZ: {rows['ratio_laz_to_laspy']:.2f}x laspy (target <= 1.3);"
-          f" LAS: {rows['ratio_las_to_proj']:.2f}x PROJ (target <= 1.0)")
+    print(f"{n} points (cores {rows['cores']}, load {rows['load']:.1f}), {args.repeat} rounds,"
+          " best / median:")
+    for key, label in [("las", "rigor georef -> UTM + sigma -> LAS"),
+                       ("laz", "rigor georef -> UTM + sigma -> LAZ"),
+                       ("laspy", "laspy + lazrs (parallel) write LAZ"),
+                       ("proj", "pyproj ECEF -> UTM, one thread")]:
+        b, m = t[key]
+        print(f"  {label:36s} {b:.3f} / {m:.3f} s  ({n / b / 1e6:.2f} M/s best)")
+    rl, rp = rows["ratio_laz_to_laspy"], rows["ratio_las_to_proj"]
+    print(f"  LAZ: {rl[0]:.2f} / {rl[1]:.2f}x laspy (target <= 1.3);"
+          f" LAS: {rp[0]:.2f} / {rp[1]:.2f}x PROJ (target <= 1.0)")
     (work / "peers.json").write_text(json.dumps(rows, indent=2))
     print(f"  ({work / 'peers.json'})")
 
