@@ -7,8 +7,7 @@
 //! calls `fdatasync` on a duplicate of the descriptor while the writer goes on. Only a
 //! descriptor sync helps: `sync_file_range(SYNC_FILE_RANGE_WRITE)` (the first version) queues
 //! the pages but not the device's cache flush, and on the development VM (ext4 on virtio) the
-//! final `fsync` of a 50 MB file still took 70–90 ms after it, 3–5 ms after rolling
-//! `fdatasync`s (measured with the same writes and pauses).
+//! final `fsync` of a 50 MB LAS still took ~60 ms after it, ~9 ms after rolling `fdatasync`s.
 //!
 //! A duplicate descriptor shares the open file's error state, so an error a helper's sync
 //! reports would not be reported again by the final one: the helper keeps it, and
