@@ -131,4 +131,29 @@ mod tests {
         assert_eq!(back[block.len() * 3 + 7], 7);
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    /// A background sync's error reaches `finish` (the final sync would not see it again): a
+    /// pipe takes writes but refuses `fdatasync` (EINVAL).
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_failed_background_sync_fails_finish() {
+        use std::os::fd::FromRawFd;
+        let mut fds = [0; 2];
+        // SAFETY: `fds` has room for the two descriptors `pipe` writes.
+        assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
+        // SAFETY: both descriptors were just opened and are owned by these files alone.
+        let (mut read, write) = unsafe { (File::from_raw_fd(fds[0]), File::from_raw_fd(fds[1])) };
+        let drain = std::thread::spawn(move || {
+            let mut sink = Vec::new();
+            read.read_to_end(&mut sink).map(|_| sink.len())
+        });
+        let mut w = Writeback::new(write);
+        let block = vec![7u8; 1 << 20];
+        for _ in 0..9 {
+            w.write_all(&block).unwrap(); // past 8 MiB: one background sync
+        }
+        let e = w.finish().expect_err("the pipe's fdatasync fails");
+        assert_eq!(e.raw_os_error(), Some(libc::EINVAL));
+        assert_eq!(drain.join().unwrap().unwrap(), 9 << 20);
+    }
 }
