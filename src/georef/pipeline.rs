@@ -257,7 +257,7 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
         None => None,
     };
 
-    let (pulse_tx, pulse_rx) = sync_channel::<Result<Vec<Pulse>>>(2);
+    let (pulse_tx, pulse_rx) = sync_channel::<Result<Chunk>>(2);
     let (batch_tx, batch_rx) = sync_channel::<Vec<Records>>(2);
     let grid = Grid {
         offset: options.offset,
@@ -269,7 +269,8 @@ pub fn run(job: &GeorefJob, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Geor
     let check = PulseCheck::with_sensor(&sensor);
 
     let (computed, writer) = std::thread::scope(|s| {
-        s.spawn(move || read_chunks(&observations, check, pulse_tx));
+        let limits = sensor.limits;
+        s.spawn(move || read_chunks(&observations, check, limits, pulse_tx));
         let writing = s.spawn(move || write_batches(writer, batch_rx));
         let report = |done| progress(done, summary.count);
         let mut stage = Compute {
@@ -501,12 +502,30 @@ fn csd_sources(job: &GeorefJob) -> Result<(Sensor, ObservationSummary, Trajector
     let header = csd::CsdReader::open(&job.observations)?.header().clone();
     let sensor = csd::sensor(&header, job.sensor.as_deref())?;
     let summary = summarize(&job.observations)?;
-    let trajectory = csd::trajectory(&job.observations)?;
+    let trajectory = csd::overview(&job.observations, OVERVIEW_STEP_S)?;
     let gaps = plausible::check(&job.observations, &trajectory, &sensor.limits, false)?;
     Ok((sensor, summary, trajectory, gaps))
 }
 
-fn read_chunks(path: &std::path::Path, check: PulseCheck, tx: SyncSender<Result<Vec<Pulse>>>) {
+/// One chunk of pulses from the reader, and for an Optech CSD the poses of its records (the
+/// strip's trajectory is then only an [`OVERVIEW_STEP_S`] overview).
+struct Chunk {
+    pulses: Vec<Pulse>,
+    poses: Option<Trajectory>,
+}
+
+/// Epoch spacing of a CSD's overview trajectory (s): an SBET's 200 Hz, so that rates, gaps
+/// and the strip's span are judged as for one, in memory of the flight's duration.
+const OVERVIEW_STEP_S: f64 = 0.005;
+
+/// Reads the chunks; a CSD's poses are checked per chunk as a trajectory's epochs are
+/// (`limits`), every one of them.
+fn read_chunks(
+    path: &std::path::Path,
+    check: PulseCheck,
+    limits: Limits,
+    tx: SyncSender<Result<Chunk>>,
+) {
     let mut reader = match ObservationReader::open(path) {
         Ok(r) => r,
         Err(e) => {
@@ -515,23 +534,28 @@ fn read_chunks(path: &std::path::Path, check: PulseCheck, tx: SyncSender<Result<
         }
     };
     reader.set_check(check);
+    reader.track_poses();
     let mut first = true;
     loop {
         // A short first chunk starts the compute stage, and after it the writer, sooner.
         let size = if first { CHUNK / 8 } else { CHUNK };
         first = false;
-        let mut chunk = Vec::with_capacity(size);
-        match reader.read_chunk(&mut chunk, size) {
+        let mut pulses = Vec::with_capacity(size);
+        let chunk = match reader.read_chunk(&mut pulses, size) {
             Ok(0) => return,
             Ok(_) => {
-                if tx.send(Ok(chunk)).is_err() {
-                    return;
+                let poses = reader.take_poses();
+                match &poses {
+                    Some(p) => plausible::check(path, p, &limits, false).map(|_| ()),
+                    None => Ok(()),
                 }
+                .map(|()| Chunk { pulses, poses })
             }
-            Err(e) => {
-                let _ = tx.send(Err(e));
-                return;
-            }
+            Err(e) => Err(e),
+        };
+        let failed = chunk.is_err();
+        if tx.send(chunk).is_err() || failed {
+            return;
         }
     }
 }
@@ -583,7 +607,7 @@ impl Compute<'_> {
     /// Returns (pulses, outside, first outside record).
     fn run(
         &mut self,
-        rx: Receiver<Result<Vec<Pulse>>>,
+        rx: Receiver<Result<Chunk>>,
         tx: SyncSender<Vec<Records>>,
         progress: &(dyn Fn(u64) + Sync),
     ) -> Result<(u64, u64, Option<u64>)> {
@@ -595,12 +619,21 @@ impl Compute<'_> {
         let encode = self.tags.is_none() && self.map.is_none();
         for chunk in rx {
             crate::cancel::check()?;
-            let mut chunk = chunk?;
+            let Chunk {
+                pulses: mut chunk,
+                poses,
+            } = chunk?;
             self.screen(&mut chunk, pulses)?;
-            // The GPU kernel models line scanners (ψ = 0); chunks with an along-track angle
-            // (recovered observations) run on the f64 CPU path.
+            // A CSD's chunk carries the pose of each of its pulses.
+            let own = poses.as_ref().map(Trajectory::interpolator);
+            let interp = own.as_ref().unwrap_or(&interp);
+            // The GPU kernel models line scanners (ψ = 0) on the strip's trajectory; chunks
+            // with an along-track angle (recovered observations) or their own poses run on
+            // the f64 CPU path.
             let on_gpu = match &mut self.gpu {
-                Some((g, host)) if chunk.iter().all(|p| p.along_track_deg == 0.0) => {
+                Some((g, host))
+                    if own.is_none() && chunk.iter().all(|p| p.along_track_deg == 0.0) =>
+                {
                     gpu_geo.clear();
                     gpu_geo.resize(chunk.len(), GeorefPoint::default());
                     g.run(host, &chunk, &mut gpu_geo)?;
@@ -614,7 +647,7 @@ impl Compute<'_> {
                 .enumerate()
                 .map(|(b, pulses)| {
                     let geo = on_gpu.then(|| &gpu_geo[b * BLOCK..b * BLOCK + pulses.len()]);
-                    this.block(pulses, geo, &interp, encode)
+                    this.block(pulses, geo, interp, encode)
                 })
                 .collect();
             let before = pulses;

@@ -326,6 +326,9 @@ pub struct CsdReader {
     /// Returns of the last record that did not fit the caller's chunk.
     pending: VecDeque<Pulse>,
     pub(super) check: PulseCheck,
+    /// With [`track_poses`](Self::track_poses): the poses of the records read since the last
+    /// [`take_poses`](Self::take_poses), after the two before them.
+    poses: Option<PoseTrack>,
 }
 
 impl CsdReader {
@@ -355,7 +358,28 @@ impl CsdReader {
             prev_time: None,
             pending: VecDeque::new(),
             check: PulseCheck::default(),
+            poses: None,
         })
+    }
+
+    /// Keeps the pose of every record read from now on, for [`take_poses`](Self::take_poses).
+    pub fn track_poses(&mut self) {
+        self.poses = Some(PoseTrack::default());
+    }
+
+    /// The trajectory of the records read since the last call (the poses of every pulse
+    /// [`read_chunk`](Self::read_chunk) gave since then, each at its own time), begun with the
+    /// two distinct poses before them, so that it always has two epochs and holds the record
+    /// whose returns a chunk boundary split; `None` without
+    /// [`track_poses`](Self::track_poses). Its memory is that of one chunk.
+    pub fn take_poses(&mut self) -> Option<Trajectory> {
+        let track = self.poses.as_mut()?;
+        let keep = track.t.len().saturating_sub(2);
+        let mut next = PoseTrack::default();
+        for i in keep..track.t.len() {
+            next.push_epoch(&track.t, i);
+        }
+        Some(std::mem::replace(track, next).t)
     }
 
     pub fn header(&self) -> &CsdHeader {
@@ -387,6 +411,9 @@ impl CsdReader {
             ));
         }
         self.prev_time = Some(record.time);
+        if let Some(track) = &mut self.poses {
+            track.push(&record);
+        }
         Ok(Some(record))
     }
 
@@ -415,29 +442,36 @@ fn unwrap_angle(prev: f64, raw: f64) -> f64 {
     raw + TAU * ((prev - raw) / TAU).round()
 }
 
-/// The file as a trajectory: one epoch per pulse time, the beam origin's pose (a repeated time
-/// keeps its first record's pose). Angles unwrapped as [`Trajectory`] wants them, no accuracy.
-/// It holds every pulse time (about 56 bytes an epoch, plus some 250 for the interpolator).
-pub fn trajectory(path: &Path) -> Result<Trajectory> {
-    let mut reader = CsdReader::open(path)?;
-    // The count is checked against the file size, so this reserves less than the file holds.
-    let n = reader.header().records as usize;
-    let column = || Vec::with_capacity(n);
-    let mut t = Trajectory {
-        time: column(),
-        lat: column(),
-        lon: column(),
-        height: column(),
-        roll: column(),
-        pitch: column(),
-        heading: column(),
-        accuracy: None,
-    };
-    while let Some(r) = reader.next_record()? {
-        if t.time.last() == Some(&r.time) {
-            continue;
+/// Poses of records collected into a [`Trajectory`]: a repeated time keeps its first record's
+/// pose, angles unwrapped as [`Trajectory`] wants them, no accuracy.
+#[derive(Default)]
+struct PoseTrack {
+    t: Trajectory,
+}
+
+impl PoseTrack {
+    fn push(&mut self, r: &CsdRecord) {
+        self.push_pose(
+            r.time,
+            [r.latitude, r.longitude, r.elevation as f64],
+            [r.roll as f64, r.pitch as f64, r.heading as f64],
+        );
+    }
+
+    /// Epoch `i` of `from`, already unwrapped there.
+    fn push_epoch(&mut self, from: &Trajectory, i: usize) {
+        self.push_pose(
+            from.time[i],
+            [from.lat[i], from.lon[i], from.height[i]],
+            [from.roll[i], from.pitch[i], from.heading[i]],
+        );
+    }
+
+    fn push_pose(&mut self, time: f64, [lat, lon, h]: [f64; 3], [roll, pitch, heading]: [f64; 3]) {
+        let t = &mut self.t;
+        if t.time.last() == Some(&time) {
+            return;
         }
-        let (roll, pitch, heading) = (r.roll as f64, r.pitch as f64, r.heading as f64);
         let (roll, pitch, heading) = match (t.roll.last(), t.pitch.last(), t.heading.last()) {
             (Some(&r0), Some(&p0), Some(&h0)) => (
                 unwrap_angle(r0, roll),
@@ -450,24 +484,58 @@ pub fn trajectory(path: &Path) -> Result<Trajectory> {
                 heading.rem_euclid(TAU),
             ),
         };
-        t.time.push(r.time);
-        t.lat.push(r.latitude);
-        t.lon.push(r.longitude);
-        t.height.push(r.elevation as f64);
+        t.time.push(time);
+        t.lat.push(lat);
+        t.lon.push(lon);
+        t.height.push(h);
         t.roll.push(roll);
         t.pitch.push(pitch);
         t.heading.push(heading);
     }
-    if t.len() < 2 {
-        return Err(Error::file(
-            path,
-            format!(
-                "holds {} distinct pulse time(s); rigor interpolates the pose between pulses and needs at least 2",
-                t.len()
-            ),
-        ));
+
+    fn finish(self, path: &Path) -> Result<Trajectory> {
+        if self.t.len() < 2 {
+            return Err(Error::file(
+                path,
+                format!(
+                    "holds {} distinct pulse time(s); rigor interpolates the pose between pulses and needs at least 2",
+                    self.t.len()
+                ),
+            ));
+        }
+        Ok(self.t)
     }
-    Ok(t)
+}
+
+/// The file as a trajectory: one epoch per pulse time, the beam origin's pose (a repeated time
+/// keeps its first record's pose). Angles unwrapped as [`Trajectory`] wants them, no accuracy.
+/// It holds every pulse time (about 56 bytes an epoch, plus some 250 for the interpolator):
+/// `rigor georef` takes [`overview`] and each chunk's poses instead.
+pub fn trajectory(path: &Path) -> Result<Trajectory> {
+    overview(path, 0.0)
+}
+
+/// The file's trajectory thinned to epochs at least `step` seconds apart (and the last
+/// record's): what the whole strip needs to be judged by (plausibility, gaps, its span and
+/// place), in memory of its duration rather than its pulses. Every record is still read and
+/// checked.
+pub fn overview(path: &Path, step: f64) -> Result<Trajectory> {
+    let mut reader = CsdReader::open(path)?;
+    let mut track = PoseTrack::default();
+    let mut last = None;
+    while let Some(r) = reader.next_record()? {
+        match track.t.time.last() {
+            Some(&t0) if r.time < t0 + step => last = Some(r),
+            _ => {
+                track.push(&r);
+                last = None;
+            }
+        }
+    }
+    if let Some(r) = last {
+        track.push(&r);
+    }
+    track.finish(path)
 }
 
 /// The sensor a CSD implies: its header's boresight, k = 1, lever arm 0, no range or scan-angle

@@ -77,6 +77,23 @@ impl ObservationReader {
         }
     }
 
+    /// A CSD keeps the pose of every record from now on ([`csd::CsdReader::track_poses`]);
+    /// the other forms have none.
+    pub fn track_poses(&mut self) {
+        if let ObservationReader::Csd(r) = self {
+            r.track_poses();
+        }
+    }
+
+    /// A CSD's poses of the records read since the last call
+    /// ([`csd::CsdReader::take_poses`]); `None` for the other forms.
+    pub fn take_poses(&mut self) -> Option<crate::trajectory::Trajectory> {
+        match self {
+            ObservationReader::Csd(r) => r.take_poses(),
+            _ => None,
+        }
+    }
+
     /// The record count when the file says it without being read (binary form; a CSD's header
     /// counts pulses, not returns).
     pub fn count_hint(&self) -> Option<u64> {

@@ -437,3 +437,69 @@ fn info_prints_the_csd_header() {
         assert!(s.contains(w), "{w:?} missing from:\n{s}");
     }
 }
+
+/// A CSD of 150 000 records (a third with a second return), made from the sample's header and
+/// a straight 60 m/s flight with jittery roll: `rigor georef` reads its poses chunk by chunk
+/// (the strip's trajectory is only a 200 Hz overview) and every first return still lies
+/// within the LAS quantum of the independent computation from its own record, across the
+/// chunk boundaries (a second return's record split by one among them).
+#[test]
+fn a_long_csd_streams_its_poses_chunk_by_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = std::fs::read(SAMPLE).unwrap();
+    let n = 150_000usize;
+    let mut bytes = sample[..2048].to_vec();
+    bytes[124..128].copy_from_slice(&(n as u32).to_le_bytes());
+    let (t0, lat0, lon0, heading) = (575_644.0, 0.637_67, -1.440_8, -0.739f64);
+    let dt = 1.4e-5;
+    for i in 0..n {
+        let t = i as f64 * dt;
+        let along = 60.0 * t;
+        let lat = lat0 + along * heading.cos() / 6_371_000.0;
+        let lon = lon0 + along * heading.sin() / (6_371_000.0 * lat0.cos());
+        let scan = 0.35 * (std::f64::consts::TAU * 30.0 * t).sin();
+        let range = 830.0 / scan.cos();
+        let returns = if i % 3 == 0 { 2u8 } else { 1 };
+        bytes.extend_from_slice(&(t0 + t).to_le_bytes());
+        bytes.push(returns);
+        for slot in [range, range + 4.0, 0.0, 0.0] {
+            bytes.extend_from_slice(&(slot as f32).to_le_bytes());
+        }
+        for _ in 0..4 {
+            bytes.extend_from_slice(&100u16.to_le_bytes());
+        }
+        // Plus a jitter of ±0.2 mrad from record to record (16 cm at this range), which only
+        // each record's own pose gives: interpolating a 200 Hz trajectory would miss it.
+        let jitter = 2e-4 * (((i * 7919) % 13) as f64 - 6.0) / 6.0;
+        let roll = 0.01 * (std::f64::consts::TAU * t / 3.0).sin() + jitter;
+        for v in [scan, roll, 0.016, heading] {
+            bytes.extend_from_slice(&(v as f32).to_le_bytes());
+        }
+        bytes.extend_from_slice(&lat.to_le_bytes());
+        bytes.extend_from_slice(&lon.to_le_bytes());
+        bytes.extend_from_slice(&1140.0f32.to_le_bytes());
+    }
+    let path = dir.path().join("long.csd");
+    std::fs::write(&path, &bytes).unwrap();
+    let (boresight, records) = decode(&bytes);
+    assert_eq!(records.len(), n);
+
+    let out = dir.path().join("long.las");
+    let o = georef(&path, &out, "ecef", &["--no-uncertainty"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (points, _) = rigor::io::las::read_points(&out).unwrap();
+    assert_eq!(points.len(), n + n.div_ceil(3));
+    let firsts: Vec<_> = points.iter().filter(|p| p.return_number == 1).collect();
+    assert_eq!(firsts.len(), n);
+    let mut max = 0.0f64;
+    for (p, r) in firsts.iter().zip(&records) {
+        let x = rigorous(&boresight, r);
+        assert_eq!(p.gps_time, r.time);
+        for k in 0..3 {
+            let d = ([p.x, p.y, p.z][k] - x[k]).abs();
+            assert!(d <= 0.5e-3 + 1e-6, "{p:?} vs {x:?}");
+            max = max.max(d);
+        }
+    }
+    eprintln!("long CSD, ECEF LAS: max deviation per axis {max:.3e} m");
+}
