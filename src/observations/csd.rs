@@ -328,7 +328,7 @@ pub struct CsdReader {
     pub(super) check: PulseCheck,
     /// With [`track_poses`](Self::track_poses): the poses of the records read since the last
     /// [`take_poses`](Self::take_poses), after the two before them.
-    poses: Option<PoseTrack>,
+    poses: Option<Box<PoseTrack>>,
 }
 
 impl CsdReader {
@@ -364,7 +364,7 @@ impl CsdReader {
 
     /// Keeps the pose of every record read from now on, for [`take_poses`](Self::take_poses).
     pub fn track_poses(&mut self) {
-        self.poses = Some(PoseTrack::default());
+        self.poses = Some(Box::default());
     }
 
     /// The trajectory of the records read since the last call (the poses of every pulse
@@ -379,7 +379,7 @@ impl CsdReader {
         for i in keep..track.t.len() {
             next.push_epoch(&track.t, i);
         }
-        Some(std::mem::replace(track, next).t)
+        Some(std::mem::replace(track.as_mut(), next).t)
     }
 
     pub fn header(&self) -> &CsdHeader {
