@@ -546,6 +546,15 @@ fn read_chunks(
             Ok(_) => {
                 let poses = reader.take_poses();
                 match &poses {
+                    // Only a first chunk can hold one epoch (later ones begin with two).
+                    Some(p) if p.len() < 2 => Err(Error::file(
+                        path,
+                        format!(
+                            "its first {} returns all share one time, {} s: a CSD's pulses have times of their own",
+                            pulses.len(),
+                            p.time.first().copied().unwrap_or(f64::NAN)
+                        ),
+                    )),
                     Some(p) => plausible::check(path, p, &limits, false).map(|_| ()),
                     None => Ok(()),
                 }

@@ -446,39 +446,8 @@ fn info_prints_the_csd_header() {
 #[test]
 fn a_long_csd_streams_its_poses_chunk_by_chunk() {
     let dir = tempfile::tempdir().unwrap();
-    let sample = std::fs::read(SAMPLE).unwrap();
     let n = 150_000usize;
-    let mut bytes = sample[..2048].to_vec();
-    bytes[124..128].copy_from_slice(&(n as u32).to_le_bytes());
-    let (t0, lat0, lon0, heading) = (575_644.0, 0.637_67, -1.440_8, -0.739f64);
-    let dt = 1.4e-5;
-    for i in 0..n {
-        let t = i as f64 * dt;
-        let along = 60.0 * t;
-        let lat = lat0 + along * heading.cos() / 6_371_000.0;
-        let lon = lon0 + along * heading.sin() / (6_371_000.0 * lat0.cos());
-        let scan = 0.35 * (std::f64::consts::TAU * 30.0 * t).sin();
-        let range = 830.0 / scan.cos();
-        let returns = if i % 3 == 0 { 2u8 } else { 1 };
-        bytes.extend_from_slice(&(t0 + t).to_le_bytes());
-        bytes.push(returns);
-        for slot in [range, range + 4.0, 0.0, 0.0] {
-            bytes.extend_from_slice(&(slot as f32).to_le_bytes());
-        }
-        for _ in 0..4 {
-            bytes.extend_from_slice(&100u16.to_le_bytes());
-        }
-        // Plus a jitter of ±0.2 mrad from record to record (16 cm at this range), which only
-        // each record's own pose gives: interpolating a 200 Hz trajectory would miss it.
-        let jitter = 2e-4 * (((i * 7919) % 13) as f64 - 6.0) / 6.0;
-        let roll = 0.01 * (std::f64::consts::TAU * t / 3.0).sin() + jitter;
-        for v in [scan, roll, 0.016, heading] {
-            bytes.extend_from_slice(&(v as f32).to_le_bytes());
-        }
-        bytes.extend_from_slice(&lat.to_le_bytes());
-        bytes.extend_from_slice(&lon.to_le_bytes());
-        bytes.extend_from_slice(&1140.0f32.to_le_bytes());
-    }
+    let bytes = synthetic_csd(n, 0);
     let path = dir.path().join("long.csd");
     std::fs::write(&path, &bytes).unwrap();
     let (boresight, records) = decode(&bytes);
@@ -502,4 +471,66 @@ fn a_long_csd_streams_its_poses_chunk_by_chunk() {
         }
     }
     eprintln!("long CSD, ECEF LAS: max deviation per axis {max:.3e} m");
+}
+
+/// `n` records of a straight 60 m/s flight with jittery roll, after the sample's header; the
+/// first `repeated` of them at the first record's time, each with its own range.
+fn synthetic_csd(n: usize, repeated: usize) -> Vec<u8> {
+    let sample = std::fs::read(SAMPLE).unwrap();
+    let mut bytes = sample[..2048].to_vec();
+    bytes[124..128].copy_from_slice(&(n as u32).to_le_bytes());
+    let (t0, lat0, lon0, heading) = (575_644.0, 0.637_67, -1.440_8, -0.739f64);
+    let dt = 1.4e-5;
+    for i in 0..n {
+        let t = i.saturating_sub(repeated) as f64 * dt;
+        let along = 60.0 * t;
+        let lat = lat0 + along * heading.cos() / 6_371_000.0;
+        let lon = lon0 + along * heading.sin() / (6_371_000.0 * lat0.cos());
+        let scan = 0.35 * (std::f64::consts::TAU * 30.0 * t).sin();
+        // Repeated times with ranges of their own (identical records are refused as copies).
+        let range = 830.0 / scan.cos() + if i < repeated { i as f64 * 1e-3 } else { 0.0 };
+        let returns = if i % 3 == 0 { 2u8 } else { 1 };
+        bytes.extend_from_slice(&(t0 + t).to_le_bytes());
+        bytes.push(returns);
+        for slot in [range, range + 4.0, 0.0, 0.0] {
+            bytes.extend_from_slice(&(slot as f32).to_le_bytes());
+        }
+        for _ in 0..4 {
+            bytes.extend_from_slice(&100u16.to_le_bytes());
+        }
+        // Plus a jitter of ±0.2 mrad from record to record (16 cm at this range), which only
+        // each record's own pose gives: interpolating a 200 Hz trajectory would miss it.
+        let jitter = 2e-4 * (((i * 7919) % 13) as f64 - 6.0) / 6.0;
+        let roll = 0.01 * (std::f64::consts::TAU * t / 3.0).sin() + jitter;
+        for v in [scan, roll, 0.016, heading] {
+            bytes.extend_from_slice(&(v as f32).to_le_bytes());
+        }
+        bytes.extend_from_slice(&lat.to_le_bytes());
+        bytes.extend_from_slice(&lon.to_le_bytes());
+        bytes.extend_from_slice(&1140.0f32.to_le_bytes());
+    }
+    bytes
+}
+
+/// A CSD whose first chunk of returns shares one time cannot be placed chunk by chunk (one
+/// epoch): exit 2 naming the file, nothing written.
+#[test]
+fn a_csd_whose_first_chunk_has_one_time_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("stuck.csd");
+    std::fs::write(&path, synthetic_csd(20_000, 9_000)).unwrap();
+    let out = dir.path().join("stuck.las");
+    let o = georef(&path, &out, "ecef", &[]);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("stuck.csd") && err.contains("share one time"),
+        "{err}"
+    );
+    assert!(!out.exists());
 }
