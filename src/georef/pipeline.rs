@@ -543,23 +543,12 @@ fn read_chunks(
         let mut pulses = Vec::with_capacity(size);
         let chunk = match reader.read_chunk(&mut pulses, size) {
             Ok(0) => return,
-            Ok(_) => {
-                let poses = reader.take_poses();
-                match &poses {
-                    // Only a first chunk can hold one epoch (later ones begin with two).
-                    Some(p) if p.len() < 2 => Err(Error::file(
-                        path,
-                        format!(
-                            "its first {} returns all share one time, {} s: a CSD's pulses have times of their own",
-                            pulses.len(),
-                            p.time.first().copied().unwrap_or(f64::NAN)
-                        ),
-                    )),
-                    Some(p) => plausible::check(path, p, &limits, false).map(|_| ()),
-                    None => Ok(()),
+            Ok(_) => reader.take_poses().and_then(|poses| {
+                if let Some(p) = &poses {
+                    plausible::check(path, p, &limits, false)?;
                 }
-                .map(|()| Chunk { pulses, poses })
-            }
+                Ok(Chunk { pulses, poses })
+            }),
             Err(e) => Err(e),
         };
         let failed = chunk.is_err();

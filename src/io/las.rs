@@ -232,6 +232,32 @@ impl Stats {
         max: [i32::MIN; 3],
     };
 
+    /// Puts the final counts and bounds into `raw`: the LAS 1.4 counts, and the legacy ones 0
+    /// (formats 6+ are not legacy compatible); the bounds are the stored integers' extremes
+    /// as `world(axis, integer)` decodes them (0 without points).
+    pub(crate) fn finish_header(
+        &self,
+        raw: &mut las::raw::Header,
+        world: impl Fn(usize, i32) -> f64,
+    ) {
+        raw.number_of_point_records = 0;
+        raw.number_of_points_by_return = [0; 5];
+        raw.large_file = Some(las::raw::header::LargeFile {
+            number_of_point_records: self.points,
+            number_of_points_by_return: self.by_return,
+        });
+        let (min, max) = if self.points == 0 {
+            ([0.0; 3], [0.0; 3])
+        } else {
+            (
+                [0, 1, 2].map(|k| world(k, self.min[k])),
+                [0, 1, 2].map(|k| world(k, self.max[k])),
+            )
+        };
+        [raw.min_x, raw.min_y, raw.min_z] = min;
+        [raw.max_x, raw.max_y, raw.max_z] = max;
+    }
+
     /// A point; a return number outside 1–15 (0 in a foreign record) counts under none.
     #[inline]
     pub(crate) fn add(&mut self, raw: [i32; 3], return_number: u8) {
@@ -575,15 +601,7 @@ impl LasWriter {
         };
         let (mut file, mut raw) = file;
         let summary = self.summary();
-        // LAS 1.4 with point formats 6+ is not legacy compatible: the legacy counts must be 0.
-        raw.number_of_point_records = 0;
-        raw.number_of_points_by_return = [0; 5];
-        raw.large_file = Some(las::raw::header::LargeFile {
-            number_of_point_records: summary.points,
-            number_of_points_by_return: self.stats.by_return,
-        });
-        [raw.min_x, raw.min_y, raw.min_z] = summary.min;
-        [raw.max_x, raw.max_y, raw.max_z] = summary.max;
+        self.stats.finish_header(&mut raw, |k, n| self.world(k, n));
         file.seek(SeekFrom::Start(0))
             .map_err(|e| Error::io(&tmp, e))?;
         raw.write_to(&mut file)
@@ -605,14 +623,17 @@ impl LasWriter {
                 max: [0.0; 3],
             };
         }
-        // The crate's own decoding formula, so that readers get exactly these values back.
-        let e = &self.encoder;
-        let world = |k: usize, n: i32| e.scale[k] * f64::from(n) + e.offset[k];
         LasSummary {
             points: s.points,
-            min: [0, 1, 2].map(|k| world(k, s.min[k])),
-            max: [0, 1, 2].map(|k| world(k, s.max[k])),
+            min: [0, 1, 2].map(|k| self.world(k, s.min[k])),
+            max: [0, 1, 2].map(|k| self.world(k, s.max[k])),
         }
+    }
+
+    /// A stored integer of axis `k` in the CRS: the crate's own decoding formula, so that
+    /// readers get exactly these values back.
+    fn world(&self, k: usize, n: i32) -> f64 {
+        self.encoder.scale[k] * f64::from(n) + self.encoder.offset[k]
     }
 
     fn flush_slab(&mut self) -> Result<()> {

@@ -99,26 +99,9 @@ impl<W: Write + Seek + Send + Sync> LazRecordWriter<W> {
             .clone()
             .into_raw()
             .map_err(|e| las_write_err(&path, e))?;
-        let s = &self.stats;
-        // LAS 1.4 with point formats 6+: the legacy counts are 0.
-        raw.number_of_point_records = 0;
-        raw.number_of_points_by_return = [0; 5];
-        raw.large_file = Some(las::raw::header::LargeFile {
-            number_of_point_records: s.points,
-            number_of_points_by_return: s.by_return,
-        });
         let t = self.header.transforms();
         let axis = [t.x, t.y, t.z];
-        let (min, max) = if s.points == 0 {
-            ([0.0; 3], [0.0; 3])
-        } else {
-            (
-                [0, 1, 2].map(|k| axis[k].direct(s.min[k])),
-                [0, 1, 2].map(|k| axis[k].direct(s.max[k])),
-            )
-        };
-        [raw.min_x, raw.min_y, raw.min_z] = min;
-        [raw.max_x, raw.max_y, raw.max_z] = max;
+        self.stats.finish_header(&mut raw, |k, n| axis[k].direct(n));
         let mut file = self.compressor.into_inner();
         file.seek(SeekFrom::Start(0))
             .map_err(|e| Error::io(&path, e))?;

@@ -371,15 +371,29 @@ impl CsdReader {
     /// [`read_chunk`](Self::read_chunk) gave since then, each at its own time), begun with the
     /// two distinct poses before them, so that it always has two epochs and holds the record
     /// whose returns a chunk boundary split; `None` without
-    /// [`track_poses`](Self::track_poses). Its memory is that of one chunk.
-    pub fn take_poses(&mut self) -> Option<Trajectory> {
-        let track = self.poses.as_mut()?;
-        let keep = track.t.len().saturating_sub(2);
+    /// [`track_poses`](Self::track_poses). Its memory is that of one chunk. Only the first
+    /// can fall short of two epochs, when all its records share one time: an error, as those
+    /// pulses could not be placed.
+    pub fn take_poses(&mut self) -> Result<Option<Trajectory>> {
+        let Some(track) = self.poses.as_mut() else {
+            return Ok(None);
+        };
+        if track.t.len() < 2 {
+            return Err(Error::file(
+                &self.path,
+                format!(
+                    "its first {} records all share one time, {} s: a CSD's pulses have times of their own",
+                    self.next_record,
+                    track.t.time.first().copied().unwrap_or(f64::NAN)
+                ),
+            ));
+        }
+        let keep = track.t.len() - 2;
         let mut next = PoseTrack::default();
         for i in keep..track.t.len() {
             next.push_epoch(&track.t, i);
         }
-        Some(std::mem::replace(track.as_mut(), next).t)
+        Ok(Some(std::mem::replace(track.as_mut(), next).t))
     }
 
     pub fn header(&self) -> &CsdHeader {
@@ -437,11 +451,6 @@ impl CsdReader {
     }
 }
 
-/// `raw` moved by whole turns to within half a turn of `prev`.
-fn unwrap_angle(prev: f64, raw: f64) -> f64 {
-    raw + TAU * ((prev - raw) / TAU).round()
-}
-
 /// Poses of records collected into a [`Trajectory`]: a repeated time keeps its first record's
 /// pose, angles unwrapped as [`Trajectory`] wants them, no accuracy.
 #[derive(Default)]
@@ -467,30 +476,10 @@ impl PoseTrack {
         );
     }
 
-    fn push_pose(&mut self, time: f64, [lat, lon, h]: [f64; 3], [roll, pitch, heading]: [f64; 3]) {
-        let t = &mut self.t;
-        if t.time.last() == Some(&time) {
-            return;
+    fn push_pose(&mut self, time: f64, position: [f64; 3], attitude: [f64; 3]) {
+        if self.t.time.last() != Some(&time) {
+            self.t.push_unwrapped(time, position, attitude);
         }
-        let (roll, pitch, heading) = match (t.roll.last(), t.pitch.last(), t.heading.last()) {
-            (Some(&r0), Some(&p0), Some(&h0)) => (
-                unwrap_angle(r0, roll),
-                unwrap_angle(p0, pitch),
-                unwrap_angle(h0, heading),
-            ),
-            _ => (
-                unwrap_angle(0.0, roll),
-                unwrap_angle(0.0, pitch),
-                heading.rem_euclid(TAU),
-            ),
-        };
-        t.time.push(time);
-        t.lat.push(lat);
-        t.lon.push(lon);
-        t.height.push(h);
-        t.roll.push(roll);
-        t.pitch.push(pitch);
-        t.heading.push(heading);
     }
 
     fn finish(self, path: &Path) -> Result<Trajectory> {

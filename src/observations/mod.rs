@@ -87,10 +87,10 @@ impl ObservationReader {
 
     /// A CSD's poses of the records read since the last call
     /// ([`csd::CsdReader::take_poses`]); `None` for the other forms.
-    pub fn take_poses(&mut self) -> Option<crate::trajectory::Trajectory> {
+    pub fn take_poses(&mut self) -> Result<Option<crate::trajectory::Trajectory>> {
         match self {
             ObservationReader::Csd(r) => r.take_poses(),
-            _ => None,
+            _ => Ok(None),
         }
     }
 

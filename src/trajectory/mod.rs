@@ -65,6 +65,37 @@ pub struct TimeWindow {
 }
 
 impl Trajectory {
+    /// Appends an epoch, its angles moved by whole turns to within half a turn of the previous
+    /// epoch's (the first epoch's roll and pitch within ±π, heading in [0, 2π)): the unwrapped
+    /// form every reader stores.
+    pub(crate) fn push_unwrapped(
+        &mut self,
+        time: f64,
+        [lat, lon, height]: [f64; 3],
+        [roll, pitch, heading]: [f64; 3],
+    ) {
+        let (roll, pitch, heading) =
+            match (self.roll.last(), self.pitch.last(), self.heading.last()) {
+                (Some(&r), Some(&p), Some(&h)) => (
+                    unwrap_angle(r, roll),
+                    unwrap_angle(p, pitch),
+                    unwrap_angle(h, heading),
+                ),
+                _ => (
+                    unwrap_angle(0.0, roll),
+                    unwrap_angle(0.0, pitch),
+                    heading.rem_euclid(TAU),
+                ),
+            };
+        self.time.push(time);
+        self.lat.push(lat);
+        self.lon.push(lon);
+        self.height.push(height);
+        self.roll.push(roll);
+        self.pitch.push(pitch);
+        self.heading.push(heading);
+    }
+
     /// Adds constant corrections to every epoch: position (ΔN, ΔE, ΔD m, in each epoch's local
     /// geodetic frame) and attitude (Δroll, Δpitch, Δheading rad): the per-strip corrections
     /// of the block adjustment (ADJUSTMENT.md §3).
@@ -248,26 +279,11 @@ struct Columns {
 
 impl Columns {
     fn push(&mut self, e: Epoch) {
-        let t = &mut self.trajectory;
-        let (roll, pitch, heading) = match (t.roll.last(), t.pitch.last(), t.heading.last()) {
-            (Some(&r), Some(&p), Some(&h)) => (
-                unwrap_angle(r, e.roll),
-                unwrap_angle(p, e.pitch),
-                unwrap_angle(h, e.heading),
-            ),
-            _ => (
-                unwrap_angle(0.0, e.roll),
-                unwrap_angle(0.0, e.pitch),
-                e.heading.rem_euclid(TAU),
-            ),
-        };
-        t.time.push(e.time);
-        t.lat.push(e.lat);
-        t.lon.push(e.lon);
-        t.height.push(e.height);
-        t.roll.push(roll);
-        t.pitch.push(pitch);
-        t.heading.push(heading);
+        self.trajectory.push_unwrapped(
+            e.time,
+            [e.lat, e.lon, e.height],
+            [e.roll, e.pitch, e.heading],
+        );
         if let Some((position, attitude)) = e.sigma {
             self.accuracy.time.push(e.time);
             self.accuracy.position.push(position);
