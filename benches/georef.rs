@@ -11,6 +11,7 @@ use rigor::georef::cpu::SigmaModel;
 use rigor::georef::output::OutputFrame;
 use rigor::georef::{GeorefJob, GeorefPoint, georeference, georeference_par, run};
 use rigor::io::las::{ExtraDim, LasOptions, LasPoint, LasWriter};
+use rigor::io::laz_chunks::ParChunkCompressor;
 use rigor::observations::binary::BinaryWriter;
 use rigor::sensor::Sensor;
 use rigor::simulate::flat::FlatLine;
@@ -190,6 +191,46 @@ fn benches(c: &mut Criterion) {
             })
         });
     }
+    g.finish();
+
+    // The LAZ compression alone: the same records (format 6 with five f32 σ) through laz-rs's
+    // parallel compressor (the old path) and through rigor's, whose extra bytes are coded
+    // layer by layer; the outputs are the same bytes.
+    let las_path = dir.path().join("records.las");
+    let mut w = LasWriter::create(&las_path, options(centre)).unwrap();
+    for (p, e) in &las_points {
+        w.write(p, e).unwrap();
+    }
+    w.finish().unwrap();
+    let file = std::fs::read(&las_path).unwrap();
+    let at = u32::from_le_bytes(file[96..100].try_into().unwrap()) as usize;
+    let record_len = u16::from_le_bytes(file[105..107].try_into().unwrap());
+    let records = &file[at..];
+    let vlr = laz::LazVlrBuilder::default()
+        .with_point_format(6, record_len - 30)
+        .unwrap()
+        .build();
+    let mut g = c.benchmark_group("laz_compression");
+    g.throughput(Throughput::Elements(las_points.len() as u64));
+    g.sample_size(10);
+    g.bench_function("laz_rs_parallel", |b| {
+        b.iter(|| {
+            let out = std::io::Cursor::new(Vec::with_capacity(records.len() / 2));
+            let mut c = laz::ParLasZipCompressor::new(out, vlr.clone()).unwrap();
+            c.compress_many(records).unwrap();
+            c.done().unwrap();
+            c.into_inner().into_inner().len()
+        })
+    });
+    g.bench_function("layered_extra_bytes_parallel", |b| {
+        b.iter(|| {
+            let out = std::io::Cursor::new(Vec::with_capacity(records.len() / 2));
+            let mut c = ParChunkCompressor::new(out, vlr.clone()).unwrap();
+            c.compress_many(records).unwrap();
+            c.done().unwrap();
+            c.into_inner().into_inner().len()
+        })
+    });
     g.finish();
 
     let sensor_path = dir.path().join("sensor.toml");

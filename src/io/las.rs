@@ -205,12 +205,13 @@ enum Backend {
         file: BufWriter<Writeback>,
         header: Box<las::Header>,
     },
-    /// LAZ: the crate writes the header and VLRs (the LASzip one included), laz-rs's parallel
-    /// compressor takes the slabs, and the final header comes from the crate's raw header as
-    /// for LAS. Driving laz-rs directly skips `las::Writer`'s copy of every slab into its point
-    /// data and its `add_point_data` decoding (about 5 % of a LAZ run).
+    /// LAZ: the crate writes the header and VLRs (the LASzip one included), the parallel
+    /// compressor of [`super::laz_chunks`] takes the slabs, and the final header comes from the
+    /// crate's raw header as for LAS. Driving the compressor directly skips `las::Writer`'s
+    /// copy of every slab into its point data and its `add_point_data` decoding (about 5 % of
+    /// a LAZ run).
     Laz {
-        compressor: Box<laz::ParLasZipCompressor<BufWriter<Writeback>>>,
+        compressor: Box<super::laz_chunks::ParChunkCompressor<BufWriter<Writeback>>>,
         header: Box<las::Header>,
     },
 }
@@ -692,13 +693,13 @@ impl Drop for LasWriter {
     }
 }
 
-/// Writes the header and VLRs (with the LASzip VLR) through the crate, then starts laz-rs's
+/// Writes the header and VLRs (with the LASzip VLR) through the crate, then starts the
 /// parallel compressor after them.
 fn start_laz(mut file: BufWriter<Writeback>, mut header: las::Header) -> las::Result<Backend> {
     header.clear();
     header.add_laz_vlr()?;
     header.write_to(&mut file)?;
-    let compressor = laz::ParLasZipCompressor::new(file, header.laz_vlr()?)?;
+    let compressor = super::laz_chunks::ParChunkCompressor::new(file, header.laz_vlr()?)?;
     Ok(Backend::Laz {
         compressor: Box::new(compressor),
         header: Box::new(header),

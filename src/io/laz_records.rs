@@ -1,10 +1,10 @@
 //! LAZ from records already encoded in any extended point format (6–10), compressed on the
-//! rayon pool by laz-rs's parallel compressor.
+//! rayon pool ([`super::laz_chunks::ParChunkCompressor`]).
 //!
 //! `rigor tpu` keeps each delivered point's record (its attributes, the input's own extra
 //! bytes) and only rewrites coordinates and σ, so it hands over bytes, not points; through
 //! `las::Writer` those bytes are compressed on one thread. Here the header and VLRs go through
-//! the `las` crate, the records through `laz::ParLasZipCompressor` in slabs of whole chunks,
+//! the `las` crate, the records through [`super::laz_chunks`] in slabs of whole chunks,
 //! and the final header (counts by return, bounds) is computed from the records' stored
 //! integers, as [`super::las::LasWriter`] does for its own records. Written by hand because
 //! neither crate has a parallel writer for foreign records.
@@ -18,7 +18,7 @@ use crate::{Error, Result};
 /// A LAZ writer of raw extended-format records into `W`.
 pub struct LazRecordWriter<W: Write + Seek + Send + Sync> {
     path: PathBuf,
-    compressor: laz::ParLasZipCompressor<W>,
+    compressor: super::laz_chunks::ParChunkCompressor<W>,
     header: las::Header,
     record_len: usize,
     /// Records waiting for a whole slab.
@@ -45,8 +45,8 @@ impl<W: Write + Seek + Send + Sync> LazRecordWriter<W> {
             header.laz_vlr()
         };
         let vlr = start(&mut file, &mut header).map_err(|e| las_write_err(path, e))?;
-        let compressor =
-            laz::ParLasZipCompressor::new(file, vlr).map_err(|e| las_write_err(path, e.into()))?;
+        let compressor = super::laz_chunks::ParChunkCompressor::new(file, vlr)
+            .map_err(|e| las_write_err(path, e.into()))?;
         Ok(LazRecordWriter {
             path: path.to_path_buf(),
             compressor,

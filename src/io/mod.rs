@@ -7,6 +7,7 @@ pub mod input;
 pub mod journal;
 pub mod las;
 pub mod las_bounds;
+pub mod laz_chunks;
 pub mod laz_records;
 pub mod paths;
 pub mod stale;
