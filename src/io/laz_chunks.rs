@@ -9,7 +9,7 @@
 //! symbol meets a model that has left the L1 cache; the low mantissa bytes of a σ are noise,
 //! 8 bits a symbol, and their coding was a quarter of a LAZ run's CPU. Here the chunk's extra
 //! bytes are kept as the points pass and each layer is coded in one pass at the chunk's end,
-//! by [`LayerCoder`], a replica of LASzip's coder for 256-symbol models: the same arithmetic,
+//! by `LayerCoder`, a replica of LASzip's coder for 256-symbol models: the same arithmetic,
 //! so the same bytes (tests below, against laz-rs, on every path), in ~60 % of the time
 //! (50 000 σ points: 6.2–6.8 ms against 10.3–10.9 ms on one core of this 2-core VM). Every
 //! other item (the point itself, RGB, NIR, wave packets, version-4 items) is laz-rs's own
@@ -325,7 +325,7 @@ fn supported(vlr: &LazVlr) -> bool {
 }
 
 /// laz-rs's `ParLasZipCompressor` (fixed-size chunks, compressed on the rayon pool, written in
-/// order) with [`compress_chunk`] for each chunk.
+/// order) with `compress_chunk` for each chunk.
 pub struct ParChunkCompressor<W> {
     vlr: LazVlr,
     chunk_table: ChunkTable,
