@@ -358,10 +358,7 @@ impl<'a> DeliveredReader<'a> {
     /// Appends the pulses of up to `max` records to `out`; returns how many (0 at the end).
     pub fn read_chunk(&mut self, out: &mut Vec<Pulse>, max: usize) -> Result<usize> {
         let path = &self.recovery.path;
-        let data = self
-            .reader
-            .read_points(max as u64)
-            .map_err(|e| las_read_err(path, e))?;
+        let data = crate::io::las::read_points_from(&mut self.reader, path, max as u64)?;
         if data.is_empty() {
             return Ok(0);
         }

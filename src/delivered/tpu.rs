@@ -31,7 +31,7 @@ use crate::georef::cpu::{georeference_pulse, georeference_pulse_with_covariance}
 use crate::georef::output::{BlockLocation, OutputFrame};
 use crate::georef::pipeline::{ADJUSTMENT_DIMS, SIGMA_DIMS, StripAdjustment};
 use crate::io::atomic::TempPath;
-use crate::io::las::{las_read_err, las_write_err};
+use crate::io::las::las_write_err;
 use crate::io::laz_records::LazRecordWriter;
 use crate::io::writeback::Writeback;
 use crate::sensor::{Sensor, SensorModel};
@@ -236,7 +236,14 @@ pub fn run_rewrite(
         (Some(_), None) => "planes",
         (Some(_), Some(_)) => "adjust",
     };
-    let out_header = output_header(header, &layout, &recovery.frame, &job.output, software)?;
+    let out_header = output_header(
+        path,
+        header,
+        &layout,
+        &recovery.frame,
+        &job.output,
+        software,
+    )?;
     let out_header_copy = out_header.clone();
     let format_out = out_header
         .point_format()
@@ -338,9 +345,10 @@ pub fn run_rewrite(
     })
 }
 
-/// The output header: the input's, as LAS 1.4 with an extended point format (6–10) when the
+/// The output header (`points` names the input in messages): the input's, as LAS 1.4 with an extended point format (6–10) when the
 /// input's is older, the extra bytes of `layout`, and a WKT VLR when the input had none.
 pub fn output_header(
+    points: &Path,
     input: &las::Header,
     layout: &ExtraLayout,
     frame: &OutputFrame,
@@ -365,6 +373,24 @@ pub fn output_header(
     };
     b.vlrs.retain(|v| !is_ours(v));
     b.evlrs.retain(|v| !is_ours(v));
+    // Every other (E)VLR goes to the output as it is; the `las` crate reads a user id or
+    // description that is not UTF-8 with replacement characters, which may no longer fit the
+    // record's 16 or 32 bytes.
+    for (k, v) in b.vlrs.iter().chain(b.evlrs.iter()).enumerate() {
+        if v.user_id.len() > 16 || v.description.len() > 32 {
+            return Err(Error::file(
+                points,
+                format!(
+                    "(E)VLR {} (record id {}) has a user id or description that is not text \
+                     ({:?}): rigor tpu copies every record to its output and cannot write this \
+                     one; the file is damaged",
+                    k + 1,
+                    v.record_id,
+                    v.user_id
+                ),
+            ));
+        }
+    }
     b.vlrs.push(layout.vlr.clone());
     let has_wkt = b
         .vlrs
@@ -710,10 +736,10 @@ fn read_chunks(path: &Path, tx: SyncSender<Result<Chunk>>) {
     };
     let mut record = 1u64;
     loop {
-        let data = match reader.read_points(CHUNK) {
+        let data = match crate::io::las::read_points_from(&mut reader, path, CHUNK) {
             Ok(d) => d,
             Err(e) => {
-                let _ = tx.send(Err(las_read_err(path, e)));
+                let _ = tx.send(Err(e));
                 return;
             }
         };

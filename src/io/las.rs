@@ -1046,7 +1046,27 @@ pub fn crs_of(header: &las::Header) -> std::result::Result<Option<Crs>, String> 
 /// ([`super::las_bounds`]).
 pub fn open_reader(path: &Path) -> Result<las::Reader> {
     super::las_bounds::check(path)?;
-    las::Reader::from_path(path).map_err(|e| las_read_err(path, e))
+    guarded_read(path, || las::Reader::from_path(path))
+}
+
+/// Up to `n` points from `reader`, a panic of its LAZ decompressor included as bad input
+/// ([`guarded_read`]).
+pub fn read_points_from(reader: &mut las::Reader, path: &Path, n: u64) -> Result<las::PointData> {
+    guarded_read(path, || reader.read_points(n))
+}
+
+/// Runs a read of `path` through the `las` crate, its errors as bad input. laz-rs indexes its
+/// decoding tables with decoded values and panics where a corrupt chunk takes them out of
+/// range (found by the `tpu` fuzz target); that panic, too, becomes bad input naming the file,
+/// and the reader is not used again.
+pub(crate) fn guarded_read<T>(path: &Path, read: impl FnOnce() -> las::Result<T>) -> Result<T> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)) {
+        Ok(r) => r.map_err(|e| las_read_err(path, e)),
+        Err(_) => Err(Error::file(
+            path,
+            "its compressed points are corrupt: the LAZ decompressor failed on them",
+        )),
+    }
 }
 
 /// Reads all points back (tests and verification). The second vector holds, per point, the
@@ -1132,10 +1152,7 @@ impl PointChunks {
         points.clear();
         extras.clear();
         let path = &self.path;
-        let data = self
-            .reader
-            .read_points(n)
-            .map_err(|e| las_read_err(path, e))?;
+        let data = read_points_from(&mut self.reader, path, n)?;
         for p in data.points() {
             self.record += 1;
             let p = p.map_err(|e| Error::record(path, self.record, "point", e.to_string()))?;

@@ -23,6 +23,25 @@ pub fn check(path: &Path) -> Result<()> {
     let raw =
         las::raw::Header::read_from(&mut read).map_err(|e| super::las::las_read_err(path, e))?;
     let bad = |m: String| Err(Error::file(path, m));
+    // Every coordinate is integer × scale + offset: a scale of 0 or one that is not finite, or
+    // an offset that is not finite, places no point.
+    for (axis, scale, offset) in [
+        ("x", raw.x_scale_factor, raw.x_offset),
+        ("y", raw.y_scale_factor, raw.y_offset),
+        ("z", raw.z_scale_factor, raw.z_offset),
+    ] {
+        if !(scale.is_finite() && scale != 0.0) {
+            return bad(format!(
+                "header field '{axis}_scale_factor' is {scale}, not a finite non-zero number: \
+                 the file is damaged"
+            ));
+        }
+        if !offset.is_finite() {
+            return bad(format!(
+                "header field '{axis}_offset' is {offset}: the file is damaged"
+            ));
+        }
+    }
     let header_size = u64::from(raw.header_size);
     let offset = u64::from(raw.offset_to_point_data);
     let record_len = u64::from(raw.point_data_record_length);

@@ -5,7 +5,8 @@
 //! take other tests with it). Per target it takes the seeds in `fixtures/fuzz/<target>/`,
 //! mutates them, writes each case to a file (the readers take paths) and runs the reader on it,
 //! failing on a panic, a case slower than [`HANG_S`], or an allocation past [`ALLOC_LIMIT`]
-//! (single or peak). Cases that fail are copied to `target/fuzz-crashes/`.
+//! (single or peak). Cases that fail (and the first few internal errors) are copied to
+//! `target/fuzz-crashes/`.
 //!
 //! ```text
 //! cargo test --release --test fuzz                        # every target, 15 s each (CI)
@@ -180,6 +181,7 @@ fn run_target(
                     && report.internal <= 3
                 {
                     eprintln!("fuzz {}: internal error on bad input: {m}", t.name);
+                    keep("internal");
                 }
             }
         }
@@ -206,7 +208,11 @@ fn quiet_panics() {
     QUIET_PANICS.store(true, Ordering::SeqCst);
     std::panic::set_hook(Box::new(move |info| {
         if QUIET_PANICS.load(Ordering::SeqCst) {
-            eprintln!("fuzz: {info}");
+            // laz-rs's decoder panics on some corrupt chunks, which rigor's readers turn into
+            // bad input (`io::las::guarded_read`); a panic that escapes is still counted.
+            if !info.location().is_some_and(|at| at.file().contains("/laz-")) {
+                eprintln!("fuzz: {info}");
+            }
         } else {
             default(info);
         }

@@ -173,4 +173,24 @@ pub fn write_all(root: &Path) {
         "{\"tie_planes\":[{\"id\":1,\"slope_deg\":12.5,\"members\":[{\"strip\":\"L01\",\"indices\":[1,5,9]},\
          {\"strip\":\"L02\",\"indices\":[2,3]}]}],\"warnings\":[\"one\"]}\n",
     );
+
+    // `tpu` seeds: the twelve pulses georeferenced on the SBET seed with the sensor seed (the
+    // companions `tpu` cases run with), in UTM 32N, as LAS and LAZ with σ.
+    for ext in ["las", "laz"] {
+        let job = rigor::georef::GeorefJob {
+            trajectory: Some(root.join("sbet/five_epochs.out")),
+            accuracy: None,
+            observations: root.join("obs/twelve_pulses.obs"),
+            sensor: Some(root.join("toml/sensor.toml")),
+            crs: "utm:32N".parse().expect("CRS"),
+            output: dir("tpu").join(format!("twelve_points.{ext}")),
+            strip_id: 1,
+            uncertainty: true,
+            precision_map: None,
+            device: rigor::gpu::DeviceChoice::Cpu,
+            adjustment: None,
+            scale: None,
+        };
+        rigor::georef::run(&job, &|_, _| {}).expect("tpu seed");
+    }
 }

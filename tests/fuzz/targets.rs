@@ -43,7 +43,7 @@ impl Outcome {
     }
 }
 
-pub const ALL: [Target; 7] = [
+pub const ALL: [Target; 8] = [
     Target {
         name: "sbet",
         ext: "out",
@@ -78,6 +78,13 @@ pub const ALL: [Target; 7] = [
         text: false,
         offsets: las_offsets,
         run: run_las,
+    },
+    Target {
+        name: "tpu",
+        ext: "las",
+        text: false,
+        offsets: las_offsets,
+        run: run_tpu,
     },
     Target {
         name: "csv",
@@ -233,6 +240,29 @@ fn run_las(p: &Path) -> Outcome {
     o.see(rigor::io::las::read_info(p));
     o.see(rigor::io::las::read_crs(p));
     o.see(rigor::io::las::for_each_point(p, |_, _, _| Ok(())));
+    o
+}
+
+/// A delivered strip through `rigor tpu` (recovering each point's observations, propagating,
+/// writing LAS and LAZ), with the SBET and sensor seeds it was made with.
+fn run_tpu(p: &Path) -> Outcome {
+    let mut o = Outcome::default();
+    let seeds = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/fuzz");
+    for ext in ["las", "laz"] {
+        let output = p.with_extension(format!("tpu.{ext}"));
+        let job = rigor::delivered::tpu::TpuJob {
+            points: p.to_path_buf(),
+            trajectory: seeds.join("sbet/five_epochs.out"),
+            accuracy: None,
+            sensor: seeds.join("toml/sensor.toml"),
+            gps_week: None,
+            crs: None,
+            max_along_track: None,
+            output: output.clone(),
+        };
+        o.see(rigor::delivered::tpu::run(&job, &|_, _| {}));
+        let _ = std::fs::remove_file(&output);
+    }
     o
 }
 

@@ -191,3 +191,55 @@ fn extra_bytes_descriptors_beyond_the_record_describe_nothing() {
     .unwrap();
     assert!(n > 0);
 }
+
+/// Delivered strips that the fuzzer found breaking `tpu` (the `tpu` target): a LAZ chunk on
+/// which laz-rs's decoder panics, a NaN offset, a VLR whose user id is not text. Each is bad
+/// input: exit 2, a message naming the file, no panic's backtrace, nothing written.
+#[test]
+fn damaged_delivered_strips_are_bad_input_for_tpu() {
+    let dir = tempfile::tempdir().unwrap();
+    let seed = std::fs::read(fixture("tpu/twelve_points.las")).unwrap();
+    let mut nan_offset = seed.clone();
+    nan_offset[163..171].copy_from_slice(&f64::NAN.to_le_bytes()); // y offset
+    let mut vlr_id = seed.clone();
+    // The second VLR (the first is the WKT): its user id's first bytes not UTF-8.
+    let header = usize::from(u16::from_le_bytes([seed[94], seed[95]]));
+    let second =
+        header + 54 + usize::from(u16::from_le_bytes([seed[header + 20], seed[header + 21]]));
+    vlr_id[second + 2..second + 6].copy_from_slice(&[0xFF, 0xFE, 0xFD, 0xFC]);
+    let nan = dir.path().join("nan_offset.las");
+    let id = dir.path().join("vlr_user_id.las");
+    std::fs::write(&nan, nan_offset).unwrap();
+    std::fs::write(&id, vlr_id).unwrap();
+    for (points, what) in [
+        (fixture("tpu/found_decoder_panic.laz"), "corrupt"),
+        (nan, "'y_offset' is NaN"),
+        (id, "user id"),
+    ] {
+        for ext in ["las", "laz"] {
+            let out = dir.path().join(format!("out.{ext}"));
+            let o = Command::new(rigor_bin())
+                .arg("tpu")
+                .arg("--points")
+                .arg(&points)
+                .arg("--trajectory")
+                .arg(fixture("sbet/five_epochs.out"))
+                .arg("--sensor")
+                .arg(fixture("toml/sensor.toml"))
+                .arg("-o")
+                .arg(&out)
+                .env("RUST_BACKTRACE", "1")
+                .output()
+                .unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{}: {err}", points.display());
+            assert!(
+                err.contains(&points.display().to_string()) && err.contains(what),
+                "{}: {err}",
+                points.display()
+            );
+            assert!(!err.contains("backtrace"), "{}: {err}", points.display());
+            assert!(!out.exists(), "{}: an output was written", points.display());
+        }
+    }
+}
