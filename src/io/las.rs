@@ -1059,7 +1059,7 @@ pub fn read_points_from(reader: &mut las::Reader, path: &Path, n: u64) -> Result
 /// decoding tables with decoded values and panics where a corrupt chunk takes them out of
 /// range (found by the `tpu` fuzz target); that panic, too, becomes bad input naming the file,
 /// and the reader is not used again.
-pub(crate) fn guarded_read<T>(path: &Path, read: impl FnOnce() -> las::Result<T>) -> Result<T> {
+pub fn guarded_read<T>(path: &Path, read: impl FnOnce() -> las::Result<T>) -> Result<T> {
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)) {
         Ok(r) => r.map_err(|e| las_read_err(path, e)),
         Err(_) => Err(Error::file(
