@@ -248,17 +248,13 @@ fn benches(c: &mut Criterion) {
     ] {
         let job = GeorefJob {
             trajectory: Some(sbet_path.clone()),
-            accuracy: None,
-            observations: obs_path.clone(),
             sensor: Some(sensor_path.clone()),
-            crs: crs.clone(),
-            output: dir.path().join(format!("out.{ext}")),
-            strip_id: 1,
             uncertainty,
-            precision_map: None,
-            device: rigor::gpu::DeviceChoice::Cpu,
-            adjustment: None,
-            scale: None,
+            ..GeorefJob::new(
+                obs_path.clone(),
+                crs.clone(),
+                dir.path().join(format!("out.{ext}")),
+            )
         };
         g.bench_function(
             BenchmarkId::new(

@@ -35,17 +35,12 @@ fn benches(c: &mut Criterion) {
     for ext in ["las", "laz"] {
         let forward = GeorefJob {
             trajectory: Some(sbet_path.clone()),
-            accuracy: None,
-            observations: obs_path.clone(),
             sensor: Some(sensor_path.clone()),
-            crs: Crs::UtmAuto,
-            output: dir.path().join(format!("delivered.{ext}")),
-            strip_id: 1,
-            uncertainty: true,
-            precision_map: None,
-            device: rigor::gpu::DeviceChoice::Cpu,
-            adjustment: None,
-            scale: None,
+            ..GeorefJob::new(
+                obs_path.clone(),
+                Crs::UtmAuto,
+                dir.path().join(format!("delivered.{ext}")),
+            )
         };
         g.bench_function(BenchmarkId::new("forward_binary_to", ext), |b| {
             b.iter(|| run(&forward, &|_, _| {}).unwrap())

@@ -73,6 +73,28 @@ pub struct GeorefJob {
     pub scale: Option<[f64; 3]>,
 }
 
+impl GeorefJob {
+    /// `observations` to `output` in `crs`, as `rigor georef` runs by default: strip 1, σ
+    /// propagated, on the CPU, the default scale; no trajectory, accuracy or sensor file yet
+    /// (set those that the observations need).
+    pub fn new(observations: PathBuf, crs: Crs, output: PathBuf) -> GeorefJob {
+        GeorefJob {
+            trajectory: None,
+            accuracy: None,
+            observations,
+            sensor: None,
+            crs,
+            output,
+            strip_id: 1,
+            uncertainty: true,
+            precision_map: None,
+            device: DeviceChoice::Cpu,
+            adjustment: None,
+            scale: None,
+        }
+    }
+}
+
 /// What the block adjustment changes in one strip's georeferencing (the sensor file it
 /// writes carries the calibration).
 #[derive(Debug, Clone, Default)]

@@ -179,17 +179,12 @@ pub fn write_all(root: &Path) {
     for ext in ["las", "laz"] {
         let job = rigor::georef::GeorefJob {
             trajectory: Some(root.join("sbet/five_epochs.out")),
-            accuracy: None,
-            observations: root.join("obs/twelve_pulses.obs"),
             sensor: Some(root.join("toml/sensor.toml")),
-            crs: "utm:32N".parse().expect("CRS"),
-            output: dir("tpu").join(format!("twelve_points.{ext}")),
-            strip_id: 1,
-            uncertainty: true,
-            precision_map: None,
-            device: rigor::gpu::DeviceChoice::Cpu,
-            adjustment: None,
-            scale: None,
+            ..rigor::georef::GeorefJob::new(
+                root.join("obs/twelve_pulses.obs"),
+                "utm:32N".parse().expect("CRS"),
+                dir("tpu").join(format!("twelve_points.{ext}")),
+            )
         };
         rigor::georef::run(&job, &|_, _| {}).expect("tpu seed");
     }

@@ -66,16 +66,13 @@ fn simulate_and_georef(
             let job = GeorefJob {
                 trajectory: Some(s.trajectory.clone()),
                 accuracy: Some(s.accuracy.clone()),
-                observations: s.observations.clone(),
                 sensor: Some(p.join("sensor.toml")),
-                crs: summary.crs.clone(),
-                output: out.join(format!("{}.las", s.name)),
                 strip_id: (i + 1) as u16,
-                uncertainty: true,
-                precision_map: None,
-                device: rigor::gpu::DeviceChoice::Cpu,
-                adjustment: None,
-                scale: None,
+                ..GeorefJob::new(
+                    s.observations.clone(),
+                    summary.crs.clone(),
+                    out.join(format!("{}.las", s.name)),
+                )
             };
             georef_run(&job, &|_, _| {}).unwrap();
             files.push((s.name.clone(), job.output));
