@@ -203,11 +203,10 @@ fn benches(c: &mut Criterion) {
     }
     w.finish().unwrap();
     let file = std::fs::read(&las_path).unwrap();
-    let at = u32::from_le_bytes(file[96..100].try_into().unwrap()) as usize;
-    let record_len = u16::from_le_bytes(file[105..107].try_into().unwrap());
-    let records = &file[at..];
+    let raw = las::raw::Header::read_from(&file[..]).unwrap();
+    let records = &file[raw.offset_to_point_data as usize..];
     let vlr = laz::LazVlrBuilder::default()
-        .with_point_format(6, record_len - 30)
+        .with_point_format(6, raw.point_data_record_length - 30)
         .unwrap()
         .build();
     let mut g = c.benchmark_group("laz_compression");

@@ -51,20 +51,20 @@ enum Command {
     RunUnit(run_unit::Args),
 }
 
-/// Runs the CLI and maps errors to exit codes.
 /// laz-rs panics on some corrupt LAZ chunks; the library turns that panic into a bad-input
 /// error naming the file (`io::las::guarded_read`), which the command then prints, so the
 /// panic's own message and backtrace are replaced by one line.
 fn quiet_laz_panics() {
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| match info.location() {
-        Some(at) if at.file().contains("/laz-") => {
-            eprintln!("note: the LAZ decompressor (laz-rs) failed at {at}")
+        Some(at) if crate::io::las::panicked_in_laz(at) => {
+            eprintln!("note: laz-rs failed at {at}")
         }
         _ => default(info),
     }));
 }
 
+/// Runs the CLI and maps errors to exit codes.
 pub fn main() -> ExitCode {
     // Like other Unix tools, end quietly when the reader of stdout goes away (`| head`)
     // instead of panicking on the next write.

@@ -345,8 +345,9 @@ pub fn run_rewrite(
     })
 }
 
-/// The output header (`points` names the input in messages): the input's, as LAS 1.4 with an extended point format (6–10) when the
-/// input's is older, the extra bytes of `layout`, and a WKT VLR when the input had none.
+/// The output header: the input's (`points` names it in messages), as LAS 1.4 with an
+/// extended point format (6–10) when the input's is older, the extra bytes of `layout`, and a
+/// WKT VLR when the input had none.
 pub fn output_header(
     points: &Path,
     input: &las::Header,

@@ -1069,6 +1069,12 @@ pub fn guarded_read<T>(path: &Path, read: impl FnOnce() -> las::Result<T>) -> Re
     }
 }
 
+/// Whether a panic at `at` came from inside laz-rs (the panics [`guarded_read`] turns into bad
+/// input), for panic hooks that keep those quiet.
+pub fn panicked_in_laz(at: &std::panic::Location<'_>) -> bool {
+    at.file().contains("/laz-")
+}
+
 /// Reads all points back (tests and verification). The second vector holds, per point, the
 /// typed extra dimensions in the order of [`LasInfo::extra_dims`], as f32.
 pub fn read_points(path: &Path) -> Result<(Vec<LasPoint>, Vec<Vec<f32>>)> {

@@ -360,19 +360,20 @@ impl<W: Write + Seek> ParChunkCompressor<W> {
         self.vlr.chunk_size() as usize * self.vlr.items_size() as usize
     }
 
-    /// Reserves the chunk table's offset (as laz-rs: the current position, replaced at
-    /// [`done`](Self::done)).
-    fn reserve_offset(&mut self) -> std::io::Result<()> {
-        if self.table_offset.is_none() {
-            let at = self.dest.stream_position()?;
-            self.dest.write_all(&(at as i64).to_le_bytes())?;
-            self.table_offset = Some(at);
+    /// Where the chunk table's offset goes, reserved on the first call (as laz-rs: the current
+    /// position is written there, and replaced at [`done`](Self::done)).
+    fn reserve_offset(&mut self) -> std::io::Result<u64> {
+        if let Some(at) = self.table_offset {
+            return Ok(at);
         }
-        Ok(())
+        let at = self.dest.stream_position()?;
+        self.dest.write_all(&(at as i64).to_le_bytes())?;
+        self.table_offset = Some(at);
+        Ok(at)
     }
 
-    /// Compresses `chunks` (whole records, each chunk but the last of the chunk size) in
-    /// parallel and writes them in order.
+    /// Compresses `records` in chunks of the chunk size (the last may be shorter) in parallel
+    /// and writes them in order.
     fn write_chunks(&mut self, records: &[u8]) -> std::io::Result<()> {
         let chunk = self.chunk_bytes();
         let vlr = &self.vlr;
@@ -416,13 +417,12 @@ impl<W: Write + Seek> ParChunkCompressor<W> {
 
     /// Compresses the last chunk, writes the chunk table and its offset.
     pub fn done(&mut self) -> laz::Result<()> {
-        self.reserve_offset()?;
+        let offset_at = self.reserve_offset()?;
         if !self.rest.is_empty() {
             let rest = std::mem::take(&mut self.rest);
             self.write_chunks(&rest)?;
         }
         let table_at = self.dest.stream_position()?;
-        let offset_at = self.table_offset.expect("reserved above");
         self.dest.seek(SeekFrom::Start(offset_at))?;
         self.dest.write_all(&(table_at as i64).to_le_bytes())?;
         self.dest.seek(SeekFrom::Start(table_at))?;
@@ -440,25 +440,16 @@ mod tests {
     use super::*;
     use laz::{LazVlrBuilder, ParLasZipCompressor};
     use proptest::prelude::*;
+    use rand::rngs::StdRng;
+    use rand::{RngCore, SeedableRng};
     use std::io::Cursor;
 
-    /// xorshift64*: deterministic bytes.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 ^= self.0 >> 12;
-            self.0 ^= self.0 << 25;
-            self.0 ^= self.0 >> 27;
-            self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-        }
-    }
-
-    /// `n` records of point format `format` (6–8, 10 bytes of RGB/NIR/wave packet after the
-    /// 30 of format 6 as the format has them) plus `extra` bytes: coordinates on a walk, GPS
+    /// `n` records of point format `format` (6, or 7 and 8 with their 6 bytes of RGB or 8 of
+    /// RGB and NIR after the 30 of format 6) plus `extra` bytes: coordinates on a walk, GPS
     /// time rising, returns 1–3 of 3, σ-like f32 extra bytes (noisy mantissas) and, when
     /// `channels`, a scanner channel that changes now and then.
     fn records(format: u8, extra: usize, n: usize, channels: bool, seed: u64) -> Vec<u8> {
-        let mut rng = Rng(seed | 1);
+        let mut rng = StdRng::seed_from_u64(seed);
         let tail = match format {
             6 => 0,
             7 => 6,
@@ -469,30 +460,30 @@ mod tests {
         let mut out = Vec::with_capacity(n * len);
         let (mut x, mut y, mut z, mut channel) = (1_000_000i32, 2_000_000i32, 50_000i32, 0u8);
         for i in 0..n {
-            x += (rng.next() % 2001) as i32 - 1000;
-            y += (rng.next() % 201) as i32 - 100;
-            z += (rng.next() % 61) as i32 - 30;
-            if channels && rng.next().is_multiple_of(97) {
-                channel = (rng.next() % 4) as u8;
+            x += (rng.next_u64() % 2001) as i32 - 1000;
+            y += (rng.next_u64() % 201) as i32 - 100;
+            z += (rng.next_u64() % 61) as i32 - 30;
+            if channels && rng.next_u64().is_multiple_of(97) {
+                channel = (rng.next_u64() % 4) as u8;
             }
             let returns = 3u8;
             let number = 1 + (i % 3) as u8;
             out.extend_from_slice(&x.to_le_bytes());
             out.extend_from_slice(&y.to_le_bytes());
             out.extend_from_slice(&z.to_le_bytes());
-            out.extend_from_slice(&((rng.next() % 4096) as u16).to_le_bytes());
+            out.extend_from_slice(&((rng.next_u64() % 4096) as u16).to_le_bytes());
             out.push(number | (returns << 4));
             out.push(channel << 4 | ((i % 2) as u8) << 6);
-            out.push((rng.next() % 3) as u8);
+            out.push((rng.next_u64() % 3) as u8);
             out.push(0);
-            out.extend_from_slice(&((rng.next() % 30000) as i16 - 15000).to_le_bytes());
+            out.extend_from_slice(&((rng.next_u64() % 30000) as i16 - 15000).to_le_bytes());
             out.extend_from_slice(&7u16.to_le_bytes());
             out.extend_from_slice(&(345_600.0 + i as f64 * 1e-5).to_le_bytes());
             for _ in 0..tail {
-                out.push((rng.next() % 256) as u8);
+                out.push((rng.next_u64() % 256) as u8);
             }
             for k in 0..extra / 4 {
-                let sigma = 0.02 + 0.001 * k as f32 + (rng.next() % 1000) as f32 * 1e-7;
+                let sigma = 0.02 + 0.001 * k as f32 + (rng.next_u64() % 1000) as f32 * 1e-7;
                 out.extend_from_slice(&sigma.to_le_bytes());
             }
             for _ in 0..extra % 4 {
@@ -613,16 +604,16 @@ mod tests {
             kind in prop::collection::vec(0u8..4, 8),
             seed in any::<u64>(),
         ) {
-            let mut rng = Rng(seed | 1);
+            let mut rng = StdRng::seed_from_u64(seed);
             let mut bytes = Vec::with_capacity(count * points);
             let mut state = vec![0u8; count];
             for _ in 0..points {
                 for (k, s) in state.iter_mut().enumerate() {
                     *s = match kind[k] {
-                        1 if rng.next().is_multiple_of(1000) => rng.next() as u8,
+                        1 if rng.next_u64().is_multiple_of(1000) => rng.next_u64() as u8,
                         0 | 1 => *s,
-                        2 => s.wrapping_add((rng.next() % 3) as u8).wrapping_sub(1),
-                        _ => rng.next() as u8,
+                        2 => s.wrapping_add((rng.next_u64() % 3) as u8).wrapping_sub(1),
+                        _ => rng.next_u64() as u8,
                     };
                     bytes.push(*s);
                 }

@@ -210,10 +210,7 @@ fn quiet_panics() {
         if QUIET_PANICS.load(Ordering::SeqCst) {
             // laz-rs's decoder panics on some corrupt chunks, which rigor's readers turn into
             // bad input (`io::las::guarded_read`); a panic that escapes is still counted.
-            if !info
-                .location()
-                .is_some_and(|at| at.file().contains("/laz-"))
-            {
+            if !info.location().is_some_and(rigor::io::las::panicked_in_laz) {
                 eprintln!("fuzz: {info}");
             }
         } else {
