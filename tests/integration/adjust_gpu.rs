@@ -30,20 +30,25 @@ const MAX_SUMS_REL: f64 = 1e-5;
 const MAX_PARAMETER_SIGMA: f64 = 0.01;
 
 struct Block {
-    dir: tempfile::TempDir,
+    dir: std::path::PathBuf,
     set: TieSet,
     sensor: Sensor,
     unknowns: Unknowns,
 }
 
-/// The demo block through the CLI, once per test binary.
+/// The demo block through the CLI, once per test binary. It lives in a static, which is never
+/// dropped, so not in a temporary folder (that would stay behind, 200 MB a run) but in one
+/// folder under cargo's target/tmp, replaced by each run.
 fn block() -> &'static Block {
     static BLOCK: OnceLock<Block> = OnceLock::new();
     BLOCK.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
+        let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("adjust_gpu_demo_block");
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
         let out = Command::new(rigor_bin())
             .args(["demo", "--device", "cpu", "-o"])
-            .arg(dir.path())
+            .arg(&dir)
             .output()
             .unwrap();
         assert!(
@@ -51,7 +56,7 @@ fn block() -> &'static Block {
             "rigor demo: {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let project = Project::load(&dir.path().join("project.toml")).unwrap();
+        let project = Project::load(&dir.join("project.toml")).unwrap();
         let set = TieSet::load(&project, &project.output_dir.join("planes.json"), &|_| {}).unwrap();
         assert!(set.points.len() > 1000 && set.groups.len() > 20);
         let unknowns = Unknowns::new(
@@ -364,7 +369,7 @@ fn cli_adjust_accumulates_on_the_gpu_with_device_gpu() {
     let b = block();
     let out = Command::new(rigor_bin())
         .args(["adjust", "--device", "gpu", "--no-strips", "--project"])
-        .arg(b.dir.path().join("project.toml"))
+        .arg(b.dir.join("project.toml"))
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -377,5 +382,5 @@ fn cli_adjust_accumulates_on_the_gpu_with_device_gpu() {
         stdout.contains("accumulating the normal equations on"),
         "{stdout}"
     );
-    assert!(b.dir.path().join("out/adjustment.json").is_file());
+    assert!(b.dir.join("out/adjustment.json").is_file());
 }

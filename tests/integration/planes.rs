@@ -75,6 +75,11 @@ fn simulate_and_georef(
                 )
             };
             georef_run(&job, &|_, _| {}).unwrap();
+            if cache.is_none() {
+                // Scoring needs the points and the truth, not the observations: on the dense
+                // blocks they are a quarter of the folder's 2 GB.
+                std::fs::remove_file(&s.observations).unwrap();
+            }
             files.push((s.name.clone(), job.output));
         }
     }
@@ -329,9 +334,18 @@ fn demo_block_planes_are_found_pure_accurate_and_tied() {
 /// georeferencing 18 M points.
 #[test]
 fn block_preset_planes_are_found_pure_accurate_and_tied() {
+    let _one_at_a_time = dense_block_lock();
     check(simulate_georef_and_score(
         SimConfig::preset("block").unwrap(),
     ));
+}
+
+/// Held by each dense-block test while its block is on disk (1.5 GB: truth and georeferenced
+/// points with σ), so that two of them never fill a small CI disk together. A test that failed
+/// holding it poisons it; the next one goes on.
+fn dense_block_lock() -> std::sync::MutexGuard<'static, ()> {
+    static DENSE_BLOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    DENSE_BLOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn check(s: Score) {
@@ -601,6 +615,7 @@ fn smaller_dense_block_planes_are_found_pure_accurate_and_tied() {
     let mut c = SimConfig::preset("block").unwrap();
     c.site.size_m = [1000.0, 1000.0];
     c.flight.length_m = 800.0;
+    let _one_at_a_time = dense_block_lock();
     check(simulate_georef_and_score(c));
 }
 
