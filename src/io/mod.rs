@@ -3,6 +3,7 @@
 
 pub mod atomic;
 pub mod csv;
+pub mod disk;
 pub mod input;
 pub mod journal;
 pub mod las;

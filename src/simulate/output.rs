@@ -135,13 +135,34 @@ pub fn read_true_points(path: &Path) -> Result<Vec<TruePoint>> {
         .collect())
 }
 
+/// What [`write_block`] writes at the least: an observation record (28 bytes) and a true
+/// point (a 34-byte LAS record, 40 more in the binary form) for every other pulse (a pulse
+/// whose beam meets nothing gives no record; in a simulated block nearly all meet the ground).
+fn least_bytes(sim: &Simulation) -> u64 {
+    let per_return = crate::observations::binary::RECORD_SIZE as u64
+        + 34
+        + if sim.config.output.true_points_binary {
+            40
+        } else {
+            0
+        };
+    let pulses: u64 = (0..sim.strips.len()).map(|i| sim.pulse_count(i)).sum();
+    pulses / 2 * per_return
+}
+
 /// Simulates the block into `dir`; `progress(strip name, pulses done, pulses in strip)`.
+/// Refused before writing anything when `dir`'s disk cannot hold even half of it.
 pub fn write_block(
     sim: &Simulation,
     dir: &Path,
     progress: &(dyn Fn(&str, u64, u64) + Sync),
 ) -> Result<SimSummary> {
     let start = std::time::Instant::now();
+    crate::io::disk::ensure_room(
+        dir,
+        least_bytes(sim),
+        "the simulated block's observations and true points",
+    )?;
     let truth_dir = dir.join("truth");
     crate::io::journal::create_dir_all(&truth_dir)?;
     let frame = OutputFrame::new(sim.crs.clone())?;

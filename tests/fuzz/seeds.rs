@@ -188,4 +188,44 @@ pub fn write_all(root: &Path) {
         };
         rigor::georef::run(&job, &|_, _| {}).expect("tpu seed");
     }
+
+    block_seeds(&dir("block"), &dir("block_parts"));
+}
+
+/// The smallest simulated block `planes` and `adjust` find a tie plane in: two strips of 8 000
+/// pulses, 60 m long at 150 m above ground, over a flat disc and six roofs. `block_parts/` holds
+/// what every `block` case runs with (strip L01 as delivered LAZ, both trajectories, the
+/// nominal sensor file); the seeds are strip L02 as delivered LAS and LAZ (no σ: `planes`
+/// propagates it).
+const TINY_BLOCK: &str = "seed = 3\n[site]\nsize_m = [160.0, 160.0]\n\
+    [scene]\nbuildings = 6\ntrees = 0\nramps = 0\nembankments = 0\nflat_radius_m = 40.0\n\
+    [flight]\nstrips = 2\ncross_strips = 0\nsecond_height_strips = 0\nside_overlap = 0.6\n\
+    length_m = 60.0\nheight_agl_m = 150.0\nspeed_m_s = 30.0\ntrajectory_rate_hz = 50.0\n\
+    [scanner]\npulse_rate_hz = 4000.0\nfov_deg = 20.0\nmax_returns = 1\n";
+
+fn block_seeds(seeds: &Path, parts: &Path) {
+    let sim_dir = tempfile::tempdir().expect("a temporary folder");
+    let config = rigor::simulate::SimConfig::from_toml(TINY_BLOCK).expect("the tiny block");
+    let sim = rigor::simulate::Simulation::new(config).expect("the tiny block");
+    let summary =
+        rigor::simulate::write_block(&sim, sim_dir.path(), &|_, _, _| {}).expect("the tiny block");
+    let sensor = sim_dir.path().join("sensor.toml");
+    std::fs::copy(&sensor, parts.join("sensor.toml")).expect("block sensor");
+    for (i, s) in summary.strips.iter().enumerate() {
+        std::fs::copy(&s.trajectory, parts.join(format!("{}.out", s.name))).expect("SBET");
+        let outputs = match i {
+            0 => vec![parts.join("L01.laz")],
+            _ => vec![seeds.join("L02.las"), seeds.join("L02.laz")],
+        };
+        for output in outputs {
+            let job = rigor::georef::GeorefJob {
+                trajectory: Some(s.trajectory.clone()),
+                sensor: Some(sensor.clone()),
+                strip_id: (i + 1) as u16,
+                uncertainty: false,
+                ..rigor::georef::GeorefJob::new(s.observations.clone(), summary.crs.clone(), output)
+            };
+            rigor::georef::run(&job, &|_, _| {}).expect("block seed");
+        }
+    }
 }

@@ -43,7 +43,7 @@ impl Outcome {
     }
 }
 
-pub const ALL: [Target; 8] = [
+pub const ALL: [Target; 9] = [
     Target {
         name: "sbet",
         ext: "out",
@@ -85,6 +85,13 @@ pub const ALL: [Target; 8] = [
         text: false,
         offsets: las_offsets,
         run: run_tpu,
+    },
+    Target {
+        name: "block",
+        ext: "las",
+        text: false,
+        offsets: las_offsets,
+        run: run_block,
     },
     Target {
         name: "csv",
@@ -263,6 +270,53 @@ fn run_tpu(p: &Path) -> Outcome {
         o.see(rigor::delivered::tpu::run(&job, &|_, _| {}));
         let _ = std::fs::remove_file(&output);
     }
+    o
+}
+
+/// A block of two delivered strips, the case as strip L02 (the other parts in
+/// `fixtures/fuzz/block_parts/`), through `rigor planes` (σ propagated for both strips, planes
+/// extracted and matched) and `rigor adjust` (the adjustment, its report, the adjusted strips).
+fn run_block(p: &Path) -> Outcome {
+    let mut o = Outcome::default();
+    let parts = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/fuzz/block_parts");
+    let work = p.with_extension("block");
+    let _ = std::fs::remove_dir_all(&work);
+    std::fs::create_dir_all(&work).expect("the case's folder");
+    let project_file = work.join("project.toml");
+    let text = format!(
+        "sensor = {sensor:?}\ncrs = \"utm:32N\"\n\
+         [[strip]]\nname = \"L01\"\ntrajectory = {t1:?}\npoints = {l01:?}\n\
+         [[strip]]\nname = \"L02\"\ntrajectory = {t2:?}\npoints = {l02:?}\n\
+         [adjust]\nestimate = [\"range_offset\", \"scan_angle_scale\", \"strip_down\"]\nfixed_strip = \"L01\"\n\
+         [output]\ndir = \"out\"\n",
+        sensor = parts.join("sensor.toml"),
+        t1 = parts.join("L01.out"),
+        l01 = parts.join("L01.laz"),
+        t2 = parts.join("L02.out"),
+        l02 = p,
+    );
+    std::fs::write(&project_file, text).expect("the case's project file");
+    if let Some(project) = o.see(rigor::project::Project::load(&project_file)) {
+        let planes = rigor::stage::planes::PlanesParams {
+            device: Some(rigor::gpu::DeviceChoice::Cpu),
+            ..Default::default()
+        };
+        let silent = rigor::stage::Silent;
+        if o.see(rigor::stage::planes::extract_planes(
+            &project, &planes, &silent,
+        ))
+        .is_some()
+        {
+            let adjust = rigor::stage::adjust::AdjustParams {
+                device: Some(rigor::gpu::DeviceChoice::Cpu),
+                ..Default::default()
+            };
+            o.see(rigor::stage::adjust::adjust_project(
+                &project, &adjust, &silent,
+            ));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&work);
     o
 }
 
