@@ -23,6 +23,16 @@ fn benches(c: &mut Criterion) {
     g.bench_function("extract_1M", |b| {
         b.iter(|| std::hint::black_box(extract(&pts, None, &cfg)))
     });
+    // The same strip flown at 45°: its grid's bounding box is mostly empty cells, which the
+    // dense grid before session 16 allocated and visited (the occupied cells alone since).
+    let (s, c) = std::f64::consts::FRAC_PI_4.sin_cos();
+    let diagonal: Vec<[f64; 3]> = pts
+        .iter()
+        .map(|p| [c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]])
+        .collect();
+    g.bench_function("extract_1M_diagonal", |b| {
+        b.iter(|| std::hint::black_box(extract(&diagonal, None, &cfg)))
+    });
     let cells = CellIndex::new(&pts, Grid::covering(&pts, cfg.cell_m));
     g.bench_function("moments_f64_cpu_1M", |b| {
         b.iter(|| std::hint::black_box(cell_moments(&pts, Some(&sig), &cells, 0.03)))

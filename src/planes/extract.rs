@@ -144,7 +144,7 @@ pub fn auto_cell_size(points: &[[f64; 3]], cfg: &ExtractConfig) -> f64 {
             if mc.n < min_n {
                 continue;
             }
-            if let Some(f) = mc.fit(cells.grid.centre(c)) {
+            if let Some(f) = mc.fit(cells.centre(c)) {
                 full += 1;
                 linear += usize::from(f.spread < min_cell_spread(cell));
             }
@@ -314,8 +314,8 @@ impl Grid {
             cell,
             i0: lo[0],
             j0: lo[1],
-            ni: (hi[0] - lo[0] + 1).max(0) as usize,
-            nj: (hi[1] - lo[1] + 1).max(0) as usize,
+            ni: hi[0].saturating_sub(lo[0]).saturating_add(1).max(0) as usize,
+            nj: hi[1].saturating_sub(lo[1]).saturating_add(1).max(0) as usize,
         }
     }
 
@@ -346,36 +346,128 @@ impl Grid {
     }
 }
 
-/// Points sorted by cell: `order[start[c]..start[c + 1]]` are the indices of cell c's points.
+/// Most cells a point of a grid's dense counting sort ([`CellIndex::new`]); 4 B each.
+pub const DENSE_CELLS_PER_POINT: u64 = 4;
+
+/// The occupied cells of a grid and their points: `order[start[c]..start[c + 1]]` are the
+/// indices of cell c's points, c counting only the cells that hold points, in the grid's dense
+/// order (row by row). Memory follows the points, not the grid's bounding box: a strip flown
+/// diagonally, or a few stray points far out, leave most of the box empty, and a dense index
+/// of it (with a plane fit, moments and an owner per cell) asked for gigabytes.
 pub struct CellIndex {
     pub grid: Grid,
+    /// Dense index (`j · ni + i`, [`Grid::index`]) of each occupied cell, ascending.
+    pub keys: Vec<u64>,
     pub start: Vec<u32>,
     pub order: Vec<u32>,
 }
 
 impl CellIndex {
-    /// Counting sort of the points into the grid's cells.
+    /// The points sorted by cell (within a cell in their own order): by a counting sort over
+    /// the dense grid where it has at most [`DENSE_CELLS_PER_POINT`] cells a point (a strip
+    /// flown along a grid axis), else by sorting the points' cell numbers.
     pub fn new(points: &[[f64; 3]], grid: Grid) -> CellIndex {
-        let cells = grid.ni * grid.nj;
+        let dense = (grid.ni as u64).saturating_mul(grid.nj as u64);
+        if dense <= DENSE_CELLS_PER_POINT * points.len() as u64 + 1024 {
+            return CellIndex::counted(points, grid, dense as usize);
+        }
+        CellIndex::sorted(points, grid)
+    }
+
+    /// The points' (cell number, index) pairs sorted, runs of one number making a cell.
+    fn sorted(points: &[[f64; 3]], grid: Grid) -> CellIndex {
+        let mut by_cell: Vec<(u64, u32)> = points
+            .par_iter()
+            .enumerate()
+            .map(|(k, p)| (grid.index(p) as u64, k as u32))
+            .collect();
+        by_cell.par_sort_unstable();
+        let mut keys = Vec::new();
+        let mut start = Vec::new();
+        for (at, &(key, _)) in by_cell.iter().enumerate() {
+            if keys.last() != Some(&key) {
+                keys.push(key);
+                start.push(at as u32);
+            }
+        }
+        start.push(by_cell.len() as u32);
+        let order = by_cell.into_iter().map(|(_, k)| k).collect();
+        CellIndex {
+            grid,
+            keys,
+            start,
+            order,
+        }
+    }
+
+    /// The counting sort over all `cells` of the grid, then the empty ones dropped.
+    fn counted(points: &[[f64; 3]], grid: Grid, cells: usize) -> CellIndex {
         let idx: Vec<u32> = points.par_iter().map(|p| grid.index(p) as u32).collect();
-        let mut start = vec![0u32; cells + 1];
+        let mut count = vec![0u32; cells + 1];
         for &c in &idx {
-            start[c as usize + 1] += 1;
+            count[c as usize + 1] += 1;
         }
+        let keys: Vec<u64> = (0..cells)
+            .filter(|&c| count[c + 1] > 0)
+            .map(|c| c as u64)
+            .collect();
         for c in 0..cells {
-            start[c + 1] += start[c];
+            count[c + 1] += count[c];
         }
-        let mut fill = start.clone();
+        let mut fill = count.clone();
         let mut order = vec![0u32; points.len()];
         for (k, &c) in idx.iter().enumerate() {
             order[fill[c as usize] as usize] = k as u32;
             fill[c as usize] += 1;
         }
-        CellIndex { grid, start, order }
+        let mut start: Vec<u32> = keys.iter().map(|&c| count[c as usize]).collect();
+        start.push(points.len() as u32);
+        CellIndex {
+            grid,
+            keys,
+            start,
+            order,
+        }
+    }
+
+    /// Occupied cells.
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
     }
 
     pub fn points(&self, cell: usize) -> &[u32] {
         &self.order[self.start[cell] as usize..self.start[cell + 1] as usize]
+    }
+
+    /// Column and row of occupied cell `c` in the grid.
+    pub fn ij(&self, c: usize) -> (i64, i64) {
+        let ni = self.grid.ni as u64;
+        ((self.keys[c] % ni) as i64, (self.keys[c] / ni) as i64)
+    }
+
+    /// The occupied cell at column `i`, row `j`, if any.
+    pub fn at(&self, i: i64, j: i64) -> Option<usize> {
+        let (ni, nj) = (self.grid.ni as i64, self.grid.nj as i64);
+        if !(0..ni).contains(&i) || !(0..nj).contains(&j) {
+            return None;
+        }
+        self.keys
+            .binary_search(&(j as u64 * ni as u64 + i as u64))
+            .ok()
+    }
+
+    /// The centre of occupied cell `c` at height 0 ([`Grid::centre`]).
+    pub fn centre(&self, c: usize) -> [f64; 3] {
+        self.grid.centre(self.keys[c] as usize)
+    }
+
+    /// The block-wide key of occupied cell `c` ([`Grid::key`]).
+    pub fn key(&self, c: usize) -> (i64, i64) {
+        self.grid.key(self.keys[c] as usize)
     }
 }
 
@@ -387,10 +479,10 @@ pub fn cell_moments(
     cells: &CellIndex,
     default_sigma: f32,
 ) -> Vec<Moments> {
-    (0..cells.grid.ni * cells.grid.nj)
+    (0..cells.len())
         .into_par_iter()
         .map(|c| {
-            let r = cells.grid.centre(c);
+            let r = cells.centre(c);
             let mut m = Moments::default();
             for &k in cells.points(c) {
                 let p = points[k as usize];
@@ -496,6 +588,7 @@ impl<'a> CellOrdered<'a> {
             sigma: sigma.map(|s| strip.order.par_iter().map(|&k| s[k as usize]).collect()),
             cells: CellIndex {
                 grid: strip.grid,
+                keys: strip.keys.clone(),
                 start: strip.start.clone(),
                 order: (0..points.len() as u32).collect(),
             },
@@ -534,7 +627,6 @@ fn patches_in_cell_order(
     cells: &CellIndex,
     moments: &[Moments],
 ) -> Vec<Patch> {
-    let grid = cells.grid;
     let min_spread = min_cell_spread(cfg.cell_m);
     let max_slope = cfg.max_slope_deg;
     let planar = |f: &PlaneFit| {
@@ -548,7 +640,7 @@ fn patches_in_cell_order(
             if m.n < cfg.min_cell_points {
                 return None;
             }
-            let centre = grid.centre(c);
+            let centre = cells.centre(c);
             let f = m.fit(centre)?;
             if !planar(&f) {
                 return None;
@@ -559,16 +651,15 @@ fn patches_in_cell_order(
             // The points lie on a line (one scan line: where a zigzag pattern turns, lines are
             // up to twice their mean spacing apart). The 3 × 3 cells around give the plane when
             // they are planar together and this cell's points lie on it.
-            let (i, j) = ((c % grid.ni) as i64, (c / grid.ni) as i64);
+            let (i, j) = cells.ij(c);
             let mut w = Moments::default();
             for dj in -1..=1 {
                 for di in -1..=1 {
-                    let (a, b) = (i + di, j + dj);
-                    if !(0..grid.ni as i64).contains(&a) || !(0..grid.nj as i64).contains(&b) {
+                    // An empty cell adds nothing.
+                    let Some(nb) = cells.at(i + di, j + dj) else {
                         continue;
-                    }
-                    let nb = (b * grid.ni as i64 + a) as usize;
-                    let r = grid.centre(nb);
+                    };
+                    let r = cells.centre(nb);
                     w.merge(&moments[nb].about([
                         r[0] - centre[0],
                         r[1] - centre[1],
@@ -589,16 +680,18 @@ fn patches_in_cell_order(
     seeds.sort_by(|&a, &b| fits[a].unwrap().rms.total_cmp(&fits[b].unwrap().rms));
     let mut owner = vec![u32::MAX; fits.len()];
     let mut cores: Vec<(PlaneFit, Vec<usize>, u32)> = Vec::new();
-    let (ni, nj) = (grid.ni as i64, grid.nj as i64);
+    // The occupied cells of the eight around (usize::MAX fills the rest).
     let neighbours = |c: usize| {
-        let (i, j) = ((c % grid.ni) as i64, (c / grid.ni) as i64);
+        let (i, j) = cells.ij(c);
         let mut v = [usize::MAX; 8];
         let mut k = 0;
         for dj in -1..=1 {
             for di in -1..=1 {
-                if (di, dj) != (0, 0) && (0..ni).contains(&(i + di)) && (0..nj).contains(&(j + dj))
-                {
-                    v[k] = ((j + dj) * ni + i + di) as usize;
+                if (di, dj) == (0, 0) {
+                    continue;
+                }
+                if let Some(nb) = cells.at(i + di, j + dj) {
+                    v[k] = nb;
                     k += 1;
                 }
             }
@@ -612,7 +705,7 @@ fn patches_in_cell_order(
         let id = cores.len() as u32;
         let reference = fits[seed].unwrap().centroid;
         let rel = |c: usize| {
-            let r = grid.centre(c);
+            let r = cells.centre(c);
             moments[c].about([
                 r[0] - reference[0],
                 r[1] - reference[1],
@@ -717,7 +810,7 @@ fn patches_in_cell_order(
             if bent(points, sigma, &pts, &fit, cfg) {
                 return None;
             }
-            let mut keys: Vec<(i64, i64)> = members.iter().map(|&c| grid.key(c)).collect();
+            let mut keys: Vec<(i64, i64)> = members.iter().map(|&c| cells.key(c)).collect();
             keys.sort_unstable();
             let outline = hull_in_plane(points, &pts, &fit);
             let patch = Patch {
@@ -850,7 +943,10 @@ fn clear_of_edges(
     for (l, &is_near) in near.iter().enumerate() {
         if is_near {
             let (a, b) = (i0 + (l % w) as i64, j0 + (l / w) as i64);
-            let c = (b * grid.ni as i64 + a) as usize;
+            let Some(c) = cells.at(a, b) else {
+                start[l + 1] = foreign.len() as u32;
+                continue;
+            };
             foreign.extend(cells.points(c).iter().filter(|&&q| {
                 // Farther than the clearance from the band cannot be near a point of it.
                 let d = dist(fit, &points[q as usize]).abs();
@@ -1032,6 +1128,53 @@ fn hull_in_plane(points: &[[f64; 3]], idx: &[u32], fit: &PlaneFit) -> Vec<[f64; 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The counting sort and the sort of cell numbers index the same cells and points, in the
+    /// same order, and each cell holds exactly the points inside it.
+    #[test]
+    fn both_cell_sorts_agree_and_hold_each_point_in_its_cell() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        // A band 45° across its box: two thirds of the box's cells are empty.
+        let pts: Vec<[f64; 3]> = (0..20_000)
+            .map(|_| {
+                let (u, v): (f64, f64) =
+                    (rng.random_range(0.0..300.0), rng.random_range(-20.0..20.0));
+                [u + v, u - v, 0.0]
+            })
+            .collect();
+        let grid = Grid::covering(&pts, 1.7);
+        let dense = grid.ni * grid.nj;
+        let (a, b) = (
+            CellIndex::counted(&pts, grid, dense),
+            CellIndex::sorted(&pts, grid),
+        );
+        assert_eq!(a.keys, b.keys);
+        assert_eq!(a.start, b.start);
+        assert_eq!(a.order, b.order);
+        assert!(a.len() < dense / 2, "{} of {dense}", a.len());
+        let mut seen = 0;
+        for c in 0..a.len() {
+            let (i, j) = a.ij(c);
+            assert_eq!(a.at(i, j), Some(c));
+            let points = a.points(c);
+            assert!(!points.is_empty());
+            // In the points' own order within a cell.
+            assert!(points.windows(2).all(|w| w[0] < w[1]));
+            for &k in points {
+                assert_eq!(grid.index(&pts[k as usize]) as u64, a.keys[c]);
+            }
+            seen += points.len();
+        }
+        assert_eq!(seen, pts.len());
+        // Outside the grid, and an empty cell inside it: none.
+        assert_eq!(a.at(-1, 0), None);
+        assert_eq!(a.at(grid.ni as i64, 0), None);
+        let empty = (0..grid.ni as i64)
+            .find(|&i| a.at(i, 0).is_none())
+            .expect("an empty cell on the first row");
+        assert_eq!(a.at(empty, 0), None);
+    }
 
     #[test]
     fn shifted_moments_fit_the_same_plane() {

@@ -177,9 +177,13 @@ pub fn origin_of(path: &Path) -> Result<[f64; 3]> {
     ])
 }
 
-/// Most cells one strip's grid may hold (a stray point kilometres away would otherwise ask for
-/// gigabytes).
+/// Most cells of a dense raster over one strip's window (`verify`'s strip differences).
 pub const MAX_CELLS: usize = 100_000_000;
+
+/// Most cells one strip's extraction grid may span. Its memory follows the occupied cells (see
+/// [`extract::CellIndex`]), so this only keeps the cells' dense numbering far inside 64 bits: a
+/// strip 1000 km square at 1 m cells has points that are not its own.
+pub const MAX_GRID_CELLS: u64 = 1_000_000_000_000;
 
 /// Extracts every strip's patches on one block-wide grid, its cell size chosen from the first
 /// strip's density unless `cfg.cell_m` is forced (`auto_cell`). With all strips in memory: for
@@ -210,12 +214,12 @@ pub fn extract_strip_on(
     extract::extract_on(&strip.xyz, strip.sigma.as_deref(), cfg, gpu)
 }
 
-/// A strip whose points span more than [`MAX_CELLS`] cells is refused.
+/// A strip whose points span more than [`MAX_GRID_CELLS`] cells is refused.
 fn check_grid(s: &StripPoints, cfg: &ExtractConfig) -> Result<()> {
     let g = extract::Grid::covering(&s.xyz, cfg.cell_m);
-    if g.ni.saturating_mul(g.nj) > MAX_CELLS {
+    if (g.ni as u64).saturating_mul(g.nj as u64) > MAX_GRID_CELLS {
         return Err(Error::Usage(format!(
-            "strip {}: its points span {:.0} m × {:.0} m, {} cells of {:.2} m (at most {MAX_CELLS}): remove stray points or give a larger --cell",
+            "strip {}: its points span {:.0} m × {:.0} m, {} cells of {:.2} m (at most {MAX_GRID_CELLS}): remove stray points or give a larger --cell",
             s.name,
             g.ni as f64 * cfg.cell_m,
             g.nj as f64 * cfg.cell_m,
@@ -230,11 +234,14 @@ fn check_grid(s: &StripPoints, cfg: &ExtractConfig) -> Result<()> {
 mod tests {
     use super::*;
 
+    /// A stray point 900 km away spans 8 · 10¹¹ cells of 1 m, which a dense grid would have
+    /// allocated (the cap was 10⁸): now two occupied cells. Beyond the cells' numbering it is
+    /// bad input naming the strip.
     #[test]
-    fn a_stray_point_far_away_is_an_error_not_an_allocation() {
-        let s = StripPoints {
+    fn a_stray_point_far_away_costs_one_cell_and_beyond_the_numbering_is_refused() {
+        let strip = |far: f64| StripPoints {
             name: "L07".into(),
-            xyz: vec![[0.0; 3], [900_000.0, 900_000.0, 0.0]],
+            xyz: vec![[0.0; 3], [far, far, 0.0]],
             sigma: None,
             time: Vec::new(),
         };
@@ -242,7 +249,13 @@ mod tests {
             cell_m: 1.0,
             ..Default::default()
         };
-        let e = extract_block(&[s], &cfg, false).unwrap_err();
+        let grid = extract::Grid::covering(&strip(900_000.0).xyz, 1.0);
+        assert!((grid.ni * grid.nj) as f64 > 8e11);
+        let cells = extract::CellIndex::new(&strip(900_000.0).xyz, grid);
+        assert_eq!(cells.len(), 2);
+        let (patches, _) = extract_block(&[strip(900_000.0)], &cfg, false).unwrap();
+        assert!(patches[0].is_empty());
+        let e = extract_block(&[strip(2e6)], &cfg, false).unwrap_err();
         assert!(e.is_bad_input() && e.to_string().contains("L07"), "{e}");
     }
 

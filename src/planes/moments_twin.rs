@@ -93,7 +93,7 @@ impl<'a> Host<'a> {
         let reference = (0..n_cells)
             .into_par_iter()
             .map(|c| {
-                let r = cells.grid.centre(c);
+                let r = cells.centre(c);
                 let z = cells
                     .points(c)
                     .first()
