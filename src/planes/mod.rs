@@ -30,7 +30,15 @@ pub struct StripPoints {
     pub sigma: Option<Vec<[f32; 3]>>,
     /// GPS time per point (s; empty when not read).
     pub time: Vec<f64>,
+    /// Each point's record in the strip's file, ascending, when some records were left out
+    /// ([`NOISE_CLASSES`]); None: point k is record k. Patches come back in records.
+    pub records: Option<Vec<u32>>,
 }
+
+/// ASPRS classes that are measurement noise, left out of plane extraction: 7 (low point) and
+/// 18 (high noise, LAS 1.4). A low point under a roof, or a high one above it, in a cell spoils
+/// the cell's plane fit; the records stay in every file rigor writes.
+pub const NOISE_CLASSES: [u8; 2] = [7, 18];
 
 impl StripPoints {
     /// The mean GPS time of each patch's points (NaN without times).
@@ -38,13 +46,25 @@ impl StripPoints {
         patches
             .iter()
             .map(|p| {
-                let sum: Option<f64> = p.points.iter().map(|&i| self.time.get(i as usize)).sum();
+                let sum: Option<f64> = p
+                    .points
+                    .iter()
+                    .map(|&r| self.position(r).and_then(|i| self.time.get(i)))
+                    .sum();
                 match sum {
                     Some(s) if !p.points.is_empty() => s / p.points.len() as f64,
                     _ => f64::NAN,
                 }
             })
             .collect()
+    }
+
+    /// The point that is record `record` of the file.
+    fn position(&self, record: u32) -> Option<usize> {
+        match &self.records {
+            None => Some(record as usize),
+            Some(r) => r.binary_search(&record).ok(),
+        }
     }
 
     /// The span of its points' GPS times (`None` without points or times).
@@ -56,7 +76,7 @@ impl StripPoints {
 }
 
 /// Reads a georeferenced strip (LAS/LAZ), subtracting `origin`; σ from the `sigma_x/y/z` extra
-/// bytes when present, and each point's GPS time.
+/// bytes when present, and each point's GPS time. Points of the [`NOISE_CLASSES`] are left out.
 pub fn read_strip(name: &str, path: &Path, origin: [f64; 3]) -> Result<StripPoints> {
     let info = read_info(path)?;
     let col = |n: &str| info.extra_dims.iter().position(|d| d == n);
@@ -68,7 +88,13 @@ pub fn read_strip(name: &str, path: &Path, origin: [f64; 3]) -> Result<StripPoin
     let mut xyz = Vec::with_capacity(n);
     let mut time = Vec::with_capacity(n);
     let mut sigma = sigma_cols.map(|_| Vec::with_capacity(n));
+    let mut records = Vec::with_capacity(n);
     for_each_point(path, |record, p, e| {
+        if NOISE_CLASSES.contains(&p.classification) {
+            return Ok(());
+        }
+        // `record` counts from 1, for messages.
+        records.push((record - 1) as u32);
         xyz.push([p.x - origin[0], p.y - origin[1], p.z - origin[2]]);
         time.push(p.gps_time);
         if let (Some([a, b, c]), Some(v)) = (sigma_cols, sigma.as_mut()) {
@@ -85,11 +111,13 @@ pub fn read_strip(name: &str, path: &Path, origin: [f64; 3]) -> Result<StripPoin
         }
         Ok(())
     })?;
+    let all = records.len() as u64 == info.points;
     Ok(StripPoints {
         name: name.to_string(),
         xyz,
         sigma,
         time,
+        records: (!all).then_some(records),
     })
 }
 
@@ -211,7 +239,15 @@ pub fn extract_strip_on(
     gpu: Option<&mut crate::gpu::GpuMoments>,
 ) -> Result<Vec<Patch>> {
     check_grid(strip, cfg)?;
-    extract::extract_on(&strip.xyz, strip.sigma.as_deref(), cfg, gpu)
+    let mut patches = extract::extract_on(&strip.xyz, strip.sigma.as_deref(), cfg, gpu)?;
+    if let Some(records) = &strip.records {
+        for p in &mut patches {
+            for k in p.points.iter_mut().chain(p.tie_points.iter_mut()) {
+                *k = records[*k as usize];
+            }
+        }
+    }
+    Ok(patches)
 }
 
 /// A strip whose points span more than [`MAX_GRID_CELLS`] cells is refused.
@@ -244,6 +280,7 @@ mod tests {
             xyz: vec![[0.0; 3], [far, far, 0.0]],
             sigma: None,
             time: Vec::new(),
+            records: None,
         };
         let cfg = ExtractConfig {
             cell_m: 1.0,
@@ -257,6 +294,98 @@ mod tests {
         assert!(patches[0].is_empty());
         let e = extract_block(&[strip(2e6)], &cfg, false).unwrap_err();
         assert!(e.is_bad_input() && e.to_string().contains("L07"), "{e}");
+    }
+
+    /// A 20 m roof with a low or high noise point (classes 7, 18) among every five records,
+    /// 0.3–3 m off it: without the noise the roof is one patch of nearly all its points, whose
+    /// indices are the file's records (none of them noise); with it every cell's fit fails.
+    #[test]
+    fn noise_classes_are_left_out_and_patches_come_back_in_records() {
+        use crate::io::las::{LasOptions, LasPoint, LasWriter};
+        use rand::{Rng, SeedableRng};
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("roof.las");
+        let options = LasOptions {
+            offset: [500_000.0, 5_000_000.0, 0.0],
+            scale: [0.001; 3],
+            ..Default::default()
+        };
+        let mut w = LasWriter::create(&path, options).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let (mut roof, mut classes) = (0usize, Vec::new());
+        for k in 0..2000u32 {
+            let (x, y) = (rng.random_range(0.0..20.0), rng.random_range(0.0..20.0));
+            let noise = k % 5 == 2;
+            let off: f64 = if noise {
+                rng.random_range(0.3..3.0) * if k % 2 == 0 { -1.0 } else { 1.0 }
+            } else {
+                0.01 * rng.random_range(-1.0..1.0)
+            };
+            let class = if !noise {
+                6
+            } else if off < 0.0 {
+                7
+            } else {
+                18
+            };
+            roof += usize::from(!noise);
+            classes.push(class);
+            let p = LasPoint {
+                x: 500_000.0 + x,
+                y: 5_000_000.0 + y,
+                z: 100.0 + 0.1 * x + off,
+                gps_time: 1000.0 + f64::from(k) * 1e-3,
+                classification: class,
+                ..Default::default()
+            };
+            w.write(&p, &[]).unwrap();
+        }
+        w.finish().unwrap();
+        let origin = [500_010.0, 5_000_010.0, 100.0];
+        let strip = read_strip("L01", &path, origin).unwrap();
+        assert_eq!(strip.xyz.len(), roof);
+        let cfg = ExtractConfig {
+            cell_m: 2.0,
+            ..Default::default()
+        };
+        let patches = extract_strip_on(&strip, &cfg, None).unwrap();
+        let on_patches: usize = patches.iter().map(|p| p.points.len()).sum();
+        assert!(
+            on_patches as f64 >= 0.9 * roof as f64,
+            "{on_patches} of {roof}"
+        );
+        for p in &patches {
+            assert!(
+                p.points
+                    .iter()
+                    .chain(&p.tie_points)
+                    .all(|&r| classes[r as usize] == 6)
+            );
+        }
+        // Their mean times are the records' (record k at 1000 + k ms).
+        let times = strip.patch_times(&patches);
+        let want = patches[0]
+            .points
+            .iter()
+            .map(|&r| 1000.0 + f64::from(r) * 1e-3)
+            .sum::<f64>()
+            / patches[0].points.len() as f64;
+        assert!((times[0] - want).abs() < 1e-9, "{} vs {want}", times[0]);
+        // The same points with the noise kept: no patch holds most of the roof.
+        let all = StripPoints {
+            records: None,
+            xyz: read_points_at(&path, origin, &(0..2000).collect::<Vec<u32>>()).unwrap(),
+            ..strip
+        };
+        let with_noise: usize = extract_strip_on(&all, &cfg, None)
+            .unwrap()
+            .iter()
+            .map(|p| p.points.len())
+            .sum();
+        assert!(
+            (with_noise as f64) < 0.5 * roof as f64,
+            "{with_noise} of {roof}"
+        );
     }
 
     /// Only the wanted points come back, in order, less the origin; an index past the end is
