@@ -430,11 +430,16 @@ pub fn strip_pass(
         if let Some(w) = wanted.as_mut() {
             w.add(record - 1, p);
         }
+        count = record;
+        // Noise (a low point under the ground, a high one in the air) is no surface: not in
+        // ΔH's TIN nor in the strips' heights.
+        if crate::planes::NOISE_CLASSES.contains(&p.classification) {
+            return Ok(());
+        }
         if let Some(n) = near.as_mut() {
             n.add(p);
         }
         sums.add(p);
-        count = record;
         Ok(())
     })?;
     let mut members = Vec::new();

@@ -513,3 +513,114 @@ fn verify_bad_input_is_exit_2_with_a_clear_message() {
     assert_eq!(v["sets"]["before"]["control"]["unused"][0], "OUT");
     assert!(v["warnings"].to_string().contains("control point OUT"));
 }
+
+/// A small two-strip block (the `block` fuzz target's scene, 100 m strips at 8 kHz).
+const SMALL_BLOCK: &str = "seed = 3\n[site]\nsize_m = [160.0, 160.0]\n\
+    [scene]\nbuildings = 6\ntrees = 0\nramps = 0\nembankments = 0\nflat_radius_m = 40.0\n\
+    [flight]\nstrips = 2\ncross_strips = 0\nsecond_height_strips = 0\nside_overlap = 0.6\n\
+    length_m = 100.0\nheight_agl_m = 150.0\nspeed_m_s = 30.0\ntrajectory_rate_hz = 50.0\n\
+    [scanner]\npulse_rate_hz = 8000.0\nfov_deg = 20.0\nmax_returns = 1\n";
+
+/// `rigor args` in `dir`, which must succeed.
+fn run_ok(dir: &Path, args: &[&str]) {
+    let o = Command::new(rigor_bin())
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "rigor {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// The block's verification.json after `rigor planes` and `rigor verify`; `spoil` may rewrite
+/// the georeferenced strips in between (planes.json is then extracted again from them).
+fn verified(dir: &Path, spoil: Option<&dyn Fn(&Path)>) -> serde_json::Value {
+    std::fs::write(dir.join("small.toml"), SMALL_BLOCK).unwrap();
+    run_ok(dir, &["simulate", "--config", "small.toml", "-o", "."]);
+    run_ok(dir, &["planes", "--project", "project.toml"]);
+    if let Some(spoil) = spoil {
+        for strip in ["L01", "L02"] {
+            spoil(&dir.join(format!("out/{strip}.laz")));
+        }
+        std::fs::remove_file(dir.join("out/planes.json")).unwrap();
+        run_ok(dir, &["planes", "--project", "project.toml"]);
+    }
+    run_ok(dir, &["verify", "--project", "project.toml"]);
+    let text = std::fs::read_to_string(dir.join("out/verification.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+/// Every seventh return made a low point (ASPRS class 7) 3 m under the ground, as a delivered
+/// strip's noise is: ΔH at the control points and the strip differences stay the clean
+/// block's (within 5 mm: the same ground, 6/7 of its points; measured 0.3 mm in ΔH's mean,
+/// 0.2 mm in the differences'), because verify (and planes) leave the noise classes out. With
+/// the noise counted (before session 16) 4 of the 13 control points were dropped and the strip
+/// difference map came out empty.
+#[test]
+fn low_noise_points_count_neither_in_dh_nor_in_strip_differences() {
+    let clean_dir = tempfile::tempdir().unwrap();
+    let clean = verified(clean_dir.path(), None);
+    let noisy_dir = tempfile::tempdir().unwrap();
+    let spoil = |path: &Path| {
+        let tmp = path.with_extension("noisy.laz");
+        let mut k = 0;
+        super::common::rewrite(
+            path,
+            &tmp,
+            |_| {},
+            |p| {
+                k += 1;
+                if k % 7 == 0 {
+                    p.classification = las::point::Classification::LowPoint;
+                    p.z -= 3.0;
+                }
+            },
+        );
+        std::fs::rename(&tmp, path).unwrap();
+    };
+    let noisy = verified(noisy_dir.path(), Some(&spoil));
+    let at = |v: &serde_json::Value, path: &[&str]| {
+        path.iter()
+            .fold(v, |v, k| &v[*k])
+            .as_f64()
+            .unwrap_or_else(|| panic!("{path:?} in {v}"))
+    };
+    let control = ["sets", "before", "control", "block"];
+    for (what, v) in [("clean", &clean), ("with noise", &noisy)] {
+        let b = &v["sets"]["before"];
+        eprintln!(
+            "{what}: ΔH {} strip differences {}",
+            b["control"]["block"], b["strip_differences"][0]
+        );
+    }
+    let used = |v: &serde_json::Value| at(v, &[control.as_slice(), &["count"]].concat());
+    assert!(
+        used(&clean) >= 10.0,
+        "{}",
+        clean["sets"]["before"]["control"]
+    );
+    assert_eq!(used(&clean), used(&noisy));
+    for stat in ["mean", "rms"] {
+        let path = [control.as_slice(), &[stat]].concat();
+        let (a, b) = (at(&clean, &path), at(&noisy, &path));
+        assert!(
+            (a - b).abs() < 0.005,
+            "ΔH {stat}: clean {a} m, with noise {b} m"
+        );
+    }
+    let diff = |v: &serde_json::Value, k: &str| {
+        v["sets"]["before"]["strip_differences"][0][k]
+            .as_f64()
+            .unwrap()
+    };
+    for stat in ["mean_m", "rms_m"] {
+        let (a, b) = (diff(&clean, stat), diff(&noisy, stat));
+        assert!(
+            (a - b).abs() < 0.005,
+            "strip difference {stat}: clean {a} m, with noise {b} m"
+        );
+    }
+}
