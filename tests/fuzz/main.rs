@@ -33,8 +33,11 @@ use rand::rngs::SmallRng;
 #[global_allocator]
 static ALLOC: alloc::Counting = alloc::Counting;
 
-/// A case running longer than this is a hang.
-const HANG_S: u64 = 10;
+/// A case running longer than this is a hang. Not 10 s: PROJ's search for the operations from
+/// WGS 84 to a CRS on a datum it does not know (a `tpu` case whose WKT's inverse flattening
+/// was mutated) takes 4 s alone on the 2-core machine and passed 10 s once beside other work;
+/// a hang is a case that never ends.
+const HANG_S: u64 = 30;
 /// No single allocation, and no case's peak, may pass this.
 const ALLOC_LIMIT: usize = 1 << 30;
 
@@ -92,12 +95,13 @@ fn main() {
         let mut rng = SmallRng::seed_from_u64(seed.wrapping_add(k as u64));
         let report = run_target(t, root, &work, &crashes, seconds, &mut rng);
         println!(
-            "fuzz {:<7} {:>6.1} s {:>9} cases {:>8.0} cases/s  peak {:>7.1} MiB  largest {:>7.1} MiB  \
+            "fuzz {:<7} {:>6.1} s {:>9} cases {:>8.0} cases/s  slowest {:>5.2} s  peak {:>7.1} MiB  largest {:>7.1} MiB  \
              panics {}  bad-input errors {}  internal errors {}",
             t.name,
             report.elapsed,
             report.cases,
             report.cases as f64 / report.elapsed,
+            report.slowest,
             report.peak as f64 / 1048576.0,
             report.largest as f64 / 1048576.0,
             report.panics,
@@ -116,6 +120,8 @@ fn main() {
 struct Report {
     cases: u64,
     elapsed: f64,
+    /// The longest one case took (s).
+    slowest: f64,
     peak: usize,
     largest: usize,
     panics: u64,
@@ -156,7 +162,9 @@ fn run_target(
         std::fs::write(&case, &bytes).expect("write the case");
         let base = alloc::reset_peak();
         CASE_START_MS.store(now_ms().max(1), Ordering::SeqCst);
+        let began = Instant::now();
         let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| (t.run)(&case)));
+        report.slowest = report.slowest.max(began.elapsed().as_secs_f64());
         CASE_START_MS.store(0, Ordering::SeqCst);
         let (peak, largest) = alloc::case_stats(base);
         report.peak = report.peak.max(peak);
