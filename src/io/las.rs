@@ -87,6 +87,18 @@ pub struct LasPoint {
     pub classification: u8,
 }
 
+/// ASPRS classes that are measurement noise: 7 (low point) and 18 (high noise, LAS 1.4). A low
+/// point under a roof or the ground, or a high one in the air, is no surface: plane extraction
+/// and verification leave such points out (their records stay in every file rigor writes).
+pub const NOISE_CLASSES: [u8; 2] = [7, 18];
+
+impl LasPoint {
+    /// Whether its class is one of the [`NOISE_CLASSES`].
+    pub fn is_noise(&self) -> bool {
+        NOISE_CLASSES.contains(&self.classification)
+    }
+}
+
 /// The LAS scan angle field of a beam with MODEL.md's deflection θ (rad): −θ in degrees. LAS 1.4
 /// counts counter-clockwise seen from behind the sensor looking along the flight, i.e. positive
 /// toward the right wing; MODEL.md's θ is positive toward the left wing (FORMATS.md "Point

@@ -365,10 +365,11 @@ pub struct CellIndex {
 impl CellIndex {
     /// The points sorted by cell (within a cell in their own order): by a counting sort over
     /// the dense grid where it has at most [`DENSE_CELLS_PER_POINT`] cells a point (a strip
-    /// flown along a grid axis), else by sorting the points' cell numbers.
+    /// flown along a grid axis) and its cells can be numbered in 32 bits, else by sorting the
+    /// points' cell numbers.
     pub fn new(points: &[[f64; 3]], grid: Grid) -> CellIndex {
         let dense = (grid.ni as u64).saturating_mul(grid.nj as u64);
-        if dense <= DENSE_CELLS_PER_POINT * points.len() as u64 + 1024 {
+        if dense <= DENSE_CELLS_PER_POINT * points.len() as u64 + 1024 && dense < u32::MAX as u64 {
             return CellIndex::counted(points, grid, dense as usize);
         }
         CellIndex::sorted(points, grid)

@@ -31,14 +31,10 @@ pub struct StripPoints {
     /// GPS time per point (s; empty when not read).
     pub time: Vec<f64>,
     /// Each point's record in the strip's file, ascending, when some records were left out
-    /// ([`NOISE_CLASSES`]); None: point k is record k. Patches come back in records.
+    /// (noise, [`crate::io::las::NOISE_CLASSES`]); None: point k is record k. Patches come back
+    /// in records.
     pub records: Option<Vec<u32>>,
 }
-
-/// ASPRS classes that are measurement noise, left out of plane extraction: 7 (low point) and
-/// 18 (high noise, LAS 1.4). A low point under a roof, or a high one above it, in a cell spoils
-/// the cell's plane fit; the records stay in every file rigor writes.
-pub const NOISE_CLASSES: [u8; 2] = [7, 18];
 
 impl StripPoints {
     /// The mean GPS time of each patch's points (NaN without times).
@@ -76,7 +72,8 @@ impl StripPoints {
 }
 
 /// Reads a georeferenced strip (LAS/LAZ), subtracting `origin`; σ from the `sigma_x/y/z` extra
-/// bytes when present, and each point's GPS time. Points of the [`NOISE_CLASSES`] are left out.
+/// bytes when present, and each point's GPS time. Noise points ([`crate::io::las::LasPoint::is_noise`]: one in a cell spoils the
+/// cell's plane fit) are left out.
 pub fn read_strip(name: &str, path: &Path, origin: [f64; 3]) -> Result<StripPoints> {
     let info = read_info(path)?;
     let col = |n: &str| info.extra_dims.iter().position(|d| d == n);
@@ -90,7 +87,7 @@ pub fn read_strip(name: &str, path: &Path, origin: [f64; 3]) -> Result<StripPoin
     let mut sigma = sigma_cols.map(|_| Vec::with_capacity(n));
     let mut records = Vec::with_capacity(n);
     for_each_point(path, |record, p, e| {
-        if NOISE_CLASSES.contains(&p.classification) {
+        if p.is_noise() {
             return Ok(());
         }
         // `record` counts from 1, for messages.
@@ -270,6 +267,20 @@ fn check_grid(s: &StripPoints, cfg: &ExtractConfig) -> Result<()> {
 mod tests {
     use super::*;
 
+    /// `points` as a LAS at 1 mm resolution about (500 000, 5 000 000, 0), no extra bytes.
+    fn write_mm_las(path: &Path, points: impl IntoIterator<Item = crate::io::las::LasPoint>) {
+        let options = LasOptions {
+            offset: [500_000.0, 5_000_000.0, 0.0],
+            scale: [0.001; 3],
+            ..Default::default()
+        };
+        let mut w = LasWriter::create(path, options).unwrap();
+        for p in points {
+            w.write(&p, &[]).unwrap();
+        }
+        w.finish().unwrap();
+    }
+
     /// A stray point 900 km away spans 8 · 10¹¹ cells of 1 m, which a dense grid would have
     /// allocated (the cap was 10⁸): now two occupied cells. Beyond the cells' numbering it is
     /// bad input naming the strip.
@@ -301,16 +312,11 @@ mod tests {
     /// indices are the file's records (none of them noise); with it every cell's fit fails.
     #[test]
     fn noise_classes_are_left_out_and_patches_come_back_in_records() {
-        use crate::io::las::{LasOptions, LasPoint, LasWriter};
+        use crate::io::las::LasPoint;
         use rand::{Rng, SeedableRng};
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("roof.las");
-        let options = LasOptions {
-            offset: [500_000.0, 5_000_000.0, 0.0],
-            scale: [0.001; 3],
-            ..Default::default()
-        };
-        let mut w = LasWriter::create(&path, options).unwrap();
+        let mut points = Vec::new();
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         let (mut roof, mut classes) = (0usize, Vec::new());
         for k in 0..2000u32 {
@@ -330,17 +336,16 @@ mod tests {
             };
             roof += usize::from(!noise);
             classes.push(class);
-            let p = LasPoint {
+            points.push(LasPoint {
                 x: 500_000.0 + x,
                 y: 5_000_000.0 + y,
                 z: 100.0 + 0.1 * x + off,
                 gps_time: 1000.0 + f64::from(k) * 1e-3,
                 classification: class,
                 ..Default::default()
-            };
-            w.write(&p, &[]).unwrap();
+            });
         }
-        w.finish().unwrap();
+        write_mm_las(&path, points);
         let origin = [500_010.0, 5_000_010.0, 100.0];
         let strip = read_strip("L01", &path, origin).unwrap();
         assert_eq!(strip.xyz.len(), roof);
@@ -392,25 +397,18 @@ mod tests {
     /// bad input naming it.
     #[test]
     fn read_points_at_picks_the_wanted_points() {
-        use crate::io::las::{LasOptions, LasPoint, LasWriter};
+        use crate::io::las::LasPoint;
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("s.las");
-        let options = LasOptions {
-            offset: [500_000.0, 5_000_000.0, 0.0],
-            scale: [0.001; 3],
-            ..Default::default()
-        };
-        let mut w = LasWriter::create(&path, options).unwrap();
-        for i in 0..200_000u32 {
-            let p = LasPoint {
+        write_mm_las(
+            &path,
+            (0..200_000u32).map(|i| LasPoint {
                 x: 500_000.0 + f64::from(i) * 0.01,
                 y: 5_000_000.0 + 1.0,
                 z: 400.0 + f64::from(i % 7),
                 ..Default::default()
-            };
-            w.write(&p, &[]).unwrap();
-        }
-        w.finish().unwrap();
+            }),
+        );
         let origin = [500_000.0, 5_000_000.0, 400.0];
         // Either side of the 65 536-point read chunk.
         let got = read_points_at(&path, origin, &[3, 65_535, 65_536, 199_999]).unwrap();

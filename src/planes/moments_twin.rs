@@ -89,7 +89,7 @@ impl<'a> Host<'a> {
         cells: &'a CellIndex,
         default_sigma: f32,
     ) -> Host<'a> {
-        let n_cells = cells.start.len() - 1;
+        let n_cells = cells.len();
         let reference = (0..n_cells)
             .into_par_iter()
             .map(|c| {

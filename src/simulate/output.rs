@@ -104,6 +104,13 @@ impl CsvObs {
 /// plane (u32), return number, number of returns, class (u8), one pad byte: 40 bytes, LE.
 pub const TRUE_POINTS_MAGIC: &[u8; 8] = b"RIGTRUE1";
 
+/// Bytes of one record of the true-points binary.
+const TRUE_POINT_BYTES: usize = 40;
+
+/// Bytes of one true point in truth/<strip>_points.las: point format 6 and the `plane_id`
+/// extra dimension (f32).
+const TRUE_POINT_LAS_BYTES: usize = 30 + 4;
+
 /// Reads a true-points binary back (tests, tools).
 pub fn read_true_points(path: &Path) -> Result<Vec<TruePoint>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
@@ -114,7 +121,7 @@ pub fn read_true_points(path: &Path) -> Result<Vec<TruePoint>> {
         ));
     }
     let n = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
-    if bytes.len() != 16 + 40 * n {
+    if bytes.len() != 16 + TRUE_POINT_BYTES * n {
         return Err(Error::file(
             path,
             format!("size does not match {n} records"),
@@ -122,7 +129,7 @@ pub fn read_true_points(path: &Path) -> Result<Vec<TruePoint>> {
     }
     let f = |b: &[u8]| f64::from_le_bytes(b.try_into().expect("8 bytes"));
     Ok(bytes[16..]
-        .chunks_exact(40)
+        .chunks_exact(TRUE_POINT_BYTES)
         .map(|r| TruePoint {
             time: f(&r[0..8]),
             ecef: [f(&r[8..16]), f(&r[16..24]), f(&r[24..32])],
@@ -135,19 +142,18 @@ pub fn read_true_points(path: &Path) -> Result<Vec<TruePoint>> {
         .collect())
 }
 
-/// What [`write_block`] writes at the least: an observation record (28 bytes) and a true
-/// point (a 34-byte LAS record, 40 more in the binary form) for every other pulse (a pulse
-/// whose beam meets nothing gives no record; in a simulated block nearly all meet the ground).
+/// What [`write_block`] writes at the least: an observation record and a true point (LAS, and
+/// binary when asked) for every other pulse (a pulse whose beam meets nothing gives no record;
+/// in a simulated block nearly all meet the ground).
 fn least_bytes(sim: &Simulation) -> u64 {
-    let per_return = crate::observations::binary::RECORD_SIZE as u64
-        + 34
-        + if sim.config.output.true_points_binary {
-            40
-        } else {
-            0
-        };
+    let binary = if sim.config.output.true_points_binary {
+        TRUE_POINT_BYTES
+    } else {
+        0
+    };
+    let per_return = crate::observations::binary::RECORD_SIZE + TRUE_POINT_LAS_BYTES + binary;
     let pulses: u64 = (0..sim.strips.len()).map(|i| sim.pulse_count(i)).sum();
-    pulses / 2 * per_return
+    pulses / 2 * per_return as u64
 }
 
 /// Simulates the block into `dir`; `progress(strip name, pulses done, pulses in strip)`.
@@ -256,7 +262,7 @@ pub fn write_block(
                 las.write(point, &[*plane])?;
             }
             if let Some((f, count)) = bin.as_mut() {
-                let mut buf = Vec::with_capacity(points.len() * 40);
+                let mut buf = Vec::with_capacity(points.len() * TRUE_POINT_BYTES);
                 for p in &points {
                     buf.extend_from_slice(&p.time.to_le_bytes());
                     for c in p.ecef {

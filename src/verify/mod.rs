@@ -431,9 +431,8 @@ pub fn strip_pass(
             w.add(record - 1, p);
         }
         count = record;
-        // Noise (a low point under the ground, a high one in the air) is no surface: not in
-        // ΔH's TIN nor in the strips' heights.
-        if crate::planes::NOISE_CLASSES.contains(&p.classification) {
+        // Noise is no surface: not in ΔH's TIN nor in the strips' heights.
+        if p.is_noise() {
             return Ok(());
         }
         if let Some(n) = near.as_mut() {

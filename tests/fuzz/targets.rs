@@ -283,17 +283,19 @@ fn run_block(p: &Path) -> Outcome {
     let _ = std::fs::remove_dir_all(&work);
     std::fs::create_dir_all(&work).expect("the case's folder");
     let project_file = work.join("project.toml");
+    // A path as a TOML string (quoted and escaped as TOML wants, not as Rust's Debug does).
+    let q = |p: &Path| toml::Value::String(p.display().to_string()).to_string();
     let text = format!(
-        "sensor = {sensor:?}\ncrs = \"utm:32N\"\n\
-         [[strip]]\nname = \"L01\"\ntrajectory = {t1:?}\npoints = {l01:?}\n\
-         [[strip]]\nname = \"L02\"\ntrajectory = {t2:?}\npoints = {l02:?}\n\
+        "sensor = {sensor}\ncrs = \"utm:32N\"\n\
+         [[strip]]\nname = \"L01\"\ntrajectory = {t1}\npoints = {l01}\n\
+         [[strip]]\nname = \"L02\"\ntrajectory = {t2}\npoints = {l02}\n\
          [adjust]\nestimate = [\"range_offset\", \"scan_angle_scale\", \"strip_down\"]\nfixed_strip = \"L01\"\n\
          [output]\ndir = \"out\"\n",
-        sensor = parts.join("sensor.toml"),
-        t1 = parts.join("L01.out"),
-        l01 = parts.join("L01.laz"),
-        t2 = parts.join("L02.out"),
-        l02 = p,
+        sensor = q(&parts.join("sensor.toml")),
+        t1 = q(&parts.join("L01.out")),
+        l01 = q(&parts.join("L01.laz")),
+        t2 = q(&parts.join("L02.out")),
+        l02 = q(p),
     );
     std::fs::write(&project_file, text).expect("the case's project file");
     if let Some(project) = o.see(rigor::project::Project::load(&project_file)) {

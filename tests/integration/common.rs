@@ -61,6 +61,27 @@ pub fn rigor_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_rigor"))
 }
 
+/// `rigor args`, run in `dir`.
+pub fn rigor_in(dir: &Path, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(rigor_bin())
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// `rigor args` in `dir`, which must succeed; its stdout and stderr.
+pub fn rigor_ok(dir: &Path, args: &[&str]) -> String {
+    let o = rigor_in(dir, args);
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(o.status.success(), "rigor {args:?}:\n{text}");
+    text
+}
+
 /// Runs tests/laspy_check.py on `path` (count, EPSG, float32 dimensions by name). Without
 /// python3 + laspy + lazrs it prints a loud notice and returns false, unless
 /// `RIGOR_REQUIRE_LASPY=1` (CI), where it fails.

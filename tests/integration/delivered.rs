@@ -4,13 +4,12 @@
 //! refused with exit code 2, leaving nothing behind.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use rigor::delivered::timebase::{ADJUSTED_OFFSET_S, WEEK_S};
 use rigor::io::las::{read_info, read_points};
 use rigor::simulate::{SimConfig, Simulation, write_block};
 
-use super::common::{las_points, rewrite, rigor_bin};
+use super::common::{las_points, rewrite, rigor_in};
 
 /// The GPS week the simulated strips are put in when a test needs absolute times.
 const WEEK: f64 = 2291.0;
@@ -33,7 +32,7 @@ fn delivered_strip(start: f64) -> tempfile::TempDir {
     let sim = Simulation::new(strip_config(start)).unwrap();
     write_block(&sim, dir.path(), &|_, _, _| {}).unwrap();
     let p = dir.path();
-    let out = rigor(
+    let out = rigor_in(
         p,
         &[
             "georef",
@@ -59,14 +58,6 @@ fn delivered_strip(start: f64) -> tempfile::TempDir {
     dir
 }
 
-fn rigor(dir: &Path, args: &[&str]) -> std::process::Output {
-    Command::new(rigor_bin())
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 fn tpu(dir: &Path, points: &str, sensor: &str, out: &str, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
         "tpu",
@@ -82,7 +73,7 @@ fn tpu(dir: &Path, points: &str, sensor: &str, out: &str, extra: &[&str]) -> std
         out,
     ];
     args.extend_from_slice(extra);
-    rigor(dir, &args)
+    rigor_in(dir, &args)
 }
 
 /// σ of rigor's output against the forward σ: the largest relative difference of the five

@@ -8,7 +8,7 @@
 //! exit code 2.
 
 use std::path::Path;
-use std::process::{Command, Output};
+
 use std::time::Instant;
 
 use rigor::crs::Crs;
@@ -18,29 +18,9 @@ use rigor::simulate::{Simulation, write_block};
 use serde_json::Value;
 
 use super::adjust::{compare, config};
-use super::common::{las_points, rewrite, rigor_bin};
+use super::common::{las_points, rewrite, rigor_in, rigor_ok};
 
 const ESTIMATE: &str = "scan_angle_offset,scan_angle_scale,boresight_y,boresight_z,strip_down";
-
-fn rigor(dir: &Path, args: &[&str]) -> Output {
-    Command::new(rigor_bin())
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-/// Runs `rigor args` in `dir`, asserting success; stdout and stderr.
-fn ok(dir: &Path, args: &[&str]) -> String {
-    let o = rigor(dir, args);
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    assert!(o.status.success(), "rigor {args:?}:\n{text}");
-    text
-}
 
 /// `rigor adjust` of `project` (results in `out`); its adjustment.json.
 fn adjust(dir: &Path, project: &str, out: &str, strips: bool) -> Value {
@@ -48,7 +28,7 @@ fn adjust(dir: &Path, project: &str, out: &str, strips: bool) -> Value {
     if !strips {
         args.push("--no-strips");
     }
-    ok(dir, &args);
+    rigor_ok(dir, &args);
     let text = std::fs::read_to_string(dir.join(out).join("adjustment.json")).unwrap();
     serde_json::from_str(&text).unwrap()
 }
@@ -138,13 +118,13 @@ fn a_block_of_delivered_strips_adjusts_as_its_raw_block_does() {
     write_block(&sim, p, &|_, _, _| {}).unwrap();
     // The raw block: `rigor planes` georeferences every strip with the nominal sensor into
     // out/<strip>.laz, the delivered strips of the blocks below.
-    ok(p, &["planes", "--project", "project.toml"]);
+    rigor_ok(p, &["planes", "--project", "project.toml"]);
     let raw_doc = adjust(p, "project.toml", "out", true);
     let raw_s = start.elapsed().as_secs_f64();
     let raw = within_3_sigma(p, "raw", &raw_doc);
 
     // ψ of a strip delivered with the calibration given: its coordinates' quantisation only.
-    ok(
+    rigor_ok(
         p,
         &[
             "tpu",
@@ -191,7 +171,7 @@ fn a_block_of_delivered_strips_adjusts_as_its_raw_block_does() {
         })
     });
     let t = Instant::now();
-    ok(p, &["planes", "--project", "delivered.toml"]);
+    rigor_ok(p, &["planes", "--project", "delivered.toml"]);
     let del_doc = adjust(p, "delivered.toml", "out_delivered", true);
     let del_s = t.elapsed().as_secs_f64();
     let del = within_3_sigma(p, "delivered", &del_doc);
@@ -277,7 +257,7 @@ fn a_block_of_delivered_strips_adjusts_as_its_raw_block_does() {
     assert!(moved > 0.01, "the adjustment moved the points");
 
     // verify and report work on it unchanged.
-    let text = ok(p, &["verify", "--project", "delivered.toml"]);
+    let text = rigor_ok(p, &["verify", "--project", "delivered.toml"]);
     assert!(
         text.contains("== before ==") && text.contains("== after =="),
         "{text}"
@@ -287,7 +267,7 @@ fn a_block_of_delivered_strips_adjusts_as_its_raw_block_does() {
     )
     .unwrap();
     assert!(v.is_object(), "{v}");
-    ok(p, &["report", "--project", "delivered.toml"]);
+    rigor_ok(p, &["report", "--project", "delivered.toml"]);
     let html = std::fs::read_to_string(p.join("out_delivered/report.html")).unwrap();
     assert!(
         html.contains("del/L02.las (delivered points)"),
@@ -298,7 +278,7 @@ fn a_block_of_delivered_strips_adjusts_as_its_raw_block_does() {
     derived_project(p, "mixed.toml", "out_mixed", |n| {
         (n != "L01").then(|| format!("out/{n}.laz"))
     });
-    ok(p, &["planes", "--project", "mixed.toml"]);
+    rigor_ok(p, &["planes", "--project", "mixed.toml"]);
     let mixed = within_3_sigma(p, "mixed", &adjust(p, "mixed.toml", "out_mixed", false));
     let (dz, ds) = against_raw(&raw, &mixed);
     eprintln!(
@@ -316,7 +296,7 @@ fn a_block_of_delivered_strips_adjusts_as_its_raw_block_does() {
         .replace("trajectory = \"L03.out\"", "trajectory = \"cut.out\"")
         .replace("out_delivered", "out_cut");
     std::fs::write(p.join("cut.toml"), cut).unwrap();
-    let o = rigor(p, &["planes", "--project", "cut.toml"]);
+    let o = rigor_in(p, &["planes", "--project", "cut.toml"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
@@ -363,7 +343,7 @@ fn both_observations_and_points_or_another_crs_is_bad_input() {
     let refused = |project: &str, wants: &[&str]| {
         std::fs::write(p.join("project.toml"), project).unwrap();
         for verb in ["planes", "adjust"] {
-            let o = rigor(p, &[verb, "--project", "project.toml"]);
+            let o = rigor_in(p, &[verb, "--project", "project.toml"]);
             let err = String::from_utf8_lossy(&o.stderr);
             assert_eq!(o.status.code(), Some(2), "{verb}: {err}");
             for w in wants {

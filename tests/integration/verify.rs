@@ -14,7 +14,7 @@ use std::process::Command;
 use rigor::io::las::{ExtraDim, LasOptions, LasWriter, read_info, read_points};
 use rigor::simulate::{SimConfig, Simulation, write_block};
 
-use super::common::rigor_bin;
+use super::common::{rigor_bin, rigor_ok, simulate_block};
 
 /// A flat true plane: z = (d − nx·x − ny·y) / nz inside its outline (output CRS).
 struct Flat {
@@ -521,34 +521,19 @@ const SMALL_BLOCK: &str = "seed = 3\n[site]\nsize_m = [160.0, 160.0]\n\
     length_m = 100.0\nheight_agl_m = 150.0\nspeed_m_s = 30.0\ntrajectory_rate_hz = 50.0\n\
     [scanner]\npulse_rate_hz = 8000.0\nfov_deg = 20.0\nmax_returns = 1\n";
 
-/// `rigor args` in `dir`, which must succeed.
-fn run_ok(dir: &Path, args: &[&str]) {
-    let o = Command::new(rigor_bin())
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "rigor {args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
 /// The block's verification.json after `rigor planes` and `rigor verify`; `spoil` may rewrite
 /// the georeferenced strips in between (planes.json is then extracted again from them).
 fn verified(dir: &Path, spoil: Option<&dyn Fn(&Path)>) -> serde_json::Value {
-    std::fs::write(dir.join("small.toml"), SMALL_BLOCK).unwrap();
-    run_ok(dir, &["simulate", "--config", "small.toml", "-o", "."]);
-    run_ok(dir, &["planes", "--project", "project.toml"]);
+    let dir = &simulate_block(dir, SMALL_BLOCK);
+    rigor_ok(dir, &["planes", "--project", "project.toml"]);
     if let Some(spoil) = spoil {
         for strip in ["L01", "L02"] {
             spoil(&dir.join(format!("out/{strip}.laz")));
         }
         std::fs::remove_file(dir.join("out/planes.json")).unwrap();
-        run_ok(dir, &["planes", "--project", "project.toml"]);
+        rigor_ok(dir, &["planes", "--project", "project.toml"]);
     }
-    run_ok(dir, &["verify", "--project", "project.toml"]);
+    rigor_ok(dir, &["verify", "--project", "project.toml"]);
     let text = std::fs::read_to_string(dir.join("out/verification.json")).unwrap();
     serde_json::from_str(&text).unwrap()
 }
@@ -582,42 +567,26 @@ fn low_noise_points_count_neither_in_dh_nor_in_strip_differences() {
         std::fs::rename(&tmp, path).unwrap();
     };
     let noisy = verified(noisy_dir.path(), Some(&spoil));
-    let at = |v: &serde_json::Value, path: &[&str]| {
-        path.iter()
-            .fold(v, |v, k| &v[*k])
-            .as_f64()
-            .unwrap_or_else(|| panic!("{path:?} in {v}"))
-    };
-    let control = ["sets", "before", "control", "block"];
-    for (what, v) in [("clean", &clean), ("with noise", &noisy)] {
-        let b = &v["sets"]["before"];
+    let (clean, noisy) = (&clean["sets"]["before"], &noisy["sets"]["before"]);
+    for (what, b) in [("clean", clean), ("with noise", noisy)] {
         eprintln!(
             "{what}: ΔH {} strip differences {}",
             b["control"]["block"], b["strip_differences"][0]
         );
     }
-    let used = |v: &serde_json::Value| at(v, &[control.as_slice(), &["count"]].concat());
-    assert!(
-        used(&clean) >= 10.0,
-        "{}",
-        clean["sets"]["before"]["control"]
-    );
-    assert_eq!(used(&clean), used(&noisy));
+    let dh = |b: &serde_json::Value, k: &str| b["control"]["block"][k].as_f64().unwrap();
+    assert!(dh(clean, "count") >= 10.0, "{}", clean["control"]);
+    assert_eq!(dh(clean, "count"), dh(noisy, "count"));
     for stat in ["mean", "rms"] {
-        let path = [control.as_slice(), &[stat]].concat();
-        let (a, b) = (at(&clean, &path), at(&noisy, &path));
+        let (a, b) = (dh(clean, stat), dh(noisy, stat));
         assert!(
             (a - b).abs() < 0.005,
             "ΔH {stat}: clean {a} m, with noise {b} m"
         );
     }
-    let diff = |v: &serde_json::Value, k: &str| {
-        v["sets"]["before"]["strip_differences"][0][k]
-            .as_f64()
-            .unwrap()
-    };
+    let diff = |b: &serde_json::Value, k: &str| b["strip_differences"][0][k].as_f64().unwrap();
     for stat in ["mean_m", "rms_m"] {
-        let (a, b) = (diff(&clean, stat), diff(&noisy, stat));
+        let (a, b) = (diff(clean, stat), diff(noisy, stat));
         assert!(
             (a - b).abs() < 0.005,
             "strip difference {stat}: clean {a} m, with noise {b} m"
