@@ -13,12 +13,13 @@ use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rigor::adjust::accumulate::Pass;
+use rigor::adjust::covariance::Covariance;
 use rigor::adjust::gauss_helmert::residuals;
 use rigor::adjust::model::PlaneState;
 use rigor::adjust::solve::{Solved, Solver, back_substitute, reduce, solve_reduced};
 use rigor::adjust::synthetic::synthetic;
 use rigor::adjust::timeline::{CorrectionModel, Timeline};
-use rigor::adjust::unknowns::{MAX_UNKNOWNS, STRIP};
+use rigor::adjust::unknowns::STRIP;
 use rigor::adjust::{TieSet, Unknowns};
 use rigor::sensor::{Sensor, SensorModel};
 
@@ -178,14 +179,16 @@ fn steps(b: &Block, solver: Solver) {
         t.solve,
         t.pass_b
     );
-    if b.unknowns.len() <= MAX_UNKNOWNS {
+    let n = b.unknowns.len();
+    if b.unknowns
+        .check_covariance_size(!solver.sparse_for(n))
+        .is_ok()
+    {
         let clock = Instant::now();
-        let q = solved.cofactor.into_dense();
+        let c = Covariance::new(solved.cofactor, &b.unknowns, None).unwrap();
         eprintln!(
-            "{solver:?}, {} unknowns: the whole N̄⁻¹ ({} × {}) in {:.3} s",
-            b.unknowns.len(),
-            q.nrows(),
-            q.ncols(),
+            "{solver:?}, {n} unknowns: the covariance kept {} in {:.3} s",
+            if c.is_blocks() { "per strip" } else { "whole" },
             clock.elapsed().as_secs_f64()
         );
     }

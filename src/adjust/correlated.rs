@@ -29,35 +29,110 @@
 //! (bin, plane). The i = j terms, already in N̄, are taken out exactly.
 //!
 //! The bins' sums Q_b and the i = j terms add over any partition of the planes ([`Terms`],
-//! [`terms`]); only the recursion ([`combine`]) needs them all, so a block's partitions
-//! compute their shares where their points are and send n-vectors per bin.
+//! [`terms`]); only the recursion ([`SharedErrors`]) needs them all, so a block's partitions
+//! compute their shares where their points are and send them. Both are sparse: a bin's points
+//! touch the calibration, their strip's knots next to them and the knots of the strips that
+//! share their planes, so Q_b holds a few dozen of the n reduced unknowns, and the i = j terms
+//! the pairs that one plane couples. M itself is not formed: it couples every unknown a
+//! process's bins touch with every other (dense over a strip and its neighbours), and the
+//! covariance needs only M V for the columns V of N̄⁻¹ it keeps ([`super::covariance`]), which
+//! the recursion gives in O(Σ_b |Q_b|) per column.
 //! Written by hand: no crate does a Gauss-Markov sandwich over a Schur-reduced system.
 
 use std::collections::BTreeMap;
 
+use faer::{Mat, MatRef};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::accumulate::Pass;
-use super::solve::PlaneBlock;
+use super::solve::{Entry, PlaneBlock, Upper, merge_entries};
 
 /// Bins per correlation time.
 const BINS_PER_TAU: f64 = 100.0;
 
-/// A partition's share of M: per (error process, time bin), the six trajectory components'
-/// Q_b = Σ q_i^k over its points in the bin (6 × n), and Σ_i Σ_k q_i^k q_i^kᵀ (n × n,
-/// row-major), the i = j terms.
+/// One time bin's Q_b: per trajectory component k, Σ q_i^k over the bin's points, at the
+/// reduced unknowns they touch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Bin {
+    /// The reduced unknowns touched, ascending.
+    pub columns: Vec<u32>,
+    /// Q_b^k at `columns`, 6 × columns.len(), row-major (component k in row k).
+    pub values: Vec<f64>,
+}
+
+impl Bin {
+    /// This bin's and another's sums at the union of their columns.
+    fn add(&self, other: &Bin) -> Bin {
+        let mut columns = Vec::with_capacity(self.columns.len().max(other.columns.len()));
+        let (mut i, mut j) = (0, 0);
+        // (column, from self, from other)
+        let mut from: Vec<(Option<usize>, Option<usize>)> = Vec::with_capacity(columns.capacity());
+        while i < self.columns.len() || j < other.columns.len() {
+            let (a, b) = (self.columns.get(i), other.columns.get(j));
+            match (a, b) {
+                (Some(x), Some(y)) if x == y => {
+                    columns.push(*x);
+                    from.push((Some(i), Some(j)));
+                    i += 1;
+                    j += 1;
+                }
+                (Some(x), Some(y)) if x < y => {
+                    columns.push(*x);
+                    from.push((Some(i), None));
+                    i += 1;
+                }
+                (Some(x), None) => {
+                    columns.push(*x);
+                    from.push((Some(i), None));
+                    i += 1;
+                }
+                (_, Some(y)) => {
+                    columns.push(*y);
+                    from.push((None, Some(j)));
+                    j += 1;
+                }
+                (None, None) => unreachable!("the loop's condition"),
+            }
+        }
+        let (na, nb, nz) = (self.columns.len(), other.columns.len(), columns.len());
+        let mut values = vec![0.0; 6 * nz];
+        for k in 0..6 {
+            for (x, &(a, b)) in from.iter().enumerate() {
+                let va = a.map_or(0.0, |a| self.values[k * na + a]);
+                let vb = b.map_or(0.0, |b| other.values[k * nb + b]);
+                values[k * nz + x] = va + vb;
+            }
+        }
+        Bin { columns, values }
+    }
+
+    /// Whether its columns and values are what [`Bin`] promises for order `n`.
+    fn is_valid(&self, n: usize) -> bool {
+        self.values.len() == 6 * self.columns.len()
+            && self.columns.windows(2).all(|w| w[0] < w[1])
+            && self.columns.last().is_none_or(|&c| (c as usize) < n)
+            && self.values.iter().all(|v| v.is_finite())
+    }
+}
+
+/// A partition's share of M: per (error process, time bin) its [`Bin`], and Σ_i Σ_k q_i^k
+/// q_i^kᵀ, the i = j terms, as the entries of its upper triangle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Terms {
-    pub bins: BTreeMap<(u32, i64), Vec<f64>>,
-    pub diagonal: Vec<f64>,
+    /// n, the reduced unknowns.
+    pub order: usize,
+    pub bins: BTreeMap<(u32, i64), Bin>,
+    /// The i = j terms' upper triangle, ascending (column, row).
+    pub diagonal: Vec<Entry>,
 }
 
 impl Terms {
     pub fn zeros(n: usize) -> Terms {
         Terms {
+            order: n,
             bins: BTreeMap::new(),
-            diagonal: vec![0.0; n * n],
+            diagonal: Vec::new(),
         }
     }
 
@@ -65,14 +140,33 @@ impl Terms {
     pub fn add(&mut self, other: &Terms) {
         for (key, q) in &other.bins {
             match self.bins.get_mut(key) {
-                Some(mine) => mine.iter_mut().zip(q).for_each(|(a, b)| *a += b),
+                Some(mine) => *mine = mine.add(q),
                 None => {
                     self.bins.insert(*key, q.clone());
                 }
             }
         }
-        for (a, b) in self.diagonal.iter_mut().zip(&other.diagonal) {
-            *a += b;
+        self.diagonal = merge_entries(&self.diagonal, &other.diagonal);
+    }
+
+    /// Whether it is what [`Terms`] promises (a share that came over the wire).
+    pub fn check(&self) -> crate::Result<()> {
+        let n = self.order;
+        let bins = self.bins.values().all(|b| b.is_valid(n));
+        let diagonal = self
+            .diagonal
+            .windows(2)
+            .all(|w| (w[0].column, w[0].row) < (w[1].column, w[1].row))
+            && self
+                .diagonal
+                .iter()
+                .all(|e| e.row <= e.column && (e.column as usize) < n && e.value.is_finite());
+        if bins && diagonal {
+            Ok(())
+        } else {
+            Err(crate::Error::Internal(format!(
+                "a correlated-errors share of order {n} with columns out of order, out of range or not finite"
+            )))
         }
     }
 }
@@ -81,8 +175,9 @@ impl Terms {
 /// whose plane has a block. Strips are independent unless the timeline's process runs across
 /// them ([`super::timeline::Timeline::across_strips`]: strips flown back to back share one
 /// error process): then every pair of points of the block counts, one time-ordered sequence.
+/// Dense: for tests and small blocks.
 pub fn trajectory_term(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Vec<f64> {
-    combine(&terms(pass, blocks, tau), pass.unknowns.len(), tau)
+    SharedErrors::new(&terms(pass, blocks, tau), tau).dense()
 }
 
 /// The share of M of the pass's points (a partition of the block's planes, or all of them).
@@ -131,47 +226,123 @@ pub fn terms(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Terms 
         )
 }
 
-/// M from the merged shares: per process, the recursion over its bins in time order, minus
-/// the i = j terms.
-pub fn combine(terms: &Terms, n: usize, tau: f64) -> Vec<f64> {
-    let h = tau / BINS_PER_TAU;
-    let mut total = vec![0.0; n * n];
-    let mut f = vec![vec![0.0; n]; 6];
-    let mut previous: Option<(u32, i64)> = None;
-    for (&(process, b), q) in &terms.bins {
-        let decay = match previous {
-            Some((p, before)) if p == process => (-((b - before) as f64) * h / tau).exp(),
-            _ => 0.0,
-        };
-        previous = Some((process, b));
-        for (k, fk) in f.iter_mut().enumerate() {
-            let q = &q[k * n..(k + 1) * n];
-            for (fv, qv) in fk.iter_mut().zip(q) {
-                *fv = qv + decay * *fv;
+/// M as an operator, from the merged shares: per process the recursion over its bins in time
+/// order, minus the i = j terms.
+pub struct SharedErrors<'a> {
+    terms: &'a Terms,
+    /// Per bin (in the map's order), the correlation with the bin before it in its process
+    /// (0 for a process's first bin).
+    decay: Vec<f64>,
+}
+
+impl<'a> SharedErrors<'a> {
+    pub fn new(terms: &'a Terms, tau: f64) -> SharedErrors<'a> {
+        let h = tau / BINS_PER_TAU;
+        let mut previous: Option<(u32, i64)> = None;
+        let decay = terms
+            .bins
+            .keys()
+            .map(|&(process, b)| {
+                let d = match previous {
+                    Some((p, before)) if p == process => (-((b - before) as f64) * h / tau).exp(),
+                    _ => 0.0,
+                };
+                previous = Some((process, b));
+                d
+            })
+            .collect();
+        SharedErrors { terms, decay }
+    }
+
+    /// n.
+    pub fn order(&self) -> usize {
+        self.terms.order
+    }
+
+    /// M v for one vector v (n).
+    pub fn times(&self, v: &[f64]) -> Vec<f64> {
+        let n = self.order();
+        let bins: Vec<&Bin> = self.terms.bins.values().collect();
+        // s_b^k = Q_b^kᵀ v.
+        let s: Vec<[f64; 6]> = bins
+            .iter()
+            .map(|b| {
+                let nz = b.columns.len();
+                std::array::from_fn(|k| {
+                    b.columns
+                        .iter()
+                        .zip(&b.values[k * nz..(k + 1) * nz])
+                        .map(|(&c, q)| q * v[c as usize])
+                        .sum()
+                })
+            })
+            .collect();
+        // g_b = Σ_b' ρ(b, b') s_b' = forward + backward − s_b (the recursion both ways).
+        let mut g = s.clone();
+        let mut f = [0.0; 6];
+        for (b, sb) in s.iter().enumerate() {
+            for k in 0..6 {
+                f[k] = sb[k] + self.decay[b] * f[k];
             }
-            for r in 0..n {
-                if q[r] == 0.0 && fk[r] == 0.0 {
+            g[b] = f;
+        }
+        let mut r = [0.0; 6];
+        for b in (0..s.len()).rev() {
+            let next = self.decay.get(b + 1).copied().unwrap_or(0.0);
+            for k in 0..6 {
+                r[k] = s[b][k] + next * r[k];
+                g[b][k] += r[k] - s[b][k];
+            }
+        }
+        let mut out = vec![0.0; n];
+        for (bin, gb) in bins.iter().zip(&g) {
+            let nz = bin.columns.len();
+            for (k, &gk) in gb.iter().enumerate() {
+                if gk == 0.0 {
                     continue;
                 }
-                let row = &mut total[r * n..(r + 1) * n];
-                for c in 0..n {
-                    row[c] += q[r] * fk[c] + (fk[r] - q[r]) * q[c];
+                for (&c, q) in bin.columns.iter().zip(&bin.values[k * nz..(k + 1) * nz]) {
+                    out[c as usize] += q * gk;
                 }
             }
         }
-    }
-    for (t, d) in total.iter_mut().zip(&terms.diagonal) {
-        *t -= d;
-    }
-    // Symmetric by construction up to rounding.
-    for r in 0..n {
-        for c in r + 1..n {
-            let v = 0.5 * (total[r * n + c] + total[c * n + r]);
-            total[r * n + c] = v;
-            total[c * n + r] = v;
+        for e in &self.terms.diagonal {
+            let (r, c) = (e.row as usize, e.column as usize);
+            out[r] -= e.value * v[c];
+            if r != c {
+                out[c] -= e.value * v[r];
+            }
         }
+        out
     }
-    total
+
+    /// M V for V n × p, its columns in parallel.
+    pub fn apply(&self, v: MatRef<'_, f64>) -> Mat<f64> {
+        let n = self.order();
+        let columns: Vec<Vec<f64>> = (0..v.ncols())
+            .into_par_iter()
+            .map(|j| {
+                let col: Vec<f64> = (0..n).map(|i| v[(i, j)]).collect();
+                self.times(&col)
+            })
+            .collect();
+        Mat::from_fn(n, v.ncols(), |i, j| columns[j][i])
+    }
+
+    /// M, n × n row-major (symmetric).
+    pub fn dense(&self) -> Vec<f64> {
+        let n = self.order();
+        let m = self.apply(Mat::<f64>::identity(n, n).as_ref());
+        let mut out = vec![0.0; n * n];
+        for r in 0..n {
+            for c in r..n {
+                let v = 0.5 * (m[(r, c)] + m[(c, r)]);
+                out[r * n + c] = v;
+                out[c * n + r] = v;
+            }
+        }
+        out
+    }
 }
 
 /// The points of one error process (a strip, or the whole flight): their share of M.
@@ -186,6 +357,25 @@ struct Sequence<'a, 'p> {
 /// A group of rows: (strip, plane, knot interval).
 type Key = (usize, usize, usize);
 
+/// T_j of one group of rows: how a point row (m entries) maps to the reduced unknowns,
+/// ā = T_j a = a_o − K_jᵀ a_p, at the columns it touches.
+struct Reducer {
+    /// The reduced unknowns touched, ascending.
+    columns: Vec<u32>,
+    /// T_j at `columns`: columns.len() × m, row-major.
+    t: Vec<f64>,
+}
+
+impl Reducer {
+    /// T_j a (columns.len() values).
+    fn times<'s>(&'s self, a: &'s [f64]) -> impl Iterator<Item = f64> + 's {
+        let m = a.len();
+        self.t
+            .chunks_exact(m)
+            .map(move |row| row.iter().zip(a).map(|(t, a)| t * a).sum())
+    }
+}
+
 impl<'a, 'p> Sequence<'a, 'p> {
     fn new(pass: &'a Pass<'p>, blocks: &'a [Option<PlaneBlock>], tau: f64) -> Self {
         Sequence {
@@ -197,23 +387,29 @@ impl<'a, 'p> Sequence<'a, 'p> {
         }
     }
 
-    /// ā = T_j a: a point row (or a sum of rows, m entries) of plane j of strip `strip` in
-    /// knot interval `knot` in the reduced unknowns.
-    fn reduce(&self, (strip, j, knot): Key, a: &[f64], out: &mut [f64]) {
+    /// T_j of plane j of strip `strip` in knot interval `knot`.
+    fn reducer(&self, (strip, j, knot): Key) -> Reducer {
         let block = self.blocks[j].as_ref().expect("only planes with a block");
-        for (r, &ar) in a.iter().enumerate().take(self.m).skip(3) {
-            if let Some(c) = self.pass.unknowns.column(strip, knot, r) {
-                out[c] += ar;
-            }
+        let m = self.m;
+        let own: Vec<(usize, u32)> = (3..m)
+            .filter_map(|r| Some((r, self.pass.unknowns.column(strip, knot, r)? as u32)))
+            .collect();
+        let mut columns: Vec<u32> = own.iter().map(|&(_, c)| c).collect();
+        columns.extend_from_slice(&block.columns);
+        columns.sort_unstable();
+        columns.dedup();
+        let place = |c: u32| columns.binary_search(&c).expect("a column of the union");
+        let mut t = vec![0.0; columns.len() * m];
+        for &(r, c) in &own {
+            t[place(c) * m + r] += 1.0;
         }
         let nz = block.columns.len();
-        for (e, &ae) in a[..3].iter().enumerate() {
-            if ae != 0.0 {
-                for (&c, &ke) in block.columns.iter().zip(&block.k[e * nz..(e + 1) * nz]) {
-                    out[c as usize] -= ke * ae;
-                }
+        for e in 0..3 {
+            for (&c, &ke) in block.columns.iter().zip(&block.k[e * nz..(e + 1) * nz]) {
+                t[place(c) * m + e] -= ke;
             }
         }
+        Reducer { columns, t }
     }
 
     /// The share of M's terms of the points `idx` (time-sorted) of error process `process`.
@@ -222,6 +418,7 @@ impl<'a, 'p> Sequence<'a, 'p> {
         let set = self.pass.set;
         let h = self.tau / BINS_PER_TAU;
         let mut out = Terms::zeros(n);
+        let mut reducers: BTreeMap<Key, Reducer> = BTreeMap::new();
         // Per (strip, plane, knot interval): Σ c_i a_i a_iᵀ (m × m), the i = j terms;
         // c_i = Σ_k (w D_k σ_k)².
         let mut diagonal: BTreeMap<Key, Vec<f64>> = BTreeMap::new();
@@ -229,14 +426,40 @@ impl<'a, 'p> Sequence<'a, 'p> {
         let mut bin: BTreeMap<Key, Vec<f64>> = BTreeMap::new();
         let mut open: Option<i64> = None;
         let mut a = vec![0.0; m];
-        let flush = |bin: &mut BTreeMap<Key, Vec<f64>>, this: i64, out: &mut Terms| {
-            let mut q = vec![0.0; 6 * n];
-            for (&j, sums) in bin.iter() {
+        // A bin's Q_b, summed over its groups at all n (6 × n), with the columns touched.
+        let mut scratch = vec![0.0; 6 * n];
+        let mut touched: Vec<u32> = Vec::new();
+        let mut flush = |bin: &mut BTreeMap<Key, Vec<f64>>,
+                         reducers: &BTreeMap<Key, Reducer>,
+                         this: i64,
+                         out: &mut Terms| {
+            for (j, sums) in bin.iter() {
+                let t = &reducers[j];
+                touched.extend_from_slice(&t.columns);
                 for k in 0..6 {
-                    self.reduce(j, &sums[k * m..(k + 1) * m], &mut q[k * n..(k + 1) * n]);
+                    for (&c, v) in t.columns.iter().zip(t.times(&sums[k * m..(k + 1) * m])) {
+                        scratch[k * n + c as usize] += v;
+                    }
                 }
             }
-            out.bins.insert((process, this), q);
+            touched.sort_unstable();
+            touched.dedup();
+            let nz = touched.len();
+            let mut values = vec![0.0; 6 * nz];
+            for k in 0..6 {
+                for (x, &c) in touched.iter().enumerate() {
+                    let slot = &mut scratch[k * n + c as usize];
+                    values[k * nz + x] = *slot;
+                    *slot = 0.0;
+                }
+            }
+            out.bins.insert(
+                (process, this),
+                Bin {
+                    columns: std::mem::take(&mut touched),
+                    values,
+                },
+            );
             bin.clear();
         };
         for &i in idx {
@@ -245,11 +468,14 @@ impl<'a, 'p> Sequence<'a, 'p> {
             if let Some(prev) = open
                 && prev != b
             {
-                flush(&mut bin, prev, &mut out);
+                flush(&mut bin, &reducers, prev, &mut out);
             }
             open = Some(b);
             let (row, knot) = self.pass.packed_row(i, &mut a);
             let j = (p.strip as usize, p.plane as usize, knot);
+            if !reducers.contains_key(&j) {
+                reducers.insert(j, self.reducer(j));
+            }
             let sums = bin.entry(j).or_insert_with(|| vec![0.0; 6 * m]);
             let mut c = 0.0;
             for k in 0..6 {
@@ -268,33 +494,39 @@ impl<'a, 'p> Sequence<'a, 'p> {
             }
         }
         if let Some(b) = open {
-            flush(&mut bin, b, &mut out);
+            flush(&mut bin, &reducers, b, &mut out);
         }
-        // T_j D_j T_jᵀ per plane.
+        // T_j D_j T_jᵀ per group, at its columns.
+        let mut upper = Upper::new(n);
         for (j, d) in &diagonal {
-            // Y = T_j D_j (n × m), column by column.
-            let mut y = vec![0.0; n * m];
-            let mut col = vec![0.0; m];
-            let mut reduced = vec![0.0; n];
-            for t in 0..m {
-                for r in 0..m {
-                    col[r] = d[r * m + t];
-                }
-                reduced.iter_mut().for_each(|v| *v = 0.0);
-                self.reduce(*j, &col, &mut reduced);
-                for c in 0..n {
-                    y[c * m + t] = reduced[c];
+            let t = &reducers[j];
+            let nz = t.columns.len();
+            // Y = T_j D_j (nz × m).
+            let mut y = vec![0.0; nz * m];
+            for x in 0..nz {
+                let trow = &t.t[x * m..(x + 1) * m];
+                for (r, &tr) in trow.iter().enumerate() {
+                    if tr == 0.0 {
+                        continue;
+                    }
+                    for (yv, dv) in y[x * m..(x + 1) * m].iter_mut().zip(&d[r * m..(r + 1) * m]) {
+                        *yv += tr * dv;
+                    }
                 }
             }
-            // Z = Y T_jᵀ: column c' of Z is T_j applied to row c' of Y.
-            for c2 in 0..n {
-                reduced.iter_mut().for_each(|v| *v = 0.0);
-                self.reduce(*j, &y[c2 * m..(c2 + 1) * m], &mut reduced);
-                for (c, r) in reduced.iter().enumerate() {
-                    out.diagonal[c * n + c2] += r;
+            // Z = Y T_jᵀ, its upper triangle.
+            for x in 0..nz {
+                for x2 in x..nz {
+                    let v: f64 = y[x * m..(x + 1) * m]
+                        .iter()
+                        .zip(&t.t[x2 * m..(x2 + 1) * m])
+                        .map(|(a, b)| a * b)
+                        .sum();
+                    *upper.at(t.columns[x] as usize, t.columns[x2] as usize) += v;
                 }
             }
         }
+        out.diagonal = upper.into_entries();
         out
     }
 }

@@ -24,10 +24,11 @@
 //! vᵀPv and counts, and a histogram for the robust σ̂0's median. The same loop runs a block
 //! in one process ([`adjust`]) or across machines (`rigor.distributed`).
 
-use faer::Mat;
 use rayon::prelude::*;
 
 use super::accumulate::{Pass, Sums};
+use super::correlated::SharedErrors;
+use super::covariance::Covariance;
 use super::model::PlaneState;
 use super::partition::{Linearisation, LocalPartitions, Partitions, Request};
 use super::solve::{Cofactor, PlaneBlock, Solver, solve_reduced};
@@ -123,11 +124,10 @@ pub struct Solution {
     pub knots: Vec<Vec<[f64; 6]>>,
     /// Values of the reduced unknowns, in [`Unknowns::list`] order.
     pub x: Vec<f64>,
-    /// Their covariance, row-major n × n: σ̂0²·N̄⁻¹; with correlated trajectory errors
-    /// max(σ̂0, 1)²·(N̄⁻¹ + N̄⁻¹ M N̄⁻¹) ([`super::correlated`]).
-    pub covariance: Vec<f64>,
-    /// The covariance for σ0 = 1 (what a pre-analysis predicts): N̄⁻¹, or N̄⁻¹ + N̄⁻¹ M N̄⁻¹.
-    pub cofactor: Vec<f64>,
+    /// Their covariance for σ0 = 1 (what a pre-analysis predicts): N̄⁻¹, or with correlated
+    /// trajectory errors N̄⁻¹ + N̄⁻¹ M N̄⁻¹ ([`super::correlated`]); whole, or per strip for
+    /// the sparse solve ([`Covariance`]). The covariance is it times `covariance_scale`.
+    pub cofactor: Covariance,
     pub planes: Vec<PlaneState>,
     pub plane_active: Vec<bool>,
     pub points: Vec<PointResult>,
@@ -151,8 +151,14 @@ pub struct Solution {
 impl Solution {
     /// 1σ of reduced unknown i.
     pub fn sigma(&self, i: usize) -> f64 {
-        let n = self.x.len();
-        self.covariance[i * n + i].max(0.0).sqrt()
+        (self.covariance_scale * self.cofactor.variance(i))
+            .max(0.0)
+            .sqrt()
+    }
+
+    /// The covariance of reduced unknowns i and j, where it is kept ([`Covariance::get`]).
+    pub fn covariance(&self, i: usize, j: usize) -> Option<f64> {
+        self.cofactor.get(i, j).map(|c| self.covariance_scale * c)
     }
 }
 
@@ -218,7 +224,7 @@ pub fn drive(
     parts: &mut dyn Partitions,
     progress: &dyn Fn(usize, f64),
 ) -> Result<Solution> {
-    unknowns.check_covariance_size()?;
+    unknowns.check_covariance_size(!settings.solver.sparse_for(unknowns.len()))?;
     let n = unknowns.len();
     let mut lin = Linearisation {
         calibration: [0.0; 9],
@@ -296,9 +302,8 @@ pub fn drive(
         }
     }
     let (cofactor, sigma0, redundancy) = last.expect("at least one iteration");
-    let mut q = cofactor.into_dense();
     let mut scale = sigma0 * sigma0;
-    if settings.trajectory_correlation_s > 0.0 {
+    let terms = if settings.trajectory_correlation_s > 0.0 {
         let tau = settings.trajectory_correlation_s;
         let terms = parts
             .request(&Request::Terms {
@@ -306,15 +311,16 @@ pub fn drive(
                 tau,
             })?
             .into_terms()?;
-        let m = super::correlated::combine(&terms, n, tau);
-        let m = Mat::<f64>::from_fn(n, n, |r, c| m[r * n + c]);
-        q = &q + &q * &m * &q;
+        terms.check()?;
         // Shared errors are partly taken up by the planes, so the residuals understate the
         // noise and σ̂0 < 1 says nothing about the model: it only scales up.
         scale = scale.max(1.0);
-    }
-    let cofactor: Vec<f64> = (0..n * n).map(|k| q[(k / n, k % n)]).collect();
-    let covariance: Vec<f64> = cofactor.iter().map(|q| scale * q).collect();
+        Some((terms, tau))
+    } else {
+        None
+    };
+    let shared = terms.as_ref().map(|(t, tau)| SharedErrors::new(t, *tau));
+    let cofactor = Covariance::new(cofactor, unknowns, shared.as_ref())?;
     let r = parts.request(&Request::Results)?.into_results()?;
     if r.points.len() != block.points || r.planes.len() != block.planes {
         return Err(Error::Internal(format!(
@@ -349,7 +355,6 @@ pub fn drive(
         strips,
         knots,
         x,
-        covariance,
         cofactor,
         points_used: r.points.iter().filter(|p| !p.rejected).count(),
         points_rejected,

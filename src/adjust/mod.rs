@@ -10,12 +10,14 @@
 //!   sparse Cholesky factor and selected inverse for many strips and knots.
 //! - [`gauss_helmert`]: iterations, σ̂0, blunders; [`partition`]: the points in partitions
 //!   of the planes that the iterations talk to (one process or many machines).
-//! - [`correlated`]: the covariance under time-correlated trajectory errors.
+//! - [`correlated`]: the covariance under time-correlated trajectory errors; [`covariance`]:
+//!   the covariance as kept (whole, or per strip for the sparse solve).
 //! - [`twin`], [`gpu`]: the accumulation as a GPU kernel (`shaders/accumulate.wgsl`) and its
 //!   f32 CPU twin; [`synthetic`]: large synthetic tie sets for benchmarks.
 
 pub mod accumulate;
 pub mod correlated;
+pub mod covariance;
 pub mod gauss_helmert;
 pub mod gpu;
 pub mod model;

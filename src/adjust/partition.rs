@@ -160,7 +160,7 @@ impl Reply {
                 Reply::Values(a)
             }
             (Reply::Changed(a), Reply::Changed(b)) => Reply::Changed(a || b),
-            (Reply::Terms(mut a), Reply::Terms(b)) if a.diagonal.len() == b.diagonal.len() => {
+            (Reply::Terms(mut a), Reply::Terms(b)) if a.order == b.order => {
                 a.add(&b);
                 Reply::Terms(a)
             }
@@ -912,13 +912,27 @@ mod tests {
         a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-11 * scale)
     }
 
+    /// The bins and the i = j terms at all n unknowns (a merge may keep a column whose sum is
+    /// zero where the unsplit share has none).
     fn flat(t: &Terms) -> Vec<f64> {
-        t.bins
-            .values()
-            .flatten()
-            .copied()
-            .chain(t.diagonal.iter().copied())
-            .collect()
+        let n = t.order;
+        let mut out = Vec::new();
+        for b in t.bins.values() {
+            let mut dense = vec![0.0; 6 * n];
+            let nz = b.columns.len();
+            for k in 0..6 {
+                for (x, &c) in b.columns.iter().enumerate() {
+                    dense[k * n + c as usize] = b.values[k * nz + x];
+                }
+            }
+            out.extend(dense);
+        }
+        let mut diagonal = vec![0.0; n * n];
+        for e in &t.diagonal {
+            diagonal[e.row as usize * n + e.column as usize] = e.value;
+        }
+        out.extend(diagonal);
+        out
     }
 
     proptest! {

@@ -127,15 +127,10 @@ pub fn reason(name: &str, d: &Diversity, has_control: bool) -> String {
     }
 }
 
-/// One reduced unknown's correlation with another.
+/// One reduced unknown's correlation with another (0 where the covariance keeps none: two
+/// strips' corrections, per strip, below [`super::covariance::ACROSS_KEPT`]).
 pub fn correlation(s: &Solution, a: usize, b: usize) -> f64 {
-    let n = s.x.len();
-    let den = (s.covariance[a * n + a] * s.covariance[b * n + b]).sqrt();
-    if den > 0.0 {
-        s.covariance[a * n + b] / den
-    } else {
-        0.0
-    }
+    s.cofactor.correlation(a, b).unwrap_or(0.0)
 }
 
 /// A label for unknown i: `boresight_y_deg`, `L02.down_m`, or `L02.down_m@123.50` for the
@@ -213,7 +208,6 @@ fn strip_series(
     strip: usize,
     support: &[KnotSupport],
 ) -> Map<String, Value> {
-    let n = u.len();
     let w = u.timeline.mean_weights(strip);
     let mut out = Map::new();
     let mut series = Map::new();
@@ -245,7 +239,7 @@ fn strip_series(
             .flat_map(|(&a, wa)| {
                 cols.iter()
                     .zip(&w)
-                    .map(move |(&b, wb)| wa * wb * s.covariance[a * n + b])
+                    .map(move |(&b, wb)| wa * wb * s.covariance(a, b).unwrap_or(f64::NAN))
             })
             .sum();
         out.insert(
@@ -288,20 +282,15 @@ fn stats(values: impl Iterator<Item = f64>) -> Value {
 /// Pairs of reduced unknowns with |ρ| above the limit, largest first. The knots of one
 /// strip correction are left out: a process's neighbouring knots are meant to correlate.
 pub fn correlated_pairs(u: &Unknowns, s: &Solution) -> Vec<(usize, usize, f64)> {
-    let n = u.len();
-    let mut out = Vec::new();
-    for a in 0..n {
-        for b in a + 1..n {
+    let mut out: Vec<(usize, usize, f64)> = s
+        .cofactor
+        .correlated(CORRELATION_LIMIT)
+        .into_iter()
+        .filter(|&(a, b, _)| {
             let (ka, kb) = (&u.list[a], &u.list[b]);
-            if ka.strip.is_some() && ka.strip == kb.strip && ka.index == kb.index {
-                continue;
-            }
-            let r = correlation(s, a, b);
-            if r.abs() > CORRELATION_LIMIT {
-                out.push((a, b, r));
-            }
-        }
-    }
+            !(ka.strip.is_some() && ka.strip == kb.strip && ka.index == kb.index)
+        })
+        .collect();
     out.sort_by(|x, y| y.2.abs().total_cmp(&x.2.abs()));
     out
 }
@@ -422,6 +411,7 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
         "strip_corrections": u.timeline.model.name(),
         "fixed_strip_mean": u.fixed_mean.map(|st| set.strip_names[st].clone()),
         "covariance_scale": s.covariance_scale,
+        "covariance_kept": if s.cofactor.is_blocks() { "per strip" } else { "whole" },
         "points_used": s.points_used,
         "points_rejected": s.points_rejected,
         "planes_used": s.planes_used,
@@ -551,10 +541,10 @@ fn fill_covariance(
             set(p, p, sigma * sigma);
         }
     }
-    let n = u.len();
     for &(a, ia) in &slot {
         for &(b, ib) in &slot {
-            set(ia, ib, s.covariance[a * n + b]);
+            // The calibration and one strip's corrections: kept in either form.
+            set(ia, ib, s.covariance(a, b).unwrap_or(f64::NAN));
         }
     }
 }

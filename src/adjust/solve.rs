@@ -160,7 +160,7 @@ impl Reduced {
 }
 
 /// Two sorted entry lists as one, equal positions summed (a + b).
-fn merge_entries(a: &[Entry], b: &[Entry]) -> Vec<Entry> {
+pub(super) fn merge_entries(a: &[Entry], b: &[Entry]) -> Vec<Entry> {
     let mut out = Vec::with_capacity(a.len().max(b.len()));
     let (mut i, mut j) = (0, 0);
     while i < a.len() && j < b.len() {
@@ -190,13 +190,13 @@ fn merge_entries(a: &[Entry], b: &[Entry]) -> Vec<Entry> {
 
 /// Sums into N̄'s upper triangle, keyed by (column, row): each key's additions happen in the
 /// order they come, so the sums do not depend on the map.
-struct Upper {
+pub(super) struct Upper {
     n: u64,
     map: rustc_hash::FxHashMap<u64, f64>,
 }
 
 impl Upper {
-    fn new(n: usize) -> Upper {
+    pub(super) fn new(n: usize) -> Upper {
         Upper {
             n: n as u64,
             map: Default::default(),
@@ -204,12 +204,12 @@ impl Upper {
     }
 
     #[inline]
-    fn at(&mut self, r: usize, c: usize) -> &mut f64 {
+    pub(super) fn at(&mut self, r: usize, c: usize) -> &mut f64 {
         let (r, c) = if r <= c { (r, c) } else { (c, r) };
         self.map.entry(c as u64 * self.n + r as u64).or_insert(0.0)
     }
 
-    fn into_entries(self) -> Vec<Entry> {
+    pub(super) fn into_entries(self) -> Vec<Entry> {
         let n = self.n;
         let mut out: Vec<(u64, f64)> = self.map.into_iter().collect();
         out.sort_unstable_by_key(|&(k, _)| k);
@@ -251,7 +251,8 @@ pub enum Solver {
 pub const DENSE_UP_TO: usize = 1000;
 
 impl Solver {
-    fn sparse_for(self, n: usize) -> bool {
+    /// Whether `n` unknowns are solved with the sparse factor.
+    pub fn sparse_for(self, n: usize) -> bool {
         match self {
             Solver::Auto => n > DENSE_UP_TO,
             Solver::Dense => false,
@@ -612,8 +613,10 @@ mod tests {
 
     /// A gauss-markov block (4 strips, knots 2 s apart over 33 s: 193 unknowns)
     /// adjusted with the dense and the sparse factorisation: the same estimates within 1e-9
-    /// σ, the same σ̂0 history within 1e-12, every covariance entry within 1e-9 of the σ
-    /// product, the same points rejected; with and without the correlated-errors covariance.
+    /// σ, the same σ̂0 history within 1e-12, every covariance entry the sparse path keeps (the
+    /// calibration's and each strip's block, [`crate::adjust::covariance`]) within 1e-9 of the
+    /// σ product and none of two strips', the same points rejected; with and without the
+    /// correlated-errors covariance.
     #[test]
     fn the_sparse_solve_adjusts_as_the_dense_one() {
         let (mut set, sensor) = synthetic(8000, 60, 4, 3);
@@ -663,12 +666,24 @@ mod tests {
                 let s = dense.sigma(i);
                 assert!(s > 0.0);
                 assert!((dense.x[i] - sparse.x[i]).abs() <= 1e-9 * s, "{i}");
+                assert!((s - sparse.sigma(i)).abs() <= 1e-9 * s, "σ {i}");
                 for j in 0..n {
-                    let (a, b) = (dense.covariance[i * n + j], sparse.covariance[i * n + j]);
-                    assert!(
-                        (a - b).abs() <= 1e-9 * s * dense.sigma(j),
-                        "({i}, {j}) {a} vs {b}"
-                    );
+                    // The sparse solve keeps the covariance per strip: every pair of the
+                    // calibration and one strip's corrections, none of two strips'.
+                    let (ki, kj) = (&u.list[i], &u.list[j]);
+                    let kept = ki.strip.is_none() || kj.strip.is_none() || ki.strip == kj.strip;
+                    let a = dense.covariance(i, j).unwrap();
+                    match sparse.covariance(i, j) {
+                        Some(b) => assert!(
+                            kept && (a - b).abs() <= 1e-9 * s * dense.sigma(j),
+                            "({i}, {j}) {a} vs {b}"
+                        ),
+                        None => assert!(!kept, "({i}, {j}) not kept"),
+                    }
+                    // Across strips, the point-wise correlation where it is large.
+                    if !kept && let Some(r) = sparse.cofactor.correlation(i, j) {
+                        assert!(r.abs() >= crate::adjust::covariance::ACROSS_KEPT);
+                    }
                 }
             }
             for (a, b) in dense.points.iter().zip(&sparse.points) {

@@ -285,6 +285,29 @@ impl SelectedInverse {
         self.nodes[self.node_of[column] as usize].at(row, column)
     }
 
+    /// Every pair (i, j, (A⁻¹)_ij) of the pattern once, i ≠ j, in the matrix's own order.
+    pub fn off_diagonal(&self) -> Vec<(usize, usize, f64)> {
+        let mut unknown = vec![0; self.position.len()];
+        for (i, &p) in self.position.iter().enumerate() {
+            unknown[p] = i;
+        }
+        let mut out = Vec::new();
+        for node in &self.nodes {
+            for c in 0..node.width {
+                let rows = (c + 1..node.width).map(|r| (r, node.start + r));
+                let below = node
+                    .below
+                    .iter()
+                    .enumerate()
+                    .map(|(x, &r)| (node.width + x, r));
+                for (slot, row) in rows.chain(below) {
+                    out.push((unknown[node.start + c], unknown[row], node.z[(slot, c)]));
+                }
+            }
+        }
+        out
+    }
+
     /// diag(A⁻¹).
     pub fn diagonal(&self) -> Vec<f64> {
         (0..self.position.len())

@@ -178,12 +178,6 @@ pub struct Pseudo {
 /// datum, loose enough to keep the normal matrix' condition within f64's reach.
 pub const FIXED_MEAN_FRACTION: f64 = 1e-4;
 
-/// The most reduced unknowns an adjustment takes: its covariance, cofactor matrix and the
-/// sandwich's middle are kept as dense n × n matrices for the report, so a knot spacing that is
-/// too fine for a large block is refused before they are allocated rather than exhausting
-/// memory. The sparse solve itself ([`super::sparse`]) takes [`MAX_REDUCED`].
-pub const MAX_UNKNOWNS: usize = 6000;
-
 /// The most reduced unknowns that [`Unknowns::timed`] lays out (the sparse solve's reach,
 /// a bound against a knot spacing of nanoseconds).
 pub const MAX_REDUCED: usize = 1_000_000;
@@ -237,7 +231,9 @@ impl Unknowns {
             timeline,
             &set.trajectory_sigma(),
         )?;
-        unknowns.check_covariance_size()?;
+        // The default solver's choice (a forced dense solve is checked by the adjustment).
+        let dense = !super::solve::Solver::Auto.sparse_for(unknowns.len());
+        unknowns.check_covariance_size(dense)?;
         set.split_at_knots(&unknowns.timeline);
         Ok(unknowns)
     }
@@ -455,19 +451,29 @@ impl Unknowns {
         self.strip_column(strip, knot + slot, kind)
     }
 
-    /// Whether an adjustment can hold these unknowns' covariance ([`MAX_UNKNOWNS`]).
-    pub fn check_covariance_size(&self) -> Result<()> {
-        let count = self.len();
-        if count <= MAX_UNKNOWNS {
+    /// Whether an adjustment can hold these unknowns' covariance
+    /// ([`super::covariance::MAX_ENTRIES`]): whole (`dense`, the dense solve), or per strip.
+    pub fn check_covariance_size(&self, dense: bool) -> Result<()> {
+        use super::covariance::{MAX_ENTRIES, entries};
+        let wanted = entries(self, dense);
+        if wanted <= MAX_ENTRIES {
             return Ok(());
         }
+        let count = self.len();
         let knots: usize = self.timeline.knots.iter().map(Vec::len).sum();
+        let most = self.timeline.knots.iter().map(Vec::len).max().unwrap_or(0);
+        let kept = if dense {
+            "whole (the dense solve)".to_string()
+        } else {
+            format!("per strip (a strip of {most} knots)")
+        };
         Err(Error::Usage(format!(
-            "{count} unknowns ({} calibration, {} strip components at {knots} knots in {} strips): the adjustment's covariance is kept dense, for at most {MAX_UNKNOWNS} unknowns (≈ {:.0} MB per n × n matrix); give a larger [adjust] knot_spacing_s, or estimate fewer strip components",
+            "{count} unknowns ({} calibration, {} strip components at {knots} knots in {} strips): their covariance, kept {kept}, would take {wanted} values (≈ {:.0} MB), more than {MAX_ENTRIES} (≈ {:.0} MB); give a larger [adjust] knot_spacing_s, or estimate fewer strip components",
             self.calibration.len(),
             self.strip_kinds.len(),
             self.timeline.knots.len(),
-            (MAX_UNKNOWNS * MAX_UNKNOWNS * 8) as f64 / 1e6
+            wanted as f64 * 8e-6,
+            MAX_ENTRIES as f64 * 8e-6,
         )))
     }
 
@@ -486,15 +492,15 @@ mod tests {
         v.iter().map(|s| s.to_string()).collect()
     }
 
-    /// Knots too fine for the dense covariance are refused with what to change (by
-    /// [`Unknowns::for_tie_set`] and the adjustment); the unknowns themselves can be laid out
-    /// for the sparse solve.
+    /// 100 strips × 6 components × 30 knots: too many for the whole covariance (the dense
+    /// solve), taken per strip; one strip of 3 000 knots is refused either way, with what to
+    /// change; nanosecond knots are refused before anything is laid out.
     #[test]
     fn too_many_unknowns_for_the_covariance_are_refused() {
         let strips: Vec<String> = (0..100).map(|i| format!("L{i:03}")).collect();
-        let timeline = Timeline {
+        let timeline = |strips: usize, knots: usize| Timeline {
             model: CorrectionModel::GaussMarkov,
-            knots: vec![(0..30).map(|k| k as f64).collect(); 100],
+            knots: vec![(0..knots).map(|k| k as f64).collect(); strips],
             tau: 20.0,
             across_strips: false,
         };
@@ -504,31 +510,49 @@ mod tests {
             None,
             &BTreeMap::new(),
             &strips,
-            timeline.clone(),
+            timeline(100, 30),
             &[],
         )
         .unwrap();
         assert_eq!(u.len(), 18000);
-        let msg = u.check_covariance_size().unwrap_err().to_string();
+        let msg = u.check_covariance_size(true).unwrap_err().to_string();
         assert!(
-            msg.contains("18000 unknowns") && msg.contains("knot_spacing_s"),
+            msg.contains("18000 unknowns")
+                && msg.contains("knot_spacing_s")
+                && msg.contains("whole"),
             "{msg}"
         );
-        // 100 strips × 2 components × 30 knots = 6000: still taken.
+        u.check_covariance_size(false).unwrap();
+        // Its blocks: 100 × 180², and two 18 000 × 180 matrices at a time.
+        assert_eq!(
+            crate::adjust::covariance::entries(&u, false),
+            100 * 180 * 180 + 2 * 18000 * 180
+        );
+        let long = Unknowns::timed(
+            &kinds,
+            None,
+            &BTreeMap::new(),
+            &strips[..1],
+            timeline(1, 3000),
+            &[],
+        )
+        .unwrap();
+        let msg = long.check_covariance_size(false).unwrap_err().to_string();
+        assert!(
+            msg.contains("18000 unknowns") && msg.contains("a strip of 3000 knots"),
+            "{msg}"
+        );
         let two = names(&["strip_down", "strip_heading"]);
-        let u = Unknowns::timed(&two, None, &BTreeMap::new(), &strips, timeline, &[]).unwrap();
-        assert_eq!(u.len(), MAX_UNKNOWNS);
-        u.check_covariance_size().unwrap();
-        // Nanosecond knots: refused before anything is laid out.
-        let fine = Timeline {
-            model: CorrectionModel::GaussMarkov,
-            knots: vec![(0..20_000).map(|k| k as f64).collect(); 100],
-            tau: 20.0,
-            across_strips: false,
-        };
-        let msg = Unknowns::timed(&two, None, &BTreeMap::new(), &strips, fine, &[])
-            .unwrap_err()
-            .to_string();
+        let msg = Unknowns::timed(
+            &two,
+            None,
+            &BTreeMap::new(),
+            &strips,
+            timeline(100, 20_000),
+            &[],
+        )
+        .unwrap_err()
+        .to_string();
         assert!(msg.contains("4000000 unknowns"), "{msg}");
     }
 

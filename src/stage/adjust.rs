@@ -669,7 +669,6 @@ pub fn pre_analysis(
 /// The predicted σ (a-priori σ0 = 1) and determinability of every unknown.
 fn prediction(o: &Outcome) -> serde_json::Value {
     let s = &o.solution;
-    let n = s.x.len();
     let det = o.json["determinability"]
         .as_array()
         .cloned()
@@ -681,7 +680,7 @@ fn prediction(o: &Outcome) -> serde_json::Value {
         .enumerate()
         .map(|(i, k)| {
             let unit = k.unit();
-            let sigma = s.cofactor[i * n + i].max(0.0).sqrt();
+            let sigma = s.cofactor.variance(i).max(0.0).sqrt();
             json!({
                 "parameter": det.get(i).map(|d| d["parameter"].clone()).unwrap_or_default(),
                 "unit": unit.suffix().trim_start_matches('_'),

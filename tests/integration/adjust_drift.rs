@@ -96,7 +96,7 @@ fn relative(u: &Unknowns, s: &Solution, t: f64) -> (f64, f64) {
     let value: f64 = g.iter().zip(&s.x).map(|(g, x)| g * x).sum();
     let var: f64 = (0..n)
         .flat_map(|a| (0..n).map(move |b| (a, b)))
-        .map(|(a, b)| g[a] * g[b] * s.covariance[a * n + b])
+        .map(|(a, b)| g[a] * g[b] * s.covariance(a, b).expect("a small block keeps it whole"))
         .sum();
     (value, var.max(0.0).sqrt())
 }

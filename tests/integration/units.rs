@@ -269,7 +269,8 @@ fn remote_partitions_adjust_as_the_local_ones() {
     assert!(workers.requests >= 3 * local.solution.iterations);
     let (a, b) = (&local.solution, &remote.solution);
     assert_eq!(a.x, b.x);
-    assert_eq!(a.covariance, b.covariance);
+    assert_eq!(a.cofactor, b.cofactor);
+    assert_eq!(a.covariance_scale, b.covariance_scale);
     assert_eq!(a.sigma0, b.sigma0);
     assert_eq!(a.history, b.history);
     assert_eq!(a.points, b.points);

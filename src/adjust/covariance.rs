@@ -1,0 +1,287 @@
+//! The adjusted unknowns' covariance, kept where it is read (issue 17).
+//!
+//! What reads it: every σ, the covariance of the calibration with one strip's corrections (a
+//! strip's time-mean, a knot interval's 21 × 21 block for the adjusted strips' σ), and the
+//! correlations that flag inseparable pairs. Where the solve is dense (up to
+//! [`super::solve::DENSE_UP_TO`] unknowns, or [`super::solve::Solver::Dense`]) it is the
+//! whole n × n matrix, C = N̄⁻¹ + N̄⁻¹ M N̄⁻¹ (M: [`super::correlated`]; C = N̄⁻¹ without
+//! correlated errors). With the sparse factor, n² is what held a project to 6 000 unknowns:
+//! the covariance is kept per strip instead, the block of I_s = the calibration and strip s's
+//! corrections at all its knots,
+//!
+//!   C[I_s, I_s] = X_sᵀ (N̄ + M) X_s = X_s[I_s, :] + X_sᵀ (M X_s),   X_s = N̄⁻¹ E_{I_s},
+//!
+//! |I_s| solves with the factor and M applied to their results by the recursion in time
+//! ([`super::correlated::SharedErrors`]): memory Σ_s |I_s|² + 2 n · max_s |I_s| instead of
+//! several n × n matrices, and O(n · |I_s|) time per strip instead of O(n³). A pair of two
+//! strips' corrections has no entry; its correlation (the inseparability check) comes from
+//! N̄⁻¹ on the factor's pattern (the selected inverse, which holds every pair that shares a
+//! tie plane or a pseudo-observation): the point-wise model's correlation, which is what
+//! inseparability is about. Those pairs are kept where |ρ| ≥ [`ACROSS_KEPT`].
+
+use faer::Mat;
+
+use super::correlated::SharedErrors;
+use super::solve::Cofactor;
+use super::unknowns::Unknowns;
+use crate::{Error, Result};
+
+/// The most entries an adjustment's covariance may hold (and the dense one's n × n, 6 000²,
+/// ≈ 288 MB): a knot spacing too fine for the block is refused before anything is solved.
+pub const MAX_ENTRIES: usize = 36_000_000;
+
+/// Pairs of different strips' corrections whose point-wise correlation is kept (|ρ|), well
+/// below the report's limit ([`super::report::CORRELATION_LIMIT`]).
+pub const ACROSS_KEPT: f64 = 0.5;
+
+/// The columns of each strip's block: the calibration, then the strip's own (None for a strip
+/// without unknowns).
+fn strip_columns(u: &Unknowns) -> Vec<Option<Vec<usize>>> {
+    let nc = u.calibration.len();
+    let ns = u.strip_kinds.len();
+    u.strip_base
+        .iter()
+        .zip(&u.timeline.knots)
+        .map(|(base, knots)| base.map(|b| (0..nc).chain(b..b + knots.len() * ns).collect()))
+        .collect()
+}
+
+/// The entries (f64) the covariance of these unknowns takes: n² dense, else the strips'
+/// blocks and the solves' two n × |I_s| matrices at once.
+pub fn entries(u: &Unknowns, dense: bool) -> usize {
+    let n = u.len();
+    if dense {
+        return n.saturating_mul(n);
+    }
+    let blocks = strip_columns(u);
+    let widest = blocks.iter().flatten().map(Vec::len).max().unwrap_or(0);
+    let kept: usize = blocks.iter().flatten().map(|c| c.len() * c.len()).sum();
+    let nc = u.calibration.len();
+    kept.saturating_add(nc * nc)
+        .saturating_add(2usize.saturating_mul(n).saturating_mul(widest.max(nc)))
+}
+
+/// One symmetric block of the covariance: at `columns` (ascending reduced unknowns).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Block {
+    pub columns: Vec<usize>,
+    /// columns.len()², row-major.
+    pub values: Vec<f64>,
+}
+
+impl Block {
+    fn get(&self, i: usize, j: usize) -> Option<f64> {
+        let a = self.columns.binary_search(&i).ok()?;
+        let b = self.columns.binary_search(&j).ok()?;
+        Some(self.values[a * self.columns.len() + b])
+    }
+}
+
+/// The strips' blocks and the point-wise correlations across strips (see the module doc).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Blocks {
+    /// Each reduced unknown's strip (None: calibration).
+    owner: Vec<Option<usize>>,
+    calibration: Block,
+    strips: Vec<Option<Block>>,
+    /// (i, j, ρ), i < j, of different strips, |ρ| ≥ [`ACROSS_KEPT`], ascending.
+    across: Vec<(usize, usize, f64)>,
+}
+
+/// The cofactor matrix of the reduced unknowns (for σ0 = 1), as kept.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Covariance {
+    /// n × n, row-major.
+    Dense {
+        n: usize,
+        values: Vec<f64>,
+    },
+    Blocks(Box<Blocks>),
+}
+
+impl Covariance {
+    /// From the last solve's N̄⁻¹ and, with correlated trajectory errors, M.
+    pub fn new(
+        cofactor: Cofactor,
+        u: &Unknowns,
+        shared: Option<&SharedErrors<'_>>,
+    ) -> Result<Covariance> {
+        let n = u.len();
+        if shared.is_some_and(|m| m.order() != n) {
+            return Err(Error::Internal(format!(
+                "a correlated-errors term of order {} for {n} unknowns",
+                shared.map_or(0, |m| m.order())
+            )));
+        }
+        match cofactor {
+            Cofactor::Dense(q) => {
+                let c = match shared {
+                    // q + q M q, q symmetric: q + qᵀ (M q).
+                    Some(m) => &q + q.transpose() * m.apply(q.as_ref()),
+                    None => q,
+                };
+                let mut values = vec![0.0; n * n];
+                for r in 0..n {
+                    for col in r..n {
+                        let v = 0.5 * (c[(r, col)] + c[(col, r)]);
+                        values[r * n + col] = v;
+                        values[col * n + r] = v;
+                    }
+                }
+                Ok(Covariance::Dense { n, values })
+            }
+            Cofactor::Sparse(f) => {
+                let (factor, selected) = *f;
+                let solve_block = |columns: &[usize]| -> Result<Block> {
+                    crate::cancel::check()?;
+                    let p = columns.len();
+                    let mut x = Mat::<f64>::zeros(n, p);
+                    for (j, &c) in columns.iter().enumerate() {
+                        x[(c, j)] = 1.0;
+                    }
+                    factor.solve_in_place(&mut x);
+                    let mut c = Mat::from_fn(p, p, |a, b| x[(columns[a], b)]);
+                    if let Some(m) = shared {
+                        c += x.transpose() * m.apply(x.as_ref());
+                    }
+                    let mut values = vec![0.0; p * p];
+                    for a in 0..p {
+                        for b in 0..p {
+                            values[a * p + b] = 0.5 * (c[(a, b)] + c[(b, a)]);
+                        }
+                    }
+                    Ok(Block {
+                        columns: columns.to_vec(),
+                        values,
+                    })
+                };
+                let strips = strip_columns(u)
+                    .iter()
+                    .map(|cols| cols.as_deref().map(solve_block).transpose())
+                    .collect::<Result<Vec<_>>>()?;
+                let nc = u.calibration.len();
+                let calibration = match strips.iter().flatten().next() {
+                    Some(b) => {
+                        let p = b.columns.len();
+                        Block {
+                            columns: (0..nc).collect(),
+                            values: (0..nc * nc)
+                                .map(|k| b.values[(k / nc) * p + k % nc])
+                                .collect(),
+                        }
+                    }
+                    None => solve_block(&(0..nc).collect::<Vec<_>>())?,
+                };
+                let owner: Vec<Option<usize>> = u.list.iter().map(|k| k.strip).collect();
+                let diagonal = selected.diagonal();
+                let mut across: Vec<(usize, usize, f64)> = selected
+                    .off_diagonal()
+                    .into_iter()
+                    .filter_map(|(i, j, q)| {
+                        let (a, b) = (owner[i]?, owner[j]?);
+                        let rho = q / (diagonal[i] * diagonal[j]).sqrt();
+                        (a != b && rho.abs() >= ACROSS_KEPT).then_some((i.min(j), i.max(j), rho))
+                    })
+                    .collect();
+                across.sort_by_key(|&(i, j, _)| (i, j));
+                Ok(Covariance::Blocks(Box::new(Blocks {
+                    owner,
+                    calibration,
+                    strips,
+                    across,
+                })))
+            }
+        }
+    }
+
+    /// C_ij, where it is kept: always when dense; for blocks, of two calibration unknowns or
+    /// of one strip's correction with the calibration or its own strip's.
+    pub fn get(&self, i: usize, j: usize) -> Option<f64> {
+        match self {
+            Covariance::Dense { n, values } => (i < *n && j < *n).then(|| values[i * n + j]),
+            Covariance::Blocks(b) => match (*b.owner.get(i)?, *b.owner.get(j)?) {
+                (None, None) => b.calibration.get(i, j),
+                (Some(s), None) | (None, Some(s)) => b.strips[s].as_ref()?.get(i, j),
+                (Some(s), Some(t)) if s == t => b.strips[s].as_ref()?.get(i, j),
+                _ => None,
+            },
+        }
+    }
+
+    /// C_ii.
+    pub fn variance(&self, i: usize) -> f64 {
+        self.get(i, i).unwrap_or(f64::NAN)
+    }
+
+    /// The correlation of unknowns i and j: from C where it is kept, else (two strips'
+    /// corrections in blocks) the point-wise one, where |ρ| ≥ [`ACROSS_KEPT`]; None otherwise.
+    pub fn correlation(&self, i: usize, j: usize) -> Option<f64> {
+        match self.get(i, j) {
+            Some(c) => {
+                let den = (self.variance(i) * self.variance(j)).sqrt();
+                Some(if den > 0.0 { c / den } else { 0.0 })
+            }
+            None => match self {
+                Covariance::Blocks(b) => {
+                    let key = (i.min(j), i.max(j));
+                    b.across
+                        .binary_search_by_key(&key, |&(a, c, _)| (a, c))
+                        .ok()
+                        .map(|k| b.across[k].2)
+                }
+                Covariance::Dense { .. } => None,
+            },
+        }
+    }
+
+    /// Every pair (a, b, ρ), a < b, with |ρ| > `limit`, ascending (a, b).
+    pub fn correlated(&self, limit: f64) -> Vec<(usize, usize, f64)> {
+        let mut pairs: Vec<(usize, usize)> = Vec::new();
+        let mut out = Vec::new();
+        match self {
+            Covariance::Dense { n, .. } => {
+                for a in 0..*n {
+                    for b in a + 1..*n {
+                        let r = self.correlation(a, b).unwrap_or(0.0);
+                        if r.abs() > limit {
+                            out.push((a, b, r));
+                        }
+                    }
+                }
+                return out;
+            }
+            Covariance::Blocks(b) => {
+                let cal = &b.calibration.columns;
+                for (x, &i) in cal.iter().enumerate() {
+                    pairs.extend(cal[x + 1..].iter().map(|&j| (i, j)));
+                }
+                for block in b.strips.iter().flatten() {
+                    let own = &block.columns[cal.len()..];
+                    for (x, &j) in own.iter().enumerate() {
+                        pairs.extend(cal.iter().map(|&i| (i, j)));
+                        pairs.extend(own[x + 1..].iter().map(|&k| (j, k)));
+                    }
+                }
+                pairs.extend(
+                    b.across
+                        .iter()
+                        .filter(|p| p.2.abs() > limit)
+                        .map(|&(i, j, _)| (i, j)),
+                );
+            }
+        }
+        pairs.sort_unstable();
+        for (a, b) in pairs {
+            let r = self.correlation(a, b).unwrap_or(0.0);
+            if r.abs() > limit {
+                out.push((a, b, r));
+            }
+        }
+        out
+    }
+
+    /// Whether it is kept per strip ([`Covariance::Blocks`]).
+    pub fn is_blocks(&self) -> bool {
+        matches!(self, Covariance::Blocks(_))
+    }
+}
