@@ -24,7 +24,8 @@
 //! 1 % off), and
 //! the exponential kernel makes the sum over bin pairs a recursion, F_b = Q_b + e^{−Δt/τ} F_{b−1},
 //! Σ_{b, b'} Q_b Q_b'ᵀ e^{−|t_b − t_b'|/τ} = Σ_b (Q_b F_bᵀ + (F_b − Q_b) Q_bᵀ), so the cost is
-//! O(row length) per point and O(n²) per bin, not O(points²). Within a bin, a point's row is
+//! O(row length) per point and O(|Q_b| · p) per bin for p kept columns, not O(points²).
+//! Within a bin, a point's row is
 //! summed per plane in the row's own m entries and mapped to the reduced unknowns once per
 //! (bin, plane). The i = j terms, already in N̄, are taken out exactly.
 //!
@@ -35,8 +36,9 @@
 //! share their planes, so Q_b holds a few dozen of the n reduced unknowns, and the i = j terms
 //! the pairs that one plane couples. M itself is not formed: it couples every unknown a
 //! process's bins touch with every other (dense over a strip and its neighbours), and the
-//! covariance needs only M V for the columns V of N̄⁻¹ it keeps ([`super::covariance`]), which
-//! the recursion gives in O(Σ_b |Q_b|) per column.
+//! covariance needs only Xᵀ M X for the columns X of N̄⁻¹ it keeps ([`super::covariance`]):
+//! with P_b = Xᵀ Q_b, the recursion runs over the P_b (p wide) and the double sum becomes
+//! one matrix product ([`SharedErrors::quadratic`]).
 //! Written by hand: no crate does a Gauss-Markov sandwich over a Schur-reduced system.
 
 use std::collections::BTreeMap;
@@ -259,80 +261,101 @@ impl<'a> SharedErrors<'a> {
         self.terms.order
     }
 
-    /// M v for one vector v (n).
-    pub fn times(&self, v: &[f64]) -> Vec<f64> {
-        let n = self.order();
+    /// Xᵀ M X for X n × p (the columns of N̄⁻¹ a covariance block keeps): with P_b^k = Xᵀ Q_b^k
+    /// and G_b^k = Σ_b' ρ(b, b') P_b'^k (the recursion forward and backward in time),
+    /// Xᵀ M X = Σ_b,k P_b^k G_b^kᵀ − Xᵀ D X, D the i = j terms. P and G are 6·bins × p, so the
+    /// sum is one matrix product.
+    pub fn quadratic(&self, x: MatRef<'_, f64>) -> Mat<f64> {
+        let (n, p) = (self.order(), x.ncols());
+        assert_eq!(x.nrows(), n, "X has a row per reduced unknown");
+        // X row-major: a column of Q_b picks a row of X.
+        let mut xr = vec![0.0; n * p];
+        for j in 0..p {
+            for (i, v) in x.col(j).iter().enumerate() {
+                xr[i * p + j] = *v;
+            }
+        }
         let bins: Vec<&Bin> = self.terms.bins.values().collect();
-        // s_b^k = Q_b^kᵀ v.
-        let s: Vec<[f64; 6]> = bins
-            .iter()
-            .map(|b| {
-                let nz = b.columns.len();
-                std::array::from_fn(|k| {
-                    b.columns
-                        .iter()
-                        .zip(&b.values[k * nz..(k + 1) * nz])
-                        .map(|(&c, q)| q * v[c as usize])
-                        .sum()
-                })
+        // P: row 6b + k is P_b^kᵀ.
+        let mut pm = vec![0.0; 6 * bins.len() * p];
+        pm.par_chunks_mut(6 * p.max(1))
+            .zip(&bins)
+            .for_each(|(rows, bin)| {
+                let nz = bin.columns.len();
+                for k in 0..6 {
+                    let row = &mut rows[k * p..(k + 1) * p];
+                    for (&c, &q) in bin.columns.iter().zip(&bin.values[k * nz..(k + 1) * nz]) {
+                        let xc = &xr[c as usize * p..(c as usize + 1) * p];
+                        for (r, v) in row.iter_mut().zip(xc) {
+                            *r += q * v;
+                        }
+                    }
+                }
+            });
+        // G = forward + backward − P, per component.
+        let mut g = pm.clone();
+        let mut f = vec![0.0; 6 * p];
+        for (b, &decay) in self.decay.iter().enumerate() {
+            let rows = 6 * b * p..6 * (b + 1) * p;
+            for (fv, pv) in f.iter_mut().zip(&pm[rows.clone()]) {
+                *fv = pv + decay * *fv;
+            }
+            g[rows].copy_from_slice(&f);
+        }
+        f.iter_mut().for_each(|v| *v = 0.0);
+        for b in (0..bins.len()).rev() {
+            let next = self.decay.get(b + 1).copied().unwrap_or(0.0);
+            let rows = 6 * b * p..6 * (b + 1) * p;
+            for ((rv, pv), gv) in f.iter_mut().zip(&pm[rows.clone()]).zip(&mut g[rows]) {
+                *rv = pv + next * *rv;
+                *gv += *rv - pv;
+            }
+        }
+        let rows = 6 * bins.len();
+        let pm = MatRef::from_row_major_slice(&pm, rows, p);
+        let g = MatRef::from_row_major_slice(&g, rows, p);
+        let mut out = pm.transpose() * g;
+        // − Xᵀ (D X), D X from D's upper triangle, in bands of X's columns side by side.
+        let width = p.div_ceil(rayon::current_num_threads()).clamp(1, 64);
+        let bands: Vec<(usize, Vec<f64>)> = (0..p)
+            .step_by(width)
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .map(|j0| {
+                let w = width.min(p - j0);
+                let mut dx = vec![0.0; n * w];
+                for e in &self.terms.diagonal {
+                    let (r, c) = (e.row as usize, e.column as usize);
+                    let (xc, xr_) = (
+                        &xr[c * p + j0..c * p + j0 + w],
+                        &xr[r * p + j0..r * p + j0 + w],
+                    );
+                    for (d, x) in dx[r * w..(r + 1) * w].iter_mut().zip(xc) {
+                        *d += e.value * x;
+                    }
+                    if r != c {
+                        for (d, x) in dx[c * w..(c + 1) * w].iter_mut().zip(xr_) {
+                            *d += e.value * x;
+                        }
+                    }
+                }
+                (j0, dx)
             })
             .collect();
-        // g_b = Σ_b' ρ(b, b') s_b' = forward + backward − s_b (the recursion both ways).
-        let mut g = s.clone();
-        let mut f = [0.0; 6];
-        for (b, sb) in s.iter().enumerate() {
-            for k in 0..6 {
-                f[k] = sb[k] + self.decay[b] * f[k];
-            }
-            g[b] = f;
-        }
-        let mut r = [0.0; 6];
-        for b in (0..s.len()).rev() {
-            let next = self.decay.get(b + 1).copied().unwrap_or(0.0);
-            for k in 0..6 {
-                r[k] = s[b][k] + next * r[k];
-                g[b][k] += r[k] - s[b][k];
-            }
-        }
-        let mut out = vec![0.0; n];
-        for (bin, gb) in bins.iter().zip(&g) {
-            let nz = bin.columns.len();
-            for (k, &gk) in gb.iter().enumerate() {
-                if gk == 0.0 {
-                    continue;
-                }
-                for (&c, q) in bin.columns.iter().zip(&bin.values[k * nz..(k + 1) * nz]) {
-                    out[c as usize] += q * gk;
-                }
-            }
-        }
-        for e in &self.terms.diagonal {
-            let (r, c) = (e.row as usize, e.column as usize);
-            out[r] -= e.value * v[c];
-            if r != c {
-                out[c] -= e.value * v[r];
-            }
+        let xr = MatRef::from_row_major_slice(&xr, n, p);
+        for (j0, dx) in &bands {
+            let w = dx.len() / n.max(1);
+            let dx = MatRef::from_row_major_slice(dx, n, w);
+            let mut part = out.subcols_mut(*j0, w);
+            part -= xr.transpose() * dx;
         }
         out
-    }
-
-    /// M V for V n × p, its columns in parallel.
-    pub fn apply(&self, v: MatRef<'_, f64>) -> Mat<f64> {
-        let n = self.order();
-        let columns: Vec<Vec<f64>> = (0..v.ncols())
-            .into_par_iter()
-            .map(|j| {
-                let col: Vec<f64> = (0..n).map(|i| v[(i, j)]).collect();
-                self.times(&col)
-            })
-            .collect();
-        Mat::from_fn(n, v.ncols(), |i, j| columns[j][i])
     }
 
     /// M, n × n row-major (symmetric).
     pub fn dense(&self) -> Vec<f64> {
         let n = self.order();
-        let m = self.apply(Mat::<f64>::identity(n, n).as_ref());
+        let m = self.quadratic(Mat::<f64>::identity(n, n).as_ref());
         let mut out = vec![0.0; n * n];
         for r in 0..n {
             for c in r..n {
@@ -473,9 +496,7 @@ impl<'a, 'p> Sequence<'a, 'p> {
             open = Some(b);
             let (row, knot) = self.pass.packed_row(i, &mut a);
             let j = (p.strip as usize, p.plane as usize, knot);
-            if !reducers.contains_key(&j) {
-                reducers.insert(j, self.reducer(j));
-            }
+            reducers.entry(j).or_insert_with(|| self.reducer(j));
             let sums = bin.entry(j).or_insert_with(|| vec![0.0; 6 * m]);
             let mut c = 0.0;
             for k in 0..6 {

@@ -116,8 +116,8 @@ impl Covariance {
         match cofactor {
             Cofactor::Dense(q) => {
                 let c = match shared {
-                    // q + q M q, q symmetric: q + qᵀ (M q).
-                    Some(m) => &q + q.transpose() * m.apply(q.as_ref()),
+                    // q + q M q, q symmetric.
+                    Some(m) => &q + m.quadratic(q.as_ref()),
                     None => q,
                 };
                 let mut values = vec![0.0; n * n];
@@ -142,7 +142,7 @@ impl Covariance {
                     factor.solve_in_place(&mut x);
                     let mut c = Mat::from_fn(p, p, |a, b| x[(columns[a], b)]);
                     if let Some(m) = shared {
-                        c += x.transpose() * m.apply(x.as_ref());
+                        c += m.quadratic(x.as_ref());
                     }
                     let mut values = vec![0.0; p * p];
                     for a in 0..p {
@@ -283,5 +283,167 @@ impl Covariance {
     /// Whether it is kept per strip ([`Covariance::Blocks`]).
     pub fn is_blocks(&self) -> bool {
         matches!(self, Covariance::Blocks(_))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::adjust::accumulate::Pass;
+    use crate::adjust::gauss_helmert::{CpuAccumulator, Settings, adjust};
+    use crate::adjust::model::PlaneState;
+    use crate::adjust::solve::{Solver, reduce, solve_reduced};
+    use crate::adjust::synthetic::synthetic;
+    use crate::adjust::tieset::TieSet;
+    use crate::adjust::timeline::{CorrectionModel, Timeline};
+    use crate::adjust::unknowns::STRIP;
+    use crate::sensor::Sensor;
+
+    /// 50 strips × 6 components × 22 knots and 3 calibration parameters: 6 603 unknowns, past
+    /// the 6 000 that the dense covariance took.
+    fn past_the_dense_limit() -> (TieSet, Sensor, Unknowns) {
+        let (mut set, sensor) = synthetic(40_000, 800, 50, 5);
+        let names: Vec<String> = ["range_offset", "scan_angle_offset", "boresight_y"]
+            .iter()
+            .chain(STRIP.iter())
+            .map(|s| s.to_string())
+            .collect();
+        let knots = set
+            .spans
+            .iter()
+            .map(|span| {
+                let (t0, t1) = span.expect("every strip has points");
+                (0..22).map(|k| t0 + (t1 - t0) * k as f64 / 21.0).collect()
+            })
+            .collect();
+        let timeline = Timeline {
+            model: CorrectionModel::GaussMarkov,
+            knots,
+            tau: 20.0,
+            across_strips: false,
+        };
+        let process = vec![[0.05, 0.05, 0.08, 1e-4, 1e-4, 2e-4]; 50];
+        let u = Unknowns::timed(
+            &names,
+            Some("S01"),
+            &Default::default(),
+            &set.strip_names,
+            timeline,
+            &process,
+        )
+        .unwrap();
+        set.split_at_knots(&u.timeline);
+        (set, sensor, u)
+    }
+
+    /// Each strip's block from the solves against N̄⁻¹ from the selected inverse (Takahashi's
+    /// recurrence over the factor: another algorithm) at every pair of the block on the
+    /// factor's pattern, within 1e-9 of the σ product; two strips' pairs have no entry; each
+    /// block is positive definite.
+    #[test]
+    fn strip_blocks_agree_with_the_selected_inverse() {
+        let (set, sensor, u) = past_the_dense_limit();
+        let n = u.len();
+        assert_eq!(n, 6603);
+        let model = sensor.model();
+        let planes: Vec<PlaneState> = set
+            .planes
+            .iter()
+            .map(|p| PlaneState::new(p.normal, p.centre))
+            .collect();
+        let strips: Vec<Vec<[f64; 6]>> = u
+            .timeline
+            .knots
+            .iter()
+            .map(|k| vec![[0.0; 6]; k.len()])
+            .collect();
+        let v = vec![[0.0f32; 8]; set.points.len()];
+        let active = vec![true; set.points.len()];
+        let pass = Pass {
+            set: &set,
+            model: &model,
+            strips: &strips,
+            planes: &planes,
+            unknowns: &u,
+            v: &v,
+            active: &active,
+        };
+        let sums = pass.accumulate();
+        let on = vec![true; set.planes.len()];
+        let off = vec![false; set.planes.len()];
+        let (reduced, _) = reduce(&set, &u, &sums, &planes, &on, &off);
+        let solved = solve_reduced(&u, &reduced, &vec![0.0; n], Solver::Auto).unwrap();
+        let Cofactor::Sparse(f) = &solved.cofactor else {
+            panic!("6 603 unknowns are solved sparse");
+        };
+        let selected = f.1.clone();
+        let c = Covariance::new(solved.cofactor, &u, None).unwrap();
+        assert!(c.is_blocks());
+        let (mut compared, mut absent) = (0, 0);
+        for block in strip_columns(&u).iter().flatten() {
+            for &i in block {
+                for &j in block {
+                    let got = c.get(i, j).expect("a strip's block");
+                    assert_eq!(got, c.get(j, i).unwrap());
+                    let scale = (c.variance(i) * c.variance(j)).sqrt();
+                    match selected.get(i, j) {
+                        Some(want) => {
+                            assert!(
+                                (got - want).abs() <= 1e-9 * scale,
+                                "({i}, {j}) {got} vs {want}"
+                            );
+                            compared += 1;
+                        }
+                        None => absent += 1,
+                    }
+                }
+            }
+            let p = block.len();
+            let m = nalgebra::DMatrix::from_fn(p, p, |a, b| c.get(block[a], block[b]).unwrap());
+            assert!(
+                m.cholesky().is_some(),
+                "a block that is not positive definite"
+            );
+        }
+        // The pattern holds every diagonal entry and N̄'s own pairs, a fifth of the blocks'
+        // entries here (measured: 215 170 of 911 250).
+        assert!(
+            compared * 5 > compared + absent,
+            "{compared} compared, {absent} off the pattern"
+        );
+        let (a, b) = (
+            u.strip_column(1, 0, 0).unwrap(),
+            u.strip_column(2, 0, 0).unwrap(),
+        );
+        assert!(c.get(a, b).is_none());
+    }
+
+    /// The adjustment past the old limit, with the correlated-errors covariance: every σ
+    /// finite and positive and most of them other than the point-wise ones (M matters here),
+    /// the report's fields from the blocks.
+    #[test]
+    fn a_block_past_the_dense_limit_is_adjusted_with_its_covariance() {
+        let (set, sensor, u) = past_the_dense_limit();
+        let run = |tau| {
+            let s = Settings {
+                max_iterations: 1,
+                trajectory_correlation_s: tau,
+                ..Settings::default()
+            };
+            adjust(&set, &sensor, &u, &s, &mut CpuAccumulator, &|_, _| {}).unwrap()
+        };
+        let (pointwise, shared) = (run(0.0), run(20.0));
+        assert!(shared.cofactor.is_blocks());
+        let mut moved = 0;
+        for i in 0..u.len() {
+            let (a, b) = (pointwise.cofactor.variance(i), shared.cofactor.variance(i));
+            assert!(a > 0.0 && b > 0.0 && b.is_finite(), "{i}: {a} {b}");
+            moved += usize::from((b / a - 1.0).abs() > 0.01);
+        }
+        assert!(2 * moved > u.len(), "{moved} of {} σ moved by M", u.len());
+        let json = crate::adjust::report::to_json(&set, &u, &shared, Default::default());
+        assert_eq!(json["covariance_kept"], "per strip");
+        let mean = &json["strips"]["S02"]["down_m"];
+        assert!(mean["sigma"].as_f64().is_some_and(|s| s > 0.0), "{mean}");
     }
 }

@@ -146,6 +146,9 @@ pub struct Solution {
     pub covariance_scale: f64,
     /// Seconds per iteration (mean).
     pub seconds_per_iteration: f64,
+    /// Seconds for the covariance after the last iteration (the correlated-errors shares
+    /// included).
+    pub seconds_covariance: f64,
 }
 
 impl Solution {
@@ -302,6 +305,8 @@ pub fn drive(
         }
     }
     let (cofactor, sigma0, redundancy) = last.expect("at least one iteration");
+    let seconds_per_iteration = start.elapsed().as_secs_f64() / iterations as f64;
+    let covariance_clock = std::time::Instant::now();
     let mut scale = sigma0 * sigma0;
     let terms = if settings.trajectory_correlation_s > 0.0 {
         let tau = settings.trajectory_correlation_s;
@@ -321,6 +326,7 @@ pub fn drive(
     };
     let shared = terms.as_ref().map(|(t, tau)| SharedErrors::new(t, *tau));
     let cofactor = Covariance::new(cofactor, unknowns, shared.as_ref())?;
+    let seconds_covariance = covariance_clock.elapsed().as_secs_f64();
     let r = parts.request(&Request::Results)?.into_results()?;
     if r.points.len() != block.points || r.planes.len() != block.planes {
         return Err(Error::Internal(format!(
@@ -366,7 +372,8 @@ pub fn drive(
         plane_active: r.plane_active,
         points: r.points,
         history,
-        seconds_per_iteration: start.elapsed().as_secs_f64() / iterations as f64,
+        seconds_per_iteration,
+        seconds_covariance,
         trajectory_correlation_s: settings.trajectory_correlation_s,
         covariance_scale: scale,
     })

@@ -432,6 +432,7 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
         },
         "sigma0_history": s.history,
         "seconds_per_iteration": s.seconds_per_iteration,
+        "seconds_covariance": s.seconds_covariance,
     });
     let obj = doc.as_object_mut().expect("object");
     for (k, v) in extra {
@@ -552,7 +553,7 @@ fn fill_covariance(
 /// A one-screen summary for the terminal.
 pub fn summary(set: &TieSet, u: &Unknowns, s: &Solution) -> String {
     let mut t = format!(
-        "{} after {} iterations: σ̂0 = {:.3}, redundancy {:.0}; {} points used, {} rejected; {} planes used, {} dropped; {} control planes used, {} left out; {:.2} s per iteration\n",
+        "{} after {} iterations: σ̂0 = {:.3}, redundancy {:.0}; {} points used, {} rejected; {} planes used, {} dropped; {} control planes used, {} left out; {:.2} s per iteration, covariance {:.2} s\n",
         if s.converged {
             "converged"
         } else {
@@ -567,7 +568,8 @@ pub fn summary(set: &TieSet, u: &Unknowns, s: &Solution) -> String {
         s.planes_rejected,
         s.controls_used,
         s.controls_rejected,
-        s.seconds_per_iteration
+        s.seconds_per_iteration,
+        s.seconds_covariance
     );
     t.push_str(&if s.trajectory_correlation_s > 0.0 {
         format!(
