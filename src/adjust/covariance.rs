@@ -11,24 +11,31 @@
 //!
 //!   C[I_s, I_s] = X_sᵀ (N̄ + M) X_s = X_s[I_s, :] + X_sᵀ (M X_s),   X_s = N̄⁻¹ E_{I_s},
 //!
-//! |I_s| solves with the factor and M applied to their results by the recursion in time
-//! ([`super::correlated::SharedErrors`]): memory Σ_s |I_s|² + 2 n · max_s |I_s| instead of
-//! several n × n matrices, and O(n · |I_s|) time per strip instead of O(n³). A pair of two
+//! |I_s| solves with the factor and Xᵀ M X by the recursion in time
+//! ([`super::correlated::SharedErrors::quadratic`]), a few strips side by side: memory
+//! Σ_s |I_s|² + 12 n · max_s |I_s| instead of several n × n matrices, and O(n · |I_s|) time
+//! per strip instead of O(n³). A pair of two
 //! strips' corrections has no entry; its correlation (the inseparability check) comes from
 //! N̄⁻¹ on the factor's pattern (the selected inverse, which holds every pair that shares a
 //! tie plane or a pseudo-observation): the point-wise model's correlation, which is what
 //! inseparability is about. Those pairs are kept where |ρ| ≥ [`ACROSS_KEPT`].
 
 use faer::Mat;
+use rayon::prelude::*;
 
 use super::correlated::SharedErrors;
 use super::solve::Cofactor;
 use super::unknowns::Unknowns;
 use crate::{Error, Result};
 
-/// The most entries an adjustment's covariance may hold (and the dense one's n × n, 6 000²,
-/// ≈ 288 MB): a knot spacing too fine for the block is refused before anything is solved.
-pub const MAX_ENTRIES: usize = 36_000_000;
+/// The most entries (f64) an adjustment's covariance may take, 800 MB: a knot spacing too
+/// fine for the block is refused before anything is solved. (The dense covariance took five
+/// n × n matrices at once and was held to 6 000 unknowns.)
+pub const MAX_ENTRIES: usize = 100_000_000;
+
+/// Strips whose blocks are computed side by side (each holds three n × |I_s| matrices while
+/// it is computed).
+const STRIPS_AT_ONCE: usize = 4;
 
 /// Pairs of different strips' corrections whose point-wise correlation is kept (|ρ|), well
 /// below the report's limit ([`super::report::CORRELATION_LIMIT`]).
@@ -47,7 +54,7 @@ fn strip_columns(u: &Unknowns) -> Vec<Option<Vec<usize>>> {
 }
 
 /// The entries (f64) the covariance of these unknowns takes: n² dense, else the strips'
-/// blocks and the solves' two n × |I_s| matrices at once.
+/// blocks and three n × |I_s| matrices for each of [`STRIPS_AT_ONCE`] strips.
 pub fn entries(u: &Unknowns, dense: bool) -> usize {
     let n = u.len();
     if dense {
@@ -57,8 +64,11 @@ pub fn entries(u: &Unknowns, dense: bool) -> usize {
     let widest = blocks.iter().flatten().map(Vec::len).max().unwrap_or(0);
     let kept: usize = blocks.iter().flatten().map(|c| c.len() * c.len()).sum();
     let nc = u.calibration.len();
-    kept.saturating_add(nc * nc)
-        .saturating_add(2usize.saturating_mul(n).saturating_mul(widest.max(nc)))
+    kept.saturating_add(nc * nc).saturating_add(
+        (3 * STRIPS_AT_ONCE)
+            .saturating_mul(n)
+            .saturating_mul(widest.max(nc)),
+    )
 }
 
 /// One symmetric block of the covariance: at `columns` (ascending reduced unknowns).
@@ -155,10 +165,15 @@ impl Covariance {
                         values,
                     })
                 };
-                let strips = strip_columns(u)
-                    .iter()
-                    .map(|cols| cols.as_deref().map(solve_block).transpose())
-                    .collect::<Result<Vec<_>>>()?;
+                let columns = strip_columns(u);
+                let mut strips = Vec::with_capacity(columns.len());
+                for wave in columns.chunks(STRIPS_AT_ONCE) {
+                    let done = wave
+                        .par_iter()
+                        .map(|cols| cols.as_deref().map(solve_block).transpose())
+                        .collect::<Result<Vec<_>>>()?;
+                    strips.extend(done);
+                }
                 let nc = u.calibration.len();
                 let calibration = match strips.iter().flatten().next() {
                     Some(b) => {

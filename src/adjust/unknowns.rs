@@ -523,10 +523,10 @@ mod tests {
             "{msg}"
         );
         u.check_covariance_size(false).unwrap();
-        // Its blocks: 100 × 180², and two 18 000 × 180 matrices at a time.
+        // Its blocks: 100 × 180², and three 18 000 × 180 matrices for four strips at a time.
         assert_eq!(
             crate::adjust::covariance::entries(&u, false),
-            100 * 180 * 180 + 2 * 18000 * 180
+            100 * 180 * 180 + 12 * 18000 * 180
         );
         let long = Unknowns::timed(
             &kinds,
