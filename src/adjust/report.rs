@@ -471,10 +471,10 @@ pub fn strip_covariance_at(
     s: &Solution,
     strip: usize,
     knot: usize,
-) -> nalgebra::SMatrix<f64, 15, 15> {
+) -> crate::Result<nalgebra::SMatrix<f64, 15, 15>> {
     let mut c = nalgebra::SMatrix::<f64, 15, 15>::zeros();
-    fill_covariance(base, u, s, strip, &[knot], |a, b, v| c[(a, b)] = v);
-    c
+    fill_covariance(base, u, s, strip, &[knot], |a, b, v| c[(a, b)] = v)?;
+    Ok(c)
 }
 
 /// Per knot interval of strip `strip`, the 21 × 21 covariance of (calibration, the
@@ -493,16 +493,17 @@ pub fn strip_knot_covariance(
     let intervals = (0..knots.len() - 1)
         .map(|k| {
             let mut c = nalgebra::SMatrix::<f64, 21, 21>::zeros();
-            fill_covariance(base, u, s, strip, &[k, k + 1], |a, b, v| c[(a, b)] = v);
-            c
+            fill_covariance(base, u, s, strip, &[k, k + 1], |a, b, v| c[(a, b)] = v)?;
+            Ok(c)
         })
-        .collect();
+        .collect::<crate::Result<_>>()?;
     crate::uncertainty::propagate::KnotCovariance::new(knots.clone(), intervals).map(Some)
 }
 
 /// Calls `set(a, b, value)` for the covariance of the calibration (indices 0–8) and strip
 /// `strip`'s corrections at `knots` (the i-th knot's six at 9 + 6i …): the adjustment's for
 /// estimated unknowns, the sensor file's σ² on the diagonal for calibration it held fixed.
+/// An entry the covariance does not keep (or not finite) is an internal error, never a σ.
 fn fill_covariance(
     base: &Sensor,
     u: &Unknowns,
@@ -510,7 +511,7 @@ fn fill_covariance(
     strip: usize,
     knots: &[usize],
     mut set: impl FnMut(usize, usize, f64),
-) {
+) -> crate::Result<()> {
     let st = &base.stochastic;
     let prior = [
         st.range_offset,
@@ -545,9 +546,15 @@ fn fill_covariance(
     for &(a, ia) in &slot {
         for &(b, ib) in &slot {
             // The calibration and one strip's corrections: kept in either form.
-            set(ia, ib, s.covariance(a, b).unwrap_or(f64::NAN));
+            let c = s.covariance(a, b).filter(|c| c.is_finite()).ok_or_else(|| {
+                crate::Error::Internal(format!(
+                    "the covariance of unknowns {a} and {b} (strip {strip}) is not kept or not finite"
+                ))
+            })?;
+            set(ia, ib, c);
         }
     }
+    Ok(())
 }
 
 /// A one-screen summary for the terminal.

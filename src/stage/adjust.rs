@@ -470,7 +470,7 @@ pub fn adjusted_strip_spec(
             .flat_map(|c| (0..441).map(|i| c[(i / 21, i % 21)]))
             .collect(),
         None => {
-            let c = strip_covariance_at(sensor, u, s, k, 0);
+            let c = strip_covariance_at(sensor, u, s, k, 0)?;
             (0..225).map(|i| c[(i / 15, i % 15)]).collect()
         }
     };

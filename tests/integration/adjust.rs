@@ -738,3 +738,57 @@ fn one_percent_blunders_are_rejected_and_bias_nothing() {
         assert!(shift.abs() < 1.0, "{}: biased by {shift} σ", k.name);
     }
 }
+
+/// Gauss-markov knots fine enough for the sparse solve (past its 1 000 unknowns) through the
+/// CLI, with correlated trajectory errors: the covariance is kept per strip, every σ is finite
+/// and positive, the inseparable calibration pair is still flagged, each strip's time-mean
+/// has its σ, and the adjusted strips get their σ from the strips' blocks.
+#[test]
+fn fine_gauss_markov_knots_keep_the_covariance_per_strip() {
+    let d = tempfile::tempdir().unwrap();
+    prepare(d.path(), config(2, 700.0, 50_000.0));
+    let estimate = "scan_angle_offset,boresight_x,boresight_y,boresight_z,strip_north,strip_east,strip_down,strip_roll,strip_pitch,strip_heading";
+    let more = [
+        "--strip-corrections",
+        "gauss-markov",
+        "--knot-spacing",
+        "0.2",
+        "--trajectory-correlation",
+        "20",
+    ];
+    let doc = run_adjust_with(d.path(), estimate, true, &more);
+    assert_eq!(
+        doc["covariance_kept"], "per strip",
+        "{}",
+        doc["covariance_kept"]
+    );
+    let det = doc["determinability"].as_array().unwrap();
+    assert!(det.len() > 1000, "{} unknowns", det.len());
+    for p in det {
+        let r = p["posterior_to_prior"].as_f64().unwrap();
+        assert!(r.is_finite() && r > 0.0, "{p}");
+    }
+    let pair = doc["correlations"].as_array().unwrap().iter().any(|c| {
+        let (a, b) = (c["a"].as_str().unwrap(), c["b"].as_str().unwrap());
+        [a, b].contains(&"boresight_x_deg") && [a, b].contains(&"scan_angle_offset_deg")
+    });
+    assert!(
+        pair,
+        "no boresight_x / scan_angle_offset pair: {}",
+        doc["correlations"]
+    );
+    for (name, strip) in doc["strips"].as_object().unwrap() {
+        let sigma = strip["down_m"]["sigma"].as_f64();
+        assert!(
+            sigma.is_some_and(|s| s > 0.0),
+            "{name}: {}",
+            strip["down_m"]
+        );
+    }
+    let info = rigor::io::las::read_info(&d.path().join("out/adjusted/L02.laz")).unwrap();
+    assert!(
+        info.extra_dims.iter().any(|x| x == "sigma_z"),
+        "{:?}",
+        info.extra_dims
+    );
+}
