@@ -17,11 +17,9 @@ use rigor::adjust::covariance::Covariance;
 use rigor::adjust::gauss_helmert::residuals;
 use rigor::adjust::model::PlaneState;
 use rigor::adjust::solve::{Solved, Solver, back_substitute, reduce, solve_reduced};
-use rigor::adjust::synthetic::synthetic;
-use rigor::adjust::timeline::{CorrectionModel, Timeline};
+use rigor::adjust::synthetic::GaussMarkovBlock;
 use rigor::adjust::unknowns::STRIP;
-use rigor::adjust::{TieSet, Unknowns};
-use rigor::sensor::{Sensor, SensorModel};
+use rigor::sensor::SensorModel;
 
 /// The calibration estimated besides the six strip components ([`STRIP`]).
 const CALIBRATION: [&str; 5] = [
@@ -33,47 +31,11 @@ const CALIBRATION: [&str; 5] = [
 ];
 
 /// A synthetic block of `strips` strips with 30 gauss-markov knots each over its 33 s.
-struct Block {
-    set: TieSet,
-    sensor: Sensor,
-    unknowns: Unknowns,
-}
+type Block = GaussMarkovBlock;
 
 fn block(points: usize, planes: usize, strips: usize) -> Block {
-    let (mut set, sensor) = synthetic(points, planes, strips, 1);
-    let names: Vec<String> = CALIBRATION
-        .iter()
-        .chain(STRIP.iter())
-        .map(|s| s.to_string())
-        .collect();
-    let knots: Vec<Vec<f64>> = set
-        .spans
-        .iter()
-        .map(|span| span.expect("every strip has points"))
-        .map(|(t0, t1)| (0..30).map(|k| t0 + (t1 - t0) * k as f64 / 29.0).collect())
-        .collect();
-    let timeline = Timeline {
-        model: CorrectionModel::GaussMarkov,
-        knots,
-        tau: 60.0,
-        across_strips: false,
-    };
-    let process = vec![[0.05, 0.05, 0.08, 1e-4, 1e-4, 2e-4]; strips];
-    let unknowns = Unknowns::timed(
-        &names,
-        Some("S01"),
-        &Default::default(),
-        &set.strip_names,
-        timeline,
-        &process,
-    )
-    .unwrap();
-    set.split_at_knots(&unknowns.timeline);
-    Block {
-        set,
-        sensor,
-        unknowns,
-    }
+    let names: Vec<&str> = CALIBRATION.iter().chain(STRIP.iter()).copied().collect();
+    GaussMarkovBlock::new((points, planes, strips), 30, &names, 60.0, 1).unwrap()
 }
 
 /// Seconds per step of one iteration.

@@ -10,9 +10,8 @@
 use std::time::Instant;
 
 use rigor::adjust::gauss_helmert::{CpuAccumulator, Settings, adjust};
-use rigor::adjust::synthetic::synthetic;
-use rigor::adjust::timeline::{CorrectionModel, Timeline};
-use rigor::adjust::unknowns::{STRIP, Unknowns};
+use rigor::adjust::synthetic::GaussMarkovBlock;
+use rigor::adjust::unknowns::STRIP;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<f64> = std::env::args()
@@ -24,37 +23,22 @@ fn main() -> anyhow::Result<()> {
     };
     let (strips, kinds, knots) = (strips as usize, kinds as usize, knots as usize);
     let clock = Instant::now();
-    let (mut set, sensor) = synthetic(points as usize, planes as usize, strips, 1);
-    let names: Vec<String> = ["range_offset", "scan_angle_offset", "boresight_x"]
+    let names: Vec<&str> = ["range_offset", "scan_angle_offset", "boresight_x"]
         .iter()
         .chain(STRIP.iter().take(kinds))
-        .map(|s| s.to_string())
+        .copied()
         .collect();
-    let timeline = Timeline {
-        model: CorrectionModel::GaussMarkov,
-        knots: set
-            .spans
-            .iter()
-            .map(|span| {
-                let (t0, t1) = span.expect("every strip has points");
-                (0..knots)
-                    .map(|k| t0 + (t1 - t0) * k as f64 / (knots - 1).max(1) as f64)
-                    .collect()
-            })
-            .collect(),
-        tau,
-        across_strips: false,
-    };
-    let process = vec![[0.05, 0.05, 0.08, 1e-4, 1e-4, 2e-4]; strips];
-    let unknowns = Unknowns::timed(
+    let GaussMarkovBlock {
+        set,
+        sensor,
+        unknowns,
+    } = GaussMarkovBlock::new(
+        (points as usize, planes as usize, strips),
+        knots,
         &names,
-        Some("S01"),
-        &Default::default(),
-        &set.strip_names,
-        timeline,
-        &process,
+        tau,
+        1,
     )?;
-    set.split_at_knots(&unknowns.timeline);
     eprintln!(
         "{} unknowns, {} points, {} planes: built in {:.1} s",
         unknowns.len(),

@@ -308,47 +308,21 @@ mod tests {
     use crate::adjust::gauss_helmert::{CpuAccumulator, Settings, adjust};
     use crate::adjust::model::PlaneState;
     use crate::adjust::solve::{Solver, reduce, solve_reduced};
-    use crate::adjust::synthetic::synthetic;
+    use crate::adjust::synthetic::GaussMarkovBlock;
     use crate::adjust::tieset::TieSet;
-    use crate::adjust::timeline::{CorrectionModel, Timeline};
     use crate::adjust::unknowns::STRIP;
     use crate::sensor::Sensor;
 
     /// 50 strips × 6 components × 22 knots and 3 calibration parameters: 6 603 unknowns, past
     /// the 6 000 that the dense covariance took.
     fn past_the_dense_limit() -> (TieSet, Sensor, Unknowns) {
-        let (mut set, sensor) = synthetic(40_000, 800, 50, 5);
-        let names: Vec<String> = ["range_offset", "scan_angle_offset", "boresight_y"]
+        let names: Vec<&str> = ["range_offset", "scan_angle_offset", "boresight_y"]
             .iter()
             .chain(STRIP.iter())
-            .map(|s| s.to_string())
+            .copied()
             .collect();
-        let knots = set
-            .spans
-            .iter()
-            .map(|span| {
-                let (t0, t1) = span.expect("every strip has points");
-                (0..22).map(|k| t0 + (t1 - t0) * k as f64 / 21.0).collect()
-            })
-            .collect();
-        let timeline = Timeline {
-            model: CorrectionModel::GaussMarkov,
-            knots,
-            tau: 20.0,
-            across_strips: false,
-        };
-        let process = vec![[0.05, 0.05, 0.08, 1e-4, 1e-4, 2e-4]; 50];
-        let u = Unknowns::timed(
-            &names,
-            Some("S01"),
-            &Default::default(),
-            &set.strip_names,
-            timeline,
-            &process,
-        )
-        .unwrap();
-        set.split_at_knots(&u.timeline);
-        (set, sensor, u)
+        let b = GaussMarkovBlock::new((40_000, 800, 50), 22, &names, 20.0, 5).unwrap();
+        (b.set, b.sensor, b.unknowns)
     }
 
     /// Each strip's block from the solves against N̄⁻¹ from the selected inverse (Takahashi's

@@ -21,6 +21,63 @@ use crate::uncertainty::jacobian::body_to_ned;
 /// The nominal sensor the synthetic block is adjusted with.
 pub const NOMINAL: &str = "[scanner]\nangle_factor = 1.0\n[mounting]\nboresight_deg = [0.0, 0.0, 0.0]\nlever_arm_m = [0.1, -0.05, -0.3]\n[stochastic]\nrange_m = 0.02\nscan_angle_deg = 0.003\n";
 
+/// Gauss-markov strip corrections of a [`synthetic`] block, for benchmarks and tests at
+/// scale: `knots` knots (at least two) spread evenly over each strip's span, the process σ of a
+/// survey-grade trajectory (5 cm, 8 cm down; 0.006°, 0.011° heading), correlation time `tau`,
+/// the strip S01's mean fixed; the set split at the knots.
+pub struct GaussMarkovBlock {
+    pub set: TieSet,
+    pub sensor: Sensor,
+    pub unknowns: super::Unknowns,
+}
+
+impl GaussMarkovBlock {
+    /// `estimate`: the parameter names (calibration and strip components).
+    pub fn new(
+        (points, planes, strips): (usize, usize, usize),
+        knots: usize,
+        estimate: &[&str],
+        tau: f64,
+        seed: u64,
+    ) -> crate::Result<GaussMarkovBlock> {
+        use super::timeline::{CorrectionModel, Timeline};
+        let (mut set, sensor) = synthetic(points, planes, strips, seed);
+        let names: Vec<String> = estimate.iter().map(|s| s.to_string()).collect();
+        let knots = set
+            .spans
+            .iter()
+            .map(|span| {
+                let (t0, t1) = span.unwrap_or((0.0, 1.0));
+                let last = knots.max(2) - 1;
+                (0..=last)
+                    .map(|k| t0 + (t1 - t0) * k as f64 / last as f64)
+                    .collect()
+            })
+            .collect();
+        let timeline = Timeline {
+            model: CorrectionModel::GaussMarkov,
+            knots,
+            tau,
+            across_strips: false,
+        };
+        let process = vec![[0.05, 0.05, 0.08, 1e-4, 1e-4, 2e-4]; strips];
+        let unknowns = super::Unknowns::timed(
+            &names,
+            Some("S01"),
+            &Default::default(),
+            &set.strip_names,
+            timeline,
+            &process,
+        )?;
+        set.split_at_knots(&unknowns.timeline);
+        Ok(GaussMarkovBlock {
+            set,
+            sensor,
+            unknowns,
+        })
+    }
+}
+
 /// The block and the nominal sensor. Deterministic in `seed`.
 pub fn synthetic(points: usize, planes: usize, strips: usize, seed: u64) -> (TieSet, Sensor) {
     let nominal = Sensor::from_toml(NOMINAL).expect("valid nominal sensor");
