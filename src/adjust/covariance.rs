@@ -35,7 +35,7 @@ pub const MAX_ENTRIES: usize = 100_000_000;
 
 /// Strips whose blocks are computed side by side (each holds three n × |I_s| matrices while
 /// it is computed).
-const STRIPS_AT_ONCE: usize = 4;
+pub const STRIPS_AT_ONCE: usize = 4;
 
 /// Pairs of different strips' corrections whose point-wise correlation is kept (|ρ|), well
 /// below the report's limit ([`super::report::CORRELATION_LIMIT`]).
