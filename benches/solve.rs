@@ -93,7 +93,7 @@ impl Start {
 }
 
 /// One iteration at the start values; the σ of every unknown comes out with it (and the
-/// solve, for the whole N̄⁻¹).
+/// solve, for the covariance).
 fn iteration(b: &Block, solver: Solver) -> (Solved, Timings) {
     let (set, u) = (&b.set, &b.unknowns);
     let start = Start::of(b);
@@ -127,8 +127,9 @@ fn iteration(b: &Block, solver: Solver) -> (Solved, Timings) {
     (solved, timings)
 }
 
-/// Each step alone, once (where the time goes), and the whole N̄⁻¹ that an adjustment forms
-/// once, after its last iteration, where it is small enough to keep.
+/// Each step alone, once (where the time goes), and the covariance (without correlated
+/// errors) that an adjustment computes once, after its last iteration: whole for the dense
+/// solve, per strip for the sparse one ([`rigor::adjust::covariance`]).
 fn steps(b: &Block, solver: Solver) {
     let (solved, t) = iteration(b, solver);
     eprintln!(
