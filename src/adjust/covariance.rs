@@ -189,15 +189,15 @@ impl Covariance {
                 };
                 let owner: Vec<Option<usize>> = u.list.iter().map(|k| k.strip).collect();
                 let diagonal = selected.diagonal();
-                let mut across: Vec<(usize, usize, f64)> = selected
-                    .off_diagonal()
-                    .into_iter()
-                    .filter_map(|(i, j, q)| {
-                        let (a, b) = (owner[i]?, owner[j]?);
+                let mut across: Vec<(usize, usize, f64)> = Vec::new();
+                selected.off_diagonal(|i, j, q| {
+                    if let (Some(a), Some(b)) = (owner[i], owner[j]) {
                         let rho = q / (diagonal[i] * diagonal[j]).sqrt();
-                        (a != b && rho.abs() >= ACROSS_KEPT).then_some((i.min(j), i.max(j), rho))
-                    })
-                    .collect();
+                        if a != b && rho.abs() >= ACROSS_KEPT {
+                            across.push((i.min(j), i.max(j), rho));
+                        }
+                    }
+                });
                 across.sort_by_key(|&(i, j, _)| (i, j));
                 Ok(Covariance::Blocks(Box::new(Blocks {
                     owner,

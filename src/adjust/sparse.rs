@@ -285,13 +285,13 @@ impl SelectedInverse {
         self.nodes[self.node_of[column] as usize].at(row, column)
     }
 
-    /// Every pair (i, j, (A⁻¹)_ij) of the pattern once, i ≠ j, in the matrix's own order.
-    pub fn off_diagonal(&self) -> Vec<(usize, usize, f64)> {
+    /// Calls `f(i, j, (A⁻¹)_ij)` for every pair of the pattern once, i ≠ j, in the matrix's
+    /// own order.
+    pub fn off_diagonal(&self, mut f: impl FnMut(usize, usize, f64)) {
         let mut unknown = vec![0; self.position.len()];
         for (i, &p) in self.position.iter().enumerate() {
             unknown[p] = i;
         }
-        let mut out = Vec::new();
         for node in &self.nodes {
             for c in 0..node.width {
                 let rows = (c + 1..node.width).map(|r| (r, node.start + r));
@@ -301,11 +301,10 @@ impl SelectedInverse {
                     .enumerate()
                     .map(|(x, &r)| (node.width + x, r));
                 for (slot, row) in rows.chain(below) {
-                    out.push((unknown[node.start + c], unknown[row], node.z[(slot, c)]));
+                    f(unknown[node.start + c], unknown[row], node.z[(slot, c)]);
                 }
             }
         }
-        out
     }
 
     /// diag(A⁻¹).
