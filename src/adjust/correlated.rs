@@ -53,6 +53,15 @@ use super::solve::{Entry, PlaneBlock, Upper, merge_entries};
 /// Bins per correlation time.
 const BINS_PER_TAU: f64 = 100.0;
 
+/// Time bins whose P_b [`SharedErrors::quadratic`] holds at once (two 6·bins × p matrices).
+pub const BINS_AT_ONCE: usize = 512;
+
+/// The symmetric part of a square matrix, ½ (C + Cᵀ): what rounding leaves of a sum that is
+/// symmetric by construction.
+pub fn symmetric(c: MatRef<'_, f64>) -> Mat<f64> {
+    Mat::from_fn(c.nrows(), c.ncols(), |r, k| 0.5 * (c[(r, k)] + c[(k, r)]))
+}
+
 /// One time bin's Q_b: per trajectory component k, Σ q_i^k over the bin's points, at the
 /// reduced unknowns they touch.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -261,10 +270,12 @@ impl<'a> SharedErrors<'a> {
         self.terms.order
     }
 
-    /// Xᵀ M X for X n × p (the columns of N̄⁻¹ a covariance block keeps): with P_b^k = Xᵀ Q_b^k
-    /// and G_b^k = Σ_b' ρ(b, b') P_b'^k (the recursion forward and backward in time),
-    /// Xᵀ M X = Σ_b,k P_b^k G_b^kᵀ − Xᵀ D X, D the i = j terms. P and G are 6·bins × p, so the
-    /// sum is one matrix product.
+    /// Xᵀ M X for X n × p (the columns of N̄⁻¹ a covariance block keeps), symmetric. With
+    /// P_b^k = Xᵀ Q_b^k and F_b^k = Σ_{b' ≤ b} ρ(b, b') P_b'^k (the recursion forward in time),
+    /// the double sum over bins is Σ_b P_b F_bᵀ + its transpose − Σ_b P_b P_bᵀ, the symmetric
+    /// part of Σ_b P_b (2F_b − P_b)ᵀ; minus Xᵀ D X, D the i = j terms. The bins stream through
+    /// in chunks of [`BINS_AT_ONCE`] (one matrix product each), so memory does not grow with
+    /// the flight's length.
     pub fn quadratic(&self, x: MatRef<'_, f64>) -> Mat<f64> {
         let (n, p) = (self.order(), x.ncols());
         assert_eq!(x.nrows(), n, "X has a row per reduced unknown");
@@ -276,45 +287,43 @@ impl<'a> SharedErrors<'a> {
             }
         }
         let bins: Vec<&Bin> = self.terms.bins.values().collect();
-        // P: row 6b + k is P_b^kᵀ.
-        let mut pm = vec![0.0; 6 * bins.len() * p];
-        pm.par_chunks_mut(6 * p.max(1))
-            .zip(&bins)
-            .for_each(|(rows, bin)| {
-                let nz = bin.columns.len();
-                for k in 0..6 {
-                    let row = &mut rows[k * p..(k + 1) * p];
-                    for (&c, &q) in bin.columns.iter().zip(&bin.values[k * nz..(k + 1) * nz]) {
-                        let xc = &xr[c as usize * p..(c as usize + 1) * p];
-                        for (r, v) in row.iter_mut().zip(xc) {
-                            *r += q * v;
+        let mut out = Mat::<f64>::zeros(p, p);
+        // F of the bin before the chunk (6 × p).
+        let mut f = vec![0.0; 6 * p];
+        for (chunk, decay) in bins
+            .chunks(BINS_AT_ONCE)
+            .zip(self.decay.chunks(BINS_AT_ONCE))
+        {
+            // P: row 6b + k is P_b^kᵀ.
+            let mut pm = vec![0.0; 6 * chunk.len() * p];
+            pm.par_chunks_mut(6 * p.max(1))
+                .zip(chunk)
+                .for_each(|(rows, bin)| {
+                    let nz = bin.columns.len();
+                    for k in 0..6 {
+                        let row = &mut rows[k * p..(k + 1) * p];
+                        for (&c, &q) in bin.columns.iter().zip(&bin.values[k * nz..(k + 1) * nz]) {
+                            let xc = &xr[c as usize * p..(c as usize + 1) * p];
+                            for (r, v) in row.iter_mut().zip(xc) {
+                                *r += q * v;
+                            }
                         }
                     }
+                });
+            // H = 2F − P, F by the recursion.
+            let mut h = vec![0.0; pm.len()];
+            for (b, &d) in decay.iter().enumerate() {
+                let rows = 6 * b * p..6 * (b + 1) * p;
+                for ((fv, pv), hv) in f.iter_mut().zip(&pm[rows.clone()]).zip(&mut h[rows]) {
+                    *fv = pv + d * *fv;
+                    *hv = 2.0 * *fv - pv;
                 }
-            });
-        // G = forward + backward − P, per component.
-        let mut g = pm.clone();
-        let mut f = vec![0.0; 6 * p];
-        for (b, &decay) in self.decay.iter().enumerate() {
-            let rows = 6 * b * p..6 * (b + 1) * p;
-            for (fv, pv) in f.iter_mut().zip(&pm[rows.clone()]) {
-                *fv = pv + decay * *fv;
             }
-            g[rows].copy_from_slice(&f);
+            let rows = 6 * chunk.len();
+            let pm = MatRef::from_row_major_slice(&pm, rows, p);
+            let h = MatRef::from_row_major_slice(&h, rows, p);
+            out += pm.transpose() * h;
         }
-        f.iter_mut().for_each(|v| *v = 0.0);
-        for b in (0..bins.len()).rev() {
-            let next = self.decay.get(b + 1).copied().unwrap_or(0.0);
-            let rows = 6 * b * p..6 * (b + 1) * p;
-            for ((rv, pv), gv) in f.iter_mut().zip(&pm[rows.clone()]).zip(&mut g[rows]) {
-                *rv = pv + next * *rv;
-                *gv += *rv - pv;
-            }
-        }
-        let rows = 6 * bins.len();
-        let pm = MatRef::from_row_major_slice(&pm, rows, p);
-        let g = MatRef::from_row_major_slice(&g, rows, p);
-        let mut out = pm.transpose() * g;
         // − Xᵀ (D X), D X from D's upper triangle, in bands of X's columns side by side.
         let width = p.div_ceil(rayon::current_num_threads()).clamp(1, 64);
         let bands: Vec<(usize, Vec<f64>)> = (0..p)
@@ -349,22 +358,14 @@ impl<'a> SharedErrors<'a> {
             let mut part = out.subcols_mut(*j0, w);
             part -= xr.transpose() * dx;
         }
-        out
+        symmetric(out.as_ref())
     }
 
     /// M, n × n row-major (symmetric).
     pub fn dense(&self) -> Vec<f64> {
         let n = self.order();
         let m = self.quadratic(Mat::<f64>::identity(n, n).as_ref());
-        let mut out = vec![0.0; n * n];
-        for r in 0..n {
-            for c in r..n {
-                let v = 0.5 * (m[(r, c)] + m[(c, r)]);
-                out[r * n + c] = v;
-                out[c * n + r] = v;
-            }
-        }
-        out
+        (0..n * n).map(|k| m[(k / n, k % n)]).collect()
     }
 }
 

@@ -23,7 +23,7 @@
 use faer::Mat;
 use rayon::prelude::*;
 
-use super::correlated::SharedErrors;
+use super::correlated::{SharedErrors, symmetric};
 use super::solve::Cofactor;
 use super::unknowns::Unknowns;
 use crate::{Error, Result};
@@ -69,6 +69,12 @@ pub fn entries(u: &Unknowns, dense: bool) -> usize {
             .saturating_mul(n)
             .saturating_mul(widest.max(nc)),
     )
+}
+
+/// A matrix's entries row by row.
+fn row_major(c: Mat<f64>) -> Vec<f64> {
+    let k = c.ncols();
+    (0..c.nrows() * k).map(|i| c[(i / k, i % k)]).collect()
 }
 
 /// One symmetric block of the covariance: at `columns` (ascending reduced unknowns).
@@ -130,15 +136,10 @@ impl Covariance {
                     Some(m) => &q + m.quadratic(q.as_ref()),
                     None => q,
                 };
-                let mut values = vec![0.0; n * n];
-                for r in 0..n {
-                    for col in r..n {
-                        let v = 0.5 * (c[(r, col)] + c[(col, r)]);
-                        values[r * n + col] = v;
-                        values[col * n + r] = v;
-                    }
-                }
-                Ok(Covariance::Dense { n, values })
+                Ok(Covariance::Dense {
+                    n,
+                    values: row_major(symmetric(c.as_ref())),
+                })
             }
             Cofactor::Sparse(f) => {
                 let (factor, selected) = *f;
@@ -154,15 +155,9 @@ impl Covariance {
                     if let Some(m) = shared {
                         c += m.quadratic(x.as_ref());
                     }
-                    let mut values = vec![0.0; p * p];
-                    for a in 0..p {
-                        for b in 0..p {
-                            values[a * p + b] = 0.5 * (c[(a, b)] + c[(b, a)]);
-                        }
-                    }
                     Ok(Block {
                         columns: columns.to_vec(),
-                        values,
+                        values: row_major(symmetric(c.as_ref())),
                     })
                 };
                 let columns = strip_columns(u);
