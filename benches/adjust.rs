@@ -7,9 +7,7 @@
 //!   cargo bench --bench adjust -- --warm-up-time 1 --measurement-time 3
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use rigor::adjust::accumulate::Pass;
-use rigor::adjust::model::PlaneState;
-use rigor::adjust::synthetic::synthetic;
+use rigor::adjust::synthetic::{Start, synthetic};
 use rigor::adjust::unknowns::Unknowns;
 use rigor::adjust::{
     Accumulator, CpuAccumulator, GpuAccumulator, Settings, TwinAccumulator, adjust,
@@ -31,25 +29,10 @@ fn benches(c: &mut Criterion) {
     let (set, sensor) = synthetic(1_000_000, 1000, 6, 1);
     let names: Vec<String> = ESTIMATE.iter().map(|s| s.to_string()).collect();
     let u = Unknowns::new(&names, Some("S01"), &Default::default(), &set.strip_names).unwrap();
-    let planes: Vec<PlaneState> = set
-        .planes
-        .iter()
-        .map(|p| PlaneState::new(p.normal, p.centre))
-        .collect();
     let n = set.points.len();
-    let v = vec![[0.0f32; 8]; n];
-    let active = vec![true; n];
-    let strips = vec![vec![[0.0; 6]]; set.strip_names.len()];
     let model = sensor.model();
-    let pass = Pass {
-        set: &set,
-        model: &model,
-        strips: &strips,
-        planes: &planes,
-        unknowns: &u,
-        v: &v,
-        active: &active,
-    };
+    let start = Start::of(&set, &u);
+    let pass = start.pass(&set, &model, &u);
     eprintln!(
         "synthetic block: {n} points, {} planes, {} groups, {} strips, row length {}",
         set.planes.len(),

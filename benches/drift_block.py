@@ -27,7 +27,7 @@ import sys
 import laspy
 import numpy as np
 
-RIGOR = os.path.join(os.path.dirname(__file__), "..", "target", "release", "rigor")
+RIGOR = os.environ.get("RIGOR_BIN") or os.path.join(os.path.dirname(__file__), "..", "target", "release", "rigor")
 CALIBRATION = ["scan_angle_offset", "scan_angle_scale", "boresight_x", "boresight_y", "boresight_z"]
 STRIP_KINDS = ["north", "east", "down", "roll", "pitch", "heading"]
 
@@ -36,13 +36,17 @@ POSITION_SIGMA_M = 0.08
 ATTITUDE_SIGMA_DEG = 0.005
 
 
-def sim_toml(seed, tau, length, buildings, shared):
+def sim_toml(seed, tau, length, buildings, shared, site, noise_seed=None):
+    # Trees, ramps and embankments at the default scene's density (150, 4 and 2 on 900 m × 900 m).
+    area = (site / 900.0) ** 2
     return f"""seed = {seed}
+[site]
+size_m = [{site}, {site}]
 [scene]
 buildings = {buildings}
-trees = 150
-ramps = 4
-embankments = 2
+trees = {round(150 * area)}
+ramps = {round(4 * area)}
+embankments = {round(2 * area)}
 [flight]
 strips = 5
 cross_strips = 0
@@ -60,7 +64,7 @@ position_m = [{POSITION_SIGMA_M}, {POSITION_SIGMA_M}, {POSITION_SIGMA_M}]
 attitude_deg = [{ATTITUDE_SIGMA_DEG}, {ATTITUDE_SIGMA_DEG}, {ATTITUDE_SIGMA_DEG}]
 correlation_time_s = {tau}
 shared_across_strips = {"true" if shared else "false"}
-"""
+""" + ("" if noise_seed is None else f"seed = {noise_seed}\n")
 
 
 def run(*args):
@@ -153,6 +157,7 @@ def set_adjust(project, model, fixed, kinds, extra="", apart=False, control=True
     text = re.sub(r"estimate = \[[^\]]*\]", "estimate = [" + ", ".join(f'"{e}"' for e in estimate) + "]", text)
     text = re.sub(r"strip_corrections = \"[^\"]*\"\n", "", text)
     text = re.sub(r"knot_spacing_s = [^\n]*\n", "", text)
+    text = re.sub(r"covariance_trajectory_error = [^\n]*\n", "", text)
     text = text.replace("[adjust]\n", f"[adjust]\nstrip_corrections = \"{model}\"\n{extra}", 1)
     # Both models get the trajectory error's own σ as the strip corrections' prior (for
     # gauss-markov the process σ, for constant the σ of a strip's mean error, nearly the same
@@ -238,6 +243,10 @@ def main():
     ap.add_argument("--tau", type=float, default=20.0)
     ap.add_argument("--length", type=float, default=900.0)
     ap.add_argument("--buildings", type=int, default=60)
+    ap.add_argument("--site", type=float, default=900.0,
+                    help="the scene's edge (m), centred on the block: the default 900 m covers the "
+                         "middle strip and the inner halves of its neighbours only (the five strips "
+                         "span about 1 500 m across); 1 900 covers the whole block")
     ap.add_argument("--no-control", action="store_true",
                     help="no control planes, L01's mean fixed: relative accuracy (tie-plane residuals against the floor's)")
     ap.add_argument("--apart", action="store_true",
@@ -245,7 +254,12 @@ def main():
     ap.add_argument("--shared", action="store_true",
                     help="one trajectory error process across the flight (strips back to back); "
                          "the project then says strips_share_trajectory_error = true")
-    ap.add_argument("--models", nargs="+", default=["constant", "gauss-markov"])
+    ap.add_argument("--noise-seed", type=int,
+                    help="the noise streams' seed (the scene, flight and injected errors stay the "
+                         "block seed's): a Monte Carlo of one scene")
+    ap.add_argument("--models", nargs="+", default=["constant", "gauss-markov"],
+                    help="correction models, each run on the same planes; MODEL/COUNTED also sets "
+                         "[adjust] covariance_trajectory_error = COUNTED (gauss-markov/knot-residual)")
     ap.add_argument("--kinds", nargs="+", default=STRIP_KINDS, help="strip correction kinds to estimate")
     ap.add_argument("--control", type=int, help="control planes per class (default: the simulator's 4)")
     ap.add_argument("--fixed", action="store_true", help="fix L01 (default: control planes only)")
@@ -254,11 +268,12 @@ def main():
     a = ap.parse_args()
     rows = []
     for seed in a.seeds:
-        block = os.path.join(a.work, f"tau{a.tau:g}_b{a.buildings}{'_shared' if a.shared else ''}_seed{seed}")
+        site = "" if a.site == 900.0 else f"_site{a.site:g}"
+        block = os.path.join(a.work, f"tau{a.tau:g}_b{a.buildings}{site}{'_shared' if a.shared else ''}_seed{seed}{'' if a.noise_seed is None else f'_noise{a.noise_seed}'}")
         if not os.path.exists(os.path.join(block, "project.toml")):
             os.makedirs(a.work, exist_ok=True)
             cfg = os.path.join(a.work, f"sim_{seed}.toml")
-            open(cfg, "w").write(sim_toml(seed, a.tau, a.length, a.buildings, a.shared))
+            open(cfg, "w").write(sim_toml(seed, a.tau, a.length, a.buildings, a.shared, a.site, a.noise_seed))
             run("simulate", "--config", cfg, "-o", block)
         strips = sorted(re.findall(r'name = "([^"]+)"', open(os.path.join(block, "project.toml")).read()))
         project = os.path.join(block, "project.toml")
@@ -282,7 +297,10 @@ def main():
         print(f"seed {seed} τ {a.tau:g} s {'before':>12}: H {bh:.4f} m ({bh / fh:.2f}× floor {fh:.4f}), "
               f"V {bz:.4f} m ({bz / fz:.2f}× floor {fz:.4f})", flush=True)
         for model in a.models:
-            set_adjust(project, model, a.fixed or a.no_control, a.kinds, apart=a.apart, control=not a.no_control)
+            name, _, counted = model.partition("/")
+            extra = f'covariance_trajectory_error = "{counted}"\n' if counted else ""
+            set_adjust(project, name, a.fixed or a.no_control, a.kinds, extra=extra, apart=a.apart,
+                       control=not a.no_control)
             log = run("adjust", "--project", project)
             doc = json.load(open(os.path.join(block, "out", "adjustment.json")))
             adjusted = os.path.join(block, "out", "adjusted")

@@ -12,14 +12,11 @@
 use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use rigor::adjust::accumulate::Pass;
 use rigor::adjust::covariance::Covariance;
 use rigor::adjust::gauss_helmert::residuals;
-use rigor::adjust::model::PlaneState;
 use rigor::adjust::solve::{Solved, Solver, back_substitute, reduce, solve_reduced};
-use rigor::adjust::synthetic::GaussMarkovBlock;
+use rigor::adjust::synthetic::{GaussMarkovBlock, Start};
 use rigor::adjust::unknowns::STRIP;
-use rigor::sensor::SensorModel;
 
 /// The calibration estimated besides the six strip components ([`STRIP`]).
 const CALIBRATION: [&str; 5] = [
@@ -47,57 +44,13 @@ struct Timings {
     pass_b: f64,
 }
 
-/// The start values of a block's first iteration.
-struct Start {
-    planes: Vec<PlaneState>,
-    strips: Vec<Vec<[f64; 6]>>,
-    v: Vec<[f32; 8]>,
-    active: Vec<bool>,
-    model: SensorModel,
-}
-
-impl Start {
-    fn of(b: &Block) -> Start {
-        let n = b.set.points.len();
-        Start {
-            planes: b
-                .set
-                .planes
-                .iter()
-                .map(|p| PlaneState::new(p.normal, p.centre))
-                .collect(),
-            strips: b
-                .unknowns
-                .timeline
-                .knots
-                .iter()
-                .map(|k| vec![[0.0; 6]; k.len()])
-                .collect(),
-            v: vec![[0.0f32; 8]; n],
-            active: vec![true; n],
-            model: b.sensor.model(),
-        }
-    }
-
-    fn pass<'a>(&'a self, b: &'a Block) -> Pass<'a> {
-        Pass {
-            set: &b.set,
-            model: &self.model,
-            strips: &self.strips,
-            planes: &self.planes,
-            unknowns: &b.unknowns,
-            v: &self.v,
-            active: &self.active,
-        }
-    }
-}
-
 /// One iteration at the start values; the σ of every unknown comes out with it (and the
 /// solve, for the covariance).
 fn iteration(b: &Block, solver: Solver) -> (Solved, Timings) {
     let (set, u) = (&b.set, &b.unknowns);
-    let start = Start::of(b);
-    let pass = start.pass(b);
+    let start = Start::of(&b.set, &b.unknowns);
+    let model = b.sensor.model();
+    let pass = start.pass(&b.set, &model, &b.unknowns);
     let on = vec![true; set.planes.len()];
     let off = vec![false; set.planes.len()];
     let mut timings = Timings::default();

@@ -90,6 +90,9 @@ pub struct Adjust {
     /// Strips flown back to back share one trajectory error process
     /// (`strips_share_trajectory_error`; false when absent).
     pub strips_share_trajectory_error: bool,
+    /// What the covariance counts of the trajectory error (`covariance_trajectory_error`;
+    /// the whole process when absent).
+    pub covariance_trajectory_error: crate::adjust::timeline::ErrorCounted,
     /// Plane points per partition of the adjustment (`partition_points`; None: 65 536).
     pub partition_points: Option<usize>,
 }
@@ -133,6 +136,7 @@ struct RawAdjust {
     knot_spacing_s: Option<f64>,
     #[serde(default)]
     strips_share_trajectory_error: bool,
+    covariance_trajectory_error: Option<String>,
     partition_points: Option<u64>,
 }
 
@@ -282,6 +286,14 @@ impl Project {
                 };
                 crate::adjust::timeline::check_settings(model, a.knot_spacing_s, tau)
                     .map_err(|e| Error::file(path, format!("[adjust] {e}")))?;
+                let counted = match &a.covariance_trajectory_error {
+                    None => Default::default(),
+                    Some(c) => crate::adjust::timeline::ErrorCounted::parse(c)
+                        .map_err(|e| Error::file(path, format!("[adjust] {e}")))?,
+                };
+                counted
+                    .check(model)
+                    .map_err(|e| Error::file(path, format!("[adjust] {e}")))?;
                 if a.strips_share_trajectory_error && tau == 0.0 {
                     return Err(Error::file(
                         path,
@@ -303,6 +315,7 @@ impl Project {
                 Adjust {
                     partition_points,
                     strips_share_trajectory_error: a.strips_share_trajectory_error,
+                    covariance_trajectory_error: counted,
                     trajectory_correlation_s: tau,
                     strip_corrections: model,
                     knot_spacing_s: a.knot_spacing_s,

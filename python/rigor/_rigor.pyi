@@ -133,6 +133,7 @@ def adjust(
     trajectory_correlation: Optional[float] = None,
     strip_corrections: Optional[str] = None,
     knot_spacing: Optional[float] = None,
+    covariance_trajectory_error: Optional[str] = None,
     estimate: Optional[Sequence[str]] = None,
     device: Optional[str] = None,
     progress: _Progress = None,
@@ -145,6 +146,7 @@ def pre_analysis(
     trajectory_correlation: Optional[float] = None,
     strip_corrections: Optional[str] = None,
     knot_spacing: Optional[float] = None,
+    covariance_trajectory_error: Optional[str] = None,
 ) -> dict[str, Any]: ...
 def precision(
     sensor: Sensor,

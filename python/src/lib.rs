@@ -980,9 +980,19 @@ fn adjust_params(
     trajectory_correlation: Option<f64>,
     strip_corrections: Option<&str>,
     knot_spacing: Option<f64>,
+    covariance_trajectory_error: Option<&str>,
     estimate: Option<Vec<String>>,
     device: Option<&str>,
 ) -> PyResult<stage::adjust::AdjustParams> {
+    let covariance_trajectory_error = covariance_trajectory_error
+        .map(|c| {
+            rigor::adjust::timeline::ErrorCounted::parse(c).map_err(|_| {
+                usage(format!(
+                    "covariance_trajectory_error {c:?}: expected process or knot-residual"
+                ))
+            })
+        })
+        .transpose()?;
     let strip_corrections = strip_corrections
         .map(|m| {
             rigor::adjust::timeline::CorrectionModel::parse(m).map_err(|_| {
@@ -1001,6 +1011,7 @@ fn adjust_params(
         trajectory_correlation,
         strip_corrections,
         knot_spacing,
+        covariance_trajectory_error,
         estimate,
         // The project's `partition_points` (what `rigor.distributed` uses too).
         partition_points: None,
@@ -1009,7 +1020,7 @@ fn adjust_params(
 
 /// Adjusts the block (`rigor adjust`); returns adjustment.json's content.
 #[pyfunction]
-#[pyo3(signature = (project, *, planes=None, write_strips=true, max_iterations=12, snooping=3.5, trajectory_correlation=None, strip_corrections=None, knot_spacing=None, estimate=None, device=None, progress=None))]
+#[pyo3(signature = (project, *, planes=None, write_strips=true, max_iterations=12, snooping=3.5, trajectory_correlation=None, strip_corrections=None, knot_spacing=None, covariance_trajectory_error=None, estimate=None, device=None, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn adjust<'py>(
     py: Python<'py>,
@@ -1021,6 +1032,7 @@ fn adjust<'py>(
     trajectory_correlation: Option<f64>,
     strip_corrections: Option<&str>,
     knot_spacing: Option<f64>,
+    covariance_trajectory_error: Option<&str>,
     estimate: Option<Vec<String>>,
     device: Option<&str>,
     progress: Option<Py<PyAny>>,
@@ -1033,6 +1045,7 @@ fn adjust<'py>(
         trajectory_correlation,
         strip_corrections,
         knot_spacing,
+        covariance_trajectory_error,
         estimate,
         device,
     )?;
@@ -1049,7 +1062,8 @@ fn adjust<'py>(
 
 /// Predicts a planned block's parameter σ (`rigor adjust --pre-analysis`).
 #[pyfunction]
-#[pyo3(signature = (config, *, output=None, estimate=None, trajectory_correlation=None, strip_corrections=None, knot_spacing=None))]
+#[pyo3(signature = (config, *, output=None, estimate=None, trajectory_correlation=None, strip_corrections=None, knot_spacing=None, covariance_trajectory_error=None))]
+#[allow(clippy::too_many_arguments)]
 fn pre_analysis<'py>(
     py: Python<'py>,
     config: PathBuf,
@@ -1058,6 +1072,7 @@ fn pre_analysis<'py>(
     trajectory_correlation: Option<f64>,
     strip_corrections: Option<&str>,
     knot_spacing: Option<f64>,
+    covariance_trajectory_error: Option<&str>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let adjust = adjust_params(
         None,
@@ -1067,6 +1082,7 @@ fn pre_analysis<'py>(
         trajectory_correlation,
         strip_corrections,
         knot_spacing,
+        covariance_trajectory_error,
         estimate,
         None,
     )?;

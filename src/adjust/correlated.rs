@@ -73,46 +73,28 @@ pub struct Bin {
 }
 
 impl Bin {
-    /// This bin's and another's sums at the union of their columns.
+    /// This bin's and another's sums at the union of their columns (a two-pointer merge).
     fn add(&self, other: &Bin) -> Bin {
-        let mut columns = Vec::with_capacity(self.columns.len().max(other.columns.len()));
+        let (a, b) = (&self.columns, &other.columns);
+        let (na, nb) = (a.len(), b.len());
+        let mut columns = Vec::with_capacity(na.max(nb));
+        // Per merged column: its index in self and in other, if any.
+        let mut from = Vec::with_capacity(na.max(nb));
         let (mut i, mut j) = (0, 0);
-        // (column, from self, from other)
-        let mut from: Vec<(Option<usize>, Option<usize>)> = Vec::with_capacity(columns.capacity());
-        while i < self.columns.len() || j < other.columns.len() {
-            let (a, b) = (self.columns.get(i), other.columns.get(j));
-            match (a, b) {
-                (Some(x), Some(y)) if x == y => {
-                    columns.push(*x);
-                    from.push((Some(i), Some(j)));
-                    i += 1;
-                    j += 1;
-                }
-                (Some(x), Some(y)) if x < y => {
-                    columns.push(*x);
-                    from.push((Some(i), None));
-                    i += 1;
-                }
-                (Some(x), None) => {
-                    columns.push(*x);
-                    from.push((Some(i), None));
-                    i += 1;
-                }
-                (_, Some(y)) => {
-                    columns.push(*y);
-                    from.push((None, Some(j)));
-                    j += 1;
-                }
-                (None, None) => unreachable!("the loop's condition"),
-            }
+        while i < na || j < nb {
+            let take_a = j == nb || (i < na && a[i] <= b[j]);
+            let take_b = i == na || (j < nb && b[j] <= a[i]);
+            columns.push(if take_a { a[i] } else { b[j] });
+            from.push((take_a.then_some(i), take_b.then_some(j)));
+            i += usize::from(take_a);
+            j += usize::from(take_b);
         }
-        let (na, nb, nz) = (self.columns.len(), other.columns.len(), columns.len());
+        let nz = columns.len();
         let mut values = vec![0.0; 6 * nz];
         for k in 0..6 {
-            for (x, &(a, b)) in from.iter().enumerate() {
-                let va = a.map_or(0.0, |a| self.values[k * na + a]);
-                let vb = b.map_or(0.0, |b| other.values[k * nb + b]);
-                values[k * nz + x] = va + vb;
+            for (x, &(ia, ib)) in from.iter().enumerate() {
+                values[k * nz + x] = ia.map_or(0.0, |ia| self.values[k * na + ia])
+                    + ib.map_or(0.0, |ib| other.values[k * nb + ib]);
             }
         }
         Bin { columns, values }
@@ -127,13 +109,28 @@ impl Bin {
     }
 }
 
+/// One knot interval's share of the interpolation residual's kernel beyond the exponential one
+/// (knot residual only): S_a^k = Σ_i φ_a(t_i) q_i^k for φ = [e^(−u), e^(−(h−u)), 1 − α, α],
+/// u = (t − t_k)/τ, h = (t_{k+1} − t_k)/τ, α = u/h.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Ends {
+    /// ρ = e^(−h), the correlation of the interval's two knots.
+    pub rho: f64,
+    pub sums: [Bin; 4],
+}
+
 /// A partition's share of M: per (error process, time bin) its [`Bin`], and Σ_i Σ_k q_i^k
-/// q_i^kᵀ, the i = j terms, as the entries of its upper triangle.
+/// q_i^kᵀ, the i = j terms, as the entries of its upper triangle. Under the knot residual
+/// ([`super::timeline::Timeline::knot_residual`]) each knot interval is its own process, with
+/// its [`Ends`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Terms {
     /// n, the reduced unknowns.
     pub order: usize,
     pub bins: BTreeMap<(u32, i64), Bin>,
+    /// Per knot interval (its process), knot residual only.
+    #[serde(default)]
+    pub intervals: BTreeMap<u32, Ends>,
     /// The i = j terms' upper triangle, ascending (column, row).
     pub diagonal: Vec<Entry>,
 }
@@ -143,6 +140,7 @@ impl Terms {
         Terms {
             order: n,
             bins: BTreeMap::new(),
+            intervals: BTreeMap::new(),
             diagonal: Vec::new(),
         }
     }
@@ -157,13 +155,27 @@ impl Terms {
                 }
             }
         }
+        for (key, e) in &other.intervals {
+            match self.intervals.get_mut(key) {
+                Some(mine) => {
+                    mine.sums = std::array::from_fn(|a| mine.sums[a].add(&e.sums[a]));
+                }
+                None => {
+                    self.intervals.insert(*key, e.clone());
+                }
+            }
+        }
         self.diagonal = merge_entries(&self.diagonal, &other.diagonal);
     }
 
     /// Whether it is what [`Terms`] promises (a share that came over the wire).
     pub fn check(&self) -> crate::Result<()> {
         let n = self.order;
-        let bins = self.bins.values().all(|b| b.is_valid(n));
+        let bins = self.bins.values().all(|b| b.is_valid(n))
+            && self
+                .intervals
+                .values()
+                .all(|e| e.rho > 0.0 && e.rho <= 1.0 && e.sums.iter().all(|b| b.is_valid(n)));
         let diagonal = self
             .diagonal
             .windows(2)
@@ -199,11 +211,27 @@ pub fn terms(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Terms 
         let p = &set.points[i];
         pass.active[i] && blocks[p.plane as usize].is_some()
     };
+    let residual = knot_residual(u);
+    // Under the knot residual each strip's knot intervals are processes of their own,
+    // numbered across the strips.
+    let first_interval: Vec<u32> = u
+        .timeline
+        .knots
+        .iter()
+        .scan(0u32, |next, k| {
+            let first = *next;
+            *next += k.len() as u32;
+            Some(first)
+        })
+        .collect();
     let process = |i: usize| {
-        if u.timeline.across_strips {
+        let p = &set.points[i];
+        if residual {
+            first_interval[p.strip as usize] + u.timeline.locate(p.strip as usize, p.time).0 as u32
+        } else if u.timeline.across_strips {
             0
         } else {
-            set.points[i].strip
+            p.strip
         }
     };
     let mut idx: Vec<usize> = (0..set.points.len()).filter(|&i| take(i)).collect();
@@ -235,6 +263,25 @@ pub fn terms(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Terms 
                 a
             },
         )
+}
+
+/// Whether the sandwich counts only the knots' interpolation residual (gauss-markov knots and
+/// [`super::timeline::Timeline::knot_residual`]).
+pub fn knot_residual(u: &super::Unknowns) -> bool {
+    u.timeline.knot_residual && u.timeline.model == super::timeline::CorrectionModel::GaussMarkov
+}
+
+/// The interpolation residual's kernel beyond the exponential one, φ(s)ᵀ G φ(t) for the
+/// [`Ends`]' φ: with r(t) = x(t) − (1 − α) x_k − α x_{k+1},
+/// E[r(s) r(t)]/σ² = e^(−|s−t|/τ) − (1−α_t) e^(−u_s) − α_t e^(−(h−u_s)) − (1−α_s) e^(−u_t)
+/// − α_s e^(−(h−u_t)) + (1−α_s)(1−α_t) + α_s α_t + ((1−α_s) α_t + α_s (1−α_t)) ρ.
+fn residual_gram(rho: f64) -> [[f64; 4]; 4] {
+    [
+        [0.0, 0.0, -1.0, 0.0],
+        [0.0, 0.0, 0.0, -1.0],
+        [-1.0, 0.0, 1.0, rho],
+        [0.0, -1.0, rho, 1.0],
+    ]
 }
 
 /// M as an operator, from the merged shares: per process the recursion over its bins in time
@@ -320,6 +367,50 @@ impl<'a> SharedErrors<'a> {
                 }
             }
             let rows = 6 * chunk.len();
+            let pm = MatRef::from_row_major_slice(&pm, rows, p);
+            let h = MatRef::from_row_major_slice(&h, rows, p);
+            out += pm.transpose() * h;
+        }
+        // The knot intervals' Σ_k Σ_{a,b} G_ab (Xᵀ S_a^k)(Xᵀ S_b^k)ᵀ: rows 24e + 6a + k of P
+        // are (Xᵀ S_a^k)ᵀ of interval e, and of H Σ_b G_ab's.
+        let intervals: Vec<&Ends> = self.terms.intervals.values().collect();
+        for chunk in intervals.chunks(BINS_AT_ONCE) {
+            let mut pm = vec![0.0; 24 * chunk.len() * p];
+            let mut h = vec![0.0; pm.len()];
+            pm.par_chunks_mut(24 * p.max(1))
+                .zip(h.par_chunks_mut(24 * p.max(1)))
+                .zip(chunk)
+                .for_each(|((rows, hrows), ends)| {
+                    for (a, bin) in ends.sums.iter().enumerate() {
+                        let nz = bin.columns.len();
+                        for k in 0..6 {
+                            let row = &mut rows[(6 * a + k) * p..(6 * a + k + 1) * p];
+                            for (&c, &q) in
+                                bin.columns.iter().zip(&bin.values[k * nz..(k + 1) * nz])
+                            {
+                                let xc = &xr[c as usize * p..(c as usize + 1) * p];
+                                for (r, v) in row.iter_mut().zip(xc) {
+                                    *r += q * v;
+                                }
+                            }
+                        }
+                    }
+                    let g = residual_gram(ends.rho);
+                    for (a, ga) in g.iter().enumerate() {
+                        for (b, &gab) in ga.iter().enumerate() {
+                            if gab == 0.0 {
+                                continue;
+                            }
+                            for k in 0..6 {
+                                let (ra, rb) = ((6 * a + k) * p, (6 * b + k) * p);
+                                for x in 0..p {
+                                    hrows[ra + x] += gab * rows[rb + x];
+                                }
+                            }
+                        }
+                    }
+                });
+            let rows = 24 * chunk.len();
             let pm = MatRef::from_row_major_slice(&pm, rows, p);
             let h = MatRef::from_row_major_slice(&h, rows, p);
             out += pm.transpose() * h;
@@ -436,6 +527,45 @@ impl<'a, 'p> Sequence<'a, 'p> {
         Reducer { columns, t }
     }
 
+    /// The groups' sums (6 rows of m from `offset` in each group's values) mapped to the
+    /// reduced unknowns through their [`Reducer`]s and summed: one [`Bin`]. `scratch` (6 × n)
+    /// comes back zeroed, `touched` empty.
+    fn gather<'g>(
+        &self,
+        groups: impl Iterator<Item = (&'g Key, &'g Vec<f64>)>,
+        offset: usize,
+        reducers: &BTreeMap<Key, Reducer>,
+        scratch: &mut [f64],
+        touched: &mut Vec<u32>,
+    ) -> Bin {
+        let (n, m) = (self.n, self.m);
+        for (j, sums) in groups {
+            let t = &reducers[j];
+            touched.extend_from_slice(&t.columns);
+            for k in 0..6 {
+                let row = &sums[offset + k * m..offset + (k + 1) * m];
+                for (&c, v) in t.columns.iter().zip(t.times(row)) {
+                    scratch[k * n + c as usize] += v;
+                }
+            }
+        }
+        touched.sort_unstable();
+        touched.dedup();
+        let nz = touched.len();
+        let mut values = vec![0.0; 6 * nz];
+        for k in 0..6 {
+            for (x, &c) in touched.iter().enumerate() {
+                let slot = &mut scratch[k * n + c as usize];
+                values[k * nz + x] = *slot;
+                *slot = 0.0;
+            }
+        }
+        Bin {
+            columns: std::mem::take(touched),
+            values,
+        }
+    }
+
     /// The share of M's terms of the points `idx` (time-sorted) of error process `process`.
     fn terms(&self, process: u32, idx: &[usize]) -> Terms {
         let (n, m) = (self.n, self.m);
@@ -453,58 +583,50 @@ impl<'a, 'p> Sequence<'a, 'p> {
         // A bin's Q_b, summed over its groups at all n (6 × n), with the columns touched.
         let mut scratch = vec![0.0; 6 * n];
         let mut touched: Vec<u32> = Vec::new();
-        let mut flush = |bin: &mut BTreeMap<Key, Vec<f64>>,
-                         reducers: &BTreeMap<Key, Reducer>,
-                         this: i64,
-                         out: &mut Terms| {
-            for (j, sums) in bin.iter() {
-                let t = &reducers[j];
-                touched.extend_from_slice(&t.columns);
-                for k in 0..6 {
-                    for (&c, v) in t.columns.iter().zip(t.times(&sums[k * m..(k + 1) * m])) {
-                        scratch[k * n + c as usize] += v;
-                    }
-                }
-            }
-            touched.sort_unstable();
-            touched.dedup();
-            let nz = touched.len();
-            let mut values = vec![0.0; 6 * nz];
-            for k in 0..6 {
-                for (x, &c) in touched.iter().enumerate() {
-                    let slot = &mut scratch[k * n + c as usize];
-                    values[k * nz + x] = *slot;
-                    *slot = 0.0;
-                }
-            }
-            out.bins.insert(
-                (process, this),
-                Bin {
-                    columns: std::mem::take(&mut touched),
-                    values,
-                },
-            );
-            bin.clear();
-        };
+        // The knot interval's φ-weighted sums (knot residual): per group 4 × 6 × m.
+        let residual = knot_residual(self.pass.unknowns);
+        let mut ends: BTreeMap<Key, Vec<f64>> = BTreeMap::new();
+        let mut interval = (0.0, 0.0);
         for &i in idx {
             let p = &set.points[i];
             let b = (p.time / h).floor() as i64;
             if let Some(prev) = open
                 && prev != b
             {
-                flush(&mut bin, &reducers, prev, &mut out);
+                let q = self.gather(bin.iter(), 0, &reducers, &mut scratch, &mut touched);
+                out.bins.insert((process, prev), q);
+                bin.clear();
             }
             open = Some(b);
             let (row, knot) = self.pass.packed_row(i, &mut a);
             let j = (p.strip as usize, p.plane as usize, knot);
             reducers.entry(j).or_insert_with(|| self.reducer(j));
             let sums = bin.entry(j).or_insert_with(|| vec![0.0; 6 * m]);
+            let phi = if residual {
+                let k = &self.pass.unknowns.timeline.knots[p.strip as usize];
+                interval = (k[knot], *k.get(knot + 1).unwrap_or(&k[knot]));
+                let hh = (interval.1 - interval.0) / self.tau;
+                let u = ((p.time - interval.0) / self.tau).clamp(0.0, hh);
+                let alpha = if hh > 0.0 { u / hh } else { 0.0 };
+                Some([(-u).exp(), (-(hh - u)).exp(), 1.0 - alpha, alpha])
+            } else {
+                None
+            };
             let mut c = 0.0;
             for k in 0..6 {
                 let s = row.weight * row.d[k] * f64::from(p.sigma[k]);
                 c += s * s;
                 for (x, &ar) in sums[k * m..(k + 1) * m].iter_mut().zip(&a) {
                     *x += s * ar;
+                }
+                if let Some(phi) = phi {
+                    let e = ends.entry(j).or_insert_with(|| vec![0.0; 24 * m]);
+                    for (f, fa) in phi.iter().enumerate() {
+                        let at = (6 * f + k) * m;
+                        for (x, &ar) in e[at..at + m].iter_mut().zip(&a) {
+                            *x += fa * s * ar;
+                        }
+                    }
                 }
             }
             let d = diagonal.entry(j).or_insert_with(|| vec![0.0; m * m]);
@@ -516,7 +638,16 @@ impl<'a, 'p> Sequence<'a, 'p> {
             }
         }
         if let Some(b) = open {
-            flush(&mut bin, &reducers, b, &mut out);
+            let q = self.gather(bin.iter(), 0, &reducers, &mut scratch, &mut touched);
+            out.bins.insert((process, b), q);
+        }
+        if residual && !ends.is_empty() {
+            let sums = std::array::from_fn(|f| {
+                let at = 6 * f * m;
+                self.gather(ends.iter(), at, &reducers, &mut scratch, &mut touched)
+            });
+            let rho = (-(interval.1 - interval.0) / self.tau).exp();
+            out.intervals.insert(process, Ends { rho, sums });
         }
         // T_j D_j T_jᵀ per group, at its columns.
         let mut upper = Upper::new(n);
@@ -556,9 +687,8 @@ impl<'a, 'p> Sequence<'a, 'p> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::adjust::model::PlaneState;
     use crate::adjust::solve::solve;
-    use crate::adjust::synthetic::synthetic;
+    use crate::adjust::synthetic::{Start, synthetic};
     use crate::adjust::unknowns::Unknowns;
 
     /// The binned recursion against the plain double sum over every pair of points of a strip.
@@ -593,23 +723,9 @@ mod tests {
         .unwrap();
         u.timeline.across_strips = across;
         let model = sensor.model();
-        let planes: Vec<PlaneState> = set
-            .planes
-            .iter()
-            .map(|p| PlaneState::new(p.normal, p.centre))
-            .collect();
-        let strips = vec![vec![[0.0; 6]]; set.strip_names.len()];
-        let v = vec![[0.0f32; 8]; set.points.len()];
-        let active = vec![true; set.points.len()];
-        let pass = Pass {
-            set: &set,
-            model: &model,
-            strips: &strips,
-            planes: &planes,
-            unknowns: &u,
-            v: &v,
-            active: &active,
-        };
+        let start = Start::of(&set, &u);
+        let planes = &start.planes;
+        let pass = start.pass(&set, &model, &u);
         let sums = pass.accumulate();
         let on = vec![true; set.planes.len()];
         let off = vec![false; set.planes.len()];
@@ -617,7 +733,7 @@ mod tests {
             &set,
             &u,
             &sums,
-            &planes,
+            planes,
             &on,
             &off,
             &vec![0.0; u.len()],
@@ -627,33 +743,8 @@ mod tests {
         let tau = 1.5;
         let got = trajectory_term(&pass, &step.blocks, tau);
         // Brute force: every point's q^k in the reduced unknowns, every pair of one strip.
-        let (n, m) = (u.len(), u.row_len());
-        let mut q: Vec<(usize, f64, [Vec<f64>; 6])> = Vec::new();
-        let mut a = vec![0.0; m];
-        for (i, p) in set.points.iter().enumerate() {
-            let Some(b) = &step.blocks[p.plane as usize] else {
-                continue;
-            };
-            let (row, _) = pass.packed_row(i, &mut a);
-            let knot = u.timeline.locate(p.strip as usize, p.time).0;
-            // ā = a_o − (N_jj⁻¹ N_jo)ᵀ a_p.
-            let mut abar = vec![0.0; n];
-            for (r, &ar) in a.iter().enumerate().skip(3) {
-                if let Some(c) = u.column(p.strip as usize, knot, r) {
-                    abar[c] += ar;
-                }
-            }
-            let ap = b.inv * nalgebra::Vector3::new(a[0], a[1], a[2]);
-            let nz = b.columns.len();
-            for (x, &c) in b.columns.iter().enumerate() {
-                abar[c as usize] -= (0..3).map(|e| ap[e] * b.n_jo[e * nz + x]).sum::<f64>();
-            }
-            let qk = std::array::from_fn(|k| {
-                let s = row.weight * row.d[k] * f64::from(p.sigma[k]);
-                abar.iter().map(|x| s * x).collect()
-            });
-            q.push((p.strip as usize, p.time, qk));
-        }
+        let n = u.len();
+        let q = point_rows(&pass, &step.blocks);
         let mut want = vec![0.0; n * n];
         for (x, (sx, tx, qx)) in q.iter().enumerate() {
             for (sy, ty, qy) in &q[x + 1..] {
@@ -706,5 +797,142 @@ mod tests {
             qmq > step.q[(i, i)]
         });
         assert!(grows, "the shared errors should matter in this block");
+    }
+
+    /// The knot residual's M against the plain double sum over every pair of points of one
+    /// knot interval, each pair's residual covariance c_sᵀ K c_t from the process's kernel K
+    /// at (t, t_k, t_{k+1}) with c = (1, −(1 − α), −α), and each point's own term
+    /// (E[r(t)²]/σ² − 1) q qᵀ. Knots 0.8 τ apart, so the residual is far from zero; with the
+    /// whole process, M differs beyond the tolerance.
+    #[test]
+    fn knot_residual_matches_the_double_sum() {
+        use crate::adjust::synthetic::GaussMarkovBlock;
+        let estimate = [
+            "scan_angle_offset",
+            "boresight_y",
+            "strip_down",
+            "strip_roll",
+        ];
+        let tau = 6.0;
+        let b = GaussMarkovBlock::new((3000, 30, 3), 8, &estimate, tau, 11).unwrap();
+        let (set, mut u) = (b.set, b.unknowns);
+        let model = b.sensor.model();
+        let whole_u = u.clone();
+        u.timeline.knot_residual = true;
+        let start = Start::of(&set, &u);
+        let pass = start.pass(&set, &model, &u);
+        let on = vec![true; set.planes.len()];
+        let off = vec![false; set.planes.len()];
+        let step = solve(
+            &set,
+            &u,
+            &pass.accumulate(),
+            &start.planes,
+            &on,
+            &off,
+            &vec![0.0; u.len()],
+            Default::default(),
+        )
+        .unwrap();
+        let got = trajectory_term(&pass, &step.blocks, tau);
+        let n = u.len();
+        let q = point_rows(&pass, &step.blocks);
+        let place = |strip: usize, t: f64| {
+            let k = &u.timeline.knots[strip];
+            let (i, alpha) = u.timeline.locate(strip, t);
+            (i, [t, k[i], k[i + 1]], alpha)
+        };
+        let kernel = |x: f64, y: f64| (-(x - y).abs() / tau).exp();
+        let residual = |(ts, als): ([f64; 3], f64), (tt, alt): ([f64; 3], f64)| {
+            let cs = [1.0, -(1.0 - als), -als];
+            let ct = [1.0, -(1.0 - alt), -alt];
+            let mut v = 0.0;
+            for a in 0..3 {
+                for b in 0..3 {
+                    v += cs[a] * ct[b] * kernel(ts[a], tt[b]);
+                }
+            }
+            v
+        };
+        let mut want = vec![0.0; n * n];
+        let mut add = |w: f64, qx: &[Vec<f64>; 6], qy: &[Vec<f64>; 6]| {
+            for k in 0..6 {
+                for r in 0..n {
+                    for c in 0..n {
+                        want[r * n + c] += w * qx[k][r] * qy[k][c];
+                    }
+                }
+            }
+        };
+        for (x, (sx, tx, qx)) in q.iter().enumerate() {
+            let (ix, px, ax) = place(*sx, *tx);
+            add(residual((px, ax), (px, ax)) - 1.0, qx, qx);
+            for (sy, ty, qy) in &q[x + 1..] {
+                let (iy, py, ay) = place(*sy, *ty);
+                if (sx, ix) != (sy, iy) {
+                    continue;
+                }
+                let w = residual((px, ax), (py, ay));
+                add(w, qx, qy);
+                add(w, qy, qx);
+            }
+        }
+        let scale = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        assert!(scale > 0.0);
+        for (g, w) in got.iter().zip(&want) {
+            assert!(
+                (g - w).abs() <= 0.02 * scale,
+                "{g:e} vs {w:e} (largest {scale:e})"
+            );
+        }
+        let pass_whole = Pass {
+            unknowns: &whole_u,
+            ..pass
+        };
+        let whole = trajectory_term(&pass_whole, &step.blocks, tau);
+        let moved = whole
+            .iter()
+            .zip(&got)
+            .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+        assert!(
+            moved > 0.1 * scale,
+            "the whole process's M moved by {moved:e} of {scale:e}"
+        );
+    }
+
+    /// Every point's strip, time and q^k = w D_k σ_k ā in the reduced unknowns (ā = a_o −
+    /// (N_jj⁻¹ N_jo)ᵀ a_p), computed here from the plane blocks, not by the binned sums.
+    fn point_rows(
+        pass: &Pass<'_>,
+        blocks: &[Option<PlaneBlock>],
+    ) -> Vec<(usize, f64, [Vec<f64>; 6])> {
+        let (set, u) = (pass.set, pass.unknowns);
+        let (n, m) = (u.len(), u.row_len());
+        let mut q = Vec::new();
+        let mut a = vec![0.0; m];
+        for (i, p) in set.points.iter().enumerate() {
+            let Some(b) = &blocks[p.plane as usize] else {
+                continue;
+            };
+            let (row, _) = pass.packed_row(i, &mut a);
+            let knot = u.timeline.locate(p.strip as usize, p.time).0;
+            let mut abar = vec![0.0; n];
+            for (r, &ar) in a.iter().enumerate().skip(3) {
+                if let Some(c) = u.column(p.strip as usize, knot, r) {
+                    abar[c] += ar;
+                }
+            }
+            let ap = b.inv * nalgebra::Vector3::new(a[0], a[1], a[2]);
+            let nz = b.columns.len();
+            for (x, &c) in b.columns.iter().enumerate() {
+                abar[c as usize] -= (0..3).map(|e| ap[e] * b.n_jo[e * nz + x]).sum::<f64>();
+            }
+            let qk = std::array::from_fn(|k| {
+                let s = row.weight * row.d[k] * f64::from(p.sigma[k]);
+                abar.iter().map(|x| s * x).collect()
+            });
+            q.push((p.strip as usize, p.time, qk));
+        }
+        q
     }
 }

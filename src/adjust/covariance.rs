@@ -299,11 +299,9 @@ impl Covariance {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::adjust::accumulate::Pass;
     use crate::adjust::gauss_helmert::{CpuAccumulator, Settings, adjust};
-    use crate::adjust::model::PlaneState;
     use crate::adjust::solve::{Solver, reduce, solve_reduced};
-    use crate::adjust::synthetic::GaussMarkovBlock;
+    use crate::adjust::synthetic::{GaussMarkovBlock, Start};
     use crate::adjust::tieset::TieSet;
     use crate::adjust::unknowns::STRIP;
     use crate::sensor::Sensor;
@@ -330,32 +328,13 @@ mod tests {
         let n = u.len();
         assert_eq!(n, 6603);
         let model = sensor.model();
-        let planes: Vec<PlaneState> = set
-            .planes
-            .iter()
-            .map(|p| PlaneState::new(p.normal, p.centre))
-            .collect();
-        let strips: Vec<Vec<[f64; 6]>> = u
-            .timeline
-            .knots
-            .iter()
-            .map(|k| vec![[0.0; 6]; k.len()])
-            .collect();
-        let v = vec![[0.0f32; 8]; set.points.len()];
-        let active = vec![true; set.points.len()];
-        let pass = Pass {
-            set: &set,
-            model: &model,
-            strips: &strips,
-            planes: &planes,
-            unknowns: &u,
-            v: &v,
-            active: &active,
-        };
+        let start = Start::of(&set, &u);
+        let planes = &start.planes;
+        let pass = start.pass(&set, &model, &u);
         let sums = pass.accumulate();
         let on = vec![true; set.planes.len()];
         let off = vec![false; set.planes.len()];
-        let (reduced, _) = reduce(&set, &u, &sums, &planes, &on, &off);
+        let (reduced, _) = reduce(&set, &u, &sums, planes, &on, &off);
         let solved = solve_reduced(&u, &reduced, &vec![0.0; n], Solver::Auto).unwrap();
         let Cofactor::Sparse(f) = &solved.cofactor else {
             panic!("6 603 unknowns are solved sparse");

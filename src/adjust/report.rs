@@ -412,6 +412,9 @@ pub fn to_json(set: &TieSet, u: &Unknowns, s: &Solution, extra: Map<String, Valu
         "fixed_strip_mean": u.fixed_mean.map(|st| set.strip_names[st].clone()),
         "covariance_scale": s.covariance_scale,
         "covariance_kept": if s.cofactor.is_blocks() { "per strip" } else { "whole" },
+        "covariance_trajectory_error": (s.trajectory_correlation_s > 0.0).then(|| {
+            if super::correlated::knot_residual(u) { "knot-residual" } else { "process" }
+        }),
         "points_used": s.points_used,
         "points_rejected": s.points_rejected,
         "planes_used": s.planes_used,

@@ -642,6 +642,7 @@ mod tests {
                 knot_spacing_s: Some(2.0),
                 correlation_s: 20.0,
                 across_strips: false,
+                knot_residual: false,
             },
         )
         .unwrap();

@@ -59,6 +59,7 @@ impl GaussMarkovBlock {
             knots,
             tau,
             across_strips: false,
+            knot_residual: false,
         };
         let process = vec![[0.05, 0.05, 0.08, 1e-4, 1e-4, 2e-4]; strips];
         let unknowns = super::Unknowns::timed(
@@ -75,6 +76,54 @@ impl GaussMarkovBlock {
             sensor,
             unknowns,
         })
+    }
+}
+
+/// The state a first iteration starts from, for tests and benchmarks of one pass: every plane
+/// at its points' fit, every correction at zero, no residuals yet, every point taking part.
+pub struct Start {
+    pub planes: Vec<super::model::PlaneState>,
+    pub strips: Vec<Vec<[f64; 6]>>,
+    pub v: Vec<[f32; 8]>,
+    pub active: Vec<bool>,
+}
+
+impl Start {
+    pub fn of(set: &TieSet, unknowns: &super::Unknowns) -> Start {
+        let n = set.points.len();
+        Start {
+            planes: set
+                .planes
+                .iter()
+                .map(|p| super::model::PlaneState::new(p.normal, p.centre))
+                .collect(),
+            strips: unknowns
+                .timeline
+                .knots
+                .iter()
+                .map(|k| vec![[0.0; 6]; k.len()])
+                .collect(),
+            v: vec![[0.0f32; 8]; n],
+            active: vec![true; n],
+        }
+    }
+
+    /// A pass over `set` from this state.
+    pub fn pass<'a>(
+        &'a self,
+        set: &'a TieSet,
+        model: &'a crate::sensor::SensorModel,
+        unknowns: &'a super::Unknowns,
+    ) -> super::accumulate::Pass<'a> {
+        super::accumulate::Pass {
+            set,
+            model,
+            strips: &self.strips,
+            planes: &self.planes,
+            unknowns,
+            v: &self.v,
+            active: &self.active,
+        }
     }
 }
 

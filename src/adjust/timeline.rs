@@ -55,6 +55,48 @@ impl CorrectionModel {
     }
 }
 
+/// What the parameters' covariance counts of the trajectory error under gauss-markov
+/// corrections (`[adjust] covariance_trajectory_error`): the whole process, as under constant
+/// corrections (conservative: the knots estimate most of it), or only the knots'
+/// interpolation residual, what the knots leave in the points ([`super::correlated`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum ErrorCounted {
+    #[default]
+    Process,
+    KnotResidual,
+}
+
+impl ErrorCounted {
+    /// From the project file's `covariance_trajectory_error`.
+    pub fn parse(s: &str) -> Result<ErrorCounted> {
+        match s {
+            "process" => Ok(ErrorCounted::Process),
+            "knot-residual" => Ok(ErrorCounted::KnotResidual),
+            other => Err(Error::Usage(format!(
+                "covariance_trajectory_error \"{other}\": expected \"process\" or \"knot-residual\""
+            ))),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ErrorCounted::Process => "process",
+            ErrorCounted::KnotResidual => "knot-residual",
+        }
+    }
+
+    /// The knot residual needs knots that model the process: gauss-markov corrections.
+    pub fn check(self, model: CorrectionModel) -> Result<()> {
+        if self == ErrorCounted::KnotResidual && model != CorrectionModel::GaussMarkov {
+            return Err(Error::Usage(format!(
+                "covariance_trajectory_error = \"knot-residual\" is for strip_corrections = \"gauss-markov\", not \"{}\"",
+                model.name()
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// Whether a correction model, a knot spacing (s) and the trajectory error's correlation time
 /// τ (s) go together: a spacing is for gauss-markov only and positive, and gauss-markov needs
 /// τ > 0. One check for the project file, the command line and the library.
@@ -99,6 +141,11 @@ pub struct Timeline {
     /// One process across the flight (`strips_share_trajectory_error`): each strip's first
     /// gauss-markov knot follows the previous strip's last one in time.
     pub across_strips: bool,
+    /// Gauss-markov: the sandwich counts only what the knots leave of the trajectory error,
+    /// the interpolation residual within each knot interval ([`super::correlated`]), not the
+    /// whole process.
+    #[serde(default)]
+    pub knot_residual: bool,
 }
 
 impl Timeline {
@@ -109,6 +156,7 @@ impl Timeline {
             knots: vec![vec![0.0]; strips],
             tau: 0.0,
             across_strips: false,
+            knot_residual: false,
         }
     }
 
@@ -159,6 +207,7 @@ impl Timeline {
             knots,
             tau,
             across_strips: false,
+            knot_residual: false,
         })
     }
 

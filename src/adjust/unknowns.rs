@@ -196,6 +196,9 @@ pub struct UnknownsParams<'a> {
     pub correlation_s: f64,
     /// Strips flown back to back share one error process ([`Timeline::across_strips`]).
     pub across_strips: bool,
+    /// Gauss-markov: the covariance counts only the knots' interpolation residual of the
+    /// trajectory error ([`Timeline::knot_residual`]).
+    pub knot_residual: bool,
 }
 
 impl Unknowns {
@@ -223,6 +226,7 @@ impl Unknowns {
             &set.plane_times(),
         )?;
         timeline.across_strips = p.across_strips && p.correlation_s > 0.0;
+        timeline.knot_residual = p.knot_residual;
         let unknowns = Unknowns::timed(
             p.estimate,
             p.fixed_strip,
@@ -503,6 +507,7 @@ mod tests {
             knots: vec![(0..knots).map(|k| k as f64).collect(); strips],
             tau: 20.0,
             across_strips: false,
+            knot_residual: false,
         };
         let kinds = names(&STRIP);
         let u = Unknowns::timed(
@@ -568,6 +573,7 @@ mod tests {
                 knots: vec![vec![40.0, 45.0], vec![0.0, 5.0, 10.0]],
                 tau: 20.0,
                 across_strips: across,
+                knot_residual: false,
             };
             Unknowns::timed(
                 &kinds,

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::adjust::report::summary;
-use crate::adjust::timeline::CorrectionModel;
+use crate::adjust::timeline::{CorrectionModel, ErrorCounted};
 use crate::gpu::DeviceChoice;
 use crate::project::Project;
 use crate::stage::adjust::{AdjustParams, PreAnalysisParams, adjust_project, pre_analysis};
@@ -57,6 +57,12 @@ pub struct Args {
     /// from the correlation time and the tie planes).
     #[arg(long, value_name = "SECONDS")]
     knot_spacing: Option<f64>,
+    /// What the parameters' covariance counts of the trajectory error with gauss-markov
+    /// corrections: process (the whole process, conservative) or knot-residual (what the
+    /// knots leave of it). Default: the project's [adjust] covariance_trajectory_error, else
+    /// process.
+    #[arg(long, value_name = "WHAT")]
+    covariance_trajectory_error: Option<String>,
     /// Parameters to estimate, comma-separated (default: the project's [adjust] estimate).
     #[arg(long, value_delimiter = ',', value_name = "NAMES")]
     estimate: Option<Vec<String>>,
@@ -83,6 +89,14 @@ impl Args {
             })?),
             None => None,
         };
+        let covariance_trajectory_error = match &self.covariance_trajectory_error {
+            Some(c) => Some(ErrorCounted::parse(c).map_err(|_| {
+                crate::Error::Usage(format!(
+                    "--covariance-trajectory-error {c}: expected process or knot-residual"
+                ))
+            })?),
+            None => None,
+        };
         Ok(AdjustParams {
             planes: self.planes.clone(),
             device: self.device,
@@ -92,6 +106,7 @@ impl Args {
             trajectory_correlation: self.trajectory_correlation,
             strip_corrections,
             knot_spacing: self.knot_spacing,
+            covariance_trajectory_error,
             estimate: self.estimate.clone(),
             partition_points: self.partition_points,
         })

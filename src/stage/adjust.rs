@@ -13,7 +13,7 @@ use crate::adjust::gauss_helmert::Solution;
 use crate::adjust::gauss_helmert::{Block, check_tie_set, drive};
 use crate::adjust::partition::{self, Remote};
 use crate::adjust::report::{adjusted_sensor, strip_covariance_at, strip_knot_covariance, to_json};
-use crate::adjust::timeline::CorrectionModel;
+use crate::adjust::timeline::{CorrectionModel, ErrorCounted};
 use crate::adjust::unknowns::UnknownsParams;
 use crate::adjust::{
     Accumulator, CpuAccumulator, GpuAccumulator, Settings, TieSet, Unknowns, adjust,
@@ -49,6 +49,8 @@ pub struct AdjustParams {
     pub strip_corrections: Option<CorrectionModel>,
     /// Gauss-Markov knot spacing (s; default: the project's, else automatic).
     pub knot_spacing: Option<f64>,
+    /// What the covariance counts of the trajectory error (default: the project's).
+    pub covariance_trajectory_error: Option<ErrorCounted>,
     /// Parameters to estimate (default: the project's `[adjust] estimate`).
     pub estimate: Option<Vec<String>>,
     /// Plane points per partition (default: the project's `partition_points`, else
@@ -67,6 +69,7 @@ impl Default for AdjustParams {
             trajectory_correlation: None,
             strip_corrections: None,
             knot_spacing: None,
+            covariance_trajectory_error: None,
             estimate: None,
             partition_points: None,
         }
@@ -180,6 +183,10 @@ pub fn adjust_project_on(
         knot_spacing,
         settings.trajectory_correlation_s,
     )?;
+    let counted = a
+        .covariance_trajectory_error
+        .unwrap_or(project.adjust.covariance_trajectory_error);
+    counted.check(model)?;
     if !planes.is_file() {
         reporter.message(&format!(
             "{} missing: extracting planes first",
@@ -219,6 +226,7 @@ pub fn adjust_project_on(
             knot_spacing_s: knot_spacing,
             correlation_s: settings.trajectory_correlation_s,
             across_strips: project.adjust.strips_share_trajectory_error,
+            knot_residual: counted == ErrorCounted::KnotResidual,
         },
     )?;
     let sensor = Sensor::load(&project.sensor)?;

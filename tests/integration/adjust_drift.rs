@@ -71,6 +71,7 @@ fn unknowns_for(
             knot_spacing_s: spacing,
             correlation_s: tau,
             across_strips: false,
+            knot_residual: false,
         },
     )
     .unwrap()
@@ -133,6 +134,7 @@ fn one_knot_gauss_markov_equals_constant() {
         knots: mid,
         tau: 20.0,
         across_strips: false,
+        knot_residual: false,
     };
     let gm = Unknowns::timed(
         &estimate,

@@ -292,6 +292,7 @@ fn gauss_markov(estimate: &[&str], spacing: f64) -> (TieSet, Unknowns) {
             knot_spacing_s: Some(spacing),
             correlation_s: 20.0,
             across_strips: false,
+            knot_residual: false,
         },
     )
     .unwrap();
