@@ -49,6 +49,7 @@ use serde::{Deserialize, Serialize};
 
 use super::accumulate::Pass;
 use super::solve::{Entry, PlaneBlock, Upper, merge_entries};
+use super::tieset::PlanePoint;
 
 /// Bins per correlation time.
 const BINS_PER_TAU: f64 = 100.0;
@@ -204,16 +205,17 @@ pub fn trajectory_term(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64)
 }
 
 /// The share of M of the pass's points (a partition of the block's planes, or all of them).
+/// Under the knot residual, the trajectory components that strip corrections model (their
+/// [`super::Unknowns::strip_kinds`]) count per knot interval, what the knots leave; the
+/// others, which no knot absorbs, count as the whole process.
 pub fn terms(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Terms {
     let u = pass.unknowns;
-    let set = pass.set;
-    let take = |i: usize| {
-        let p = &set.points[i];
-        pass.active[i] && blocks[p.plane as usize].is_some()
-    };
+    let sequence = Sequence::new(pass, blocks, tau);
     let residual = knot_residual(u);
-    // Under the knot residual each strip's knot intervals are processes of their own,
-    // numbered across the strips.
+    let modeled: [bool; 6] = std::array::from_fn(|k| residual && u.strip_kinds.contains(&k));
+    let mut out = Terms::zeros(u.len());
+    // Each strip's knot intervals are processes of their own, numbered across the strips;
+    // the whole processes follow them.
     let first_interval: Vec<u32> = u
         .timeline
         .knots
@@ -224,45 +226,35 @@ pub fn terms(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Terms 
             Some(first)
         })
         .collect();
-    let process = |i: usize| {
-        let p = &set.points[i];
-        if residual {
+    let intervals: u32 = u.timeline.knots.iter().map(|k| k.len() as u32).sum();
+    if modeled.contains(&true) {
+        let interval = |p: &PlanePoint| {
             first_interval[p.strip as usize] + u.timeline.locate(p.strip as usize, p.time).0 as u32
-        } else if u.timeline.across_strips {
-            0
-        } else {
-            p.strip
-        }
-    };
-    let mut idx: Vec<usize> = (0..set.points.len()).filter(|&i| take(i)).collect();
-    idx.sort_by(|&a, &b| {
-        let time = |i: usize| set.points[i].time;
-        process(a)
-            .cmp(&process(b))
-            .then(time(a).total_cmp(&time(b)))
-    });
-    // Each process's points, in time order.
-    let mut runs: Vec<&[usize]> = Vec::new();
-    let mut rest = &idx[..];
-    while let Some(&first) = rest.first() {
-        let len = rest
-            .iter()
-            .take_while(|&&i| process(i) == process(first))
-            .count();
-        let (run, tail) = rest.split_at(len);
-        runs.push(run);
-        rest = tail;
+        };
+        let part = Components {
+            counted: modeled,
+            residual: true,
+        };
+        out.add(&sequence.processes(interval, part));
     }
-    let sequence = Sequence::new(pass, blocks, tau);
-    runs.par_iter()
-        .map(|run| sequence.terms(process(run[0]), run))
-        .reduce(
-            || Terms::zeros(u.len()),
-            |mut a, b| {
-                a.add(&b);
-                a
-            },
-        )
+    if modeled.contains(&false) {
+        let offset = if residual { intervals } else { 0 };
+        let whole = |p: &PlanePoint| offset + if u.timeline.across_strips { 0 } else { p.strip };
+        let part = Components {
+            counted: modeled.map(|m| !m),
+            residual: false,
+        };
+        out.add(&sequence.processes(whole, part));
+    }
+    out
+}
+
+/// Which trajectory components one grouping of the points counts, and whether as the knots'
+/// interpolation residual (with the [`Ends`]' sums).
+#[derive(Clone, Copy)]
+struct Components {
+    counted: [bool; 6],
+    residual: bool,
 }
 
 /// Whether the sandwich counts only the knots' interpolation residual (gauss-markov knots and
@@ -502,6 +494,39 @@ impl<'a, 'p> Sequence<'a, 'p> {
         }
     }
 
+    /// The share of M of the active points with a plane block, grouped into error processes
+    /// by `process` (each one's points in time order), counting the `part` components.
+    fn processes(&self, process: impl Fn(&PlanePoint) -> u32 + Sync, part: Components) -> Terms {
+        let (pass, set) = (self.pass, self.pass.set);
+        let take = |i: usize| {
+            let p = &set.points[i];
+            pass.active[i] && self.blocks[p.plane as usize].is_some()
+        };
+        let of = |i: usize| process(&set.points[i]);
+        let mut idx: Vec<usize> = (0..set.points.len()).filter(|&i| take(i)).collect();
+        idx.sort_by(|&a, &b| {
+            let time = |i: usize| set.points[i].time;
+            of(a).cmp(&of(b)).then(time(a).total_cmp(&time(b)))
+        });
+        let mut runs: Vec<&[usize]> = Vec::new();
+        let mut rest = &idx[..];
+        while let Some(&first) = rest.first() {
+            let len = rest.iter().take_while(|&&i| of(i) == of(first)).count();
+            let (run, tail) = rest.split_at(len);
+            runs.push(run);
+            rest = tail;
+        }
+        runs.par_iter()
+            .map(|run| self.terms(of(run[0]), run, part))
+            .reduce(
+                || Terms::zeros(self.n),
+                |mut a, b| {
+                    a.add(&b);
+                    a
+                },
+            )
+    }
+
     /// T_j of plane j of strip `strip` in knot interval `knot`.
     fn reducer(&self, (strip, j, knot): Key) -> Reducer {
         let block = self.blocks[j].as_ref().expect("only planes with a block");
@@ -566,8 +591,9 @@ impl<'a, 'p> Sequence<'a, 'p> {
         }
     }
 
-    /// The share of M's terms of the points `idx` (time-sorted) of error process `process`.
-    fn terms(&self, process: u32, idx: &[usize]) -> Terms {
+    /// The share of M's terms of the points `idx` (time-sorted) of error process `process`,
+    /// the `part` components.
+    fn terms(&self, process: u32, idx: &[usize], part: Components) -> Terms {
         let (n, m) = (self.n, self.m);
         let set = self.pass.set;
         let h = self.tau / BINS_PER_TAU;
@@ -584,7 +610,7 @@ impl<'a, 'p> Sequence<'a, 'p> {
         let mut scratch = vec![0.0; 6 * n];
         let mut touched: Vec<u32> = Vec::new();
         // The knot interval's φ-weighted sums (knot residual): per group 4 × 6 × m.
-        let residual = knot_residual(self.pass.unknowns);
+        let residual = part.residual;
         let mut ends: BTreeMap<Key, Vec<f64>> = BTreeMap::new();
         let mut interval = (0.0, 0.0);
         for &i in idx {
@@ -613,7 +639,7 @@ impl<'a, 'p> Sequence<'a, 'p> {
                 None
             };
             let mut c = 0.0;
-            for k in 0..6 {
+            for k in (0..6).filter(|&k| part.counted[k]) {
                 let s = row.weight * row.d[k] * f64::from(p.sigma[k]);
                 c += s * s;
                 for (x, &ar) in sums[k * m..(k + 1) * m].iter_mut().zip(&a) {
@@ -799,11 +825,13 @@ mod tests {
         assert!(grows, "the shared errors should matter in this block");
     }
 
-    /// The knot residual's M against the plain double sum over every pair of points of one
-    /// knot interval, each pair's residual covariance c_sᵀ K c_t from the process's kernel K
-    /// at (t, t_k, t_{k+1}) with c = (1, −(1 − α), −α), and each point's own term
-    /// (E[r(t)²]/σ² − 1) q qᵀ. Knots 0.8 τ apart, so the residual is far from zero; with the
-    /// whole process, M differs beyond the tolerance.
+    /// The knot residual's M against the plain double sum: for the components the strip
+    /// corrections model (down, roll), over every pair of points of one knot interval, each
+    /// pair's residual covariance c_sᵀ K c_t from the process's kernel K at (t, t_k, t_{k+1})
+    /// with c = (1, −(1 − α), −α), and each point's own term (E[r(t)²]/σ² − 1) q qᵀ; for the
+    /// others (no knot absorbs them), over every pair of one strip with the whole process's
+    /// e^(−|s−t|/τ). Knots 0.8 τ apart, so the residual is far from zero; with the whole
+    /// process for all six, M differs beyond the tolerance.
     #[test]
     fn knot_residual_matches_the_double_sum() {
         use crate::adjust::synthetic::GaussMarkovBlock;
@@ -854,25 +882,33 @@ mod tests {
             }
             v
         };
+        // down and roll: the estimated strip_down and strip_roll.
+        let modeled = [false, false, true, true, false, false];
         let mut want = vec![0.0; n * n];
-        let mut add = |w: f64, qx: &[Vec<f64>; 6], qy: &[Vec<f64>; 6]| {
+        let mut add = |w: [f64; 6], qx: &[Vec<f64>; 6], qy: &[Vec<f64>; 6]| {
             for k in 0..6 {
                 for r in 0..n {
                     for c in 0..n {
-                        want[r * n + c] += w * qx[k][r] * qy[k][c];
+                        want[r * n + c] += w[k] * qx[k][r] * qy[k][c];
                     }
                 }
             }
         };
         for (x, (sx, tx, qx)) in q.iter().enumerate() {
             let (ix, px, ax) = place(*sx, *tx);
-            add(residual((px, ax), (px, ax)) - 1.0, qx, qx);
+            let own = residual((px, ax), (px, ax)) - 1.0;
+            add(modeled.map(|m| if m { own } else { 0.0 }), qx, qx);
             for (sy, ty, qy) in &q[x + 1..] {
-                let (iy, py, ay) = place(*sy, *ty);
-                if (sx, ix) != (sy, iy) {
+                if sx != sy {
                     continue;
                 }
-                let w = residual((px, ax), (py, ay));
+                let (iy, py, ay) = place(*sy, *ty);
+                let inside = if ix == iy {
+                    residual((px, ax), (py, ay))
+                } else {
+                    0.0
+                };
+                let w = modeled.map(|m| if m { inside } else { kernel(*tx, *ty) });
                 add(w, qx, qy);
                 add(w, qy, qx);
             }

@@ -611,6 +611,50 @@ fn pre_analysis_predicts_the_knots_sigma() {
     }
 }
 
+/// `--covariance-trajectory-error knot-residual` changes what the covariance counts, not the
+/// estimate: the same values (the weights are the same), every σ finite and positive, some σ
+/// moved by more than 1 % from the whole process's, and adjustment.json says which was
+/// counted. With constant corrections there are no knots to leave a residual: exit 2, naming
+/// the option.
+#[test]
+fn the_knot_residual_changes_the_sigma_not_the_estimate() {
+    let d = tempfile::tempdir().unwrap();
+    let (cfg, _) = planned_block(d.path(), Some(20.0));
+    let block = d.path().join("block");
+    prepare(&block, cfg);
+    let gm = ["--strip-corrections", "gauss-markov"];
+    let process = run_adjust_with(&block, ESTIMATE, false, &gm);
+    let more = [&gm[..], &["--covariance-trajectory-error", "knot-residual"]].concat();
+    let residual = run_adjust_with(&block, ESTIMATE, false, &more);
+    assert_eq!(process["covariance_trajectory_error"], "process");
+    assert_eq!(residual["covariance_trajectory_error"], "knot-residual");
+    let (p, r) = (
+        process["parameters"].as_object().unwrap(),
+        residual["parameters"].as_object().unwrap(),
+    );
+    assert_eq!(p.len(), r.len());
+    let mut moved = 0.0f64;
+    for (name, a) in p {
+        let b = &r[name];
+        let (va, vb) = (a["value"].as_f64().unwrap(), b["value"].as_f64().unwrap());
+        let (sa, sb) = (a["sigma"].as_f64().unwrap(), b["sigma"].as_f64().unwrap());
+        assert!((va - vb).abs() <= 1e-9 * sa, "{name}: {va} vs {vb}");
+        assert!(sb.is_finite() && sb > 0.0, "{name}: σ {sb}");
+        moved = moved.max((sb / sa - 1.0).abs());
+        eprintln!("{name}: σ process {sa:.3e}, knot residual {sb:.3e}");
+    }
+    assert!(moved > 0.01, "no σ moved: {moved}");
+    let o = Command::new(rigor_bin())
+        .args(["adjust", "--estimate", ESTIMATE, "--no-strips", "--project"])
+        .arg(block.join("project.toml"))
+        .args(["--covariance-trajectory-error", "knot-residual"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("covariance_trajectory_error"), "{err}");
+}
+
 /// The adjustment alone, without plane extraction in the loop: one block simulated without
 /// noise, its tie set adjusted again and again with fresh Gaussian range and scan-angle noise
 /// of the stochastic model's σ (drawn here, independently of which points extraction chose).
