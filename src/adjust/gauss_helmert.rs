@@ -231,12 +231,7 @@ pub fn drive(
     let n = unknowns.len();
     let mut lin = Linearisation {
         calibration: [0.0; 9],
-        strips: unknowns
-            .timeline
-            .knots
-            .iter()
-            .map(|k| vec![[0.0; 6]; k.len()])
-            .collect(),
+        strips: unknowns.timeline.zero_corrections(),
     };
     let mut x = vec![0.0; n];
     let mut history = Vec::new();

@@ -97,12 +97,7 @@ impl Start {
                 .iter()
                 .map(|p| super::model::PlaneState::new(p.normal, p.centre))
                 .collect(),
-            strips: unknowns
-                .timeline
-                .knots
-                .iter()
-                .map(|k| vec![[0.0; 6]; k.len()])
-                .collect(),
+            strips: unknowns.timeline.zero_corrections(),
             v: vec![[0.0f32; 8]; n],
             active: vec![true; n],
         }

@@ -149,6 +149,11 @@ pub struct Timeline {
 }
 
 impl Timeline {
+    /// Every strip's corrections at every knot, zero: the first linearisation.
+    pub fn zero_corrections(&self) -> Vec<Vec<[f64; 6]>> {
+        self.knots.iter().map(|k| vec![[0.0; 6]; k.len()]).collect()
+    }
+
     /// One knot per strip.
     pub fn constant(strips: usize) -> Timeline {
         Timeline {
