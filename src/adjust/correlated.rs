@@ -227,24 +227,37 @@ pub fn terms(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Terms 
         })
         .collect();
     let intervals: u32 = u.timeline.knots.iter().map(|k| k.len() as u32).sum();
+    // A strip with one knot has no interval: its knot is a constant correction, and the
+    // process counts whole there, as under constant corrections.
+    let timed = |p: &PlanePoint| u.timeline.knots[p.strip as usize].len() >= 2;
+    let whole = |p: &PlanePoint| {
+        let offset = if residual { intervals } else { 0 };
+        offset + if u.timeline.across_strips { 0 } else { p.strip }
+    };
     if modeled.contains(&true) {
         let interval = |p: &PlanePoint| {
-            first_interval[p.strip as usize] + u.timeline.locate(p.strip as usize, p.time).0 as u32
+            timed(p).then(|| {
+                first_interval[p.strip as usize]
+                    + u.timeline.locate(p.strip as usize, p.time).0 as u32
+            })
         };
         let part = Components {
             counted: modeled,
             residual: true,
         };
         out.add(&sequence.processes(interval, part));
+        let part = Components {
+            counted: modeled,
+            residual: false,
+        };
+        out.add(&sequence.processes(|p| (!timed(p)).then(|| whole(p)), part));
     }
     if modeled.contains(&false) {
-        let offset = if residual { intervals } else { 0 };
-        let whole = |p: &PlanePoint| offset + if u.timeline.across_strips { 0 } else { p.strip };
         let part = Components {
             counted: modeled.map(|m| !m),
             residual: false,
         };
-        out.add(&sequence.processes(whole, part));
+        out.add(&sequence.processes(|p| Some(whole(p)), part));
     }
     out
 }
@@ -495,14 +508,19 @@ impl<'a, 'p> Sequence<'a, 'p> {
     }
 
     /// The share of M of the active points with a plane block, grouped into error processes
-    /// by `process` (each one's points in time order), counting the `part` components.
-    fn processes(&self, process: impl Fn(&PlanePoint) -> u32 + Sync, part: Components) -> Terms {
+    /// by `process` (each one's points in time order; None: not in this grouping), counting
+    /// the `part` components.
+    fn processes(
+        &self,
+        process: impl Fn(&PlanePoint) -> Option<u32> + Sync,
+        part: Components,
+    ) -> Terms {
         let (pass, set) = (self.pass, self.pass.set);
         let take = |i: usize| {
             let p = &set.points[i];
-            pass.active[i] && self.blocks[p.plane as usize].is_some()
+            pass.active[i] && self.blocks[p.plane as usize].is_some() && process(p).is_some()
         };
-        let of = |i: usize| process(&set.points[i]);
+        let of = |i: usize| process(&set.points[i]).unwrap_or(u32::MAX);
         let mut idx: Vec<usize> = (0..set.points.len()).filter(|&i| take(i)).collect();
         idx.sort_by(|&a, &b| {
             let time = |i: usize| set.points[i].time;
@@ -934,6 +952,48 @@ mod tests {
             moved > 0.1 * scale,
             "the whole process's M moved by {moved:e} of {scale:e}"
         );
+    }
+
+    /// A gauss-markov strip with one knot has no interval for a residual: under the knot
+    /// residual its M is the whole process's, as under constant corrections (it was the
+    /// residual about the knot's time, e^(−|s−t|/τ) − 1: far too small).
+    #[test]
+    fn one_knot_strips_count_the_whole_process() {
+        use crate::adjust::synthetic::GaussMarkovBlock;
+        let estimate = ["scan_angle_offset", "strip_down", "strip_roll"];
+        let tau = 6.0;
+        let b = GaussMarkovBlock::new((2000, 20, 3), 1, &estimate, tau, 5).unwrap();
+        let (set, whole_u) = (b.set, b.unknowns);
+        assert!(whole_u.timeline.knots.iter().all(|k| k.len() == 1));
+        let mut u = whole_u.clone();
+        u.timeline.knot_residual = true;
+        let model = b.sensor.model();
+        let start = Start::of(&set, &u);
+        let pass = start.pass(&set, &model, &u);
+        let on = vec![true; set.planes.len()];
+        let off = vec![false; set.planes.len()];
+        let step = solve(
+            &set,
+            &u,
+            &pass.accumulate(),
+            &start.planes,
+            &on,
+            &off,
+            &vec![0.0; u.len()],
+            Default::default(),
+        )
+        .unwrap();
+        let got = trajectory_term(&pass, &step.blocks, tau);
+        let pass_whole = Pass {
+            unknowns: &whole_u,
+            ..pass
+        };
+        let want = trajectory_term(&pass_whole, &step.blocks, tau);
+        let scale = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        assert!(scale > 0.0);
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() <= 1e-12 * scale, "{g:e} vs {w:e}");
+        }
     }
 
     /// Every point's strip, time and q^k = w D_k σ_k ā in the reduced unknowns (ā = a_o −

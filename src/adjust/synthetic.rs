@@ -48,6 +48,9 @@ impl GaussMarkovBlock {
             .iter()
             .map(|span| {
                 let (t0, t1) = span.unwrap_or((0.0, 1.0));
+                if knots == 1 {
+                    return vec![0.5 * (t0 + t1)];
+                }
                 let last = knots.max(2) - 1;
                 (0..=last)
                     .map(|k| t0 + (t1 - t0) * k as f64 / last as f64)
