@@ -148,7 +148,7 @@ def set_adjust(project, model, fixed, kinds, extra="", apart=False, control=True
     if apart:
         text = text.replace("strips_share_trajectory_error = true\n", "")
     if not control:
-        text = re.sub(r"control_planes = \"[^\"]*\"\n", "", text)
+        text = re.sub(r"control_(planes|outlines) = \"[^\"]*\"\n", "", text)
     elif "control_planes =" not in text:
         text = text.replace("[adjust]\n", "[adjust]\ncontrol_planes = \"control_planes.csv\"\n", 1)
     if fixed:
@@ -177,12 +177,13 @@ def before(block, strips):
 
 def write_control(block, per_class, seed):
     """Control planes as the simulator picks them (flat roofs and embankment tops, roof faces
-    sloped ≥ 10°, ramps; 1 cm σ), but up to `per_class` of each instead of 4: the file the
-    project names is rewritten."""
+    sloped ≥ 10°, ramps; 1 cm σ), but up to `per_class` of each instead of 4, with their
+    outlines: the files the project names are rewritten."""
     planes = json.load(open(os.path.join(block, "planes.json")))["planes"]
     rng = np.random.default_rng(seed)
     taken = {1: 0, 2: 0, 3: 0}
     lines = ["id,nx,ny,nz,d,sigma_d"]
+    outlines = ["id,x,y"]
     for p in planes:
         kind, slope = p["kind"], p["slope_deg"]
         cls = 1 if kind in ("roof_flat", "embankment_top") else 2 if kind in ("roof_gable", "roof_hip") and slope >= 10 else 3 if kind == "ramp" else 0
@@ -191,7 +192,11 @@ def write_control(block, per_class, seed):
         taken[cls] += 1
         n, d = p["crs"]["normal"], p["crs"]["d"] + 0.01 * rng.standard_normal()
         lines.append(f"P{p['id']},{n[0]!r},{n[1]!r},{n[2]!r},{d!r},0.01")
+        outlines += [f"P{p['id']},{v[0]!r},{v[1]!r}" for v in p["crs"]["outline"]]
     open(os.path.join(block, "control_planes.csv"), "w").write("\n".join(lines) + "\n")
+    # The surveyed facets' outlines: without them an infinite control plane also takes the
+    # ground where the terrain rises to a roof's height.
+    open(os.path.join(block, "control_outlines.csv"), "w").write("\n".join(outlines) + "\n")
     return len(lines) - 1
 
 
@@ -263,6 +268,8 @@ def main():
     ap.add_argument("--kinds", nargs="+", default=STRIP_KINDS, help="strip correction kinds to estimate")
     ap.add_argument("--control", type=int, help="control planes per class (default: the simulator's 4)")
     ap.add_argument("--fixed", action="store_true", help="fix L01 (default: control planes only)")
+    ap.add_argument("--infinite-control", action="store_true",
+                    help="control planes without their outlines (infinite planes: how control was matched before outlines were read)")
     ap.add_argument("--work", default="/tmp/rigor-drift")
     ap.add_argument("--json")
     a = ap.parse_args()
@@ -282,9 +289,10 @@ def main():
         # Control planes attach to tie planes in `rigor planes`: the project says whether
         # there are any before the planes are extracted.
         text = open(project).read()
-        text = re.sub(r"control_planes = \"[^\"]*\"\n", "", text)
+        text = re.sub(r"control_(planes|outlines) = \"[^\"]*\"\n", "", text)
         if not a.no_control:
-            text = text.replace("[adjust]\n", "[adjust]\ncontrol_planes = \"control_planes.csv\"\n", 1)
+            outlines = "" if a.infinite_control else "control_outlines = \"control_outlines.csv\"\n"
+            text = text.replace("[adjust]\n", "[adjust]\ncontrol_planes = \"control_planes.csv\"\n" + outlines, 1)
         open(project, "w").write(text)
         if a.control or a.no_control or not os.path.exists(os.path.join(block, "out", "planes.json")):
             run("planes", "--project", project)

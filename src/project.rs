@@ -79,6 +79,9 @@ pub struct Adjust {
     pub estimate: Vec<String>,
     pub fixed_strip: Option<String>,
     pub control_planes: Option<PathBuf>,
+    /// The control planes' outlines (`control_outlines`, README "Formats"); needs
+    /// `control_planes`.
+    pub control_outlines: Option<PathBuf>,
     pub control_points: Option<PathBuf>,
     pub prior_sigma: BTreeMap<String, f64>,
     /// Correlation time of the trajectory's errors (s), 0 when absent (README "Conventions").
@@ -91,8 +94,8 @@ pub struct Adjust {
     /// (`strips_share_trajectory_error`; false when absent).
     pub strips_share_trajectory_error: bool,
     /// What the covariance counts of the trajectory error (`covariance_trajectory_error`;
-    /// the whole process when absent).
-    pub covariance_trajectory_error: crate::adjust::timeline::ErrorCounted,
+    /// None: [`crate::adjust::timeline::ErrorCounted::default_for`] the correction model).
+    pub covariance_trajectory_error: Option<crate::adjust::timeline::ErrorCounted>,
     /// Plane points per partition of the adjustment (`partition_points`; None: 65 536).
     pub partition_points: Option<usize>,
 }
@@ -128,6 +131,7 @@ struct RawAdjust {
     estimate: Vec<String>,
     fixed_strip: Option<String>,
     control_planes: Option<String>,
+    control_outlines: Option<String>,
     control_points: Option<String>,
     #[serde(default)]
     prior_sigma: BTreeMap<String, f64>,
@@ -287,13 +291,22 @@ impl Project {
                 crate::adjust::timeline::check_settings(model, a.knot_spacing_s, tau)
                     .map_err(|e| Error::file(path, format!("[adjust] {e}")))?;
                 let counted = match &a.covariance_trajectory_error {
-                    None => Default::default(),
-                    Some(c) => crate::adjust::timeline::ErrorCounted::parse(c)
-                        .map_err(|e| Error::file(path, format!("[adjust] {e}")))?,
+                    None => None,
+                    Some(c) => {
+                        let counted = crate::adjust::timeline::ErrorCounted::parse(c)
+                            .map_err(|e| Error::file(path, format!("[adjust] {e}")))?;
+                        counted
+                            .check(model)
+                            .map_err(|e| Error::file(path, format!("[adjust] {e}")))?;
+                        Some(counted)
+                    }
                 };
-                counted
-                    .check(model)
-                    .map_err(|e| Error::file(path, format!("[adjust] {e}")))?;
+                if a.control_outlines.is_some() && a.control_planes.is_none() {
+                    return Err(Error::file(
+                        path,
+                        "[adjust] control_outlines needs control_planes: the outlines are of control planes",
+                    ));
+                }
                 if a.strips_share_trajectory_error && tau == 0.0 {
                     return Err(Error::file(
                         path,
@@ -322,6 +335,7 @@ impl Project {
                     estimate: a.estimate,
                     fixed_strip: a.fixed_strip,
                     control_planes: a.control_planes.as_deref().map(rel),
+                    control_outlines: a.control_outlines.as_deref().map(rel),
                     control_points: a.control_points.as_deref().map(rel),
                     prior_sigma: a.prior_sigma,
                 }

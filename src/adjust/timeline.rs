@@ -59,9 +59,8 @@ impl CorrectionModel {
 /// corrections (`[adjust] covariance_trajectory_error`): the whole process, as under constant
 /// corrections (conservative: the knots estimate most of it), or only the knots'
 /// interpolation residual, what the knots leave in the points ([`super::correlated`]).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ErrorCounted {
-    #[default]
     Process,
     KnotResidual,
 }
@@ -75,6 +74,16 @@ impl ErrorCounted {
             other => Err(Error::Usage(format!(
                 "covariance_trajectory_error \"{other}\": expected \"process\" or \"knot-residual\""
             ))),
+        }
+    }
+
+    /// What a project that says nothing counts: under gauss-markov knots only what they
+    /// leave (the estimator's own covariance: on simulated blocks its pooled RMS z is near 1,
+    /// the whole process's 0.6–0.8), under the other models the whole process.
+    pub fn default_for(model: CorrectionModel) -> ErrorCounted {
+        match model {
+            CorrectionModel::GaussMarkov => ErrorCounted::KnotResidual,
+            _ => ErrorCounted::Process,
         }
     }
 

@@ -58,9 +58,9 @@ pub struct Args {
     #[arg(long, value_name = "SECONDS")]
     knot_spacing: Option<f64>,
     /// What the parameters' covariance counts of the trajectory error with gauss-markov
-    /// corrections: process (the whole process, conservative) or knot-residual (what the
-    /// knots leave of it). Default: the project's [adjust] covariance_trajectory_error, else
-    /// process.
+    /// corrections: knot-residual (what the knots leave of it) or process (the whole
+    /// process, conservative). Default: the project's [adjust] covariance_trajectory_error,
+    /// else knot-residual under gauss-markov and process otherwise.
     #[arg(long, value_name = "WHAT")]
     covariance_trajectory_error: Option<String>,
     /// Parameters to estimate, comma-separated (default: the project's [adjust] estimate).

@@ -71,6 +71,7 @@ pub fn project_inputs(project: &crate::project::Project) -> Vec<(String, PathBuf
     ];
     for c in [
         &project.adjust.control_planes,
+        &project.adjust.control_outlines,
         &project.adjust.control_points,
     ]
     .into_iter()

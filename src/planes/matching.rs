@@ -111,13 +111,16 @@ pub struct TiePlane {
     pub control: Vec<usize>,
 }
 
-/// A surveyed plane: n·p = d in the output CRS.
+/// A surveyed plane: n·p = d in the output CRS, over its outline when the project gives one.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlPlane {
     pub id: String,
     pub normal: [f64; 3],
     pub d: f64,
     pub sigma_d: f64,
+    /// The surveyed facet's outline, x and y in the output CRS (vertices in order; empty: the
+    /// plane is taken as infinite).
+    pub outline: Vec<[f64; 2]>,
 }
 
 /// Counts of plane kinds: horizontal, sloped (≥ 5°) with normals along the flight direction,
@@ -457,10 +460,44 @@ pub fn match_block(
 /// plane's centroid within what the strip's errors before the adjustment allow along the
 /// control's normal, as between strips ([`tolerance_at`]: a sloped face moves along its
 /// normal by the strip's horizontal error times the sine of its slope).
+/// With an outline, the plane's centroid must also lie within it or within
+/// [`MatchConfig::shift_m`] of it (the strips' horizontal error before the adjustment): an
+/// infinite plane matches any face of the same height and slope anywhere in the block (a
+/// flat roof matches the ground where the terrain rises to it), and under gauss-markov
+/// corrections the knots near such a patch follow it, so that the adjustment's own check
+/// (the control against its adjusted plane) no longer sees it.
 fn on_control(c: &ControlPlane, fit: &PlaneFit, origin: [f64; 3], cfg: &MatchConfig) -> bool {
     let d_local = c.d - dot3(&c.normal, &origin);
     let off = (dot3(&c.normal, &fit.centroid) - d_local).abs();
-    angle_deg(&c.normal, &fit.normal) <= cfg.angle_deg && off <= tolerance_at(c.normal[2], cfg)
+    let at = [fit.centroid[0] + origin[0], fit.centroid[1] + origin[1]];
+    angle_deg(&c.normal, &fit.normal) <= cfg.angle_deg
+        && off <= tolerance_at(c.normal[2], cfg)
+        && (c.outline.is_empty() || near_outline(&c.outline, at, cfg.shift_m))
+}
+
+/// Whether `p` lies inside the polygon `outline` (even-odd rule) or within `margin` of its
+/// boundary.
+fn near_outline(outline: &[[f64; 2]], p: [f64; 2], margin: f64) -> bool {
+    let mut inside = false;
+    let mut nearest = f64::INFINITY;
+    for (i, a) in outline.iter().enumerate() {
+        let b = outline[(i + 1) % outline.len()];
+        if (a[1] > p[1]) != (b[1] > p[1])
+            && p[0] < a[0] + (p[1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
+        {
+            inside = !inside;
+        }
+        let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+        let len2 = ex * ex + ey * ey;
+        let t = if len2 > 0.0 {
+            (((p[0] - a[0]) * ex + (p[1] - a[1]) * ey) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let (dx, dy) = (p[0] - a[0] - t * ex, p[1] - a[1] - t * ey);
+        nearest = nearest.min((dx * dx + dy * dy).sqrt());
+    }
+    inside || nearest <= margin
 }
 
 /// Attaches to each plane the control planes it lies on ([`on_control`]).
@@ -819,14 +856,110 @@ pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
         if v[4] <= 0.0 {
             return Err(Error::record(path, rec, "sigma_d", "must be > 0"));
         }
+        if out.iter().any(|c: &ControlPlane| c.id == f[0]) {
+            return Err(Error::record(
+                path,
+                rec,
+                "id",
+                format!("\"{}\" is given twice", f[0]),
+            ));
+        }
         out.push(ControlPlane {
             id: f[0].to_string(),
             normal: [v[0] / norm, v[1] / norm, v[2] / norm],
             d: v[3],
             sigma_d: v[4],
+            outline: Vec::new(),
         });
     }
     Ok(out)
+}
+
+/// Reads a control plane outline CSV (`id,x,y`: each control plane's outline as its vertices
+/// in order, x and y in the output CRS, one record per vertex, at least three per plane) into
+/// `controls`. A control plane the file does not name stays infinite.
+pub fn read_control_outlines(path: &Path, controls: &mut [ControlPlane]) -> Result<()> {
+    let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
+    let mut lines = text.lines().enumerate();
+    let want = ["id", "x", "y"];
+    match lines.next() {
+        Some((_, h)) if h.split(',').map(str::trim).eq(want.iter().copied()) => {}
+        _ => {
+            return Err(Error::file(
+                path,
+                format!("the header must be \"{}\"", want.join(",")),
+            ));
+        }
+    }
+    // Per control plane, the record of its first vertex (for the messages below).
+    let mut first: BTreeMap<usize, u64> = BTreeMap::new();
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let rec = i as u64 + 1;
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        if f.len() != 3 {
+            return Err(Error::record(
+                path,
+                rec,
+                "id",
+                format!("expected 3 fields, found {}", f.len()),
+            ));
+        }
+        let Some(c) = controls.iter().position(|c| c.id == f[0]) else {
+            return Err(Error::record(
+                path,
+                rec,
+                "id",
+                format!("\"{}\" is no control plane of the project", f[0]),
+            ));
+        };
+        let mut xy = [0.0; 2];
+        for k in 0..2 {
+            xy[k] = f[k + 1]
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| {
+                    Error::record(
+                        path,
+                        rec,
+                        want[k + 1],
+                        format!("not a finite number: \"{}\"", f[k + 1]),
+                    )
+                })?;
+        }
+        first.entry(c).or_insert(rec);
+        controls[c].outline.push(xy);
+    }
+    for (&c, &rec) in &first {
+        let o = &controls[c].outline;
+        let area2: f64 = (0..o.len())
+            .map(|i| {
+                // About the first vertex: map coordinates are large.
+                let (a, b) = (o[i], o[(i + 1) % o.len()]);
+                let (a, b) = (
+                    [a[0] - o[0][0], a[1] - o[0][1]],
+                    [b[0] - o[0][0], b[1] - o[0][1]],
+                );
+                a[0] * b[1] - b[0] * a[1]
+            })
+            .sum();
+        if o.len() < 3 || area2.abs() < 1e-6 {
+            return Err(Error::record(
+                path,
+                rec,
+                "id",
+                format!(
+                    "the outline of \"{}\" has {} vertices and no area: give at least three, in order around it",
+                    controls[c].id,
+                    o.len()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -904,6 +1037,7 @@ mod tests {
                 normal: n,
                 d,
                 sigma_d: 0.01,
+                outline: Vec::new(),
             }
         };
         let controls = vec![
@@ -986,5 +1120,132 @@ mod tests {
         assert!(m.contains("line 3") && m.contains("'d'"), "{m}");
         std::fs::write(&p, "id,nx,ny,nz,d,sigma_d\nP1,0,0,1,420.5,0.02\n").unwrap();
         assert_eq!(read_control_planes(&p).unwrap()[0].d, 420.5);
+    }
+
+    /// An outlined control plane takes only the patches over its outline (or within the
+    /// strips' horizontal error of it): the same flat roof height 100 m away, seen by
+    /// another strip alone, is no longer matched, as it is to the infinite plane.
+    #[test]
+    fn an_outline_keeps_a_control_plane_to_its_facet() {
+        let cells = |i0: i64| -> Vec<(i64, i64)> {
+            (0..4)
+                .flat_map(|i| (0..4).map(move |j| (i0 + i, j)))
+                .collect()
+        };
+        let a = vec![patch(0, &cells(0), 100.0, 0.0, 0.0)];
+        let b = vec![patch(0, &cells(40), 100.02, 0.0, 0.0)];
+        let origin = [1000.0, 2000.0, 0.0];
+        let roof = |outline: Vec<[f64; 2]>| ControlPlane {
+            id: "roof".into(),
+            normal: [0.0, 0.0, 1.0],
+            d: 100.0,
+            sigma_d: 0.01,
+            outline,
+        };
+        let run = |c: ControlPlane| {
+            let block = match_block(
+                &[strip("A"), strip("B")],
+                &[a.clone(), b.clone()],
+                origin,
+                vec![c],
+                &MatchConfig::default(),
+            );
+            let mut on: Vec<usize> = block
+                .control_patches
+                .iter()
+                .map(|t| t.members[0].strip)
+                .collect();
+            on.sort();
+            on
+        };
+        assert_eq!(run(roof(Vec::new())), [0, 1]);
+        // A's patch covers x 1000–1010, y 2000–2010 (centroid 1005, 2005).
+        let square = vec![
+            [999.0, 1999.0],
+            [1011.0, 1999.0],
+            [1011.0, 2011.0],
+            [999.0, 2011.0],
+        ];
+        assert_eq!(run(roof(square)), [0]);
+        // Within the 1 m allowance of the outline's edge, not beyond it.
+        let left = |x: f64| {
+            vec![
+                [x, 1990.0],
+                [x + 20.0, 1990.0],
+                [x + 20.0, 2020.0],
+                [x, 2020.0],
+            ]
+        };
+        assert_eq!(run(roof(left(1005.5))), [0]);
+        assert_eq!(run(roof(left(1006.5))), Vec::<usize>::new());
+    }
+
+    /// Inside an L-shaped (concave) outline, in its notch, and near its edges.
+    #[test]
+    fn near_outline_follows_a_concave_polygon() {
+        let l = [
+            [0.0, 0.0],
+            [10.0, 0.0],
+            [10.0, 4.0],
+            [4.0, 4.0],
+            [4.0, 10.0],
+            [0.0, 10.0],
+        ];
+        assert!(near_outline(&l, [2.0, 8.0], 0.0));
+        assert!(near_outline(&l, [8.0, 2.0], 0.0));
+        assert!(!near_outline(&l, [8.0, 8.0], 1.0));
+        assert!(near_outline(&l, [8.0, 4.8], 1.0));
+        assert!(!near_outline(&l, [8.0, 5.2], 1.0));
+        assert!(near_outline(&l, [-0.9, 5.0], 1.0));
+        assert!(!near_outline(&l, [-1.1, 5.0], 1.0));
+    }
+
+    #[test]
+    fn outline_csv_errors_name_record_and_field() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("outlines.csv");
+        let controls = || {
+            vec![ControlPlane {
+                id: "P1".into(),
+                normal: [0.0, 0.0, 1.0],
+                d: 420.5,
+                sigma_d: 0.02,
+                outline: Vec::new(),
+            }]
+        };
+        let fails = |text: &str, want: &[&str]| {
+            std::fs::write(&p, text).unwrap();
+            let e = read_control_outlines(&p, &mut controls()).unwrap_err();
+            assert!(e.is_bad_input());
+            let m = e.to_string();
+            assert!(want.iter().all(|w| m.contains(w)), "{m}");
+        };
+        fails("id,x,y\nP1,0,0\nP2,1,0\n", &["line 3", "'id'", "P2"]);
+        fails("id,x,y\nP1,0,0\nP1,nan,0\n", &["line 3", "'x'"]);
+        fails("id,x,y\nP1,0,0\nP1,1,0\n", &["line 2", "P1", "2 vertices"]);
+        fails("id,x,y\nP1,0,0\nP1,1,1\nP1,2,2\n", &["line 2", "no area"]);
+        fails("id,x\nP1,0\n", &["header"]);
+        std::fs::write(
+            &p,
+            "id,x,y\nP1,500000,5e6\nP1,500010,5e6\nP1,500010,5000010\n",
+        )
+        .unwrap();
+        let mut c = controls();
+        read_control_outlines(&p, &mut c).unwrap();
+        assert_eq!(c[0].outline.len(), 3);
+        assert_eq!(c[0].outline[2], [500010.0, 5000010.0]);
+    }
+
+    #[test]
+    fn a_control_plane_given_twice_is_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("cp.csv");
+        std::fs::write(
+            &p,
+            "id,nx,ny,nz,d,sigma_d\nP1,0,0,1,420.5,0.02\nP1,0,0,1,421.5,0.02\n",
+        )
+        .unwrap();
+        let m = read_control_planes(&p).unwrap_err().to_string();
+        assert!(m.contains("line 3") && m.contains("twice"), "{m}");
     }
 }

@@ -18,7 +18,7 @@ use crate::{Error, Result};
 pub use extract::{ExtractConfig, Patch, PlaneFit, extract};
 pub use matching::{
     BlockPlanes, ControlPlane, Diversity, MatchConfig, StripInfo, TiePlane, match_block,
-    read_control_planes,
+    read_control_outlines, read_control_planes,
 };
 
 /// One strip's points in the block's local frame (output CRS minus the block origin).

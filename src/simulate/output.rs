@@ -2,7 +2,7 @@
 //!
 //! - per strip: `L01.out` (SBET the user believes), `L01.smrmsg`, `L01.obs` (binary
 //!   observations), `L01.csv` (the same as CSV, when asked for);
-//! - `sensor.toml` (nominal), `project.toml`, `control_points.csv`, `control_planes.csv`,
+//! - `sensor.toml` (nominal), `project.toml`, `control_points.csv`, `control_planes.csv`, `control_outlines.csv`,
 //!   `planes.json` (every plane of the scene with its outline), `sim.toml` (the configuration);
 //! - `truth.json` (every injected value) and `truth/`: `sensor.toml` (true), `L01.out` (true
 //!   trajectory), `L01_points.las` (true returns in the output CRS, 0.1 mm scale, with the
@@ -433,7 +433,7 @@ fn write_planes_and_control(sim: &Simulation, frame: &OutputFrame, dir: &Path) -
             "local": {"normal": p.normal, "d": p.d, "outline": p.outline},
             "crs": {"normal": n, "d": d, "outline": outline},
         }));
-        in_crs.push((n, d));
+        in_crs.push((n, d, outline));
     }
     let doc = json!({
         "about": "the true planes of the scene: n·p = d, unit normals pointing up or outward; `local` in the local east-north-up frame of truth.json, `crs` in the output CRS",
@@ -454,8 +454,9 @@ fn write_planes_and_control(sim: &Simulation, frame: &OutputFrame, dir: &Path) -
     // alone bends it by 1.6 cm at 450 m), so a control plane for it would be wrong by more
     // than its σ away from its centre.
     let mut cp = String::from("id,nx,ny,nz,d,sigma_d\n");
+    let mut outlines = String::from("id,x,y\n");
     let mut taken = [0usize; 4];
-    for (p, (n, d)) in planes.iter().zip(&in_crs) {
+    for (p, (n, d, outline)) in planes.iter().zip(&in_crs) {
         let class = match p.kind {
             "roof_flat" | "embankment_top" => 1,
             "roof_gable" | "roof_hip" if p.slope_deg >= 10.0 => 2,
@@ -475,8 +476,12 @@ fn write_planes_and_control(sim: &Simulation, frame: &OutputFrame, dir: &Path) -
             d + noise(&mut rng),
             sigma
         ));
+        for v in outline {
+            outlines.push_str(&format!("P{},{},{}\n", p.id, v[0], v[1]));
+        }
     }
     write_atomic(&dir.join("control_planes.csv"), cp.as_bytes())?;
+    write_atomic(&dir.join("control_outlines.csv"), outlines.as_bytes())?;
     // Control points on horizontal surfaces, away from their edges.
     let flat: Vec<&ScenePlane> = planes.iter().filter(|p| p.slope_deg < 1e-6).collect();
     let mut pts = String::from("id,x,y,z,sigma_z\n");
@@ -543,7 +548,7 @@ fn write_project(sim: &Simulation, dir: &Path, strips: &[StripSummary]) -> Resul
         format!("trajectory_correlation_s = {t}\n{across}")
     });
     t.push_str(&format!(
-        "\n[adjust]\nestimate = [{}]\nfixed_strip = \"{}\"\ncontrol_planes = \"control_planes.csv\"\ncontrol_points = \"control_points.csv\"\n{tau_line}\n[output]\ndir = \"out\"\n",
+        "\n[adjust]\nestimate = [{}]\nfixed_strip = \"{}\"\ncontrol_planes = \"control_planes.csv\"\ncontrol_outlines = \"control_outlines.csv\"\ncontrol_points = \"control_points.csv\"\n{tau_line}\n[output]\ndir = \"out\"\n",
         estimate
             .iter()
             .map(|e| format!("\"{e}\""))

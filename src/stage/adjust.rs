@@ -49,7 +49,8 @@ pub struct AdjustParams {
     pub strip_corrections: Option<CorrectionModel>,
     /// Gauss-Markov knot spacing (s; default: the project's, else automatic).
     pub knot_spacing: Option<f64>,
-    /// What the covariance counts of the trajectory error (default: the project's).
+    /// What the covariance counts of the trajectory error (default: the project's, else
+    /// [`ErrorCounted::default_for`] the correction model).
     pub covariance_trajectory_error: Option<ErrorCounted>,
     /// Parameters to estimate (default: the project's `[adjust] estimate`).
     pub estimate: Option<Vec<String>>,
@@ -185,7 +186,8 @@ pub fn adjust_project_on(
     )?;
     let counted = a
         .covariance_trajectory_error
-        .unwrap_or(project.adjust.covariance_trajectory_error);
+        .or(project.adjust.covariance_trajectory_error)
+        .unwrap_or_else(|| ErrorCounted::default_for(model));
     counted.check(model)?;
     if !planes.is_file() {
         reporter.message(&format!(

@@ -12,8 +12,8 @@ use crate::io::atomic::write_atomic;
 use crate::planes::extract::auto_cell_size;
 use crate::planes::{
     ExtractConfig, MatchConfig, StripInfo, extract_strip_on, match_block,
-    matching::trajectory_direction, origin_of, read_control_planes, read_points_at, read_strip,
-    write_with_plane_ids,
+    matching::trajectory_direction, origin_of, read_control_outlines, read_control_planes,
+    read_points_at, read_strip, write_with_plane_ids,
 };
 use crate::project::{Project, StripSource};
 use crate::trajectory::Trajectory;
@@ -422,10 +422,13 @@ pub fn match_strips(
         points as f64 / secs.max(1e-9) / 1e6,
         cell_m
     ));
-    let controls = match &project.adjust.control_planes {
+    let mut controls = match &project.adjust.control_planes {
         Some(p) => read_control_planes(p)?,
         None => Vec::new(),
     };
+    if let Some(p) = &project.adjust.control_outlines {
+        read_control_outlines(p, &mut controls)?;
+    }
     let mut block = match_block(&strips, &patches, origin, controls, &MatchConfig::default());
     let counts: Vec<Vec<usize>> = patches
         .iter()

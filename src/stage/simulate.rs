@@ -20,13 +20,14 @@ pub fn config(preset: Option<&str>, file: Option<&Path>) -> Result<SimConfig> {
 }
 
 /// The files a simulation writes whatever its strips: `--config` may be none of them.
-const BLOCK_FILES: [&str; 10] = [
+const BLOCK_FILES: [&str; 11] = [
     "sim.toml",
     "project.toml",
     "sensor.toml",
     "truth.json",
     "planes.json",
     "control_planes.csv",
+    "control_outlines.csv",
     "control_points.csv",
     "truth/sensor.toml",
     "lab/range_targets.csv",

@@ -149,6 +149,10 @@ pub fn write_all(root: &Path) {
         "id,x,y,z,sigma_z\nGCP1,500010.0,4980020.0,100.05,0.02\nGCP2,500015.0,4980015.0,100.55,0.02\n",
     );
     text(
+        "control_outlines.csv",
+        "id,x,y\nroof1,500000.0,4980000.0\nroof1,500020.0,4980000.0\nroof1,500020.0,4980015.0\nroof1,500000.0,4980015.0\n",
+    );
+    text(
         "control_planes.csv",
         "id,nx,ny,nz,d,sigma_d\nroof1,0,0,1,-100.0,0.02\nwall2,1,0,0,-500010.0,0.03\n",
     );

@@ -330,6 +330,21 @@ fn run_csv(p: &Path) -> Outcome {
     o.see(rigor::calibrate::scanner::read_angles(p));
     o.see(rigor::verify::control::read_control_points(p));
     o.see(rigor::planes::matching::read_control_planes(p));
+    // The outlines of two control planes the fuzzed file may name.
+    let mut controls: Vec<rigor::planes::ControlPlane> = ["roof1", "P1"]
+        .into_iter()
+        .map(|id| rigor::planes::ControlPlane {
+            id: id.into(),
+            normal: [0.0, 0.0, 1.0],
+            d: 100.0,
+            sigma_d: 0.02,
+            outline: Vec::new(),
+        })
+        .collect();
+    o.see(rigor::planes::matching::read_control_outlines(
+        p,
+        &mut controls,
+    ));
     o
 }
 

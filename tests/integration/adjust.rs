@@ -611,7 +611,8 @@ fn pre_analysis_predicts_the_knots_sigma() {
     }
 }
 
-/// `--covariance-trajectory-error knot-residual` changes what the covariance counts, not the
+/// The knot residual (the default under gauss-markov knots) against
+/// `--covariance-trajectory-error process` changes what the covariance counts, not the
 /// estimate: the same values (the weights are the same), every σ finite and positive, some σ
 /// moved by more than 1 % from the whole process's, and adjustment.json says which was
 /// counted. With constant corrections there are no knots to leave a residual: exit 2, naming
@@ -623,9 +624,10 @@ fn the_knot_residual_changes_the_sigma_not_the_estimate() {
     let block = d.path().join("block");
     prepare(&block, cfg);
     let gm = ["--strip-corrections", "gauss-markov"];
-    let process = run_adjust_with(&block, ESTIMATE, false, &gm);
-    let more = [&gm[..], &["--covariance-trajectory-error", "knot-residual"]].concat();
-    let residual = run_adjust_with(&block, ESTIMATE, false, &more);
+    // The default under gauss-markov knots: the knot residual.
+    let residual = run_adjust_with(&block, ESTIMATE, false, &gm);
+    let more = [&gm[..], &["--covariance-trajectory-error", "process"]].concat();
+    let process = run_adjust_with(&block, ESTIMATE, false, &more);
     assert_eq!(process["covariance_trajectory_error"], "process");
     assert_eq!(residual["covariance_trajectory_error"], "knot-residual");
     let (p, r) = (

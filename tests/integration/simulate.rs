@@ -201,6 +201,7 @@ fn same_seed_same_files_and_every_output_is_there() {
         "planes.json",
         "control_points.csv",
         "control_planes.csv",
+        "control_outlines.csv",
         "sim.toml",
         "truth/sensor.toml",
         "truth/L02.out",
