@@ -19,6 +19,10 @@ use super::along_time::{StripYield, WINDOW_S, yield_along_time};
 use super::extract::{Moments, Patch, PlaneFit};
 use crate::{Error, Result, crs};
 
+/// How far apart (m) the planes on one control plane without an outline may lie before
+/// `rigor planes` warns: farther than a large roof.
+const UNOUTLINED_SPREAD_M: f64 = 100.0;
+
 /// Tolerances of the correspondence.
 #[derive(Debug, Clone)]
 pub struct MatchConfig {
@@ -643,6 +647,30 @@ impl BlockPlanes {
         if !perpendicular {
             w.push("no two sloped (> 10°) control planes with near-perpendicular normals on tie planes or control patches: block position north/east is not determined".into());
         }
+        // An infinite control plane on planes far apart is likely on faces of other objects
+        // at its height and slope (terrain rising to a roof's height): say which.
+        for (c, control) in self.controls.iter().enumerate() {
+            if !control.outline.is_empty() {
+                continue;
+            }
+            let at: Vec<[f64; 3]> = self
+                .planes()
+                .filter(|t| t.control.contains(&c))
+                .map(|t| t.fit.centroid)
+                .collect();
+            let spread = at
+                .iter()
+                .enumerate()
+                .flat_map(|(i, a)| {
+                    at[i + 1..]
+                        .iter()
+                        .map(move |b| (a[0] - b[0]).hypot(a[1] - b[1]))
+                })
+                .fold(0.0f64, f64::max);
+            if spread > UNOUTLINED_SPREAD_M {
+                w.push(format!("control plane {}: no outline, and the planes on it lie {spread:.0} m apart: it may be matching other faces of its height and slope; give its outline ([adjust] control_outlines)", control.id));
+            }
+        }
         w.push("never separable (estimate one, fix the other): boresight_x vs scan_angle_offset; lever_arm_z vs strip_down; range_offset vs strip_down".into());
         w
     }
@@ -1159,6 +1187,30 @@ mod tests {
             on
         };
         assert_eq!(run(roof(Vec::new())), [0, 1]);
+        // Patches 100 m apart on one infinite plane may be one large roof; 200 m apart, the
+        // warning names the plane (with its outline, none).
+        let warned = |far: i64, outline: Vec<[f64; 2]>| {
+            let block = match_block(
+                &[strip("A"), strip("B")],
+                &[a.clone(), vec![patch(0, &cells(far), 100.02, 0.0, 0.0)]],
+                origin,
+                vec![roof(outline)],
+                &MatchConfig::default(),
+            );
+            block
+                .warnings()
+                .iter()
+                .any(|w| w.contains("control plane roof: no outline"))
+        };
+        assert!(!warned(40, Vec::new()));
+        assert!(warned(80, Vec::new()));
+        let around = vec![
+            [990.0, 1990.0],
+            [1210.0, 1990.0],
+            [1210.0, 2020.0],
+            [990.0, 2020.0],
+        ];
+        assert!(!warned(80, around));
         // A's patch covers x 1000–1010, y 2000–2010 (centroid 1005, 2005).
         let square = vec![
             [999.0, 1999.0],
