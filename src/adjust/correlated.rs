@@ -768,22 +768,8 @@ mod tests {
         u.timeline.across_strips = across;
         let model = sensor.model();
         let start = Start::of(&set, &u);
-        let planes = &start.planes;
         let pass = start.pass(&set, &model, &u);
-        let sums = pass.accumulate();
-        let on = vec![true; set.planes.len()];
-        let off = vec![false; set.planes.len()];
-        let step = solve(
-            &set,
-            &u,
-            &sums,
-            planes,
-            &on,
-            &off,
-            &vec![0.0; u.len()],
-            Default::default(),
-        )
-        .unwrap();
+        let step = first_step(&pass, &start);
         let tau = 1.5;
         let got = trajectory_term(&pass, &step.blocks, tau);
         // Brute force: every point's q^k in the reduced unknowns, every pair of one strip.
@@ -867,19 +853,7 @@ mod tests {
         u.timeline.knot_residual = true;
         let start = Start::of(&set, &u);
         let pass = start.pass(&set, &model, &u);
-        let on = vec![true; set.planes.len()];
-        let off = vec![false; set.planes.len()];
-        let step = solve(
-            &set,
-            &u,
-            &pass.accumulate(),
-            &start.planes,
-            &on,
-            &off,
-            &vec![0.0; u.len()],
-            Default::default(),
-        )
-        .unwrap();
+        let step = first_step(&pass, &start);
         let got = trajectory_term(&pass, &step.blocks, tau);
         let n = u.len();
         let q = point_rows(&pass, &step.blocks);
@@ -970,19 +944,7 @@ mod tests {
         let model = b.sensor.model();
         let start = Start::of(&set, &u);
         let pass = start.pass(&set, &model, &u);
-        let on = vec![true; set.planes.len()];
-        let off = vec![false; set.planes.len()];
-        let step = solve(
-            &set,
-            &u,
-            &pass.accumulate(),
-            &start.planes,
-            &on,
-            &off,
-            &vec![0.0; u.len()],
-            Default::default(),
-        )
-        .unwrap();
+        let step = first_step(&pass, &start);
         let got = trajectory_term(&pass, &step.blocks, tau);
         let pass_whole = Pass {
             unknowns: &whole_u,
@@ -994,6 +956,25 @@ mod tests {
         for (g, w) in got.iter().zip(&want) {
             assert!((g - w).abs() <= 1e-12 * scale, "{g:e} vs {w:e}");
         }
+    }
+
+    /// The first linearisation's step of `pass` (every plane on, no control): its plane
+    /// blocks are what the shares of M reduce with.
+    fn first_step(pass: &Pass<'_>, start: &Start) -> crate::adjust::solve::Step {
+        let (set, u) = (pass.set, pass.unknowns);
+        let on = vec![true; set.planes.len()];
+        let off = vec![false; set.planes.len()];
+        solve(
+            set,
+            u,
+            &pass.accumulate(),
+            &start.planes,
+            &on,
+            &off,
+            &vec![0.0; u.len()],
+            Default::default(),
+        )
+        .unwrap()
     }
 
     /// Every point's strip, time and q^k = w D_k σ_k ā in the reduced unknowns (ā = a_o −

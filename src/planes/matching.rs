@@ -828,11 +828,10 @@ impl BlockPlanes {
     }
 }
 
-/// Reads a control planes CSV (FORMATS.md "Control": `id,nx,ny,nz,d,sigma_d`).
-pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
-    let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
+/// The records of a small CSV whose header is `want`: per non-empty line its record number
+/// (the file's line) and its `want.len()` trimmed fields.
+fn csv_records<'a>(path: &Path, text: &'a str, want: &[&str]) -> Result<Vec<(u64, Vec<&'a str>)>> {
     let mut lines = text.lines().enumerate();
-    let want = ["id", "nx", "ny", "nz", "d", "sigma_d"];
     match lines.next() {
         Some((_, h)) if h.split(',').map(str::trim).eq(want.iter().copied()) => {}
         _ => {
@@ -849,28 +848,36 @@ pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
         }
         let rec = i as u64 + 1;
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        if f.len() != 6 {
+        if f.len() != want.len() {
             return Err(Error::record(
                 path,
                 rec,
-                "id",
-                format!("expected 6 fields, found {}", f.len()),
+                want[0],
+                format!("expected {} fields, found {}", want.len(), f.len()),
             ));
         }
+        out.push((rec, f));
+    }
+    Ok(out)
+}
+
+/// Field `field` of record `rec`, a finite number.
+fn finite(path: &Path, rec: u64, field: &str, text: &str) -> Result<f64> {
+    text.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite())
+        .ok_or_else(|| Error::record(path, rec, field, format!("not a finite number: \"{text}\"")))
+}
+
+/// Reads a control planes CSV (FORMATS.md "Control": `id,nx,ny,nz,d,sigma_d`).
+pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
+    let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
+    let want = ["id", "nx", "ny", "nz", "d", "sigma_d"];
+    let mut out = Vec::new();
+    for (rec, f) in csv_records(path, &text, &want)? {
         let mut v = [0.0; 5];
         for k in 0..5 {
-            v[k] = f[k + 1]
-                .parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| {
-                    Error::record(
-                        path,
-                        rec,
-                        want[k + 1],
-                        format!("not a finite number: \"{}\"", f[k + 1]),
-                    )
-                })?;
+            v[k] = finite(path, rec, want[k + 1], f[k + 1])?;
         }
         let norm = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         if (norm - 1.0).abs() > 1e-3 {
@@ -908,33 +915,10 @@ pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
 /// `controls`. A control plane the file does not name stays infinite.
 pub fn read_control_outlines(path: &Path, controls: &mut [ControlPlane]) -> Result<()> {
     let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
-    let mut lines = text.lines().enumerate();
     let want = ["id", "x", "y"];
-    match lines.next() {
-        Some((_, h)) if h.split(',').map(str::trim).eq(want.iter().copied()) => {}
-        _ => {
-            return Err(Error::file(
-                path,
-                format!("the header must be \"{}\"", want.join(",")),
-            ));
-        }
-    }
     // Per control plane, the record of its first vertex (for the messages below).
     let mut first: BTreeMap<usize, u64> = BTreeMap::new();
-    for (i, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let rec = i as u64 + 1;
-        let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        if f.len() != 3 {
-            return Err(Error::record(
-                path,
-                rec,
-                "id",
-                format!("expected 3 fields, found {}", f.len()),
-            ));
-        }
+    for (rec, f) in csv_records(path, &text, &want)? {
         let Some(c) = controls.iter().position(|c| c.id == f[0]) else {
             return Err(Error::record(
                 path,
@@ -943,21 +927,7 @@ pub fn read_control_outlines(path: &Path, controls: &mut [ControlPlane]) -> Resu
                 format!("\"{}\" is no control plane of the project", f[0]),
             ));
         };
-        let mut xy = [0.0; 2];
-        for k in 0..2 {
-            xy[k] = f[k + 1]
-                .parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| {
-                    Error::record(
-                        path,
-                        rec,
-                        want[k + 1],
-                        format!("not a finite number: \"{}\"", f[k + 1]),
-                    )
-                })?;
-        }
+        let xy = [finite(path, rec, "x", f[1])?, finite(path, rec, "y", f[2])?];
         first.entry(c).or_insert(rec);
         controls[c].outline.push(xy);
     }
