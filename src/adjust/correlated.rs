@@ -230,10 +230,8 @@ pub fn terms(pass: &Pass<'_>, blocks: &[Option<PlaneBlock>], tau: f64) -> Terms 
     // A strip with one knot has no interval: its knot is a constant correction, and the
     // process counts whole there, as under constant corrections.
     let timed = |p: &PlanePoint| u.timeline.knots[p.strip as usize].len() >= 2;
-    let whole = |p: &PlanePoint| {
-        let offset = if residual { intervals } else { 0 };
-        offset + if u.timeline.across_strips { 0 } else { p.strip }
-    };
+    let offset = if residual { intervals } else { 0 };
+    let whole = |p: &PlanePoint| offset + if u.timeline.across_strips { 0 } else { p.strip };
     if modeled.contains(&true) {
         let interval = |p: &PlanePoint| {
             timed(p).then(|| {
@@ -516,26 +514,27 @@ impl<'a, 'p> Sequence<'a, 'p> {
         part: Components,
     ) -> Terms {
         let (pass, set) = (self.pass, self.pass.set);
-        let take = |i: usize| {
-            let p = &set.points[i];
-            pass.active[i] && self.blocks[p.plane as usize].is_some() && process(p).is_some()
-        };
-        let of = |i: usize| process(&set.points[i]).unwrap_or(u32::MAX);
-        let mut idx: Vec<usize> = (0..set.points.len()).filter(|&i| take(i)).collect();
-        idx.sort_by(|&a, &b| {
-            let time = |i: usize| set.points[i].time;
-            of(a).cmp(&of(b)).then(time(a).total_cmp(&time(b)))
+        // Each point's process once (it may locate the point's knot interval), then the
+        // points sorted by process and time.
+        let mut keyed: Vec<(u32, usize)> = (0..set.points.len())
+            .filter(|&i| pass.active[i] && self.blocks[set.points[i].plane as usize].is_some())
+            .filter_map(|i| Some((process(&set.points[i])?, i)))
+            .collect();
+        keyed.sort_by(|&(pa, a), &(pb, b)| {
+            pa.cmp(&pb)
+                .then(set.points[a].time.total_cmp(&set.points[b].time))
         });
-        let mut runs: Vec<&[usize]> = Vec::new();
-        let mut rest = &idx[..];
-        while let Some(&first) = rest.first() {
-            let len = rest.iter().take_while(|&&i| of(i) == of(first)).count();
+        let idx: Vec<usize> = keyed.iter().map(|&(_, i)| i).collect();
+        let mut runs: Vec<(u32, &[usize])> = Vec::new();
+        let (mut rest, mut keys) = (&idx[..], &keyed[..]);
+        while let Some(&(first, _)) = keys.first() {
+            let len = keys.iter().take_while(|&&(k, _)| k == first).count();
             let (run, tail) = rest.split_at(len);
-            runs.push(run);
-            rest = tail;
+            runs.push((first, run));
+            (rest, keys) = (tail, &keys[len..]);
         }
         runs.par_iter()
-            .map(|run| self.terms(of(run[0]), run, part))
+            .map(|&(process, run)| self.terms(process, run, part))
             .reduce(
                 || Terms::zeros(self.n),
                 |mut a, b| {

@@ -9,7 +9,7 @@
 //! single coverage would leave its horizontal position to the prior (TerraMatch likewise ties
 //! one strip to a control surface).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
 
 use serde_json::{Value, json};
@@ -649,15 +649,15 @@ impl BlockPlanes {
         }
         // An infinite control plane on planes far apart is likely on faces of other objects
         // at its height and slope (terrain rising to a roof's height): say which.
-        for (c, control) in self.controls.iter().enumerate() {
-            if !control.outline.is_empty() {
-                continue;
+        let mut on: BTreeMap<usize, Vec<[f64; 3]>> = BTreeMap::new();
+        for t in self.planes() {
+            for &c in &t.control {
+                if self.controls[c].outline.is_empty() {
+                    on.entry(c).or_default().push(t.fit.centroid);
+                }
             }
-            let at: Vec<[f64; 3]> = self
-                .planes()
-                .filter(|t| t.control.contains(&c))
-                .map(|t| t.fit.centroid)
-                .collect();
+        }
+        for (c, at) in on {
             let spread = at
                 .iter()
                 .enumerate()
@@ -668,7 +668,7 @@ impl BlockPlanes {
                 })
                 .fold(0.0f64, f64::max);
             if spread > UNOUTLINED_SPREAD_M {
-                w.push(format!("control plane {}: no outline, and the planes on it lie {spread:.0} m apart: it may be matching other faces of its height and slope; give its outline ([adjust] control_outlines)", control.id));
+                w.push(format!("control plane {}: no outline, and the planes on it lie {spread:.0} m apart: it may be matching other faces of its height and slope; give its outline ([adjust] control_outlines)", self.controls[c].id));
             }
         }
         w.push("never separable (estimate one, fix the other): boresight_x vs scan_angle_offset; lever_arm_z vs strip_down; range_offset vs strip_down".into());
@@ -874,6 +874,7 @@ pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
     let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
     let want = ["id", "nx", "ny", "nz", "d", "sigma_d"];
     let mut out = Vec::new();
+    let mut ids: HashSet<&str> = HashSet::new();
     for (rec, f) in csv_records(path, &text, &want)? {
         let mut v = [0.0; 5];
         for k in 0..5 {
@@ -891,7 +892,7 @@ pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
         if v[4] <= 0.0 {
             return Err(Error::record(path, rec, "sigma_d", "must be > 0"));
         }
-        if out.iter().any(|c: &ControlPlane| c.id == f[0]) {
+        if !ids.insert(f[0]) {
             return Err(Error::record(
                 path,
                 rec,
@@ -916,10 +917,13 @@ pub fn read_control_planes(path: &Path) -> Result<Vec<ControlPlane>> {
 pub fn read_control_outlines(path: &Path, controls: &mut [ControlPlane]) -> Result<()> {
     let text = crate::io::input::read_text(path, crate::io::input::TEXT_CAP)?;
     let want = ["id", "x", "y"];
+    let index: HashMap<String, usize> = (controls.iter().enumerate())
+        .map(|(c, control)| (control.id.clone(), c))
+        .collect();
     // Per control plane, the record of its first vertex (for the messages below).
     let mut first: BTreeMap<usize, u64> = BTreeMap::new();
     for (rec, f) in csv_records(path, &text, &want)? {
-        let Some(c) = controls.iter().position(|c| c.id == f[0]) else {
+        let Some(&c) = index.get(f[0]) else {
             return Err(Error::record(
                 path,
                 rec,
@@ -1118,6 +1122,14 @@ mod tests {
         assert!(m.contains("line 3") && m.contains("'d'"), "{m}");
         std::fs::write(&p, "id,nx,ny,nz,d,sigma_d\nP1,0,0,1,420.5,0.02\n").unwrap();
         assert_eq!(read_control_planes(&p).unwrap()[0].d, 420.5);
+        // An id given twice: which one would an outline be of?
+        std::fs::write(
+            &p,
+            "id,nx,ny,nz,d,sigma_d\nP1,0,0,1,420.5,0.02\nP1,0,0,1,421.5,0.02\n",
+        )
+        .unwrap();
+        let m = read_control_planes(&p).unwrap_err().to_string();
+        assert!(m.contains("line 3") && m.contains("twice"), "{m}");
     }
 
     /// An outlined control plane takes only the patches over its outline (or within the
@@ -1256,18 +1268,5 @@ mod tests {
         read_control_outlines(&p, &mut c).unwrap();
         assert_eq!(c[0].outline.len(), 3);
         assert_eq!(c[0].outline[2], [500010.0, 5000010.0]);
-    }
-
-    #[test]
-    fn a_control_plane_given_twice_is_refused() {
-        let d = tempfile::tempdir().unwrap();
-        let p = d.path().join("cp.csv");
-        std::fs::write(
-            &p,
-            "id,nx,ny,nz,d,sigma_d\nP1,0,0,1,420.5,0.02\nP1,0,0,1,421.5,0.02\n",
-        )
-        .unwrap();
-        let m = read_control_planes(&p).unwrap_err().to_string();
-        assert!(m.contains("line 3") && m.contains("twice"), "{m}");
     }
 }
